@@ -1,0 +1,39 @@
+# The README's two quick-start commands are `make demo` and `make test`.
+# Each creates the virtual environment .venv on first use and installs the project into it.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+
+.PHONY: demo test lint bench setup setup-dev clean
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+# Core + plotting: what the demo needs.
+$(VENV)/.core: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install -q -e ".[plot]"
+	touch $@
+
+# Everything the tests need: dev tools and the rl extra (torch from the CPU wheel first).
+$(VENV)/.dev: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $@
+
+setup: $(VENV)/.core
+setup-dev: $(VENV)/.dev
+
+demo: $(VENV)/.core
+	$(PY) examples/simulate_grasp.py
+
+test: $(VENV)/.dev
+	$(PY) -m ruff check .
+	$(PY) -m pytest
+
+lint: $(VENV)/.dev
+	$(PY) -m ruff check .
+
+bench: $(VENV)/.dev
+	for f in benchmarks/bench_*.py; do $(PY) $$f || exit 1; done
+
+clean:
+	rm -rf $(VENV) *.egg-info .pytest_cache .ruff_cache

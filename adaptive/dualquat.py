@@ -1,0 +1,165 @@
+"""Quaternion and dual-quaternion algebra (scalar first, ``[w, x, y, z]``).
+
+Conventions (ESTIMATOR_SPEC §1): a unit quaternion ``q_IB`` maps body coordinates into inertial
+ones, ``x_I = R(q_IB) x_B``; the Hamilton product is
+``a∘b = [a0 b0 − av·bv ; a0 bv + b0 av + av×bv]``.  All functions accept arrays with leading batch
+dimensions (``(..., 4)``) unless stated otherwise and never modify their inputs.
+
+scipy's ``Rotation`` is scalar *last*: convert only through :func:`quat_to_scipy` /
+:func:`quat_from_scipy`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "as_quaternion",
+    "quat_conjugate",
+    "quat_exp",
+    "quat_from_rotation_vector",
+    "quat_from_scipy",
+    "quat_log",
+    "quat_multiply",
+    "quat_normalize",
+    "quat_to_rotation_matrix",
+    "quat_to_rotation_vector",
+    "quat_to_scipy",
+    "rotation_angle_between",
+    "skew",
+]
+
+
+def as_quaternion(q: ArrayLike, name: str = "q") -> FloatArray:
+    """Validate and return ``q`` as a float array of shape ``(..., 4)`` (not normalised)."""
+    arr = np.asarray(q, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != 4:
+        raise ValueError(f"{name}: expected quaternion [w, x, y, z] of shape (..., 4), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: quaternion contains non-finite values")
+    return arr
+
+
+def skew(a: ArrayLike) -> FloatArray:
+    """Skew-symmetric matrix ``S(a)`` with ``S(a) b = a × b``; ``a`` of shape ``(..., 3)``."""
+    a = np.asarray(a, dtype=float)
+    if a.shape[-1] != 3:
+        raise ValueError(f"skew: expected vector of shape (..., 3), got {a.shape}")
+    out = np.zeros((*a.shape[:-1], 3, 3))
+    out[..., 0, 1] = -a[..., 2]
+    out[..., 0, 2] = a[..., 1]
+    out[..., 1, 0] = a[..., 2]
+    out[..., 1, 2] = -a[..., 0]
+    out[..., 2, 0] = -a[..., 1]
+    out[..., 2, 1] = a[..., 0]
+    return out
+
+
+def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """Hamilton product ``a∘b`` of scalar-first quaternions, shapes broadcast over ``(..., 4)``."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a0, a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    b0, b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
+        [
+            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+        ],
+        axis=-1,
+    )
+
+
+def quat_conjugate(q: ArrayLike) -> FloatArray:
+    """Conjugate ``q* = [q0, −qv]`` (the inverse of a unit quaternion)."""
+    q = np.asarray(q, dtype=float)
+    out = q.copy()
+    out[..., 1:] *= -1.0
+    return out
+
+
+def quat_normalize(q: ArrayLike) -> FloatArray:
+    """Return ``q / |q|``; raises ValueError for a (near-)zero quaternion."""
+    q = as_quaternion(q)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(n < 1e-12):
+        raise ValueError("q: cannot normalise a zero quaternion")
+    return q / n
+
+
+def quat_to_rotation_matrix(q: ArrayLike) -> FloatArray:
+    """Rotation matrix ``R(q)`` (body → inertial) of a unit quaternion, shape ``(..., 3, 3)``.
+
+    ``R(q) = (q0² − |qv|²) I + 2 qv qvᵀ + 2 q0 S(qv)``.
+    """
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty((*q.shape[:-1], 3, 3))
+    out[..., 0, 0] = w * w + x * x - y * y - z * z
+    out[..., 0, 1] = 2.0 * (x * y - w * z)
+    out[..., 0, 2] = 2.0 * (x * z + w * y)
+    out[..., 1, 0] = 2.0 * (x * y + w * z)
+    out[..., 1, 1] = w * w - x * x + y * y - z * z
+    out[..., 1, 2] = 2.0 * (y * z - w * x)
+    out[..., 2, 0] = 2.0 * (x * z - w * y)
+    out[..., 2, 1] = 2.0 * (y * z + w * x)
+    out[..., 2, 2] = w * w - x * x - y * y + z * z
+    return out
+
+
+def quat_exp(half_rotvec: ArrayLike) -> FloatArray:
+    """Quaternion exponential of a pure quaternion ``[0, u]``: ``[cos|u|, sin|u| u/|u|]``."""
+    u = np.asarray(half_rotvec, dtype=float)
+    angle = np.linalg.norm(u, axis=-1, keepdims=True)
+    # sinc(x) = sin(pi x)/(pi x); numerically safe at 0.
+    sin_over = np.sinc(angle / np.pi)
+    return np.concatenate([np.cos(angle), sin_over * u], axis=-1)
+
+
+def quat_from_rotation_vector(rotvec: ArrayLike) -> FloatArray:
+    """Unit quaternion of the rotation by ``|θ|`` [rad] about ``θ/|θ|`` (``θ`` of shape (..., 3))."""
+    rotvec = np.asarray(rotvec, dtype=float)
+    if rotvec.shape[-1] != 3:
+        raise ValueError(f"rotvec: expected shape (..., 3), got {rotvec.shape}")
+    return quat_exp(0.5 * rotvec)
+
+
+def quat_log(q: ArrayLike) -> FloatArray:
+    """Vector part of the logarithm of a unit quaternion (half the rotation vector)."""
+    q = np.asarray(q, dtype=float)
+    w = np.clip(q[..., :1], -1.0, 1.0)
+    v = q[..., 1:]
+    vn = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = np.arctan2(vn, w)
+    scale = np.where(vn > 1e-300, angle / np.where(vn > 1e-300, vn, 1.0), 1.0)
+    return scale * v
+
+
+def quat_to_rotation_vector(q: ArrayLike) -> FloatArray:
+    """Rotation vector (axis × angle, angle in [0, π]) of a unit quaternion; ``q`` and ``−q`` agree."""
+    q = np.asarray(q, dtype=float)
+    sign = np.where(q[..., :1] < 0.0, -1.0, 1.0)
+    return 2.0 * quat_log(sign * q)
+
+
+def rotation_angle_between(q_a: ArrayLike, q_b: ArrayLike) -> FloatArray:
+    """Angle [rad] of the relative rotation ``q_a* ∘ q_b``, in [0, π]."""
+    rel = quat_multiply(quat_conjugate(q_a), q_b)
+    return np.linalg.norm(quat_to_rotation_vector(rel), axis=-1)
+
+
+def quat_to_scipy(q: ArrayLike) -> FloatArray:
+    """Scalar-first ``[w, x, y, z]`` → scipy's scalar-last ``[x, y, z, w]``."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def quat_from_scipy(q_xyzw: ArrayLike) -> FloatArray:
+    """scipy's scalar-last ``[x, y, z, w]`` → scalar-first ``[w, x, y, z]``."""
+    q = np.asarray(q_xyzw, dtype=float)
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)

@@ -1,0 +1,50 @@
+"""Excitation signals: the seed paper's multi-sine body wrench (ESTIMATOR_SPEC §7)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from adaptive.inertia import InertialParameters
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "PAPER_AMPLITUDES",
+    "PAPER_FREQUENCIES_HZ",
+    "PAPER_PHASES_RAD",
+    "paper_excitation",
+    "sinusoid_wrenches",
+]
+
+#: ``[τx, τy, τz] Nm, [Fx, Fy, Fz] N`` amplitudes of the main set.
+PAPER_AMPLITUDES = np.array([0.8, 1.0, 1.2, 1.5, 1.2, 1.0])
+PAPER_FREQUENCIES_HZ = np.array([0.11, 0.17, 0.23, 0.13, 0.19, 0.29])
+PAPER_PHASES_RAD = np.array([0.0, 1.1, 2.3, 0.5, 1.9, 3.1])
+
+
+def sinusoid_wrenches(
+    t: ArrayLike, amplitudes: ArrayLike, frequencies_hz: ArrayLike, phases_rad: ArrayLike
+) -> FloatArray:
+    """``W_i(t_k) = A_i sin(2π f_i t_k + φ_i)`` for sample times ``t`` (N,) → (N, 6)."""
+    t = np.asarray(t, dtype=float)[:, None]
+    return np.asarray(amplitudes) * np.sin(
+        2.0 * np.pi * np.asarray(frequencies_hz) * t + np.asarray(phases_rad)
+    )
+
+
+def paper_excitation(
+    n_samples: int, h: float, params: InertialParameters | None = None, body_scaled: bool = True
+) -> FloatArray:
+    """The §7 excitation sampled at ``t_k = k h`` (k < n_samples), held over each interval.
+
+    With ``body_scaled`` and ``params`` given, torque amplitudes are multiplied by
+    ``tr(J_B)/6.5`` and force amplitudes by ``m/5`` so that all bodies move like the main set.
+    """
+    if n_samples < 1 or h <= 0.0:
+        raise ValueError(f"n_samples, h: expected n_samples >= 1 and h > 0, got {n_samples}, {h}")
+    amp = PAPER_AMPLITUDES.copy()
+    if body_scaled and params is not None:
+        amp[:3] *= np.trace(params.inertia_B) / 6.5
+        amp[3:] *= params.mass / 5.0
+    return sinusoid_wrenches(np.arange(n_samples) * h, amp, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD)

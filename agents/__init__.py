@@ -1,0 +1,1 @@
+"""Optional RL agents (the ``rl`` extra: stable-baselines3 + torch)."""

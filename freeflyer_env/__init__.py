@@ -1,0 +1,1 @@
+"""Gymnasium environments of a free-flying robot in micro-gravity with payload grasps."""
