@@ -33,6 +33,9 @@ IDX_V = slice(10, 13)
 
 __all__ = [
     "STATE_DIM",
+    "RigidBodyModel",
+    "integrate_interval",
+    "simulate",
     "initial_state",
     "integrate_interval_reference",
     "simulate_reference",
@@ -127,4 +130,49 @@ def simulate_reference(
         out[k + 1] = integrate_interval_reference(
             out[k], params, W[k], dt, None if D is None else D[k], rtol, atol
         )
+    return out
+
+
+class RigidBodyModel:
+    """Quantities of one parameter set precomputed for fast integration (built once per
+    parameter change, e.g. at a grasp).  PLACEHOLDER: the fast integrator replaces this."""
+
+    def __init__(self, params: InertialParameters) -> None:
+        self.params = params
+
+    @classmethod
+    def from_params(cls, params: InertialParameters) -> RigidBodyModel:
+        return cls(params)
+
+
+def integrate_interval(
+    state: ArrayLike,
+    model: RigidBodyModel,
+    wrench_B: ArrayLike,
+    dt: float,
+    accel_disturbance_B: ArrayLike | None = None,
+) -> FloatArray:
+    """Advance the state over one held-wrench interval of length ``dt`` (q renormalised).
+
+    PLACEHOLDER (slow, exact): delegates to the solve_ivp reference until the fixed-step
+    high-order integrator lands; the signature is final.
+    """
+    return integrate_interval_reference(state, model.params, wrench_B, dt, accel_disturbance_B)
+
+
+def simulate(
+    state0: ArrayLike,
+    params: InertialParameters,
+    wrenches_B: ArrayLike,
+    dt: float,
+    accel_disturbances_B: ArrayLike | None = None,
+) -> FloatArray:
+    """States (N+1, 13) at ``t_k = k dt`` under held wrenches (N, 6) with the fast integrator."""
+    model = RigidBodyModel.from_params(params)
+    W = np.asarray(wrenches_B, dtype=float)
+    D = None if accel_disturbances_B is None else np.asarray(accel_disturbances_B, dtype=float)
+    out = np.empty((len(W) + 1, STATE_DIM))
+    out[0] = state0
+    for k in range(len(W)):
+        out[k + 1] = integrate_interval(out[k], model, W[k], dt, None if D is None else D[k])
     return out
