@@ -34,10 +34,10 @@ IDX_V = slice(10, 13)
 __all__ = [
     "STATE_DIM",
     "RigidBodyModel",
-    "integrate_interval",
-    "simulate",
     "initial_state",
+    "integrate_interval",
     "integrate_interval_reference",
+    "simulate",
     "simulate_reference",
     "state_derivative",
 ]
