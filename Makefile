@@ -16,7 +16,8 @@ $(VENV)/.core: pyproject.toml | $(VENV)/bin/python
 
 # Everything the tests need: dev tools and the rl extra (torch from the CPU wheel first).
 $(VENV)/.dev: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[dev,rl]"
 	touch $@
 
 setup: $(VENV)/.core
