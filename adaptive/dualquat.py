@@ -7,6 +7,12 @@ dimensions (``(..., 4)``) unless stated otherwise and never modify their inputs.
 
 scipy's ``Rotation`` is scalar *last*: convert only through :func:`quat_to_scipy` /
 :func:`quat_from_scipy`.
+
+Dual quaternions ``d = d_a + ε d_b`` (``ε² = 0``) are arrays of shape ``(..., 8)``:
+``[d_a (w, x, y, z), d_b (w, x, y, z)]``.  Product
+``(a1 + ε b1)⊗(a2 + ε b2) = a1∘a2 + ε (a1∘b2 + b1∘a2)``, conjugate ``d* = a* + ε b*`` (both parts;
+the inverse of a unit DQ).  A pose (position ``l = p_I`` of B in I, attitude ``q = q_IB``) is the
+unit DQ ``p = q + ε ½ l̂∘q``, and ``l = 2 vec(p_b∘q*)`` (ESTIMATOR_SPEC §1, §5 D4, D8).
 """
 
 from __future__ import annotations
@@ -17,7 +23,12 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "as_dual_quaternion",
     "as_quaternion",
+    "dq_conjugate",
+    "dq_multiply",
+    "dq_to_pose",
+    "pose_to_dq",
     "quat_conjugate",
     "quat_exp",
     "quat_from_rotation_vector",
@@ -163,3 +174,55 @@ def quat_from_scipy(q_xyzw: ArrayLike) -> FloatArray:
     """scipy's scalar-last ``[x, y, z, w]`` → scalar-first ``[w, x, y, z]``."""
     q = np.asarray(q_xyzw, dtype=float)
     return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+# ---------------------------------------------------------------------------- dual quaternions
+def as_dual_quaternion(d: ArrayLike, name: str = "d") -> FloatArray:
+    """Validate and return ``d`` as a float array of shape ``(..., 8)`` = ``[d_a, d_b]``."""
+    arr = np.asarray(d, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != 8:
+        raise ValueError(
+            f"{name}: expected dual quaternion [a_w, a_x, a_y, a_z, b_w, b_x, b_y, b_z] of shape "
+            f"(..., 8), got {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: dual quaternion contains non-finite values")
+    return arr
+
+
+def dq_multiply(d1: ArrayLike, d2: ArrayLike) -> FloatArray:
+    """Dual-quaternion product ``d1⊗d2 = a1∘a2 + ε (a1∘b2 + b1∘a2)``; shapes broadcast over (..., 8)."""
+    d1 = as_dual_quaternion(d1, "d1")
+    d2 = as_dual_quaternion(d2, "d2")
+    a1, b1 = d1[..., :4], d1[..., 4:]
+    a2, b2 = d2[..., :4], d2[..., 4:]
+    return np.concatenate([quat_multiply(a1, a2), quat_multiply(a1, b2) + quat_multiply(b1, a2)], axis=-1)
+
+
+def dq_conjugate(d: ArrayLike) -> FloatArray:
+    """Conjugate of both parts, ``d* = a* + ε b*`` (the inverse of a unit dual quaternion)."""
+    d = as_dual_quaternion(d)
+    out = d.copy()
+    out[..., 1:4] *= -1.0
+    out[..., 5:8] *= -1.0
+    return out
+
+
+def pose_to_dq(p_I: ArrayLike, q_IB: ArrayLike) -> FloatArray:
+    """Unit DQ ``p = q + ε ½ l̂∘q`` of the pose (position ``p_I`` (..., 3) [m], attitude ``q_IB``
+    (..., 4), assumed unit) → (..., 8)."""
+    q = as_quaternion(q_IB, "q_IB")
+    l = np.asarray(p_I, dtype=float)
+    if l.ndim == 0 or l.shape[-1] != 3:
+        raise ValueError(f"p_I: expected position of shape (..., 3), got {l.shape}")
+    l_hat = np.concatenate([np.zeros((*l.shape[:-1], 1)), l], axis=-1)
+    q_b, l_hat = np.broadcast_arrays(q, l_hat)
+    return np.concatenate([q_b, 0.5 * quat_multiply(l_hat, q_b)], axis=-1)
+
+
+def dq_to_pose(d: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Inverse of :func:`pose_to_dq`: ``(p_I (..., 3), q_IB (..., 4))`` with ``l = 2 vec(p_b∘q*)``."""
+    d = as_dual_quaternion(d)
+    q = d[..., :4]
+    l_hat = 2.0 * quat_multiply(d[..., 4:], quat_conjugate(q))
+    return l_hat[..., 1:], q.copy()
