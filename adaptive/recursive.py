@@ -1,0 +1,300 @@
+"""Recursive economy QR least squares with exponential forgetting (ESTIMATOR_SPEC §6).
+
+The estimator stacks regressor rows ``H_k`` (k × n) and targets ``T_k`` (k,) one block per control
+step and needs ``π̂ = argmin Σ_k λ^(K−1−k) ‖H_k π − T_k‖²`` after every block.  Instead of keeping
+the rows, :class:`RecursiveQR` keeps the upper-triangular factor of the *augmented* data matrix
+
+    R_aug = [[R, z], [0, ρ]]   (n+1 × n+1),   with   ‖Hπ − T‖² = ‖Rπ − z‖² + ρ²,
+
+so ``rss = ρ²`` is the residual sum of squares of the LS solution ``π̂ = R⁻¹ z``.  Each block is
+one Householder QR (LAPACK ``dgeqrf``) of ``[√λ R_aug; H_k T_k]``, which is the spec's update
+``[√λR; H_k] = Q R'``, ``z' = Q₁ᵀ[√λz; T_k]``, ``rss' = λ rss + ‖[√λz; T_k]‖² − ‖z'‖²`` written
+without the cancellation of the last formula (the new residual is read off the factor).
+
+Measured (benchmarks/bench_sdp.py, this machine): one 6-row update costs ≈ 5 µs, against ≈ 45 µs
+for ``np.linalg.qr`` on the same stack (mostly wrapper overhead and C→Fortran copies).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["DEFAULT_RCOND_TOL", "LeastSquaresSolution", "QRState", "RecursiveQR"]
+
+#: Default threshold on the reciprocal condition number of R (LAPACK ``dtrcon``, 1-norm estimate
+#: of ``1/(‖R‖₁‖R⁻¹‖₁)``, within a factor n of ``σ_min(R)/σ_max(R)``).  Below it the information
+#: matrix ``RᵀR`` (condition number ≈ rcond⁻²) is numerically singular for double precision and
+#: :meth:`RecursiveQR.solve` reports rank deficiency instead of returning a solution.  On the §7
+#: excitation R's rcond is ≈ 1e-3 … 1e-2 after a few seconds; a robot at rest or translating
+#: without rotating gives rcond ≈ 0 (exactly zero columns).  The estimator may demand more (an
+#: "insufficient excitation" threshold) by passing a larger ``rcond_tol``.
+DEFAULT_RCOND_TOL = 1e-10
+
+_dgeqrf = lapack.dgeqrf
+_dtrtrs = lapack.dtrtrs
+_dtrcon = lapack.dtrcon
+
+
+@dataclass(frozen=True)
+class LeastSquaresSolution:
+    """Result of :meth:`RecursiveQR.solve`.
+
+    ``pi`` is the unconstrained LS solution ``R⁻¹ z`` (n,), or ``None`` when R is rank deficient
+    (``rank_ok`` False: ``rcond < rcond_tol`` or no rows yet); ``rcond`` is the reciprocal
+    condition-number estimate of R (0 when R is singular).
+    """
+
+    pi: FloatArray | None
+    rank_ok: bool
+    rcond: float
+
+
+@dataclass(frozen=True)
+class QRState:
+    """Immutable snapshot of a :class:`RecursiveQR` (see :meth:`RecursiveQR.snapshot`)."""
+
+    r_aug: FloatArray
+    n_rows: int
+    effective_rows: float
+
+
+class RecursiveQR:
+    """Recursive economy QR of the stacked regressor with exponential forgetting.
+
+    Arguments:
+        n_params: number of parameters n (columns of H); 10 for π.
+        forgetting: factor λ ∈ (0, 1]; before each block, R, z are scaled by √λ and rss by λ, so a
+            block added j steps ago has weight λ^j in the squared residual.  1 = no forgetting.
+        rcond_tol: threshold of :meth:`solve`'s rank test (see :data:`DEFAULT_RCOND_TOL`).
+
+    State: ``R`` (n×n, upper triangular), ``z`` (n,), ``rss`` (residual sum of squares of the
+    current LS solution, including forgetting), ``n_rows`` (rows added since the last reset) and
+    ``effective_rows`` (their forgetting-weighted count, Σ λ^j k_j).
+    """
+
+    def __init__(self, n_params: int = 10, forgetting: float = 1.0, rcond_tol: float = DEFAULT_RCOND_TOL):
+        if not isinstance(n_params, (int, np.integer)) or n_params < 1:
+            raise ValueError(f"n_params: expected a positive integer, got {n_params!r}")
+        forgetting = float(forgetting)
+        if not 0.0 < forgetting <= 1.0:
+            raise ValueError(f"forgetting: expected a factor in (0, 1], got {forgetting!r}")
+        rcond_tol = float(rcond_tol)
+        if not 0.0 <= rcond_tol < 1.0:
+            raise ValueError(f"rcond_tol: expected a value in [0, 1), got {rcond_tol!r}")
+        self._n = int(n_params)
+        self._lam = forgetting
+        self._sqrt_lam = math.sqrt(forgetting)
+        self._rcond_tol = rcond_tol
+        self._n_rows = 0
+        self._effective_rows = 0.0
+        # The augmented factor [[R, z], [0, ρ]] lives in the top n+1 rows of a Fortran-ordered work
+        # stack [R_aug; H_k T_k] (one per block size k, switched rarely), so an update is three
+        # copies, one dgeqrf and one scatter that re-zeroes the top's strictly lower triangle.
+        self._stacks: dict[int, tuple[FloatArray, FloatArray, NDArray[np.intp]]] = {}
+        self._backup = np.zeros((self._n + 1, self._n + 1), order="F")
+        self._W, self._W_flat, self._lower = self._stack(6)
+        self._k = 6
+
+    def _stack(self, k: int) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+        """Zeroed work stack for blocks of k rows (cached), its flat view in memory order and the
+        flat indices of the strictly lower triangle of its top (n+1)×(n+1) block."""
+        cached = self._stacks.get(k)
+        if cached is None:
+            n1 = self._n + 1
+            W = np.zeros((n1 + k, n1), order="F")
+            rows, cols = np.tril_indices(n1, -1)
+            cached = self._stacks[k] = (W, W.T.reshape(-1), (cols * (n1 + k) + rows).astype(np.intp))
+        return cached
+
+    def _switch_stack(self, k: int) -> None:
+        W, W_flat, lower = self._stack(k)
+        W[: self._n + 1] = self._W[: self._n + 1]
+        self._W, self._W_flat, self._lower, self._k = W, W_flat, lower, k
+
+    @property
+    def _r_aug(self) -> FloatArray:
+        return self._W[: self._n + 1]
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_params(self) -> int:
+        return self._n
+
+    @property
+    def forgetting(self) -> float:
+        return self._lam
+
+    @property
+    def rcond_tol(self) -> float:
+        return self._rcond_tol
+
+    @property
+    def R(self) -> FloatArray:
+        """Upper-triangular factor R (n×n, a copy); ``RᵀR`` is the (weighted) information matrix."""
+        return self._r_aug[: self._n, : self._n].copy()
+
+    @property
+    def z(self) -> FloatArray:
+        """``z = Q₁ᵀ T`` (n,, a copy): ``‖Hπ − T‖² = ‖Rπ − z‖² + rss``."""
+        return self._r_aug[: self._n, self._n].copy()
+
+    @property
+    def rss(self) -> float:
+        """Residual sum of squares ``min_π Σ λ^j ‖H_j π − T_j‖²`` of the rows so far."""
+        rho = self._r_aug[self._n, self._n]
+        return float(rho * rho)
+
+    @property
+    def n_rows(self) -> int:
+        """Number of rows added since construction or the last :meth:`reset`."""
+        return self._n_rows
+
+    @property
+    def effective_rows(self) -> float:
+        """Forgetting-weighted number of rows ``Σ λ^j k_j`` (= n_rows without forgetting)."""
+        return self._effective_rows
+
+    # ------------------------------------------------------------------ updates
+    def _check_block(self, H: ArrayLike, T: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        H = H if type(H) is np.ndarray else np.asarray(H, dtype=float)
+        T = T if type(T) is np.ndarray else np.asarray(T, dtype=float)
+        if H.ndim != 2 or H.shape[1] != self._n or H.shape[0] < 1:
+            raise ValueError(f"H: expected shape (k, {self._n}) with k >= 1, got {H.shape}")
+        if T.shape != (H.shape[0],):
+            raise ValueError(f"T: expected shape ({H.shape[0]},) to match H, got {T.shape}")
+        return H, T
+
+    def update(self, H: ArrayLike, T: ArrayLike) -> None:
+        """Add the block ``H π ≈ T`` (H of shape (k, n), T of shape (k,)), after forgetting.
+
+        Raises ValueError (and leaves the state unchanged) for a bad shape or non-finite data.
+        """
+        H, T = self._check_block(H, T)
+        k = H.shape[0]
+        n = self._n
+        if k != self._k:
+            self._switch_stack(k)
+        W = self._W
+        if self._lam != 1.0:
+            W[: n + 1] *= self._sqrt_lam
+        W[n + 1 :, :n] = H
+        W[n + 1 :, n] = T
+        backup = self._backup
+        backup[:] = W[: n + 1]
+        _, _, _, info = _dgeqrf(W, lwork=n + 1, overwrite_a=1)
+        # Any NaN/inf in H or T reaches the last Householder step, hence ρ' (checked in the tests).
+        if info != 0 or not math.isfinite(W[n, n]):
+            W[: n + 1] = backup
+            if self._lam != 1.0:
+                W[: n + 1] /= self._sqrt_lam
+            if not (np.all(np.isfinite(H)) and np.all(np.isfinite(T))):
+                raise ValueError("H, T: contain non-finite values")
+            raise ValueError(f"H, T: QR update failed (LAPACK dgeqrf info={info})")
+        self._W_flat[self._lower] = 0.0
+        self._n_rows += k
+        self._effective_rows = self._lam * self._effective_rows + k
+
+    def reset(self) -> None:
+        """Forget every row (R = 0, z = 0, rss = 0)."""
+        self._r_aug[:] = 0.0
+        self._n_rows = 0
+        self._effective_rows = 0.0
+
+    # ------------------------------------------------------------------ snapshots
+    def snapshot(self) -> QRState:
+        """Immutable copy of the state, for :meth:`restore` (tentative updates, hold-outs)."""
+        r_aug = self._r_aug.copy(order="F")
+        r_aug.setflags(write=False)
+        return QRState(r_aug, self._n_rows, self._effective_rows)
+
+    def restore(self, state: QRState) -> None:
+        """Return to a state taken by :meth:`snapshot` of an instance of the same size."""
+        if state.r_aug.shape != self._r_aug.shape:
+            raise ValueError(
+                f"state: expected a snapshot with r_aug of shape {self._r_aug.shape}, got {state.r_aug.shape}"
+            )
+        self._r_aug[:] = state.r_aug
+        self._n_rows = state.n_rows
+        self._effective_rows = state.effective_rows
+
+    def copy(self) -> RecursiveQR:
+        """Independent copy (same settings and state)."""
+        out = RecursiveQR(self._n, self._lam, self._rcond_tol)
+        out._r_aug[:] = self._r_aug
+        out._n_rows = self._n_rows
+        out._effective_rows = self._effective_rows
+        return out
+
+    # ------------------------------------------------------------------ solutions and statistics
+    def rcond(self) -> float:
+        """Reciprocal condition-number estimate of R (LAPACK ``dtrcon``, 1-norm); 0 if singular."""
+        n = self._n
+        rcond, info = _dtrcon(self._W[:n, :n], norm="1", uplo="U", diag="N")
+        return float(rcond) if info == 0 else 0.0
+
+    def rank_ok(self) -> bool:
+        """True iff rows were added and ``rcond() >= rcond_tol`` (so :meth:`solve` returns π)."""
+        rcond = self.rcond()
+        return self._n_rows > 0 and rcond > 0.0 and rcond >= self._rcond_tol
+
+    def solve(self) -> LeastSquaresSolution:
+        """Unconstrained LS solution ``π̂ = R⁻¹ z``; ``pi`` is None when R is rank deficient."""
+        n = self._n
+        W = self._W
+        rcond = self.rcond()
+        if self._n_rows == 0 or rcond == 0.0 or rcond < self._rcond_tol:
+            return LeastSquaresSolution(None, False, rcond)
+        pi, info = _dtrtrs(W[:n, :n], W[:n, n], lower=0)
+        # A non-finite π (overflow) is as unusable as a singular R.
+        if info != 0 or not math.isfinite(float(pi @ pi)):
+            return LeastSquaresSolution(None, False, rcond)
+        return LeastSquaresSolution(pi, True, rcond)
+
+    def information_eigenvalues(self) -> FloatArray:
+        """Eigenvalues of the information matrix ``RᵀR`` (n,), ascending (squared singular values
+        of R, which is more accurate than forming ``RᵀR``)."""
+        n = self._n
+        s = np.linalg.svd(self._r_aug[:n, :n], compute_uv=False)
+        return (s * s)[::-1].copy()
+
+    def innovation(self, H: ArrayLike, T: ArrayLike, pi: ArrayLike | None = None) -> FloatArray:
+        """Residual ``T − H π`` of new rows against ``pi`` (default: the current LS solution),
+        without adding them.  Raises ValueError if ``pi`` is None and R is rank deficient."""
+        H, T = self._check_block(H, T)
+        if pi is None:
+            sol = self.solve()
+            if sol.pi is None:
+                raise ValueError(
+                    f"pi: no LS solution to compare with (R is rank deficient, rcond={sol.rcond:.3g}); "
+                    "pass pi explicitly"
+                )
+            pi = sol.pi
+        pi = np.asarray(pi, dtype=float)
+        if pi.shape != (self._n,):
+            raise ValueError(f"pi: expected shape ({self._n},), got {pi.shape}")
+        return T - H @ pi
+
+    def rss_increase(self, H: ArrayLike, T: ArrayLike) -> float:
+        """Increase of the LS cost if the block were added now, without adding it:
+        ``rss(after update) − λ·rss(before)``, i.e. ``eᵀ(I + H (RᵀR)⁻¹ Hᵀ)⁻¹ e`` with ``e`` the
+        innovation (for a change detector's test statistic).  State unchanged."""
+        state = self.snapshot()
+        before = self._lam * self.rss
+        try:
+            self.update(H, T)
+            return self.rss - before
+        finally:
+            self.restore(state)
+
+    def __repr__(self) -> str:
+        return (
+            f"RecursiveQR(n_params={self._n}, forgetting={self._lam}, n_rows={self._n_rows}, "
+            f"rss={self.rss:.6g})"
+        )
