@@ -1,0 +1,403 @@
+"""Smooth reference trajectories on SE(3) for the tracking controller.
+
+A reference is sampled as a :class:`ReferenceState` at time ``t``: the pose ``[p_I, q_IB]`` (7,),
+the body twist ``[ω; v]`` (6,) of the *reference* body (``v`` the velocity of its point B, both in
+the reference's body coordinates) and the time derivative of those body coordinates (6,), i.e.
+exactly the quantities ``(q, p, V, V̇)`` of the simulator's state (ARCHITECTURE §2).
+
+:class:`MinimumJerkTrajectory` moves rest-to-rest from a start to a goal pose over a duration
+``T`` with one scalar time law ``s(t)`` (default the quintic minimum-jerk law
+``s = 10τ³ − 15τ⁴ + 6τ⁵``, ``τ = (t − t_start)/T``) shared by
+
+* position: a straight line, ``p(t) = p_0 + s (p_1 − p_0)``;
+* attitude: the geodesic (constant body axis, shortest way round),
+  ``q(t) = q_0 ∘ exp(½ s θ)`` with ``θ`` the rotation vector of ``q_0* ∘ q_1``.
+
+Its twist follows in closed form: ``ω_B = ṡ θ``, ``ω̇_B = s̈ θ`` (the axis is fixed in the body),
+``v_B = Rᵀ ṗ_I`` and ``v̇_B = Rᵀ p̈_I − ω_B × v_B``.  Before ``t_start`` it holds the start pose
+and after ``t_start + T`` the goal pose, with zero twist.  :class:`WaypointTrajectory` chains
+such segments (the body stops at every waypoint).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from adaptive.dualquat import (
+    quat_conjugate,
+    quat_multiply,
+    quat_to_rotation_vector,
+)
+
+FloatArray = NDArray[np.float64]
+TimeLaw = Callable[[float], tuple[float, float, float]]
+
+__all__ = [
+    "QUAT_NORM_TOL",
+    "MinimumJerkTrajectory",
+    "ReferenceState",
+    "WaypointTrajectory",
+    "as_pose",
+    "as_twist",
+    "minimum_jerk_duration",
+    "minimum_jerk_time_law",
+]
+
+#: A pose's quaternion may deviate from unit norm by at most this much (it is renormalised);
+#: the same tolerance as the robot-log contract (ARCHITECTURE §4.1).
+QUAT_NORM_TOL = 1e-3
+
+#: Peak of ``ds/dτ`` and of ``|d²s/dτ²|`` for the quintic minimum-jerk law (at τ = ½ and
+#: τ = ½ ∓ √3/6): 15/8 and 10/√3.
+MIN_JERK_PEAK_RATE = 15.0 / 8.0
+MIN_JERK_PEAK_ACCEL = 10.0 / np.sqrt(3.0)
+
+
+# ---------------------------------------------------------------------------- small fast helpers
+# Single-vector versions of dualquat's batch functions for the per-step hot path (numpy's cross
+# and the batch quaternion functions cost tens of microseconds on 3-vectors); tested against them.
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a × b`` of two 3-vectors."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Hamilton product ``a∘b`` of two scalar-first quaternions (4,)."""
+    a0, a1, a2, a3 = a.tolist()
+    b0, b1, b2, b3 = b.tolist()
+    return np.array(
+        [
+            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+        ]
+    )
+
+
+def _quat_conj_mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a* ∘ b`` of two scalar-first quaternions (4,)."""
+    return _quat_mul(np.array([a[0], -a[1], -a[2], -a[3]]), b)
+
+
+def _rotation_matrix(q: FloatArray) -> FloatArray:
+    """``R(q)`` (body → inertial) of a unit quaternion (4,)."""
+    w, x, y, z = q.tolist()
+    return np.array(
+        [
+            [w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+            [2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x)],
+            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z],
+        ]
+    )
+
+
+def _quat_from_rotvec(theta: FloatArray) -> FloatArray:
+    """Unit quaternion of the rotation vector ``θ`` (3,) [rad]."""
+    angle = math.sqrt(float(theta @ theta))
+    half = 0.5 * angle
+    k = math.sin(half) / angle if angle > 1e-8 else 0.5 - angle * angle / 48.0
+    return np.array([math.cos(half), k * theta[0], k * theta[1], k * theta[2]])
+
+
+def _rotvec_from_quat(q: FloatArray) -> FloatArray:
+    """Rotation vector (angle in [0, π]) of a unit quaternion (4,); ``q`` and ``−q`` agree."""
+    w = float(q[0])
+    v = q[1:] if w >= 0.0 else -q[1:]
+    w = abs(w)
+    vn = math.sqrt(float(v @ v))
+    k = 2.0 * math.atan2(vn, w) / vn if vn > 1e-12 else 2.0 / w
+    return k * v
+
+
+def as_pose(pose_I: ArrayLike, name: str = "pose_I") -> FloatArray:
+    """Validate ``[p_I (3), q_IB (4)]`` and return a copy with the quaternion renormalised.
+
+    Raises ValueError for a wrong shape, non-finite entries or a quaternion whose norm is off by
+    more than :data:`QUAT_NORM_TOL`.
+    """
+    arr = np.array(pose_I, dtype=float)
+    if arr.shape != (7,):
+        raise ValueError(f"{name}: expected pose [px, py, pz, qw, qx, qy, qz] of shape (7,), got {arr.shape}")
+    if not math.isfinite(float(arr @ arr)):  # one reduction; a NaN or inf anywhere makes it non-finite
+        raise ValueError(f"{name}: contains non-finite (or overflowing) values: {arr}")
+    q = arr[3:]
+    n = math.sqrt(float(q @ q))
+    if abs(n - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(
+            f"{name}: quaternion [qw, qx, qy, qz] must have unit norm (within {QUAT_NORM_TOL:g}), "
+            f"got norm {n:.6g}"
+        )
+    q /= n
+    return arr
+
+
+def as_twist(twist_B: ArrayLike, name: str = "twist_B") -> FloatArray:
+    """Validate a body twist ``[ω (rad/s); v (m/s)]`` (or its derivative) of shape (6,); copy."""
+    arr = np.array(twist_B, dtype=float)
+    if arr.shape != (6,):
+        raise ValueError(f"{name}: expected [wx, wy, wz, vx, vy, vz] of shape (6,), got {arr.shape}")
+    if not math.isfinite(float(arr @ arr)):
+        raise ValueError(f"{name}: contains non-finite (or overflowing) values: {arr}")
+    return arr
+
+
+def _positive(value: float, name: str) -> float:
+    x = float(value)
+    if not (np.isfinite(x) and x > 0.0):
+        raise ValueError(f"{name}: expected a finite positive number, got {value!r}")
+    return x
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceState:
+    """A reference sample: pose ``[p_I, q_IB]`` (7,), body twist ``[ω_B; v_B]`` (6,) of the
+    reference body (``v_B`` the velocity of its point B) and its time derivative (6,).
+
+    Arrays are validated (quaternion renormalised) and stored read-only.
+    """
+
+    pose_I: FloatArray
+    twist_B: FloatArray = field(default_factory=lambda: np.zeros(6))
+    twist_dot_B: FloatArray = field(default_factory=lambda: np.zeros(6))
+
+    def __post_init__(self) -> None:
+        pose = as_pose(self.pose_I, "pose_I")
+        twist = as_twist(self.twist_B, "twist_B")
+        twist_dot = as_twist(self.twist_dot_B, "twist_dot_B")
+        for arr in (pose, twist, twist_dot):
+            arr.setflags(write=False)
+        object.__setattr__(self, "pose_I", pose)
+        object.__setattr__(self, "twist_B", twist)
+        object.__setattr__(self, "twist_dot_B", twist_dot)
+
+    @classmethod
+    def _trusted(cls, pose_I: FloatArray, twist_B: FloatArray, twist_dot_B: FloatArray) -> ReferenceState:
+        """Construct without validation from arrays this module computed (hot path)."""
+        obj = object.__new__(cls)
+        for name, arr in (("pose_I", pose_I), ("twist_B", twist_B), ("twist_dot_B", twist_dot_B)):
+            arr.setflags(write=False)
+            object.__setattr__(obj, name, arr)
+        return obj
+
+    @classmethod
+    def hold(cls, pose_I: ArrayLike) -> ReferenceState:
+        """A stationary reference at ``pose_I`` (zero twist and twist rate)."""
+        return cls(np.asarray(pose_I, dtype=float))
+
+    @property
+    def p_I(self) -> FloatArray:
+        """Position of the reference's point B [m], inertial coordinates."""
+        return self.pose_I[:3]
+
+    @property
+    def q_IB(self) -> FloatArray:
+        """Reference attitude, scalar first, body → inertial."""
+        return self.pose_I[3:]
+
+    @property
+    def omega_B(self) -> FloatArray:
+        """Reference angular velocity [rad/s], reference body coordinates."""
+        return self.twist_B[:3]
+
+    @property
+    def v_B(self) -> FloatArray:
+        """Velocity of the reference's point B [m/s], reference body coordinates."""
+        return self.twist_B[3:]
+
+    @property
+    def v_I(self) -> FloatArray:
+        """Velocity of the reference's point B [m/s], inertial coordinates (``R v_B``)."""
+        return _rotation_matrix(self.q_IB) @ self.v_B
+
+    def __repr__(self) -> str:
+        fmt = {"precision": 4, "suppress_small": True}
+        return (
+            f"ReferenceState(pose_I={np.array2string(self.pose_I, **fmt)}, "
+            f"twist_B={np.array2string(self.twist_B, **fmt)}, "
+            f"twist_dot_B={np.array2string(self.twist_dot_B, **fmt)})"
+        )
+
+
+def minimum_jerk_time_law(tau: float) -> tuple[float, float, float]:
+    """Quintic minimum-jerk law on normalised time ``τ ∈ [0, 1]`` (clamped outside):
+    ``(s, ds/dτ, d²s/dτ²)`` with ``s = 10τ³ − 15τ⁴ + 6τ⁵`` (rest to rest, zero acceleration at
+    both ends)."""
+    t = float(tau)
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= 1.0:
+        return 1.0, 0.0, 0.0
+    t2 = t * t
+    t3 = t2 * t
+    s = t3 * (10.0 - 15.0 * t + 6.0 * t2)
+    ds = 30.0 * t2 * (1.0 - 2.0 * t + t2)
+    dds = 60.0 * t * (1.0 - 3.0 * t + 2.0 * t2)
+    return s, ds, dds
+
+
+def minimum_jerk_duration(
+    start_pose_I: ArrayLike,
+    goal_pose_I: ArrayLike,
+    max_speed: float,
+    max_angular_speed: float,
+    max_accel: float | None = None,
+    max_angular_accel: float | None = None,
+    min_duration: float = 1e-3,
+) -> float:
+    """Shortest duration [s] of a :class:`MinimumJerkTrajectory` from ``start_pose_I`` to
+    ``goal_pose_I`` whose peak speed of B [m/s], peak angular speed [rad/s] and (if given) peak
+    linear acceleration of B in the inertial frame [m/s²] and peak angular acceleration [rad/s²]
+    stay within the limits (minimum-jerk peaks: ``15/8 Δ/T`` and ``10/√3 Δ/T²``)."""
+    p0 = as_pose(start_pose_I, "start_pose_I")
+    p1 = as_pose(goal_pose_I, "goal_pose_I")
+    distance = float(np.linalg.norm(p1[:3] - p0[:3]))
+    angle = float(np.linalg.norm(quat_to_rotation_vector(quat_multiply(quat_conjugate(p0[3:]), p1[3:]))))
+    T = _positive(min_duration, "min_duration")
+    T = max(T, MIN_JERK_PEAK_RATE * distance / _positive(max_speed, "max_speed"))
+    T = max(T, MIN_JERK_PEAK_RATE * angle / _positive(max_angular_speed, "max_angular_speed"))
+    if max_accel is not None:
+        T = max(T, np.sqrt(MIN_JERK_PEAK_ACCEL * distance / _positive(max_accel, "max_accel")))
+    if max_angular_accel is not None:
+        T = max(T, np.sqrt(MIN_JERK_PEAK_ACCEL * angle / _positive(max_angular_accel, "max_angular_accel")))
+    return float(T)
+
+
+@dataclass(frozen=True, eq=False)
+class MinimumJerkTrajectory:
+    """Rest-to-rest move from ``start_pose_I`` to ``goal_pose_I`` (each ``[p_I, q_IB]``, (7,))
+    over ``duration`` [s] starting at ``t_start`` [s]; call it with a time to get a
+    :class:`ReferenceState`.
+
+    ``time_law(τ) -> (s, ds/dτ, d²s/dτ²)`` maps normalised time to the path parameter; it must
+    satisfy ``s(0) = 0``, ``s(1) = 1`` with zero rate at both ends (default:
+    :func:`minimum_jerk_time_law`).  The attitude takes the shorter way round (rotation angle
+    ≤ π).
+    """
+
+    start_pose_I: FloatArray
+    goal_pose_I: FloatArray
+    duration: float
+    t_start: float = 0.0
+    time_law: TimeLaw = minimum_jerk_time_law
+
+    def __post_init__(self) -> None:
+        p0 = as_pose(self.start_pose_I, "start_pose_I")
+        p1 = as_pose(self.goal_pose_I, "goal_pose_I")
+        T = _positive(self.duration, "duration")
+        t0 = float(self.t_start)
+        if not np.isfinite(t0):
+            raise ValueError(f"t_start: expected a finite time [s], got {self.t_start!r}")
+        if not callable(self.time_law):
+            raise ValueError("time_law: expected a callable tau -> (s, ds/dtau, d2s/dtau2)")
+        delta_p = p1[:3] - p0[:3]
+        theta_B = quat_to_rotation_vector(quat_multiply(quat_conjugate(p0[3:]), p1[3:]))
+        for arr in (p0, p1, delta_p, theta_B):
+            arr.setflags(write=False)
+        object.__setattr__(self, "start_pose_I", p0)
+        object.__setattr__(self, "goal_pose_I", p1)
+        object.__setattr__(self, "duration", T)
+        object.__setattr__(self, "t_start", t0)
+        object.__setattr__(self, "_delta_p_I", delta_p)
+        object.__setattr__(self, "_theta_B", theta_B)
+
+    @property
+    def t_end(self) -> float:
+        """Time [s] at which the goal is reached (and held afterwards)."""
+        return self.t_start + self.duration
+
+    @property
+    def rotation_vector_B(self) -> FloatArray:
+        """Total rotation ``θ`` (axis × angle [rad], start body coordinates), ``|θ| ≤ π``."""
+        return self._theta_B  # type: ignore[attr-defined]
+
+    def __call__(self, t: float) -> ReferenceState:
+        """The reference at time ``t`` [s]."""
+        t = float(t)
+        if not np.isfinite(t):
+            raise ValueError(f"t: expected a finite time [s], got {t!r}")
+        T = self.duration
+        s, ds, dds = self.time_law((t - self.t_start) / T)
+        s_dot, s_ddot = ds / T, dds / (T * T)
+        theta = self._theta_B  # type: ignore[attr-defined]
+        delta_p = self._delta_p_I  # type: ignore[attr-defined]
+        if t >= self.t_end:
+            return ReferenceState._trusted(self.goal_pose_I, np.zeros(6), np.zeros(6))
+        q = _quat_mul(self.start_pose_I[3:], _quat_from_rotvec(s * theta))
+        p = self.start_pose_I[:3] + s * delta_p
+        R = _rotation_matrix(q)
+        omega = s_dot * theta
+        v = R.T @ (s_dot * delta_p)
+        omega_dot = s_ddot * theta
+        v_dot = R.T @ (s_ddot * delta_p) - _cross3(omega, v)
+        return ReferenceState._trusted(
+            np.concatenate([p, q]), np.concatenate([omega, v]), np.concatenate([omega_dot, v_dot])
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointTrajectory:
+    """Rest-to-rest minimum-jerk segments through ``poses_I`` (N ≥ 2, each ``[p_I, q_IB]``),
+    segment ``i`` lasting ``durations[i]`` [s], starting at ``t_start``; the body stops at each
+    waypoint.  Holds the first pose before ``t_start`` and the last one after :attr:`t_end`."""
+
+    segments: tuple[MinimumJerkTrajectory, ...]
+
+    def __post_init__(self) -> None:
+        segs = tuple(self.segments)
+        if not segs or not all(isinstance(s, MinimumJerkTrajectory) for s in segs):
+            raise ValueError("segments: expected a non-empty sequence of MinimumJerkTrajectory")
+        for a, b in itertools.pairwise(segs):
+            if not np.isclose(a.t_end, b.t_start, rtol=0.0, atol=1e-9):
+                raise ValueError(
+                    f"segments: segment starting at t={b.t_start:g} s does not start at t={a.t_end:g} s"
+                )
+            if not np.allclose(a.goal_pose_I[:3], b.start_pose_I[:3], atol=1e-9) or not np.isclose(
+                abs(a.goal_pose_I[3:] @ b.start_pose_I[3:]), 1.0, atol=1e-9
+            ):
+                raise ValueError(
+                    f"segments: segment starting at t={b.t_start:g} s does not start at the previous goal"
+                )
+        object.__setattr__(self, "segments", segs)
+
+    @classmethod
+    def from_poses(
+        cls, poses_I: Sequence[ArrayLike] | ArrayLike, durations: ArrayLike, t_start: float = 0.0
+    ) -> WaypointTrajectory:
+        """Build from waypoints ``poses_I`` (N, 7) and segment durations (N − 1,) [s]."""
+        poses = np.asarray(poses_I, dtype=float)
+        if poses.ndim != 2 or poses.shape[0] < 2 or poses.shape[1] != 7:
+            raise ValueError(f"poses_I: expected N >= 2 poses of shape (N, 7), got {poses.shape}")
+        T = np.asarray(durations, dtype=float).reshape(-1)
+        if T.shape != (poses.shape[0] - 1,):
+            raise ValueError(f"durations: expected shape ({poses.shape[0] - 1},), got {T.shape}")
+        segs = []
+        t = float(t_start)
+        for i in range(len(T)):
+            segs.append(MinimumJerkTrajectory(poses[i], poses[i + 1], T[i], t_start=t))
+            t = segs[-1].t_end
+        return cls(tuple(segs))
+
+    @property
+    def t_start(self) -> float:
+        return self.segments[0].t_start
+
+    @property
+    def t_end(self) -> float:
+        return self.segments[-1].t_end
+
+    def __call__(self, t: float) -> ReferenceState:
+        """The reference at time ``t`` [s]."""
+        t = float(t)
+        for seg in self.segments[:-1]:
+            if t < seg.t_end:
+                return seg(t)
+        return self.segments[-1](t)
