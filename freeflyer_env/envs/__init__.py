@@ -1,0 +1,5 @@
+"""The Gymnasium environments (thin stateful shells over ``freeflyer_env``'s pure functions)."""
+
+from freeflyer_env.envs.freeflyer import FreeFlyerEnv
+
+__all__ = ["FreeFlyerEnv"]
