@@ -1,0 +1,249 @@
+"""``freeflyer-estimate``: estimate a free-flyer's inertial parameters from a robot log CSV.
+
+Contract: ARCHITECTURE.md §4.2 (options, JSON keys, trace columns, exit status); the log format is
+§4.1 (:mod:`adaptive.logs`).  Exit status 0 on success, 2 on bad input (a missing or unreadable
+file, a log breaking a rule of §4.1, a bad option value, ``--method fd`` without twist columns,
+an option not implemented yet) with one line on stderr and no traceback.
+
+Besides the contract's JSON keys the object has ``"status"`` (the final :class:`Status` value, e.g.
+``"insufficient_excitation"``; ``"estimate"`` is then the prior or null) and ``"n_rows"``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+import numpy as np
+
+from adaptive.estimator import METHODS, EstimationRun, estimate_from_log
+from adaptive.inertia import inertia_to_vector6
+from adaptive.logs import read_log_csv
+
+__all__ = ["TRACE_COLUMNS", "main"]
+
+PROG = "freeflyer-estimate"
+#: Columns of ``--trace`` (contract 4.2); the parameter cells are empty while there is no estimate.
+TRACE_COLUMNS = ("t", "mass", "com_x", "com_y", "com_z", "Jxx", "Jyy", "Jzz", "Jxy", "Jxz", "Jyz", "status")
+
+
+class BadInput(Exception):
+    """A user error: reported in one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInput(f"{message} (see {PROG} --help)")
+
+
+def _forgetting(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
+    if not (0.0 < value <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected a factor lambda in (0, 1], got {text!r}")
+    return value
+
+
+def _smooth(text: str) -> str | int:
+    t = text.strip().lower()
+    if t in ("auto", "none"):
+        return t
+    try:
+        n = int(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected auto, none or an odd window length N >= 3, got {text!r}"
+        ) from None
+    if n < 3 or n % 2 == 0:
+        raise argparse.ArgumentTypeError(f"expected an odd window length N >= 3, got {text!r}")
+    return n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog=PROG,
+        description=(
+            "Estimate mass, CoM offset and inertia (about the body frame B) of a free-flying robot from a "
+            "log of poses and commanded body wrenches (CSV: t,px,py,pz,qw,qx,qy,qz,[wx,wy,wz,vx,vy,vz,]"
+            "tx,ty,tz,fx,fy,fz; wrench held over [t_k, t_k+1))."
+        ),
+    )
+    parser.add_argument("log", metavar="LOG.csv", help="robot log (ARCHITECTURE.md contract 4.1)")
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default="dqvi4",
+        help="regressor: dqvi4 (Richardson DQVI, default), dqvi (the paper's), fd (forward differences of "
+        "logged twists)",
+    )
+    parser.add_argument(
+        "--no-consistency",
+        dest="consistency",
+        action="store_false",
+        help="return the unconstrained least-squares fit (may be physically inconsistent)",
+    )
+    parser.add_argument(
+        "--forgetting",
+        metavar="LAMBDA",
+        type=_forgetting,
+        default=1.0,
+        help="exponential forgetting factor in (0, 1] (default 1: no forgetting)",
+    )
+    parser.add_argument(
+        "--detect-changes",
+        action="store_true",
+        help="detect payload changes and restart the fit (not implemented yet: exits with status 2)",
+    )
+    parser.add_argument(
+        "--smooth",
+        type=_smooth,
+        default="auto",
+        metavar="auto|none|N",
+        help="pose smoothing: auto (default; currently the same as none), none, or an odd window N (not "
+        "implemented yet)",
+    )
+    parser.add_argument("--trace", metavar="OUT.csv", help="write the per-step estimate to OUT.csv")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    return parser
+
+
+def _estimate_dict(run: EstimationRun) -> dict[str, Any] | None:
+    params = run.final.params
+    return None if params is None else params.to_dict()
+
+
+def _result_json(run: EstimationRun, n_samples: int) -> dict[str, Any]:
+    final = run.final
+    return {
+        "method": run.method,
+        "n_samples": n_samples,
+        "h": run.h,
+        "estimate": _estimate_dict(run),
+        "physically_consistent": bool(final.physically_consistent),
+        "changes": [],
+        "warnings": list(run.warnings),
+        "status": final.status.value,
+        "n_rows": final.n_rows,
+    }
+
+
+def _write_trace(path: str, run: EstimationRun) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(TRACE_COLUMNS)
+        for res in run.trace:
+            if res.pi is None:
+                cells = [""] * 10
+            else:
+                pi = res.pi
+                cells = [repr(float(x)) for x in [pi[9], *(pi[6:9] / pi[9]), *pi[:6]]]
+            writer.writerow([repr(float(res.t)), *cells, res.status.value])
+
+
+def _table(run: EstimationRun, source: str, n_samples: int, smooth: str | int, consistency: bool) -> str:
+    final = run.final
+    lines = [
+        f"{source}: {n_samples} samples, h = {run.h:.6g} s, method {run.method}, "
+        f"consistency {'on' if consistency else 'off'}, smoothing {smooth}"
+        + (" (= none for now)" if smooth == "auto" else ""),
+        f"status: {final.status.value} ({final.n_rows} rows, rss {final.rss:.3g})",
+    ]
+    params = final.params
+    if params is None:
+        lines.append("estimate: none (the data never determined the parameters and there is no prior)")
+    else:
+        if not final.from_data:
+            lines.append("estimate: the last good estimate / prior (the final fit was not usable)")
+        com = params.com_B
+        j6 = inertia_to_vector6(params.inertia_B)
+        lines += [
+            f"  mass       [kg]     {params.mass:12.6g}",
+            f"  com_B      [m]      {com[0]:12.6g} {com[1]:12.6g} {com[2]:12.6g}",
+            f"  Jxx Jyy Jzz [kg m2] {j6[0]:12.6g} {j6[1]:12.6g} {j6[2]:12.6g}",
+            f"  Jxy Jxz Jyz [kg m2] {j6[3]:12.6g} {j6[4]:12.6g} {j6[5]:12.6g}   (about B, body axes)",
+            f"  physically consistent: {'yes' if final.physically_consistent else 'NO'} "
+            f"(lambda_min of the pseudo-inertia {final.lambda_min_P:.4g})",
+        ]
+    lines.append("changes: none detected (change detection is off)")
+    for w in run.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def run_cli(argv: Sequence[str] | None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.detect_changes:
+        raise BadInput("--detect-changes: payload-change detection is not implemented yet")
+    if isinstance(args.smooth, int):
+        raise BadInput(
+            f"--smooth {args.smooth}: pose smoothing windows are not implemented yet (use auto or none)"
+        )
+    try:
+        log = read_log_csv(args.log)
+    except FileNotFoundError:
+        raise BadInput(f"{args.log}: no such file") from None
+    except IsADirectoryError:
+        raise BadInput(f"{args.log}: is a directory, expected a CSV file") from None
+    except PermissionError:
+        raise BadInput(f"{args.log}: permission denied") from None
+    except UnicodeDecodeError as exc:
+        raise BadInput(f"{args.log}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    except OSError as exc:
+        raise BadInput(f"{args.log}: cannot read ({exc.strerror or exc})") from None
+    if args.method == "fd" and log.twists is None:
+        raise BadInput(
+            f"{args.log}: --method fd needs the twist columns wx,wy,wz,vx,vy,vz, which the log does not have"
+        )
+    try:
+        run = estimate_from_log(
+            log, args.method, consistency=args.consistency, forgetting=args.forgetting, smooth=args.smooth
+        )
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    if args.trace:
+        try:
+            _write_trace(args.trace, run)
+        except OSError as exc:
+            raise BadInput(f"--trace {args.trace}: cannot write ({exc.strerror or exc})") from None
+    if args.json:
+        out = _result_json(run, log.n_samples)
+        _check_finite_json(out)
+        print(json.dumps(out, allow_nan=False))
+    else:
+        print(_table(run, args.log, log.n_samples, args.smooth, args.consistency))
+    return 0
+
+
+def _check_finite_json(obj: Any) -> None:
+    """Guard the promise of no silent NaN in the output."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        raise RuntimeError("internal error: non-finite number in the JSON output")
+    if isinstance(obj, dict):
+        for v in obj.values():
+            _check_finite_json(v)
+    elif isinstance(obj, (list, tuple, np.ndarray)):
+        for v in obj:
+            _check_finite_json(v)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``freeflyer-estimate`` and ``python -m adaptive``; returns the exit status."""
+    try:
+        return run_cli(argv)
+    except BadInput as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,896 @@
+"""Online inertial-parameter estimation from a stream of poses and commanded wrenches.
+
+:class:`OnlineEstimator` takes one sample per control step, ``update(t, pose, wrench_B, twist_B)``,
+forms the regressor rows that the new sample completes (DQVI §3.5, Richardson DQVI4 §11 or FD
+forward §4 of ESTIMATOR_SPEC), adds them to a recursive QR (§6) and returns an
+:class:`EstimateResult`: the current :class:`~adaptive.inertia.InertialParameters` and a
+:class:`Status`.  With ``consistency=True`` every estimate it ever returns satisfies
+``P(π) ≻ 0``: the LS solution when it passes a Cholesky test of ``P(π) − εI``, else the solution of
+the SDP ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` (clarabel, built once), else the last good estimate / prior.
+
+Sample convention (ARCHITECTURE.md §2, §4.1): ``pose = [p_I (3), q_IB (4, w first)]``, the
+commanded body wrench ``[τ_B; F_B]`` (torque about B) is held over ``[t, t + h)``, the optional
+body twist is ``[ω_B; v_B]``.
+
+Hot path.  A DQVI row is ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))`` where ``U``/``V`` are the parts of
+§3.5's blocks that depend on one relative pose ``f = (Φ, Ψ, c, s)`` only (the ``Y, Q`` side and the
+``X, P`` side).  Every entry of ``U`` and ``V`` is a homogeneous quadratic in
+``z = [c, s, Φ, Ψ]``, so both are one matrix–vector product ``A (z ⊗ z)`` with a constant
+(120 × 64) matrix ``A`` built once, at import, by polarisation of the readable reference
+:func:`dqvi_half_blocks`.  Each relative pose is evaluated once and cached in a ring, so a DQVI
+row costs one such product and DQVI4 two (steps h and 2h).  The FD-forward row uses the same
+trick on :func:`~adaptive.rigid_body.newton_euler_regressor`.  The tests check the fast rows
+against the batch regressors of :mod:`adaptive.regressors`.
+
+Step rejection (§8 implementation notes).  A step ``k → k+1`` is *rejected*, and no row whose
+stencil touches it is formed, when its relative rotation angle ``θ_k = 2 atan2(|Φ_k|, c_k)``
+exceeds ``max_step_rotation_rad``, or (when twists are given at both ends) ``|ω| h`` at either
+end does.  ``|Φ|`` near 1 does not catch aliasing (a true rotation θ > π per step looks like
+2π − θ), which is why the twist test exists; without twists, only steps whose apparent angle
+exceeds the threshold are caught (aliased steps of true angle in ``(π, 2π − threshold)``).
+Every rejected step is recorded (:attr:`OnlineEstimator.rejected_steps`, the result's
+``warnings``) and a :class:`RejectedStepWarning` is issued at the first step of each run of
+consecutive rejected steps.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
+
+from adaptive.dualquat import skew
+from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
+from adaptive.recursive import RecursiveQR
+from adaptive.rigid_body import G_matrix, newton_euler_regressor
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "METHODS",
+    "EstimateResult",
+    "EstimationRun",
+    "OnlineEstimator",
+    "RejectedStep",
+    "RejectedStepWarning",
+    "Status",
+    "dqvi_half_blocks",
+    "estimate_from_log",
+]
+
+#: Regressor methods: Richardson DQVI (§11, default), DQVI (§3.5), FD forward (§4, needs twists).
+METHODS = ("dqvi4", "dqvi", "fd")
+#: Relative tolerance on each time step ``t_k − t_{k−1}`` against ``h`` (same as the log reader).
+TIME_STEP_RTOL = 1e-4
+#: A pose quaternion whose norm differs from 1 by more than this is an error (else renormalised).
+QUAT_NORM_TOL = 1e-3
+
+
+class Status(str, Enum):
+    """Status of an :class:`EstimateResult` (the value is the lower-case name, used in traces)."""
+
+    #: Fewer rows than ``min_rows`` so far: the prior (or None) is returned.
+    WARMING_UP = "warming_up"
+    #: Rows are rank deficient / ill-conditioned (e.g. a robot at rest, or rotating about one axis):
+    #: the last good estimate or the prior is returned, never the fit.
+    INSUFFICIENT_EXCITATION = "insufficient_excitation"
+    #: The data determine π; the returned estimate is this step's fit (consistent if requested).
+    CONVERGED = "converged"
+    #: The SDP did not return a consistent solution: the last good estimate or the prior is kept.
+    SOLVER_FAILURE = "solver_failure"
+    #: The newest sample completed no row because a step in the stencil was rejected (aliasing /
+    #: rotation per sample above the threshold); the estimate is the previous one.
+    REJECTED_STEP = "rejected_step"
+
+
+class RejectedStepWarning(UserWarning):
+    """A sample step rotated too far to be represented or fitted; its rows were not formed."""
+
+
+@dataclass(frozen=True)
+class RejectedStep:
+    """A rejected step ``[t_start, t_end]``: rotation angle ``angle_rad`` of the poses, the larger
+    ``|ω| h`` of the two ends (None without twists) and the reason."""
+
+    t_start: float
+    t_end: float
+    angle_rad: float
+    omega_h_rad: float | None
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateResult:
+    """One estimate.
+
+    Attributes:
+        t: time [s] of the newest sample (None before the first update).
+        pi: the estimate's π (10,) or None (no prior and no estimate yet).
+        status: see :class:`Status`.
+        n_samples: samples received; ``n_rows``: regressor rows (6 per block) in the fit.
+        rss: residual sum of squares of the LS fit (wrench units², with forgetting).
+        lambda_min_P: ``λ_min(P(pi))`` of the returned estimate (None if ``pi`` is None).
+        excitation_rcond: reciprocal condition estimate of the column-equilibrated R (0 … 1).
+        constraint_active: True when this step's estimate came from the SDP (LS was inconsistent).
+        from_data: True when ``pi`` is this step's fit; False when it is the prior / last good one.
+        warnings: messages issued during this update (e.g. a rejected step).
+    """
+
+    t: float | None
+    pi: FloatArray | None
+    status: Status
+    n_samples: int
+    n_rows: int
+    rss: float
+    excitation_rcond: float
+    constraint_active: bool
+    from_data: bool
+    warnings: tuple[str, ...] = ()
+
+    @cached_property
+    def lambda_min_P(self) -> float | None:
+        """``λ_min(P(pi))`` of the returned estimate (None if ``pi`` is None); computed on access."""
+        return None if self.pi is None else float(np.linalg.eigvalsh(_pseudo_inertia(self.pi))[0])
+
+    @cached_property
+    def params(self) -> InertialParameters | None:
+        """The estimate as :class:`InertialParameters` (None if there is none)."""
+        return None if self.pi is None else InertialParameters.from_pi(self.pi)
+
+    @property
+    def physically_consistent(self) -> bool:
+        """True iff there is an estimate and ``P(π) ≻ 0``."""
+        return self.lambda_min_P is not None and self.lambda_min_P > 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary."""
+        return {
+            "t": self.t,
+            "status": self.status.value,
+            "estimate": None if self.params is None else self.params.to_dict(),
+            "physically_consistent": self.physically_consistent,
+            "n_samples": self.n_samples,
+            "n_rows": self.n_rows,
+            "rss": self.rss,
+            "lambda_min_P": self.lambda_min_P,
+            "excitation_rcond": self.excitation_rcond,
+            "constraint_active": self.constraint_active,
+            "from_data": self.from_data,
+            "warnings": list(self.warnings),
+        }
+
+
+# ============================================================================ fast row maps
+def dqvi_half_blocks(phi: ArrayLike, psi: ArrayLike, c: float, s: float) -> tuple[FloatArray, FloatArray]:
+    """The two one-interval parts ``(U, V)`` (each 6×10) of the DQVI row of ESTIMATOR_SPEC §3.5.
+
+    For the relative pose ``f = (Φ, Ψ, c, s)`` with ``X = cI − S(Φ)``, ``Y = cI + S(Φ)``,
+    ``P = sI − S(Ψ)``, ``Q = sI + S(Ψ)``:
+
+        U(f) = [[Y G(Φ), Q S(Φ) − Y S(Ψ), sΨ], [0, Y S(Φ), YΨ]]
+        V(f) = [[X G(Φ), P S(Φ) − X S(Ψ), sΨ], [0, X S(Φ), XΨ]]
+
+    and the (unscaled) row is ``H_k = U(f_k) − V(f_{k−1})``, which reproduces ``A_k … E_k``.
+    This is the readable reference; the estimator evaluates it through :class:`_QuadraticMap`.
+    """
+    phi = np.asarray(phi, dtype=float)
+    psi = np.asarray(psi, dtype=float)
+    I3 = np.eye(3)
+    S_phi, S_psi = skew(phi), skew(psi)
+    X, Y = c * I3 - S_phi, c * I3 + S_phi
+    P, Q = s * I3 - S_psi, s * I3 + S_psi
+    G = G_matrix(phi)
+    U = np.zeros((6, 10))
+    V = np.zeros((6, 10))
+    U[:3, :6], V[:3, :6] = Y @ G, X @ G
+    U[:3, 6:9], V[:3, 6:9] = Q @ S_phi - Y @ S_psi, P @ S_phi - X @ S_psi
+    U[:3, 9] = V[:3, 9] = s * psi
+    U[3:, 6:9], V[3:, 6:9] = Y @ S_phi, X @ S_phi
+    U[3:, 9], V[3:, 9] = Y @ psi, X @ psi
+    return U, V
+
+
+class _QuadraticMap:
+    """Evaluate a homogeneous quadratic map ``F: Rⁿ → R^m`` as ``A (z ⊗ z)`` with A (m, n²) built
+    once by polarisation: ``A[:, i n + j] = ½ (F(e_i + e_j) − F(e_i) − F(e_j))`` (i ≠ j) and
+    ``F(e_i)`` on the diagonal.  Exact for quadratic F (the check in ``__init__`` guards that)."""
+
+    def __init__(self, func: Callable[[FloatArray], FloatArray], n: int) -> None:
+        eye = np.eye(n)
+        diag = [np.asarray(func(eye[i]), dtype=float).ravel() for i in range(n)]
+        m = diag[0].size
+        A = np.zeros((m, n * n))
+        for i in range(n):
+            A[:, i * n + i] = diag[i]
+            for j in range(i + 1, n):
+                b = 0.5 * (np.asarray(func(eye[i] + eye[j]), dtype=float).ravel() - diag[i] - diag[j])
+                A[:, i * n + j] = b
+                A[:, j * n + i] = b
+        self.A = np.ascontiguousarray(A)
+        self.n = n
+        z = np.linspace(-0.7, 0.9, n)
+        if not np.allclose(self(z), np.asarray(func(z), dtype=float).ravel(), rtol=1e-12, atol=1e-14):
+            raise AssertionError("_QuadraticMap: the map is not a homogeneous quadratic")
+
+    def __call__(self, z: FloatArray) -> FloatArray:
+        return self.A @ np.multiply.outer(z, z).ravel()
+
+
+def _dqvi_uv_of_z(z: FloatArray) -> FloatArray:
+    """``[U.ravel(), V.ravel()]`` (120,) of ``z = [c, s, Φ(3), Ψ(3)]``."""
+    U, V = dqvi_half_blocks(z[2:5], z[5:8], z[0], z[1])
+    return np.concatenate([U.ravel(), V.ravel()])
+
+
+def _fd_row_of_z(z: FloatArray) -> FloatArray:
+    """Homogenised Newton–Euler regressor: ``Y(ω, v, z0 ω̇, z0 v̇)`` for ``z = [z0, ω, v, ω̇, v̇]``
+    (degree 2: Y is quadratic in the twist and linear in the accelerations, with no cross terms)."""
+    z0 = z[0]
+    return newton_euler_regressor(z[1:4], z[4:7], z0 * z[7:10], z0 * z[10:13]).ravel()
+
+
+_DQVI_UV = _QuadraticMap(_dqvi_uv_of_z, 8)
+#: ``[A_U | −A_V]`` (60, 128): the unscaled row ``U(f_k) − V(f_{k−1}) = _DQVI_ROW @ [zz_k; zz_{k−1}]``.
+_DQVI_ROW = np.ascontiguousarray(np.hstack([_DQVI_UV.A[:60], -_DQVI_UV.A[60:]]))
+_FD_ROW = _QuadraticMap(_fd_row_of_z, 13)
+
+
+#: Segments ``(rows, width)`` of the stencil vector x per method (each a shift register, oldest
+#: first): dqvi ``[zz(f_{k−1}), zz(f_k)]``, ``[W_{k−1}, W_k]``; dqvi4 ``[zz(f_{k−1}), zz(f_k),
+#: zz(f_{k+1})]``, ``[zz(g_{k−2}), zz(g_{k−1}), zz(g_k)]``, ``[W_{k−2} … W_{k+1}]``; fd
+#: ``zz([1, V_k, (V_{k+1} − V_k)/h])``, ``W_k``.
+_BLOCK_LAYOUT: dict[str, tuple[tuple[int, int], ...]] = {
+    "dqvi": ((2, 64), (2, 6)),
+    "dqvi4": ((3, 64), (3, 64), (4, 6)),
+    "fd": ((1, 169), (1, 6)),
+}
+#: 0-based index of the first sample that completes a row.
+_FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
+
+
+def _block_matrix(method: str, h: float) -> FloatArray:
+    """M (66, len(x)) with ``[H̄ | T̄].ravel() = M @ x`` for the stencil vector x of
+    :data:`_BLOCK_LAYOUT` (rows in wrench units, §3.5 scaling).
+
+    dqvi: ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))``, ``T̄_k = ½(W_{k−1} + W_k)``.
+    dqvi4: ``(4 H̄(h) − H̄(2h))/3`` with ``H̄(2h) = (1/(2h²))(U(g_k) − V(g_{k−2}))``, i.e. weights
+    ``a = 8/(3h²)`` on the h row and ``−b = −1/(6h²)`` on the 2h row; ``T̃ = (4 T̄(h) − T̄(2h))/3 =
+    (13/24)(W_{k−1} + W_k) − (1/24)(W_{k−2} + W_{k+1})`` (node wrench of §8's n = 2 rule).
+    fd: ``Y(V_k, (V_{k+1} − V_k)/h) = W_k``.
+    """
+    A_U, A_V = _DQVI_UV.A[:60], _DQVI_UV.A[60:]
+    if method == "dqvi":
+        H = np.hstack([-(2.0 / h**2) * A_V, (2.0 / h**2) * A_U])
+        Tw = np.array([0.5, 0.5])
+    elif method == "dqvi4":
+        a, b = 8.0 / (3.0 * h * h), 1.0 / (6.0 * h * h)
+        zero = np.zeros_like(A_U)
+        H = np.hstack([-a * A_V, a * A_U, zero, b * A_V, zero, -b * A_U])
+        Tw = np.array([-1.0, 13.0, 13.0, -1.0]) / 24.0
+    else:
+        H = _FD_ROW.A
+        Tw = np.array([1.0])
+    n_w = Tw.size
+    M = np.zeros((66, H.shape[1] + 6 * n_w))
+    for i in range(6):
+        M[i * 11 : i * 11 + 10, : H.shape[1]] = H[i * 10 : (i + 1) * 10]
+        for r, weight in enumerate(Tw):
+            M[i * 11 + 10, H.shape[1] + 6 * r + i] = weight
+    return np.ascontiguousarray(M)
+
+
+def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[FloatArray, float]:
+    """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``) and its rotation angle [rad];
+    poses as lists ``[p_I, q_IB]`` with unit quaternions.
+
+    ``f_a = q_a*∘q_b``, ``t = R_aᵀ(l_b − l_a)``, ``Ψ = ½ (c t − Φ×t)``, ``s = −½ Φ·t`` (§3.1).
+    Scalar arithmetic: this runs once per sample in the hot path.
+    """
+    lax, lay, laz, aw, ax, ay, az = pose_a
+    lbx, lby, lbz, bw, bx, by, bz = pose_b
+    # f_a = q_a* ∘ q_b
+    c = aw * bw + ax * bx + ay * by + az * bz
+    fx = aw * bx - ax * bw - ay * bz + az * by
+    fy = aw * by + ax * bz - ay * bw - az * bx
+    fz = aw * bz - ax * by + ay * bx - az * bw
+    if c < 0.0:
+        c, fx, fy, fz = -c, -fx, -fy, -fz
+    # t = R(q_a)ᵀ d = d − 2w (u×d) + 2 u×(u×d), u = vec(q_a), d = l_b − l_a
+    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
+    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
+    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
+    tx = dx - 2.0 * aw * cx + 2.0 * ccx
+    ty = dy - 2.0 * aw * cy + 2.0 * ccy
+    tz = dz - 2.0 * aw * cz + 2.0 * ccz
+    # Ψ = ½ (c t − Φ×t), s = −½ Φ·t
+    psx = 0.5 * (c * tx - (fy * tz - fz * ty))
+    psy = 0.5 * (c * ty - (fz * tx - fx * tz))
+    psz = 0.5 * (c * tz - (fx * ty - fy * tx))
+    s = -0.5 * (fx * tx + fy * ty + fz * tz)
+    angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)
+    return np.array([c, s, fx, fy, fz, psx, psy, psz]), angle
+
+
+# ============================================================================ consistency
+class _LocalConsistentLS:
+    """Minimal clarabel SDP ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` (ESTIMATOR_SPEC §6), built once.
+
+    Local shim until :mod:`adaptive.sdp` lands.  Variables ``x = [π; t]``; the SOC rows hold
+    ``[t; Rπ − z]`` for the dense 10×10 R (the structure is fixed; values are updated in place).
+    """
+
+    def __init__(self, eps: float = CONSISTENCY_EPS) -> None:
+        import clarabel
+        from scipy import sparse
+
+        self._clarabel = clarabel
+        self.eps = float(eps)
+        n = 10
+        r2 = math.sqrt(2.0)
+        # svec(P(π)) = B π (upper triangle column by column, off-diagonals × √2).
+        B = np.zeros((10, 10))
+        B[0, [0, 1, 2]] = [-0.5, 0.5, 0.5]
+        B[1, 3] = -r2
+        B[2, [0, 1, 2]] = [0.5, -0.5, 0.5]
+        B[3, 4] = -r2
+        B[4, 5] = -r2
+        B[5, [0, 1, 2]] = [0.5, 0.5, -0.5]
+        B[6, 6] = B[7, 7] = B[8, 8] = r2
+        B[9, 9] = 1.0
+        A = np.zeros((1 + n + 10, n + 1))
+        A[0, n] = -1.0
+        A[1 : 1 + n, :n] = 1.0  # pattern placeholder for −R (dense)
+        A[1 + n :, :n] = -B
+        self._A = sparse.csc_matrix(A)
+        self._A.sort_indices()
+        # positions of the −R block inside A.data (column-major CSC)
+        self._R_pos = np.empty((n, n), dtype=np.intp)
+        indptr, indices = self._A.indptr, self._A.indices
+        for j in range(n):
+            for p in range(indptr[j], indptr[j + 1]):
+                if 1 <= indices[p] <= n:
+                    self._R_pos[indices[p] - 1, j] = p
+        self._b = np.zeros(1 + n + 10)
+        self._b[1 + n :] = -self.eps * np.array([1, 0, 1, 0, 0, 1, 0, 0, 0, 1], dtype=float)
+        self._q = np.zeros(n + 1)
+        self._q[n] = 1.0
+        self._P = sparse.csc_matrix((n + 1, n + 1))
+        self._cones = [clarabel.SecondOrderConeT(1 + n), clarabel.PSDTriangleConeT(4)]
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False
+        self._settings = settings
+        self._solver: Any = None
+        self._n = n
+
+    def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
+        n = self._n
+        self._A.data[self._R_pos] = -R
+        self._b[1 : 1 + n] = -z
+        if self._solver is None:
+            self._solver = self._clarabel.DefaultSolver(
+                self._P, self._q, self._A, self._b, self._cones, self._settings
+            )
+        else:
+            self._solver.update(A=self._A.data, b=self._b)
+        sol = self._solver.solve()
+        status = str(sol.status)
+        if not status.endswith("Solved"):
+            return None, status
+        return np.asarray(sol.x[:n], dtype=float), status
+
+
+class _SdpAdapter:
+    """Adapter to :class:`adaptive.sdp.ConsistentLeastSquares`: ``solve(R, z, pi_ls)`` →
+    ``(π or None, status text)``; a rank-deficient solve counts as a failure here (the estimator
+    checks excitation itself and never uses a regularised answer)."""
+
+    def __init__(self, eps: float) -> None:
+        from adaptive.sdp import ConsistentLeastSquares
+
+        self._solver = ConsistentLeastSquares(eps)
+
+    def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
+        res = self._solver.solve(R, z, pi_ls=pi_ls)
+        status = f"{res.status.value} by {res.solved_by} {res.solver_status}".strip()
+        if not res.ok or res.rank_deficient:
+            return None, status
+        return res.pi, status
+
+
+def _make_sdp(eps: float) -> Any:
+    try:
+        return _SdpAdapter(eps)
+    except ImportError:  # adaptive.sdp not available: local clarabel shim
+        return _LocalConsistentLS(eps)
+
+
+# ============================================================================ the estimator
+@dataclass
+class _Ring:
+    """Fixed-length ring of recent per-sample items (index by sample number)."""
+
+    size: int
+    items: list[Any] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.items = [None] * self.size
+
+    def __getitem__(self, k: int) -> Any:
+        return self.items[k % self.size]
+
+    def __setitem__(self, k: int, value: Any) -> None:
+        self.items[k % self.size] = value
+
+
+def _sample_vector(value: ArrayLike, n: int, name: str) -> tuple[FloatArray, list[float]]:
+    """Validate a sample vector of shape (n,); return it and its values as a list."""
+    arr = value if type(value) is np.ndarray and value.dtype == np.float64 else np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
+    values = arr.tolist()
+    if not math.isfinite(math.fsum(values)):  # NaN or ±inf (or values so large they overflow)
+        raise ValueError(f"{name}: expected finite values, got {values}")
+    return arr, values
+
+
+class OnlineEstimator:
+    """Streaming inertial-parameter estimator (DQVI / DQVI4 / FD rows, recursive QR, SDP).
+
+    Arguments:
+        method: ``"dqvi4"`` (Richardson DQVI, §11; default), ``"dqvi"`` (§3.5) or ``"fd"`` (FD
+            forward, §4; needs ``twist_B`` at every sample).
+        h: sample period [s]; consecutive ``t`` must differ by h within ``TIME_STEP_RTOL``.
+        consistency: enforce ``P(π) ⪰ εI`` (every returned estimate is then physically consistent).
+        prior: parameters returned until the data determine π (and kept when they stop doing so);
+            an :class:`InertialParameters`, a mapping or a π 10-vector.  It is a fallback only (no
+            regularisation).  Must be physically consistent when ``consistency`` is True.
+        forgetting: exponential forgetting factor λ ∈ (0, 1] of the recursive QR (1 = none); a
+            block j steps old has weight λ^j.
+        detect_changes: reserved for payload-change detection (next issue): ``True`` raises
+            NotImplementedError for now.
+        smooth: pose smoothing, ``"auto"`` | ``"none"`` | an odd window length ≥ 3.  Reserved:
+            ``"auto"`` currently behaves exactly as ``"none"`` (poses are used as given); an integer
+            window raises NotImplementedError for now.
+        max_step_rotation_rad: reject steps whose rotation per sample exceeds this (0, π/2]; the
+            spec found 0.25–0.5 rad necessary on fast-spinning data (§8 notes).  Default 0.5.
+        min_rows: rows needed before the first estimate from data (default 30, i.e. 5 blocks).
+        excitation_rcond: the fit is used only while the reciprocal condition number (LAPACK
+            ``dtrcon``) of the column-equilibrated R is at least this (default 1e-6); below it the
+            status is INSUFFICIENT_EXCITATION.  Equilibration makes the test independent of units.
+        eps: the margin ε of ``P(π) ⪰ εI`` (default 1e-6, units of π).
+    """
+
+    def __init__(
+        self,
+        method: str = "dqvi4",
+        h: float = 0.05,
+        *,
+        consistency: bool = True,
+        prior: Any = None,
+        forgetting: float = 1.0,
+        detect_changes: bool = False,
+        smooth: str | int = "auto",
+        max_step_rotation_rad: float = 0.5,
+        min_rows: int = 30,
+        excitation_rcond: float = 1e-6,
+        eps: float = CONSISTENCY_EPS,
+    ) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+        h = float(h)
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"h: expected a positive sample period in seconds, got {h!r}")
+        forgetting = float(forgetting)
+        if not (0.0 < forgetting <= 1.0):
+            raise ValueError(f"forgetting: expected a factor lambda in (0, 1], got {forgetting!r}")
+        if not isinstance(detect_changes, (bool, np.bool_)):
+            raise ValueError(f"detect_changes: expected a bool, got {detect_changes!r}")
+        self.smooth = _validate_smooth(smooth)
+        if detect_changes:
+            raise NotImplementedError(
+                "detect_changes=True: payload-change detection is not implemented yet (planned with the "
+                "payload-change issue); use forgetting < 1 for slow drifts meanwhile"
+            )
+        if isinstance(self.smooth, int):
+            raise NotImplementedError(
+                f"smooth={self.smooth}: pose smoothing is not implemented yet (planned with the pose-noise "
+                "issue); use 'none' (or 'auto', which currently means 'none')"
+            )
+        max_rot = float(max_step_rotation_rad)
+        if not (0.0 < max_rot <= math.pi / 2):
+            raise ValueError(f"max_step_rotation_rad: expected a value in (0, pi/2], got {max_rot!r}")
+        if not isinstance(min_rows, (int, np.integer)) or min_rows < 10:
+            raise ValueError(f"min_rows: expected an integer >= 10, got {min_rows!r}")
+        excitation_rcond = float(excitation_rcond)
+        if not (0.0 <= excitation_rcond < 1.0):
+            raise ValueError(f"excitation_rcond: expected a value in [0, 1), got {excitation_rcond!r}")
+        eps = float(eps)
+        if not (eps >= 0.0 and math.isfinite(eps)):
+            raise ValueError(f"eps: expected a non-negative margin, got {eps!r}")
+        self.method = method
+        self.h = h
+        self.consistency = bool(consistency)
+        self.forgetting = forgetting
+        self.detect_changes = bool(detect_changes)
+        self.max_step_rotation_rad = max_rot
+        self.min_rows = int(min_rows)
+        self.excitation_rcond = excitation_rcond
+        self.eps = eps
+        self._eps_I = eps * np.eye(4)
+        self.prior: InertialParameters | None = None
+        if prior is not None:
+            self.prior = InertialParameters.coerce(prior, "prior")
+            if self.consistency:
+                self.prior.require_consistent("prior")
+        self._qr = RecursiveQR(10, forgetting)
+        self._sdp = _make_sdp(eps) if self.consistency else None
+        self.rejected_steps: list[RejectedStep] = []
+        self._reset_stream()
+        self._last_good: FloatArray | None = None
+        self._fallback_pi = None if self.prior is None else self.prior.pi
+        self._latest = self._make_fallback_result(None, Status.WARMING_UP, ())
+
+    # ------------------------------------------------------------------ state
+    def _reset_stream(self) -> None:
+        """Empty the sample history (the QR is not touched)."""
+        self._n = 0  # samples received
+        self._t_prev: float | None = None
+        self._pose_lists = _Ring(3)  # pose of sample j as a Python list (for the scalar kernel)
+        self._twists = _Ring(2)
+        self._step_ok = _Ring(4)  # validity of step k → k+1, stored at k
+        self._w_pending: FloatArray | None = None  # the newest wrench, not yet in any stencil
+        self._in_rejected_run = False
+        # The stencil's inputs in one contiguous vector x, so that a block is one product
+        # ``[H̄ | T̄] = M @ x``; each segment is a shift register (oldest first).
+        layout = _BLOCK_LAYOUT[self.method]
+        self._x = np.zeros(sum(rows * width for rows, width in layout))
+        segments = []
+        start = 0
+        for rows, width in layout:
+            segments.append(self._x[start : start + rows * width].reshape(rows, width))
+            start += rows * width
+        self._seg = segments
+        # persistent views of the newest slot of each zz register, shaped for ufunc.outer(out=...)
+        width = 13 if self.method == "fd" else 8
+        self._zz_new = [seg[-1].reshape(width, width) for seg in segments[:-1]]
+        self._M = _block_matrix(self.method, self.h)
+        self._block = np.empty((6, 11))
+        self._block_flat = self._block.reshape(66)
+        self._block_H = self._block[:, :10]
+        self._block_T = self._block[:, 10]
+
+    @property
+    def n_samples(self) -> int:
+        return self._n
+
+    @property
+    def n_rows(self) -> int:
+        return self._qr.n_rows
+
+    @property
+    def estimate(self) -> EstimateResult:
+        """The latest :class:`EstimateResult` (also returned by :meth:`update`)."""
+        return self._latest
+
+    @property
+    def _fallback(self) -> FloatArray | None:
+        return self._last_good if self._last_good is not None else self._fallback_pi
+
+    # ------------------------------------------------------------------ update
+    def update(
+        self, t: float, pose: ArrayLike, wrench_B: ArrayLike, twist_B: ArrayLike | None = None
+    ) -> EstimateResult:
+        """Add the sample at time ``t`` [s]: ``pose = [p_I, q_IB]`` (7,), the commanded body wrench
+        ``[τ_B; F_B]`` (6,) held over ``[t, t + h)`` and optionally the body twist ``[ω_B; v_B]`` (6,).
+
+        Returns the new :class:`EstimateResult`.  Raises ValueError (state unchanged) for a bad
+        shape, a non-finite value, a quaternion norm off by more than 1e-3, a missing twist for
+        ``method="fd"``, or a time that does not follow the previous one by ``h``.
+        """
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
+        if self._t_prev is not None and not abs(t - self._t_prev - self.h) <= TIME_STEP_RTOL * self.h:
+            raise ValueError(
+                f"t: expected {self._t_prev + self.h!r} (previous t + h = {self.h!r} s, relative "
+                f"tolerance {TIME_STEP_RTOL:g}), got {t!r}: samples must be uniform in time"
+            )
+        p = _sample_vector(pose, 7, "pose")[1]
+        qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+        if abs(qn - 1.0) > QUAT_NORM_TOL:
+            raise ValueError(
+                f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
+                f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
+            )
+        if qn != 1.0:
+            p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
+        wrench = _sample_vector(wrench_B, 6, "wrench_B")[0]
+        twist = None if twist_B is None else _sample_vector(twist_B, 6, "twist_B")[0]
+        if twist is None and self.method == "fd":
+            raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
+
+        # ---- accepted: update the history
+        j = self._n
+        self._n = j + 1
+        self._t_prev = t
+        self._pose_lists[j] = p
+        self._twists[j] = twist
+        w_prev, self._w_pending = self._w_pending, wrench
+        if j == 0:
+            self._latest = self._make_fallback_result(t, Status.WARMING_UP, ())
+            return self._latest
+        messages: list[str] = []
+        z_f, angle = _relative_pose_z(self._pose_lists[j - 1], p)
+        ok = self._check_step(t - self.h, t, angle, self._twists[j - 1], twist, messages)
+        self._step_ok[j - 1] = ok
+        seg = self._seg
+        method = self.method
+        if method == "fd":
+            wseg = seg[1]
+            va = self._twists[j - 1]
+            zv = np.empty(13)
+            zv[0] = 1.0
+            zv[1:7] = va
+            np.subtract(twist, va, out=zv[7:13])
+            zv[7:13] *= 1.0 / self.h
+            np.multiply.outer(zv, zv, out=self._zz_new[0])
+            wseg[0] = w_prev
+            complete = ok
+        else:
+            zf, wseg = seg[0], seg[-1]
+            zf[:-1] = zf[1:]
+            np.multiply.outer(z_f, z_f, out=self._zz_new[0])
+            wseg[:-1] = wseg[1:]
+            wseg[-1] = w_prev
+            if method == "dqvi":
+                # node k = j − 1: steps k−1, k
+                complete = j >= 2 and ok and self._step_ok[j - 2]
+            else:
+                zg = seg[1]
+                zg[:-1] = zg[1:]
+                if j >= 2:
+                    z_g, _ = _relative_pose_z(self._pose_lists[j - 2], p)
+                    np.multiply.outer(z_g, z_g, out=self._zz_new[1])
+                # node k = j − 2: steps k−2 … k+1
+                s = self._step_ok
+                complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
+        if complete:
+            np.dot(self._M, self._x, out=self._block_flat)
+            self._qr.update(self._block_H, self._block_T)
+            self._latest = self._solve(t, messages)
+        elif not ok or j >= _FIRST_ROW_SAMPLE[method]:
+            self._latest = self._replace_status(t, Status.REJECTED_STEP, messages)
+        else:
+            self._latest = self._replace_status(t, None, messages)
+        return self._latest
+
+    def _check_step(
+        self,
+        t_a: float,
+        t_b: float,
+        angle: float,
+        twist_a: FloatArray | None,
+        twist_b: FloatArray | None,
+        messages: list[str],
+    ) -> bool:
+        omega_h = None
+        if twist_a is not None and twist_b is not None:
+            wa, wb = twist_a[:3], twist_b[:3]
+            omega_h = self.h * math.sqrt(max(float(wa @ wa), float(wb @ wb)))
+        limit = self.max_step_rotation_rad
+        reason = None
+        if omega_h is not None and omega_h > math.pi:
+            reason = f"|omega| h = {omega_h:.3g} rad > pi: the step is aliased"
+        elif omega_h is not None and omega_h > limit:
+            reason = f"|omega| h = {omega_h:.3g} rad > max_step_rotation_rad = {limit:g}"
+        elif angle > limit:
+            reason = f"rotation per sample {angle:.3g} rad > max_step_rotation_rad = {limit:g}"
+        if reason is None:
+            self._in_rejected_run = False
+            return True
+        self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
+        msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
+        messages.append(msg)
+        if not self._in_rejected_run:
+            warnings.warn(msg, RejectedStepWarning, stacklevel=3)
+        self._in_rejected_run = True
+        return False
+
+    # ------------------------------------------------------------------ solving
+    def _solve(self, t: float, messages: list[str]) -> EstimateResult:
+        qr = self._qr
+        n_rows = qr.n_rows
+        if n_rows < self.min_rows:
+            return self._make_fallback_result(t, Status.WARMING_UP, messages)
+        # Column-equilibrated R (units-independent conditioning); π = D⁻¹ (R D⁻¹)⁻¹ z.
+        R = qr.R
+        d = np.sqrt(np.einsum("ij,ij->j", R, R))
+        dl = d.tolist()
+        if not min(dl) > 1e-150 * max(dl):
+            return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, 0.0)
+        Rs = R / d
+        # Rs is C-ordered, so Rs.T is the Fortran-ordered lower factor: no copies in LAPACK.
+        rcond, info = lapack.dtrcon(Rs.T, norm="I", uplo="L", diag="N")
+        rcond = float(rcond) if info == 0 else 0.0
+        if rcond < self.excitation_rcond or rcond == 0.0:
+            return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, rcond)
+        y, info = lapack.dtrtrs(Rs.T, qr.z, lower=1, trans=1)
+        pi = y / d
+        if info != 0 or not math.isfinite(float(pi @ pi)):
+            return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, rcond)
+        active = False
+        if self.consistency:
+            if not _is_pd_pseudo_inertia(pi, self.eps):
+                active = True
+                assert self._sdp is not None
+                pi_sdp, status = self._sdp.solve(R, qr.z, pi)
+                # the SDP's answer must itself pass a strict Cholesky test of P(π)
+                if pi_sdp is None or not _is_pd_pseudo_inertia(pi_sdp, 0.0):
+                    messages.append(f"SDP solver failure at t = {t:.6g} s ({status})")
+                    return self._make_fallback_result(t, Status.SOLVER_FAILURE, messages, rcond)
+                pi = pi_sdp
+            self._last_good = pi
+        elif pi[9] != 0.0:
+            self._last_good = pi
+        return EstimateResult(
+            t, pi, Status.CONVERGED, self._n, n_rows, qr.rss, rcond, active, True, tuple(messages)
+        )
+
+    def _make_fallback_result(
+        self, t: float | None, status: Status, messages: Any, rcond: float = 0.0
+    ) -> EstimateResult:
+        return EstimateResult(
+            t,
+            self._fallback,
+            status,
+            self._n,
+            self._qr.n_rows,
+            self._qr.rss,
+            rcond,
+            False,
+            False,
+            tuple(messages),
+        )
+
+    def _replace_status(self, t: float, status: Status | None, messages: list[str]) -> EstimateResult:
+        """The previous result re-stamped with time t (no new rows this sample)."""
+        prev = self._latest
+        return EstimateResult(
+            t,
+            prev.pi,
+            prev.status if status is None else status,
+            self._n,
+            prev.n_rows,
+            prev.rss,
+            prev.excitation_rcond,
+            prev.constraint_active,
+            prev.from_data,
+            tuple(messages),
+        )
+
+
+def _is_pd_pseudo_inertia(pi: FloatArray, eps: float) -> bool:
+    """True iff ``P(π) − eps I`` is positive definite (4×4 Cholesky in scalar arithmetic)."""
+    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi.tolist()
+    half = 0.5 * (jxx + jyy + jzz)
+    a00, a11, a22, a33 = half - jxx - eps, half - jyy - eps, half - jzz - eps, m - eps
+    a10, a20, a21, a30, a31, a32 = -jxy, -jxz, -jyz, hx, hy, hz
+    if not a00 > 0.0:
+        return False
+    l00 = math.sqrt(a00)
+    l10, l20, l30 = a10 / l00, a20 / l00, a30 / l00
+    d1 = a11 - l10 * l10
+    if not d1 > 0.0:
+        return False
+    l11 = math.sqrt(d1)
+    l21, l31 = (a21 - l20 * l10) / l11, (a31 - l30 * l10) / l11
+    d2 = a22 - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return False
+    l22 = math.sqrt(d2)
+    l32 = (a32 - l30 * l20 - l31 * l21) / l22
+    d3 = a33 - l30 * l30 - l31 * l31 - l32 * l32
+    return d3 > 0.0
+
+
+def _pseudo_inertia(pi: FloatArray) -> FloatArray:
+    """``P(π)`` without validation (hot path); equals :func:`adaptive.inertia.pseudo_inertia`."""
+    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi.tolist()
+    half = 0.5 * (jxx + jyy + jzz)
+    return np.array(
+        [
+            [half - jxx, -jxy, -jxz, hx],
+            [-jxy, half - jyy, -jyz, hy],
+            [-jxz, -jyz, half - jzz, hz],
+            [hx, hy, hz, m],
+        ]
+    )
+
+
+def _validate_smooth(smooth: Any) -> str | int:
+    if isinstance(smooth, str):
+        text = smooth.strip().lower()
+        if text in ("auto", "none"):
+            return text
+        try:
+            smooth = int(text)
+        except ValueError:
+            raise ValueError(
+                f"smooth: expected 'auto', 'none' or an odd window length >= 3, got {smooth!r}"
+            ) from None
+    if isinstance(smooth, (bool, np.bool_)) or not isinstance(smooth, (int, np.integer)):
+        raise ValueError(f"smooth: expected 'auto', 'none' or an odd window length >= 3, got {smooth!r}")
+    if smooth < 3 or smooth % 2 == 0:
+        raise ValueError(f"smooth: expected an odd window length >= 3, got {smooth!r}")
+    return int(smooth)
+
+
+# ============================================================================ batch convenience
+@dataclass(frozen=True, eq=False)
+class EstimationRun:
+    """Result of :func:`estimate_from_log`: the final result, one result per sample (``trace``),
+    the rejected steps and a de-duplicated list of warnings (runs of rejected steps summarised)."""
+
+    final: EstimateResult
+    trace: list[EstimateResult]
+    rejected_steps: list[RejectedStep]
+    warnings: list[str]
+    method: str
+    h: float
+
+
+def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
+    out: list[str] = []
+    run: list[RejectedStep] = []
+
+    def flush() -> None:
+        if run:
+            worst = max(s.angle_rad for s in run)
+            out.append(
+                f"rejected {len(run)} step(s) between t = {run[0].t_start:.6g} and {run[-1].t_end:.6g} s "
+                f"(first: {run[0].reason}; largest pose rotation {worst:.3g} rad per sample); "
+                "rows touching them were not formed"
+            )
+
+    for s in steps:
+        if run and abs(s.t_start - run[-1].t_end) > 0.5 * h:
+            flush()
+            run = []
+        run.append(s)
+    flush()
+    return out
+
+
+def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> EstimationRun:
+    """Stream a :class:`~adaptive.logs.RobotLog` (or anything with ``t``, ``poses``, ``wrenches``,
+    ``twists``, ``h``) through an :class:`OnlineEstimator` built with ``method`` and ``kwargs``.
+
+    Twists are passed when the log has them (FD needs them; DQVI uses them for the aliasing test).
+    Python warnings of rejected steps are suppressed here and summarised in ``warnings``.
+    """
+    est = OnlineEstimator(method, log.h, **kwargs)
+    twists = log.twists
+    if method == "fd" and twists is None:
+        raise ValueError("twists: method 'fd' needs the twist columns wx,wy,wz,vx,vy,vz in the log")
+    trace: list[EstimateResult] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RejectedStepWarning)
+        for k in range(len(log.t)):
+            trace.append(
+                est.update(log.t[k], log.poses[k], log.wrenches[k], None if twists is None else twists[k])
+            )
+    messages = _summarise_rejections(est.rejected_steps, log.h)
+    if trace and trace[-1].status == Status.SOLVER_FAILURE:
+        messages.append("the SDP failed at the last sample; the last good estimate was kept")
+    return EstimationRun(
+        trace[-1] if trace else est.estimate, trace, list(est.rejected_steps), messages, method, log.h
+    )
