@@ -30,7 +30,7 @@ interval that contains ``t``, and is reported in that step's ``info["event"]``. 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -44,6 +44,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "EVENT_TIME_TOLERANCE",
+    "EventRecord",
     "Payload",
     "PayloadEvent",
     "RandomPayloads",
@@ -257,16 +258,51 @@ class PayloadEvent:
                 raise ValueError(f"{name}: {exc}") from None
         raise ValueError(f"{name}: expected a PayloadEvent or a mapping, got {type(value).__name__}")
 
-    def describe(self, payload: Payload, time_applied: float) -> dict[str, Any]:
-        """The ``info["event"]`` dictionary of this event once applied to ``payload``."""
-        return {
-            "kind": self.kind,
-            "time": time_applied,
-            "scheduled_time": self.time,
-            "payload": payload.name,
-            "mass": payload.mass,
-            "com_B": payload.com_B,
-        }
+    def describe(self, payload: Payload, time_applied: float) -> EventRecord:
+        """The ``info["event"]`` record of this event once applied to ``payload``."""
+        return EventRecord(
+            kind=self.kind,
+            time=time_applied,
+            scheduled_time=self.time,
+            payload=payload.name,
+            mass=payload.mass,
+            com_B=payload.com_B,
+        )
+
+
+class EventRecord(Mapping[str, Any]):
+    """Read-only mapping describing an applied event (``info["event"]``): ``kind`` ("grasp" or
+    "release"), ``time`` (the step boundary at which it took effect) [s], ``scheduled_time`` [s],
+    ``payload`` (its name), ``mass`` [kg] and ``com_B`` [m].
+
+    Deliberately not a ``dict``: gymnasium's vector envs merge ``dict`` infos key by key, which
+    fails when one sub-env reports ``None`` and another an event; a non-dict mapping is kept as one
+    object per sub-env.  ``dict(record)`` gives a plain dict.
+    """
+
+    __slots__ = ("_data",)
+
+    def __init__(self, **data: Any) -> None:
+        self._data = data
+
+    def __getitem__(self, key: str) -> Any:
+        return self._data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_event_record_from_dict, (self._data,))
+
+    def __repr__(self) -> str:
+        return f"EventRecord({self._data!r})"
+
+
+def _event_record_from_dict(data: dict[str, Any]) -> EventRecord:
+    return EventRecord(**data)
 
 
 def grasp(time: float, payload: Payload) -> PayloadEvent:

@@ -17,6 +17,7 @@ from adaptive.inertia import InertialParameters
 from adaptive.robots import PRESETS
 from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 from freeflyer_env.payload import (
+    EventRecord,
     Payload,
     PayloadEvent,
     RandomPayloads,
@@ -34,6 +35,7 @@ from freeflyer_env.sensors import (
     actuate,
     measure_pose,
     measure_twist,
+    nonnegative_axes,
     sample_disturbance,
 )
 
@@ -190,9 +192,10 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ## Info
     At reset and every step: ``"pose_I"`` (true ``[p_I, q_IB]``, 7), ``"twist_B"`` (true ``[ω_B; v_B]``),
     ``"wrench_B"`` (true applied ``[τ; F]``), ``"params"`` (true current π, 10), ``"event"`` (``None``
-    or a dict ``kind``/``time``/``scheduled_time``/``payload``/``mass``/``com_B`` of the grasp or
-    release applied at the end of this step), the ``reward_*`` terms (0 at reset), and the extras
-    ``"wrench_commanded_B"`` (what a controller or estimator knows) and ``"time"`` [s].
+    or an ``EventRecord``, a read-only mapping ``kind``/``time``/``scheduled_time``/``payload``/
+    ``mass``/``com_B`` of the grasp or release applied at the end of this step), the ``reward_*``
+    terms (0 at reset), and the extras ``"wrench_commanded_B"`` (what a controller or estimator
+    knows) and ``"time"`` [s].
 
     ## Payload event timing
     An event scheduled at time t takes effect at the first control-step boundary ``n · control_dt ≥ t``
@@ -253,7 +256,10 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             linear_velocity_std=_finite(linear_velocity_noise_std, "linear_velocity_noise_std"),
         )
         self.actuators = ActuatorModel(torque_limit, force_limit, torque_noise_std, force_noise_std)
-        self.disturbance = ProcessDisturbance(angular_accel_disturbance_std, linear_accel_disturbance_std)
+        self.disturbance = ProcessDisturbance(
+            nonnegative_axes(angular_accel_disturbance_std, "angular_accel_disturbance_std"),
+            nonnegative_axes(linear_accel_disturbance_std, "linear_accel_disturbance_std"),
+        )
         self._payload_spec = coerce_payload_spec(payloads, "payloads")
         if not isinstance(self._payload_spec, RandomPayloads):
             resolve_schedule(self._payload_spec, self.robot, self.control_dt, "payloads")  # fail early
@@ -366,7 +372,12 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
 
         The returned action may be the caller's array when no clipping was needed (never written to).
         """
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"action: expected 6 numbers (normalised wrench [tau; F]), got {action!r}"
+            ) from None
         if a.shape != (6,):
             raise ValueError(f"action: expected shape (6,) (normalised wrench [tau; F]), got {a.shape}")
         values = a.tolist()  # cheap checks on Python floats (this is on the hot path)
@@ -489,7 +500,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._extended[13:] = pose_I
         self._reference_values = tuple(pose_I.tolist())
 
-    def _advance(self, wrench_B: FloatArray) -> dict[str, Any] | None:
+    def _advance(self, wrench_B: FloatArray) -> EventRecord | None:
         """Integrate one control step with the applied wrench; apply a due payload event."""
         d = sample_disturbance(self.disturbance, self.np_random) if self._disturbed else None
         self._state = integrate_interval(self._state, self._model, wrench_B, self.control_dt, d)
@@ -499,7 +510,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             return self._apply_events()
         return None
 
-    def _apply_events(self) -> dict[str, Any]:
+    def _apply_events(self) -> EventRecord:
         """Apply the event due at the current step boundary (momentum-conserving twist jump)."""
         _, event, payload = self._schedule[self._next_event]
         state = self._state.copy()
