@@ -50,6 +50,7 @@ from scipy.linalg import lapack
 from adaptive.dualquat import skew
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.recursive import RecursiveQR
+from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE
 from adaptive.rigid_body import G_matrix, newton_euler_regressor
 
 FloatArray = NDArray[np.float64]
@@ -254,6 +255,8 @@ _BLOCK_LAYOUT: dict[str, tuple[tuple[int, int], ...]] = {
 }
 #: 0-based index of the first sample that completes a row.
 _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
+#: Samples between a row's node and the sample that completes it.
+_NODE_LAG = {"dqvi": 1, "dqvi4": 2, "fd": 1}
 
 
 def _block_matrix(method: str, h: float) -> FloatArray:
@@ -461,12 +464,15 @@ class OnlineEstimator:
             ``"auto"`` currently behaves exactly as ``"none"`` (poses are used as given); an integer
             window raises NotImplementedError for now.
         max_step_rotation_rad: reject steps whose rotation per sample exceeds this (0, π/2]; the
-            spec found 0.25–0.5 rad necessary on fast-spinning data (§8 notes).  Default 0.5.
+            spec found 0.25–0.5 rad necessary on fast-spinning data (§8 notes).  Default
+            :data:`adaptive.regressors.DEFAULT_MAX_STEP_ANGLE` (0.35 rad).
         min_rows: rows needed before the first estimate from data (default 30, i.e. 5 blocks).
         excitation_rcond: the fit is used only while the reciprocal condition number (LAPACK
             ``dtrcon``) of the column-equilibrated R is at least this (default 1e-6); below it the
             status is INSUFFICIENT_EXCITATION.  Equilibration makes the test independent of units.
         eps: the margin ε of ``P(π) ⪰ εI`` (default 1e-6, units of π).
+        keep_rows: keep a copy of every block added to the fit in :attr:`rows` as
+            ``(node_time, H̄ (6, 10), T̄ (6,))`` (for analysis and tests; off by default).
     """
 
     def __init__(
@@ -479,10 +485,11 @@ class OnlineEstimator:
         forgetting: float = 1.0,
         detect_changes: bool = False,
         smooth: str | int = "auto",
-        max_step_rotation_rad: float = 0.5,
+        max_step_rotation_rad: float = DEFAULT_MAX_STEP_ANGLE,
         min_rows: int = 30,
         excitation_rcond: float = 1e-6,
         eps: float = CONSISTENCY_EPS,
+        keep_rows: bool = False,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -534,6 +541,8 @@ class OnlineEstimator:
         self._qr = RecursiveQR(10, forgetting)
         self._sdp = _make_sdp(eps) if self.consistency else None
         self.rejected_steps: list[RejectedStep] = []
+        self.keep_rows = bool(keep_rows)
+        self.rows: list[tuple[float, FloatArray, FloatArray]] = []
         self._reset_stream()
         self._last_good: FloatArray | None = None
         self._fallback_pi = None if self.prior is None else self.prior.pi
@@ -666,6 +675,9 @@ class OnlineEstimator:
         if complete:
             np.dot(self._M, self._x, out=self._block_flat)
             self._qr.update(self._block_H, self._block_T)
+            if self.keep_rows:
+                node_t = t - _NODE_LAG[method] * self.h
+                self.rows.append((node_t, self._block_H.copy(), self._block_T.copy()))
             self._latest = self._solve(t, messages)
         elif not ok or j >= _FIRST_ROW_SAMPLE[method]:
             self._latest = self._replace_status(t, Status.REJECTED_STEP, messages)
