@@ -1,0 +1,473 @@
+"""SE(3) tracking controller: wrench against hand-written rigid-body physics, designed error
+dynamics checked on the true plant, closed-loop tracking (freeflyer_env.dynamics.integrate_interval,
+ZOH at 0.05 s) with the true and with a wrong model, random robots, saturation, validation."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
+
+from adaptive.control import SE3TrackingController, TrackingGains, saturate_wrench, tracking_error
+from adaptive.dualquat import (
+    quat_conjugate,
+    quat_from_rotation_vector,
+    quat_multiply,
+    quat_to_rotation_matrix,
+    quat_to_rotation_vector,
+    rotation_angle_between,
+)
+from adaptive.inertia import InertialParameters, attach_payload, box_inertia_C
+from adaptive.rigid_body import newton_euler_wrench
+from adaptive.robots import PAPER_MAIN, PAPER_SET_I
+from adaptive.trajectory import MinimumJerkTrajectory, ReferenceState
+from freeflyer_env.dynamics import RigidBodyModel, integrate_interval, state_derivative
+
+DT = 0.05
+
+
+# ----------------------------------------------------------------------------------- helpers
+def pose_of(state: np.ndarray) -> np.ndarray:
+    """[p_I, q_IB] of a simulator state [q, p, ω, v]."""
+    return np.concatenate([state[4:7], state[0:4]])
+
+
+def state_of(pose: np.ndarray, twist: np.ndarray) -> np.ndarray:
+    return np.concatenate([pose[3:], pose[:3], twist])
+
+
+def random_robot(rng: np.random.Generator, max_com: float = 0.3) -> InertialParameters:
+    """Consistent random body: a box of random size and mass, rotated arbitrarily, CoM offset."""
+    mass = rng.uniform(2.0, 20.0)
+    J_box = box_inertia_C(mass, rng.uniform(0.2, 0.8, 3))
+    Q = Rotation.random(random_state=rng).as_matrix()
+    com = rng.normal(size=3)
+    com *= rng.uniform(0.0, max_com) / np.linalg.norm(com)
+    return InertialParameters.from_com_inertia(mass, com, Q @ J_box @ Q.T)
+
+
+def random_pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+    q = rng.normal(size=4)
+    return np.concatenate([rng.uniform(-scale, scale, 3), q / np.linalg.norm(q)])
+
+
+def errors_by_hand(pose, twist, ref: ReferenceState):
+    """Position error (inertial), attitude rotation vector, body angular-velocity error and the
+    inertial velocity error of B, written with rotation matrices (independent of the controller)."""
+    R = quat_to_rotation_matrix(pose[3:])
+    R_ref = quat_to_rotation_matrix(ref.q_IB)
+    phi = quat_to_rotation_vector(quat_multiply(quat_conjugate(ref.q_IB), pose[3:]))
+    e_omega_B = twist[:3] - R.T @ R_ref @ ref.twist_B[:3]
+    e_vel_I = R @ twist[3:] - R_ref @ ref.twist_B[3:]
+    return pose[:3] - ref.p_I, phi, e_omega_B, e_vel_I
+
+
+def wrench_by_hand(params: InertialParameters, twist, twist_dot) -> np.ndarray:
+    """Newton–Euler from the CoM: F = m a_C, τ_B = J_C ω̇ + ω × J_C ω + r × F, with the body
+    coordinates of the CoM's inertial acceleration a_C = v̇ + ω×v + ω̇×r + ω×(ω×r)."""
+    m, r, J_C = params.mass, params.com_B, params.inertia_C
+    w, v, wd, vd = twist[:3], twist[3:], twist_dot[:3], twist_dot[3:]
+    a_C = vd + np.cross(w, v) + np.cross(wd, r) + np.cross(w, np.cross(w, r))
+    F = m * a_C
+    tau_B = J_C @ wd + np.cross(w, J_C @ w) + np.cross(r, F)
+    return np.concatenate([tau_B, F])
+
+
+def run_closed_loop(truth, controller, reference, x0, n_steps, dt=DT):
+    """ZOH closed loop with the simulator; returns times, states (n+1, 13), wrenches (n, 6)."""
+    model = RigidBodyModel.from_params(truth)
+    states = np.empty((n_steps + 1, 13))
+    wrenches = np.empty((n_steps, 6))
+    states[0] = x0
+    for k in range(n_steps):
+        x = states[k]
+        wrenches[k] = controller.compute(pose_of(x), x[7:13], reference(k * dt))
+        states[k + 1] = integrate_interval(x, model, wrenches[k], dt)
+    return dt * np.arange(n_steps + 1), states, wrenches
+
+
+def tracking_history(states, reference, dt=DT):
+    """|p − p_ref| [m] and the attitude error angle [rad] at every sample."""
+    refs = [reference(k * dt) for k in range(len(states))]
+    pos = np.array([np.linalg.norm(x[4:7] - r.p_I) for x, r in zip(states, refs, strict=True)])
+    att = np.array([rotation_angle_between(x[0:4], r.q_IB) for x, r in zip(states, refs, strict=True)])
+    return pos, att
+
+
+def demanding_trajectory(t_start: float = 0.0) -> MinimumJerkTrajectory:
+    """2.3 m and 160° about a skew axis in 4 s (peak 1.1 m/s and 1.3 rad/s)."""
+    start = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    axis = np.array([1.0, 2.0, -1.0]) / np.sqrt(6.0)
+    goal = np.concatenate([[2.0, -1.0, 0.5], quat_from_rotation_vector(np.deg2rad(160.0) * axis)])
+    return MinimumJerkTrajectory(start, goal, 4.0, t_start=t_start)
+
+
+def perturbed_start(traj, dp, rotvec, twist_error) -> np.ndarray:
+    ref = traj(0.0)
+    pose = np.concatenate([ref.p_I + dp, quat_multiply(ref.q_IB, quat_from_rotation_vector(rotvec))])
+    return state_of(pose, ref.twist_B + np.asarray(twist_error))
+
+
+#: A robot with a large payload grasped off-centre: 5 kg + 4 kg at 0.4 m, tilted box.
+PAYLOAD = InertialParameters.from_com_inertia(
+    4.0,
+    np.array([0.4, -0.25, 0.1]),
+    Rotation.from_rotvec([0.3, 0.2, -0.5]).as_matrix()
+    @ box_inertia_C(4.0, [0.4, 0.3, 0.2])
+    @ Rotation.from_rotvec([0.3, 0.2, -0.5]).as_matrix().T,
+)
+LOADED = attach_payload(PAPER_MAIN, PAYLOAD)
+
+
+# ----------------------------------------------------------------------------------- direct checks
+@pytest.mark.parametrize("seed", range(5))
+def test_wrench_with_reference_equal_to_state_is_inverse_dynamics(seed):
+    """No error: the wrench is M V̇_ref + bias(V), written by hand from the CoM's motion."""
+    rng = np.random.default_rng(seed)
+    params = random_robot(rng)
+    pose, twist, twist_dot = random_pose(rng), rng.normal(size=6), rng.normal(size=6)
+    ctl = SE3TrackingController(params, TrackingGains(2.0, 0.7, 3.0, 0.9))
+    terms = ctl.compute_terms(pose, twist, ReferenceState(pose, twist, twist_dot))
+    expected = wrench_by_hand(params, twist, twist_dot)
+    np.testing.assert_allclose(terms.wrench_B, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(terms.feedback_B, 0.0, atol=1e-12)
+    np.testing.assert_allclose(
+        expected, newton_euler_wrench(params, twist, twist_dot), rtol=1e-12, atol=1e-12
+    )
+    assert not terms.saturated
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_zero_gains_give_inverse_dynamics_of_the_transported_reference_acceleration(seed):
+    """Zero gains, reference ≠ state: the wrench is inverse dynamics (at the measured twist) of the
+    body acceleration whose angular part keeps ω − R_eᵀω_ref constant in the body and whose linear
+    part gives B the reference's inertial acceleration."""
+    rng = np.random.default_rng(10 + seed)
+    params = random_robot(rng)
+    pose, twist = random_pose(rng), rng.normal(size=6)
+    ref = ReferenceState(random_pose(rng), rng.normal(size=6), rng.normal(size=6))
+    W = SE3TrackingController(params, TrackingGains.zero()).compute(pose, twist, ref)
+    R, R_ref = quat_to_rotation_matrix(pose[3:]), quat_to_rotation_matrix(ref.q_IB)
+    w, v = twist[:3], twist[3:]
+    w_r, v_r, wd_r, vd_r = ref.twist_B[:3], ref.twist_B[3:], ref.twist_dot_B[:3], ref.twist_dot_B[3:]
+    # inertial acceleration of the reference's B and the angular acceleration, inertial frame
+    acc_ref_I = R_ref @ (vd_r + np.cross(w_r, v_r))
+    # ω_B(t) − R(t)ᵀ R_ref(t) ω_ref(t) constant  ⇔  ω̇ = Rᵀ R_ref ω̇_ref − ω × Rᵀ R_ref ω_ref
+    wd = R.T @ R_ref @ wd_r - np.cross(w, R.T @ R_ref @ w_r)
+    # R (v̇ + ω × v) = acc_ref_I
+    vd = R.T @ acc_ref_I - np.cross(w, v)
+    np.testing.assert_allclose(W, wrench_by_hand(params, twist, np.r_[wd, vd]), rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_true_plant_follows_the_designed_error_dynamics(seed):
+    """With the true model the plant's error rates are exactly the gains' second-order dynamics:
+    d/dt e_ω = −k_R φ − d_R e_ω (body) and ë_p = −k_p e_p − d_p ė_p (inertial), checked by central
+    differences along the true state derivative (state_derivative) and the reference trajectory."""
+    rng = np.random.default_rng(20 + seed)
+    params = random_robot(rng)
+    traj = MinimumJerkTrajectory(random_pose(rng), random_pose(rng), 3.0)
+    t = 1.3
+    ref = traj(t)
+    pose = np.concatenate([ref.p_I + rng.normal(scale=0.2, size=3), random_pose(rng)[3:]])
+    twist = ref.twist_B + rng.normal(scale=0.3, size=6)
+    gains = TrackingGains(*rng.uniform([0.3, 0.5, 0.3, 0.5], [2.0, 1.5, 2.0, 1.5]))
+    W = SE3TrackingController(params, gains).compute(pose, twist, ref)
+    x = state_of(pose, twist)
+    x_dot = state_derivative(x, params, W)
+    h = 1e-5
+
+    def errors_at(sign):
+        xs = x + sign * h * x_dot
+        xs[:4] /= np.linalg.norm(xs[:4])
+        return errors_by_hand(pose_of(xs), xs[7:13], traj(t + sign * h))
+
+    e_p, phi, e_w, e_vel = errors_by_hand(pose, twist, ref)
+    _, _, e_w_plus, e_vel_plus = errors_at(+1)
+    _, _, e_w_minus, e_vel_minus = errors_at(-1)
+    e_w_dot = (e_w_plus - e_w_minus) / (2 * h)
+    e_acc = (e_vel_plus - e_vel_minus) / (2 * h)
+    np.testing.assert_allclose(e_w_dot, -gains.kp_attitude * phi - gains.kd_attitude * e_w, atol=2e-6)
+    np.testing.assert_allclose(e_acc, -gains.kp_position * e_p - gains.kd_position * e_vel, atol=2e-6)
+    # the gains in physical units
+    assert gains.kp_position == pytest.approx(gains.natural_frequency_position**2)
+    assert gains.kd_attitude == pytest.approx(2 * gains.damping_attitude * gains.natural_frequency_attitude)
+
+
+def test_tracking_error_and_terms_are_consistent():
+    rng = np.random.default_rng(3)
+    pose, twist = random_pose(rng), rng.normal(size=6)
+    ref = ReferenceState(random_pose(rng), rng.normal(size=6), rng.normal(size=6))
+    ctl = SE3TrackingController(LOADED)
+    terms = ctl.compute_terms(pose, twist, ref)
+    np.testing.assert_array_equal(ctl.compute(pose, twist, ref), terms.wrench_B)
+    np.testing.assert_allclose(terms.feedforward_B + terms.feedback_B, terms.unsaturated_wrench_B, atol=1e-14)
+    err = tracking_error(pose, twist, ref)
+    e_p, phi, e_w, e_vel = errors_by_hand(pose, twist, ref)
+    R = quat_to_rotation_matrix(pose[3:])
+    np.testing.assert_allclose(err.position_I, e_p, atol=1e-14)
+    np.testing.assert_allclose(err.attitude_B, phi, atol=1e-12)
+    np.testing.assert_allclose(err.omega_B, e_w, atol=1e-12)
+    np.testing.assert_allclose(err.v_B, R.T @ e_vel, atol=1e-12)
+    np.testing.assert_allclose(terms.error.attitude_B, phi, atol=1e-12)
+    assert err.attitude_angle == pytest.approx(rotation_angle_between(pose[3:], ref.q_IB), abs=1e-12)
+    # the reference quaternion's sign is irrelevant
+    ref_neg = ReferenceState(np.r_[ref.p_I, -ref.q_IB], ref.twist_B, ref.twist_dot_B)
+    np.testing.assert_allclose(ctl.compute(pose, twist, ref_neg), terms.wrench_B, rtol=1e-12, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------------- closed loop
+def test_tracks_a_demanding_trajectory_with_the_true_model():
+    """Loaded robot (CoM offset 0.2 m, products of inertia), 2.3 m and 160° in 4 s, initial errors
+    of 10 cm, 10° and 0.1 rad/s, 0.05 m/s: the error converges to ~0 and what remains during the
+    motion is the zero-order hold's, halving with the control interval."""
+    traj = demanding_trajectory()
+    x0 = perturbed_start(
+        traj, [0.06, -0.08, 0.0], np.deg2rad(10.0) * np.array([0.0, 0.6, 0.8]), [0.1, 0, 0, 0, 0.05, 0]
+    )
+    ctl = SE3TrackingController(LOADED)
+    _, states, _ = run_closed_loop(LOADED, ctl, traj, x0, 300)
+    pos, att = tracking_history(states, traj)
+    assert pos[0] == pytest.approx(0.1) and att[0] == pytest.approx(np.deg2rad(10.0))
+    assert pos[-1] < 1e-4 and att[-1] < 1e-4  # 15 s
+    assert pos[100:].max() < 0.02 and att[100:].max() < 0.02  # after the initial error has died out
+    # the residual is the ZOH discretisation: it halves with the interval (first order in dt)
+    x0_exact = state_of(traj(0.0).pose_I, np.zeros(6))
+    peaks = []
+    for dt in (DT, DT / 2):
+        n = round(5.0 / dt)
+        _, s, _ = run_closed_loop(LOADED, ctl, traj, x0_exact, n, dt)
+        p, a = tracking_history(s, traj, dt)
+        peaks.append((p.max(), a.max()))
+    (p1, a1), (p2, a2) = peaks
+    assert p1 < 0.02 and a1 < 0.02
+    assert 1.7 < p1 / p2 < 2.3 and 1.7 < a1 / a2 < 2.3
+
+
+def test_pure_translation_with_wrong_mass_matches_the_predicted_error():
+    """A body with its CoM at B translating without rotation, model mass 60 % of the truth. Along
+    the line, with the force F_k = m̂ (a_ref(t_k) − k_p e_k − d_p ė_k) held over each interval,
+    m (a_ref(t) + ë) = F_k predicts the error e(t) (integrated here, in one dimension)."""
+    truth = InertialParameters.from_com_inertia(8.0, np.zeros(3), np.diag([0.3, 0.4, 0.5]))
+    model = InertialParameters.from_com_inertia(0.6 * truth.mass, np.zeros(3), truth.inertia_C)
+    start = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    goal = np.array([1.5, 1.0, -0.5, 1.0, 0.0, 0.0, 0.0])
+    T = 5.0
+    traj = MinimumJerkTrajectory(start, goal, T)
+    gains = TrackingGains()
+    n = 160
+    ctl = SE3TrackingController(model, gains)
+    _, states, _ = run_closed_loop(truth, ctl, traj, state_of(start, np.zeros(6)), n)
+    direction = (goal[:3] - start[:3]) / np.linalg.norm(goal[:3] - start[:3])
+    length = np.linalg.norm(goal[:3] - start[:3])
+
+    def a_ref(t):
+        tau = min(max(t / T, 0.0), 1.0)
+        return length * (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
+
+    pred = np.zeros((n + 1, 2))  # [e, ė] along the line
+    for k in range(n):
+        e, e_dot = pred[k]
+        force = model.mass * (a_ref(k * DT) - gains.kp_position * e - gains.kd_position * e_dot)
+        sol = solve_ivp(
+            lambda t, y, f=force: [y[1], f / truth.mass - a_ref(t)],
+            (k * DT, (k + 1) * DT),
+            pred[k],
+            rtol=1e-12,
+            atol=1e-14,
+        )
+        pred[k + 1] = sol.y[:, -1]
+    refs = [traj(k * DT) for k in range(n + 1)]
+    e_sim = np.array([(x[4:7] - r.p_I) @ direction for x, r in zip(states, refs, strict=True)])
+    off_line = [
+        np.linalg.norm(x[4:7] - r.p_I - e * direction) for x, r, e in zip(states, refs, e_sim, strict=True)
+    ]
+    peak = np.abs(pred[:, 0]).max()
+    assert peak > 0.1  # the effect is large (14 cm on a 1.9 m move) ...
+    np.testing.assert_allclose(e_sim, pred[:, 0], atol=1e-6 * peak)  # ... and as predicted
+    assert max(off_line) < 1e-9
+    assert np.abs(states[:, 7:10]).max() < 1e-9  # no rotation
+
+
+def test_model_mismatch_gives_a_measurably_worse_tracking_error():
+    """After a grasp the nominal (pre-grasp) model misses 4 kg at 0.5 m: the RMS tracking error on
+    the demanding trajectory is far above the true model's."""
+    traj = demanding_trajectory()
+    x0 = state_of(traj(0.0).pose_I, np.zeros(6))
+    rms = {}
+    for name, model in (("true", LOADED), ("nominal", PAPER_MAIN)):
+        _, states, _ = run_closed_loop(LOADED, SE3TrackingController(model), traj, x0, 140)
+        pos, att = tracking_history(states, traj)
+        rms[name] = (np.sqrt(np.mean(pos**2)), np.sqrt(np.mean(att**2)))
+    (p_true, a_true), (p_nom, a_nom) = rms["true"], rms["nominal"]
+    assert p_true < 0.01 and a_true < 0.01
+    assert p_nom > 0.05 and a_nom > 0.05
+    assert p_nom > 5 * p_true and a_nom > 5 * a_true
+    # swapping the model in (as the estimator would) restores the true-model wrench
+    ctl = SE3TrackingController(PAPER_MAIN)
+    ctl.set_model(LOADED)
+    assert ctl.model == LOADED
+    ref = traj(1.0)
+    np.testing.assert_array_equal(
+        ctl.compute(pose_of(x0), x0[7:13], ref),
+        SE3TrackingController(LOADED).compute(pose_of(x0), x0[7:13], ref),
+    )
+
+
+def zoh_second_order_response(gains_kp: float, gains_kd: float, dt: float, n: int) -> np.ndarray:
+    """e_k of ë = u_k = −k_p e_k − k_d ė_k held over each interval (exact double-integrator ZOH
+    recursion), from e = 1, ė = 0; the continuous limit is (1 + ω_n t) e^{−ω_n t} for ζ = 1."""
+    e, e_dot = 1.0, 0.0
+    out = [e]
+    for _ in range(n):
+        u = -gains_kp * e - gains_kd * e_dot
+        e, e_dot = e + dt * e_dot + 0.5 * dt * dt * u, e_dot + dt * u
+        out.append(e)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("robot", [PAPER_MAIN, PAPER_SET_I], ids=["5kg", "10kg"])
+def test_one_default_gain_set_gives_the_same_response_for_5_and_10_kg(robot):
+    """Hold a pose from a 0.3 m offset (and then also a 90° offset): the errors follow the default
+    gains' critically damped response (ω_n = 1 rad/s) whatever the mass and inertia, and B moves
+    along a straight line although the attitude is turning."""
+    gains = TrackingGains()
+    goal = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    hold = ReferenceState.hold(goal)
+    e0_p, e0_phi = np.array([0.1, -0.2, 0.2]), np.deg2rad(90.0) * np.array([0.0, 0.0, 1.0])
+    direction = e0_p / np.linalg.norm(e0_p)
+    n = 200
+    ts = DT * np.arange(n + 1)
+    zoh = zoh_second_order_response(gains.kp_position, gains.kd_position, DT, n)
+    continuous = (1.0 + ts) * np.exp(-ts)
+    assert np.abs(zoh - continuous).max() < 0.01  # the hold's effect at ω_n Δt = 0.05
+    # translation only: exactly the ZOH double integrator (no rotation, so the body force is fixed in I)
+    x0 = state_of(np.r_[e0_p, goal[3:]], np.zeros(6))
+    _, states, _ = run_closed_loop(robot, SE3TrackingController(robot, gains), lambda t: hold, x0, n)
+    np.testing.assert_allclose(states[:, 4:7], np.outer(zoh, e0_p), atol=1e-12)
+    # translation and a 90° turn: the attitude follows the same law; the body-fixed force turns by
+    # ω Δt ≤ 0.03 rad within an interval, which shifts the position response by < 0.2 %
+    x0 = state_of(np.r_[e0_p, quat_from_rotation_vector(e0_phi)], np.zeros(6))
+    _, states, _ = run_closed_loop(robot, SE3TrackingController(robot, gains), lambda t: hold, x0, n)
+    att = np.array([rotation_angle_between(x[:4], goal[3:]) for x in states]) / np.linalg.norm(e0_phi)
+    pos = np.linalg.norm(states[:, 4:7], axis=1) / np.linalg.norm(e0_p)
+    np.testing.assert_allclose(att, zoh, atol=1e-4)
+    np.testing.assert_allclose(pos, zoh, atol=2e-3)
+    off_line = states[:, 4:7] - np.outer(states[:, 4:7] @ direction, direction)
+    assert np.abs(off_line).max() < 1e-3 * np.linalg.norm(e0_p)
+
+
+def test_closed_loop_is_stable_over_random_robots_and_initial_errors():
+    rng = np.random.default_rng(42)
+    for _ in range(10):
+        robot = random_robot(rng)
+        traj = MinimumJerkTrajectory(random_pose(rng), random_pose(rng), rng.uniform(3.0, 6.0))
+        rotvec = rng.normal(size=3)
+        rotvec *= rng.uniform(0.0, np.deg2rad(150.0)) / np.linalg.norm(rotvec)
+        x0 = perturbed_start(traj, rng.uniform(-0.5, 0.5, 3), rotvec, rng.normal(scale=[0.3] * 3 + [0.2] * 3))
+        _, states, wrenches = run_closed_loop(robot, SE3TrackingController(robot), traj, x0, 240)
+        pos, att = tracking_history(states, traj)
+        assert np.all(np.isfinite(wrenches))
+        assert pos[-1] < 1e-3 * max(pos[0], 0.1) + 1e-5 and att[-1] < 1e-3 * max(att[0], 0.1) + 1e-5
+        # errors decay: each 2 s window's peak is below the previous one's (after the first second)
+        win = 40
+        peaks_p = [pos[k : k + win].max() for k in range(20, 240 - win, win)]
+        peaks_a = [att[k : k + win].max() for k in range(20, 240 - win, win)]
+        assert all(b < a for a, b in itertools.pairwise(peaks_p))
+        assert all(b < a for a, b in itertools.pairwise(peaks_a))
+
+
+# ----------------------------------------------------------------------------------- saturation
+def test_saturation_modes():
+    lim = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    W = np.array([0.5, -8.0, 1.0, 2.0, -1.0, 12.0])
+    scaled = saturate_wrench(W, lim, "scale")
+    np.testing.assert_allclose(scaled, W / 4.0)  # the worst axis (τy: 8/2) sets the factor
+    np.testing.assert_allclose(saturate_wrench(W, lim, "clip"), [0.5, -2.0, 1.0, 2.0, -1.0, 6.0])
+    inside = np.array([0.5, -1.0, 1.0, 2.0, -1.0, 5.0])
+    np.testing.assert_array_equal(saturate_wrench(inside, lim, "scale"), inside)
+    np.testing.assert_array_equal(saturate_wrench(inside, lim, "clip"), inside)
+    with pytest.raises(ValueError, match="saturation"):
+        saturate_wrench(W, lim, "squash")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="limit_B"):
+        saturate_wrench(W, -lim)
+
+
+@pytest.mark.parametrize("mode", ["scale", "clip"])
+def test_controller_respects_limits_and_still_converges(mode):
+    """Tight limits (≈ 0.06 m/s² and 0.1 rad/s²): every commanded wrench is within them and a 0.5 m,
+    60° set-point error still converges."""
+    robot = LOADED
+    torque_limit, force_limit = np.array([0.15, 0.2, 0.15]), 0.5
+    ctl = SE3TrackingController(
+        robot, torque_limit_B=torque_limit, force_limit_B=force_limit, saturation=mode
+    )
+    np.testing.assert_array_equal(ctl.wrench_limit_B, np.r_[torque_limit, [force_limit] * 3])
+    goal = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    hold = MinimumJerkTrajectory(goal, goal, 1.0)
+    x0 = state_of(
+        np.r_[0.3, -0.4, 0.0, quat_from_rotation_vector(np.deg2rad(60.0) * np.array([0.6, 0.0, 0.8]))],
+        np.zeros(6),
+    )
+    _, states, wrenches = run_closed_loop(robot, ctl, hold, x0, 600)
+    assert np.all(np.abs(wrenches) <= ctl.wrench_limit_B * (1 + 1e-12))
+    assert np.any(np.isclose(np.abs(wrenches), ctl.wrench_limit_B))  # the limits were active
+    pos, att = tracking_history(states, hold)
+    assert pos[-1] < 5e-3 and att[-1] < 5e-3
+    terms = ctl.compute_terms(pose_of(x0), x0[7:13], hold(0.0))
+    assert terms.saturated
+    if mode == "scale":  # direction kept
+        ratio = terms.wrench_B / terms.unsaturated_wrench_B
+        np.testing.assert_allclose(ratio, ratio[0], rtol=1e-12)
+        assert 0.0 < ratio[0] < 1.0
+
+
+# ----------------------------------------------------------------------------------- validation
+def test_bad_input_raises_value_error():
+    ref = ReferenceState.hold([0, 0, 0, 1, 0, 0, 0])
+    pose, twist = np.array([0, 0, 0, 1.0, 0, 0, 0]), np.zeros(6)
+    ctl = SE3TrackingController(PAPER_MAIN)
+    with pytest.raises(ValueError, match="pose_I"):
+        ctl.compute(pose[:6], twist, ref)
+    with pytest.raises(ValueError, match="pose_I"):
+        ctl.compute(np.r_[pose[:3], 2.0, 0, 0, 0], twist, ref)
+    with pytest.raises(ValueError, match="pose_I"):
+        ctl.compute(np.r_[np.nan, pose[1:]], twist, ref)
+    with pytest.raises(ValueError, match="twist_B"):
+        ctl.compute(pose, np.r_[twist[:5], np.inf], ref)
+    with pytest.raises(ValueError, match="twist_B"):
+        ctl.compute(pose, twist[:3], ref)
+    with pytest.raises(ValueError, match="ref"):
+        ctl.compute(pose, twist, (pose, twist, twist))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="model"):
+        SE3TrackingController(InertialParameters(-1.0, np.zeros(3), np.eye(3)))
+    with pytest.raises(ValueError, match="model"):
+        SE3TrackingController(InertialParameters(1.0, np.zeros(3), np.diag([1.0, 1.0, 5.0])))  # triangle
+    with pytest.raises(ValueError, match="model"):
+        SE3TrackingController("robot")
+    with pytest.raises(ValueError, match="model"):
+        ctl.set_model(np.zeros(10))
+    with pytest.raises(ValueError, match="natural_frequency_position"):
+        TrackingGains(natural_frequency_position=-1.0)
+    with pytest.raises(ValueError, match="damping_attitude"):
+        TrackingGains(damping_attitude=np.nan)
+    with pytest.raises(ValueError, match="gains"):
+        SE3TrackingController(PAPER_MAIN, gains=(1.0, 1.0))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="force_limit_B"):
+        SE3TrackingController(PAPER_MAIN, force_limit_B=0.0)
+    with pytest.raises(ValueError, match="torque_limit_B"):
+        SE3TrackingController(PAPER_MAIN, torque_limit_B=[1.0, 2.0])
+    with pytest.raises(ValueError, match="saturation"):
+        SE3TrackingController(PAPER_MAIN, saturation="none")  # type: ignore[arg-type]
+    # a mapping and a pi vector are accepted as models
+    as_map = SE3TrackingController(
+        {"mass": 5.0, "com_B": [0.05, 0.1, 0.05], "inertia_B": PAPER_MAIN.inertia_B}
+    )
+    assert as_map.model == SE3TrackingController(PAPER_MAIN.pi).model == PAPER_MAIN
+    # a quaternion within the log tolerance is accepted (renormalised)
+    np.testing.assert_allclose(ctl.compute(np.r_[pose[:3], 1.0004, 0, 0, 0], twist, ref), 0.0, atol=1e-15)
+    # the default controller is unlimited
+    assert np.all(np.isinf(ctl.wrench_limit_B))
