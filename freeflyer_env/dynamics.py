@@ -248,6 +248,9 @@ INTEGRATOR_ORDER = 8
 #: Substep rule: the interval is split into ``n = ceil(Ω dt / MAX_SUBSTEP_ANGLE)`` equal substeps,
 #: ``Ω = |ω0| + |ω̇0| dt`` a bound on the body's peak angular rate over the interval, so that the
 #: body turns by at most MAX_SUBSTEP_ANGLE [rad] per substep (see :func:`substep_count`).
+#: Chosen by measurement on the §7 run with amplitudes ×3 (|ω| up to 7 rad/s, 30 s): the position
+#: error is 1e-10 m at 0.1 rad (against the same scheme at 0.025 rad) and 3.7e-9 m at 0.4 rad; at the
+#: default settings (PAPER_MAIN, |ω| ≤ 1.9 rad/s, dt = 0.05 s) it gives one substep per interval.
 MAX_SUBSTEP_ANGLE = 0.1
 #: More substeps than this means the state or wrench is unphysical for this dt (ValueError).
 MAX_SUBSTEPS = 100_000
@@ -321,9 +324,10 @@ def substep_count(omega_norm: float, omega_dot_norm: float, dt: float) -> int:
     body, so its solution's Taylor coefficients scale like Ω^k and the local error of an 8th-order
     substep like (Ω h)^9: bounding the turn per substep bounds the relative error whatever the
     body's speed.  The CoM's free drift is integrated exactly, so the linear velocity does not
-    enter; the thrust enters only through the attitude (g = R(q) F/m).  With the angle bound 0.1 rad
-    the 30 s error on the paper's run is at the reference's own noise level (~1e-12); see the
-    benchmark.
+    enter; the thrust enters only through the attitude (g = R(q) F/m), so the position error scales
+    with |F|/m dt² times the attitude error of a substep.  With the angle bound 0.1 rad the 30 s
+    error on the paper's run is at the reference's own noise level (~1e-12 m, rad); see
+    MAX_SUBSTEP_ANGLE and the benchmark.
     """
     turn = (omega_norm + omega_dot_norm * dt) * dt
     n = math.ceil(turn / MAX_SUBSTEP_ANGLE)
@@ -578,7 +582,7 @@ def integrate_interval(
     Validated (ValueError naming the argument): shapes (13,), (6,), (6,); all entries finite;
     ``|q_IB|`` within 1e-3 of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
     need more than MAX_SUBSTEPS substeps.  Not validated: that ``model`` matches the intended
-    parameters.  ~30 µs per call at the paper's settings (benchmarks/bench_simulator.py).
+    parameters.  ~45 µs per call at the paper's settings (benchmarks/bench_simulator.py).
     """
     s = _as_components(state, STATE_DIM, "state")
     w = _as_components(wrench_B, 6, "wrench_B")
