@@ -147,10 +147,14 @@ class FrameRenderer:
     def draw_disc(self, img: Image, centre_px: FloatArray, radius: float, color: ArrayLike) -> None:
         """A filled disc of ``radius`` pixels."""
         r = math.ceil(radius)
+        if not np.all(np.isfinite(centre_px)):
+            return
         cx, cy = round(centre_px[0]), round(centre_px[1])
-        ys, xs = np.mgrid[
-            max(cy - r, 0) : min(cy + r + 1, self.height), max(cx - r, 0) : min(cx + r + 1, self.width)
-        ]
+        y0, y1 = max(cy - r, 0), min(cy + r + 1, self.height)
+        x0, x1 = max(cx - r, 0), min(cx + r + 1, self.width)
+        if y0 >= y1 or x0 >= x1:
+            return
+        ys, xs = np.mgrid[y0:y1, x0:x1]
         inside = (xs - cx) ** 2 + (ys - cy) ** 2 <= radius * radius
         img[ys[inside], xs[inside]] = np.asarray(color, dtype=np.uint8)
 
