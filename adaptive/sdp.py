@@ -1,0 +1,553 @@
+"""Physically consistent least squares: ``min ‖Rπ − z‖₂ s.t. P(π) ⪰ εI`` (ESTIMATOR_SPEC §6).
+
+``R`` (10×10, upper triangular) and ``z`` come from :class:`adaptive.recursive.RecursiveQR`; ``P(π)``
+is the 4×4 pseudo-inertia, linear in π, and ``P(π) ≻ 0`` is full physical consistency.
+:class:`ConsistentLeastSquares` solves it per control step in up to three stages, cheapest first:
+
+1. **LS** — if the unconstrained solution ``π_ls = R⁻¹z`` passes a Cholesky test of
+   ``P(π_ls) − εI`` it *is* the SDP's solution (the constraint is inactive): ≈ 10 µs.
+2. **Active-set Newton** (``active_set=True``, default) — the constraint is active with a simple
+   smallest eigenvalue of ``P`` almost always; then the optimum solves the smooth KKT system
+   ``RᵀRπ − Rᵀz = μ ∇λ_min(P(π))``, ``λ_min(P(π)) = ε`` (11 unknowns), which a few Newton steps
+   solve from the previous step's active eigenvector (or the LS solution's).  The answer is
+   accepted only with a *certificate* of global optimality for the convex SDP: ``μ ≥ 0``,
+   ``λ_min = ε`` to ``1e-12`` (relative), the next eigenvalue separated, and a relative KKT
+   residual ≤ ``1e-10``; with ``Z = μ u uᵀ ⪰ 0`` these are the SDP's optimality conditions.
+3. **clarabel** (called directly, never through cvxpy) — the conic form of §6 with ``x = [π; t]``,
+   ``min t`` s.t. ``[t; Rπ − z] ∈ SOC(11)`` and ``svec(P(π) − εI) ∈ PSDTriangle(4)``.  The CSC
+   pattern of ``A`` (upper-triangular R block with explicit zeros, the −1 of t, the constant −B
+   block) is built once; each solve writes the 55 R entries and the 10 −z entries into the
+   existing arrays and calls ``solver.update(A=…, b=…)`` (clarabel ≥ 0.7 with presolve and chordal
+   decomposition disabled), so the KKT structure is never rebuilt.  R and z are divided by
+   ``s = ‖R‖_F/√10`` first (same minimiser) so the data the solver sees stay O(1) whatever the number
+   of rows, because clarabel's equilibration is computed once, from the first problem.
+
+Every returned π is checked: ``λ_min(P(π)) ≥ ε − lambda_tol``; otherwise the status is ``failed``,
+``pi`` is None and the caller keeps its last good estimate.  clarabel's ``AlmostSolved`` (reduced
+tolerances met) is accepted as ``almost_solved`` only if that check passes; every other clarabel
+status is a failure.
+
+Rank-deficient R (rcond < ``rcond_tol``, e.g. a robot at rest): the SDP's minimisers form a set
+that may be unbounded, so the solve is regularised: ``min ‖Rπ − z‖² + δ²‖π − π_prior‖²`` with
+``δ = 1e-4·‖R‖_F/√10`` (1e-4 if R = 0) and ``π_prior`` the caller's prior (default: the last good answer,
+else 0), solved by a second, lazily built clarabel instance of the same form with 20 SOC rows.
+The result is consistent (and flagged ``rank_deficient=True``); in the unexcited directions it
+sits at the prior's projection onto the consistent set, so an estimator should report
+"insufficient excitation" rather than trust it.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
+
+from adaptive.inertia import CONSISTENCY_EPS
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "SVEC_I4",
+    "ConsistentLSResult",
+    "ConsistentLSStatus",
+    "ConsistentLeastSquares",
+    "default_clarabel_settings",
+    "pseudo_inertia_svec_matrix",
+]
+
+_SQRT2 = math.sqrt(2.0)
+_N = 10  # parameters
+#: Regularisation weight of the rank-deficient solve, relative to ‖R‖_F/√10 (module doc).
+_RANK_DEFICIENT_DELTA = 1e-4
+
+#: ``svec(I₄)`` in clarabel's order (upper triangle column by column).
+SVEC_I4 = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+
+_dtrtrs = lapack.dtrtrs
+_dtrcon = lapack.dtrcon
+_dpotrf = lapack.dpotrf
+_dsyev = lapack.dsyev
+_dgesv = lapack.dgesv
+
+
+def pseudo_inertia_svec_matrix() -> FloatArray:
+    """The 10×10 matrix B with ``svec(P(π)) = B π`` (ESTIMATOR_SPEC §6, clarabel's svec order
+    (0,0),(0,1),(1,1),(0,2),(1,2),(2,2),(0,3),(1,3),(2,3),(3,3), off-diagonals times √2)."""
+    B = np.zeros((10, 10))
+    B[0, :3] = [-0.5, 0.5, 0.5]
+    B[1, 3] = -_SQRT2
+    B[2, :3] = [0.5, -0.5, 0.5]
+    B[3, 4] = -_SQRT2
+    B[4, 5] = -_SQRT2
+    B[5, :3] = [0.5, 0.5, -0.5]
+    B[6, 6] = B[7, 7] = B[8, 8] = _SQRT2
+    B[9, 9] = 1.0
+    return B
+
+
+def _pseudo_inertia_basis() -> FloatArray:
+    """``E[i] = P(e_i)`` (10, 4, 4): ``P(π) = Σ π_i E[i]``."""
+    E = np.zeros((10, 4, 4))
+    for i, (a, b) in enumerate([(0, 0), (1, 1), (2, 2)]):
+        E[i, :3, :3] = 0.5 * np.eye(3)
+        E[i, a, b] -= 1.0
+    for i, (a, b) in zip((3, 4, 5), [(0, 1), (0, 2), (1, 2)], strict=True):
+        E[i, a, b] = E[i, b, a] = -1.0
+    for i in range(3):
+        E[6 + i, i, 3] = E[6 + i, 3, i] = 1.0
+    E[9, 3, 3] = 1.0
+    return E
+
+
+_E = _pseudo_inertia_basis()
+_E_FLAT = np.ascontiguousarray(_E.reshape(10, 16).T)  # (16, 10): vec(P(π)) = _E_FLAT @ π
+_E_U = np.ascontiguousarray(_E.transpose(1, 0, 2).reshape(4, 40))  # (u @ _E_U)[4k + j] = (uᵀE_k)_j
+
+
+def default_clarabel_settings() -> clarabel.DefaultSettings:
+    """clarabel settings used by :class:`ConsistentLeastSquares` (measured on the 30 T9 problems of
+    tests/adaptive/test_sdp.py against cvxpy/SCS at eps 1e-10; see the report in bench_sdp.py).
+
+    * ``presolve_enable = False``, ``chordal_decomposition_enable = False`` and
+      ``input_sparse_dropzeros = False``: required for in-place data updates.
+    * ``tol_gap_abs = tol_gap_rel = tol_feas = 1e-10`` (defaults 1e-8): with the defaults the
+      objective was off by up to 3.6e-7 (relative) and λ_min(P) by 1.5e-7, outside T9's 1e-8 and
+      5e-8; with 1e-9, 2.7e-8 and 3.1e-8; with 1e-10, 1.6e-9 and 3.6e-9, for ≈ 2.3 more iterations
+      (11.4 instead of 9.1 on average).  Optimal faces of rank 2–3 (common when the data are very
+      inconsistent) then sometimes end as ``AlmostSolved``: accepted after the λ_min check.
+    * iterative refinement stays on (default): turning it off saved ≈ 10 % per solve but made
+      a third of the degenerate problems end ``InsufficientProgress``/``NumericalError``.
+    * equilibration stays on: off was slightly faster but gave more ``AlmostSolved`` at 1e-10.
+    * ``verbose = False``; ``max_iter = 50`` (typical 9–14), so a stalled solve fails fast.
+    """
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.presolve_enable = False
+    st.chordal_decomposition_enable = False
+    st.input_sparse_dropzeros = False
+    st.tol_gap_abs = 1e-10
+    st.tol_gap_rel = 1e-10
+    st.tol_feas = 1e-10
+    st.max_iter = 50
+    return st
+
+
+class ConsistentLSStatus(str, enum.Enum):
+    """Outcome of :meth:`ConsistentLeastSquares.solve`."""
+
+    SOLVED = "solved"  #: optimal (LS, certified Newton or clarabel ``Solved``) and checked
+    ALMOST_SOLVED = "almost_solved"  #: clarabel ``AlmostSolved``; π passed the λ_min check
+    FAILED = "failed"  #: no usable π (solver failure or check failed): keep the last estimate
+
+
+@dataclass(frozen=True)
+class ConsistentLSResult:
+    """Result of :meth:`ConsistentLeastSquares.solve`.
+
+    ``pi`` (10,) is physically consistent (``lambda_min ≥ ε − lambda_tol``) or None when
+    ``status`` is ``failed``.  ``solved_by``: ``"ls"`` (constraint inactive, no solve),
+    ``"active_set"`` (certified Newton), ``"sdp"`` (clarabel) or ``"none"``.  ``iterations``:
+    Newton or clarabel iterations (0 for ``ls``).  ``objective = ‖Rπ − z‖₂`` (the full LS cost is
+    ``objective² + rss``).  ``solver_status``: clarabel's status name, or "" if not called.
+    """
+
+    pi: FloatArray | None
+    status: ConsistentLSStatus
+    solved_by: str
+    iterations: int
+    lambda_min: float
+    objective: float
+    solve_time_s: float
+    rank_deficient: bool = False
+    solver_status: str = ""
+
+    @property
+    def ok(self) -> bool:
+        """True iff ``pi`` is usable (status solved or almost_solved)."""
+        return self.status is not ConsistentLSStatus.FAILED
+
+
+class _ClarabelConsistentLS:
+    """One clarabel instance for ``min ‖Mπ − y‖ s.t. P(π) ⪰ εI`` with a fixed pattern of M:
+    the upper triangle of the top 10×10 block, plus (``with_prior_rows``) a diagonal 10×10 block
+    below it for the rank-deficient regularisation."""
+
+    def __init__(self, eps: float, settings: clarabel.DefaultSettings, with_prior_rows: bool):
+        n = _N
+        m = 2 * n if with_prior_rows else n
+        self.m = m
+        B = pseudo_inertia_svec_matrix()
+        rows: list[int] = []
+        r_slots: list[int] = []  # position in A.data of −R[i, j] (column-major over the upper triangle)
+        d_slots: list[int] = []  # position of −δ (prior rows)
+        nnz = 0
+        indptr = [0]
+        for j in range(n):
+            for i in range(j + 1):  # SOC rows 1..n: −R[i, j]
+                rows.append(1 + i)
+                r_slots.append(nnz)
+                nnz += 1
+            if with_prior_rows:
+                rows.append(1 + n + j)
+                d_slots.append(nnz)
+                nnz += 1
+            for i in range(10):  # PSD rows: −B[:, j]
+                if B[i, j] != 0.0:
+                    rows.append(1 + m + i)
+                    nnz += 1
+            indptr.append(nnz)
+        rows.append(0)  # t column: −1 in the SOC's first row
+        nnz += 1
+        indptr.append(nnz)
+        data = np.zeros(nnz)
+        k = 0
+        for j in range(n):
+            k += j + 1 + (1 if with_prior_rows else 0)
+            for i in range(10):
+                if B[i, j] != 0.0:
+                    data[k] = -B[i, j]
+                    k += 1
+        data[-1] = -1.0
+        # Representative data for the first build (equilibration): R = I, z = 0.
+        self.data = data
+        self.r_slots = np.asarray(r_slots, dtype=np.intp)
+        self.d_slots = np.asarray(d_slots, dtype=np.intp)
+        self.triu_rows, self.triu_cols = np.triu_indices(n)  # same order as r_slots (column-major)
+        order = np.lexsort((self.triu_rows, self.triu_cols))
+        self.triu_rows, self.triu_cols = self.triu_rows[order], self.triu_cols[order]
+        self.A = sp.csc_matrix(
+            (data, np.asarray(rows, dtype=np.int64), np.asarray(indptr, dtype=np.int64)),
+            shape=(1 + m + 10, n + 1),
+        )
+        self.b = np.zeros(1 + m + 10)
+        self.b[1 + m :] = -eps * SVEC_I4
+        self.q = np.zeros(n + 1)
+        self.q[n] = 1.0
+        self.P = sp.csc_matrix((n + 1, n + 1))
+        self.cones = [clarabel.SecondOrderConeT(1 + m), clarabel.PSDTriangleConeT(4)]
+        self.settings = settings
+        self.solver: clarabel.DefaultSolver | None = None
+
+    def solve(self, M_top: FloatArray, y: FloatArray, delta: float = 0.0, prior: FloatArray | None = None):
+        """Solve with the top block ``M_top`` (upper triangle used) and right-hand side ``y``
+        (length m; for prior rows ``y[n:] = δ π_prior``).  Returns the clarabel solution."""
+        self.data[self.r_slots] = -M_top[self.triu_rows, self.triu_cols]
+        if self.d_slots.size:
+            self.data[self.d_slots] = -delta
+        self.b[1 : 1 + self.m] = -y
+        if self.solver is None:
+            self.solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones, self.settings)
+            if not self.solver.is_data_update_allowed():  # pragma: no cover - settings are ours
+                raise RuntimeError("clarabel refuses data updates with these settings")
+        else:
+            self.solver.update(A=self.data, b=self.b)
+        return self.solver.solve()
+
+
+class ConsistentLeastSquares:
+    """Solver of ``min ‖Rπ − z‖₂ s.t. P(π) ⪰ εI`` for a stream of (R, z) (see the module doc).
+
+    Arguments:
+        eps: margin ε of the constraint (units of π), default 1e-6.
+        lambda_tol: an answer is accepted only if ``λ_min(P(π)) ≥ eps − lambda_tol``
+            (default ``eps/2``, so every accepted π is strictly consistent).
+        rcond_tol: R counts as rank deficient below this reciprocal condition number (LAPACK
+            ``dtrcon`` 1-norm estimate), default 1e-10 as :class:`~adaptive.recursive.RecursiveQR`.
+        active_set: try the certified active-set Newton before clarabel (default True).
+        settings: clarabel settings (default :func:`default_clarabel_settings`); presolve and
+            chordal decomposition must be off (checked).
+    """
+
+    def __init__(
+        self,
+        eps: float = CONSISTENCY_EPS,
+        lambda_tol: float | None = None,
+        rcond_tol: float = 1e-10,
+        active_set: bool = True,
+        settings: clarabel.DefaultSettings | None = None,
+        newton_max_iter: int = 8,
+        polish: bool = True,
+    ):
+        eps = float(eps)
+        if not (eps >= 0.0 and math.isfinite(eps)):
+            raise ValueError(f"eps: expected a finite margin >= 0, got {eps!r}")
+        lambda_tol = 0.5 * eps if lambda_tol is None else float(lambda_tol)
+        if not lambda_tol >= 0.0:
+            raise ValueError(f"lambda_tol: expected a tolerance >= 0, got {lambda_tol!r}")
+        settings = default_clarabel_settings() if settings is None else settings
+        if (
+            settings.presolve_enable
+            or settings.chordal_decomposition_enable
+            or settings.input_sparse_dropzeros
+        ):
+            raise ValueError(
+                "settings: presolve_enable, chordal_decomposition_enable and input_sparse_dropzeros "
+                "must be False (in-place data updates)"
+            )
+        self.eps = eps
+        self.lambda_tol = lambda_tol
+        self.rcond_tol = float(rcond_tol)
+        self.active_set = bool(active_set)
+        self.newton_max_iter = int(newton_max_iter)
+        self.polish = bool(polish)
+        self.settings = settings
+        self._full = _ClarabelConsistentLS(eps, settings, with_prior_rows=False)
+        self._regularised: _ClarabelConsistentLS | None = None
+        self._eps_I = eps * np.eye(4, order="F")
+        self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
+        self._last_pi: FloatArray | None = None
+
+    # ------------------------------------------------------------------ helpers
+    def pseudo_inertia(self, pi: FloatArray) -> FloatArray:
+        """``P(π)`` (4×4, Fortran order)."""
+        return (_E_FLAT @ pi).reshape(4, 4, order="F")
+
+    def is_consistent(self, pi: FloatArray) -> bool:
+        """Cholesky test of ``P(π) − εI`` (LAPACK dpotrf): True iff positive definite."""
+        _, info = _dpotrf(self.pseudo_inertia(pi) - self._eps_I, lower=0, clean=0, overwrite_a=1)
+        return info == 0
+
+    def lambda_min(self, pi: FloatArray) -> float:
+        """``λ_min(P(π))``."""
+        w, _, info = _dsyev(self.pseudo_inertia(pi), compute_v=0)
+        return float(w[0]) if info == 0 else math.nan
+
+    @staticmethod
+    def _validate(R: ArrayLike, z: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        R = R if type(R) is np.ndarray else np.asarray(R, dtype=float)
+        z = z if type(z) is np.ndarray else np.asarray(z, dtype=float)
+        if R.shape != (_N, _N):
+            raise ValueError(f"R: expected an upper-triangular matrix of shape (10, 10), got {R.shape}")
+        if z.shape != (_N,):
+            raise ValueError(f"z: expected shape (10,), got {z.shape}")
+        if not math.isfinite(float(R.sum()) + float(z.sum())):
+            raise ValueError("R, z: contain non-finite (or overflowing) values")
+        return R, z
+
+    def _result(
+        self, pi, status, by, iters, R, z, t0, rank_def=False, solver_status=""
+    ) -> ConsistentLSResult:
+        lam = self.lambda_min(pi) if pi is not None else math.nan
+        if pi is not None and not (lam >= self.eps - self.lambda_tol):
+            pi, status = None, ConsistentLSStatus.FAILED
+        if status is ConsistentLSStatus.FAILED:
+            pi = None
+        obj = float(np.linalg.norm(np.triu(R) @ pi - z)) if pi is not None else math.nan
+        return ConsistentLSResult(
+            pi, status, by, iters, lam, obj, time.perf_counter() - t0, rank_def, solver_status
+        )
+
+    # ------------------------------------------------------------------ the solve
+    def solve(
+        self,
+        R: ArrayLike,
+        z: ArrayLike,
+        pi_ls: ArrayLike | None = None,
+        prior: ArrayLike | None = None,
+        method: str = "auto",
+    ) -> ConsistentLSResult:
+        """Solve ``min ‖Rπ − z‖₂ s.t. P(π) ⪰ εI``.
+
+        Arguments:
+            R: (10, 10) upper triangular (entries below the diagonal are ignored).
+            z: (10,).
+            pi_ls: the unconstrained solution ``R⁻¹z`` if the caller has it (saves a solve).
+            prior: π pulled toward in the unexcited directions when R is rank deficient
+                (default: the last good answer, else 0).
+            method: ``"auto"`` (LS test, then active-set Newton if enabled, then clarabel) or
+                ``"clarabel"`` (always the conic solve: for tests and benchmarks).
+        """
+        if method not in ("auto", "clarabel"):
+            raise ValueError(f"method: expected 'auto' or 'clarabel', got {method!r}")
+        t0 = time.perf_counter()
+        R, z = self._validate(R, z)
+        Rf = np.asfortranarray(R)
+        rcond, info = _dtrcon(Rf, norm="1", uplo="U", diag="N")
+        full_rank = info == 0 and rcond > 0.0 and rcond >= self.rcond_tol
+        if not full_rank:
+            return self._solve_rank_deficient(R, z, prior, t0)
+        if method == "clarabel":
+            return self._solve_clarabel(R, z, t0)
+        if pi_ls is None:
+            pi_ls, info = _dtrtrs(Rf, z, lower=0)
+            if info != 0:  # pragma: no cover - excluded by the rcond test
+                return self._solve_rank_deficient(R, z, prior, t0)
+        else:
+            pi_ls = np.asarray(pi_ls, dtype=float)
+            if pi_ls.shape != (_N,):
+                raise ValueError(f"pi_ls: expected shape (10,), got {pi_ls.shape}")
+        if self.is_consistent(pi_ls):
+            self._last_u = None
+            self._last_pi = pi_ls
+            return self._result(pi_ls, ConsistentLSStatus.SOLVED, "ls", 0, R, z, t0)
+        if self.active_set:
+            Ru = np.triu(Rf)  # entries below the diagonal are ignored
+            G, Rtz = Ru.T @ Ru, Ru.T @ z
+            U0 = self._last_u
+            newton = self._face_newton(G, Rtz, pi_ls, 1 if U0 is None else U0.shape[1], U0)
+            if newton is None and U0 is not None and U0.shape[1] != 1:
+                newton = self._face_newton(G, Rtz, pi_ls, 1)
+            if newton is not None:
+                pi, U, iters = newton
+                self._last_u, self._last_pi = U, pi
+                return self._result(pi, ConsistentLSStatus.SOLVED, "active_set", iters, R, z, t0)
+        return self._solve_clarabel(R, z, t0)
+
+    def _solve_clarabel(self, R: FloatArray, z: FloatArray, t0: float) -> ConsistentLSResult:
+        scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
+        scale = scale if scale > 0.0 else 1.0
+        sol = self._full.solve(R / scale, z / scale)
+        return self._finish_clarabel(sol, R, z, t0, rank_def=False, polish=self.polish)
+
+    def _finish_clarabel(self, sol, R, z, t0, rank_def, polish=False) -> ConsistentLSResult:
+        name = str(sol.status).rsplit(".", 1)[-1]
+        if name == "Solved":
+            status = ConsistentLSStatus.SOLVED
+        elif name == "AlmostSolved":
+            status = ConsistentLSStatus.ALMOST_SOLVED
+        else:
+            status = ConsistentLSStatus.FAILED
+        x = np.array(sol.x[:_N])
+        pi = x if status is not ConsistentLSStatus.FAILED else None
+        if pi is not None and not np.all(np.isfinite(pi)):
+            pi, status = None, ConsistentLSStatus.FAILED
+        U = None
+        if polish and np.all(np.isfinite(x)):
+            polished = self._polish(R, z, x)
+            if polished is not None:
+                # certified optimal (face-Newton certificate), whatever clarabel's status said
+                pi, U, _ = polished
+                status = ConsistentLSStatus.SOLVED
+        result = self._result(pi, status, "sdp", int(sol.iterations), R, z, t0, rank_def, name)
+        if result.ok:
+            self._last_pi = result.pi
+            self._last_u = U
+        return result
+
+    def _polish(self, R, z, x) -> tuple[FloatArray, FloatArray, int] | None:
+        """Face-Newton from a conic solution x: the face rank is the number of eigenvalues of P(x)
+        within 1e-5·max(1, λ_max) of ε."""
+        lam, _, info = _dsyev(self.pseudo_inertia(x), compute_v=0)
+        if info != 0:
+            return None
+        r = int(np.sum(lam - self.eps <= 1e-5 * max(1.0, abs(float(lam[3])))))
+        if not 1 <= r <= 3:
+            return None
+        Ru = np.triu(R)
+        return self._face_newton(Ru.T @ Ru, Ru.T @ z, x, r, fit_multiplier=True)
+
+    def _solve_rank_deficient(self, R, z, prior, t0) -> ConsistentLSResult:
+        if prior is None:
+            prior = self._last_pi if self._last_pi is not None else np.zeros(_N)
+        prior = np.asarray(prior, dtype=float)
+        if prior.shape != (_N,) or not np.all(np.isfinite(prior)):
+            raise ValueError(f"prior: expected a finite vector of shape (10,), got {prior.shape}")
+        if self._regularised is None:
+            self._regularised = _ClarabelConsistentLS(self.eps, self.settings, with_prior_rows=True)
+        scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
+        scale = scale if scale > 0.0 else 1.0
+        delta = _RANK_DEFICIENT_DELTA  # in the scaled problem, i.e. δ = 1e-4·‖R‖_F/√10
+        y = np.concatenate([z / scale, delta * prior])
+        sol = self._regularised.solve(R / scale, y, delta=delta)
+        result = self._finish_clarabel(sol, R, z, t0, rank_def=True)
+        return result
+
+    # ------------------------------------------------------------------ active-set Newton
+    def _face_newton(
+        self,
+        G: FloatArray,
+        Rtz: FloatArray,
+        pi: FloatArray,
+        r: int,
+        U0: FloatArray | None = None,
+        fit_multiplier: bool = False,
+    ) -> tuple[FloatArray, FloatArray, int] | None:
+        """Newton on the KKT system of the SDP restricted to an optimal face of rank r, with a
+        certificate; returns ``(π, U, newton_steps)`` or None.
+
+        Unknowns π and the dual ``Z = U S Uᵀ`` (S ⪰ 0, r×r) on the span U of the r smallest
+        eigenvectors of P(π).  Equations: ``Gπ − Rᵀz = A*(Z)`` (``A*(Z)_i = tr(E_i Z)``) and
+        ``Uᵀ(P(π) − εI)U = 0``.  The Jacobian includes the curvature of the eigenspace,
+        ``2 Σ_{j∉U} D_j S D_jᵀ/(λ_j − λ̄_U)`` with ``D_j[i, a] = u_aᵀE_i w_j``.  Start: at π with
+        ``Z = 0`` (then the first step is the LS restricted to the face ``U0``: the fast path from
+        ``π_ls``), or with S fitted to the stationarity equation (``fit_multiplier``: polishing a
+        conic solution).  Accepted iterate (certificate, checked at that very π): the r smallest
+        eigenvalues equal ε to 1e-12 (relative to max(1, λ_max)), the next one is separated by more
+        than 1e-9, S ⪰ 0 and the stationarity residual is ≤ 1e-10 relative.  These are the
+        optimality conditions of the convex SDP (primal feasible, dual Z ⪰ 0, complementary).
+        """
+        eps = self.eps
+        pairs = [(a, b) for a in range(r) for b in range(a, r)]
+        m = len(pairs)
+        pa = np.array([a for a, _ in pairs])
+        pb = np.array([b for _, b in pairs])
+        weight = np.where(pa == pb, 1.0, 2.0)  # A*(U S Uᵀ) = Σ_pairs weight·S_ab·g_ab
+        K = np.zeros((_N + m, _N + m), order="F")
+        rhs = np.empty(_N + m)
+        rtz_norm = math.sqrt(float(Rtz @ Rtz))
+        Z: FloatArray | None = None
+        for it in range(self.newton_max_iter + 1):
+            lam, V, info = _dsyev(self.pseudo_inertia(pi))
+            if info != 0:
+                return None
+            lam_max = max(1.0, abs(float(lam[3])))
+            if r < 4 and not float(lam[r]) - eps > 1e-9 * lam_max:
+                return None  # the face guess is too small
+            U = V[:, :r] if (it > 0 or U0 is None) else U0
+            # T3[a, i, j] = u_aᵀ E_i v_j (v_j columns of V; for U0 at step 0 the basis [U0, W])
+            Vb = V if (it > 0 or U0 is None) else np.column_stack([U0, V[:, r:]])
+            T3 = (U.T @ _E_U).reshape(r, _N, 4) @ Vb
+            gmat = T3[pa, :, pb].T * weight  # (10, m)
+            if Z is None:
+                if fit_multiplier:
+                    s_vec = np.linalg.lstsq(gmat, G @ pi - Rtz, rcond=None)[0]
+                else:
+                    s_vec = np.zeros(m)
+                S = np.zeros((r, r))
+                S[pa, pb] = s_vec
+                S[pb, pa] = s_vec
+            else:
+                S = U.T @ Z @ U
+                s_vec = S[pa, pb]
+            stat = G @ pi - Rtz - gmat @ s_vec
+            M = U.T @ self.pseudo_inertia(pi) @ U
+            feas = (M[pa, pb] - np.where(pa == pb, eps, 0.0)) * weight
+            if it > 0 or U0 is None:
+                s_min = float(np.linalg.eigvalsh(S)[0]) if r > 1 else float(S[0, 0])
+                if (
+                    s_min >= -1e-12 * max(1.0, float(np.abs(S).max()))
+                    and float(np.abs(lam[:r] - eps).max()) <= 1e-12 * lam_max
+                    and math.sqrt(float(stat @ stat))
+                    <= 1e-10 * (rtz_norm + math.sqrt(float(s_vec @ (gmat.T @ gmat) @ s_vec)))
+                ):
+                    return pi, U, it
+            if it == self.newton_max_iter:
+                return None
+            # Jacobian: [[G + Σ_j 2 D_j S D_jᵀ/(λ_j − ε), −gmat], [gmatᵀ, 0]]
+            K[:_N, :_N] = G
+            if r < 4 and (it > 0 or U0 is None):
+                D = T3[:, :, r:].transpose(2, 1, 0)  # (4 − r, 10, r)
+                w = 2.0 / (lam[r:] - float(np.mean(lam[:r])))  # exact Hessian of λ₁ for r = 1
+                K[:_N, :_N] += np.einsum("jia,ab,jkb,j->ik", D, S, D, w)
+            K[:_N, _N:] = -gmat
+            K[_N:, :_N] = gmat.T
+            K[_N:, _N:] = 0.0
+            rhs[:_N] = -stat
+            rhs[_N:] = -feas
+            _, _, step, info = _dgesv(K, rhs)
+            if info != 0 or not math.isfinite(float(step @ step)):
+                return None
+            pi = pi + step[:_N]
+            s_vec = s_vec + step[_N:]
+            S = np.zeros((r, r))
+            S[pa, pb] = s_vec
+            S[pb, pa] = s_vec
+            Z = U @ S @ U.T
+        return None  # pragma: no cover - the loop returns
