@@ -180,7 +180,14 @@ def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_R
         header: list[str] | None = None
         rows: list[list[str]] = []
         lines: list[int] = []
-        for row in reader:
+        rows_iter = iter(reader)
+        while True:
+            try:
+                row = next(rows_iter)
+            except StopIteration:
+                break
+            except csv.Error as exc:
+                raise ValueError(f"{name}: line {reader.line_num}: malformed CSV ({exc})") from None
             if header is None:
                 if not row or all(not c.strip() for c in row):
                     raise ValueError(

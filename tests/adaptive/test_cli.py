@@ -1,0 +1,173 @@
+"""``freeflyer-estimate`` (ARCHITECTURE.md contract 4.2): JSON schema, trace file, exit status and
+one-line errors, via ``main([...])`` and via subprocess (console script and ``python -m adaptive``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptive.cli import TRACE_COLUMNS, main
+from adaptive.excitation import paper_excitation
+from adaptive.inertia import InertialParameters, group_errors
+from adaptive.logs import log_from_states, write_log_csv
+from adaptive.robots import PAPER_MAIN
+from freeflyer_env.dynamics import initial_state, simulate
+
+H = 0.05
+CONTRACT_KEYS = {"method", "n_samples", "h", "estimate", "physically_consistent", "changes", "warnings"}
+
+
+def _write_sim_log(path: Path, params=PAPER_MAIN, duration=10.0, twists=True) -> Path:
+    n = round(duration / H)
+    W = paper_excitation(n, H, params)
+    log = log_from_states(simulate(initial_state(), params, W, H), W, H)
+    write_log_csv(path, log.t, log.poses, log.wrenches, log.twists if twists else None)
+    return path
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("logs")
+    bad_truth = InertialParameters.from_com_inertia(
+        5.0, np.array([0.05, 0.1, 0.05]), np.diag([0.5, 0.5, 1.5])
+    )
+    return {
+        "main": _write_sim_log(d / "main.csv"),
+        "no_twist": _write_sim_log(d / "no_twist.csv", twists=False),
+        "inconsistent": _write_sim_log(d / "inconsistent.csv", params=bad_truth, duration=5.0),
+    }
+
+
+def _json(capsys, argv) -> dict:
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    return json.loads(out)
+
+
+@pytest.mark.parametrize("method", ["dqvi4", "dqvi", "fd"])
+def test_json_schema_and_estimate(capsys, logs, method):
+    out = _json(capsys, [str(logs["main"]), "--json", "--method", method])
+    assert CONTRACT_KEYS <= set(out)
+    assert set(out) - CONTRACT_KEYS <= {"status", "n_rows"}
+    assert out["method"] == method and out["n_samples"] == 200
+    assert out["h"] == pytest.approx(H, rel=1e-12)
+    assert set(out["estimate"]) == {"mass", "com_B", "inertia_B", "pi"}
+    assert np.shape(out["estimate"]["inertia_B"]) == (3, 3) and len(out["estimate"]["pi"]) == 10
+    assert out["physically_consistent"] is True
+    assert out["changes"] == [] and out["warnings"] == []
+    assert out["status"] == "converged"
+    est = InertialParameters(out["estimate"]["mass"], out["estimate"]["com_B"], out["estimate"]["inertia_B"])
+    np.testing.assert_allclose(est.pi, out["estimate"]["pi"], rtol=1e-12)
+    bound = {"dqvi4": 1e-4, "dqvi": 1e-2, "fd": 5e-2}[method]
+    assert max(group_errors(est, PAPER_MAIN).values()) < bound
+
+
+def test_default_is_dqvi4(capsys, logs):
+    assert _json(capsys, [str(logs["main"]), "--json"])["method"] == "dqvi4"
+
+
+def test_trace_file(capsys, logs, tmp_path):
+    trace = tmp_path / "trace.csv"
+    out = _json(capsys, [str(logs["main"]), "--json", "--trace", str(trace)])
+    with open(trace, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == TRACE_COLUMNS
+    assert len(rows) == 1 + out["n_samples"]
+    t = np.array([float(r[0]) for r in rows[1:]])
+    np.testing.assert_allclose(t, H * np.arange(out["n_samples"]), atol=1e-12)
+    assert rows[1][1:11] == [""] * 10 and rows[1][11] == "warming_up"
+    last = rows[-1]
+    assert last[11] == "converged"
+    est = out["estimate"]
+    J = np.array(est["inertia_B"])
+    expected = [est["mass"], *est["com_B"], J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
+    np.testing.assert_allclose([float(x) for x in last[1:11]], expected, rtol=1e-12)
+    statuses = {r[11] for r in rows[1:]}
+    assert statuses <= {"warming_up", "converged", "insufficient_excitation"}
+
+
+def test_human_readable_table(capsys, logs):
+    assert main([str(logs["main"])]) == 0
+    out = capsys.readouterr().out
+    assert "status: converged" in out and "mass" in out and "physically consistent: yes" in out
+
+
+def test_consistency_flag(capsys, logs):
+    on = _json(capsys, [str(logs["inconsistent"]), "--json", "--method", "dqvi"])
+    assert on["physically_consistent"] is True
+    off = _json(capsys, [str(logs["inconsistent"]), "--json", "--method", "dqvi", "--no-consistency"])
+    assert off["physically_consistent"] is False
+    assert off["estimate"]["pi"] != on["estimate"]["pi"]
+
+
+def test_forgetting_option_changes_the_fit(capsys, logs):
+    a = _json(capsys, [str(logs["main"]), "--json", "--method", "dqvi"])
+    b = _json(capsys, [str(logs["main"]), "--json", "--method", "dqvi", "--forgetting", "0.9"])
+    assert a["estimate"]["pi"] != b["estimate"]["pi"]
+    assert b["physically_consistent"] is True
+
+
+def _bad(capsys, argv, match):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("freeflyer-estimate: error: ")
+    assert "Traceback" not in err
+    assert match in err, err
+
+
+def test_bad_input_exit_2_with_one_line(capsys, logs, tmp_path):
+    good = str(logs["main"])
+    _bad(capsys, [str(tmp_path / "missing.csv")], "missing.csv: no such file")
+    _bad(capsys, [str(tmp_path)], "is a directory")
+    _bad(capsys, [], "LOG.csv")
+    _bad(capsys, [good, "--method", "dqvi3"], "--method")
+    _bad(capsys, [good, "--forgetting", "0"], "--forgetting")
+    _bad(capsys, [good, "--forgetting", "abc"], "--forgetting")
+    _bad(capsys, [good, "--smooth", "4"], "--smooth")
+    _bad(capsys, [good, "--smooth", "fancy"], "--smooth")
+    _bad(capsys, [good, "--smooth", "11"], "not implemented yet")
+    _bad(capsys, [good, "--detect-changes"], "not implemented yet")
+    _bad(capsys, [good, "--bogus"], "unrecognized arguments")
+    _bad(capsys, [str(logs["no_twist"]), "--method", "fd"], "needs the twist columns")
+    _bad(capsys, [good, "--trace", str(tmp_path / "no" / "dir" / "t.csv")], "--trace")
+    text = Path(good).read_text().splitlines()
+    cells = text[5].split(",")
+    cells[4] = "nan"  # qw of data row 5
+    broken = tmp_path / "broken.csv"
+    broken.write_text("\n".join([*text[:5], ",".join(cells), *text[6:]]) + "\n")
+    _bad(capsys, [str(broken)], "line 6 (data row 5), column 'qw'")
+    binary = tmp_path / "binary.csv"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    assert main([str(binary)]) == 2
+    capsys.readouterr()
+
+
+def test_help_exits_zero(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "--detect-changes" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("how", ["console_script", "module"])
+def test_subprocess(logs, tmp_path, how):
+    if how == "console_script":
+        exe = shutil.which("freeflyer-estimate") or str(Path(sys.executable).parent / "freeflyer-estimate")
+        if not Path(exe).exists():
+            pytest.skip("console script not installed")
+        cmd = [exe]
+    else:
+        cmd = [sys.executable, "-m", "adaptive"]
+    ok = subprocess.run([*cmd, str(logs["main"]), "--json"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["physically_consistent"] is True
+    bad = subprocess.run([*cmd, str(tmp_path / "nope.csv")], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert bad.stdout == "" and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
