@@ -320,14 +320,15 @@ def substep_count(omega_norm: float, omega_dot_norm: float, dt: float) -> int:
 
     ``n = max(1, ceil(Ω dt / MAX_SUBSTEP_ANGLE))`` with ``Ω = |ω0| + |ω̇0| dt`` [rad/s], a bound on the
     peak angular rate over the interval (ω̇ is nearly constant over a short interval).  The
-    attitude ODE is quadratic in ω with coefficients |J_i − J_j|/J_k ≤ 1 for a physically consistent
-    body, so its solution's Taylor coefficients scale like Ω^k and the local error of an 8th-order
-    substep like (Ω h)^9: bounding the turn per substep bounds the relative error whatever the
-    body's speed.  The CoM's free drift is integrated exactly, so the linear velocity does not
-    enter; the thrust enters only through the attitude (g = R(q) F/m), so the position error scales
-    with |F|/m dt² times the attitude error of a substep.  With the angle bound 0.1 rad the 30 s
-    error on the paper's run is at the reference's own noise level (~1e-12 m, rad); see
-    MAX_SUBSTEP_ANGLE and the benchmark.
+    attitude ODE is quadratic in ω with coefficients |J_i − J_j|/J_k, which are ≤ 1 for a physically
+    consistent body, so its solution's Taylor coefficients scale like Ω^k and the local error of an
+    8th-order substep like (Ω h)^9: bounding the turn per substep bounds the relative error whatever
+    the body's speed.  (For an inconsistent J_C with a ratio κ > 1 the caller passes κ|ω0|.)
+    The CoM's free drift is integrated exactly, so the linear velocity does not enter; the thrust
+    enters only through the attitude (g = R(q) F/m), so the position error scales with |F|/m dt²
+    times the attitude error of a substep.  With the angle bound 0.1 rad the 30 s error on the
+    paper's run is at the reference's own noise level (~1e-12 m, rad); see MAX_SUBSTEP_ANGLE and
+    the benchmark.
     """
     turn = (omega_norm + omega_dot_norm * dt) * dt
     n = math.ceil(turn / MAX_SUBSTEP_ANGLE)
@@ -361,7 +362,9 @@ class RigidBodyModel:
     """Constants of one parameter set, precomputed for :func:`integrate_interval`.
 
     Built once per parameter set (and rebuilt only when the parameters change, e.g. at a grasp):
-    the principal moments ``J1, J2, J3`` of ``J_C``, the gyroscopic ratios ``(J2 − J3)/J1`` (cyclic),
+    the principal moments ``J1, J2, J3`` of ``J_C``, the gyroscopic ratios ``(J2 − J3)/J1`` (cyclic)
+    and ``κ = max(1, |ratios|)`` (the substep rule's rate factor, 1 unless J_C breaks the triangle
+    inequality),
     the principal-axes rotation ``Q_BP`` / ``q_BP``, the mass, the CoM offset and ``J_B``, all as
     Python floats for the scalar hot path.  ``params`` is kept.  Raises ValueError for a
     non-positive mass or a non-positive-definite ``J_C``.
@@ -387,6 +390,7 @@ class RigidBodyModel:
             (J2 - J3) / J1,
             (J3 - J1) / J2,
             (J1 - J2) / J3,
+            max(1.0, abs(J2 - J3) / J1, abs(J3 - J1) / J2, abs(J1 - J2) / J3),
         )
 
     @classmethod
@@ -446,7 +450,7 @@ def _advance(
     """One interval in component arithmetic: every argument is a sequence of Python floats, or of
     (n,) arrays (``batched``).  Returns the 13 state components."""
     (m, rx, ry, rz, Bxx, Byy, Bzz, Bxy, Bxz, Byz, Q00, Q01, Q02, Q10, Q11, Q12, Q20, Q21, Q22,
-     bw, bx, by, bz, iJ1, iJ2, iJ3, c1, c2, c3) = consts  # fmt: skip
+     bw, bx, by, bz, iJ1, iJ2, iJ3, c1, c2, c3, kappa) = consts  # fmt: skip
     qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = s
     tx, ty, tz, Fx, Fy, Fz = wrench
     n2 = qw * qw + qx * qx + qy * qy + qz * qz
@@ -508,7 +512,7 @@ def _advance(
     dox = ax + c1 * oy * oz
     doy = ay + c2 * oz * ox
     doz = az + c3 * ox * oy
-    omega_norm = (ox * ox + oy * oy + oz * oz) ** 0.5
+    omega_norm = kappa * (ox * ox + oy * oy + oz * oz) ** 0.5
     omega_dot_norm = (dox * dox + doy * doy + doz * doz) ** 0.5
     if batched:
         n = substep_count(float(np.max(omega_norm + omega_dot_norm * dt)), 0.0, dt)
