@@ -590,6 +590,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         """Reward terms (true state) and termination after a step."""
         qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = self._state.tolist()
         rx, ry, rz, rw, rqx, rqy, rqz = self._reference_values
+        a0, a1, a2, a3, a4, a5 = action.tolist()
         dx, dy, dz = px - rx, py - ry, pz - rz
         pos_sq = dx * dx + dy * dy + dz * dz
         omega_sq = wx * wx + wy * wy + wz * wz
@@ -603,7 +604,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             "reward_position": -self.position_weight * math.sqrt(pos_sq),
             "reward_attitude": -self.attitude_weight * 2.0 * math.acos(min(dot, 1.0)),
             "reward_velocity": -self.velocity_weight * vel_sq,
-            "reward_action": -self.action_weight * float(action @ action),
+            "reward_action": -self.action_weight
+            * (a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5),
             "reward_termination": -self.termination_penalty if terminated else 0.0,
         }
         return terms, terminated

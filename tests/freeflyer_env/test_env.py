@@ -431,3 +431,50 @@ def test_subclass_can_replace_the_task():
     assert info["reward_spin"] == 0.0
     _, r, _, _, info = env.step(np.array([0, 0, 1.0, 0, 0, 0]))
     assert r == info["reward_spin"] > 0
+
+
+def test_every_constructor_argument_is_documented():
+    import inspect
+
+    doc = FreeFlyerEnv.__doc__
+    for section in ("## Description", "## Action Space", "## Observation Space", "## Rewards",
+                    "## Starting State", "## Episode End", "## Arguments", "## Version History"):  # fmt: skip
+        assert section in doc
+    for name in inspect.signature(FreeFlyerEnv.__init__).parameters:
+        if name != "self":
+            assert f"``{name}" in doc, name
+    for term in REWARD_TERMS:
+        assert term in doc
+
+
+def test_random_payloads_in_the_env():
+    env = FreeFlyerEnv(payloads="random")
+    seen = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(120):  # 6 s: the random grasp happens in [1, 6] s
+            *_, info = env.step(np.zeros(6))
+            if info["event"] is not None:
+                assert info["event"]["kind"] == "grasp"
+                assert 1.0 <= info["time"] <= 6.0 + 0.05
+                assert info["params"][9] > PAPER_MAIN.mass
+                seen += 1
+                break
+    assert seen == 3
+
+
+def test_all_randomness_from_np_random(monkeypatch):
+    """No draws from numpy's global generator or Python's random module."""
+    import random
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("global random state used")
+
+    monkeypatch.setattr(np.random, "uniform", forbidden)
+    monkeypatch.setattr(np.random, "normal", forbidden)
+    monkeypatch.setattr(np.random, "standard_normal", forbidden)
+    monkeypatch.setattr(random, "random", forbidden)
+    env = FreeFlyerEnv(payloads="random", **NOISY)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.zeros(6))
