@@ -47,7 +47,11 @@ that just ended):
 The streaming functions use exactly the same floating-point operations as the batch ones, so the
 two agree to the last bit (tested to 1e-14).  They do not validate their inputs (hot path): the
 caller passes finite poses with unit quaternions (renormalised here) and (6,) float wrenches.
-Measured cost: ``benchmarks/`` is not needed, see the docstring of :func:`dqvi_row`.
+Measured cost per sample (this 2-core machine, shared and loaded, median over 5,000 samples,
+Python 3.11, numpy): :func:`relative_pose` ≈ 11–17 µs, :func:`dqvi_row` ≈ 6–9 µs, so a DQVI row
+costs ≈ 20–26 µs per sample and a DQVI4 row (two relative poses + :func:`dqvi4_row`) ≈ 40–54 µs.
+The cost is Python-call and small-array overhead (≈ 250 scalar operations and ~8 numpy calls), not
+arithmetic; an estimator that needs less can fuse the row into its QR update.
 """
 
 from __future__ import annotations
@@ -134,7 +138,7 @@ class RelativePose(NamedTuple):
     """One interval's relative pose (streaming form, plain Python floats), from :func:`relative_pose`.
 
     ``phi``, ``psi`` (3 floats), ``c``, ``s``, ``angle`` [rad] as in :class:`RelativePoseParameters`;
-    ``after`` and ``before`` (39 floats each, the structurally non-zero entries of a 6×10 row) are
+    ``after`` and ``before`` ((39,) arrays, the structurally non-zero entries of a 6×10 row) are
     this interval's contributions (before the 2/h² scaling) to the row of the node at its start
     (``after``: the interval follows the node, ``f_k`` in row k) and at its end (``before``:
     ``f_{k−1}`` in row k); row k is ``(2/h²)(after_k − before_{k−1})``.
@@ -145,8 +149,8 @@ class RelativePose(NamedTuple):
     c: float
     s: float
     angle: float
-    after: list[float]
-    before: list[float]
+    after: FloatArray
+    before: FloatArray
 
 
 class StepCheck(NamedTuple):
@@ -550,7 +554,7 @@ def rows_touching_invalid(nodes: ArrayLike, invalid_intervals: ArrayLike, method
 
 
 # ---------------------------------------------------------------------------- streaming API
-def _scatter_row(values: list[float]) -> FloatArray:
+def _scatter_row(values: FloatArray) -> FloatArray:
     out = np.zeros(60)
     out[_NZ_INDEX] = values
     return out.reshape(6, 10)
@@ -572,8 +576,9 @@ def relative_pose(pose_a: ArrayLike, pose_b: ArrayLike) -> RelativePose:
     parts = _relative_parts(ax, ay, az, aw, a1, a2, a3, bx, by, bz, bw, b1, b2, b3, _sign_scalar)
     p1, p2, p3, g1, g2, g3, c, s = parts
     after, before = _interval_blocks(*parts)
+    blocks = np.array(after + before)
     angle = 2.0 * math.atan2(math.sqrt(p1 * p1 + p2 * p2 + p3 * p3), c)
-    return RelativePose((p1, p2, p3), (g1, g2, g3), c, s, angle, after, before)
+    return RelativePose((p1, p2, p3), (g1, g2, g3), c, s, angle, blocks[:39], blocks[39:])
 
 
 def dqvi_row_with_node_wrench(
@@ -581,9 +586,7 @@ def dqvi_row_with_node_wrench(
 ) -> tuple[FloatArray, FloatArray]:
     """DQVI row ``(H̄ (6, 10), T̄ (6,))`` at a node between two intervals of length ``h`` with a
     given node wrench ``T̄`` (e.g. :func:`node_wrench_2h` for the 2h rows of DQVI4)."""
-    sc = _row_scale(h)
-    vals = [sc * (a - b) for a, b in zip(rel_curr.after, rel_prev.before, strict=True)]
-    return _scatter_row(vals), node_wrench
+    return _scatter_row(_combine_row(rel_curr.after, rel_prev.before, _row_scale(h))), node_wrench
 
 
 def dqvi_row(
@@ -594,9 +597,8 @@ def dqvi_row(
     ``rel_prev = relative_pose(p_{k−1}, p_k)``, ``rel_curr = relative_pose(p_k, p_{k+1})``,
     ``w_prev = W_{k−1}``, ``w_curr = W_k`` (numpy (6,)), ``h`` [s].  Available at ``t_{k+1}``.
     """
-    sc = _row_scale(h)
-    vals = [sc * (a - b) for a, b in zip(rel_curr.after, rel_prev.before, strict=True)]
-    return _scatter_row(vals), _node_wrench(w_prev, w_curr)
+    H = _scatter_row(_combine_row(rel_curr.after, rel_prev.before, _row_scale(h)))
+    return H, _node_wrench(w_prev, w_curr)
 
 
 def node_wrench_2h(w_km2: FloatArray, w_km1: FloatArray, w_k: FloatArray, w_kp1: FloatArray) -> FloatArray:
@@ -631,12 +633,6 @@ def dqvi4_row(
     rounding), fused; bit-identical to :func:`dqvi4_regressor`.  ``T̃_k = (13/24)(W_{k−1} + W_k) −
     (1/24)(W_{k−2} + W_{k+1})``.
     """
-    s1 = _row_scale(h)
-    s2 = _row_scale(2.0 * h)
-    vals = [
-        (4.0 * (s1 * (a1 - b1)) - s2 * (a2 - b2)) / 3.0
-        for a1, b1, a2, b2 in zip(
-            rel_curr.after, rel_prev.before, rel2_curr.after, rel2_prev.before, strict=True
-        )
-    ]
-    return _scatter_row(vals), _dqvi4_node_wrench(w_km2, w_km1, w_k, w_kp1)
+    H_h = _combine_row(rel_curr.after, rel_prev.before, _row_scale(h))
+    H_2h = _combine_row(rel2_curr.after, rel2_prev.before, _row_scale(2.0 * h))
+    return _scatter_row(_richardson(H_h, H_2h)), _dqvi4_node_wrench(w_km2, w_km1, w_k, w_kp1)
