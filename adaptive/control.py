@@ -35,6 +35,8 @@ defaults give 0.05 at Δt = 0.05 s).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
@@ -42,15 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.inertia import InertialParameters
-from adaptive.trajectory import (
-    ReferenceState,
-    _cross3,
-    _quat_conj_mul,
-    _rotation_matrix,
-    _rotvec_from_quat,
-    as_pose,
-    as_twist,
-)
+from adaptive.trajectory import QUAT_NORM_TOL, ReferenceState, as_twist
 
 FloatArray = NDArray[np.float64]
 SaturationMode = Literal["scale", "clip"]
@@ -164,19 +158,39 @@ class ControlTerms(NamedTuple):
     """True if the limits changed the wrench."""
 
 
-def _rotation_error(q_IB: FloatArray, q_ref_IB: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(φ, R_e)``: rotation vector of ``q_ref* ∘ q`` and ``R_e = R_refᵀ R``."""
-    q_e = _quat_conj_mul(q_ref_IB, q_IB)
-    return _rotvec_from_quat(q_e), _rotation_matrix(q_e)
+# ---------------------------------------------------------------------------- scalar kernel
+# The law runs once per control step next to a ~30 µs simulator step, so it is written on Python
+# floats (3-vectors as tuples, rotation matrices as row-major 9-tuples): numpy's per-call overhead
+# on 3-vectors made it ~2.5x slower.  Every formula below is one line of the module docstring.
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]
 
 
-def _inverse_dynamics(M: FloatArray, twist_B: FloatArray, twist_dot_B: FloatArray) -> FloatArray:
-    """``M V̇ + [ω×L + v×p ; ω×p]`` with ``[L; p] = M V``: the same as
-    :func:`adaptive.rigid_body.newton_euler_wrench` (tested), with ``M`` precomputed."""
-    Lp = M @ twist_B
-    omega, v, L, p = twist_B[:3], twist_B[3:], Lp[:3], Lp[3:]
-    bias = np.concatenate([_cross3(omega, L) + _cross3(v, p), _cross3(omega, p)])
-    return M @ twist_dot_B + bias
+def _components(value: ArrayLike, n: int, name: str, what: str) -> list[float]:
+    """``value`` as ``n`` finite floats; ValueError naming ``name`` otherwise."""
+    if type(value) is np.ndarray and value.shape == (n,) and value.dtype == np.float64:
+        out = value.tolist()
+    else:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (n,):
+            raise ValueError(f"{name}: expected {what} of shape ({n},), got {arr.shape}")
+        out = arr.tolist()
+    total = sum(out)
+    if total - total != 0.0:  # NaN iff some entry is NaN or ±inf (or the sum overflows)
+        raise ValueError(f"{name}: contains non-finite (or overflowing) values: {out}")
+    return out
+
+
+def _pose_components(pose_I: ArrayLike) -> list[float]:
+    """``[px, py, pz, qw, qx, qy, qz]`` validated, the quaternion renormalised."""
+    pose = _components(pose_I, 7, "pose_I", "pose [px, py, pz, qw, qx, qy, qz]")
+    n = math.sqrt(pose[3] * pose[3] + pose[4] * pose[4] + pose[5] * pose[5] + pose[6] * pose[6])
+    if abs(n - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(
+            f"pose_I: quaternion [qw, qx, qy, qz] must have unit norm (within {QUAT_NORM_TOL:g}), "
+            f"got norm {n:.6g}"
+        )
+    return pose[:3] + [x / n for x in pose[3:]]
 
 
 def _check_ref(ref: Any) -> ReferenceState:
@@ -185,17 +199,84 @@ def _check_ref(ref: Any) -> ReferenceState:
     return ref
 
 
+def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _add(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _sub(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _lincomb(ka: float, a: Sequence[float], kb: float, b: Sequence[float]) -> Vec3:
+    """``ka a + kb b``."""
+    return (ka * a[0] + kb * b[0], ka * a[1] + kb * b[1], ka * a[2] + kb * b[2])
+
+
+def _mat_T_vec(R: Mat3, x: Sequence[float]) -> Vec3:
+    """``Rᵀ x``."""
+    return (
+        R[0] * x[0] + R[3] * x[1] + R[6] * x[2],
+        R[1] * x[0] + R[4] * x[1] + R[7] * x[2],
+        R[2] * x[0] + R[5] * x[1] + R[8] * x[2],
+    )
+
+
+def _sym_vec(J: Sequence[float], x: Sequence[float]) -> Vec3:
+    """``J x`` for ``J = [Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]``."""
+    return (
+        J[0] * x[0] + J[3] * x[1] + J[4] * x[2],
+        J[3] * x[0] + J[1] * x[1] + J[5] * x[2],
+        J[4] * x[0] + J[5] * x[1] + J[2] * x[2],
+    )
+
+
+def _rotation(q: Sequence[float]) -> Mat3:
+    """``R(q)`` (body → inertial) of a unit quaternion, row-major."""
+    w, x, y, z = q
+    return (
+        w * w + x * x - y * y - z * z,
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        w * w - x * x + y * y - z * z,
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        w * w - x * x - y * y + z * z,
+    )
+
+
+def _attitude_error(q_IB: Sequence[float], q_ref_IB: Sequence[float]) -> tuple[Vec3, Mat3]:
+    """``(φ, R_e)``: rotation vector of ``q_e = q_ref* ∘ q`` (angle in [0, π]) and ``R_e = R(q_e)``."""
+    a0, a1, a2, a3 = q_ref_IB[0], -q_ref_IB[1], -q_ref_IB[2], -q_ref_IB[3]
+    b0, b1, b2, b3 = q_IB
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    R_e = _rotation((w, x, y, z))
+    sign = 1.0 if w >= 0.0 else -1.0  # q and −q are the same attitude: take the short way
+    vn = math.sqrt(x * x + y * y + z * z)
+    k = sign * 2.0 * math.atan2(vn, abs(w)) / vn if vn > 1e-12 else 2.0 / w
+    return (k * x, k * y, k * z), R_e
+
+
 def tracking_error(pose_I: ArrayLike, twist_B: ArrayLike, ref: ReferenceState) -> TrackingError:
     """Errors of the measured pose ``[p_I, q_IB]`` (7,) and body twist (6,) w.r.t. ``ref``."""
-    pose = as_pose(pose_I, "pose_I")
-    V = as_twist(twist_B, "twist_B")
+    pose = _pose_components(pose_I)
+    V = _components(twist_B, 6, "twist_B", "twist [wx, wy, wz, vx, vy, vz]")
     ref = _check_ref(ref)
-    phi, R_e = _rotation_error(pose[3:], ref.q_IB)
+    ref_pose, ref_twist = ref.pose_I.tolist(), ref.twist_B.tolist()
+    phi, R_e = _attitude_error(pose[3:], ref_pose[3:])
     return TrackingError(
-        position_I=pose[:3] - ref.p_I,
-        attitude_B=phi,
-        omega_B=V[:3] - R_e.T @ ref.omega_B,
-        v_B=V[3:] - R_e.T @ ref.v_B,
+        position_I=np.array(_sub(pose[:3], ref_pose[:3])),
+        attitude_B=np.array(phi),
+        omega_B=np.array(_sub(V[:3], _mat_T_vec(R_e, ref_twist[:3]))),
+        v_B=np.array(_sub(V[3:], _mat_T_vec(R_e, ref_twist[3:]))),
     )
 
 
@@ -284,6 +365,7 @@ class SE3TrackingController:
         limit.setflags(write=False)
         self._limit = limit
         self._limited = bool(np.any(np.isfinite(limit)))
+        self._limit_list = limit.tolist()
 
     # ------------------------------------------------------------------ configuration
     def set_model(self, params: InertialParameters | Any) -> None:
@@ -296,7 +378,10 @@ class SE3TrackingController:
             raise ValueError(msg if msg.startswith("model") else f"model: {msg}") from None
         model.require_consistent("model")
         self._model = model
-        self._M = model.spatial_inertia()
+        # m, c = m r and J_B (6 entries) as floats for the kernel
+        self._mass = model.mass
+        self._first_moment = tuple(model.first_moment_B.tolist())
+        self._J6 = (*np.diag(model.inertia_B).tolist(), *model.inertia_B[[0, 0, 1], [1, 2, 2]].tolist())
 
     @property
     def model(self) -> InertialParameters:
@@ -320,42 +405,78 @@ class SE3TrackingController:
     def compute(self, pose_I: ArrayLike, twist_B: ArrayLike, ref: ReferenceState) -> FloatArray:
         """Body wrench ``[τ about B; F]`` (6,) [Nm, N] for the measured pose ``[p_I, q_IB]`` (7,)
         and body twist ``[ω; v]`` (6,), tracking ``ref``; within the actuator limits."""
-        return self.compute_terms(pose_I, twist_B, ref).wrench_B
+        return np.array(self._evaluate(pose_I, twist_B, ref)[0])
 
     def compute_terms(self, pose_I: ArrayLike, twist_B: ArrayLike, ref: ReferenceState) -> ControlTerms:
         """As :meth:`compute`, also returning the feed-forward and feedback parts and the errors."""
-        pose = as_pose(pose_I, "pose_I")
-        V = as_twist(twist_B, "twist_B")
-        ref = _check_ref(ref)
-        omega, v = V[:3], V[3:]
-        phi, R_e = _rotation_error(pose[3:], ref.q_IB)
-        omega_ref, v_ref = ref.twist_B[:3], ref.twist_B[3:]
-        omega_dot_ref, v_dot_ref = ref.twist_dot_B[:3], ref.twist_dot_B[3:]
-        # Reference vectors transported into the current body frame, R_eᵀ x, computed as rows xᵀ R_e:
-        # rates, angular acceleration, and the body-coordinate acceleration of B, v̇ + ω × v.
-        omega_ref_B, v_ref_B, omega_dot_ref_B, accel_ref_B = (
-            np.array([omega_ref, v_ref, omega_dot_ref, v_dot_ref + _cross3(omega_ref, v_ref)]) @ R_e
+        wrench, unsaturated, feedforward, feedback, (e_p, phi, e_omega, e_v), saturated = self._evaluate(
+            pose_I, twist_B, ref
         )
-        position_error_I = pose[:3] - ref.p_I
-        err = TrackingError(position_error_I, phi, omega - omega_ref_B, v - v_ref_B)
+        error = TrackingError(np.array(e_p), np.array(phi), np.array(e_omega), np.array(e_v))
+        return ControlTerms(
+            np.array(wrench),
+            np.array(unsaturated),
+            np.array(feedforward),
+            np.array(feedback),
+            error,
+            saturated,
+        )
 
-        a_ff = np.concatenate(
-            [omega_dot_ref_B - _cross3(omega, omega_ref_B), accel_ref_B - _cross3(omega, v)]
+    def _spatial_inertia_times(self, alpha: Vec3, accel: Vec3) -> tuple[Vec3, Vec3]:
+        """``M̂ [α; a] = [J_B α + c × a ; m a − c × α]`` (``c = m r``)."""
+        c, m = self._first_moment, self._mass
+        return _add(_sym_vec(self._J6, alpha), _cross(c, accel)), _lincomb(m, accel, -1.0, _cross(c, alpha))
+
+    def _evaluate(self, pose_I: ArrayLike, twist_B: ArrayLike, ref: ReferenceState) -> tuple[Any, ...]:
+        pose = _pose_components(pose_I)
+        V = _components(twist_B, 6, "twist_B", "twist [wx, wy, wz, vx, vy, vz]")
+        ref = _check_ref(ref)
+        ref_pose, ref_twist, ref_twist_dot = (
+            ref.pose_I.tolist(),
+            ref.twist_B.tolist(),
+            ref.twist_dot_B.tolist(),
         )
-        a_fb = np.concatenate(
-            [
-                -self._kp_R * phi - self._kd_R * err.omega_B,
-                -self._kp_p * (position_error_I @ _rotation_matrix(pose[3:])) - self._kd_p * err.v_B,
-            ]
-        )
-        feedforward = _inverse_dynamics(self._M, V, a_ff)
-        feedback = self._M @ a_fb
-        unsaturated = feedforward + feedback
-        if self._limited:
-            wrench, saturated = _saturate(unsaturated, self._limit, self._saturation)
-        else:
-            wrench, saturated = unsaturated, False
-        return ControlTerms(wrench, unsaturated, feedforward, feedback, err, saturated)
+        omega, v = V[:3], V[3:]
+        omega_ref, v_ref = ref_twist[:3], ref_twist[3:]
+
+        # errors
+        phi, R_e = _attitude_error(pose[3:], ref_pose[3:])
+        omega_ref_B = _mat_T_vec(R_e, omega_ref)  # reference rates transported into the current body
+        v_ref_B = _mat_T_vec(R_e, v_ref)
+        e_p_I = _sub(pose[:3], ref_pose[:3])
+        e_omega = _sub(omega, omega_ref_B)
+        e_v = _sub(v, v_ref_B)
+
+        # feed-forward acceleration: the reference's, transported, minus the frame terms
+        alpha_ff = _sub(_mat_T_vec(R_e, ref_twist_dot[:3]), _cross(omega, omega_ref_B))
+        accel_ref_B = _mat_T_vec(R_e, _add(ref_twist_dot[3:], _cross(omega_ref, v_ref)))
+        accel_ff = _sub(accel_ref_B, _cross(omega, v))
+        # feedback acceleration
+        alpha_fb = _lincomb(-self._kp_R, phi, -self._kd_R, e_omega)
+        e_p_B = _mat_T_vec(_rotation(pose[3:]), e_p_I)
+        accel_fb = _lincomb(-self._kp_p, e_p_B, -self._kd_p, e_v)
+
+        # inverse dynamics of the model at the measured twist: M̂ a_ff + [ω×L + v×p ; ω×p], [L; p] = M̂ V
+        L, p = self._spatial_inertia_times(omega, v)
+        tau_ff, force_ff = self._spatial_inertia_times(alpha_ff, accel_ff)
+        tau_ff = _add(tau_ff, _add(_cross(omega, L), _cross(v, p)))
+        force_ff = _add(force_ff, _cross(omega, p))
+        tau_fb, force_fb = self._spatial_inertia_times(alpha_fb, accel_fb)
+        feedforward = (*tau_ff, *force_ff)
+        feedback = (*tau_fb, *force_fb)
+        unsaturated = tuple(a + b for a, b in zip(feedforward, feedback, strict=True))
+        wrench, saturated = self._saturate(unsaturated)
+        return wrench, unsaturated, feedforward, feedback, (e_p_I, phi, e_omega, e_v), saturated
+
+    def _saturate(self, wrench: tuple[float, ...]) -> tuple[tuple[float, ...], bool]:
+        if not self._limited:
+            return wrench, False
+        lim = self._limit_list
+        if self._saturation == "clip":
+            out = tuple(min(max(w, -li), li) for w, li in zip(wrench, lim, strict=True))
+            return out, out != wrench
+        worst = max(abs(w) / li for w, li in zip(wrench, lim, strict=True))
+        return (tuple(w / worst for w in wrench), True) if worst > 1.0 else (wrench, False)
 
     def __repr__(self) -> str:
         return (
