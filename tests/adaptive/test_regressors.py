@@ -208,8 +208,39 @@ def test_t2_rows_are_the_discrete_action_derivative_and_the_printed_b_is_not() -
     poses = random_large_step_poses(8, rng)
     pi = PAPER_MAIN.pi
     assert _action_gradient_mismatch(poses, pi, 0.05, printed_b=False) <= 1e-8
-    # §5 D1: the printed B_k fails (spec: relative mismatch 0.3)
-    assert _action_gradient_mismatch(poses, pi, 0.05, printed_b=True) > 3e-2
+    # §5 D1: the printed B_k fails (spec: relative mismatch 0.3; here 0.42)
+    assert _action_gradient_mismatch(poses, pi, 0.05, printed_b=True) > 0.1
+
+
+def test_section5_effects_of_the_printed_equations(main_runs: dict[float, Run]) -> None:
+    """§5 D1 (printed B_k): residual 65 % of the signal at every h, LS errors 10 % / 33 % / 14 %;
+    D3 (one wrench per node): residual 14× larger at h = 0.05, CoM error 6× larger."""
+    for h in (0.1, 0.05, 0.025):
+        run = main_runs[h]
+        T = 0.5 * (run.wrenches[:-1] + run.wrenches[1:])
+        H_printed = spec_rows(run.poses, h, printed_b=True)
+        assert within(rms(residual((H_printed, T))) / rms(T), 0.65), h
+        if h == 0.05:
+            for got, want in zip(ls_group_errors((H_printed, T)), (0.10, 0.33, 0.14), strict=True):
+                assert within(got, want)
+            rows = dqvi_regressor(run.poses, run.wrenches, h)
+            one_sided = (rows.H, run.wrenches[rows.nodes])
+            assert within(rms(residual(one_sided)) / rms(residual(rows)), 14.0)
+            assert within(ls_group_errors(one_sided)[1] / ls_group_errors(rows)[1], 6.0)
+
+
+def test_translational_rows_sanity_limit(main_runs: dict[float, Run]) -> None:
+    """§3.5: with r = 0 the force rows are ``(m/h²) R_kᵀ (l_{k+1} − 2 l_k + l_{k−1}) + O(h²)``."""
+    pi0 = PI_MAIN.copy()
+    pi0[6:9] = 0.0
+    gaps = []
+    for h in (0.1, 0.05, 0.025, 0.0125):
+        run = main_runs[h]
+        H, _, k = dqvi_regressor(run.poses, run.wrenches, h)
+        l, R = run.poses[:, :3], quat_to_rotation_matrix(run.poses[:, 3:])
+        second_difference_B = np.einsum("kji,kj->ki", R[k], l[k + 1] - 2 * l[k] + l[k - 1]) / h**2
+        gaps.append(np.max(np.abs(H[:, 3:] @ pi0 - pi0[9] * second_difference_B)))
+    assert np.all(np.abs(orders(gaps) - 2.0) <= 0.1), (gaps, orders(gaps))
 
 
 # ----------------------------------------------------------------------------------- T3
