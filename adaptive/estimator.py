@@ -36,6 +36,7 @@ consecutive rejected steps.
 from __future__ import annotations
 
 import math
+import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -400,9 +401,17 @@ class _SdpAdapter:
         from adaptive.sdp import ConsistentLeastSquares
 
         self._solver = ConsistentLeastSquares(eps)
+        #: always solve the conic problem with clarabel (skip the active-set shortcut; benchmarks)
+        self.force_clarabel = False
+        #: number of solves and their total wall time [ns] (for latency attribution)
+        self.n_solves = 0
+        self.time_ns = 0
 
     def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
-        res = self._solver.solve(R, z, pi_ls=pi_ls)
+        t0 = time.perf_counter_ns()
+        res = self._solver.solve(R, z, pi_ls=pi_ls, method="clarabel" if self.force_clarabel else "auto")
+        self.time_ns += time.perf_counter_ns() - t0
+        self.n_solves += 1
         status = f"{res.status.value} by {res.solved_by} {res.solver_status}".strip()
         if not res.ok or res.rank_deficient:
             return None, status

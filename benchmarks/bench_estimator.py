@@ -1,0 +1,162 @@
+"""Per-update latency of OnlineEstimator (regressor rows + recursive QR + excitation test + consistency).
+
+Cases (h = 0.05 s, §7 excitation, 2,400 samples = 120 s per run, noise of §7):
+  (a) main set: the LS solution is consistent, the SDP is skipped (Cholesky test only);
+  (b) a body whose inertia about the CoM violates the triangle inequality (J_C = diag(0.5, 0.5, 1.5)):
+      the LS fit converges to an inconsistent π, so the constraint is active at (almost) every step;
+  (b') as (b) with the SDP forced through clarabel (no active-set Newton shortcut);
+  (ref) cvxpy with Parameters (R, z) solving the same SDP ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` on the (R, z) of
+      case (b), with clarabel and with SCS as cvxpy's solver (compiled once; the time is per
+      ``problem.solve``).
+
+Statistics are over the updates after the first 50 samples (those only fill the stencil / warm up).
+Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [--ref-solves M]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+
+import numpy as np
+
+from adaptive.estimator import OnlineEstimator
+from adaptive.excitation import paper_excitation
+from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
+from adaptive.logs import RobotLog, log_from_states
+from adaptive.robots import PAPER_MAIN
+from freeflyer_env.dynamics import initial_state, simulate
+
+H = 0.05
+SKIP = 50
+INCONSISTENT = InertialParameters.from_com_inertia(5.0, np.array([0.05, 0.1, 0.05]), np.diag([0.5, 0.5, 1.5]))
+
+
+def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
+    rng = np.random.default_rng(seed)
+    W = paper_excitation(n, H, params)
+    D = rng.normal(0.0, 1e-5 / math.sqrt(H), (n, 6))
+    X = simulate(initial_state(), params, W, H, D)
+    return log_from_states(X, W + rng.normal(0.0, 1e-3 / math.sqrt(H), W.shape), H)
+
+
+def time_updates(log: RobotLog, method: str, force_clarabel: bool = False, keep_qr: bool = False):
+    est = OnlineEstimator(method, H)
+    if force_clarabel:
+        est._sdp.force_clarabel = True
+    twists = log.twists if method == "fd" else None
+    times = np.empty(log.n_samples)
+    active = 0
+    qr_states = []
+    clock = time.perf_counter_ns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no rejected steps expected on these data
+        for k in range(log.n_samples):
+            tw = None if twists is None else twists[k]
+            t0 = clock()
+            res = est.update(log.t[k], log.poses[k], log.wrenches[k], tw)
+            times[k] = clock() - t0
+            active += res.constraint_active
+            assert res.pi is None or res.physically_consistent
+            if keep_qr and k >= SKIP and res.constraint_active:
+                qr_states.append((est._qr.R, est._qr.z))
+    sdp = est._sdp
+    sdp_us = sdp.time_ns / max(sdp.n_solves, 1) * 1e-3 if hasattr(sdp, "time_ns") else float("nan")
+    return times[SKIP:] * 1e-3, active, res, qr_states, sdp_us
+
+
+def cvxpy_reference(qr_states, solver: str, n_solves: int):
+    import cvxpy as cp
+
+    R = cp.Parameter((10, 10))
+    z = cp.Parameter(10)
+    x = cp.Variable(10)
+    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = (x[i] for i in range(10))
+    half = 0.5 * (jxx + jyy + jzz)
+    P = cp.bmat(
+        [
+            [half - jxx, -jxy, -jxz, hx],
+            [-jxy, half - jyy, -jyz, hy],
+            [-jxz, -jyz, half - jzz, hz],
+            [hx, hy, hz, m],
+        ]
+    )
+    prob = cp.Problem(cp.Minimize(cp.norm(R @ x - z)), [0.5 * (P + P.T) >> CONSISTENCY_EPS * np.eye(4)])
+    idx = np.linspace(0, len(qr_states) - 1, n_solves).astype(int)
+    times = []
+    opts = {"eps": 1e-9} if solver == "SCS" else {}
+    for i in idx:
+        R.value, z.value = qr_states[i]
+        t0 = time.perf_counter()
+        prob.solve(solver=solver, **opts)
+        times.append(time.perf_counter() - t0)
+    return np.array(times) * 1e6
+
+
+def fmt(name: str, t_us: np.ndarray, extra: str = "") -> str:
+    return (
+        f"{name:52s} median {np.median(t_us):8.1f} us   p90 {np.percentile(t_us, 90):8.1f}   "
+        f"p99 {np.percentile(t_us, 99):8.1f}   max {t_us.max():9.1f}  (n={t_us.size}) {extra}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=2400)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ref-solves", type=int, default=100)
+    args = ap.parse_args()
+    n = args.steps + SKIP
+    log_a = make_log(PAPER_MAIN, n)
+    log_b = make_log(INCONSISTENT, n)
+    print(
+        f"OnlineEstimator per-update latency, {args.steps} timed updates per run, best of {args.repeats} runs"
+    )
+    medians: dict[str, float] = {}
+    qr_states = None
+    cases = [
+        ("(a) LS consistent, dqvi4 (default)", log_a, "dqvi4", False),
+        ("(a) LS consistent, dqvi", log_a, "dqvi", False),
+        ("(a) LS consistent, fd", log_a, "fd", False),
+        ("(b) constraint active, dqvi4", log_b, "dqvi4", False),
+        ("(b) constraint active, dqvi", log_b, "dqvi", False),
+        ("(b') constraint active, dqvi4, SDP via clarabel", log_b, "dqvi4", True),
+    ]
+    for name, log, method, force in cases:
+        best = None
+        for r in range(args.repeats):
+            t_us, active, res, states = time_updates(
+                log, method, force, keep_qr=(qr_states is None and r == 0 and name.startswith("(b)"))
+            )
+            if states:
+                qr_states = states
+            if best is None or np.median(t_us) < np.median(best[0]):
+                best = (t_us, active, res)
+        t_us, active, res = best
+        medians[name] = float(np.median(t_us))
+        print(fmt(name, t_us, f"constraint active {active}/{n}, final {res.status.value}"))
+    assert qr_states, "case (b) produced no active-constraint steps"
+    for solver in ("CLARABEL", "SCS"):
+        try:
+            t_ref = cvxpy_reference(qr_states, solver, args.ref_solves)
+        except Exception as exc:  # pragma: no cover - reference only
+            print(f"cvxpy/{solver}: unavailable ({exc})")
+            continue
+        name = f"(ref) cvxpy+Parameters/{solver}, one solve"
+        medians[name] = float(np.median(t_ref))
+        print(fmt(name, t_ref))
+    print("\nratios (median cvxpy solve / median estimator update):")
+    for ref in [k for k in medians if k.startswith("(ref)")]:
+        for case in (
+            "(a) LS consistent, dqvi4 (default)",
+            "(b) constraint active, dqvi4",
+            "(b') constraint active, dqvi4, SDP via clarabel",
+        ):
+            print(f"  {ref:42s} / {case:48s} = {medians[ref] / medians[case]:7.1f}x")
+    print("\ntargets: median <= 60 us in (a), <= 300 us in (b), p99 <= 1 ms")
+
+
+if __name__ == "__main__":
+    main()
