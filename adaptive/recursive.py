@@ -137,13 +137,14 @@ class RecursiveQR:
 
     @property
     def R(self) -> FloatArray:
-        """Upper-triangular factor R (n×n, a copy); ``RᵀR`` is the (weighted) information matrix."""
-        return self._r_aug[: self._n, : self._n].copy()
+        """Upper-triangular factor R (n×n, a Fortran-ordered copy); ``RᵀR`` is the (weighted)
+        information matrix."""
+        return self._W[: self._n, : self._n].copy(order="F")
 
     @property
     def z(self) -> FloatArray:
         """``z = Q₁ᵀ T`` (n,, a copy): ``‖Hπ − T‖² = ‖Rπ − z‖² + rss``."""
-        return self._r_aug[: self._n, self._n].copy()
+        return self._W[: self._n, self._n].copy()
 
     @property
     def rss(self) -> float:

@@ -47,7 +47,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from adaptive.inertia import CONSISTENCY_EPS
 
@@ -75,6 +75,8 @@ _dtrcon = lapack.dtrcon
 _dpotrf = lapack.dpotrf
 _dsyev = lapack.dsyev
 _dgesv = lapack.dgesv
+_dtrmv = blas.dtrmv
+_TRIU_MASK = np.triu(np.ones((_N, _N)))
 
 
 def pseudo_inertia_svec_matrix() -> FloatArray:
@@ -303,6 +305,8 @@ class ConsistentLeastSquares:
         self._eps_I = eps * np.eye(4, order="F")
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
+        self._K11 = np.zeros((_N + 1, _N + 1), order="F")  # rank-one Newton work arrays
+        self._rhs11 = np.empty(_N + 1)
 
     # ------------------------------------------------------------------ helpers
     def pseudo_inertia(self, pi: FloatArray) -> FloatArray:
@@ -332,14 +336,19 @@ class ConsistentLeastSquares:
         return R, z
 
     def _result(
-        self, pi, status, by, iters, R, z, t0, rank_def=False, solver_status=""
+        self, pi, status, by, iters, Rf, z, t0, rank_def=False, solver_status=""
     ) -> ConsistentLSResult:
+        """Final check (λ_min ≥ ε − lambda_tol, else failed) and the result record; ``Rf`` is R in
+        Fortran order (only its upper triangle is read)."""
         lam = self.lambda_min(pi) if pi is not None else math.nan
         if pi is not None and not (lam >= self.eps - self.lambda_tol):
             pi, status = None, ConsistentLSStatus.FAILED
         if status is ConsistentLSStatus.FAILED:
             pi = None
-        obj = float(np.linalg.norm(np.triu(R) @ pi - z)) if pi is not None else math.nan
+            obj = math.nan
+        else:
+            res = _dtrmv(Rf, pi) - z  # upper-triangular R π
+            obj = math.sqrt(float(res @ res))
         return ConsistentLSResult(
             pi, status, by, iters, lam, obj, time.perf_counter() - t0, rank_def, solver_status
         )
@@ -358,7 +367,10 @@ class ConsistentLeastSquares:
         Arguments:
             R: (10, 10) upper triangular (entries below the diagonal are ignored).
             z: (10,).
-            pi_ls: the unconstrained solution ``R⁻¹z`` if the caller has it (saves a solve).
+            pi_ls: the unconstrained solution ``R⁻¹z`` if the caller has it (saves the rank test
+                and a solve): passing it asserts that R is full rank, as when it comes from
+                :meth:`RecursiveQR.solve <adaptive.recursive.RecursiveQR.solve>` (which returns
+                π only then).
             prior: π pulled toward in the unexcited directions when R is rank deficient
                 (default: the last good answer, else 0).
             method: ``"auto"`` (LS test, then active-set Newton if enabled, then clarabel) or
@@ -368,32 +380,39 @@ class ConsistentLeastSquares:
             raise ValueError(f"method: expected 'auto' or 'clarabel', got {method!r}")
         t0 = time.perf_counter()
         R, z = self._validate(R, z)
-        Rf = np.asfortranarray(R)
-        rcond, info = _dtrcon(Rf, norm="1", uplo="U", diag="N")
-        full_rank = info == 0 and rcond > 0.0 and rcond >= self.rcond_tol
-        if not full_rank:
-            return self._solve_rank_deficient(R, z, prior, t0)
-        if method == "clarabel":
-            return self._solve_clarabel(R, z, t0)
-        if pi_ls is None:
+        R = Rf = np.asfortranarray(R)
+        if pi_ls is not None and method == "auto":
+            # the caller vouches for full rank (RecursiveQR.solve returns pi only then)
+            pi_ls = pi_ls if type(pi_ls) is np.ndarray else np.asarray(pi_ls, dtype=float)
+            if pi_ls.shape != (_N,):
+                raise ValueError(f"pi_ls: expected shape (10,), got {pi_ls.shape}")
+        else:
+            rcond, info = _dtrcon(Rf, norm="1", uplo="U", diag="N")
+            if not (info == 0 and rcond > 0.0 and rcond >= self.rcond_tol):
+                return self._solve_rank_deficient(R, z, prior, t0)
+            if method == "clarabel":
+                return self._solve_clarabel(R, z, t0)
             pi_ls, info = _dtrtrs(Rf, z, lower=0)
             if info != 0:  # pragma: no cover - excluded by the rcond test
                 return self._solve_rank_deficient(R, z, prior, t0)
-        else:
-            pi_ls = np.asarray(pi_ls, dtype=float)
-            if pi_ls.shape != (_N,):
-                raise ValueError(f"pi_ls: expected shape (10,), got {pi_ls.shape}")
         if self.is_consistent(pi_ls):
             self._last_u = None
             self._last_pi = pi_ls
             return self._result(pi_ls, ConsistentLSStatus.SOLVED, "ls", 0, R, z, t0)
         if self.active_set:
-            Ru = np.triu(Rf)  # entries below the diagonal are ignored
+            Ru = Rf * _TRIU_MASK  # entries below the diagonal are ignored
             G, Rtz = Ru.T @ Ru, Ru.T @ z
             U0 = self._last_u
-            newton = self._face_newton(G, Rtz, pi_ls, 1 if U0 is None else U0.shape[1], U0)
-            if newton is None and U0 is not None and U0.shape[1] != 1:
-                newton = self._face_newton(G, Rtz, pi_ls, 1)
+            if U0 is None or U0.shape[1] == 1:
+                if U0 is None:
+                    _, V, info = _dsyev(self.pseudo_inertia(pi_ls))
+                    U0 = V[:, :1]
+                newton = self._newton_rank1(G, Rtz, Rf, pi_ls, U0[:, 0])
+            else:  # the last optimum lay on a face of rank > 1: try it, then rank one
+                newton = self._face_newton(G, Rtz, pi_ls, U0.shape[1], U0)
+                if newton is None:
+                    _, V, _ = _dsyev(self.pseudo_inertia(pi_ls))
+                    newton = self._newton_rank1(G, Rtz, Rf, pi_ls, V[:, 0])
             if newton is not None:
                 pi, U, iters = newton
                 self._last_u, self._last_pi = U, pi
@@ -460,6 +479,62 @@ class ConsistentLeastSquares:
         return result
 
     # ------------------------------------------------------------------ active-set Newton
+    def _newton_rank1(
+        self, G: FloatArray, Rtz: FloatArray, Rf: FloatArray, pi_ls: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray, int] | None:
+        """:meth:`_face_newton` for r = 1 (the common case), written with few array operations.
+
+        First iterate: the LS restricted to ``uᵀP(π)u = ε`` in closed form,
+        ``π = π_ls + μ G⁻¹a``, ``μ = (ε − aᵀπ_ls)/(aᵀG⁻¹a)``, with ``G⁻¹a`` from two triangular
+        solves; then Newton on ``[Gπ − Rᵀz − μa(π); λ₁(P(π)) − ε] = 0`` with the Jacobian
+        ``[[G + 2μ Σ_{j>1} c_j c_jᵀ/(λ_j − λ₁), −a], [aᵀ, 0]]``.  Same certificate."""
+        eps = self.eps
+        a = (u @ _E_U).reshape(_N, 4) @ u  # ∇_π uᵀP(π)u
+        w_, info = _dtrtrs(Rf, a, lower=0, trans=1)  # R⁻ᵀ a
+        if info != 0:
+            return None
+        Ginv_a, info = _dtrtrs(Rf, w_, lower=0)
+        denom = float(w_ @ w_)
+        if not denom > 0.0:
+            return None
+        mu = (eps - float(a @ pi_ls)) / denom
+        pi = pi_ls + mu * Ginv_a
+        K = self._K11
+        rhs = self._rhs11
+        rtz_norm = math.sqrt(float(Rtz @ Rtz))
+        for it in range(1, self.newton_max_iter + 1):
+            lam, V, info = _dsyev((_E_FLAT @ pi).reshape(4, 4, order="F"))
+            if info != 0:
+                return None
+            lam0, lam1, _, lam3 = lam.tolist()
+            lam_max = max(1.0, abs(lam3))
+            if not lam1 - lam0 > 1e-9 * lam_max:
+                return None  # multiple smallest eigenvalue: not a rank-one face
+            C = (V[:, 0] @ _E_U).reshape(_N, 4) @ V  # C[:, j] = c_j, C[:, 0] = a
+            a = C[:, 0]
+            stat = G @ pi - Rtz - mu * a
+            feas = lam0 - eps
+            if (
+                mu >= 0.0
+                and abs(feas) <= 1e-12 * lam_max
+                and math.sqrt(float(stat @ stat)) <= 1e-10 * (rtz_norm + mu * math.sqrt(float(a @ a)))
+            ):
+                return pi, V[:, :1], it
+            if it == self.newton_max_iter:
+                return None
+            Cw = C[:, 1:]
+            K[:_N, :_N] = G + (Cw * ((2.0 * mu) / (lam[1:] - lam0))) @ Cw.T
+            K[:_N, _N] = -a
+            K[_N, :_N] = a
+            rhs[:_N] = -stat
+            rhs[_N] = -feas
+            _, _, step, info = _dgesv(K, rhs)
+            if info != 0 or not math.isfinite(float(step @ step)):
+                return None
+            pi = pi + step[:_N]
+            mu += float(step[_N])
+        return None  # pragma: no cover - the loop returns
+
     def _face_newton(
         self,
         G: FloatArray,
