@@ -202,9 +202,12 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     (after integrating the step that contains t); two events may not share a boundary.
 
     ## Subclassing
-    Subclasses (docking, excitation) override ``_task_step`` (reward terms and termination),
-    ``_observe`` / ``_make_observation_space`` and ``_reset_task``; the physics (``_advance``), the
-    action mapping (``wrench_from_action``) and ``info`` stay shared.
+    Subclasses (docking, excitation) override ``_task_step(obs, action, wrench_commanded_B,
+    wrench_B)`` (reward terms and termination; set the class attribute ``reward_terms`` to the
+    term names), ``_observe`` / ``_make_observation_space`` and ``_reset_task(options)``; a moving
+    reference is set with ``_set_reference``.  The physics (``_advance``: integration, payload
+    events, the model rebuilt only at events), the action mapping (``wrench_from_action``) and
+    ``info`` stay shared.  The true state is ``self.state`` / ``self.params``.
 
     ## Version History
     * v0: initial version.
@@ -319,12 +322,15 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         )
         if render_extent is None:
             render_extent = 1.0 + 1.25 * float(np.max(self._robot_box[0]))
-        self._render_size = (int(render_width), int(render_height))
+        for name, value in (("render_width", render_width), ("render_height", render_height)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 16:
+                raise ValueError(f"{name} (render size): expected an integer >= 16 pixels, got {value!r}")
+        self._render_args = (
+            int(render_width),
+            int(render_height),
+            _finite(render_extent, "render_extent", positive=True),
+        )
         self._renderer: FrameRenderer | None = None
-        if render_mode is not None:
-            self._renderer = FrameRenderer(
-                int(render_width), int(render_height), _finite(render_extent, "render_extent", positive=True)
-            )
         self._viewer: HumanViewer | None = None
         self._trail: deque[FloatArray] = deque(maxlen=200)
 
@@ -442,7 +448,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         wrench = actuate(wrench_cmd, self.actuators, self.np_random) if self._actuation_noisy else wrench_cmd
         event = self._advance(wrench)
         obs = self._observe()
-        terms, terminated = self._task_step(a, wrench)
+        terms, terminated = self._task_step(obs, a, wrench_cmd, wrench)
         reward = sum(terms.values())
         info = self._info(event, terms, wrench, wrench_cmd.copy() if wrench is wrench_cmd else wrench_cmd)
         if self.render_mode is not None:
@@ -456,7 +462,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             gym.logger.warn('render() called without a render_mode; use render_mode="rgb_array" or "human"')
             return None
         if self._renderer is None:
-            self._renderer = FrameRenderer(*self._render_size)
+            self._renderer = FrameRenderer(*self._render_args)
         s = self._state
         frame = self._renderer.render(
             s[_POSE_TAKE],
@@ -586,8 +592,18 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             obs[7:13] = measure_twist(obs[7:13], self.sensor_noise, rng)
         return obs
 
-    def _task_step(self, action: FloatArray, wrench_B: FloatArray) -> tuple[dict[str, float], bool]:
-        """Reward terms (true state) and termination after a step."""
+    def _task_step(
+        self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
+    ) -> tuple[dict[str, float], bool]:
+        """Reward terms (keys ``reward_*``, summed in insertion order) and termination after a step.
+
+        Args:
+            obs: this step's observation (what the sensors report; e.g. for an estimator).
+            action: the clipped normalised action.
+            wrench_commanded_B: the commanded wrench (what an estimator knows).
+            wrench_B: the true applied wrench.
+        Here: the hold-the-reference reward of the class docstring, from the true state.
+        """
         qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = self._state.tolist()
         rx, ry, rz, rw, rqx, rqy, rqz = self._reference_values
         a0, a1, a2, a3, a4, a5 = action.tolist()

@@ -181,7 +181,9 @@ def test_bad_actions_raise(action):
         ({"position_weight": float("inf")}, "position_weight"),
         ({"max_position_error": 0.0}, "max_position_error"),
         ({"render_mode": "ascii"}, "render_mode"),
-        ({"render_mode": "rgb_array", "render_width": 4}, "render size"),
+        ({"render_mode": "rgb_array", "render_width": 4}, "render_width"),
+        ({"render_height": 10.5}, "render_height"),
+        ({"render_extent": -1.0}, "render_extent"),
     ],
 )
 def test_invalid_constructor_arguments_name_the_argument(kwargs, name):
@@ -423,8 +425,9 @@ def test_subclass_can_replace_the_task():
     class Spin(FreeFlyerEnv):
         reward_terms = ("reward_spin",)
 
-        def _task_step(self, action, wrench_B):
-            return {"reward_spin": float(self._state[9])}, False
+        def _task_step(self, obs, action, wrench_commanded_B, wrench_B):
+            assert np.array_equal(wrench_commanded_B, action * self.actuators.limits)
+            return {"reward_spin": float(obs[9])}, False
 
     env = Spin()
     _, info = env.reset(seed=0)
