@@ -1,0 +1,373 @@
+"""Tests of adaptive.smoothing: SG pose smoothing on SE(3), noise-level estimation, the auto rule.
+
+Reference values come from SG theory (coefficient sums, bias ∝ Σ c_j j⁴), exact polynomial motions,
+the simulator (freeflyer_env.dynamics) and Monte-Carlo noise: never from printed outputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import savgol_coeffs
+
+from adaptive.dualquat import (
+    quat_from_rotation_vector,
+    quat_multiply,
+    rotation_angle_between,
+)
+from adaptive.excitation import paper_excitation
+from adaptive.robots import PAPER_MAIN
+from adaptive.smoothing import (
+    EXACT_POSE_THRESHOLD,
+    KERNELS,
+    MotionScale,
+    PoseNoiseEstimator,
+    PoseSmoother,
+    auto_smoothing_window,
+    choose_smoothing,
+    com_bias_weight,
+    edge_width,
+    estimate_motion_scale,
+    estimate_pose_noise,
+    make_sign_continuous,
+    savgol_centre_coefficients,
+    smooth_poses,
+    smoothing_error_model,
+)
+from freeflyer_env.dynamics import initial_state, simulate
+
+H = 0.05
+DEG = np.pi / 180.0
+
+
+@pytest.fixture(scope="module")
+def exact_poses() -> np.ndarray:
+    """30 s of the §7 main-set motion (exact poses [p_I, q_IB]), 601 samples."""
+    n = 600
+    wrenches = paper_excitation(n, H, PAPER_MAIN)
+    states = simulate(initial_state(), PAPER_MAIN, wrenches, H)
+    return np.concatenate([states[:, 4:7], states[:, 0:4]], axis=1)
+
+
+def add_pose_noise(poses: np.ndarray, sigma_p: float, sigma_a: float, rng: np.random.Generator) -> np.ndarray:
+    """White noise per axis: p + N(0, σ_p²), q ∘ exp(½ δθ) with δθ ~ N(0, σ_a² I) (body frame)."""
+    out = poses.copy()
+    out[:, :3] += sigma_p * rng.standard_normal((len(poses), 3))
+    out[:, 3:] = quat_multiply(
+        poses[:, 3:], quat_from_rotation_vector(sigma_a * rng.standard_normal((len(poses), 3)))
+    )
+    return out
+
+
+def fixed_axis_poses(n: int, angle_coeffs, pos_coeffs, axis=(1.0, 2.0, -0.5)) -> np.ndarray:
+    """Positions with polynomial components and a rotation about a fixed axis by a polynomial angle."""
+    t = np.arange(n) * H
+    axis = np.asarray(axis) / np.linalg.norm(axis)
+    theta = np.polyval(angle_coeffs, t)
+    q = quat_from_rotation_vector(theta[:, None] * axis)
+    q0 = quat_from_rotation_vector(np.array([0.3, -0.2, 0.9]))  # a non-trivial start attitude
+    q = quat_multiply(q0, q)
+    p = np.stack([np.polyval(c, t) for c in pos_coeffs], axis=1)
+    return np.concatenate([p, q], axis=1)
+
+
+# ------------------------------------------------------------------------------------ smoothing
+@pytest.mark.parametrize("kernel", ["uniform", "biweight"])
+@pytest.mark.parametrize(("window", "polyorder"), [(5, 3), (11, 3), (21, 3), (9, 2)])
+def test_polynomial_positions_are_reproduced_everywhere(window: int, polyorder: int, kernel: str) -> None:
+    rng = np.random.default_rng(window)
+    pos_coeffs = [rng.normal(size=polyorder + 1) for _ in range(3)]
+    poses = fixed_axis_poses(80, [0.0], pos_coeffs)
+    out = smooth_poses(poses, window, polyorder, kernel=kernel)
+    scale = np.abs(poses[:, :3]).max()
+    np.testing.assert_allclose(out[:, :3], poses[:, :3], rtol=0, atol=1e-12 * max(scale, 1.0))
+
+
+@pytest.mark.parametrize("kernel", ["uniform", "biweight"])
+@pytest.mark.parametrize("window", [7, 21])
+def test_fixed_axis_cubic_rotation_is_reproduced_by_the_chart_method(window: int, kernel: str) -> None:
+    # angle(t) cubic about a fixed axis: the local rotation vectors are exactly cubic in j.
+    poses = fixed_axis_poses(90, [0.05, -0.3, 1.2, 0.4], [[0.0], [0.0], [0.0]])
+    out = smooth_poses(poses, window, kernel=kernel)
+    assert rotation_angle_between(out[:, 3:], poses[:, 3:]).max() < 1e-12
+    # the quaternion-component variant is not exact for an accelerating rotation
+    out_q = smooth_poses(poses, window, attitude="quaternion", kernel=kernel)
+    assert rotation_angle_between(out_q[:, 3:], poses[:, 3:]).max() > 1e-9
+
+
+@pytest.mark.parametrize("kernel", ["uniform", "biweight"])
+def test_smooth_simulated_motion_bias_follows_sg_theory(exact_poses: np.ndarray, kernel: str) -> None:
+    """On exact smooth motion the SG error is β_w h⁴ x⁽⁴⁾ with β_w = Σ c_j j⁴ / 4!: error/|β_w| is the
+    same for every small window, and small in absolute terms."""
+    poses = exact_poses[:301]
+    ratios_p, ratios_a = [], []
+    for w in (5, 7, 9, 11):
+        c = savgol_centre_coefficients(w, 3, kernel)
+        beta = abs(c @ (np.arange(w) - w // 2) ** 4 / 24.0)
+        out = smooth_poses(poses, w, kernel=kernel)
+        e = edge_width(w)
+        sl = slice(e, len(poses) - e)
+        err_p = np.sqrt(np.mean(np.sum((out[sl, :3] - poses[sl, :3]) ** 2, axis=1)))
+        err_a = np.sqrt(np.mean(rotation_angle_between(out[sl, 3:], poses[sl, 3:]) ** 2))
+        ratios_p.append(err_p / beta)
+        ratios_a.append(err_a / beta)
+        if w == 5:
+            assert err_p < 1e-5 and err_a < 1e-5  # nearly unchanged
+    for r in (ratios_p, ratios_a):
+        assert max(r) / min(r) < 1.05
+
+
+def test_kernels_reproduce_polynomials_and_uniform_is_scipy_savgol() -> None:
+    for w in (5, 11, 31):
+        np.testing.assert_allclose(
+            savgol_centre_coefficients(w, 3, "uniform"), savgol_coeffs(w, 3, use="dot")
+        )
+        j = np.arange(w) - w // 2
+        for kernel in ("uniform", "biweight"):
+            c = savgol_centre_coefficients(w, 3, kernel)
+            np.testing.assert_allclose([c @ j**d for d in range(4)], [1.0, 0.0, 0.0, 0.0], atol=1e-9 * w**3)
+    # the biweight tapers its weights to the window ends, so the regressor's second difference of
+    # the weights (the acceleration noise gain) is far smaller at the same window
+    for w in (21, 41):
+        gain = {
+            k: np.sum(np.convolve(savgol_centre_coefficients(w, 3, k), [1.0, -2.0, 1.0]) ** 2)
+            for k in KERNELS
+        }
+        assert gain["biweight"] < gain["uniform"] / 10
+
+
+def test_output_quaternions_unit_and_sign_continuous() -> None:
+    rng = np.random.default_rng(3)
+    n = 200
+    # fast tumbling (0.6 rad per step) with random sign flips of the input
+    omega = np.array([8.0, -5.0, 6.0])
+    q = quat_from_rotation_vector(np.arange(n)[:, None] * H * omega[None, :])
+    q = quat_multiply(q, quat_from_rotation_vector(1e-3 * rng.standard_normal((n, 3))))
+    flips = rng.random(n) < 0.3
+    q[flips] *= -1.0
+    poses = np.concatenate([rng.normal(size=(n, 3)), q], axis=1)
+    for attitude in ("chart", "quaternion"):
+        out = smooth_poses(poses, 11, attitude=attitude)
+        np.testing.assert_allclose(np.linalg.norm(out[:, 3:], axis=1), 1.0, atol=1e-13)
+        assert np.all(np.sum(out[1:, 3:] * out[:-1, 3:], axis=1) >= 0.0)
+        # same rotation as the input up to the smoothing error (q and −q alike)
+        assert rotation_angle_between(out[:, 3:], q).max() < 0.05
+    sc = make_sign_continuous(q)
+    assert np.all(np.sum(sc[1:] * sc[:-1], axis=1) >= 0.0)
+    np.testing.assert_array_equal(sc[0], q[0])
+
+
+def _sample_variance_tolerance(c: np.ndarray, n: int) -> float:
+    """4 std of the relative sampling error of a variance estimated from n correlated samples of
+    an MA process with weights c: var(s²)/σ⁴ = (2/n) Σ_τ ρ_τ²."""
+    acf = np.correlate(c, c, mode="full") / (c @ c)
+    return 4.0 * np.sqrt(2.0 * np.sum(acf**2) / n)
+
+
+@pytest.mark.parametrize("kernel", ["uniform", "biweight"])
+@pytest.mark.parametrize("window", [7, 21])
+def test_white_noise_variance_reduction_matches_sg_theory(window: int, kernel: str) -> None:
+    rng = np.random.default_rng(window)
+    n = 20000
+    sigma_p, sigma_a = 1e-3, 1e-3
+    clean = fixed_axis_poses(n, [0.0], [[0.0], [0.0], [0.0]])
+    noisy = add_pose_noise(clean, sigma_p, sigma_a, rng)
+    out = smooth_poses(noisy, window, kernel=kernel)
+    e = edge_width(window)
+    c = savgol_centre_coefficients(window, 3, kernel)
+    expected = float(c @ c)  # variance gain of the centred filter
+    m = n - 2 * e
+    tol = _sample_variance_tolerance(c, 3 * m)
+    ratio_p = np.mean((out[e:-e, :3] - clean[e:-e, :3]) ** 2) / sigma_p**2
+    assert abs(ratio_p / expected - 1.0) < tol
+    ang = rotation_angle_between(out[e:-e, 3:], clean[e:-e, 3:])
+    ratio_a = np.mean(ang**2) / 3.0 / sigma_a**2
+    assert abs(ratio_a / expected - 1.0) < tol
+
+
+def test_no_smoothing_leaves_poses_untouched(exact_poses: np.ndarray) -> None:
+    for w in (None, 0, 1):
+        out = smooth_poses(exact_poses, w)
+        np.testing.assert_array_equal(out, exact_poses)
+        s = PoseSmoother(w)
+        assert s.delay == 0
+        np.testing.assert_array_equal(s.push(exact_poses[5]), exact_poses[5])
+
+
+# ------------------------------------------------------------------------------------ streaming
+@pytest.mark.parametrize("kernel", ["uniform", "biweight"])
+@pytest.mark.parametrize("attitude", ["chart", "quaternion"])
+@pytest.mark.parametrize("window", [5, 11, 21])
+def test_streaming_equals_batch_in_the_interior(
+    exact_poses: np.ndarray, window: int, attitude: str, kernel: str
+) -> None:
+    rng = np.random.default_rng(window)
+    poses = add_pose_noise(exact_poses[:200], 1e-3, 1e-3, rng)
+    poses[::7, 3:] *= -1.0  # the stream must handle sign flips like the batch function
+    poses[3, 3:] *= 1.0005  # and renormalise quaternions within the 1e-3 tolerance
+    batch = smooth_poses(poses, window, attitude=attitude, kernel=kernel)
+    smoother = PoseSmoother(window, attitude=attitude, kernel=kernel)
+    outputs = [smoother.push(p) for p in poses]
+    d = window // 2
+    assert smoother.delay == d
+    assert all(o is None for o in outputs[: window - 1])
+    stream = np.array(outputs[window - 1 :])
+    np.testing.assert_allclose(stream, batch[d : len(poses) - d], rtol=0, atol=1e-12)
+    smoother.reset()
+    assert smoother.push(poses[0]) is None
+
+
+# ------------------------------------------------------------------------------------ noise level
+@pytest.mark.parametrize(
+    ("sigma_p", "sigma_a"),
+    [(1e-5, 0.001 * DEG), (1e-4, 0.01 * DEG), (1e-3, 0.1 * DEG), (1e-2, 1.0 * DEG), (1e-4, 0.1 * DEG)],
+)
+def test_noise_estimate_recovers_sigma_on_simulated_motion(
+    exact_poses: np.ndarray, sigma_p: float, sigma_a: float
+) -> None:
+    for seed in range(3):
+        noisy = add_pose_noise(exact_poses, sigma_p, sigma_a, np.random.default_rng(seed))
+        est = estimate_pose_noise(noisy, H)
+        assert abs(est.sigma_position_m / sigma_p - 1.0) < 0.2
+        assert abs(est.sigma_attitude_rad / sigma_a - 1.0) < 0.2
+
+
+def test_noise_estimate_is_tiny_for_exact_poses(exact_poses: np.ndarray) -> None:
+    est = estimate_pose_noise(exact_poses, H)
+    assert est.sigma_position_m < 1e-9
+    assert est.sigma_attitude_rad < 1e-9
+
+
+def test_streaming_noise_estimator_equals_batch_on_its_memory(exact_poses: np.ndarray) -> None:
+    noisy = add_pose_noise(exact_poses, 1e-3, 0.1 * DEG, np.random.default_rng(7))
+    noisy[::5, 3:] *= -1.0
+    est = PoseNoiseEstimator(H, memory=300, min_samples=50)
+    for k, p in enumerate(noisy):
+        est.push(p)
+        if k + 1 - est.order < 50:
+            assert est.estimate() is None
+    running = est.estimate()
+    batch = estimate_pose_noise(noisy[-(300 + est.order) :], H)
+    np.testing.assert_allclose(running, batch, rtol=1e-12)
+
+
+# ------------------------------------------------------------------------------------ the auto rule
+def test_auto_rule_leaves_exact_poses_untouched(exact_poses: np.ndarray) -> None:
+    assert auto_smoothing_window(exact_poses, H) is None
+    motion = MotionScale.single_tone(0.2, 0.4, 2.0)
+    assert choose_smoothing(0.0, 0.0, H, motion) is None
+    assert choose_smoothing(0.5 * EXACT_POSE_THRESHOLD, 0.5 * EXACT_POSE_THRESHOLD, H, motion) is None
+
+
+def test_auto_rule_windows_at_the_spec_noise_levels(exact_poses: np.ndarray) -> None:
+    """Sensible windows: smoothing at 0.1 mm / 0.01°, longer at 1 mm / 0.1°, within the range where
+    the SG bias on this motion stays below the noise (ESTIMATOR_SPEC §10 used 11 and 21 + ×2)."""
+    windows = []
+    for sigma_p, sigma_a in [(1e-5, 0.001 * DEG), (1e-4, 0.01 * DEG), (1e-3, 0.1 * DEG), (1e-2, 1.0 * DEG)]:
+        noisy = add_pose_noise(exact_poses, sigma_p, sigma_a, np.random.default_rng(11))
+        windows.append(auto_smoothing_window(noisy, H))
+    assert all(w is not None and w % 2 == 1 for w in windows)
+    assert windows == sorted(windows) and len(set(windows)) == 4  # strictly longer with more noise
+    assert 7 <= windows[1] <= 21
+    assert 15 <= windows[2] <= 45
+
+
+def test_motion_spectrum_is_robust_to_the_noise(exact_poses: np.ndarray) -> None:
+    m0 = estimate_motion_scale(exact_poses, H, 0.0, 0.0)
+    noisy = add_pose_noise(exact_poses, 1e-3, 0.1 * DEG, np.random.default_rng(5))
+    m1 = estimate_motion_scale(noisy, H, *estimate_pose_noise(noisy, H))
+    for a, b in ((m0.psd_position, m1.psd_position), (m0.psd_attitude, m1.psd_attitude)):
+        assert abs(np.sqrt(b.sum() / a.sum()) - 1.0) < 0.05
+    for a, b in zip(m0.bandwidth_rad_s(), m1.bandwidth_rad_s(), strict=True):
+        assert abs(b / a - 1.0) < 0.1
+
+
+@pytest.mark.parametrize(("stencil", "subsample"), [("dqvi", 1), ("dqvi", 2), ("dqvi4", 1)])
+def test_error_model_noise_gain_matches_monte_carlo(stencil: str, subsample: int) -> None:
+    """ρ² of the model = variance of the regressor's acceleration stencil applied to smoothed noise."""
+    rng = np.random.default_rng(1)
+    n, window, sigma = 40000, 11, 1e-3
+    noisy = fixed_axis_poses(n, [0.0], [[0.0], [0.0], [0.0]])
+    noisy[:, :3] += sigma * rng.standard_normal((n, 3))
+    x = smooth_poses(noisy, window)[:, :3]
+    d = {"dqvi": [1.0, -2.0, 1.0], "dqvi4": [-1 / 12, 4 / 3, -5 / 2, 4 / 3, -1 / 12]}[stencil]
+    r, s = len(d) // 2, subsample
+    e = edge_width(window) + r * s
+    acc = sum(di * x[e + (i - r) * s : n - e + (i - r) * s] for i, di in enumerate(d)) / (s * H) ** 2
+    var_mc = np.mean(acc**2)
+    a2 = 0.3**2
+    model = smoothing_error_model(
+        window, sigma, 0.0, H, MotionScale.single_tone(0.3, 0.0, 1e-3), subsample=subsample, stencil=stencil
+    )
+    var_model = model.noise_position * a2  # ρ² A² = σ² gain
+    assert abs(var_mc / var_model - 1.0) < 0.05
+
+
+def test_error_model_bias_is_the_sg_response_on_a_sinusoid() -> None:
+    """Smooth a sinusoid, difference it twice: its acceleration amplitude shrinks by the model's bias."""
+    omega, window, n = 3.0, 21, 2000
+    t = np.arange(n) * H
+    poses = fixed_axis_poses(n, [0.0], [[0.0], [0.0], [0.0]])
+    poses[:, 0] = np.sin(omega * t)
+    x = smooth_poses(poses, window)[:, 0]
+    e = edge_width(window) + 1
+    acc_s = (x[e + 1 : n - e + 1] - 2 * x[e : n - e] + x[e - 1 : n - e - 1]) / H**2
+    p = poses[:, 0]
+    acc_r = (p[e + 1 : n - e + 1] - 2 * p[e : n - e] + p[e - 1 : n - e - 1]) / H**2
+    shrink = 1.0 - (acc_s @ acc_r) / (acc_r @ acc_r)
+    model = smoothing_error_model(window, 1e-9, 0.0, H, MotionScale.single_tone(1.0, 0.0, omega))
+    assert abs(model.bias_position / shrink - 1.0) < 1e-6
+
+
+def test_choose_smoothing_follows_the_asymptotic_optimum() -> None:
+    """For a single slow tone, e(w) ≈ B w⁴ + C w⁻⁵ (biweight: bias ∝ β_w ∝ w⁴, noise gain ∝ w⁻⁵, C ∝ σ²):
+    the optimum scales like σ^(2/9) (×4 in σ → w* × 1.36) and like κ^(−1/9) in the bias weight.
+    Tolerance: odd windows (±2/w) and the not yet asymptotic exponents at w ≈ 20."""
+    motion = MotionScale.single_tone(0.3, 0.5, 0.5)
+    w1 = choose_smoothing(1e-4, 1e-4, H, motion, max_window=301)
+    w2 = choose_smoothing(4e-4, 4e-4, H, motion, max_window=301)
+    w3 = choose_smoothing(1e-4, 1e-4, H, motion, max_window=301, bias_weight=8.0)
+    assert w1 is not None and w2 is not None and w3 is not None
+    assert abs(w2 / w1 / 4 ** (2 / 9) - 1.0) < 0.1
+    assert abs(w3 / w1 / 8 ** (-1 / 9) - 1.0) < 0.1
+
+
+def test_com_bias_weight() -> None:
+    motion = MotionScale.single_tone(0.2, 0.4, 2.0)
+    assert com_bias_weight(motion, None) == 1.0
+    assert com_bias_weight(motion, 0.0) == 1.0
+    assert com_bias_weight(motion, 0.1) == pytest.approx(0.2 / (0.1 * 0.4))
+    assert com_bias_weight(motion, 10.0) == 1.0
+
+
+# ------------------------------------------------------------------------------------ validation
+def test_bad_input_raises_value_error(exact_poses: np.ndarray) -> None:
+    with pytest.raises(ValueError, match="poses"):
+        smooth_poses(np.zeros((10, 6)), 5)
+    with pytest.raises(ValueError, match="window"):
+        smooth_poses(exact_poses, 6)
+    with pytest.raises(ValueError, match="window"):
+        smooth_poses(exact_poses, 3)  # not > polyorder
+    with pytest.raises(ValueError, match="window"):
+        smooth_poses(exact_poses[:9], 11)
+    bad = exact_poses.copy()
+    bad[4, 2] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        smooth_poses(bad, 5)
+    bad = exact_poses.copy()
+    bad[4, 3:] *= 1.01
+    with pytest.raises(ValueError, match="norm"):
+        estimate_pose_noise(bad, H)
+    with pytest.raises(ValueError, match="attitude"):
+        smooth_poses(exact_poses, 5, attitude="euler")
+    with pytest.raises(ValueError, match="h"):
+        estimate_pose_noise(exact_poses, 0.0)
+    with pytest.raises(ValueError, match="order"):
+        estimate_pose_noise(exact_poses, H, order=5)
+    s = PoseSmoother(5)
+    with pytest.raises(ValueError, match="pose"):
+        s.push(np.full(7, np.nan))
+    with pytest.raises(ValueError, match="pose"):
+        s.push(np.zeros(6))
+    with pytest.raises(ValueError, match="sigma_position_m"):
+        choose_smoothing(-1.0, 0.0, H, MotionScale.single_tone(0.2, 0.4, 2.0))
