@@ -109,7 +109,7 @@ STENCIL_INTERVALS: dict[str, tuple[int, ...]] = {
     "fd_central": (-1, 0),
 }
 
-#: Relative tolerance on the quaternion norm of input poses (as contract 4.1); renormalised.
+#: Tolerance on ``| |q| − 1 |`` of input poses (as contract 4.1); within it, q is renormalised.
 _QUAT_NORM_TOL = 1e-3
 
 
@@ -135,7 +135,7 @@ class RelativePoseParameters(NamedTuple):
 
 
 class RelativePose(NamedTuple):
-    """One interval's relative pose (streaming form, plain Python floats), from :func:`relative_pose`.
+    """One interval's relative pose (streaming form), from :func:`relative_pose`.
 
     ``phi``, ``psi`` (3 floats), ``c``, ``s``, ``angle`` [rad] as in :class:`RelativePoseParameters`;
     ``after`` and ``before`` ((39,) arrays, the structurally non-zero entries of a 6×10 row) are
