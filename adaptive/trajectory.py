@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from adaptive.dualquat import (
     quat_conjugate,
     quat_multiply,
+    quat_to_rotation_matrix,
     quat_to_rotation_vector,
 )
 
@@ -57,65 +58,6 @@ QUAT_NORM_TOL = 1e-3
 #: τ = ½ ∓ √3/6): 15/8 and 10/√3.
 MIN_JERK_PEAK_RATE = 15.0 / 8.0
 MIN_JERK_PEAK_ACCEL = 10.0 / np.sqrt(3.0)
-
-
-# ---------------------------------------------------------------------------- small fast helpers
-# Single-vector versions of dualquat's batch functions for the per-step hot path (numpy's cross
-# and the batch quaternion functions cost tens of microseconds on 3-vectors); tested against them.
-def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """``a × b`` of two 3-vectors."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
-def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Hamilton product ``a∘b`` of two scalar-first quaternions (4,)."""
-    a0, a1, a2, a3 = a.tolist()
-    b0, b1, b2, b3 = b.tolist()
-    return np.array(
-        [
-            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-        ]
-    )
-
-
-def _quat_conj_mul(a: FloatArray, b: FloatArray) -> FloatArray:
-    """``a* ∘ b`` of two scalar-first quaternions (4,)."""
-    return _quat_mul(np.array([a[0], -a[1], -a[2], -a[3]]), b)
-
-
-def _rotation_matrix(q: FloatArray) -> FloatArray:
-    """``R(q)`` (body → inertial) of a unit quaternion (4,)."""
-    w, x, y, z = q.tolist()
-    return np.array(
-        [
-            [w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-            [2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x)],
-            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z],
-        ]
-    )
-
-
-def _quat_from_rotvec(theta: FloatArray) -> FloatArray:
-    """Unit quaternion of the rotation vector ``θ`` (3,) [rad]."""
-    angle = math.sqrt(float(theta @ theta))
-    half = 0.5 * angle
-    k = math.sin(half) / angle if angle > 1e-8 else 0.5 - angle * angle / 48.0
-    return np.array([math.cos(half), k * theta[0], k * theta[1], k * theta[2]])
-
-
-def _rotvec_from_quat(q: FloatArray) -> FloatArray:
-    """Rotation vector (angle in [0, π]) of a unit quaternion (4,); ``q`` and ``−q`` agree."""
-    w = float(q[0])
-    v = q[1:] if w >= 0.0 else -q[1:]
-    w = abs(w)
-    vn = math.sqrt(float(v @ v))
-    k = 2.0 * math.atan2(vn, w) / vn if vn > 1e-12 else 2.0 / w
-    return k * v
 
 
 def as_pose(pose_I: ArrayLike, name: str = "pose_I") -> FloatArray:
@@ -216,7 +158,7 @@ class ReferenceState:
     @property
     def v_I(self) -> FloatArray:
         """Velocity of the reference's point B [m/s], inertial coordinates (``R v_B``)."""
-        return _rotation_matrix(self.q_IB) @ self.v_B
+        return quat_to_rotation_matrix(self.q_IB) @ self.v_B
 
     def __repr__(self) -> str:
         fmt = {"precision": 4, "suppress_small": True}
@@ -308,6 +250,12 @@ class MinimumJerkTrajectory:
         object.__setattr__(self, "t_start", t0)
         object.__setattr__(self, "_delta_p_I", delta_p)
         object.__setattr__(self, "_theta_B", theta_B)
+        # floats for the per-sample evaluation: the rotation angle and unit axis of θ
+        angle = float(np.linalg.norm(theta_B))
+        axis = (theta_B / angle).tolist() if angle > 0.0 else [0.0, 0.0, 0.0]
+        object.__setattr__(
+            self, "_floats", (p0[:3].tolist(), delta_p.tolist(), theta_B.tolist(), angle, axis)
+        )
 
     @property
     def t_end(self) -> float:
@@ -322,25 +270,42 @@ class MinimumJerkTrajectory:
     def __call__(self, t: float) -> ReferenceState:
         """The reference at time ``t`` [s]."""
         t = float(t)
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time [s], got {t!r}")
+        if t >= self.t_end:
+            return ReferenceState._trusted(self.goal_pose_I, np.zeros(6), np.zeros(6))
         T = self.duration
         s, ds, dds = self.time_law((t - self.t_start) / T)
         s_dot, s_ddot = ds / T, dds / (T * T)
-        theta = self._theta_B  # type: ignore[attr-defined]
-        delta_p = self._delta_p_I  # type: ignore[attr-defined]
-        if t >= self.t_end:
-            return ReferenceState._trusted(self.goal_pose_I, np.zeros(6), np.zeros(6))
-        q = _quat_mul(self.start_pose_I[3:], _quat_from_rotvec(s * theta))
-        p = self.start_pose_I[:3] + s * delta_p
-        R = _rotation_matrix(q)
-        omega = s_dot * theta
-        v = R.T @ (s_dot * delta_p)
-        omega_dot = s_ddot * theta
-        v_dot = R.T @ (s_ddot * delta_p) - _cross3(omega, v)
-        return ReferenceState._trusted(
-            np.concatenate([p, q]), np.concatenate([omega, v]), np.concatenate([omega_dot, v_dot])
+        (p0x, p0y, p0z), (dx, dy, dz), (tx, ty, tz), angle, (nx, ny, nz) = self._floats  # type: ignore[attr-defined]
+        # q = q0 ∘ exp(½ s θ) (Python floats: ~4x faster than the numpy helpers on 4-vectors)
+        half = 0.5 * s * angle
+        c, sn = math.cos(half), math.sin(half)
+        b0, b1, b2, b3 = c, sn * nx, sn * ny, sn * nz
+        a0, a1, a2, a3 = self.start_pose_I[3:].tolist()
+        w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+        x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+        y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+        z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        # u = R(q)ᵀ Δp: the displacement in the current reference body frame
+        ux = (w * w + x * x - y * y - z * z) * dx + 2.0 * (x * y + w * z) * dy + 2.0 * (x * z - w * y) * dz
+        uy = 2.0 * (x * y - w * z) * dx + (w * w - x * x + y * y - z * z) * dy + 2.0 * (y * z + w * x) * dz
+        uz = 2.0 * (x * z + w * y) * dx + 2.0 * (y * z - w * x) * dy + (w * w - x * x - y * y + z * z) * dz
+        # ω = ṡ θ, v = ṡ u, ω̇ = s̈ θ, v̇ = s̈ u − ω × v = s̈ u − ṡ² θ × u
+        k = s_dot * s_dot
+        pose = np.array([p0x + s * dx, p0y + s * dy, p0z + s * dz, w, x, y, z])
+        twist = np.array([s_dot * tx, s_dot * ty, s_dot * tz, s_dot * ux, s_dot * uy, s_dot * uz])
+        twist_dot = np.array(
+            [
+                s_ddot * tx,
+                s_ddot * ty,
+                s_ddot * tz,
+                s_ddot * ux - k * (ty * uz - tz * uy),
+                s_ddot * uy - k * (tz * ux - tx * uz),
+                s_ddot * uz - k * (tx * uy - ty * ux),
+            ]
         )
+        return ReferenceState._trusted(pose, twist, twist_dot)
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,7 +13,6 @@ from adaptive.dualquat import (
     quat_from_scipy,
     quat_multiply,
     quat_to_rotation_matrix,
-    quat_to_rotation_vector,
     quat_to_scipy,
     rotation_angle_between,
 )
@@ -23,11 +22,6 @@ from adaptive.trajectory import (
     MinimumJerkTrajectory,
     ReferenceState,
     WaypointTrajectory,
-    _cross3,
-    _quat_from_rotvec,
-    _quat_mul,
-    _rotation_matrix,
-    _rotvec_from_quat,
     as_pose,
     minimum_jerk_duration,
     minimum_jerk_time_law,
@@ -303,24 +297,3 @@ def test_bad_input_raises_value_error_naming_the_field():
     ref = ReferenceState.hold(np.r_[1.0, 2.0, 3.0, 0.0, 0.9999, 0.0, 0.0])
     assert np.linalg.norm(ref.q_IB) == pytest.approx(1.0, abs=1e-15)
     np.testing.assert_array_equal(ref.twist_B, 0.0)
-
-
-# ----------------------------------------------------------------------------------- fast helpers
-def test_fast_helpers_agree_with_dualquat():
-    rng = np.random.default_rng(5)
-    for _ in range(50):
-        a, b = rng.normal(size=3), rng.normal(size=3)
-        np.testing.assert_allclose(_cross3(a, b), np.cross(a, b), atol=1e-14)
-        qa, qb = rng.normal(size=4), rng.normal(size=4)
-        qa /= np.linalg.norm(qa)
-        np.testing.assert_allclose(_quat_mul(qa, qb), quat_multiply(qa, qb), atol=1e-14)
-        np.testing.assert_allclose(_rotation_matrix(qa), quat_to_rotation_matrix(qa), atol=1e-14)
-        np.testing.assert_allclose(_rotvec_from_quat(qa), quat_to_rotation_vector(qa), atol=1e-12)
-        rv = rng.normal(size=3) * rng.choice([1e-10, 1e-5, 1.0, 3.0])
-        np.testing.assert_allclose(_quat_from_rotvec(rv), quat_from_rotation_vector(rv), atol=1e-15)
-    for rv in ([0.0, 0.0, 0.0], [1e-9, 0.0, -1e-9], [0.0, 0.0, np.pi - 1e-9]):
-        rv = np.array(rv)
-        q = quat_from_rotation_vector(rv)
-        np.testing.assert_allclose(_rotvec_from_quat(q), rv, atol=1e-12)
-        np.testing.assert_allclose(_rotvec_from_quat(-q), rv, atol=1e-12)
-        np.testing.assert_allclose(_quat_from_rotvec(rv), q, atol=1e-15)
