@@ -50,15 +50,19 @@ DT = 0.05
 N_STEPS = 600  # 30 s
 
 
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time [s] of ``fn()`` over ``repeats`` calls (after one warm-up call)."""
+def timings(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median and best wall time [s] of ``fn()`` over ``repeats`` calls (after one warm-up call)."""
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return statistics.median(times), min(times)
+
+
+def median_time(fn: Callable[[], object], repeats: int) -> float:
+    return timings(fn, repeats)[0]
 
 
 def errors(X: np.ndarray, X_ref: np.ndarray) -> tuple[float, float, float]:
@@ -132,10 +136,13 @@ def bench_env(repeats: int, n_steps: int) -> str:
             if terminated or truncated:
                 env.reset()
 
-    t = median_time(episode_steps, repeats)
+    t, best = timings(episode_steps, repeats)
     env.close()
     rate = n_steps / t
-    return f"FreeFlyer-v0 (gymnasium.make defaults): {rate:,.0f} env steps/s ({1e6 / rate:.1f} µs/step)"
+    return (
+        f"FreeFlyer-v0 (gymnasium.make defaults): {rate:,.0f} env steps/s ({1e6 / rate:.1f} µs/step; "
+        f"best repeat {n_steps / best:,.0f} steps/s)"
+    )
 
 
 def main() -> None:
@@ -191,12 +198,15 @@ def main() -> None:
         )
 
     # ---------------------------------------------------------------- speed
-    t_fast = median_time(lambda: run_fast(model, W), repeats) / N_STEPS
+    t_fast, best_fast = (t / N_STEPS for t in timings(lambda: run_fast(model, W), repeats))
     n_scipy = 60
     t_scipy = median_time(lambda: run_scipy(W[:n_scipy], tol), max(1, repeats // 2)) / n_scipy
     t_tight = median_time(lambda: run_scipy(W[:n_scipy], 1e-12), max(1, repeats // 2)) / n_scipy
     print("\nspeed per 0.05 s interval (median, PAPER_MAIN §7 run):")
-    print(f"  integrate_interval:                 {1e6 * t_fast:8.1f} µs  {1 / t_fast:10,.0f} steps/s")
+    print(
+        f"  integrate_interval:                 {1e6 * t_fast:8.1f} µs  {1 / t_fast:10,.0f} steps/s"
+        f"  (best repeat {1e6 * best_fast:.1f} µs)"
+    )
     print(f"  solve_ivp DOP853 rtol=atol={tol:.0e}:  {1e6 * t_scipy:8.1f} µs  {1 / t_scipy:10,.0f} steps/s")
     print(f"  solve_ivp DOP853 rtol=atol=1e-12:  {1e6 * t_tight:8.1f} µs  {1 / t_tight:10,.0f} steps/s")
     print(

@@ -12,6 +12,15 @@ with ``d`` an optional unmeasured disturbance acceleration (body twist rate, hel
 
 This module integrates those equations directly; it never uses the DQVI (which would test the
 estimator against its own model).
+
+* :func:`state_derivative`, :func:`integrate_interval_reference`, :func:`simulate_reference`: plain
+  numpy + scipy ``solve_ivp`` (DOP853, rtol = atol = 1e-12), the accuracy reference (~8 ms/interval).
+* :class:`RigidBodyModel` + :func:`integrate_interval` (and :func:`simulate`): the simulator's hot
+  path, fixed-step 8th-order Dormand–Prince with :func:`substep_count` substeps, written in scalar
+  Python arithmetic (~45 µs per 0.05 s interval; 30 s error ~1e-12 m, rad against the reference).
+* :class:`BatchRigidBodyModel` + :func:`integrate_interval_batch`: the same arithmetic on (n,)
+  arrays, for many bodies at once.
+* :func:`kinetic_energy`, :func:`spatial_momentum_I`: the invariants of torque-free motion.
 """
 
 from __future__ import annotations

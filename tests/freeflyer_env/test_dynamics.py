@@ -233,10 +233,15 @@ def test_constant_body_force_without_rotation():
     np.testing.assert_allclose(X[:, 7:10], 0.0, atol=0.0)
 
 
-def test_quaternion_stays_unit(paper_run):
+def test_quaternion_stays_unit(paper_run, monkeypatch):
     W, _ = paper_run
     X = simulate(initial_state(), PAPER_MAIN, 3.0 * W, DT)
     assert np.abs(np.linalg.norm(X[:, :4], axis=1) - 1.0).max() <= 4e-16
+    # renormalised at the end of the interval even when the RK error in |q| is large (few substeps)
+    monkeypatch.setattr(dyn, "substep_count", lambda *_args: 2)
+    x0 = initial_state(q_IB=(0.8, 0.2, -0.4, 0.3), omega_B=(2.0, -1.5, 3.0))
+    x1 = integrate_interval(x0, RigidBodyModel.from_params(tumbling_body()), np.ones(6), 1.0)
+    assert abs(np.linalg.norm(x1[:4]) - 1.0) <= 4e-16
 
 
 # ------------------------------------------------------------------------------------------ batch
