@@ -5,14 +5,18 @@ is the 4×4 pseudo-inertia, linear in π, and ``P(π) ≻ 0`` is full physical c
 :class:`ConsistentLeastSquares` solves it per control step in up to three stages, cheapest first:
 
 1. **LS** — if the unconstrained solution ``π_ls = R⁻¹z`` passes a Cholesky test of
-   ``P(π_ls) − εI`` it *is* the SDP's solution (the constraint is inactive): ≈ 10 µs.
-2. **Active-set Newton** (``active_set=True``, default) — the constraint is active with a simple
-   smallest eigenvalue of ``P`` almost always; then the optimum solves the smooth KKT system
-   ``RᵀRπ − Rᵀz = μ ∇λ_min(P(π))``, ``λ_min(P(π)) = ε`` (11 unknowns), which a few Newton steps
-   solve from the previous step's active eigenvector (or the LS solution's).  The answer is
-   accepted only with a *certificate* of global optimality for the convex SDP: ``μ ≥ 0``,
-   ``λ_min = ε`` to ``1e-12`` (relative), the next eigenvalue separated, and a relative KKT
-   residual ≤ ``1e-10``; with ``Z = μ u uᵀ ⪰ 0`` these are the SDP's optimality conditions.
+   ``P(π_ls) − εI`` it *is* the SDP's solution (the constraint is inactive).
+2. **Active-set Newton** (``active_set=True``, default) — at the optimum the r smallest
+   eigenvalues of ``P`` equal ε (a face of rank r, usually 1; 2–3 when the data are very
+   inconsistent) and the optimum solves the smooth KKT system
+   ``RᵀRπ − Rᵀz = A*(U S Uᵀ)``, ``Uᵀ(P(π) − εI)U = 0`` (U the r smallest eigenvectors,
+   ``A*(Z)_i = tr(E_i Z)``, ``P(π) = Σ π_i E_i``), which a few Newton steps solve from the
+   previous step's face (or the LS solution's smallest eigenvector).  The answer is accepted
+   only with a *certificate* of global optimality for the convex SDP: ``S ⪰ 0``, the r smallest
+   eigenvalues equal ε to 1e-12 (relative to max(1, λ_max)), the next one separated, and a
+   relative stationarity residual ≤ 1e-10.  With ``Z = U S Uᵀ ⪰ 0`` these are the SDP's
+   optimality conditions (primal feasibility, dual feasibility, complementarity).  Streaming
+   (warm), this costs 2–3 Newton steps; clarabel ≈ 11 interior-point iterations.
 3. **clarabel** (called directly, never through cvxpy) — the conic form of §6 with ``x = [π; t]``,
    ``min t`` s.t. ``[t; Rπ − z] ∈ SOC(11)`` and ``svec(P(π) − εI) ∈ PSDTriangle(4)``.  The CSC
    pattern of ``A`` (upper-triangular R block with explicit zeros, the −1 of t, the constant −B
@@ -20,7 +24,19 @@ is the 4×4 pseudo-inertia, linear in π, and ``P(π) ≻ 0`` is full physical c
    existing arrays and calls ``solver.update(A=…, b=…)`` (clarabel ≥ 0.7 with presolve and chordal
    decomposition disabled), so the KKT structure is never rebuilt.  R and z are divided by
    ``s = ‖R‖_F/√10`` first (same minimiser) so the data the solver sees stay O(1) whatever the number
-   of rows, because clarabel's equilibration is computed once, from the first problem.
+   of rows, because clarabel's equilibration is computed once, from the first problem.  With
+   ``polish=True`` (default) clarabel's answer is then polished by the face Newton of stage 2
+   (face rank = number of eigenvalues within 1e-5 of ε); a certified polish makes the status
+   ``solved`` (to ≈ 1e-14) whatever clarabel's own status, otherwise clarabel's answer stands.
+
+Every returned π is checked: ``λ_min(P(π)) ≥ ε − lambda_tol``; otherwise the status is ``failed``,
+``pi`` is None and the caller keeps its last good estimate.  clarabel's ``AlmostSolved`` (reduced
+tolerances met) is accepted as ``almost_solved`` only if that check passes; every other clarabel
+status (MaxIterations, InsufficientProgress, NumericalError, infeasibility claims…) is a failure
+unless the polish certifies an optimum.
+
+:meth:`ConsistentLeastSquares.solve_recursive` takes a :class:`~adaptive.recursive.RecursiveQR`
+directly (the estimator's hot path: no copies of R when the LS solution is consistent).
 
 Every returned π is checked: ``λ_min(P(π)) ≥ ε − lambda_tol``; otherwise the status is ``failed``,
 ``pi`` is None and the caller keeps its last good estimate.  clarabel's ``AlmostSolved`` (reduced
@@ -50,6 +66,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import blas, lapack
 
 from adaptive.inertia import CONSISTENCY_EPS
+from adaptive.recursive import RecursiveQR
 
 FloatArray = NDArray[np.float64]
 
@@ -155,9 +172,11 @@ class ConsistentLSResult:
 
     ``pi`` (10,) is physically consistent (``lambda_min ≥ ε − lambda_tol``) or None when
     ``status`` is ``failed``.  ``solved_by``: ``"ls"`` (constraint inactive, no solve),
-    ``"active_set"`` (certified Newton), ``"sdp"`` (clarabel) or ``"none"``.  ``iterations``:
-    Newton or clarabel iterations (0 for ``ls``).  ``objective = ‖Rπ − z‖₂`` (the full LS cost is
-    ``objective² + rss``).  ``solver_status``: clarabel's status name, or "" if not called.
+    ``"active_set"`` (certified Newton) or ``"sdp"`` (clarabel, also when it failed).
+    ``iterations``: Newton steps or clarabel iterations (0 for ``ls``; polish steps not counted).
+    ``rank_deficient``: R was rank deficient and the regularised problem was solved.
+    ``objective = ‖Rπ − z‖₂`` (the full LS cost is ``objective² + rss``).
+    ``solver_status``: clarabel's status name, or "" if not called.
     """
 
     pi: FloatArray | None
@@ -237,7 +256,7 @@ class _ClarabelConsistentLS:
         self.settings = settings
         self.solver: clarabel.DefaultSolver | None = None
 
-    def solve(self, M_top: FloatArray, y: FloatArray, delta: float = 0.0, prior: FloatArray | None = None):
+    def solve(self, M_top: FloatArray, y: FloatArray, delta: float = 0.0):
         """Solve with the top block ``M_top`` (upper triangle used) and right-hand side ``y``
         (length m; for prior rows ``y[n:] = δ π_prior``).  Returns the clarabel solution."""
         self.data[self.r_slots] = -M_top[self.triu_rows, self.triu_cols]
@@ -260,6 +279,8 @@ class ConsistentLeastSquares:
         eps: margin ε of the constraint (units of π), default 1e-6.
         lambda_tol: an answer is accepted only if ``λ_min(P(π)) ≥ eps − lambda_tol``
             (default ``eps/2``, so every accepted π is strictly consistent).
+        polish: polish clarabel's answers with the certified face Newton (default True).
+        newton_max_iter: Newton steps per attempt (default 8).
         rcond_tol: R counts as rank deficient below this reciprocal condition number (LAPACK
             ``dtrcon`` 1-norm estimate), default 1e-10 as :class:`~adaptive.recursive.RecursiveQR`.
         active_set: try the certified active-set Newton before clarabel (default True).
@@ -354,6 +375,31 @@ class ConsistentLeastSquares:
         )
 
     # ------------------------------------------------------------------ the solve
+    def solve_recursive(self, qr: RecursiveQR, prior: ArrayLike | None = None) -> ConsistentLSResult:
+        """:meth:`solve` for the current ``qr.R``, ``qr.z`` of a
+        :class:`~adaptive.recursive.RecursiveQR`, with the cheapest possible LS path (the hot
+        path of an estimator whose LS solution is consistent): one rank test and back
+        substitution (``qr.solve()``, so ``qr.rcond_tol`` decides rank deficiency), one Cholesky
+        test, no copies of R.  On that path ``objective`` is reported as 0.0 (R is square and
+        invertible, so ``Rπ_ls = z`` up to rounding)."""
+        t0 = time.perf_counter()
+        ls = qr.solve()
+        if ls.pi is None:
+            return self.solve(qr.R, qr.z, prior=prior, _rank_deficient=True, _t0=t0)
+        if self.is_consistent(ls.pi):
+            self._last_u = None
+            self._last_pi = ls.pi
+            return ConsistentLSResult(
+                ls.pi,
+                ConsistentLSStatus.SOLVED,
+                "ls",
+                0,
+                self.lambda_min(ls.pi),
+                0.0,
+                time.perf_counter() - t0,
+            )
+        return self.solve(qr.R, qr.z, pi_ls=ls.pi, prior=prior, _t0=t0)
+
     def solve(
         self,
         R: ArrayLike,
@@ -361,6 +407,9 @@ class ConsistentLeastSquares:
         pi_ls: ArrayLike | None = None,
         prior: ArrayLike | None = None,
         method: str = "auto",
+        *,
+        _rank_deficient: bool = False,
+        _t0: float | None = None,
     ) -> ConsistentLSResult:
         """Solve ``min ‖Rπ − z‖₂ s.t. P(π) ⪰ εI``.
 
@@ -378,9 +427,11 @@ class ConsistentLeastSquares:
         """
         if method not in ("auto", "clarabel"):
             raise ValueError(f"method: expected 'auto' or 'clarabel', got {method!r}")
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() if _t0 is None else _t0
         R, z = self._validate(R, z)
         R = Rf = np.asfortranarray(R)
+        if _rank_deficient:
+            return self._solve_rank_deficient(R, z, prior, t0)
         if pi_ls is not None and method == "auto":
             # the caller vouches for full rank (RecursiveQR.solve returns pi only then)
             pi_ls = pi_ls if type(pi_ls) is np.ndarray else np.asarray(pi_ls, dtype=float)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import os
 import time
 
 import numpy as np
@@ -57,45 +58,44 @@ def line(label: str, samples: list[float]) -> tuple[float, float]:
 
 
 def run_stream(name: str, pi_true: np.ndarray, n_steps: int, seed: int, active_set: bool = True):
+    """Each step: RecursiveQR.update, then ConsistentLeastSquares.solve_recursive (LS solve, Cholesky
+    test, active set / clarabel): the estimator's back end.  The pieces are also timed apart."""
     Y, W = stream(n_steps + WARMUP, pi_true, seed)
     qr = RecursiveQR()
     cls = ConsistentLeastSquares(active_set=active_set)
-    t_upd, t_ls, t_chk, t_sdp, t_total = [], [], [], [], []
+    t_upd, t_ls, t_chk, t_step = [], [], [], []
     by: collections.Counter[str] = collections.Counter()
     iters: collections.Counter[int] = collections.Counter()
-    lam_err = 0.0
     perf = time.perf_counter
     for k in range(n_steps + WARMUP):
         t0 = perf()
         qr.update(Y[k], W[k])
         t1 = perf()
-        sol = qr.solve()
+        res = cls.solve_recursive(qr)
         t2 = perf()
+        # pieces, for information (not part of the step)
+        t3 = perf()
+        sol = qr.solve()
+        t4 = perf()
         if sol.pi is not None:
             cls.is_consistent(sol.pi)
-        t3 = perf()
-        if sol.rank_ok:
-            res = cls.solve(qr.R, qr.z, pi_ls=sol.pi)
-        t4 = perf()
+        t5 = perf()
         if k >= WARMUP:
+            assert res.ok, res
             t_upd.append(t1 - t0)
-            t_ls.append(t2 - t1)
-            t_chk.append(t3 - t2)
-            t_sdp.append(t4 - t3)
-            # the estimator's step: update + LS solve + ConsistentLeastSquares.solve (which does
-            # the Cholesky test itself; the separate check above is timed for information only)
-            t_total.append((t1 - t0) + (t2 - t1) + (t4 - t3))
+            t_step.append(t2 - t0)
+            t_ls.append(t4 - t3)
+            t_chk.append(t5 - t4)
             by[res.solved_by] += 1
             iters[res.iterations] += 1
-            assert res.ok, res
-            lam_err = max(lam_err, res.lambda_min - cls.eps) if res.solved_by != "ls" else lam_err
     print(f"\n({name})  {n_steps} steps, solved_by {dict(by)}, iterations {dict(sorted(iters.items()))}")
     line("RecursiveQR.update (6 rows)", t_upd)
     line("RecursiveQR.solve (rcond + back-substitution)", t_ls)
     line("consistency check (Cholesky of P(pi) - eps I)", t_chk)
-    med_sdp, _ = line("ConsistentLeastSquares.solve", t_sdp)
-    med_tot, p99_tot = line("update + solve + ConsistentLeastSquares.solve", t_total)
-    return qr, cls, Y, W, med_sdp, med_tot, p99_tot
+    sdp = [b - a for a, b in zip(t_upd, t_step, strict=True)]
+    med_sdp, _ = line("ConsistentLeastSquares.solve_recursive", sdp)
+    med_tot, p99_tot = line("step: update + solve_recursive", t_step)
+    return Y, W, med_sdp, med_tot, p99_tot
 
 
 def time_clarabel_only(Y, W, n_steps: int) -> float:
@@ -172,10 +172,10 @@ def main() -> None:
         samples.append(time.perf_counter() - t0)
     line("(reference) np.linalg.qr of the 16x10 stack", samples)
 
-    _, _, _, _, _, med_a, p99_a = run_stream("a: LS consistent", PAPER_MAIN.pi, args.steps, seed=1)
+    _, _, _, med_a, p99_a = run_stream("a: LS consistent", PAPER_MAIN.pi, args.steps, seed=1)
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0  # Jzz > Jxx + Jyy: inconsistent, the constraint stays active
-    _, _, Y, W, med_b_sdp, med_b, p99_b = run_stream("b: constraint active", bad, args.steps, seed=2)
+    Y, W, med_b_sdp, med_b, p99_b = run_stream("b: constraint active", bad, args.steps, seed=2)
     print("\n(b) reference solvers on the same stream:")
     med_cl = time_clarabel_only(Y, W, args.steps)
     med_cvx_cl = med_cvx_scs = None
@@ -183,9 +183,9 @@ def main() -> None:
         med_cvx_cl = time_cvxpy(Y, W, args.cvxpy_steps, "CLARABEL")
         med_cvx_scs = time_cvxpy(Y, W, min(args.cvxpy_steps, 500), "SCS")
 
-    print("\nsummary (medians)")
-    print(f"  (a) update+LS+check: {med_a:7.1f} µs  (+ ~15 µs regressor; target 60 µs), p99 {p99_a:.1f} µs")
-    print(f"  (b) update+LS+SDP:   {med_b:7.1f} µs  (+ ~15 µs regressor; target 300 µs), p99 {p99_b:.1f} µs")
+    print(f"\nsummary (medians; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+    print(f"  (a) step: {med_a:7.1f} µs  (+ ~15 µs regressor; target 60 µs), p99 {p99_a:.1f} µs")
+    print(f"  (b) step: {med_b:7.1f} µs  (+ ~15 µs regressor; target 300 µs), p99 {p99_b:.1f} µs")
     print(
         f"  (b) ConsistentLeastSquares.solve {med_b_sdp:.1f} µs vs clarabel-only {med_cl:.1f} µs: "
         f"x{med_cl / med_b_sdp:.1f}"

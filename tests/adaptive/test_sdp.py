@@ -269,3 +269,27 @@ def test_entries_below_the_diagonal_are_ignored():
         b = ConsistentLeastSquares().solve(junk, z, method=method)
         np.testing.assert_allclose(a.pi, b.pi, rtol=0, atol=1e-12)
         assert a.objective == pytest.approx(b.objective, rel=1e-12)
+
+
+def test_solve_recursive_matches_solve_on_all_paths():
+    from adaptive.recursive import RecursiveQR
+
+    rng = np.random.default_rng(17)
+    bad = PAPER_MAIN.pi.copy()
+    bad[2] = 4.0
+    for truth, expected_by in ((PAPER_MAIN.pi, "ls"), (bad, "active_set")):
+        H, T = multisine_rows(rng, 60, truth, 4.47e-3)
+        qr = RecursiveQR()
+        for k in range(60):
+            qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
+        a = ConsistentLeastSquares().solve_recursive(qr)
+        b = ConsistentLeastSquares().solve(qr.R, qr.z)
+        assert a.ok and b.ok and a.solved_by == b.solved_by == expected_by
+        np.testing.assert_allclose(a.pi, b.pi, rtol=0, atol=1e-13)
+        assert a.lambda_min == pytest.approx(b.lambda_min, abs=1e-14)
+        assert a.objective == pytest.approx(b.objective, abs=1e-10)
+    qr = RecursiveQR()
+    qr.update(np.zeros((6, 10)), np.zeros(6))
+    res = ConsistentLeastSquares().solve_recursive(qr, prior=PAPER_MAIN.pi)
+    assert res.ok and res.rank_deficient
+    np.testing.assert_allclose(res.pi, PAPER_MAIN.pi, rtol=1e-6)
