@@ -29,8 +29,20 @@ the model's spatial inertia ``M̂``, so one set of gains in rad/s works for any 
 A wrong model leaves a tracking error ``≈ M⁻¹(M̂ − M) a`` divided by the gains: this is what the
 online estimator removes.
 
-The wrench is held over each control interval (zero-order hold); keep ``ω_n Δt ≲ 0.2`` (the
-defaults give 0.05 at Δt = 0.05 s).
+The law is continuous-time; the wrench is held over each control interval (zero-order hold), so
+keep ``ω_n Δt ≲ 0.2`` (the defaults give 0.05 at Δt = 0.05 s).  The hold makes the feed-forward lag
+by Δt/2 and turns the body-fixed force with the body within an interval; the residual tracking
+error with the *true* model is first order in Δt and grows with the reference's jerk.  Measured
+(tests/adaptive/test_control.py scenarios, 5 kg robot + 4 kg payload at 0.48 m, Δt = 0.05 s):
+
+    reference                     model        RMS position   RMS attitude
+    2.3 m + 160° in 4 s           true          7.3 mm         0.35°
+                                  pre-grasp     103 mm         3.1°
+    2 m + 90° in 20 s             true          0.13 mm        0.005°
+                                  pre-grasp     11.8 mm        0.42°
+
+There is no integral action: in micro-gravity a wrong model leaves no steady-state error at rest,
+only an error while the reference accelerates (which is what adaptation removes).
 """
 
 from __future__ import annotations

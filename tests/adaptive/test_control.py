@@ -293,7 +293,7 @@ def test_pure_translation_with_wrong_mass_matches_the_predicted_error():
 
 
 def test_model_mismatch_gives_a_measurably_worse_tracking_error():
-    """After a grasp the nominal (pre-grasp) model misses 4 kg at 0.5 m: the RMS tracking error on
+    """After a grasp the nominal (pre-grasp) model misses 4 kg at 0.48 m: the RMS tracking error on
     the demanding trajectory is far above the true model's."""
     traj = demanding_trajectory()
     x0 = state_of(traj(0.0).pose_I, np.zeros(6))
