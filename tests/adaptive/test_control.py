@@ -219,6 +219,28 @@ def test_tracking_error_and_terms_are_consistent():
     np.testing.assert_allclose(ctl.compute(pose, twist, ref_neg), terms.wrench_B, rtol=1e-12, atol=1e-12)
 
 
+def test_attitude_feedback_takes_the_short_way_near_pi():
+    """179° and 181° about z from the reference: the restoring torque turns the short way (opposite
+    signs), the error angle never exceeds π, and a tiny error gives the linear rotation vector."""
+    robot = InertialParameters.from_com_inertia(6.0, np.zeros(3), np.diag([0.2, 0.2, 0.3]))
+    ctl = SE3TrackingController(robot)
+    ref = ReferenceState.hold([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    torques_z = []
+    for deg in (179.0, 181.0):
+        pose = np.r_[0.0, 0.0, 0.0, quat_from_rotation_vector([0.0, 0.0, np.deg2rad(deg)])]
+        terms = ctl.compute_terms(pose, np.zeros(6), ref)
+        assert terms.error.attitude_angle == pytest.approx(np.deg2rad(179.0), abs=1e-9)
+        torques_z.append(terms.wrench_B[2])
+        # J_zz k_R φ about z exactly (principal axes, CoM at B, no rates)
+        np.testing.assert_allclose(
+            terms.wrench_B, [0, 0, -0.3 * terms.error.attitude_B[2], 0, 0, 0], atol=1e-12
+        )
+    assert torques_z[0] < 0.0 < torques_z[1]
+    small = np.array([1e-9, -2e-9, 5e-10])
+    terms = ctl.compute_terms(np.r_[0.0, 0.0, 0.0, quat_from_rotation_vector(small)], np.zeros(6), ref)
+    np.testing.assert_allclose(terms.error.attitude_B, small, rtol=1e-9, atol=1e-20)
+
+
 # ----------------------------------------------------------------------------------- closed loop
 def test_tracks_a_demanding_trajectory_with_the_true_model():
     """Loaded robot (CoM offset 0.2 m, products of inertia), 2.3 m and 160° in 4 s, initial errors
