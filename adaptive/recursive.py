@@ -137,9 +137,9 @@ class RecursiveQR:
 
     @property
     def R(self) -> FloatArray:
-        """Upper-triangular factor R (n×n, a Fortran-ordered copy); ``RᵀR`` is the (weighted)
-        information matrix."""
-        return self._W[: self._n, : self._n].copy(order="F")
+        """Upper-triangular factor R (n×n, a C-ordered copy, so ``R.T`` is a Fortran-ordered lower
+        factor for LAPACK); ``RᵀR`` is the (weighted) information matrix."""
+        return self._W[: self._n, : self._n].copy(order="C")
 
     @property
     def z(self) -> FloatArray:
