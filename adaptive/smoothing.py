@@ -677,14 +677,16 @@ def estimate_motion_scale(
 
     Accelerations are second differences of positions (inertial) and first differences of the
     body-frame rotation increments; the white-noise floor of the given σ is removed
-    (:func:`_signal_psd`).  The resolution is ``2π / (N h)``: use the whole log (≥ 100 samples).
+    (:func:`_signal_psd`) and only frequencies with signal are kept.  The resolution is
+    ``2π / (N h)``: use the whole log (≥ 100 samples).
     """
     h = _check_h(h)
     arr = _check_poses(poses, min_len=16)
     a_p, a_q = _second_differences(arr, h)
     omega, S_p = _signal_psd(a_p, float(sigma_position_m), h)
     _, S_q = _signal_psd(a_q, float(sigma_attitude_rad), h)
-    return MotionScale(omega, S_p, S_q)
+    keep = (S_p > 0.0) | (S_q > 0.0)  # only the signal band matters (and it keeps the rule fast)
+    return MotionScale(omega[keep], S_p[keep], S_q[keep])
 
 
 #: Second-derivative stencils (weights on poses k−r … k+r, per h'²) of the pose-only regressors:

@@ -238,6 +238,48 @@ def test_noise_estimate_is_tiny_for_exact_poses(exact_poses: np.ndarray) -> None
     assert est.sigma_attitude_rad < 1e-9
 
 
+def test_noise_estimate_ignores_a_momentum_jump(exact_poses: np.ndarray) -> None:
+    """A grasp makes the twist jump: the few differences straddling it are outliers for the median."""
+    wrenches = paper_excitation(600, H, PAPER_MAIN)
+    first = simulate(initial_state(), PAPER_MAIN, wrenches[:300], H)
+    jumped = first[-1].copy()
+    jumped[7:13] += [0.4, -0.3, 0.2, 0.3, 0.2, -0.25]  # sudden twist change (rad/s, m/s)
+    second = simulate(jumped, PAPER_MAIN, wrenches[300:], H)
+    states = np.concatenate([first, second[1:]])
+    poses = np.concatenate([states[:, 4:7], states[:, 0:4]], axis=1)
+    assert max(estimate_pose_noise(poses, H)) < 1e-9
+    noisy = add_pose_noise(poses, 1e-4, 0.01 * DEG, np.random.default_rng(2))
+    est = estimate_pose_noise(noisy, H)
+    assert abs(est.sigma_position_m / 1e-4 - 1.0) < 0.2
+    assert abs(est.sigma_attitude_rad / (0.01 * DEG) - 1.0) < 0.2
+
+
+def test_auto_rule_on_exact_poses_of_a_disturbed_trajectory() -> None:
+    """§7 process noise makes exact poses slightly rough (motion, not pose noise).  At the §7 level
+    the roughness stays below the exact-pose threshold: no smoothing.  At 10× it reads as ~1e-7 m of
+    'noise' and the rule may pick a minimal window, but only one whose predicted effect is negligible."""
+    n = 600
+    wrenches = paper_excitation(n, H, PAPER_MAIN)
+    for scale in (1.0, 10.0):
+        disturbance = scale * 1e-5 / np.sqrt(H) * np.random.default_rng(4).standard_normal((n, 6))
+        states = simulate(initial_state(), PAPER_MAIN, wrenches, H, disturbance)
+        poses = np.concatenate([states[:, 4:7], states[:, 0:4]], axis=1)
+        noise = estimate_pose_noise(poses, H)
+        w = auto_smoothing_window(poses, H)
+        if scale == 1.0:
+            assert max(noise) < EXACT_POSE_THRESHOLD
+            assert w is None
+            # and the error model alone (without the threshold) also declines to smooth
+            motion = estimate_motion_scale(poses, H, *noise)
+            forced = [max(s, 2 * EXACT_POSE_THRESHOLD) for s in noise]
+            assert choose_smoothing(*forced, H, motion, n_samples=n) is None
+        else:
+            assert max(noise) < 1e-6
+            assert w is None or w <= 7
+            model = smoothing_error_model(w, *noise, H, estimate_motion_scale(poses, H, *noise), n_samples=n)
+            assert model.total < 1e-4
+
+
 def test_streaming_noise_estimator_equals_batch_on_its_memory(exact_poses: np.ndarray) -> None:
     noisy = add_pose_noise(exact_poses, 1e-3, 0.1 * DEG, np.random.default_rng(7))
     noisy[::5, 3:] *= -1.0
