@@ -109,9 +109,9 @@ class RejectedStep:
     reason: str
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class EstimateResult:
-    """One estimate.
+    """One estimate (treat as read-only; not frozen only because that is cheaper to build).
 
     Attributes:
         t: time [s] of the newest sample (None before the first update).
@@ -120,7 +120,9 @@ class EstimateResult:
         n_samples: samples received; ``n_rows``: regressor rows (6 per block) in the fit.
         rss: residual sum of squares of the LS fit (wrench units², with forgetting).
         lambda_min_P: ``λ_min(P(pi))`` of the returned estimate (None if ``pi`` is None).
-        excitation_rcond: reciprocal condition estimate of the column-equilibrated R (0 … 1).
+        excitation_rcond: reciprocal condition estimate of the column-equilibrated R (0 … 1); with
+            ``forgetting = 1`` and once excited it is re-evaluated every 20 samples only (the last
+            value is repeated in between), because the test can then no longer fail.
         constraint_active: True when this step's estimate came from the SDP (LS was inconsistent).
         from_data: True when ``pi`` is this step's fit; False when it is the prior / last good one.
         warnings: messages issued during this update (e.g. a rejected step).
@@ -256,6 +258,9 @@ _BLOCK_LAYOUT: dict[str, tuple[tuple[int, int], ...]] = {
 }
 #: 0-based index of the first sample that completes a row.
 _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
+#: With λ = 1, once excited, the (then purely informative) excitation rcond is re-evaluated only
+#: every this many samples.
+_RCOND_REPORT_EVERY = 20
 #: Samples between a row's node and the sample that completes it.
 _NODE_LAG = {"dqvi": 1, "dqvi4": 2, "fd": 1}
 
@@ -406,12 +411,15 @@ class _SdpAdapter:
         #: number of solves and their total wall time [ns] (for latency attribution)
         self.n_solves = 0
         self.time_ns = 0
+        #: how the solves were answered: {"ls" | "active_set" | "sdp" | "none": count}
+        self.solved_by: dict[str, int] = {}
 
     def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
         t0 = time.perf_counter_ns()
         res = self._solver.solve(R, z, pi_ls=pi_ls, method="clarabel" if self.force_clarabel else "auto")
         self.time_ns += time.perf_counter_ns() - t0
         self.n_solves += 1
+        self.solved_by[res.solved_by] = self.solved_by.get(res.solved_by, 0) + 1
         status = f"{res.status.value} by {res.solved_by} {res.solver_status}".strip()
         if not res.ok or res.rank_deficient:
             return None, status
@@ -479,6 +487,8 @@ class OnlineEstimator:
         excitation_rcond: the fit is used only while the reciprocal condition number (LAPACK
             ``dtrcon``) of the column-equilibrated R is at least this (default 1e-6); below it the
             status is INSUFFICIENT_EXCITATION.  Equilibration makes the test independent of units.
+            Without forgetting the test is sticky once passed (information only grows: more rows
+            never make π less determined); with forgetting it is evaluated at every sample.
         eps: the margin ε of ``P(π) ⪰ εI`` (default 1e-6, units of π).
         keep_rows: keep a copy of every block added to the fit in :attr:`rows` as
             ``(node_time, H̄ (6, 10), T̄ (6,))`` (for analysis and tests; off by default).
@@ -554,6 +564,7 @@ class OnlineEstimator:
         self.rows: list[tuple[float, FloatArray, FloatArray]] = []
         self._reset_stream()
         self._last_good: FloatArray | None = None
+        self._excited = False
         self._fallback_pi = None if self.prior is None else self.prior.pi
         self._latest = self._make_fallback_result(None, Status.WARMING_UP, ())
 
@@ -585,6 +596,19 @@ class OnlineEstimator:
         self._block_flat = self._block.reshape(66)
         self._block_H = self._block[:, :10]
         self._block_T = self._block[:, 10]
+
+    def reset(self, keep_estimate: bool = True) -> None:
+        """Forget every row and the sample history (the next sample starts a new stream).
+
+        With ``keep_estimate`` the last good estimate (else the prior) is returned until the new
+        data determine π again; otherwise only the prior is.  Rejected-step records are kept.
+        """
+        if not keep_estimate:
+            self._last_good = None
+        self._qr.reset()
+        self._excited = False
+        self._reset_stream()
+        self._latest = self._make_fallback_result(self._latest.t, Status.WARMING_UP, ())
 
     @property
     def n_samples(self) -> int:
@@ -732,28 +756,38 @@ class OnlineEstimator:
         n_rows = qr.n_rows
         if n_rows < self.min_rows:
             return self._make_fallback_result(t, Status.WARMING_UP, messages)
-        # Column-equilibrated R (units-independent conditioning); π = D⁻¹ (R D⁻¹)⁻¹ z.
         R = qr.R
-        d = np.sqrt(np.einsum("ij,ij->j", R, R))
-        dl = d.tolist()
-        if not min(dl) > 1e-150 * max(dl):
-            return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, 0.0)
-        Rs = R / d
-        # Rs is C-ordered, so Rs.T is the Fortran-ordered lower factor: no copies in LAPACK.
-        rcond, info = lapack.dtrcon(Rs.T, norm="I", uplo="L", diag="N")
-        rcond = float(rcond) if info == 0 else 0.0
-        if rcond < self.excitation_rcond or rcond == 0.0:
+        z = qr.z
+        sticky = self._excited and self.forgetting == 1.0
+        if sticky and self._n % _RCOND_REPORT_EVERY != 0:
+            # Without forgetting the information matrix RᵀR only grows (in the PSD order) as rows are
+            # added, so once the data determine π they keep doing so: skip the test (hot path).
+            rcond = self._latest.excitation_rcond
+            pi, info = lapack.dtrtrs(R.T, z, lower=1, trans=1)
+        else:
+            # Column-equilibrated R (units-independent conditioning); π = D⁻¹ (R D⁻¹)⁻¹ z.
+            d = np.sqrt(np.einsum("ij,ij->j", R, R))
+            dl = d.tolist()
+            if not min(dl) > 1e-150 * max(dl):
+                return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, 0.0)
+            Rs = R / d
+            # Rs is C-ordered, so Rs.T is the Fortran-ordered lower factor: no copies in LAPACK.
+            rcond, info = lapack.dtrcon(Rs.T, norm="I", uplo="L", diag="N")
+            rcond = float(rcond) if info == 0 else 0.0
+            if not sticky and (rcond < self.excitation_rcond or rcond == 0.0):
+                self._excited = False
+                return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, rcond)
+            y, info = lapack.dtrtrs(Rs.T, z, lower=1, trans=1)
+            pi = y / d
+        if info != 0 or not math.isfinite(math.fsum(pi.tolist())):
             return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, rcond)
-        y, info = lapack.dtrtrs(Rs.T, qr.z, lower=1, trans=1)
-        pi = y / d
-        if info != 0 or not math.isfinite(float(pi @ pi)):
-            return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, rcond)
+        self._excited = True
         active = False
         if self.consistency:
             if not _is_pd_pseudo_inertia(pi, self.eps):
                 active = True
                 assert self._sdp is not None
-                pi_sdp, status = self._sdp.solve(R, qr.z, pi)
+                pi_sdp, status = self._sdp.solve(R, z, pi)
                 # the SDP's answer must itself pass a strict Cholesky test of P(π)
                 if pi_sdp is None or not _is_pd_pseudo_inertia(pi_sdp, 0.0):
                     messages.append(f"SDP solver failure at t = {t:.6g} s ({status})")

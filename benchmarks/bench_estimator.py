@@ -10,6 +10,9 @@ Cases (h = 0.05 s, §7 excitation, 2,400 samples = 120 s per run, noise of §7):
       ``problem.solve``).
 
 Statistics are over the updates after the first 50 samples (those only fill the stencil / warm up).
+Each case prints wall-clock latency and, for the same run, the thread's CPU time: on a shared
+2-core machine the wall-clock tail (p99) is dominated by preemption (≈ 4 ms scheduler ticks when
+other processes compete for the cores); the CPU time is what the code itself costs.
 Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [--ref-solves M]
 """
 
@@ -17,7 +20,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
+import timeit
 import warnings
 
 import numpy as np
@@ -48,23 +53,27 @@ def time_updates(log: RobotLog, method: str, force_clarabel: bool = False, keep_
         est._sdp.force_clarabel = True
     twists = log.twists if method == "fd" else None
     times = np.empty(log.n_samples)
+    cpu = np.empty(log.n_samples)
     active = 0
     qr_states = []
     clock = time.perf_counter_ns
+    cpu_clock = time.thread_time_ns
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no rejected steps expected on these data
         for k in range(log.n_samples):
             tw = None if twists is None else twists[k]
-            t0 = clock()
+            c0, t0 = cpu_clock(), clock()
             res = est.update(log.t[k], log.poses[k], log.wrenches[k], tw)
             times[k] = clock() - t0
+            cpu[k] = cpu_clock() - c0
             active += res.constraint_active
             assert res.pi is None or res.physically_consistent
             if keep_qr and k >= SKIP and res.constraint_active:
                 qr_states.append((est._qr.R, est._qr.z))
     sdp = est._sdp
     sdp_us = sdp.time_ns / max(sdp.n_solves, 1) * 1e-3 if hasattr(sdp, "time_ns") else float("nan")
-    return times[SKIP:] * 1e-3, active, res, qr_states, sdp_us
+    by = getattr(sdp, "solved_by", {})
+    return times[SKIP:] * 1e-3, active, res, qr_states, (sdp_us, by, cpu[SKIP:] * 1e-3)
 
 
 def cvxpy_reference(qr_states, solver: str, n_solves: int):
@@ -102,6 +111,13 @@ def fmt(name: str, t_us: np.ndarray, extra: str = "") -> str:
     )
 
 
+def fmt_cpu(cpu_us: np.ndarray) -> str:
+    return (
+        f"{'    same run, thread CPU time (no preemption)':52s} median {np.median(cpu_us):8.1f} us   "
+        f"p90 {np.percentile(cpu_us, 90):8.1f}   p99 {np.percentile(cpu_us, 99):8.1f}   max {cpu_us.max():9.1f}"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2400)
@@ -109,6 +125,12 @@ def main() -> None:
     ap.add_argument("--ref-solves", type=int, default=100)
     args = ap.parse_args()
     n = args.steps + SKIP
+    a6 = np.ones(6)
+    unit = min(timeit.repeat(lambda: np.add(a6, a6), number=20000, repeat=5)) / 20000 * 1e6
+    print(
+        f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, one small numpy call "
+        f"(np.add on (6,)) = {unit:.2f} us"
+    )
     log_a = make_log(PAPER_MAIN, n)
     log_b = make_log(INCONSISTENT, n)
     print(
@@ -127,16 +149,19 @@ def main() -> None:
     for name, log, method, force in cases:
         best = None
         for r in range(args.repeats):
-            t_us, active, res, states = time_updates(
-                log, method, force, keep_qr=(qr_states is None and r == 0 and name.startswith("(b)"))
-            )
+            keep = qr_states is None and r == 0 and name.startswith("(b)")
+            t_us, active, res, states, sdp_us = time_updates(log, method, force, keep_qr=keep)
             if states:
                 qr_states = states
             if best is None or np.median(t_us) < np.median(best[0]):
-                best = (t_us, active, res)
-        t_us, active, res = best
+                best = (t_us, active, res, sdp_us)
+        t_us, active, res, sdp_us = best
         medians[name] = float(np.median(t_us))
-        print(fmt(name, t_us, f"constraint active {active}/{n}, final {res.status.value}"))
+        extra = f"constraint active {active}/{n}"
+        if active:
+            extra += f", mean time in the SDP call {sdp_us[0]:.0f} us, solved by {sdp_us[1]}"
+        print(fmt(name, t_us, extra))
+        print(fmt_cpu(sdp_us[2]))
     assert qr_states, "case (b) produced no active-constraint steps"
     for solver in ("CLARABEL", "SCS"):
         try:
