@@ -249,10 +249,12 @@ class RecursiveQR:
         """Unconstrained LS solution ``π̂ = R⁻¹ z``; ``pi`` is None when R is rank deficient."""
         n = self._n
         W = self._W
-        rcond = self.rcond()
+        R = W[:n, :n].copy(order="F")  # one contiguous copy for both LAPACK calls
+        rcond, info = _dtrcon(R, norm="1", uplo="U", diag="N")
+        rcond = float(rcond) if info == 0 else 0.0
         if self._n_rows == 0 or rcond == 0.0 or rcond < self._rcond_tol:
             return LeastSquaresSolution(None, False, rcond)
-        pi, info = _dtrtrs(W[:n, :n], W[:n, n], lower=0)
+        pi, info = _dtrtrs(R, W[:n, n], lower=0, overwrite_b=0)
         # A non-finite π (overflow) is as unusable as a singular R.
         if info != 0 or not math.isfinite(float(pi @ pi)):
             return LeastSquaresSolution(None, False, rcond)

@@ -65,7 +65,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import blas, lapack
 
-from adaptive.inertia import CONSISTENCY_EPS
+from adaptive.inertia import CONSISTENCY_EPS, pseudo_inertia
 from adaptive.recursive import RecursiveQR
 
 FloatArray = NDArray[np.float64]
@@ -183,7 +183,7 @@ class ConsistentLSResult:
     status: ConsistentLSStatus
     solved_by: str
     iterations: int
-    lambda_min: float
+    _lambda_min: float | None  # None: not computed yet (LS path; see lambda_min)
     objective: float
     solve_time_s: float
     rank_deficient: bool = False
@@ -193,6 +193,15 @@ class ConsistentLSResult:
     def ok(self) -> bool:
         """True iff ``pi`` is usable (status solved or almost_solved)."""
         return self.status is not ConsistentLSStatus.FAILED
+
+    @property
+    def lambda_min(self) -> float:
+        """``λ_min(P(π))`` (NaN when failed); on the LS path computed on first access (the
+        Cholesky test already established ``P(π) − εI ≻ 0``)."""
+        if self._lambda_min is None:
+            lam = math.nan if self.pi is None else float(np.linalg.eigvalsh(pseudo_inertia(self.pi))[0])
+            object.__setattr__(self, "_lambda_min", lam)
+        return self._lambda_min  # type: ignore[return-value]
 
 
 class _ClarabelConsistentLS:
@@ -361,8 +370,11 @@ class ConsistentLeastSquares:
     ) -> ConsistentLSResult:
         """Final check (λ_min ≥ ε − lambda_tol, else failed) and the result record; ``Rf`` is R in
         Fortran order (only its upper triangle is read)."""
-        lam = self.lambda_min(pi) if pi is not None else math.nan
-        if pi is not None and not (lam >= self.eps - self.lambda_tol):
+        if by == "ls":  # passed the Cholesky test of P(π) − εI: λ_min computed on demand
+            lam = None
+        else:
+            lam = self.lambda_min(pi) if pi is not None else math.nan
+        if pi is not None and lam is not None and not (lam >= self.eps - self.lambda_tol):
             pi, status = None, ConsistentLSStatus.FAILED
         if status is ConsistentLSStatus.FAILED:
             pi = None
@@ -394,7 +406,7 @@ class ConsistentLeastSquares:
                 ConsistentLSStatus.SOLVED,
                 "ls",
                 0,
-                self.lambda_min(ls.pi),
+                None,
                 0.0,
                 time.perf_counter() - t0,
             )
