@@ -594,15 +594,23 @@ def integrate_interval(
 
     Validated (ValueError naming the argument): shapes (13,), (6,), (6,); all entries finite;
     ``|q_IB|`` within 1e-3 of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
-    need more than MAX_SUBSTEPS substeps.  Not validated: that ``model`` matches the intended
-    parameters.  ~45 µs per call at the paper's settings (benchmarks/bench_simulator.py).
+    need more than MAX_SUBSTEPS substeps; TypeError if ``model`` is not a RigidBodyModel.  Not
+    validated: that ``model`` matches the intended parameters.  ~45 µs per call at the paper's
+    settings (benchmarks/bench_simulator.py).
     """
     s = _as_components(state, STATE_DIM, "state")
     w = _as_components(wrench_B, 6, "wrench_B")
     d = None if accel_disturbance_B is None else _as_components(accel_disturbance_B, 6, "accel_disturbance_B")
     if not 0.0 < dt < math.inf:
         dt = _check_dt(dt)
-    out = _advance(model._consts, s, w, d, dt, False)
+    try:
+        consts = model._consts
+    except AttributeError:
+        raise TypeError(
+            "model: expected a RigidBodyModel (RigidBodyModel.from_params(params)), "
+            f"got {type(model).__name__}"
+        ) from None
+    out = _advance(consts, s, w, d, dt, False)
     total = sum(out)
     if total - total != 0.0:
         raise ValueError(f"state/wrench_B: integration overflowed (non-finite result {list(out)})")

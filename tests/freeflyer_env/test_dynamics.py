@@ -316,6 +316,15 @@ def test_bad_input_raises(model, kwargs, match):
         integrate_interval(args["state"], model, args["wrench_B"], args["dt"], args["accel_disturbance_B"])
 
 
+def test_accepts_sequences_and_rejects_a_non_model(model):
+    x0, w = initial_state(omega_B=(0.1, 0.2, -0.3)), np.arange(6.0) - 2.5
+    np.testing.assert_array_equal(
+        integrate_interval(list(x0), model, tuple(w), DT), integrate_interval(x0, model, w, DT)
+    )
+    with pytest.raises(TypeError, match="RigidBodyModel"):
+        integrate_interval(x0, PAPER_MAIN, w, DT)
+
+
 def test_bad_batch_input_and_bad_params_raise(model):
     X = np.tile(initial_state(), (3, 1))
     with pytest.raises(ValueError, match="wrenches_B"):
