@@ -11,7 +11,7 @@ one Householder QR (LAPACK ``dgeqrf``) of ``[√λ R_aug; H_k T_k]``, which is t
 ``[√λR; H_k] = Q R'``, ``z' = Q₁ᵀ[√λz; T_k]``, ``rss' = λ rss + ‖[√λz; T_k]‖² − ‖z'‖²`` written
 without the cancellation of the last formula (the new residual is read off the factor).
 
-Measured (benchmarks/bench_sdp.py, this machine): one 6-row update costs ≈ 5 µs, against ≈ 45 µs
+Measured (benchmarks/bench_sdp.py, this machine): one 6-row update costs ≈ 11 µs, against ≈ 40 µs
 for ``np.linalg.qr`` on the same stack (mostly wrapper overhead and C→Fortran copies).
 """
 
@@ -31,10 +31,11 @@ __all__ = ["DEFAULT_RCOND_TOL", "LeastSquaresSolution", "QRState", "RecursiveQR"
 #: Default threshold on the reciprocal condition number of R (LAPACK ``dtrcon``, 1-norm estimate
 #: of ``1/(‖R‖₁‖R⁻¹‖₁)``, within a factor n of ``σ_min(R)/σ_max(R)``).  Below it the information
 #: matrix ``RᵀR`` (condition number ≈ rcond⁻²) is numerically singular for double precision and
-#: :meth:`RecursiveQR.solve` reports rank deficiency instead of returning a solution.  On the §7
-#: excitation R's rcond is ≈ 1e-3 … 1e-2 after a few seconds; a robot at rest or translating
-#: without rotating gives rcond ≈ 0 (exactly zero columns).  The estimator may demand more (an
-#: "insufficient excitation" threshold) by passing a larger ``rcond_tol``.
+#: :meth:`RecursiveQR.solve` reports rank deficiency instead of returning a solution.  Measured on
+#: DQVI rows of the §7 excitation from rest (main set, set iii, Astrobee): rcond ≈ 2e-9 after two
+#: row blocks, 1e-4 after 5, 3e-4 … 1e-3 after 10 (0.5 s), 0.04–0.07 after 5 s, 0.1–0.24 after
+#: 30 s; a robot at rest or translating without rotating gives rcond = 0 (exactly zero columns).
+#: An estimator wanting an "insufficient excitation" threshold passes a larger ``rcond_tol``.
 DEFAULT_RCOND_TOL = 1e-10
 
 _dgeqrf = lapack.dgeqrf
