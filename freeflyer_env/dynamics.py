@@ -594,7 +594,7 @@ def integrate_interval(
 
     Validated (ValueError naming the argument): shapes (13,), (6,), (6,); all entries finite;
     ``|q_IB|`` within 1e-3 of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
-    need more than MAX_SUBSTEPS substeps; TypeError if ``model`` is not a RigidBodyModel.  Not
+    need more than MAX_SUBSTEPS substeps; ``model`` not a RigidBodyModel.  Not
     validated: that ``model`` matches the intended parameters.  ~45 µs per call at the paper's
     settings (benchmarks/bench_simulator.py).
     """
@@ -606,7 +606,7 @@ def integrate_interval(
     try:
         consts = model._consts
     except AttributeError:
-        raise TypeError(
+        raise ValueError(
             "model: expected a RigidBodyModel (RigidBodyModel.from_params(params)), "
             f"got {type(model).__name__}"
         ) from None

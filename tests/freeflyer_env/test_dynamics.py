@@ -321,7 +321,7 @@ def test_accepts_sequences_and_rejects_a_non_model(model):
     np.testing.assert_array_equal(
         integrate_interval(list(x0), model, tuple(w), DT), integrate_interval(x0, model, w, DT)
     )
-    with pytest.raises(TypeError, match="RigidBodyModel"):
+    with pytest.raises(ValueError, match="RigidBodyModel"):
         integrate_interval(x0, PAPER_MAIN, w, DT)
 
 
