@@ -10,6 +10,7 @@ acceleration noise of std ``≈ σ √6 / h²`` and the least-squares estimate s
 * :func:`estimate_pose_noise` / :class:`PoseNoiseEstimator`: the white-noise level of positions and
   attitudes, estimated from the pose stream itself (high-order differences, median-based scale).
 * :func:`estimate_motion_scale` and :func:`choose_smoothing`: the rule behind ``--smooth auto``.
+* :func:`twists_from_poses`: body twists differentiated from the same fit (for the FD baseline).
 
 Kernel (measured; the default is ``"biweight"``).  Classic SG (``"uniform"``: an unweighted
 polynomial fit) is optimal for the noise of the smoothed *pose*, but the regressor differences the
@@ -85,6 +86,7 @@ __all__ = [
     "savgol_centre_coefficients",
     "smooth_poses",
     "smoothing_error_model",
+    "twists_from_poses",
 ]
 
 #: Noise levels below this (m, and rad) count as exact poses: :func:`choose_smoothing` returns None.
@@ -160,26 +162,34 @@ def _check_kernel(kernel: str) -> None:
         raise ValueError(f"kernel: expected one of {KERNELS}, got {kernel!r}")
 
 
-def savgol_centre_coefficients(window: int | None, polyorder: int = 3, kernel: str = "uniform") -> FloatArray:
+def savgol_centre_coefficients(
+    window: int | None, polyorder: int = 3, kernel: str = "uniform", deriv: int = 0
+) -> FloatArray:
     """Centre-point local-polynomial weights ``c`` (window,): ``x̂_k = Σ_j c_j x_{k − window//2 + j}``.
 
     ``kernel="uniform"`` is the classic Savitzky–Golay filter (unweighted least-squares polynomial
     fit); ``"biweight"`` fits the polynomial with weights ``(1 − (j/(window//2 + 1))²)²``
     (j = −window//2 … window//2), which tapers the weights to zero at the window ends.  Both
-    reproduce polynomials of degree ≤ polyorder.  No smoothing (None, 0, 1): ``[1]``.
+    reproduce polynomials of degree ≤ polyorder.  ``deriv`` = d gives the weights of the d-th
+    derivative of the fitted polynomial at the centre per unit sample spacing (divide by h^d).
+    No smoothing (None, 0, 1): ``[1]`` (deriv 0 only).
     """
     window = _check_window(window, polyorder)
     _check_kernel(kernel)
+    if int(deriv) != deriv or not 0 <= deriv <= polyorder:
+        raise ValueError(f"deriv: expected an integer in [0, polyorder], got {deriv!r}")
     if window == 0:
+        if deriv:
+            raise ValueError("window: a derivative needs a window (odd integer > polyorder)")
         return np.ones(1)
     if kernel == "uniform":
-        return savgol_coeffs(window, polyorder, use="dot")
+        return savgol_coeffs(window, polyorder, deriv=deriv, use="dot")
     half = window // 2
     j = np.arange(-half, half + 1, dtype=float)
     weights = (1.0 - (j / (half + 1)) ** 2) ** 2
     V = np.vander(j, polyorder + 1, increasing=True)
     A = V.T * weights
-    return np.linalg.solve(A @ V, A)[0]
+    return math.factorial(deriv) * np.linalg.solve(A @ V, A)[deriv]
 
 
 def make_sign_continuous(q: ArrayLike) -> FloatArray:
@@ -252,7 +262,9 @@ def _exp(u: FloatArray) -> FloatArray:
 # ----------------------------------------------------------------------------------------------
 # batch smoothing
 # ----------------------------------------------------------------------------------------------
-def _stencil_coefficients(n: int, window: int, polyorder: int, kernel: str) -> tuple[IntArray, FloatArray]:
+def _stencil_coefficients(
+    n: int, window: int, polyorder: int, kernel: str, deriv: int = 0
+) -> tuple[IntArray, FloatArray]:
     """Per output sample: the first stencil index (n,) and the weights (n, window).
 
     Interior: the centred weights of :func:`savgol_centre_coefficients`; the first / last
@@ -262,10 +274,10 @@ def _stencil_coefficients(n: int, window: int, polyorder: int, kernel: str) -> t
     half = window // 2
     start = np.clip(np.arange(n) - half, 0, n - window)
     weights = np.empty((n, window))
-    weights[:] = savgol_centre_coefficients(window, polyorder, kernel)
+    weights[:] = savgol_centre_coefficients(window, polyorder, kernel, deriv)
     for k in range(half):
-        weights[k] = savgol_coeffs(window, polyorder, pos=k, use="dot")
-        weights[n - 1 - k] = savgol_coeffs(window, polyorder, pos=window - 1 - k, use="dot")
+        weights[k] = savgol_coeffs(window, polyorder, deriv=deriv, pos=k, use="dot")
+        weights[n - 1 - k] = savgol_coeffs(window, polyorder, deriv=deriv, pos=window - 1 - k, use="dot")
     return start, weights
 
 
@@ -278,19 +290,49 @@ def _smooth_positions(p: FloatArray, start: IntArray, weights: FloatArray, chunk
     return out
 
 
-def _smooth_attitudes(q: FloatArray, start: IntArray, weights: FloatArray, chunk: int = 4096) -> FloatArray:
-    """Local-chart smoothing of a sign-continuous quaternion sequence (N, 4)."""
+def _smooth_attitudes(
+    q: FloatArray,
+    start: IntArray,
+    weights: FloatArray,
+    deriv_weights: FloatArray | None = None,
+    chunk: int = 4096,
+) -> tuple[FloatArray, FloatArray | None]:
+    """Local-chart smoothing of a sign-continuous quaternion sequence (N, 4).
+
+    Returns the smoothed quaternions and, with ``deriv_weights``, the derivative (per sample) of
+    the fitted chart curve ``φ(j) = 2 u(j)`` (rotation vector) at each output sample, (N, 3).
+    """
     n, window = weights.shape
     out = np.empty_like(q)
+    phi_dot = None if deriv_weights is None else np.empty((n, 3))
     offsets = np.arange(window)
     for lo in range(0, n, chunk):
         hi = min(n, lo + chunk)
         base = q[lo:hi]  # (B, 4): each output sample is its own chart base
         stencil = q[start[lo:hi, None] + offsets]  # (B, W, 4)
         rel = np.einsum("bij,bwj->bwi", _left_matrices(_conj(base)), stencil)
-        u = np.einsum("bw,bwi->bi", weights[lo:hi], _log_continuous(rel))
+        logs = _log_continuous(rel)
+        u = np.einsum("bw,bwi->bi", weights[lo:hi], logs)
         out[lo:hi] = np.einsum("bij,bj->bi", _left_matrices(base), _exp(u))
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
+        if phi_dot is not None:
+            phi_dot[lo:hi] = 2.0 * np.einsum("bw,bwi->bi", deriv_weights[lo:hi], logs)
+        if phi_dot is not None:
+            # body rate of the fitted curve q_k ∘ exp(φ/2) at φ = 2û: ω = J_r(φ) φ̇
+            phi_dot[lo:hi] = _right_jacobian_times(2.0 * u, phi_dot[lo:hi])
+    return out / np.linalg.norm(out, axis=1, keepdims=True), phi_dot
+
+
+def _right_jacobian_times(phi: FloatArray, x: FloatArray) -> FloatArray:
+    """``J_r(φ) x`` for rotation vectors φ (N, 3): ``J_r = I − a S(φ) + b S(φ)²``,
+    ``a = (1 − cos θ)/θ²``, ``b = (θ − sin θ)/θ³``, θ = |φ| (series below 1e-4)."""
+    th2 = np.einsum("ij,ij->i", phi, phi)
+    th = np.sqrt(th2)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / ths**3)
+    cx = np.cross(phi, x)
+    return x - a[:, None] * cx + b[:, None] * np.cross(phi, cx)
 
 
 def _check_attitude_method(attitude: str) -> None:
@@ -337,11 +379,57 @@ def smooth_poses(
     out[:, :3] = _smooth_positions(arr[:, :3], start, weights)
     q = make_sign_continuous(arr[:, 3:])
     if attitude == "chart":
-        out[:, 3:] = _smooth_attitudes(q, start, weights)
+        out[:, 3:] = _smooth_attitudes(q, start, weights)[0]
     else:
         qs = _smooth_positions(q, start, weights)
         out[:, 3:] = qs / np.linalg.norm(qs, axis=1, keepdims=True)
     return out
+
+
+def twists_from_poses(
+    poses: ArrayLike, h: float, window: int, polyorder: int = 3, kernel: str = DEFAULT_KERNEL
+) -> FloatArray:
+    """Body twists ``[ω_B; v_B]`` (N, 6) [rad/s, m/s] differentiated from (noisy) poses.
+
+    The derivative of the same local polynomial fit as :func:`smooth_poses` (``attitude="chart"``):
+    for sample k the chart curve ``q(j) = q_k ∘ exp(½ φ(j))`` is fitted, and
+    ``ω_B = J_r(φ̂) φ̂'/h`` (J_r the right Jacobian of SO(3), φ̂ ≈ 0 up to the noise), while
+    ``v_B = R(q̂_k)ᵀ ṗ_I`` with ``ṗ_I`` the derivative of the position fit and ``q̂_k`` the smoothed
+    attitude.  Exact for positions polynomial of degree ≤ polyorder and rotations about a fixed
+    axis by such an angle.  Edges as in :func:`smooth_poses` (one-sided unweighted fits: untrusted).
+    This feeds the FD baseline from the same noisy poses as the DQVI (a fair comparison).
+    """
+    h = _check_h(h)
+    arr = _check_poses(poses)
+    _check_kernel(kernel)
+    window = _check_window(window, polyorder)
+    if window == 0:
+        raise ValueError("window: differentiating poses needs a window (odd integer > polyorder)")
+    if window > len(arr):
+        raise ValueError(f"window: expected at most the number of samples ({len(arr)}), got {window}")
+    start, weights = _stencil_coefficients(len(arr), window, polyorder, kernel)
+    _, d_weights = _stencil_coefficients(len(arr), window, polyorder, kernel, deriv=1)
+    q = make_sign_continuous(arr[:, 3:])
+    q_hat, phi_dot = _smooth_attitudes(q, start, weights, d_weights)
+    p_dot_I = _smooth_positions(arr[:, :3], start, d_weights) / h
+    R = _rotation_matrices(q_hat)
+    out = np.empty((len(arr), 6))
+    out[:, :3] = phi_dot / h
+    out[:, 3:] = np.einsum("nji,nj->ni", R, p_dot_I)  # Rᵀ ṗ_I
+    return out
+
+
+def _rotation_matrices(q: FloatArray) -> FloatArray:
+    """R(q) (N, 3, 3), body → inertial, of unit quaternions (N, 4)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack(
+        [
+            np.stack([w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z], -1),
+        ],
+        axis=-2,
+    )
 
 
 class PoseSmoother:

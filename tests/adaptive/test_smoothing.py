@@ -13,6 +13,7 @@ from scipy.signal import savgol_coeffs
 from adaptive.dualquat import (
     quat_from_rotation_vector,
     quat_multiply,
+    quat_to_rotation_matrix,
     rotation_angle_between,
 )
 from adaptive.excitation import paper_excitation
@@ -33,8 +34,9 @@ from adaptive.smoothing import (
     savgol_centre_coefficients,
     smooth_poses,
     smoothing_error_model,
+    twists_from_poses,
 )
-from freeflyer_env.dynamics import initial_state, simulate
+from freeflyer_env.dynamics import initial_state, simulate, state_derivative
 
 H = 0.05
 DEG = np.pi / 180.0
@@ -192,6 +194,43 @@ def test_no_smoothing_leaves_poses_untouched(exact_poses: np.ndarray) -> None:
         s = PoseSmoother(w)
         assert s.delay == 0
         np.testing.assert_array_equal(s.push(exact_poses[5]), exact_poses[5])
+
+
+# ------------------------------------------------------------------------------------ twists
+@pytest.mark.parametrize("kernel", ["uniform", "biweight"])
+def test_twists_exact_for_polynomial_motion(kernel: str) -> None:
+    n = 60
+    angle = [0.05, -0.3, 1.2, 0.4]
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    pos = [[0.1, -0.2, 0.3, 1.0], [0.0, 0.5, -1.0, 0.0], [-0.05, 0.0, 0.7, 2.0]]
+    poses = fixed_axis_poses(n, angle, pos)
+    t = np.arange(n) * H
+    omega_true = np.polyval(np.polyder(angle), t)[:, None] * axis  # body rate about the fixed axis
+    p_dot = np.stack([np.polyval(np.polyder(c), t) for c in pos], axis=1)
+    R = np.array([quat_to_rotation_matrix(q) for q in poses[:, 3:]])
+    v_true = np.einsum("nji,nj->ni", R, p_dot)
+    twist = twists_from_poses(poses, H, 11, kernel=kernel)
+    np.testing.assert_allclose(twist[:, :3], omega_true, atol=1e-9)
+    np.testing.assert_allclose(twist[:, 3:], v_true, atol=1e-9)
+
+
+def test_twists_on_simulated_motion_reach_the_zero_order_hold_floor(exact_poses: np.ndarray) -> None:
+    """With a held wrench the acceleration jumps at every sample by ΔV̇_k, so no pose-based derivative
+    at t_k is better than O(h |ΔV̇|); a short window reaches that floor."""
+    wrenches = paper_excitation(600, H, PAPER_MAIN)
+    states = simulate(initial_state(), PAPER_MAIN, wrenches, H)
+    jumps = np.array(
+        [
+            state_derivative(states[k], PAPER_MAIN, wrenches[k])[7:]
+            - state_derivative(states[k], PAPER_MAIN, wrenches[k - 1])[7:]
+            for k in range(1, 600)
+        ]
+    )
+    floor = H * np.sqrt(np.mean(jumps**2, axis=0))
+    twist = twists_from_poses(exact_poses, H, 7)
+    err = np.sqrt(np.mean((twist[3:-3] - states[3:-3, 7:13]) ** 2, axis=0))
+    assert np.all(err < floor)
+    assert np.all(err > 0.05 * floor)  # the floor is real, not an artefact of a loose bound
 
 
 # ------------------------------------------------------------------------------------ streaming
