@@ -248,12 +248,12 @@ _FD_ROW = _QuadraticMap(_fd_row_of_z, 13)
 
 
 #: Segments ``(rows, width)`` of the stencil vector x per method (each a shift register, oldest
-#: first): dqvi ``[zz(f_{k−1}), zz(f_k)]``, ``[W_{k−1}, W_k]``; dqvi4 ``[zz(f_{k−1}), zz(f_k),
-#: zz(f_{k+1})]``, ``[zz(g_{k−2}), zz(g_{k−1}), zz(g_k)]``, ``[W_{k−2} … W_{k+1}]``; fd
-#: ``zz([1, V_k, (V_{k+1} − V_k)/h])``, ``W_k``.
+#: first; zz = z ⊗ z): dqvi ``[zz(f_{k−1}), zz(f_k)]``, ``[W_{k−1}, W_k]``; dqvi4 three slots
+#: ``[zz(f_{k−1}), zz(g_{k−2})], [zz(f_k), zz(g_{k−1})], [zz(f_{k+1}), zz(g_k)]`` and
+#: ``[W_{k−2} … W_{k+1}]``; fd ``zz([1, V_k, (V_{k+1} − V_k)/h])``, ``W_k``.
 _BLOCK_LAYOUT: dict[str, tuple[tuple[int, int], ...]] = {
     "dqvi": ((2, 64), (2, 6)),
-    "dqvi4": ((3, 64), (3, 64), (4, 6)),
+    "dqvi4": ((3, 128), (4, 6)),
     "fd": ((1, 169), (1, 6)),
 }
 #: 0-based index of the first sample that completes a row.
@@ -282,7 +282,8 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     elif method == "dqvi4":
         a, b = 8.0 / (3.0 * h * h), 1.0 / (6.0 * h * h)
         zero = np.zeros_like(A_U)
-        H = np.hstack([-a * A_V, a * A_U, zero, b * A_V, zero, -b * A_U])
+        # slots [f_{k−1}, g_{k−2}], [f_k, g_{k−1}], [f_{k+1}, g_k]
+        H = np.hstack([-a * A_V, b * A_V, a * A_U, zero, zero, -b * A_U])
         Tw = np.array([-1.0, 13.0, 13.0, -1.0]) / 24.0
     else:
         H = _FD_ROW.A
@@ -294,6 +295,9 @@ def _block_matrix(method: str, h: float) -> FloatArray:
         for r, weight in enumerate(Tw):
             M[i * 11 + 10, H.shape[1] + 6 * r + i] = weight
     return np.ascontiguousarray(M)
+
+
+_ZERO8 = np.zeros(8)
 
 
 def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[FloatArray, float]:
@@ -576,7 +580,7 @@ class OnlineEstimator:
         self._pose_lists = _Ring(3)  # pose of sample j as a Python list (for the scalar kernel)
         self._twists = _Ring(2)
         self._step_ok = _Ring(4)  # validity of step k → k+1, stored at k
-        self._w_pending: FloatArray | None = None  # the newest wrench, not yet in any stencil
+        self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
         self._in_rejected_run = False
         # The stencil's inputs in one contiguous vector x, so that a block is one product
         # ``[H̄ | T̄] = M @ x``; each segment is a shift register (oldest first).
@@ -589,8 +593,8 @@ class OnlineEstimator:
             start += rows * width
         self._seg = segments
         # persistent views of the newest slot of each zz register, shaped for ufunc.outer(out=...)
-        width = 13 if self.method == "fd" else 8
-        self._zz_new = [seg[-1].reshape(width, width) for seg in segments[:-1]]
+        newest = segments[0][-1]
+        self._zz_new = newest.reshape({"fd": (13, 13), "dqvi": (8, 8), "dqvi4": (2, 8, 8)}[self.method])
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
         self._block_flat = self._block.reshape(66)
@@ -655,8 +659,8 @@ class OnlineEstimator:
             )
         if qn != 1.0:
             p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
-        wrench = _sample_vector(wrench_B, 6, "wrench_B")[0]
-        twist = None if twist_B is None else _sample_vector(twist_B, 6, "twist_B")[0]
+        wrench = _sample_vector(wrench_B, 6, "wrench_B")[1]  # a list: a copy of the caller's values
+        twist = None if twist_B is None else _sample_vector(twist_B, 6, "twist_B")[0].copy()
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
 
@@ -672,7 +676,12 @@ class OnlineEstimator:
             return self._latest
         messages: list[str] = []
         z_f, angle = _relative_pose_z(self._pose_lists[j - 1], p)
-        ok = self._check_step(t - self.h, t, angle, self._twists[j - 1], twist, messages)
+        twist_prev = self._twists[j - 1]
+        if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
+            ok = True  # fast path of _check_step
+            self._in_rejected_run = False
+        else:
+            ok = self._check_step(t - self.h, t, angle, twist_prev, twist, messages)
         self._step_ok[j - 1] = ok
         seg = self._seg
         method = self.method
@@ -684,24 +693,23 @@ class OnlineEstimator:
             zv[1:7] = va
             np.subtract(twist, va, out=zv[7:13])
             zv[7:13] *= 1.0 / self.h
-            np.multiply.outer(zv, zv, out=self._zz_new[0])
+            np.multiply.outer(zv, zv, out=self._zz_new)
             wseg[0] = w_prev
             complete = ok
         else:
-            zf, wseg = seg[0], seg[-1]
-            zf[:-1] = zf[1:]
-            np.multiply.outer(z_f, z_f, out=self._zz_new[0])
+            zreg, wseg = seg
+            zreg[:-1] = zreg[1:]
             wseg[:-1] = wseg[1:]
             wseg[-1] = w_prev
             if method == "dqvi":
+                np.multiply.outer(z_f, z_f, out=self._zz_new)
                 # node k = j − 1: steps k−1, k
                 complete = j >= 2 and ok and self._step_ok[j - 2]
             else:
-                zg = seg[1]
-                zg[:-1] = zg[1:]
-                if j >= 2:
-                    z_g, _ = _relative_pose_z(self._pose_lists[j - 2], p)
-                    np.multiply.outer(z_g, z_g, out=self._zz_new[1])
+                # one slot per sample: [z⊗z of f_{j−1}, z⊗z of g_{j−2}] (g = two-step relative pose)
+                z_g = _relative_pose_z(self._pose_lists[j - 2], p)[0] if j >= 2 else _ZERO8
+                Z = np.array((z_f, z_g))
+                np.einsum("ki,kj->kij", Z, Z, out=self._zz_new)
                 # node k = j − 2: steps k−2 … k+1
                 s = self._step_ok
                 complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]

@@ -471,3 +471,34 @@ def test_estimate_from_log_trace_and_fd_without_twists(main_log):
     d = run.final.to_dict()
     assert d["status"] == "converged" and d["physically_consistent"] is True
     assert set(d["estimate"]) == {"mass", "com_B", "inertia_B", "pi"}
+
+
+def test_caller_buffers_may_be_reused(main_log):
+    """A control loop that overwrites one preallocated array per sample gets the same estimates."""
+    log = main_log
+    a, b = OnlineEstimator("dqvi4", H), OnlineEstimator("dqvi4", H)
+    pose_buf, wrench_buf, twist_buf = np.empty(7), np.empty(6), np.empty(6)
+    for k in range(80):
+        a.update(log.t[k], log.poses[k].copy(), log.wrenches[k].copy(), log.twists[k].copy())
+        pose_buf[:], wrench_buf[:], twist_buf[:] = log.poses[k], log.wrenches[k], log.twists[k]
+        b.update(log.t[k], pose_buf, wrench_buf, twist_buf)
+    np.testing.assert_array_equal(a.estimate.pi, b.estimate.pi)
+
+
+def test_reset_keeps_the_last_estimate_until_new_data_determine_pi(main_log):
+    log = main_log
+    est = OnlineEstimator("dqvi", H)
+    for k in range(100):
+        est.update(log.t[k], log.poses[k], log.wrenches[k])
+    good = est.estimate.pi.copy()
+    est.reset()
+    assert est.n_rows == 0 and est.estimate.status is Status.WARMING_UP
+    np.testing.assert_array_equal(est.estimate.pi, good)
+    res = est.update(log.t[200], log.poses[200], log.wrenches[200])  # a new stream may start anywhere
+    np.testing.assert_array_equal(res.pi, good)
+    assert not res.from_data
+    for k in range(201, 260):
+        res = est.update(log.t[k], log.poses[k], log.wrenches[k])
+    assert res.status is Status.CONVERGED and res.from_data
+    est.reset(keep_estimate=False)
+    assert est.estimate.pi is None
