@@ -53,6 +53,7 @@ from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.recursive import RecursiveQR
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE
 from adaptive.rigid_body import G_matrix, newton_euler_regressor
+from adaptive.sdp import ConsistentLeastSquares
 
 FloatArray = NDArray[np.float64]
 
@@ -333,82 +334,12 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[FloatArr
 
 
 # ============================================================================ consistency
-class _LocalConsistentLS:
-    """Minimal clarabel SDP ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` (ESTIMATOR_SPEC §6), built once.
-
-    Local shim until :mod:`adaptive.sdp` lands.  Variables ``x = [π; t]``; the SOC rows hold
-    ``[t; Rπ − z]`` for the dense 10×10 R (the structure is fixed; values are updated in place).
-    """
-
-    def __init__(self, eps: float = CONSISTENCY_EPS) -> None:
-        import clarabel
-        from scipy import sparse
-
-        self._clarabel = clarabel
-        self.eps = float(eps)
-        n = 10
-        r2 = math.sqrt(2.0)
-        # svec(P(π)) = B π (upper triangle column by column, off-diagonals × √2).
-        B = np.zeros((10, 10))
-        B[0, [0, 1, 2]] = [-0.5, 0.5, 0.5]
-        B[1, 3] = -r2
-        B[2, [0, 1, 2]] = [0.5, -0.5, 0.5]
-        B[3, 4] = -r2
-        B[4, 5] = -r2
-        B[5, [0, 1, 2]] = [0.5, 0.5, -0.5]
-        B[6, 6] = B[7, 7] = B[8, 8] = r2
-        B[9, 9] = 1.0
-        A = np.zeros((1 + n + 10, n + 1))
-        A[0, n] = -1.0
-        A[1 : 1 + n, :n] = 1.0  # pattern placeholder for −R (dense)
-        A[1 + n :, :n] = -B
-        self._A = sparse.csc_matrix(A)
-        self._A.sort_indices()
-        # positions of the −R block inside A.data (column-major CSC)
-        self._R_pos = np.empty((n, n), dtype=np.intp)
-        indptr, indices = self._A.indptr, self._A.indices
-        for j in range(n):
-            for p in range(indptr[j], indptr[j + 1]):
-                if 1 <= indices[p] <= n:
-                    self._R_pos[indices[p] - 1, j] = p
-        self._b = np.zeros(1 + n + 10)
-        self._b[1 + n :] = -self.eps * np.array([1, 0, 1, 0, 0, 1, 0, 0, 0, 1], dtype=float)
-        self._q = np.zeros(n + 1)
-        self._q[n] = 1.0
-        self._P = sparse.csc_matrix((n + 1, n + 1))
-        self._cones = [clarabel.SecondOrderConeT(1 + n), clarabel.PSDTriangleConeT(4)]
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        settings.presolve_enable = False
-        self._settings = settings
-        self._solver: Any = None
-        self._n = n
-
-    def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
-        n = self._n
-        self._A.data[self._R_pos] = -R
-        self._b[1 : 1 + n] = -z
-        if self._solver is None:
-            self._solver = self._clarabel.DefaultSolver(
-                self._P, self._q, self._A, self._b, self._cones, self._settings
-            )
-        else:
-            self._solver.update(A=self._A.data, b=self._b)
-        sol = self._solver.solve()
-        status = str(sol.status)
-        if not status.endswith("Solved"):
-            return None, status
-        return np.asarray(sol.x[:n], dtype=float), status
-
-
 class _SdpAdapter:
     """Adapter to :class:`adaptive.sdp.ConsistentLeastSquares`: ``solve(R, z, pi_ls)`` →
     ``(π or None, status text)``; a rank-deficient solve counts as a failure here (the estimator
     checks excitation itself and never uses a regularised answer)."""
 
     def __init__(self, eps: float) -> None:
-        from adaptive.sdp import ConsistentLeastSquares
-
         self._solver = ConsistentLeastSquares(eps)
         #: always solve the conic problem with clarabel (skip the active-set shortcut; benchmarks)
         self.force_clarabel = False
@@ -428,13 +359,6 @@ class _SdpAdapter:
         if not res.ok or res.rank_deficient:
             return None, status
         return res.pi, status
-
-
-def _make_sdp(eps: float) -> Any:
-    try:
-        return _SdpAdapter(eps)
-    except ImportError:  # adaptive.sdp not available: local clarabel shim
-        return _LocalConsistentLS(eps)
 
 
 # ============================================================================ the estimator
@@ -562,7 +486,7 @@ class OnlineEstimator:
             if self.consistency:
                 self.prior.require_consistent("prior")
         self._qr = RecursiveQR(10, forgetting)
-        self._sdp = _make_sdp(eps) if self.consistency else None
+        self._sdp = _SdpAdapter(eps) if self.consistency else None
         self.rejected_steps: list[RejectedStep] = []
         self.keep_rows = bool(keep_rows)
         self.rows: list[tuple[float, FloatArray, FloatArray]] = []
