@@ -442,9 +442,9 @@ class PoseSmoother:
     smoothing (``window`` None, 0 or 1) ``push`` returns the pose unchanged (delay 0).
     ``attitude`` and ``kernel`` as in :func:`smooth_poses`.
 
-    Cost per sample (this 2-core machine, loaded; median of 5 × 601 pushes, window 11–41, cost
-    independent of the window): about 40 µs with ``attitude="chart"`` (some 12 numpy calls of
-    2–3 µs each; the per-sample log/exp of the local chart), 12–19 µs with
+    Cost per sample (this 2-core machine under load; best of 7 × 601 pushes, window 11–41, cost
+    independent of the window): about 41–43 µs with ``attitude="chart"`` (some 15 numpy calls of
+    2–3 µs each for the per-sample logs of the local chart), 11–12 µs with
     ``attitude="quaternion"``.
 
     Attributes:
