@@ -147,6 +147,11 @@ class RecursiveQR:
         """``z = Q₁ᵀ T`` (n,, a copy): ``‖Hπ − T‖² = ‖Rπ − z‖² + rss``."""
         return self._W[: self._n, self._n].copy()
 
+    def factors(self) -> tuple[FloatArray, FloatArray]:
+        """Copies of ``(R, z)``, R Fortran-ordered (for LAPACK) with its lower triangle exactly 0."""
+        n = self._n
+        return self._W[:n, :n].copy(order="F"), self._W[:n, n].copy()
+
     @property
     def rss(self) -> float:
         """Residual sum of squares ``min_π Σ λ^j ‖H_j π − T_j‖²`` of the rows so far."""

@@ -335,8 +335,11 @@ class ConsistentLeastSquares:
         self._eps_I = eps * np.eye(4, order="F")
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
-        self._K11 = np.zeros((_N + 1, _N + 1), order="F")  # rank-one Newton work arrays
+        self._K11 = np.zeros((_N + 1, _N + 1), order="F")  # rank-one Newton work arrays and views
+        K = self._K11
+        self._K11_tl, self._K11_col, self._K11_row = K[:_N, :_N], K[:_N, _N], K[_N, :_N]
         self._rhs11 = np.empty(_N + 1)
+        self._rhs11_top = self._rhs11[:_N]
 
     # ------------------------------------------------------------------ helpers
     def pseudo_inertia(self, pi: FloatArray) -> FloatArray:
@@ -366,13 +369,13 @@ class ConsistentLeastSquares:
         return R, z
 
     def _result(
-        self, pi, status, by, iters, Rf, z, t0, rank_def=False, solver_status=""
+        self, pi, status, by, iters, Rf, z, t0, rank_def=False, solver_status="", lam=None
     ) -> ConsistentLSResult:
         """Final check (λ_min ≥ ε − lambda_tol, else failed) and the result record; ``Rf`` is R in
         Fortran order (only its upper triangle is read)."""
         if by == "ls":  # passed the Cholesky test of P(π) − εI: λ_min computed on demand
             lam = None
-        else:
+        elif lam is None:  # (known from the Newton certificate otherwise)
             lam = self.lambda_min(pi) if pi is not None else math.nan
         if pi is not None and lam is not None and not (lam >= self.eps - self.lambda_tol):
             pi, status = None, ConsistentLSStatus.FAILED
@@ -410,7 +413,8 @@ class ConsistentLeastSquares:
                 0.0,
                 time.perf_counter() - t0,
             )
-        return self.solve(qr.R, qr.z, pi_ls=ls.pi, prior=prior, _t0=t0)
+        Rf, z = qr.factors()  # finite by construction, strictly lower part zero
+        return self._solve_constrained(Rf, z, ls.pi, t0, lower_is_zero=True)
 
     def solve(
         self,
@@ -462,25 +466,34 @@ class ConsistentLeastSquares:
             self._last_u = None
             self._last_pi = pi_ls
             return self._result(pi_ls, ConsistentLSStatus.SOLVED, "ls", 0, R, z, t0)
+        return self._solve_constrained(Rf, z, pi_ls, t0, lower_is_zero=False)
+
+    def _solve_constrained(
+        self, Rf: FloatArray, z: FloatArray, pi_ls: FloatArray, t0: float, lower_is_zero: bool
+    ) -> ConsistentLSResult:
+        """The constraint is active at ``pi_ls``: active-set Newton, else clarabel (+ polish)."""
         if self.active_set:
-            Ru = Rf * _TRIU_MASK  # entries below the diagonal are ignored
+            Ru = Rf if lower_is_zero else Rf * _TRIU_MASK  # entries below the diagonal are ignored
             G, Rtz = Ru.T @ Ru, Ru.T @ z
             U0 = self._last_u
+            newton = None
             if U0 is None or U0.shape[1] == 1:
                 if U0 is None:
                     _, V, info = _dsyev(self.pseudo_inertia(pi_ls))
-                    U0 = V[:, :1]
-                newton = self._newton_rank1(G, Rtz, Rf, pi_ls, U0[:, 0])
+                    U0 = V[:, :1] if info == 0 else None
+                if U0 is not None:
+                    newton = self._newton_rank1(G, Rtz, Rf, pi_ls, U0[:, 0])
             else:  # the last optimum lay on a face of rank > 1: try it, then rank one
                 newton = self._face_newton(G, Rtz, pi_ls, U0.shape[1], U0)
                 if newton is None:
-                    _, V, _ = _dsyev(self.pseudo_inertia(pi_ls))
-                    newton = self._newton_rank1(G, Rtz, Rf, pi_ls, V[:, 0])
+                    _, V, info = _dsyev(self.pseudo_inertia(pi_ls))
+                    if info == 0:
+                        newton = self._newton_rank1(G, Rtz, Rf, pi_ls, V[:, 0])
             if newton is not None:
-                pi, U, iters = newton
+                pi, U, iters, lam0 = newton
                 self._last_u, self._last_pi = U, pi
-                return self._result(pi, ConsistentLSStatus.SOLVED, "active_set", iters, R, z, t0)
-        return self._solve_clarabel(R, z, t0)
+                return self._result(pi, ConsistentLSStatus.SOLVED, "active_set", iters, Rf, z, t0, lam=lam0)
+        return self._solve_clarabel(Rf, z, t0)
 
     def _solve_clarabel(self, R: FloatArray, z: FloatArray, t0: float) -> ConsistentLSResult:
         scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
@@ -505,7 +518,7 @@ class ConsistentLeastSquares:
             polished = self._polish(R, z, x)
             if polished is not None:
                 # certified optimal (face-Newton certificate), whatever clarabel's status said
-                pi, U, _ = polished
+                pi, U, _, _ = polished
                 status = ConsistentLSStatus.SOLVED
         result = self._result(pi, status, "sdp", int(sol.iterations), R, z, t0, rank_def, name)
         if result.ok:
@@ -513,7 +526,7 @@ class ConsistentLeastSquares:
             self._last_u = U
         return result
 
-    def _polish(self, R, z, x) -> tuple[FloatArray, FloatArray, int] | None:
+    def _polish(self, R, z, x) -> tuple[FloatArray, FloatArray, int, float] | None:
         """Face-Newton from a conic solution x: the face rank is the number of eigenvalues of P(x)
         within 1e-5·max(1, λ_max) of ε."""
         lam, _, info = _dsyev(self.pseudo_inertia(x), compute_v=0)
@@ -544,7 +557,7 @@ class ConsistentLeastSquares:
     # ------------------------------------------------------------------ active-set Newton
     def _newton_rank1(
         self, G: FloatArray, Rtz: FloatArray, Rf: FloatArray, pi_ls: FloatArray, u: FloatArray
-    ) -> tuple[FloatArray, FloatArray, int] | None:
+    ) -> tuple[FloatArray, FloatArray, int, float] | None:
         """:meth:`_face_newton` for r = 1 (the common case), written with few array operations.
 
         First iterate: the LS restricted to ``uᵀP(π)u = ε`` in closed form,
@@ -552,7 +565,8 @@ class ConsistentLeastSquares:
         solves; then Newton on ``[Gπ − Rᵀz − μa(π); λ₁(P(π)) − ε] = 0`` with the Jacobian
         ``[[G + 2μ Σ_{j>1} c_j c_jᵀ/(λ_j − λ₁), −a], [aᵀ, 0]]``.  Same certificate."""
         eps = self.eps
-        a = (u @ _E_U).reshape(_N, 4) @ u  # ∇_π uᵀP(π)u
+        E_flat, E_u, dsyev, dgesv = _E_FLAT, _E_U, _dsyev, _dgesv
+        a = (u @ E_u).reshape(_N, 4) @ u  # ∇_π uᵀP(π)u
         w_, info = _dtrtrs(Rf, a, lower=0, trans=1)  # R⁻ᵀ a
         if info != 0:
             return None
@@ -562,37 +576,39 @@ class ConsistentLeastSquares:
             return None
         mu = (eps - float(a @ pi_ls)) / denom
         pi = pi_ls + mu * Ginv_a
-        K = self._K11
-        rhs = self._rhs11
+        K, K_tl, K_col, K_row = self._K11, self._K11_tl, self._K11_col, self._K11_row
+        rhs, rhs_top = self._rhs11, self._rhs11_top
         rtz_norm = math.sqrt(float(Rtz @ Rtz))
         for it in range(1, self.newton_max_iter + 1):
-            lam, V, info = _dsyev((_E_FLAT @ pi).reshape(4, 4, order="F"))
+            lam, V, info = dsyev((E_flat @ pi).reshape(4, 4, order="F"))
             if info != 0:
                 return None
-            lam0, lam1, _, lam3 = lam.tolist()
+            lam0, lam1, lam2, lam3 = lam.tolist()
             lam_max = max(1.0, abs(lam3))
             if not lam1 - lam0 > 1e-9 * lam_max:
-                return None  # multiple smallest eigenvalue: not a rank-one face
-            C = (V[:, 0] @ _E_U).reshape(_N, 4) @ V  # C[:, j] = c_j, C[:, 0] = a
+                return None  # multiple smallest eigenvalue (or NaN): not a rank-one face
+            C = (V[:, 0] @ E_u).reshape(_N, 4) @ V  # C[:, j] = c_j, C[:, 0] = a
             a = C[:, 0]
-            stat = G @ pi - Rtz - mu * a
+            stat = G @ pi - (Rtz + mu * a)
             feas = lam0 - eps
-            if (
-                mu >= 0.0
-                and abs(feas) <= 1e-12 * lam_max
+            if (  # the certificate, evaluated at this π
+                abs(feas) <= 1e-12 * lam_max
+                and mu >= 0.0
                 and math.sqrt(float(stat @ stat)) <= 1e-10 * (rtz_norm + mu * math.sqrt(float(a @ a)))
             ):
-                return pi, V[:, :1], it
+                return pi, V[:, :1], it, lam0
             if it == self.newton_max_iter:
                 return None
             Cw = C[:, 1:]
-            K[:_N, :_N] = G + (Cw * ((2.0 * mu) / (lam[1:] - lam0))) @ Cw.T
-            K[:_N, _N] = -a
-            K[_N, :_N] = a
-            rhs[:_N] = -stat
+            two_mu = 2.0 * mu
+            curv = np.array([two_mu / (lam1 - lam0), two_mu / (lam2 - lam0), two_mu / (lam3 - lam0)])
+            np.add(G, (Cw * curv) @ Cw.T, out=K_tl)
+            np.negative(a, out=K_col)
+            K_row[:] = a
+            np.negative(stat, out=rhs_top)
             rhs[_N] = -feas
-            _, _, step, info = _dgesv(K, rhs)
-            if info != 0 or not math.isfinite(float(step @ step)):
+            _, _, step, info = dgesv(K, rhs)
+            if info != 0:
                 return None
             pi = pi + step[:_N]
             mu += float(step[_N])
@@ -606,9 +622,9 @@ class ConsistentLeastSquares:
         r: int,
         U0: FloatArray | None = None,
         fit_multiplier: bool = False,
-    ) -> tuple[FloatArray, FloatArray, int] | None:
+    ) -> tuple[FloatArray, FloatArray, int, float] | None:
         """Newton on the KKT system of the SDP restricted to an optimal face of rank r, with a
-        certificate; returns ``(π, U, newton_steps)`` or None.
+        certificate; returns ``(π, U, newton_steps, λ_min)`` or None.
 
         Unknowns π and the dual ``Z = U S Uᵀ`` (S ⪰ 0, r×r) on the span U of the r smallest
         eigenvectors of P(π).  Equations: ``Gπ − Rᵀz = A*(Z)`` (``A*(Z)_i = tr(E_i Z)``) and
@@ -665,7 +681,7 @@ class ConsistentLeastSquares:
                     and math.sqrt(float(stat @ stat))
                     <= 1e-10 * (rtz_norm + math.sqrt(float(s_vec @ (gmat.T @ gmat) @ s_vec)))
                 ):
-                    return pi, U, it
+                    return pi, U, it, float(lam[0])
             if it == self.newton_max_iter:
                 return None
             # Jacobian: [[G + Σ_j 2 D_j S D_jᵀ/(λ_j − ε), −gmat], [gmatᵀ, 0]]

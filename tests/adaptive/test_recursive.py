@@ -48,6 +48,9 @@ def test_t8_recursive_qr_equals_batch_lstsq_600_noisy_steps():
     assert qr.rss == pytest.approx(rss_batch, rel=1e-9)
     assert qr.rss == pytest.approx(float(res[0]), rel=1e-9)
     assert qr.n_rows == 3600
+    Rf, zf = qr.factors()
+    assert Rf.flags.f_contiguous and np.array_equal(Rf, qr.R) and np.array_equal(zf, qr.z)
+    assert not np.any(np.tril(Rf, -1))
     # ‖Hπ − T‖² = ‖Rπ − z‖² + rss for any π
     pi_any = PAPER_MAIN.pi + rng.standard_normal(10)
     lhs = float(np.sum((H @ pi_any - T) ** 2))

@@ -229,7 +229,8 @@ def test_polish_certifies_only_true_optima(t9_problems):
         rough = x_ref + 1e-7 * rng.standard_normal(10) * np.abs(x_ref)
         out = solver._polish(R, z, rough)
         assert out is not None
-        pi, _, _ = out
+        pi, _, _, lam0 = out
+        assert lam0 == pytest.approx(lambda_min(pi), abs=1e-14)
         assert abs(float(np.linalg.norm(R @ pi - z)) - obj_ref) <= 1e-8 * obj_ref
         assert abs(lambda_min(pi) - EPS) <= 1e-12 * max(1.0, np.linalg.eigvalsh(pseudo_inertia(pi))[-1])
         # a wrong start (the LS solution's face) never yields a wrong "certified" answer
