@@ -43,11 +43,11 @@ kept for its cost (a single matrix product per streamed sample).
 
 Edges: the first and last ``window // 2`` samples of :func:`smooth_poses` use the (unweighted)
 polynomial fitted to the first / last ``window`` samples evaluated at the sample (scipy's
-``savgol_filter(mode="interp")``).  They
-are one-sided fits with a larger noise gain (the end sample of a cubic window-21 fit keeps about
-0.8 of the noise std where the centre keeps 0.4) and more bias: treat them as untrusted
-(:func:`edge_width`).  :class:`PoseSmoother` only ever emits centred (interior) samples, with a
-delay of ``window // 2`` samples.
+``savgol_filter(mode="interp")``).  They are one-sided fits with a larger noise gain (the end
+sample of a cubic window-21 fit keeps 0.74 of the noise std where the centre keeps 0.33 uniform /
+0.36 biweight) and more bias: treat them as untrusted (:func:`edge_width`).
+:class:`PoseSmoother` only ever emits centred (interior) samples, with a delay of ``window // 2``
+samples.
 
 No smoothing (``window`` None, 0 or 1) returns the input unchanged: exact poses stay exact.
 """
