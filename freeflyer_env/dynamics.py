@@ -630,6 +630,8 @@ def integrate_interval_batch(
 
     The same component arithmetic as the scalar path on (n,) arrays; the substep count is the
     largest any row needs, so every row is at least as accurate as alone.  Returns (n, 13).
+    Each call costs ~2 ms of numpy overhead plus ~1.5 µs per body (development machine), so it
+    beats looping over :func:`integrate_interval` from about 50 bodies on.
     """
     X = np.asarray(states, dtype=float)
     if X.ndim != 2 or X.shape[1] != STATE_DIM:
