@@ -268,7 +268,7 @@ MAX_SUBSTEPS = 100_000
 def _build_principal_axes_kernel() -> tuple[str, object]:
     """Straight-line Python source of ``n`` DOP853 substeps of the principal-axes problem.
 
-    Generated from the tableau above (unrolled: ~3× faster than looping over the tableau in
+    Generated from the tableau above (unrolled: ~1.5× faster than looping over the tableau in
     CPython).  Arguments and results are scalars, or numpy arrays of equal shape (batched):
 
         kernel(wx, wy, wz, qw, qx, qy, qz, ax, ay, az, c1, c2, c3, fx, fy, fz, h, n)
