@@ -15,12 +15,13 @@ body twist is ``[ω_B; v_B]``.
 Hot path.  A DQVI row is ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))`` where ``U``/``V`` are the parts of
 §3.5's blocks that depend on one relative pose ``f = (Φ, Ψ, c, s)`` only (the ``Y, Q`` side and the
 ``X, P`` side).  Every entry of ``U`` and ``V`` is a homogeneous quadratic in
-``z = [c, s, Φ, Ψ]``, so both are one matrix–vector product ``A (z ⊗ z)`` with a constant
-(120 × 64) matrix ``A`` built once, at import, by polarisation of the readable reference
-:func:`dqvi_half_blocks`.  Each relative pose is evaluated once and cached in a ring, so a DQVI
-row costs one such product and DQVI4 two (steps h and 2h).  The FD-forward row uses the same
-trick on :func:`~adaptive.rigid_body.newton_euler_regressor`.  The tests check the fast rows
-against the batch regressors of :mod:`adaptive.regressors`.
+``z = [c, s, Φ, Ψ]``: a constant matrix times the 24 products ``z_i z_j`` that occur, the matrix
+built once, at import, by polarisation of the readable reference :func:`dqvi_half_blocks`.  The
+products of each relative pose are computed once per sample (scalar arithmetic) into a shift
+register, and the whole block ``[H̄ | T̄]`` (6 × 11) of a DQVI or DQVI4 row (steps h and 2h and
+the node wrench) is one matrix–vector product with a constant matrix built at construction.
+The FD-forward row uses the same trick on :func:`~adaptive.rigid_body.newton_euler_regressor`.
+The tests check the fast rows against the batch regressors of :mod:`adaptive.regressors`.
 
 Step rejection (§8 implementation notes).  A step ``k → k+1`` is *rejected*, and no row whose
 stencil touches it is formed, when its relative rotation angle ``θ_k = 2 atan2(|Φ_k|, c_k)``
@@ -36,6 +37,7 @@ consecutive rejected steps.
 from __future__ import annotations
 
 import math
+import operator
 import time
 import warnings
 from collections.abc import Callable
@@ -204,29 +206,41 @@ def dqvi_half_blocks(phi: ArrayLike, psi: ArrayLike, c: float, s: float) -> tupl
 
 
 class _QuadraticMap:
-    """Evaluate a homogeneous quadratic map ``F: Rⁿ → R^m`` as ``A (z ⊗ z)`` with A (m, n²) built
-    once by polarisation: ``A[:, i n + j] = ½ (F(e_i + e_j) − F(e_i) − F(e_j))`` (i ≠ j) and
-    ``F(e_i)`` on the diagonal.  Exact for quadratic F (the check in ``__init__`` guards that)."""
+    """Evaluate a homogeneous quadratic map ``F: Rⁿ → R^m`` as ``F(z) = A p(z)``, where
+    ``p(z) = [z_i z_j for (i, j) in pairs]`` are the products that occur (i ≤ j) and A (m, len(pairs))
+    is built once by polarisation: ``F(e_i)`` for i = j and ``F(e_i + e_j) − F(e_i) − F(e_j)`` for
+    i < j.  Exact for quadratic F (the check in ``__init__`` guards that).  Only 24 of the 36
+    products of ``z = [c, s, Φ, Ψ]`` occur in the DQVI blocks, 18 of 91 in the FD row."""
 
     def __init__(self, func: Callable[[FloatArray], FloatArray], n: int) -> None:
         eye = np.eye(n)
         diag = [np.asarray(func(eye[i]), dtype=float).ravel() for i in range(n)]
-        m = diag[0].size
-        A = np.zeros((m, n * n))
+        cols: list[FloatArray] = []
+        pairs: list[tuple[int, int]] = []
         for i in range(n):
-            A[:, i * n + i] = diag[i]
-            for j in range(i + 1, n):
-                b = 0.5 * (np.asarray(func(eye[i] + eye[j]), dtype=float).ravel() - diag[i] - diag[j])
-                A[:, i * n + j] = b
-                A[:, j * n + i] = b
-        self.A = np.ascontiguousarray(A)
+            for j in range(i, n):
+                if i == j:
+                    col = diag[i]
+                else:
+                    col = np.asarray(func(eye[i] + eye[j]), dtype=float).ravel() - diag[i] - diag[j]
+                if np.any(col != 0.0):
+                    cols.append(col)
+                    pairs.append((i, j))
+        self.A = np.ascontiguousarray(np.array(cols).T)
+        self.pairs = pairs
         self.n = n
+        self._first = operator.itemgetter(*[i for i, _ in pairs])
+        self._second = operator.itemgetter(*[j for _, j in pairs])
         z = np.linspace(-0.7, 0.9, n)
         if not np.allclose(self(z), np.asarray(func(z), dtype=float).ravel(), rtol=1e-12, atol=1e-14):
             raise AssertionError("_QuadraticMap: the map is not a homogeneous quadratic")
 
+    def products(self, z: Any) -> list[float]:
+        """``p(z)`` for a sequence z of length n (Python floats: the hot path)."""
+        return list(map(operator.mul, self._first(z), self._second(z)))
+
     def __call__(self, z: FloatArray) -> FloatArray:
-        return self.A @ np.multiply.outer(z, z).ravel()
+        return self.A @ np.array(self.products(list(z)))
 
 
 def _dqvi_uv_of_z(z: FloatArray) -> FloatArray:
@@ -243,19 +257,19 @@ def _fd_row_of_z(z: FloatArray) -> FloatArray:
 
 
 _DQVI_UV = _QuadraticMap(_dqvi_uv_of_z, 8)
-#: ``[A_U | −A_V]`` (60, 128): the unscaled row ``U(f_k) − V(f_{k−1}) = _DQVI_ROW @ [zz_k; zz_{k−1}]``.
-_DQVI_ROW = np.ascontiguousarray(np.hstack([_DQVI_UV.A[:60], -_DQVI_UV.A[60:]]))
 _FD_ROW = _QuadraticMap(_fd_row_of_z, 13)
+_NP_DQVI = len(_DQVI_UV.pairs)  # 24
+_NP_FD = len(_FD_ROW.pairs)  # 18
 
 
 #: Segments ``(rows, width)`` of the stencil vector x per method (each a shift register, oldest
-#: first; zz = z ⊗ z): dqvi ``[zz(f_{k−1}), zz(f_k)]``, ``[W_{k−1}, W_k]``; dqvi4 three slots
-#: ``[zz(f_{k−1}), zz(g_{k−2})], [zz(f_k), zz(g_{k−1})], [zz(f_{k+1}), zz(g_k)]`` and
-#: ``[W_{k−2} … W_{k+1}]``; fd ``zz([1, V_k, (V_{k+1} − V_k)/h])``, ``W_k``.
+#: first; zz = the products p(z) of :class:`_QuadraticMap`): dqvi ``[zz(f_{k−1}), zz(f_k)]``,
+#: ``[W_{k−1}, W_k]``; dqvi4 three slots ``[zz(f_{k−1}), zz(g_{k−2})], [zz(f_k), zz(g_{k−1})],
+#: [zz(f_{k+1}), zz(g_k)]`` and ``[W_{k−2} … W_{k+1}]``; fd ``zz([1, V_k, (V_{k+1} − V_k)/h])``, ``W_k``.
 _BLOCK_LAYOUT: dict[str, tuple[tuple[int, int], ...]] = {
-    "dqvi": ((2, 64), (2, 6)),
-    "dqvi4": ((3, 128), (4, 6)),
-    "fd": ((1, 169), (1, 6)),
+    "dqvi": ((2, _NP_DQVI), (2, 6)),
+    "dqvi4": ((3, 2 * _NP_DQVI), (4, 6)),
+    "fd": ((1, _NP_FD), (1, 6)),
 }
 #: 0-based index of the first sample that completes a row.
 _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
@@ -298,10 +312,10 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     return np.ascontiguousarray(M)
 
 
-_ZERO8 = np.zeros(8)
+_ZERO8 = [0.0] * 8
 
 
-def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[FloatArray, float]:
+def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
     """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``) and its rotation angle [rad];
     poses as lists ``[p_I, q_IB]`` with unit quaternions.
 
@@ -330,7 +344,7 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[FloatArr
     psz = 0.5 * (c * tz - (fx * ty - fy * tx))
     s = -0.5 * (fx * tx + fy * ty + fz * tz)
     angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)
-    return np.array([c, s, fx, fy, fz, psx, psy, psz]), angle
+    return [c, s, fx, fy, fz, psx, psy, psz], angle
 
 
 # ============================================================================ consistency
@@ -517,8 +531,6 @@ class OnlineEstimator:
             start += rows * width
         self._seg = segments
         # persistent views of the newest slot of each zz register, shaped for ufunc.outer(out=...)
-        newest = segments[0][-1]
-        self._zz_new = newest.reshape({"fd": (13, 13), "dqvi": (8, 8), "dqvi4": (2, 8, 8)}[self.method])
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
         self._block_flat = self._block.reshape(66)
@@ -611,13 +623,10 @@ class OnlineEstimator:
         method = self.method
         if method == "fd":
             wseg = seg[1]
-            va = self._twists[j - 1]
-            zv = np.empty(13)
-            zv[0] = 1.0
-            zv[1:7] = va
-            np.subtract(twist, va, out=zv[7:13])
-            zv[7:13] *= 1.0 / self.h
-            np.multiply.outer(zv, zv, out=self._zz_new)
+            va = self._twists[j - 1].tolist()
+            inv_h = 1.0 / self.h
+            zv = [1.0, *va, *[(b - a) * inv_h for a, b in zip(va, twist.tolist(), strict=True)]]
+            seg[0][0] = _FD_ROW.products(zv)
             wseg[0] = w_prev
             complete = ok
         else:
@@ -626,14 +635,13 @@ class OnlineEstimator:
             wseg[:-1] = wseg[1:]
             wseg[-1] = w_prev
             if method == "dqvi":
-                np.multiply.outer(z_f, z_f, out=self._zz_new)
+                zreg[-1] = _DQVI_UV.products(z_f)
                 # node k = j − 1: steps k−1, k
                 complete = j >= 2 and ok and self._step_ok[j - 2]
             else:
                 # one slot per sample: [z⊗z of f_{j−1}, z⊗z of g_{j−2}] (g = two-step relative pose)
                 z_g = _relative_pose_z(self._pose_lists[j - 2], p)[0] if j >= 2 else _ZERO8
-                Z = np.array((z_f, z_g))
-                np.einsum("ki,kj->kij", Z, Z, out=self._zz_new)
+                zreg[-1] = _DQVI_UV.products(z_f) + _DQVI_UV.products(z_g)
                 # node k = j − 2: steps k−2 … k+1
                 s = self._step_ok
                 complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
