@@ -43,13 +43,14 @@ _dtrtrs = lapack.dtrtrs
 _dtrcon = lapack.dtrcon
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class LeastSquaresSolution:
     """Result of :meth:`RecursiveQR.solve`.
 
     ``pi`` is the unconstrained LS solution ``R⁻¹ z`` (n,), or ``None`` when R is rank deficient
     (``rank_ok`` False: ``rcond < rcond_tol`` or no rows yet); ``rcond`` is the reciprocal
-    condition-number estimate of R (0 when R is singular).
+    condition-number estimate of R (0 when R is singular).  (A slots dataclass, cheap to create
+    on the hot path: treat it as read-only.)
     """
 
     pi: FloatArray | None

@@ -294,3 +294,29 @@ def test_solve_recursive_matches_solve_on_all_paths():
     res = ConsistentLeastSquares().solve_recursive(qr, prior=PAPER_MAIN.pi)
     assert res.ok and res.rank_deficient
     np.testing.assert_allclose(res.pi, PAPER_MAIN.pi, rtol=1e-6)
+
+
+def test_is_consistent_is_the_cholesky_test_of_p_minus_eps_i():
+    solver = ConsistentLeastSquares(eps=EPS)
+    rng = np.random.default_rng(18)
+    n_true = 0
+    for i in range(3000):
+        pi = rng.normal(0.0, 1.0, 10) * rng.choice([1.0, 0.01, 100.0])
+        if i % 2:
+            pi[:3] = np.abs(pi[:3]) * 5.0
+            pi[9] = abs(pi[9]) * 10.0
+        try:
+            np.linalg.cholesky(pseudo_inertia(pi) - EPS * np.eye(4))
+            expected = True
+        except np.linalg.LinAlgError:
+            expected = False
+        assert solver.is_consistent(pi) is expected
+        n_true += expected
+    assert 100 < n_true < 2900  # both outcomes exercised
+    assert solver.is_consistent(PAPER_MAIN.pi)
+    # ε matters: a body with λ_min(P) between 0 and ε is not accepted
+    thin = InertialParameters.from_com_inertia(1.0, np.zeros(3), np.diag([1e-7, 1.0, 1.0])).pi
+    assert lambda_min(thin) > 0.0 and not solver.is_consistent(thin)
+    bad = PAPER_MAIN.pi.copy()
+    bad[4] = np.nan
+    assert not solver.is_consistent(bad)
