@@ -6,7 +6,9 @@ forward §4 of ESTIMATOR_SPEC), adds them to a recursive QR (§6) and returns an
 :class:`EstimateResult`: the current :class:`~adaptive.inertia.InertialParameters` and a
 :class:`Status`.  With ``consistency=True`` every estimate it ever returns satisfies
 ``P(π) ≻ 0``: the LS solution when it passes a Cholesky test of ``P(π) − εI``, else the solution of
-the SDP ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` (clarabel, built once), else the last good estimate / prior.
+the SDP ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` (:class:`adaptive.sdp.ConsistentLeastSquares`: certified
+active-set Newton, else clarabel with its problem built once), checked again by a strict Cholesky
+test of ``P(π)``, else the last good estimate / the prior (status SOLVER_FAILURE).
 
 Sample convention (ARCHITECTURE.md §2, §4.1): ``pose = [p_I (3), q_IB (4, w first)]``, the
 commanded body wrench ``[τ_B; F_B]`` (torque about B) is held over ``[t, t + h)``, the optional
@@ -32,6 +34,15 @@ exceeds the threshold are caught (aliased steps of true angle in ``(π, 2π − 
 Every rejected step is recorded (:attr:`OnlineEstimator.rejected_steps`, the result's
 ``warnings``) and a :class:`RejectedStepWarning` is issued at the first step of each run of
 consecutive rejected steps.
+
+Excitation.  The fit is used once ``min_rows`` rows exist and the column-equilibrated R is well
+conditioned (``excitation_rcond``).  That detects rank deficiency (at rest, translation without
+rotation, rotation about one axis), not a fit dominated by noise: noisy poses of a robot at rest
+give full-rank garbage rows (pose noise is the subject of the ``smooth`` option, not implemented
+yet).
+
+Not implemented yet (reserved, validated, documented): ``detect_changes=True`` and integer
+``smooth`` windows raise NotImplementedError; ``smooth="auto"`` currently means ``"none"``.
 """
 
 from __future__ import annotations
