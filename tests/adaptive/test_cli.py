@@ -114,6 +114,22 @@ def test_forgetting_option_changes_the_fit(capsys, logs):
     assert b["physically_consistent"] is True
 
 
+def test_rejected_steps_are_reported_as_warnings(capsys, tmp_path):
+    """Set (iii) under the unscaled excitation spins beyond |ω| h = π (ESTIMATOR_SPEC §9 finding 5)."""
+    from adaptive.robots import PAPER_SET_III
+
+    n = 600
+    W = paper_excitation(n, H, PAPER_SET_III, body_scaled=False)
+    log = log_from_states(simulate(initial_state(), PAPER_SET_III, W, H), W, H)
+    path = tmp_path / "spin.csv"
+    write_log_csv(path, log.t, log.poses, log.wrenches, log.twists)
+    out = _json(capsys, [str(path), "--json", "--method", "dqvi"])
+    assert out["warnings"] and all("rejected" in w for w in out["warnings"])
+    # it spins too fast from 0.3 s on: too few rows are left for any estimate, and none is invented
+    assert out["status"] == "rejected_step"
+    assert out["estimate"] is None and out["physically_consistent"] is False
+
+
 def _bad(capsys, argv, match):
     assert main(argv) == 2
     err = capsys.readouterr().err
