@@ -96,6 +96,21 @@ _dtrmv = blas.dtrmv
 _TRIU_MASK = np.triu(np.ones((_N, _N)))
 
 
+def _face_pairs(
+    r: int,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray, NDArray[np.intp]]:
+    """Index pairs (a ≤ b) of an r×r symmetric S, the weights of ``A*(U S Uᵀ) = Σ w g_ab S_ab``
+    (1 on, 2 off the diagonal), the diagonal indicator and the columns ``4a + b``."""
+    pairs = [(a, b) for a in range(r) for b in range(a, r)]
+    pa = np.array([a for a, _ in pairs], dtype=np.intp)
+    pb = np.array([b for _, b in pairs], dtype=np.intp)
+    is_diag = (pa == pb).astype(float)
+    return pa, pb, 2.0 - is_diag, is_diag, 4 * pa + pb
+
+
+_FACE_PAIRS = {r: _face_pairs(r) for r in (1, 2, 3)}
+
+
 def pseudo_inertia_svec_matrix() -> FloatArray:
     """The 10×10 matrix B with ``svec(P(π)) = B π`` (ESTIMATOR_SPEC §6, clarabel's svec order
     (0,0),(0,1),(1,1),(0,2),(1,2),(2,2),(0,3),(1,3),(2,3),(3,3), off-diagonals times √2)."""
@@ -361,6 +376,7 @@ class ConsistentLeastSquares:
         self._eps_I = eps * np.eye(4, order="F")
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
+        self._last_mu: float | None = None  # multiplier of the last rank-one answer
         self._K11 = np.zeros((_N + 1, _N + 1), order="F")  # rank-one Newton work arrays and views
         K = self._K11
         self._K11_tl, self._K11_col, self._K11_row = K[:_N, :_N], K[:_N, _N], K[_N, :_N]
@@ -500,25 +516,44 @@ class ConsistentLeastSquares:
         if self.active_set:
             Ru = Rf if lower_is_zero else Rf * _TRIU_MASK  # entries below the diagonal are ignored
             G, Rtz = Ru.T @ Ru, Ru.T @ z
-            U0 = self._last_u
-            newton = None
-            if U0 is None or U0.shape[1] == 1:
-                if U0 is None:
-                    _, V, info = _dsyev(self.pseudo_inertia(pi_ls))
-                    U0 = V[:, :1] if info == 0 else None
-                if U0 is not None:
-                    newton = self._newton_rank1(G, Rtz, Rf, pi_ls, U0[:, 0])
-            else:  # the last optimum lay on a face of rank > 1: try it, then rank one
-                newton = self._face_newton(G, Rtz, pi_ls, U0.shape[1], U0)
-                if newton is None:
-                    _, V, info = _dsyev(self.pseudo_inertia(pi_ls))
-                    if info == 0:
-                        newton = self._newton_rank1(G, Rtz, Rf, pi_ls, V[:, 0])
+            newton = self._try_faces(G, Rtz, Rf, pi_ls)
             if newton is not None:
                 pi, U, iters, lam0 = newton
                 self._last_u, self._last_pi = U, pi
                 return self._result(pi, ConsistentLSStatus.SOLVED, "active_set", iters, Rf, z, t0, lam=lam0)
         return self._solve_clarabel(Rf, z, t0)
+
+    def _try_faces(
+        self, G: FloatArray, Rtz: FloatArray, Rf: FloatArray, pi_ls: FloatArray
+    ) -> tuple[FloatArray, FloatArray, int, float] | None:
+        """Face-Newton attempts, cheapest first: after a rank-one answer, Newton from it (π, μ);
+        then the LS restricted to the last face (rank r₀; 1 without one) from π_ls; then rank
+        r₀ + 1 if r₀ = 1 else r₀ − 1, with the r smallest eigenvectors of the last answer's P (of
+        P(π_ls) without one) as the face guess."""
+        U_last = self._last_u
+        r0 = 1 if U_last is None else U_last.shape[1]
+        if r0 == 1 and U_last is not None and self._last_pi is not None and self._last_mu is not None:
+            out = self._newton_rank1(G, Rtz, Rf, pi_ls, U_last[:, 0], start=(self._last_pi, self._last_mu))
+            if out is not None:
+                return out
+        basis = self._last_pi if U_last is not None and self._last_pi is not None else pi_ls
+        V = None
+        for r in (r0, 2 if r0 == 1 else r0 - 1):
+            if r == r0 and U_last is not None:
+                U0 = U_last
+            else:
+                if V is None:
+                    _, V, info = _dsyev(self.pseudo_inertia(basis))
+                    if info != 0:
+                        return None
+                U0 = V[:, :r]
+            if r == 1:
+                out = self._newton_rank1(G, Rtz, Rf, pi_ls, U0[:, 0])
+            else:
+                out = self._face_newton(G, Rtz, pi_ls, r, U0)
+            if out is not None:
+                return out
+        return None
 
     def _solve_clarabel(self, R: FloatArray, z: FloatArray, t0: float) -> ConsistentLSResult:
         scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
@@ -581,29 +616,40 @@ class ConsistentLeastSquares:
 
     # ------------------------------------------------------------------ active-set Newton
     def _newton_rank1(
-        self, G: FloatArray, Rtz: FloatArray, Rf: FloatArray, pi_ls: FloatArray, u: FloatArray
+        self,
+        G: FloatArray,
+        Rtz: FloatArray,
+        Rf: FloatArray,
+        pi_ls: FloatArray,
+        u: FloatArray,
+        start: tuple[FloatArray, float] | None = None,
     ) -> tuple[FloatArray, FloatArray, int, float] | None:
         """:meth:`_face_newton` for r = 1 (the common case), written with few array operations.
 
         First iterate: the LS restricted to ``uᵀP(π)u = ε`` in closed form,
         ``π = π_ls + μ G⁻¹a``, ``μ = (ε − aᵀπ_ls)/(aᵀG⁻¹a)``, with ``G⁻¹a`` from two triangular
         solves; then Newton on ``[Gπ − Rᵀz − μa(π); λ₁(P(π)) − ε] = 0`` with the Jacobian
-        ``[[G + 2μ Σ_{j>1} c_j c_jᵀ/(λ_j − λ₁), −a], [aᵀ, 0]]``.  Same certificate."""
+        ``[[G + 2μ Σ_{j>1} c_j c_jᵀ/(λ_j − λ₁), −a], [aᵀ, 0]]``.  Same certificate.  With
+        ``start = (π, μ)`` (the previous step's answer) Newton starts there instead."""
         eps = self.eps
         E_flat, E_u, dsyev, dgesv = _E_FLAT, _E_U, _dsyev, _dgesv
-        a = (u @ E_u).reshape(_N, 4) @ u  # ∇_π uᵀP(π)u
-        w_, info = _dtrtrs(Rf, a, lower=0, trans=1)  # R⁻ᵀ a
-        if info != 0:
-            return None
-        Ginv_a, info = _dtrtrs(Rf, w_, lower=0)
-        denom = float(w_ @ w_)
-        if not denom > 0.0:
-            return None
-        mu = (eps - float(a @ pi_ls)) / denom
-        pi = pi_ls + mu * Ginv_a
+        if start is not None:
+            pi, mu = start
+        else:
+            a = (u @ E_u).reshape(_N, 4) @ u  # ∇_π uᵀP(π)u
+            w_, info = _dtrtrs(Rf, a, lower=0, trans=1)  # R⁻ᵀ a
+            if info != 0:
+                return None
+            Ginv_a, info = _dtrtrs(Rf, w_, lower=0)
+            denom = float(w_ @ w_)
+            if not denom > 0.0:
+                return None
+            mu = (eps - float(a @ pi_ls)) / denom
+            pi = pi_ls + mu * Ginv_a
         K, K_tl, K_col, K_row = self._K11, self._K11_tl, self._K11_col, self._K11_row
         rhs, rhs_top = self._rhs11, self._rhs11_top
         rtz_norm = math.sqrt(float(Rtz @ Rtz))
+        prev_err = math.inf
         for it in range(1, self.newton_max_iter + 1):
             lam, V, info = dsyev((E_flat @ pi).reshape(4, 4, order="F"))
             if info != 0:
@@ -621,7 +667,13 @@ class ConsistentLeastSquares:
                 and mu >= 0.0
                 and math.sqrt(float(stat @ stat)) <= 1e-10 * (rtz_norm + mu * math.sqrt(float(a @ a)))
             ):
+                self._last_mu = mu
                 return pi, V[:, :1], it, lam0
+            # Newton converges fast near a solution; give up early on a wrong face guess
+            err = abs(feas) / lam_max + math.sqrt(float(stat @ stat)) / (rtz_norm + 1e-300)
+            if it >= 4 and not err <= 0.5 * prev_err:
+                return None
+            prev_err = err
             if it == self.newton_max_iter:
                 return None
             Cw = C[:, 1:]
@@ -663,27 +715,30 @@ class ConsistentLeastSquares:
         optimality conditions of the convex SDP (primal feasible, dual Z ⪰ 0, complementary).
         """
         eps = self.eps
-        pairs = [(a, b) for a in range(r) for b in range(a, r)]
-        m = len(pairs)
-        pa = np.array([a for a, _ in pairs])
-        pb = np.array([b for _, b in pairs])
-        weight = np.where(pa == pb, 1.0, 2.0)  # A*(U S Uᵀ) = Σ_pairs weight·S_ab·g_ab
+        pa, pb, weight, is_diag, flat_cols = _FACE_PAIRS[r]
+        m = len(pa)
         K = np.zeros((_N + m, _N + m), order="F")
         rhs = np.empty(_N + m)
         rtz_norm = math.sqrt(float(Rtz @ Rtz))
         Z: FloatArray | None = None
+        prev_err = math.inf
         for it in range(self.newton_max_iter + 1):
-            lam, V, info = _dsyev(self.pseudo_inertia(pi))
+            P = (_E_FLAT @ pi).reshape(4, 4, order="F")
+            lam, V, info = _dsyev(P)
             if info != 0:
                 return None
-            lam_max = max(1.0, abs(float(lam[3])))
-            if r < 4 and not float(lam[r]) - eps > 1e-9 * lam_max:
-                return None  # the face guess is too small
-            U = V[:, :r] if (it > 0 or U0 is None) else U0
-            # T3[a, i, j] = u_aᵀ E_i v_j (v_j columns of V; for U0 at step 0 the basis [U0, W])
-            Vb = V if (it > 0 or U0 is None) else np.column_stack([U0, V[:, r:]])
-            T3 = (U.T @ _E_U).reshape(r, _N, 4) @ Vb
-            gmat = T3[pa, :, pb].T * weight  # (10, m)
+            lam_l = lam.tolist()
+            lam_max = max(1.0, abs(lam_l[3]))
+            if r < 4 and not lam_l[r] - eps > 1e-9 * lam_max:
+                return None  # the face guess is too small (or NaN)
+            first = it == 0 and U0 is not None
+            if first:  # the LS restricted to the given face U0 (S = 0: no curvature term)
+                U = U0
+                T = (U.T @ _E_U).reshape(r, _N, 4) @ np.column_stack([U0, V[:, r:]])
+            else:
+                U = V[:, :r]
+                T = (U.T @ _E_U).reshape(r, _N, 4) @ V  # T[a, i, j] = u_aᵀ E_i v_j
+            gmat = T.transpose(1, 0, 2).reshape(_N, 4 * r)[:, flat_cols] * weight  # (10, m)
             if Z is None:
                 if fit_multiplier:
                     s_vec = np.linalg.lstsq(gmat, G @ pi - Rtz, rcond=None)[0]
@@ -695,33 +750,49 @@ class ConsistentLeastSquares:
             else:
                 S = U.T @ Z @ U
                 s_vec = S[pa, pb]
-            stat = G @ pi - Rtz - gmat @ s_vec
-            M = U.T @ self.pseudo_inertia(pi) @ U
-            feas = (M[pa, pb] - np.where(pa == pb, eps, 0.0)) * weight
-            if it > 0 or U0 is None:
-                s_min = float(np.linalg.eigvalsh(S)[0]) if r > 1 else float(S[0, 0])
+            stat = G @ pi - (Rtz + gmat @ s_vec)
+            if first:
+                M = U.T @ P @ U
+                feas = (M[pa, pb] - eps * is_diag) * weight
+            else:
+                feas = (lam[pa] - eps) * is_diag  # U are eigenvectors: M = diag(λ₁ … λ_r)
+            stat_norm = math.sqrt(float(stat @ stat))
+            stat_scale = rtz_norm + math.sqrt(float(s_vec @ (gmat.T @ gmat) @ s_vec))
+            feas_max = float(np.abs(feas).max())
+            if not first:
+                if r == 1:
+                    s_min = float(S[0, 0])
+                elif r == 2:
+                    s_min = 0.5 * (S[0, 0] + S[1, 1]) - math.hypot(0.5 * (S[0, 0] - S[1, 1]), S[0, 1])
+                else:
+                    s_min = float(_dsyev(S, compute_v=0)[0][0])
                 if (
-                    s_min >= -1e-12 * max(1.0, float(np.abs(S).max()))
-                    and float(np.abs(lam[:r] - eps).max()) <= 1e-12 * lam_max
-                    and math.sqrt(float(stat @ stat))
-                    <= 1e-10 * (rtz_norm + math.sqrt(float(s_vec @ (gmat.T @ gmat) @ s_vec)))
+                    feas_max <= 1e-12 * lam_max
+                    and s_min >= -1e-12 * max(1.0, float(np.abs(S).max()))
+                    and stat_norm <= 1e-10 * stat_scale
                 ):
-                    return pi, U, it, float(lam[0])
+                    self._last_mu = float(S[0, 0]) if r == 1 else None
+                    return pi, U, it, lam_l[0]
+                # Newton converges fast near a solution; give up early on a wrong face guess
+                err = feas_max / lam_max + stat_norm / max(stat_scale, 1e-300)
+                if it >= 4 and not err <= 0.5 * prev_err:
+                    return None
+                prev_err = err
             if it == self.newton_max_iter:
                 return None
-            # Jacobian: [[G + Σ_j 2 D_j S D_jᵀ/(λ_j − ε), −gmat], [gmatᵀ, 0]]
-            K[:_N, :_N] = G
-            if r < 4 and (it > 0 or U0 is None):
-                D = T3[:, :, r:].transpose(2, 1, 0)  # (4 − r, 10, r)
-                w = 2.0 / (lam[r:] - float(np.mean(lam[:r])))  # exact Hessian of λ₁ for r = 1
-                K[:_N, :_N] += np.einsum("jia,ab,jkb,j->ik", D, S, D, w)
+            # Jacobian: [[G + Σ_j 2 D_j S D_jᵀ/(λ_j − λ̄), −gmat], [gmatᵀ, 0]]
+            if first or r == 4:
+                K[:_N, :_N] = G
+            else:
+                L = T[:, :, r:].transpose(1, 2, 0).reshape(_N, (4 - r) * r)  # [i, j r + a] = D_j[i, a]
+                w = 2.0 / (lam[r:] - sum(lam_l[:r]) / r)
+                np.add(G, L @ np.kron(np.diag(w), S) @ L.T, out=K[:_N, :_N])
             K[:_N, _N:] = -gmat
             K[_N:, :_N] = gmat.T
-            K[_N:, _N:] = 0.0
             rhs[:_N] = -stat
             rhs[_N:] = -feas
             _, _, step, info = _dgesv(K, rhs)
-            if info != 0 or not math.isfinite(float(step @ step)):
+            if info != 0:
                 return None
             pi = pi + step[:_N]
             s_vec = s_vec + step[_N:]

@@ -161,8 +161,38 @@ def test_active_set_newton_tracks_a_stream_like_clarabel():
         n_newton += a.solved_by == "active_set"
         assert abs(a.objective - b.objective) <= 1e-8 * b.objective
         assert np.max(np.abs(a.pi - b.pi)) <= 1e-4 * np.max(np.abs(b.pi))
-        assert abs(a.lambda_min - EPS) <= 1e-12
+        # the certificate's bound: λ_min = ε to 1e-12 relative to max(1, λ_max)
+        lam_max = float(np.linalg.eigvalsh(pseudo_inertia(a.pi))[-1])
+        assert abs(a.lambda_min - EPS) <= 1e-12 * max(1.0, lam_max)
     assert n_newton >= 15
+
+
+def test_stream_switching_between_rank_one_and_rank_two_faces():
+    """A CoM far outside a small body: the optimal face switches between rank 1 and 2 during the
+    stream; the face Newton must follow it and agree with clarabel at every checked step."""
+    from adaptive.recursive import RecursiveQR
+
+    rng = np.random.default_rng(1)
+    truth = PAPER_MAIN.pi.copy()
+    truth[6:9] = [4.0, 3.0, 2.0]
+    H, T = multisine_rows(rng, 300, truth, 0.01)
+    qr, fast, ref = RecursiveQR(), ConsistentLeastSquares(), ConsistentLeastSquares(active_set=False)
+    ranks = set()
+    for k in range(300):
+        qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
+        if k < 20:
+            continue
+        a = fast.solve_recursive(qr)
+        assert a.status is ConsistentLSStatus.SOLVED
+        lam = np.linalg.eigvalsh(pseudo_inertia(a.pi))
+        if a.solved_by == "active_set":
+            ranks.add(int(np.sum(lam - EPS <= 1e-9)))
+        if k % 10 == 0:
+            b = ref.solve(qr.R, qr.z)
+            assert b.ok
+            assert abs(a.objective - b.objective) <= 1e-8 * b.objective
+            assert np.max(np.abs(a.pi - b.pi)) <= 1e-4 * np.max(np.abs(b.pi))
+    assert ranks == {1, 2}
 
 
 def test_rank_deficient_r_gives_consistent_flagged_answer():
