@@ -8,7 +8,9 @@ Two streams of 6-row Newton–Euler blocks on a smooth multisine twist (h = 0.05
       skipped after the Cholesky test);
   (b) active: data from an inconsistent "truth" (Jzz > Jxx + Jyy), so the constraint is active at
       every step (certified active-set Newton, warm-started from the previous step; clarabel when
-      that fails).
+      that fails);
+  (c) active, with the CoM far outside a small body: the optimal face switches between rank 1
+      and rank 2 during the stream (the harder case for the active-set path).
 
 Run:  .venv/bin/python benchmarks/bench_sdp.py [--steps 3000] [--cvxpy-steps 2000]
 Targets of the whole estimator update (regressor + QR + consistency, issue 3): median ≤ 60 µs in
@@ -176,6 +178,9 @@ def main() -> None:
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0  # Jzz > Jxx + Jyy: inconsistent, the constraint stays active
     Y, W, med_b_sdp, med_b, p99_b = run_stream("b: constraint active", bad, args.steps, seed=2)
+    far = PAPER_MAIN.pi.copy()
+    far[6:9] = [4.0, 3.0, 2.0]  # CoM far outside a small body: optimal face of rank 1 or 2
+    _, _, _, med_c, p99_c = run_stream("c: active, face rank switching 1 <-> 2", far, args.steps, seed=3)
     print("\n(b) reference solvers on the same stream:")
     med_cl = time_clarabel_only(Y, W, args.steps)
     med_cvx_cl = med_cvx_scs = None
@@ -186,14 +191,15 @@ def main() -> None:
     print(f"\nsummary (medians; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     print(f"  (a) step: {med_a:7.1f} µs  (+ ~15 µs regressor; target 60 µs), p99 {p99_a:.1f} µs")
     print(f"  (b) step: {med_b:7.1f} µs  (+ ~15 µs regressor; target 300 µs), p99 {p99_b:.1f} µs")
+    print(f"  (c) step: {med_c:7.1f} µs  (+ ~15 µs regressor), p99 {p99_c:.1f} µs (target p99 1 ms)")
     print(
-        f"  (b) ConsistentLeastSquares.solve {med_b_sdp:.1f} µs vs clarabel-only {med_cl:.1f} µs: "
+        f"  (b) ConsistentLeastSquares.solve_recursive {med_b_sdp:.1f} µs vs clarabel-only {med_cl:.1f} µs: "
         f"x{med_cl / med_b_sdp:.1f}"
     )
     for label, med in (("cvxpy/CLARABEL", med_cvx_cl), ("cvxpy/SCS", med_cvx_scs)):
         if med is not None:
             print(
-                f"  {label:<15s} {med:9.1f} µs: x{med / med_b_sdp:.0f} ConsistentLeastSquares.solve, "
+                f"  {label:<15s} {med:9.1f} µs: x{med / med_b_sdp:.0f} solve_recursive, "
                 f"x{med / med_cl:.1f} direct clarabel"
             )
 
