@@ -140,6 +140,11 @@ class EstimateResult:
         constraint_active: True when this step's estimate came from the SDP (LS was inconsistent).
         from_data: True when ``pi`` is this step's fit; False when it is the prior / last good one.
         warnings: messages issued during this update (e.g. a rejected step).
+        R: the fit's triangular factor (10×10) when ``from_data`` (else None); used by
+            :attr:`standard_errors`.
+
+    CONVERGED means "the data determine π and the answer is consistent", not "accurate": right
+    after the excitation starts the fit rests on few rows.  :attr:`relative_std` quantifies it.
     """
 
     t: float | None
@@ -152,6 +157,38 @@ class EstimateResult:
     constraint_active: bool
     from_data: bool
     warnings: tuple[str, ...] = ()
+    R: FloatArray | None = None
+
+    @cached_property
+    def standard_errors(self) -> FloatArray | None:
+        """Standard errors of the LS fit's π (10,): ``σ̂ ‖row_i(R⁻¹)‖`` with
+        ``σ̂² = rss/(n_rows − 10)``; None without a fit from data.
+
+        Valid for white, unbiased residuals.  Rows of neighbouring nodes share wrench samples, so
+        this somewhat underestimates (measured on §7 noise with DQVI4: |error|/SE ≈ 1.5 rms); DQVI
+        and FD are bias-limited at the §7 noise (ESTIMATOR_SPEC §9), so their true errors exceed it.
+        """
+        if self.R is None or self.n_rows <= 10:
+            return None
+        R_inv, info = lapack.dtrtri(self.R, lower=0)
+        if info != 0:
+            return None
+        return math.sqrt(self.rss / (self.n_rows - 10)) * np.sqrt(np.einsum("ij,ij->i", R_inv, R_inv))
+
+    @cached_property
+    def relative_std(self) -> dict[str, float] | None:
+        """Group uncertainties from :attr:`standard_errors`: ``inertia`` ‖se(J₆)‖/‖Ĵ₆‖, ``mass``
+        se(m)/m̂ (relative) and ``com_m`` ‖se(m r)‖/m̂ [m] (absolute, as r may be 0)."""
+        se = self.standard_errors
+        if se is None or self.pi is None:
+            return None
+        pi = self.pi
+        m = abs(float(pi[9]))
+        return {
+            "inertia": float(np.linalg.norm(se[:6]) / np.linalg.norm(pi[:6])),
+            "mass": float(se[9] / m),
+            "com_m": float(np.linalg.norm(se[6:9]) / m),
+        }
 
     @cached_property
     def lambda_min_P(self) -> float | None:
@@ -182,6 +219,7 @@ class EstimateResult:
             "excitation_rcond": self.excitation_rcond,
             "constraint_active": self.constraint_active,
             "from_data": self.from_data,
+            "relative_std": self.relative_std,
             "warnings": list(self.warnings),
         }
 
@@ -445,6 +483,10 @@ class OnlineEstimator:
         eps: the margin ε of ``P(π) ⪰ εI`` (default 1e-6, units of π).
         keep_rows: keep a copy of every block added to the fit in :attr:`rows` as
             ``(node_time, H̄ (6, 10), T̄ (6,))`` (for analysis and tests; off by default).
+        max_relative_std: if set, a fit is used (CONVERGED) only once its
+            :attr:`EstimateResult.relative_std` of the inertia and of the mass are both at most
+            this; before, the status is WARMING_UP and the prior / last good estimate is returned.
+            Default None (off): the fit is used as soon as it is determined.
     """
 
     def __init__(
@@ -462,6 +504,7 @@ class OnlineEstimator:
         excitation_rcond: float = 1e-6,
         eps: float = CONSISTENCY_EPS,
         keep_rows: bool = False,
+        max_relative_std: float | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -504,7 +547,13 @@ class OnlineEstimator:
         self.min_rows = int(min_rows)
         self.excitation_rcond = excitation_rcond
         self.eps = eps
-        self._eps_I = eps * np.eye(4)
+        if max_relative_std is not None:
+            max_relative_std = float(max_relative_std)
+            if not (max_relative_std > 0.0 and math.isfinite(max_relative_std)):
+                raise ValueError(
+                    f"max_relative_std: expected a positive number or None, got {max_relative_std!r}"
+                )
+        self.max_relative_std = max_relative_std
         self.prior: InertialParameters | None = None
         if prior is not None:
             self.prior = InertialParameters.coerce(prior, "prior")
@@ -733,6 +782,13 @@ class OnlineEstimator:
         if info != 0 or not math.isfinite(math.fsum(pi.tolist())):
             return self._make_fallback_result(t, Status.INSUFFICIENT_EXCITATION, messages, rcond)
         self._excited = True
+        if self.max_relative_std is not None:
+            trial = EstimateResult(
+                t, pi, Status.CONVERGED, self._n, n_rows, qr.rss, rcond, False, True, (), R
+            )
+            rel = trial.relative_std
+            if rel is None or max(rel["inertia"], rel["mass"]) > self.max_relative_std:
+                return self._make_fallback_result(t, Status.WARMING_UP, messages, rcond)
         active = False
         if self.consistency:
             if not _is_pd_pseudo_inertia(pi, self.eps):
@@ -748,7 +804,7 @@ class OnlineEstimator:
         elif pi[9] != 0.0:
             self._last_good = pi
         return EstimateResult(
-            t, pi, Status.CONVERGED, self._n, n_rows, qr.rss, rcond, active, True, tuple(messages)
+            t, pi, Status.CONVERGED, self._n, n_rows, qr.rss, rcond, active, True, tuple(messages), R
         )
 
     def _make_fallback_result(
@@ -781,6 +837,7 @@ class OnlineEstimator:
             prev.constraint_active,
             prev.from_data,
             tuple(messages),
+            prev.R,
         )
 
 

@@ -502,3 +502,44 @@ def test_reset_keeps_the_last_estimate_until_new_data_determine_pi(main_log):
     assert res.status is Status.CONVERGED and res.from_data
     est.reset(keep_estimate=False)
     assert est.estimate.pi is None
+
+
+# ----------------------------------------------------------------------------- uncertainty
+def test_standard_errors_equal_ols_covariance_of_the_rows():
+    log = _sim_log(PAPER_MAIN, 10.0, seed=4)
+    est = OnlineEstimator("dqvi4", H, keep_rows=True)
+    for k in range(log.n_samples):
+        res = est.update(log.t[k], log.poses[k], log.wrenches[k])
+    Hs = np.concatenate([r[1] for r in est.rows])
+    Ts = np.concatenate([r[2] for r in est.rows])
+    _, rss, *_ = np.linalg.lstsq(Hs, Ts, rcond=None)
+    cov = float(rss[0]) / (len(Ts) - 10) * np.linalg.inv(Hs.T @ Hs)
+    np.testing.assert_allclose(res.standard_errors, np.sqrt(np.diag(cov)), rtol=1e-6)
+    assert res.relative_std["mass"] == pytest.approx(np.sqrt(cov[9, 9]) / res.pi[9], rel=1e-6)
+
+
+def test_dqvi4_errors_are_within_a_few_standard_errors():
+    """With the §7 noise DQVI4 is noise-limited (§11), so its standard errors are meaningful."""
+    for seed in range(3):
+        res = estimate_from_log(_sim_log(PAPER_MAIN, 30.0, seed=seed)).final
+        z = (res.pi - PAPER_MAIN.pi) / res.standard_errors
+        assert np.abs(z).max() < 5.0, (seed, z)
+
+
+def test_max_relative_std_gate_keeps_the_prior_until_the_fit_is_precise():
+    prior = InertialParameters(6.0, np.zeros(3), np.diag([1.8, 2.4, 3.6]))
+    log = _sim_log(PAPER_MAIN, 15.0, seed=5)
+    gated = estimate_from_log(log, "dqvi4", prior=prior, max_relative_std=0.01)
+    plain = estimate_from_log(log, "dqvi4", prior=prior)
+
+    def first(run):
+        return next(k for k, r in enumerate(run.trace) if r.status is Status.CONVERGED)
+
+    assert first(gated) > first(plain)
+    for r in gated.trace[: first(gated)]:
+        np.testing.assert_array_equal(r.pi, prior.pi)
+    for r in gated.trace[first(gated) :]:
+        assert max(r.relative_std["inertia"], r.relative_std["mass"]) <= 0.01
+        assert max(group_errors(r.params, PAPER_MAIN).values()) < 0.05
+    with pytest.raises(ValueError, match="max_relative_std"):
+        OnlineEstimator(max_relative_std=0.0)
