@@ -52,7 +52,7 @@ import operator
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 from functools import cached_property
 from typing import Any
@@ -425,15 +425,12 @@ class _SdpAdapter:
 
 
 # ============================================================================ the estimator
-@dataclass
 class _Ring:
     """Fixed-length ring of recent per-sample items (index by sample number)."""
 
-    size: int
-    items: list[Any] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        self.items = [None] * self.size
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.items: list[Any] = [None] * size
 
     def __getitem__(self, k: int) -> Any:
         return self.items[k % self.size]
@@ -590,7 +587,6 @@ class OnlineEstimator:
             segments.append(self._x[start : start + rows * width].reshape(rows, width))
             start += rows * width
         self._seg = segments
-        # persistent views of the newest slot of each zz register, shaped for ufunc.outer(out=...)
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
         self._block_flat = self._block.reshape(66)
