@@ -10,13 +10,16 @@ is the 4×4 pseudo-inertia, linear in π, and ``P(π) ≻ 0`` is full physical c
    eigenvalues of ``P`` equal ε (a face of rank r, usually 1; 2–3 when the data are very
    inconsistent) and the optimum solves the smooth KKT system
    ``RᵀRπ − Rᵀz = A*(U S Uᵀ)``, ``Uᵀ(P(π) − εI)U = 0`` (U the r smallest eigenvectors,
-   ``A*(Z)_i = tr(E_i Z)``, ``P(π) = Σ π_i E_i``), which a few Newton steps solve from the
-   previous step's face (or the LS solution's smallest eigenvector).  The answer is accepted
+   ``A*(Z)_i = tr(E_i Z)``, ``P(π) = Σ π_i E_i``), which a few Newton steps solve.  Attempts,
+   each abandoned as soon as Newton stops converging fast: from the previous step's answer
+   (π, μ) when its face had rank 1; the LS restricted to the previous face (or to the LS
+   solution's smallest eigenvector) from ``π_ls``; the neighbouring face rank.  The answer is accepted
    only with a *certificate* of global optimality for the convex SDP: ``S ⪰ 0``, the r smallest
    eigenvalues equal ε to 1e-12 (relative to max(1, λ_max)), the next one separated, and a
    relative stationarity residual ≤ 1e-10.  With ``Z = U S Uᵀ ⪰ 0`` these are the SDP's
    optimality conditions (primal feasibility, dual feasibility, complementarity).  Streaming
-   (warm), this costs 2–3 Newton steps; clarabel ≈ 11 interior-point iterations.
+   (warm), this costs 2–3 Newton steps (≈ 200 µs); clarabel ≈ 11 interior-point iterations
+   (≈ 550 µs).
 3. **clarabel** (called directly, never through cvxpy) — the conic form of §6 with ``x = [π; t]``,
    ``min t`` s.t. ``[t; Rπ − z] ∈ SOC(11)`` and ``svec(P(π) − εI) ∈ PSDTriangle(4)``.  The CSC
    pattern of ``A`` (upper-triangular R block with explicit zeros, the −1 of t, the constant −B
@@ -37,11 +40,6 @@ unless the polish certifies an optimum.
 
 :meth:`ConsistentLeastSquares.solve_recursive` takes a :class:`~adaptive.recursive.RecursiveQR`
 directly (the estimator's hot path: no copies of R when the LS solution is consistent).
-
-Every returned π is checked: ``λ_min(P(π)) ≥ ε − lambda_tol``; otherwise the status is ``failed``,
-``pi`` is None and the caller keeps its last good estimate.  clarabel's ``AlmostSolved`` (reduced
-tolerances met) is accepted as ``almost_solved`` only if that check passes; every other clarabel
-status is a failure.
 
 Rank-deficient R (rcond < ``rcond_tol``, e.g. a robot at rest): the SDP's minimisers form a set
 that may be unbounded, so the solve is regularised: ``min ‖Rπ − z‖² + δ²‖π − π_prior‖²`` with
