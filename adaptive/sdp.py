@@ -381,6 +381,13 @@ class ConsistentLeastSquares:
         self._rhs11 = np.empty(_N + 1)
         self._rhs11_top = self._rhs11[:_N]
 
+    def reset(self) -> None:
+        """Forget the warm-start state (last answer, its face and multiplier; the default prior
+        of rank-deficient solves), e.g. after a detected change of the body."""
+        self._last_u = None
+        self._last_pi = None
+        self._last_mu = None
+
     # ------------------------------------------------------------------ helpers
     def pseudo_inertia(self, pi: FloatArray) -> FloatArray:
         """``P(π)`` (4×4, Fortran order)."""

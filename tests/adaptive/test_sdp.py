@@ -165,6 +165,10 @@ def test_active_set_newton_tracks_a_stream_like_clarabel():
         lam_max = float(np.linalg.eigvalsh(pseudo_inertia(a.pi))[-1])
         assert abs(a.lambda_min - EPS) <= 1e-12 * max(1.0, lam_max)
     assert n_newton >= 15
+    # after reset() the same answers come from a cold start
+    fast.reset()
+    a, b = fast.solve(R, z), ref.solve(R, z)
+    assert abs(a.objective - b.objective) <= 1e-8 * b.objective
 
 
 def test_stream_switching_between_rank_one_and_rank_two_faces():
