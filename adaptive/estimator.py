@@ -311,14 +311,15 @@ _NP_DQVI = len(_DQVI_UV.pairs)  # 24
 _NP_FD = len(_FD_ROW.pairs)  # 18
 
 
-#: Segments ``(rows, width)`` of the stencil vector x per method (each a shift register, oldest
-#: first; zz = the products p(z) of :class:`_QuadraticMap`): dqvi ``[zz(f_{k−1}), zz(f_k)]``,
-#: ``[W_{k−1}, W_k]``; dqvi4 three slots ``[zz(f_{k−1}), zz(g_{k−2})], [zz(f_k), zz(g_{k−1})],
-#: [zz(f_{k+1}), zz(g_k)]`` and ``[W_{k−2} … W_{k+1}]``; fd ``zz([1, V_k, (V_{k+1} − V_k)/h])``, ``W_k``.
-_BLOCK_LAYOUT: dict[str, tuple[tuple[int, int], ...]] = {
-    "dqvi": ((2, _NP_DQVI), (2, 6)),
-    "dqvi4": ((3, 2 * _NP_DQVI), (4, 6)),
-    "fd": ((1, _NP_FD), (1, 6)),
+#: The stencil's inputs are one shift register of per-sample slots (oldest first).  The slot
+#: written at sample j holds the products p(z) (:class:`_QuadraticMap`) of the relative pose(s)
+#: that sample completes and the wrench W_{j−1} that became known: dqvi ``[p(f_{j−1}), W_{j−1}]``
+#: (2 slots), dqvi4 ``[p(f_{j−1}), p(g_{j−2}), W_{j−1}]`` (4 slots; g = two-step relative pose),
+#: fd ``[p([1, V_{j−1}, (V_j − V_{j−1})/h]), W_{j−1}]`` (1 slot).  ``(n_slots, slot width)``:
+_REGISTER: dict[str, tuple[int, int]] = {
+    "dqvi": (2, _NP_DQVI + 6),
+    "dqvi4": (4, 2 * _NP_DQVI + 6),
+    "fd": (1, _NP_FD + 6),
 }
 #: 0-based index of the first sample that completes a row.
 _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
@@ -330,34 +331,46 @@ _NODE_LAG = {"dqvi": 1, "dqvi4": 2, "fd": 1}
 
 
 def _block_matrix(method: str, h: float) -> FloatArray:
-    """M (66, len(x)) with ``[H̄ | T̄].ravel() = M @ x`` for the stencil vector x of
-    :data:`_BLOCK_LAYOUT` (rows in wrench units, §3.5 scaling).
+    """M (66, n_slots · width) with ``[H̄ | T̄].ravel() = M @ register`` (rows in wrench units, §3.5
+    scaling) for the register of :data:`_REGISTER`.
 
-    dqvi: ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))``, ``T̄_k = ½(W_{k−1} + W_k)``.
-    dqvi4: ``(4 H̄(h) − H̄(2h))/3`` with ``H̄(2h) = (1/(2h²))(U(g_k) − V(g_{k−2}))``, i.e. weights
-    ``a = 8/(3h²)`` on the h row and ``−b = −1/(6h²)`` on the 2h row; ``T̃ = (4 T̄(h) − T̄(2h))/3 =
-    (13/24)(W_{k−1} + W_k) − (1/24)(W_{k−2} + W_{k+1})`` (node wrench of §8's n = 2 rule).
-    fd: ``Y(V_k, (V_{k+1} − V_k)/h) = W_k``.
+    dqvi (node k = j − 1): ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))``, ``T̄_k = ½(W_{k−1} + W_k)``.
+    dqvi4 (node k = j − 2): ``(4 H̄(h) − H̄(2h))/3`` with ``H̄(2h) = (1/(2h²))(U(g_k) − V(g_{k−2}))``,
+    i.e. weights ``a = 8/(3h²)`` on the h row and ``−b = −1/(6h²)`` on the 2h row;
+    ``T̃ = (4 T̄(h) − T̄(2h))/3 = (13/24)(W_{k−1} + W_k) − (1/24)(W_{k−2} + W_{k+1})`` (node wrench of
+    §8's n = 2 rule).  fd (node k = j − 1): ``Y(V_k, (V_{k+1} − V_k)/h) = W_k``.
     """
     A_U, A_V = _DQVI_UV.A[:60], _DQVI_UV.A[60:]
-    if method == "dqvi":
-        H = np.hstack([-(2.0 / h**2) * A_V, (2.0 / h**2) * A_U])
-        Tw = np.array([0.5, 0.5])
-    elif method == "dqvi4":
+    n_slots, width = _REGISTER[method]
+    M = np.zeros((66, n_slots * width))
+
+    def put_H(slot: int, offset: int, coef: FloatArray) -> None:
+        c0 = slot * width + offset
+        for i in range(6):
+            M[i * 11 : i * 11 + 10, c0 : c0 + coef.shape[1]] += coef[i * 10 : (i + 1) * 10]
+
+    def put_T(slot: int, weight: float) -> None:
+        c0 = (slot + 1) * width - 6
+        for i in range(6):
+            M[i * 11 + 10, c0 + i] += weight
+
+    P = _NP_DQVI
+    if method == "dqvi":  # slots: [f_{k−1}, W_{k−1}], [f_k, W_k]
+        put_H(0, 0, -(2.0 / h**2) * A_V)
+        put_H(1, 0, (2.0 / h**2) * A_U)
+        put_T(0, 0.5)
+        put_T(1, 0.5)
+    elif method == "dqvi4":  # slot s = 0 … 3 holds [p(f_{k−2+s}), p(g_{k−3+s}), W_{k−2+s}]
         a, b = 8.0 / (3.0 * h * h), 1.0 / (6.0 * h * h)
-        zero = np.zeros_like(A_U)
-        # slots [f_{k−1}, g_{k−2}], [f_k, g_{k−1}], [f_{k+1}, g_k]
-        H = np.hstack([-a * A_V, b * A_V, a * A_U, zero, zero, -b * A_U])
-        Tw = np.array([-1.0, 13.0, 13.0, -1.0]) / 24.0
-    else:
-        H = _FD_ROW.A
-        Tw = np.array([1.0])
-    n_w = Tw.size
-    M = np.zeros((66, H.shape[1] + 6 * n_w))
-    for i in range(6):
-        M[i * 11 : i * 11 + 10, : H.shape[1]] = H[i * 10 : (i + 1) * 10]
-        for r, weight in enumerate(Tw):
-            M[i * 11 + 10, H.shape[1] + 6 * r + i] = weight
+        put_H(1, 0, -a * A_V)  # f_{k−1}
+        put_H(2, 0, a * A_U)  # f_k
+        put_H(1, P, b * A_V)  # g_{k−2}
+        put_H(3, P, -b * A_U)  # g_k
+        for slot, weight in enumerate((-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 24.0)):
+            put_T(slot, weight)
+    else:  # fd: [p(1, V_k, (V_{k+1} − V_k)/h), W_k]
+        put_H(0, 0, _FD_ROW.A)
+        put_T(0, 1.0)
     return np.ascontiguousarray(M)
 
 
@@ -577,16 +590,8 @@ class OnlineEstimator:
         self._step_ok = _Ring(4)  # validity of step k → k+1, stored at k
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
         self._in_rejected_run = False
-        # The stencil's inputs in one contiguous vector x, so that a block is one product
-        # ``[H̄ | T̄] = M @ x``; each segment is a shift register (oldest first).
-        layout = _BLOCK_LAYOUT[self.method]
-        self._x = np.zeros(sum(rows * width for rows, width in layout))
-        segments = []
-        start = 0
-        for rows, width in layout:
-            segments.append(self._x[start : start + rows * width].reshape(rows, width))
-            start += rows * width
-        self._seg = segments
+        self._register = np.zeros(_REGISTER[self.method])  # see _REGISTER
+        self._register_flat = self._register.reshape(-1)
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
         self._block_flat = self._block.reshape(66)
@@ -675,34 +680,28 @@ class OnlineEstimator:
         else:
             ok = self._check_step(t - self.h, t, angle, twist_prev, twist, messages)
         self._step_ok[j - 1] = ok
-        seg = self._seg
+        reg = self._register
         method = self.method
+        if method != "fd":
+            reg[:-1] = reg[1:]
         if method == "fd":
-            wseg = seg[1]
             va = self._twists[j - 1].tolist()
             inv_h = 1.0 / self.h
             zv = [1.0, *va, *[(b - a) * inv_h for a, b in zip(va, twist.tolist(), strict=True)]]
-            seg[0][0] = _FD_ROW.products(zv)
-            wseg[0] = w_prev
+            reg[-1] = _FD_ROW.products(zv) + w_prev
             complete = ok
+        elif method == "dqvi":
+            reg[-1] = _DQVI_UV.products(z_f) + w_prev
+            # node k = j − 1: steps k−1, k
+            complete = j >= 2 and ok and self._step_ok[j - 2]
         else:
-            zreg, wseg = seg
-            zreg[:-1] = zreg[1:]
-            wseg[:-1] = wseg[1:]
-            wseg[-1] = w_prev
-            if method == "dqvi":
-                zreg[-1] = _DQVI_UV.products(z_f)
-                # node k = j − 1: steps k−1, k
-                complete = j >= 2 and ok and self._step_ok[j - 2]
-            else:
-                # one slot per sample: [z⊗z of f_{j−1}, z⊗z of g_{j−2}] (g = two-step relative pose)
-                z_g = _relative_pose_z(self._pose_lists[j - 2], p)[0] if j >= 2 else _ZERO8
-                zreg[-1] = _DQVI_UV.products(z_f) + _DQVI_UV.products(z_g)
-                # node k = j − 2: steps k−2 … k+1
-                s = self._step_ok
-                complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
+            z_g = _relative_pose_z(self._pose_lists[j - 2], p)[0] if j >= 2 else _ZERO8
+            reg[-1] = _DQVI_UV.products(z_f) + _DQVI_UV.products(z_g) + w_prev
+            # node k = j − 2: steps k−2 … k+1
+            s = self._step_ok
+            complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
         if complete:
-            np.dot(self._M, self._x, out=self._block_flat)
+            np.dot(self._M, self._register_flat, out=self._block_flat)
             self._qr.update(self._block_H, self._block_T)
             if self.keep_rows:
                 node_t = t - _NODE_LAG[method] * self.h
