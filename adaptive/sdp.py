@@ -87,7 +87,6 @@ SVEC_I4 = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
 
 _dtrtrs = lapack.dtrtrs
 _dtrcon = lapack.dtrcon
-_dpotrf = lapack.dpotrf
 _dsyev = lapack.dsyev
 _dgesv = lapack.dgesv
 _dtrmv = blas.dtrmv
@@ -371,7 +370,6 @@ class ConsistentLeastSquares:
         self.settings = settings
         self._full = _ClarabelConsistentLS(eps, settings, with_prior_rows=False)
         self._regularised: _ClarabelConsistentLS | None = None
-        self._eps_I = eps * np.eye(4, order="F")
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
         self._last_mu: float | None = None  # multiplier of the last rank-one answer
@@ -393,9 +391,13 @@ class ConsistentLeastSquares:
         """``P(π)`` (4×4, Fortran order)."""
         return (_E_FLAT @ pi).reshape(4, 4, order="F")
 
-    def is_consistent(self, pi: FloatArray) -> bool:
+    def is_consistent(self, pi: ArrayLike) -> bool:
         """Cholesky test of ``P(π) − εI``: True iff positive definite (see :func:`_cholesky_test`)."""
-        return _cholesky_test(pi.tolist(), self.eps)
+        arr = pi if type(pi) is np.ndarray and pi.dtype == np.float64 else np.asarray(pi, dtype=float)
+        values = arr.tolist()
+        if len(values) != _N or not isinstance(values[0], float):
+            raise ValueError(f"pi: expected a vector of shape (10,), got {np.shape(pi)}")
+        return _cholesky_test(values, self.eps)
 
     def lambda_min(self, pi: FloatArray) -> float:
         """``λ_min(P(π))``."""

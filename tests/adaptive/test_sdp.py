@@ -354,3 +354,11 @@ def test_is_consistent_is_the_cholesky_test_of_p_minus_eps_i():
     bad = PAPER_MAIN.pi.copy()
     bad[4] = np.nan
     assert not solver.is_consistent(bad)
+
+
+def test_is_consistent_validates_its_input():
+    solver = ConsistentLeastSquares()
+    assert solver.is_consistent(list(PAPER_MAIN.pi)) and not solver.is_consistent(np.arange(10))
+    for bad in (np.zeros(9), np.zeros((2, 10))):
+        with pytest.raises(ValueError, match="pi"):
+            solver.is_consistent(bad)
