@@ -114,7 +114,8 @@ def fmt(name: str, t_us: np.ndarray, extra: str = "") -> str:
 def fmt_cpu(cpu_us: np.ndarray) -> str:
     return (
         f"{'    same run, thread CPU time (no preemption)':52s} median {np.median(cpu_us):8.1f} us   "
-        f"p90 {np.percentile(cpu_us, 90):8.1f}   p99 {np.percentile(cpu_us, 99):8.1f}   max {cpu_us.max():9.1f}"
+        f"p90 {np.percentile(cpu_us, 90):8.1f}   p99 {np.percentile(cpu_us, 99):8.1f}   "
+        f"max {cpu_us.max():9.1f}"
     )
 
 
