@@ -33,6 +33,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,6 +49,7 @@ Trajectory = Callable[[float], ReferenceState]
 __all__ = [
     "AdaptiveTrackingAgent",
     "DockingPlan",
+    "EstimatorChoice",
     "ExcitationManoeuvre",
     "SequencedTrajectory",
     "make_estimator",
@@ -190,6 +192,16 @@ class AdaptiveTrackingAgent:
         self._model_pi = self.controller.model.pi
 
 
+class EstimatorChoice(NamedTuple):
+    """What :func:`make_estimator` built."""
+
+    estimator: OnlineEstimator
+    description: str
+    """How parameter changes are handled, e.g. ``"change detection"``."""
+    max_residual_rms: float | None
+    """The fit-quality gate to give :class:`AdaptiveTrackingAgent` (None: not needed)."""
+
+
 def make_estimator(
     method: str,
     h: float,
@@ -197,25 +209,29 @@ def make_estimator(
     *,
     detect_changes: bool = True,
     forgetting_fallback: float = 0.8,
+    residual_gate: float | None = 1e-3,
     **kwargs: object,
-) -> tuple[OnlineEstimator, str]:
-    """An :class:`OnlineEstimator` for an adaptive agent, and a one-line description of how it
-    handles parameter changes.
+) -> EstimatorChoice:
+    """An :class:`OnlineEstimator` for an adaptive agent, and how it handles parameter changes.
 
     With ``detect_changes`` it asks for the estimator's change detection; if that raises
     ``NotImplementedError`` (not landed yet) it falls back to exponential forgetting with factor
-    ``forgetting_fallback`` (per sample; memory ≈ ``h / (1 − λ)`` s) and says so.
+    ``forgetting_fallback`` (per sample; memory ≈ ``h / (1 − λ)``, 0.25 s at the defaults) and
+    recommends the fit-quality gate ``residual_gate`` (see :class:`AdaptiveTrackingAgent`; the
+    default 1e-3 suits noise-free data only).  Other keyword arguments go to the estimator.
     """
     if detect_changes:
         try:
-            return (
-                OnlineEstimator(method, h, prior=prior, detect_changes=True, **kwargs),  # type: ignore[arg-type]
-                "change detection",
-            )
+            est = OnlineEstimator(method, h, prior=prior, detect_changes=True, **kwargs)  # type: ignore[arg-type]
         except NotImplementedError:
             pass
+        else:
+            return EstimatorChoice(est, "change detection", None)
     est = OnlineEstimator(method, h, prior=prior, forgetting=forgetting_fallback, **kwargs)  # type: ignore[arg-type]
-    return est, f"forgetting lambda={forgetting_fallback:g} (no change detection)"
+    gate = "" if residual_gate is None else f", fit-residual gate {residual_gate:g}"
+    return EstimatorChoice(
+        est, f"forgetting lambda={forgetting_fallback:g}{gate} (no change detection yet)", residual_gate
+    )
 
 
 # ============================================================================ trajectories

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -19,10 +21,14 @@ from freeflyer_env.payload import EventRecord, Payload, grasp, grasp_twist_B
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "DOCKING_CONTROLLERS",
     "DOCKING_INFO_KEYS",
     "DOCKING_OBSERVATION_LABELS",
     "DOCKING_REWARD_TERMS",
+    "DockingEpisode",
     "FreeFlyerDockingEnv",
+    "make_docking_agent",
+    "run_docking_episode",
     "sample_docking_payload",
 ]
 
@@ -540,6 +546,197 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
             pickup_distance=self._pickup_distance(),
         )
         return info
+
+
+# ============================================================================ reference controllers
+#: The controllers of the docking benchmark (see :func:`run_docking_episode`).
+DOCKING_CONTROLLERS: tuple[str, ...] = ("oracle", "nominal", "adaptive-dqvi4", "adaptive-fd")
+
+
+@dataclass
+class DockingEpisode:
+    """Record of one closed-loop docking episode (:func:`run_docking_episode`).
+
+    Time series (one entry per control step, at the time the wrench was chosen): ``t`` [s],
+    ``position_error`` (|p_meas − p_ref| [m]) and ``attitude_error`` ([rad]) w.r.t. the agent's
+    reference, ``p_I`` (measured positions, (N, 3)), ``model_mass`` / ``model_com_B`` (what the
+    controller believed, [kg] / [m] (N, 3)), ``true_mass`` / ``true_com_B``.
+    """
+
+    controller: str
+    seed: int | None
+    adaptation: str
+    outcome: str
+    success: bool
+    t_grasp: float | None
+    t_end: float
+    final_position_error: float
+    final_attitude_error: float
+    final_speed: float
+    delta_v: float
+    steps: int
+    wall_time: float
+    plan: Any
+    t: FloatArray = field(repr=False)
+    position_error: FloatArray = field(repr=False)
+    attitude_error: FloatArray = field(repr=False)
+    p_I: FloatArray = field(repr=False)
+    model_mass: FloatArray = field(repr=False)
+    model_com_B: FloatArray = field(repr=False)
+    true_mass: FloatArray = field(repr=False)
+    true_com_B: FloatArray = field(repr=False)
+
+    @property
+    def steps_per_second(self) -> float:
+        """Closed-loop steps per wall-clock second (env + trajectory + estimator + controller)."""
+        return self.steps / self.wall_time if self.wall_time > 0 else math.inf
+
+    def rms_after(self, t_from: float | None, t_to: float = math.inf) -> tuple[float, float]:
+        """RMS (position [m], attitude [rad]) tracking error over ``t_from < t ≤ t_to``
+        (NaN if empty or ``t_from`` is None)."""
+        if t_from is None:
+            return math.nan, math.nan
+        m = (self.t > t_from) & (self.t <= t_to)
+        if not m.any():
+            return math.nan, math.nan
+        return (
+            float(np.sqrt(np.mean(self.position_error[m] ** 2))),
+            float(np.sqrt(np.mean(self.attitude_error[m] ** 2))),
+        )
+
+
+def make_docking_agent(env: FreeFlyerDockingEnv, obs: FloatArray, controller: str, **plan_kwargs: Any) -> Any:
+    """The agent of one benchmark controller for the episode that starts with ``obs``.
+
+    ``"oracle"`` and ``"nominal"``: fixed-model tracking controllers (the oracle's model is replaced
+    by the truth by :func:`run_docking_episode`); ``"adaptive-dqvi4"`` / ``"adaptive-fd"``: the
+    :class:`~adaptive.adaptive_control.AdaptiveTrackingAgent` with an online estimator
+    (:func:`~adaptive.adaptive_control.make_estimator`: change detection if available, else
+    forgetting with a fit-quality gate).  All use :func:`~adaptive.adaptive_control.plan_docking_trajectory`
+    from the observation (start pose, pick-up point, port pose) and the robot's nominal model.
+    """
+    from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator, plan_docking_trajectory
+    from adaptive.control import SE3TrackingController
+
+    if controller not in DOCKING_CONTROLLERS:
+        raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
+    plan = plan_docking_trajectory(
+        obs[0:7], obs[20:23], obs[13:20], approach_normal_I=env.port_normal_I, **plan_kwargs
+    )
+    limits = env.actuators.limits
+    ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
+    if controller in ("oracle", "nominal"):
+        agent = AdaptiveTrackingAgent(ctrl, plan.trajectory)
+        agent.adaptation = "none"  # type: ignore[attr-defined]
+    else:
+        choice = make_estimator(controller.split("-", 1)[1], env.control_dt, env.robot)
+        agent = AdaptiveTrackingAgent(
+            ctrl, plan.trajectory, choice.estimator, max_residual_rms=choice.max_residual_rms
+        )
+        agent.adaptation = choice.description  # type: ignore[attr-defined]
+    agent.plan = plan  # type: ignore[attr-defined]
+    return agent
+
+
+def run_docking_episode(
+    env: FreeFlyerDockingEnv,
+    controller: str = "adaptive-dqvi4",
+    seed: int | None = None,
+    *,
+    max_time: float | None = None,
+    on_step: Any = None,
+    **plan_kwargs: Any,
+) -> DockingEpisode:
+    """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
+    :data:`DOCKING_CONTROLLERS`; returns a :class:`DockingEpisode`.
+
+    Each step: the agent maps the *observed* pose and twist to a body wrench (the estimator sees
+    the commanded wrench and the observed pose only), the wrench is normalised by the actuator
+    limits into the action, the env steps.  The oracle alone is told the truth: its model is set
+    to ``info["params"]`` at reset and after every event.  Runs until the episode terminates or
+    ``max_time`` (default: the env's TimeLimit, 60 s at 0.05 s, i.e. 1200 steps).  ``on_step(env,
+    agent, obs, info)`` is called after every step (e.g. to grab frames).
+
+    Δv (fuel) is ``Σ_k |F_cmd,k| Δt / m_k`` [m/s] with the commanded force and the true mass at
+    step k (the velocity change the thrusters could impart; torques not counted).
+    """
+    from adaptive.inertia import InertialParameters
+
+    obs, info = env.reset(seed=seed)
+    agent = make_docking_agent(env, obs, controller, **plan_kwargs)
+    if controller == "oracle":
+        agent.set_model(InertialParameters.from_pi(info["params"]))
+    limits = env.actuators.limits
+    inv_limits = 1.0 / limits
+    dt = env.control_dt
+    horizon = 1200 * 0.05 if max_time is None else float(max_time)
+    n_max = round(horizon / dt)
+    t_list: list[float] = []
+    pos_err: list[float] = []
+    att_err: list[float] = []
+    p_list: list[FloatArray] = []
+    model_mass: list[float] = []
+    model_com: list[FloatArray] = []
+    true_mass: list[float] = []
+    true_com: list[FloatArray] = []
+    delta_v = 0.0
+    t_grasp = None
+    started = time.perf_counter()
+    steps = 0
+    for _ in range(n_max):
+        t = info["time"]
+        wrench = agent.act(t, obs[0:7], obs[7:13])
+        ref = agent.last_reference
+        pose_ref = ref.pose_I
+        d = obs[0:3] - pose_ref[:3]
+        t_list.append(t)
+        pos_err.append(math.sqrt(float(d @ d)))
+        att_err.append(2.0 * math.acos(min(1.0, abs(float(obs[3:7] @ pose_ref[3:])))))
+        p_list.append(obs[0:3].copy())
+        model = agent.controller.model
+        model_mass.append(model.mass)
+        model_com.append(model.com_B)
+        truth = env.params
+        true_mass.append(truth.mass)
+        true_com.append(truth.com_B)
+        f = wrench[3:]
+        delta_v += math.sqrt(float(f @ f)) * dt / truth.mass
+        obs, _, terminated, _, info = env.step(wrench * inv_limits)
+        steps += 1
+        if info["event"] is not None:
+            if t_grasp is None and info["event"]["kind"] == "grasp":
+                t_grasp = float(info["time"])
+            if controller == "oracle":
+                agent.set_model(InertialParameters.from_pi(info["params"]))
+        if on_step is not None:
+            on_step(env, agent, obs, info)
+        if terminated:
+            break
+    wall = time.perf_counter() - started
+    return DockingEpisode(
+        controller=controller,
+        seed=seed,
+        adaptation=agent.adaptation,
+        outcome=info["outcome"] or "timeout",
+        success=bool(info["success"]),
+        t_grasp=t_grasp,
+        t_end=float(info["time"]),
+        final_position_error=float(info["position_error"]),
+        final_attitude_error=float(info["attitude_error"]),
+        final_speed=float(info["approach_speed"]),
+        delta_v=delta_v,
+        steps=steps,
+        wall_time=wall,
+        plan=agent.plan,
+        t=np.array(t_list),
+        position_error=np.array(pos_err),
+        attitude_error=np.array(att_err),
+        p_I=np.array(p_list),
+        model_mass=np.array(model_mass),
+        model_com_B=np.array(model_com),
+        true_mass=np.array(true_mass),
+        true_com_B=np.array(true_com),
+    )
 
 
 #: Registration (``freeflyer_env/__init__.py`` should own this; guarded so that both can coexist).
