@@ -702,7 +702,12 @@ class OnlineEstimator:
             complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
         if complete:
             np.dot(self._M, self._register_flat, out=self._block_flat)
-            self._qr.update(self._block_H, self._block_T)
+            try:
+                self._qr.update(self._block_H, self._block_T)
+            except ValueError as exc:  # non-finite row (overflow of absurd inputs): not fitted
+                messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc})")
+                self._latest = self._replace_status(t, None, messages)
+                return self._latest
             if self.keep_rows:
                 node_t = t - _NODE_LAG[method] * self.h
                 self.rows.append((node_t, self._block_H.copy(), self._block_T.copy()))
