@@ -437,6 +437,10 @@ def plan_docking_trajectory(
     ``−R(q_port) e_x`` as in ``FreeFlyerDocking-v0``); (5) straight in along ``−n`` over
     ``final_approach_s`` (a minimum-jerk law: about 3 cm/s at 2 cm and 2 cm/s at 1 cm from
     the port with the defaults), then hold the port pose.
+
+    The speed and acceleration limits bound the minimum-jerk phases; the identification
+    manoeuvre's are set by its amplitudes (defaults: peaks 0.046 rad/s, 0.14 rad/s², 2.3 cm/s,
+    0.07 m/s²).
     """
     start = as_pose(start_pose_I, "start_pose_I")
     port = as_pose(port_pose_I, "port_pose_I")

@@ -1,0 +1,169 @@
+"""Adaptive docking benchmark: four controllers on seeded FreeFlyerDocking-v0 episodes.
+
+Every episode draws a robot (below) and the env draws its start pose, pick-up point and payload
+(mass 0.3–1.5× the robot's, CoM 0.1–0.4 m from B, box edges 0.1–0.4 m; the env defaults).  The
+same episode (same robot, seed, payload) is flown by each controller:
+
+* ``oracle``: the tracking controller with the true parameters (the post-grasp truth is swapped
+  in at the grasp);
+* ``nominal``: the pre-grasp model, no adaptation;
+* ``adaptive-dqvi4``: online DQVI4 estimator → controller (change detection if the estimator has
+  it, else forgetting + a fit-residual gate; the table's caption says which);
+* ``adaptive-fd``: the same with the FD-forward estimator (measured twists).
+
+All use the same plan (``adaptive.adaptive_control.plan_docking_trajectory``): approach, capture,
+a 4 s identification manoeuvre (±0.02 rad, ±1 cm), transfer, final approach.  Noise-free sensors
+and actuators (the env defaults).
+
+Columns: success rate; RMS position / attitude tracking error after the grasp (mean over episodes;
+error = measured pose vs the reference at the same step); the same over the transfer phase (from
+the end of the identification manoeuvre to the stand-off point: the largest accelerations); the
+final docking errors (mean; over all episodes); Δv = Σ|F_cmd| Δt / m_true [m/s] (mean); and
+closed-loop steps/s (median over episodes; env + trajectory + estimator + controller + recording,
+single process).  Ratio rows: per-episode ``adaptive / oracle`` post-grasp RMS position error.
+
+    python benchmarks/bench_docking.py                 # 50 episodes (~1-2 min)
+    python benchmarks/bench_docking.py --episodes 8    # quick check
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from adaptive.dualquat import quat_to_rotation_matrix
+from adaptive.inertia import InertialParameters
+from freeflyer_env.envs.docking import DOCKING_CONTROLLERS, FreeFlyerDockingEnv, run_docking_episode
+
+
+def random_robot(rng: np.random.Generator) -> InertialParameters:
+    """A random free-flyer: mass U(3, 12) kg, CoM offset |r| U(0, 0.1) m (random direction),
+    inertia about the CoM of a solid box with edges U(0.3, 0.8) m, principal axes randomly turned."""
+    mass = rng.uniform(3.0, 12.0)
+    direction = rng.standard_normal(3)
+    com = rng.uniform(0.0, 0.1) * direction / np.linalg.norm(direction)
+    a, b, c = rng.uniform(0.3, 0.8, 3)
+    J_principal = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+    q = rng.standard_normal(4)
+    R = quat_to_rotation_matrix(q / np.linalg.norm(q))
+    return InertialParameters.from_com_inertia(mass, com, R @ J_principal @ R.T)
+
+
+def run(n_episodes: int, controllers: tuple[str, ...], first_seed: int) -> dict[str, list]:
+    results: dict[str, list] = {c: [] for c in controllers}
+    for i in range(n_episodes):
+        seed = first_seed + i
+        robot = random_robot(np.random.default_rng([2026, seed]))
+        for c in controllers:
+            env = FreeFlyerDockingEnv(robot=robot)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # rejected-step warnings are counted by the estimator
+                results[c].append(run_docking_episode(env, c, seed=seed))
+    return results
+
+
+def _fmt(x: float, scale: float = 1.0, digits: int = 2) -> str:
+    return "–" if not math.isfinite(x) else f"{x * scale:.{digits}f}"
+
+
+def table(results: dict[str, list]) -> str:
+    lines = [
+        "| controller | success | RMS pos after grasp [mm] | RMS att after grasp [°] | RMS pos transfer [mm] "
+        "| final pos err [mm] | final att err [°] | final speed [mm/s] | Δv [m/s] | steps/s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c, eps in results.items():
+        pg = np.array([e.rms_after(e.t_grasp) for e in eps])
+        tr = np.array([e.rms_after(e.plan.t_excitation[1], e.plan.t_standoff) for e in eps])
+        succ = np.mean([e.success for e in eps])
+        lines.append(
+            f"| {c} | {100 * succ:.0f} % ({sum(e.success for e in eps)}/{len(eps)}) "
+            f"| {_fmt(np.nanmean(pg[:, 0]), 1e3)} | {_fmt(np.nanmean(pg[:, 1]), 180 / math.pi, 3)} "
+            f"| {_fmt(np.nanmean(tr[:, 0]), 1e3)} "
+            f"| {_fmt(np.mean([e.final_position_error for e in eps]), 1e3)} "
+            f"| {_fmt(np.mean([e.final_attitude_error for e in eps]), 180 / math.pi, 3)} "
+            f"| {_fmt(np.mean([e.final_speed for e in eps]), 1e3, 1)} "
+            f"| {_fmt(np.mean([e.delta_v for e in eps]), 1.0, 3)} "
+            f"| {np.median([e.steps_per_second for e in eps]):.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def ratios(results: dict[str, list]) -> list[str]:
+    if "oracle" not in results:
+        return []
+    oracle = results["oracle"]
+    out = []
+    for c, eps in results.items():
+        if c == "oracle":
+            continue
+        for label, window in (("after grasp", lambda e: (e.t_grasp,)), ("transfer", None)):
+            r = []
+            for e, o in zip(eps, oracle, strict=True):
+                if window is None:
+                    a = e.rms_after(e.plan.t_excitation[1], e.plan.t_standoff)[0]
+                    b = o.rms_after(o.plan.t_excitation[1], o.plan.t_standoff)[0]
+                else:
+                    a, b = e.rms_after(*window(e))[0], o.rms_after(*window(o))[0]
+                r.append(a / b if b > 0 else math.nan)
+            r = np.array(r)
+            mean_ratio = np.nanmean([e.rms_after(e.t_grasp)[0] for e in eps]) / np.nanmean(
+                [o.rms_after(o.t_grasp)[0] for o in oracle]
+            )
+            extra = f"; ratio of the means {mean_ratio:.2f}" if window is not None else ""
+            out.append(
+                f"- {c} / oracle, RMS position {label}: median {np.nanmedian(r):.2f}, "
+                f"90th percentile {np.nanpercentile(r, 90):.2f}, max {np.nanmax(r):.2f}{extra}"
+            )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--episodes", type=int, default=50, help="seeded episodes per controller (default 50)"
+    )
+    parser.add_argument("--first-seed", type=int, default=0, help="seed of the first episode")
+    parser.add_argument(
+        "--controllers",
+        default=",".join(DOCKING_CONTROLLERS),
+        help=f"comma-separated subset of {','.join(DOCKING_CONTROLLERS)}",
+    )
+    args = parser.parse_args(argv)
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
+    if bad or not controllers:
+        parser.error(f"--controllers: unknown {bad}; expected a subset of {','.join(DOCKING_CONTROLLERS)}")
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    started = time.perf_counter()
+    results = run(args.episodes, controllers, args.first_seed)
+    elapsed = time.perf_counter() - started
+    adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})
+    print(
+        f"FreeFlyerDocking-v0, {args.episodes} seeded episodes (seeds {args.first_seed}.."
+        f"{args.first_seed + args.episodes - 1}), random robots and payloads, noise-free; "
+        f"adaptation: {'; '.join(adaptations) or 'n/a'}\n"
+    )
+    print(table(results))
+    print()
+    for line in ratios(results):
+        print(line)
+    fails = [(c, e.seed, e.outcome) for c, eps in results.items() for e in eps if not e.success]
+    if fails:
+        print("\nunsuccessful episodes (controller, seed, outcome): " + ", ".join(map(str, fails)))
+    print(
+        f"\n{sum(len(v) for v in results.values())} episodes in {elapsed:.1f} s on "
+        f"{platform.processor() or platform.machine()} (Python {platform.python_version()})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

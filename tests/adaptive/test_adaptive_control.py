@@ -1,0 +1,263 @@
+"""adaptive.adaptive_control: the estimator → controller agent, the identification manoeuvre and the
+docking plan (checked against finite differences, the plan's own limits and a simulated plant)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from adaptive.adaptive_control import (
+    AdaptiveTrackingAgent,
+    ExcitationManoeuvre,
+    SequencedTrajectory,
+    make_estimator,
+    plan_docking_trajectory,
+)
+from adaptive.control import SE3TrackingController
+from adaptive.dualquat import (
+    quat_conjugate,
+    quat_from_rotation_vector,
+    quat_multiply,
+    quat_to_rotation_matrix,
+    quat_to_rotation_vector,
+)
+from adaptive.estimator import OnlineEstimator
+from adaptive.inertia import InertialParameters
+from adaptive.robots import PAPER_MAIN
+from adaptive.trajectory import MinimumJerkTrajectory
+from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
+from freeflyer_env.payload import Payload, grasp_twist_B
+
+Q0 = quat_from_rotation_vector([0.3, -0.5, 0.9])
+CENTER = np.concatenate([[1.0, -2.0, 0.5], Q0])
+
+
+def fd_twist(traj, t, h=1e-5):
+    """Body twist from central differences of the pose (independent of the trajectory's formulas)."""
+    a, b, c = traj(t - h), traj(t), traj(t + h)
+    omega = quat_to_rotation_vector(quat_multiply(quat_conjugate(a.pose_I[3:]), c.pose_I[3:])) / (2 * h)
+    v_B = quat_to_rotation_matrix(b.pose_I[3:]).T @ (c.pose_I[:3] - a.pose_I[:3]) / (2 * h)
+    return np.concatenate([omega, v_B]), (c.twist_B - a.twist_B) / (2 * h)
+
+
+@pytest.mark.parametrize("t", [0.3, 1.7, 2.5, 3.9])
+def test_excitation_manoeuvre_twist_and_rate_match_finite_differences(t):
+    ex = ExcitationManoeuvre(CENTER, 0.0, 4.0, amplitude_rad=0.4, amplitude_m=0.3)
+    ref = ex(t)
+    twist_fd, twist_dot_fd = fd_twist(ex, t)
+    np.testing.assert_allclose(ref.twist_B, twist_fd, atol=1e-8)
+    np.testing.assert_allclose(ref.twist_dot_B, twist_dot_fd, atol=1e-5)
+    assert np.linalg.norm(ref.twist_B[:3]) > 1e-3  # it actually moves
+
+
+def test_excitation_manoeuvre_rests_at_both_ends_and_turns_about_every_axis():
+    ex = ExcitationManoeuvre(CENTER, 2.0, 4.0)
+    for t in (2.0, 6.0, 1.0, 7.0):
+        ref = ex(t)
+        np.testing.assert_array_equal(ref.pose_I, CENTER)
+        np.testing.assert_array_equal(ref.twist_B, np.zeros(6))
+    for t in (2.0 + 1e-4, 6.0 - 1e-4):  # continuous: pose, twist and twist rate -> rest values
+        ref = ex(t)
+        np.testing.assert_allclose(ref.pose_I, CENTER, atol=1e-9)
+        np.testing.assert_allclose(ref.twist_B, 0.0, atol=1e-6)
+        np.testing.assert_allclose(ref.twist_dot_B, 0.0, atol=1e-3)
+    omegas = np.array([ex(t).twist_B[:3] for t in np.linspace(2.05, 5.95, 80)])
+    assert np.linalg.svd(omegas, compute_uv=False)[-1] > 0.1 * np.linalg.svd(omegas, compute_uv=False)[0]
+
+
+def test_excitation_and_sequence_validation():
+    with pytest.raises(ValueError, match="rotation_cycles"):
+        ExcitationManoeuvre(CENTER, 0.0, 4.0, rotation_cycles=(0.5, 0.7, 1.0))
+    with pytest.raises(ValueError, match="duration"):
+        ExcitationManoeuvre(CENTER, 0.0, 0.0)
+    with pytest.raises(ValueError, match="amplitude_rad"):
+        ExcitationManoeuvre(CENTER, 0.0, 1.0, amplitude_rad=-0.1)
+    a = MinimumJerkTrajectory(CENTER, CENTER, 1.0, t_start=0.0)
+    b = MinimumJerkTrajectory(CENTER, CENTER, 1.0, t_start=1.5)
+    with pytest.raises(ValueError, match="pieces"):
+        SequencedTrajectory((a, b))
+    with pytest.raises(ValueError, match="pieces"):
+        SequencedTrajectory(())
+
+
+def test_docking_plan_passes_its_waypoints_within_its_limits():
+    start = np.concatenate([[2.0, 0.8, -0.5], quat_from_rotation_vector([1.0, 2.0, -0.5])])
+    port = np.concatenate([[0.0, 0.0, 0.0], quat_from_rotation_vector([0.0, 0.0, 0.4])])
+    pickup = np.array([1.0, 0.2, -0.1])
+    plan = plan_docking_trajectory(start, pickup, port, max_speed=0.2, max_accel=0.04)
+    traj = plan.trajectory
+    n = -quat_to_rotation_matrix(port[3:])[:, 0]
+    np.testing.assert_allclose(traj(0.0).pose_I, start, atol=1e-12)
+    at_pick = traj(plan.t_pickup)
+    np.testing.assert_allclose(at_pick.pose_I[:3], pickup, atol=1e-9)
+    np.testing.assert_allclose(at_pick.twist_B, 0.0, atol=1e-9)
+    at_standoff = traj(plan.t_standoff)
+    np.testing.assert_allclose(at_standoff.pose_I[:3], port[:3] + 0.25 * n, atol=1e-9)
+    assert abs(at_standoff.pose_I[3:] @ port[3:]) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(traj(plan.t_end + 5.0).pose_I, port, atol=1e-12)
+    assert plan.t_pickup < plan.t_excitation[0] < plan.t_excitation[1] < plan.t_standoff < plan.t_end
+    # speed and inertial acceleration of B within the limits; the final approach is along -n
+    ts = np.arange(0.0, plan.t_end, 0.01)
+    p = np.array([traj(t).pose_I[:3] for t in ts])
+    v = np.diff(p, axis=0) / 0.01
+    a = np.diff(v, axis=0) / 0.01
+    assert np.max(np.linalg.norm(v, axis=1)) <= 0.2 * 1.001
+    moving = (ts[1:-1] < plan.t_excitation[0]) | (ts[1:-1] > plan.t_excitation[1])  # min-jerk phases
+    assert np.max(np.linalg.norm(a[moving], axis=1)) <= 0.04 * 1.01
+    final = p[ts > plan.t_standoff] - port[:3]
+    lateral = final - np.outer(final @ n, n)
+    assert np.max(np.linalg.norm(lateral, axis=1)) < 1e-9
+    # continuous: no jumps between consecutive samples at 0.01 s
+    assert np.max(np.linalg.norm(np.diff(p, axis=0), axis=1)) < 0.2 * 0.01 * 1.01
+
+
+class SpyEstimator(OnlineEstimator):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.calls = []
+
+    def update(self, t, pose, wrench_B, twist_B=None):
+        self.calls.append(
+            (t, np.array(pose), np.array(wrench_B), None if twist_B is None else np.array(twist_B))
+        )
+        return super().update(t, pose, wrench_B, twist_B)
+
+
+@pytest.mark.parametrize("method", ["dqvi4", "fd"])
+def test_agent_feeds_the_commanded_wrench_and_measured_pose(method):
+    traj = MinimumJerkTrajectory(CENTER, CENTER, 1.0)
+    ctrl = SE3TrackingController(PAPER_MAIN)
+    est = SpyEstimator(method, 0.05, prior=PAPER_MAIN)
+    agent = AdaptiveTrackingAgent(ctrl, traj, est)
+    pose = CENTER.copy()
+    pose[:3] += [0.01, -0.02, 0.0]
+    twist = np.array([0.01, 0.0, -0.02, 0.03, 0.0, 0.01])
+    w = agent.act(0.0, pose, twist)
+    np.testing.assert_array_equal(w, ctrl.compute(pose, twist, traj(0.0)))
+    t, pose_seen, wrench_seen, twist_seen = est.calls[0]
+    assert t == 0.0
+    np.testing.assert_array_equal(pose_seen, pose)
+    np.testing.assert_array_equal(wrench_seen, w)
+    if method == "fd":
+        np.testing.assert_array_equal(twist_seen, twist)
+    else:
+        assert twist_seen is None
+
+
+def test_agent_validation():
+    traj = MinimumJerkTrajectory(CENTER, CENTER, 1.0)
+    ctrl = SE3TrackingController(PAPER_MAIN)
+    with pytest.raises(ValueError, match="controller"):
+        AdaptiveTrackingAgent("pd", traj)
+    with pytest.raises(ValueError, match="trajectory"):
+        AdaptiveTrackingAgent(ctrl, 3.0)
+    with pytest.raises(ValueError, match="estimator"):
+        AdaptiveTrackingAgent(ctrl, traj, estimator="dqvi4")
+    with pytest.raises(ValueError, match="min_excitation_rcond"):
+        AdaptiveTrackingAgent(ctrl, traj, min_excitation_rcond=1.5)
+    with pytest.raises(ValueError, match="max_residual_rms"):
+        AdaptiveTrackingAgent(ctrl, traj, max_residual_rms=0.0)
+
+
+def test_make_estimator_uses_change_detection_when_available_else_forgetting():
+    try:
+        OnlineEstimator("dqvi4", 0.05, prior=PAPER_MAIN, detect_changes=True)
+        available = True
+    except NotImplementedError:
+        available = False
+    choice = make_estimator("dqvi4", 0.05, PAPER_MAIN)
+    if available:
+        assert choice.description == "change detection" and choice.estimator.detect_changes
+        assert choice.max_residual_rms is None
+    else:
+        assert choice.estimator.forgetting == 0.8 and "forgetting" in choice.description
+        assert choice.max_residual_rms == 1e-3
+    off = make_estimator("fd", 0.05, PAPER_MAIN, detect_changes=False, forgetting_fallback=0.9)
+    assert off.estimator.forgetting == 0.9 and off.estimator.method == "fd"
+
+
+# ---------------------------------------------------------------------------------------- closed loop
+PAYLOAD = Payload.box(4.0, [0.3, 0.2, 0.25], [0.25, -0.3, 0.1], name="test payload")
+
+
+def fly(agent, t_grasp=2.8, duration=8.0, h=0.05):
+    """The plant (the env's integrator, not the estimator's model): PAPER_MAIN, grasping PAYLOAD
+    (at rest) at ``t_grasp`` with momentum conservation; the agent never hears of it."""
+    params = PAPER_MAIN
+    model = RigidBodyModel.from_params(params)
+    x = np.concatenate([[1.0, 0, 0, 0], [0.0, 0, 0], np.zeros(6)])
+    x[0:4] = Q0
+    masses, errors = [], []
+    for k in range(round(duration / h)):
+        t = k * h
+        pose = np.concatenate([x[4:7], x[0:4]])
+        w = agent.act(t, pose, x[7:13])
+        masses.append(agent.controller.model.mass)
+        errors.append(np.linalg.norm(pose[:3] - agent.last_reference.pose_I[:3]))
+        x = integrate_interval(x, model, w, h)
+        if abs((k + 1) * h - t_grasp) < 1e-9:
+            params, twist = grasp_twist_B(params, x[7:13], x[0:4], PAYLOAD)
+            x[7:13] = twist
+            model = RigidBodyModel.from_params(params)
+    return np.array(masses), np.array(errors), params
+
+
+def docking_like_trajectory():
+    """0.3 m in 3 s (the grasp at 2.8 s, still moving), hold, a 4 s identification manoeuvre."""
+    start = np.concatenate([[0.0, 0, 0], Q0])
+    goal = np.concatenate([[0.3, 0.1, 0], Q0])
+    return SequencedTrajectory(
+        (
+            MinimumJerkTrajectory(start, goal, 3.0, t_start=0.0),
+            MinimumJerkTrajectory(goal, goal, 0.5, t_start=3.0),
+            ExcitationManoeuvre(goal, 3.5, 4.0),
+        )
+    )
+
+
+def test_adaptive_agent_converges_to_the_new_body_and_only_adopts_consistent_fits():
+    choice = make_estimator("dqvi4", 0.05, PAPER_MAIN, detect_changes=False)
+    agent = AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), choice.estimator, max_residual_rms=1e-3
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        masses, _, truth = fly(agent)
+    m0, m1 = PAPER_MAIN.mass, truth.mass
+    assert masses[0] == m0
+    assert masses[-1] == pytest.approx(m1, rel=1e-3)
+    final = agent.controller.model
+    np.testing.assert_allclose(final.com_B, truth.com_B, atol=1e-3)
+    np.testing.assert_allclose(final.inertia_B, truth.inertia_B, atol=2e-2 * np.max(truth.inertia_B))
+    # every model the controller used was (close to) one of the two true bodies
+    near_old = np.abs(masses - m0) <= 0.01 * m0
+    near_new = np.abs(masses - m1) <= 0.01 * m1
+    assert np.all(near_old | near_new)
+    assert agent.n_model_updates >= 1
+
+
+def test_without_the_fit_gate_forgetting_adopts_a_fit_of_neither_body():
+    """Why the gate exists (while the estimator has no change detection): the rows straddling the
+    grasp's momentum jump make fits that are neither the old nor the new body."""
+    choice = make_estimator("dqvi4", 0.05, PAPER_MAIN, detect_changes=False)
+    agent = AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), choice.estimator
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        masses, _, truth = fly(agent)
+    m0, m1 = PAPER_MAIN.mass, truth.mass
+    far = (np.abs(masses - m0) > 0.05 * m0) & (np.abs(masses - m1) > 0.05 * m1)
+    assert far.any()
+
+
+def test_fixed_model_agent_keeps_its_model():
+    agent = AdaptiveTrackingAgent(SE3TrackingController(PAPER_MAIN), docking_like_trajectory())
+    masses, errors, truth = fly(agent, duration=4.0)
+    assert np.all(masses == PAPER_MAIN.mass) and not agent.adaptive
+    assert math.isfinite(errors.max())
+    agent.set_model(InertialParameters.from_pi(truth.pi))
+    assert agent.controller.model.mass == pytest.approx(truth.mass)
