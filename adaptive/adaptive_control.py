@@ -176,8 +176,8 @@ class AdaptiveTrackingAgent:
         pi = result.pi
         assert pi is not None
         old = self._model_pi
-        diff = float(np.linalg.norm(pi - old))
-        if diff <= self.min_relative_change * float(np.linalg.norm(old)) or not result.physically_consistent:
+        d = pi - old
+        if float(d @ d) <= self.min_relative_change**2 * float(old @ old) or not result.physically_consistent:
             return
         try:
             self.controller.set_model(pi)

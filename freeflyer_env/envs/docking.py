@@ -666,44 +666,31 @@ def run_docking_episode(
     agent = make_docking_agent(env, obs, controller, **plan_kwargs)
     if controller == "oracle":
         agent.set_model(InertialParameters.from_pi(info["params"]))
-    limits = env.actuators.limits
-    inv_limits = 1.0 / limits
+    inv_limits = 1.0 / env.actuators.limits
     dt = env.control_dt
     horizon = 1200 * 0.05 if max_time is None else float(max_time)
     n_max = round(horizon / dt)
-    t_list: list[float] = []
-    pos_err: list[float] = []
-    att_err: list[float] = []
-    p_list: list[FloatArray] = []
-    model_mass: list[float] = []
-    model_com: list[FloatArray] = []
-    true_mass: list[float] = []
-    true_com: list[FloatArray] = []
-    delta_v = 0.0
+    # logs: preallocated rows, filled in the loop (cheap), reduced after it
+    poses = np.empty((n_max, 7))
+    refs = np.empty((n_max, 7))
+    forces = np.empty((n_max, 3))
+    model_changes: list[tuple[int, InertialParameters]] = [(0, agent.controller.model)]
+    truth_changes: list[tuple[int, InertialParameters]] = [(0, env.params)]
     t_grasp = None
     started = time.perf_counter()
-    steps = 0
-    for _ in range(n_max):
-        t = info["time"]
-        wrench = agent.act(t, obs[0:7], obs[7:13])
-        ref = agent.last_reference
-        pose_ref = ref.pose_I
-        d = obs[0:3] - pose_ref[:3]
-        t_list.append(t)
-        pos_err.append(math.sqrt(float(d @ d)))
-        att_err.append(2.0 * math.acos(min(1.0, abs(float(obs[3:7] @ pose_ref[3:])))))
-        p_list.append(obs[0:3].copy())
+    k = 0
+    while k < n_max:
+        wrench = agent.act(k * dt, obs[0:7], obs[7:13])
+        poses[k] = obs[0:7]
+        refs[k] = agent.last_reference.pose_I
+        forces[k] = wrench[3:]
         model = agent.controller.model
-        model_mass.append(model.mass)
-        model_com.append(model.com_B)
-        truth = env.params
-        true_mass.append(truth.mass)
-        true_com.append(truth.com_B)
-        f = wrench[3:]
-        delta_v += math.sqrt(float(f @ f)) * dt / truth.mass
+        if model is not model_changes[-1][1]:
+            model_changes.append((k, model))
         obs, _, terminated, _, info = env.step(wrench * inv_limits)
-        steps += 1
+        k += 1
         if info["event"] is not None:
+            truth_changes.append((k, env.params))
             if t_grasp is None and info["event"]["kind"] == "grasp":
                 t_grasp = float(info["time"])
             if controller == "oracle":
@@ -713,6 +700,18 @@ def run_docking_episode(
         if terminated:
             break
     wall = time.perf_counter() - started
+
+    def timeline(changes: list[tuple[int, InertialParameters]]) -> tuple[FloatArray, FloatArray]:
+        mass, com = np.empty(k), np.empty((k, 3))
+        for (k0, params), (k1, _) in zip(changes, [*changes[1:], (k, None)], strict=True):
+            mass[k0:k1] = params.mass
+            com[k0:k1] = params.com_B
+        return mass, com
+
+    model_mass, model_com = timeline(model_changes)
+    true_mass, true_com = timeline(truth_changes)
+    poses, refs = poses[:k], refs[:k]
+    dots = np.minimum(1.0, np.abs(np.einsum("ij,ij->i", poses[:, 3:], refs[:, 3:])))
     return DockingEpisode(
         controller=controller,
         seed=seed,
@@ -724,18 +723,18 @@ def run_docking_episode(
         final_position_error=float(info["position_error"]),
         final_attitude_error=float(info["attitude_error"]),
         final_speed=float(info["approach_speed"]),
-        delta_v=delta_v,
-        steps=steps,
+        delta_v=float(np.sum(np.linalg.norm(forces[:k], axis=1) / true_mass) * dt),
+        steps=k,
         wall_time=wall,
         plan=agent.plan,
-        t=np.array(t_list),
-        position_error=np.array(pos_err),
-        attitude_error=np.array(att_err),
-        p_I=np.array(p_list),
-        model_mass=np.array(model_mass),
-        model_com_B=np.array(model_com),
-        true_mass=np.array(true_mass),
-        true_com_B=np.array(true_com),
+        t=np.arange(k) * dt,
+        position_error=np.linalg.norm(poses[:, :3] - refs[:, :3], axis=1),
+        attitude_error=2.0 * np.arccos(dots),
+        p_I=poses[:, :3].copy(),
+        model_mass=model_mass,
+        model_com_B=model_com,
+        true_mass=true_mass,
+        true_com_B=true_com,
     )
 
 
