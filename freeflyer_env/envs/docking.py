@@ -114,8 +114,12 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
     first holds, reported in ``info["event"]``.  A capture triggered by the state (rather than a
     scheduled time) makes the event depend on the controller: a controller that never gets there
     slowly never grasps, and nobody, estimator or controller, is told when it happened except
-    through the observation's ``holding`` flag (the gripper's contact switch).  The payload's
-    mass and CoM are *not* observed: that is what an adaptive controller has to estimate.
+    through the observation's ``holding`` flag (the gripper's contact switch; the reference
+    controllers of :func:`run_docking_episode` ignore it: the estimator has to find the change in
+    the data).  The payload's mass and CoM are *not* observed: that is what an adaptive controller
+    has to estimate.  Why a capture and not a scheduled grasp: a schedule would grasp wherever the
+    robot happens to be, possibly far from the payload or at speed; the capture ties the event to
+    the task and keeps the momentum jump small (a slow robot, a payload at rest).
 
     Docking: the robot docks when B is at the port with the port's attitude, i.e.
     ``|p_I − p_port| ≤ dock_position_tolerance`` (1 cm), attitude error ≤
@@ -154,7 +158,10 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
     * ``reward_termination = -termination_penalty`` on a collision, leaving the workspace or
       tumbling.
 
-    Dense, bounded per step, and ordered so that grasping then docking is the best return.
+    Dense and bounded per step.  The default weights order the returns: docking with the payload
+    (bonuses 20 + 200) beats timing out, and the termination penalty (400) exceeds the largest
+    position cost an episode can accumulate (``workspace_radius · position_weight · 1200`` steps
+    = 300), so crashing or flying away early never pays.
 
     ## Starting State
     B at distance ``U(start_distance_range)`` (default 1–3 m) from the port, in a direction
@@ -195,12 +202,14 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
     * ``pickup_position_I=None``, ``pickup_fraction=(0.4, 0.7)``, ``pickup_lateral=0.3`` [m],
       ``min_pickup_standoff=0.5`` [m].
     * ``capture_radius=0.05`` [m], ``capture_speed=0.02`` [m/s], ``capture_angular_speed=0.1`` [rad/s].
+    * ``initial_angular_velocity_range=0.01`` [rad/s], ``initial_linear_velocity_range=0.01`` [m/s]
+      (smaller than ``FreeFlyer-v0``'s: the robot starts nearly at rest).
     * ``dock_position_tolerance=0.01`` [m], ``dock_attitude_tolerance_deg=1.0`` [°],
       ``max_dock_speed=0.02`` [m/s].
     * ``contact_radius=0.02`` [m], ``collision_speed=0.05`` [m/s], ``workspace_radius=5.0`` [m].
-    * ``grasp_bonus=10.0``, ``success_bonus=100.0`` (and the base weights; defaults
-      ``position_weight=0.1``, ``attitude_weight=0.05``, ``velocity_weight=0.1``,
-      ``action_weight=0.001``).
+    * ``grasp_bonus=20.0``, ``success_bonus=200.0``, ``termination_penalty=400.0``, and the base
+      weights with the defaults ``position_weight=0.05``, ``attitude_weight=0.05``,
+      ``velocity_weight=0.1``, ``action_weight=0.001``.
 
     Invalid arguments raise ``ValueError`` naming the argument.
 
@@ -241,12 +250,13 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
         contact_radius: float = 0.02,
         collision_speed: float = 0.05,
         workspace_radius: float = 5.0,
-        position_weight: float = 0.1,
+        position_weight: float = 0.05,
         attitude_weight: float = 0.05,
         velocity_weight: float = 0.1,
         action_weight: float = 0.001,
-        grasp_bonus: float = 10.0,
-        success_bonus: float = 100.0,
+        grasp_bonus: float = 20.0,
+        success_bonus: float = 200.0,
+        termination_penalty: float = 400.0,
         initial_angular_velocity_range: float = 0.01,
         initial_linear_velocity_range: float = 0.01,
         **kwargs: Any,
@@ -266,6 +276,7 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
             attitude_weight=attitude_weight,
             velocity_weight=velocity_weight,
             action_weight=action_weight,
+            termination_penalty=termination_penalty,
             initial_angular_velocity_range=initial_angular_velocity_range,
             initial_linear_velocity_range=initial_linear_velocity_range,
             max_position_error=math.inf,

@@ -239,3 +239,18 @@ def test_adaptive_model_moves_to_the_truth_after_the_grasp(episodes):
     oracle = episodes["oracle"]
     window = (ep.plan.t_excitation[1], ep.plan.t_standoff)
     assert ep.rms_after(*window)[0] <= 1.5 * oracle.rms_after(*window)[0]
+
+
+def test_vector_env_and_pickle():
+    envs = gym.make_vec("FreeFlyerDocking-v0", num_envs=2, vectorization_mode="sync")
+    obs, _ = envs.reset(seed=0)
+    obs, _, _, _, info = envs.step(np.zeros((2, 6)))
+    assert obs.shape == (2, 24) and list(info["outcome"]) == ["", ""]
+    envs.close()
+    import pickle
+
+    env = FreeFlyerDockingEnv()
+    env.reset(seed=1)
+    env.step(np.zeros(6))
+    clone = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(clone.step(np.ones(6))[0], env.step(np.ones(6))[0])
