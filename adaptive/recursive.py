@@ -12,13 +12,18 @@ one Householder QR (LAPACK ``dgeqrf``) of ``[√λ R_aug; H_k T_k]``, which is t
 without the cancellation of the last formula (the new residual is read off the factor).
 
 Measured (benchmarks/bench_sdp.py, this machine): one 6-row update costs ≈ 11 µs, against ≈ 40 µs
-for ``np.linalg.qr`` on the same stack (mostly wrapper overhead and C→Fortran copies).
+for ``np.linalg.qr`` on the same stack (mostly wrapper overhead and C→Fortran copies).  For a hot
+loop that validates its own data, :meth:`RecursiveQR.update_unchecked` takes a ready ``[H | T]``
+block (≈ 8 µs without forgetting, ≈ 10 µs with, against ≈ 12 µs and ≈ 19 µs for the checked
+update; dgeqrf itself is ≈ 5.5 µs) and :meth:`RecursiveQR.factors_view` reads ``(R, z)`` without
+copies (0.08 µs, against 2.6 µs for ``R`` and ``z``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -67,6 +72,29 @@ class QRState:
     effective_rows: float
 
 
+class _Stack(NamedTuple):
+    """Fortran-ordered work stack ``[R_aug; H_k T_k]`` ((n+1+k) × (n+1)) for blocks of k rows and
+    its precomputed views (creating views costs ≈ 0.4 µs each, so the hot path reuses these)."""
+
+    W: FloatArray
+    flat: FloatArray  # all of W, 1-D in memory order
+    lower: NDArray[np.intp]  # flat indices of the strictly lower triangle of the top (n+1)×(n+1)
+    bottom: FloatArray  # W[n+1:], the block rows [H_k T_k]
+    block_shape: tuple[int, int]  # (k, n+1)
+    views: tuple[FloatArray, FloatArray]  # read-only (R, z) = (W[:n, :n], W[:n, n])
+
+    @staticmethod
+    def zeros(n: int, k: int) -> _Stack:
+        n1 = n + 1
+        W = np.zeros((n1 + k, n1), order="F")
+        rows, cols = np.tril_indices(n1, -1)
+        R_view, z_view = W[:n, :n], W[:n, n]
+        R_view.flags.writeable = False
+        z_view.flags.writeable = False
+        lower = (cols * (n1 + k) + rows).astype(np.intp)
+        return _Stack(W, W.T.reshape(-1), lower, W[n1:], (k, n1), (R_view, z_view))
+
+
 class RecursiveQR:
     """Recursive economy QR of the stacked regressor with exponential forgetting.
 
@@ -99,26 +127,20 @@ class RecursiveQR:
         # The augmented factor [[R, z], [0, ρ]] lives in the top n+1 rows of a Fortran-ordered work
         # stack [R_aug; H_k T_k] (one per block size k, switched rarely), so an update is three
         # copies, one dgeqrf and one scatter that re-zeroes the top's strictly lower triangle.
-        self._stacks: dict[int, tuple[FloatArray, FloatArray, NDArray[np.intp]]] = {}
+        self._stacks: dict[int, _Stack] = {}
         self._backup = np.zeros((self._n + 1, self._n + 1), order="F")
-        self._W, self._W_flat, self._lower = self._stack(6)
-        self._k = 6
-
-    def _stack(self, k: int) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
-        """Zeroed work stack for blocks of k rows (cached), its flat view in memory order and the
-        flat indices of the strictly lower triangle of its top (n+1)×(n+1) block."""
-        cached = self._stacks.get(k)
-        if cached is None:
-            n1 = self._n + 1
-            W = np.zeros((n1 + k, n1), order="F")
-            rows, cols = np.tril_indices(n1, -1)
-            cached = self._stacks[k] = (W, W.T.reshape(-1), (cols * (n1 + k) + rows).astype(np.intp))
-        return cached
+        self._k = 0
+        self._switch_stack(6)
 
     def _switch_stack(self, k: int) -> None:
-        W, W_flat, lower = self._stack(k)
-        W[: self._n + 1] = self._W[: self._n + 1]
-        self._W, self._W_flat, self._lower, self._k = W, W_flat, lower, k
+        """Move the factor to the (cached, created zeroed) work stack for blocks of k rows."""
+        stack = self._stacks.get(k)
+        if stack is None:
+            stack = self._stacks[k] = _Stack.zeros(self._n, k)
+        if self._k:
+            stack.W[: self._n + 1] = self._W[: self._n + 1]
+        self._W, self._W_flat, self._lower, self._k = stack.W, stack.flat, stack.lower, k
+        self._stack = stack
 
     @property
     def _r_aug(self) -> FloatArray:
@@ -152,6 +174,18 @@ class RecursiveQR:
         """Copies of ``(R, z)``, R Fortran-ordered (for LAPACK) with its lower triangle exactly 0."""
         n = self._n
         return self._W[:n, :n].copy(order="F"), self._W[:n, n].copy()
+
+    def factors_view(self) -> tuple[FloatArray, FloatArray]:
+        """Read-only views ``(R, z)`` of the live factor, without copying (hot path).
+
+        ``R`` (n×n, upper triangular, lower triangle exactly 0) and ``z`` (n,) are strided views
+        into the work stack (R is Fortran-strided with leading dimension n+1+k, so neither is
+        contiguous; LAPACK wrappers copy them internally).  They are **invalidated by the next
+        update, reset or restore**: their contents then change in place, and after a change of
+        block size they no longer track the state at all.  Copy them (or use :attr:`R`, :attr:`z`,
+        :meth:`factors`) to keep the values.
+        """
+        return self._stack.views
 
     @property
     def rss(self) -> float:
@@ -206,6 +240,43 @@ class RecursiveQR:
                 raise ValueError("H, T: contain non-finite values")
             raise ValueError(f"H, T: QR update failed (LAPACK dgeqrf info={info})")
         self._W_flat[self._lower] = 0.0
+        self._n_rows += k
+        self._effective_rows = self._lam * self._effective_rows + k
+
+    def update_unchecked(self, block: FloatArray) -> None:
+        """:meth:`update` for a ready block ``[H | T]`` (k × (n+1) float64 ndarray: H in the first n
+        columns, T in the last), without validation or rollback (hot path, ≈ 5 µs cheaper).
+
+        The caller is responsible for the block being a float64 ndarray of that shape (any memory
+        order) with **finite** entries; only the shape is compared (cheaply, ValueError).  A
+        non-finite block (or an overflow) is still detected after the QR and raises ValueError,
+        but then, unlike :meth:`update`, the state is *not* rolled back: the factor is left
+        non-finite and every later update raises again until :meth:`reset` or :meth:`restore`.
+        Same arithmetic as :meth:`update`: the results are bit-for-bit identical.
+        """
+        if block.shape != self._stack.block_shape:
+            shape = block.shape
+            if len(shape) != 2 or shape[1] != self._n + 1 or shape[0] < 1:
+                raise ValueError(f"block: expected an array [H | T] of shape (k, {self._n + 1}), got {shape}")
+            self._switch_stack(shape[0])
+        stack = self._stack
+        W = stack.W
+        n = self._n
+        if self._lam != 1.0:
+            # the whole (contiguous) stack: 2.5x faster than its strided top; the bottom is overwritten
+            np.multiply(stack.flat, self._sqrt_lam, out=stack.flat)
+        stack.bottom[...] = block
+        _, _, _, info = _dgeqrf(W, lwork=n + 1, overwrite_a=1)
+        if info != 0 or not math.isfinite(W[n, n]):
+            raise ValueError(
+                f"block: QR update gave a non-finite factor (non-finite or overflowing entries, LAPACK "
+                f"info={info}); the state is invalid until reset() or restore()"
+            )
+        # No re-zeroing of the top's strictly lower triangle (saves ≈ 0.9 µs): its entries enter the QR
+        # as exact zeros, each Householder vector is zero there (a multiple of the zero input), so
+        # the reflections only add exact products 0·w and the stored vector parts stay ±0.0 for
+        # finite data (checked in the tests against update(), which zeroes them).
+        k = self._k
         self._n_rows += k
         self._effective_rows = self._lam * self._effective_rows + k
 

@@ -215,3 +215,120 @@ def test_bad_arguments_raise_value_error_naming_the_field():
     # lists are accepted
     qr.update([[1.0] * 10], [2.0])
     assert qr.n_rows == 1
+
+
+# ---------------------------------------------------------------------- unchecked hot path and views
+def _upper_bits(a: np.ndarray) -> bytes:
+    """Bytes of the upper triangle (incl. diagonal), for bit-for-bit comparisons."""
+    return np.ascontiguousarray(np.triu(a)).tobytes()
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.97])
+def test_update_unchecked_equals_checked_update_bit_for_bit(lam):
+    rng = np.random.default_rng(10)
+    n = 300
+    Y, W = multisine_rows(rng, n, PAPER_MAIN.pi, noise_std=4.47e-3)
+    checked, unchecked = RecursiveQR(forgetting=lam), RecursiveQR(forgetting=lam)
+    blocks = []
+    for k in range(n):
+        Hk, Tk = Y[k], W[k]
+        if k % 40 == 11:  # a 12-row block now and then (switches the work stack), and a 1-row block
+            Hk, Tk = np.vstack([Y[k], Y[k - 1]]), np.concatenate([W[k], W[k - 1]])
+        elif k % 40 == 23:
+            Hk, Tk = Y[k][:1], W[k][:1]
+        block = np.column_stack([Hk, Tk])
+        if k % 2:
+            block = np.asfortranarray(block)
+        checked.update(Hk, Tk)
+        unchecked.update_unchecked(block)
+        blocks.append((Hk, Tk))
+        R_view, z_view = unchecked.factors_view()
+        assert _upper_bits(R_view) == _upper_bits(checked.R)
+        assert z_view.tobytes() == checked.z.tobytes()
+        assert unchecked.rss == checked.rss
+        # the lower triangle is never re-zeroed on this path: it must stay exactly 0 by itself
+        assert not np.any(np.tril(R_view, -1))
+    assert unchecked.n_rows == checked.n_rows
+    assert unchecked.effective_rows == checked.effective_rows
+    # and against an independent computation: weighted batch least squares
+    sw = [np.sqrt(lam ** (n - 1 - k)) for k in range(n)]
+    H = np.vstack([s * Hk for s, (Hk, _) in zip(sw, blocks, strict=True)])
+    T = np.concatenate([s * Tk for s, (_, Tk) in zip(sw, blocks, strict=True)])
+    pi_batch, *_ = np.linalg.lstsq(H, T, rcond=None)
+    assert np.max(np.abs(unchecked.solve().pi - pi_batch)) <= 1e-12
+    assert unchecked.rss == pytest.approx(float(np.sum((H @ pi_batch - T) ** 2)), rel=1e-9)
+
+
+def test_factors_view_is_read_only_zero_copy_and_tracks_the_state():
+    rng = np.random.default_rng(11)
+    Y, W = multisine_rows(rng, 30, PAPER_MAIN.pi, 1e-3)
+    qr = RecursiveQR(forgetting=0.98)
+    for k in range(20):
+        qr.update(Y[k], W[k])
+    R_view, z_view = qr.factors_view()
+    assert R_view.shape == (10, 10) and z_view.shape == (10,)
+    assert not R_view.flags.writeable and not z_view.flags.writeable
+    with pytest.raises(ValueError):
+        R_view[0, 0] = 1.0
+    with pytest.raises(ValueError):
+        z_view[:] = 0.0
+    assert np.array_equal(R_view, qr.R) and np.array_equal(z_view, qr.z)
+    R2, z2 = qr.factors_view()
+    assert np.shares_memory(R_view, R2) and np.shares_memory(z_view, z2)  # no copies
+    assert not np.shares_memory(R_view, qr.R)
+    state = qr.snapshot()
+    for k in range(20, 30):  # both update paths are reflected
+        if k % 2:
+            qr.update(Y[k], W[k])
+        else:
+            qr.update_unchecked(np.column_stack([Y[k], W[k]]))
+        R_view, z_view = qr.factors_view()
+        assert np.array_equal(R_view, qr.R) and np.array_equal(z_view, qr.z)
+    qr.restore(state)
+    R_view, z_view = qr.factors_view()
+    assert np.array_equal(R_view, state.r_aug[:10, :10]) and np.array_equal(z_view, state.r_aug[:10, 10])
+    qr.reset()
+    assert not np.any(qr.factors_view()[0]) and not np.any(qr.factors_view()[1])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_update_unchecked_non_finite_raises_and_state_stays_invalid_until_reset_or_restore(bad):
+    rng = np.random.default_rng(12)
+    qr = RecursiveQR(forgetting=0.97)
+    for _ in range(5):
+        qr.update(rng.standard_normal((6, 10)), rng.standard_normal(6))
+    state = qr.snapshot()
+    twin = qr.copy()
+    good = rng.standard_normal((6, 11))
+    block = good.copy()
+    block[2, 4] = bad
+    with pytest.raises(ValueError, match="non-finite"):
+        qr.update_unchecked(block)
+    assert qr.n_rows == state.n_rows  # not counted
+    # no silent NaN afterwards: both paths keep refusing, solve() gives no solution
+    with pytest.raises(ValueError, match="non-finite"):
+        qr.update_unchecked(good)
+    with pytest.raises(ValueError):
+        qr.update(good[:, :10], good[:, 10])
+    assert qr.solve().pi is None
+    qr.restore(state)
+    qr.update_unchecked(good)
+    twin.update(good[:, :10], good[:, 10])
+    assert np.array_equal(qr.R, twin.R) and qr.rss == twin.rss
+    with pytest.raises(ValueError, match="non-finite"):  # poison again, then reset
+        qr.update_unchecked(block)
+    with pytest.raises(ValueError, match="non-finite"):
+        qr.update_unchecked(good)
+    qr.reset()
+    qr.update_unchecked(good)
+    assert qr.n_rows == 6 and np.all(np.isfinite(qr.R))
+
+
+def test_update_unchecked_rejects_a_wrong_block_shape():
+    qr = RecursiveQR()
+    for shape in [(6, 10), (6, 12), (11,), (0, 11), (6, 1), (1, 6, 11)]:
+        with pytest.raises(ValueError, match="block"):
+            qr.update_unchecked(np.ones(shape))
+    assert qr.n_rows == 0 and not np.any(qr.R)
+    qr.update_unchecked(np.ones((1, 11)))
+    assert qr.n_rows == 1
