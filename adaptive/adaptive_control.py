@@ -229,9 +229,8 @@ def make_estimator(
             return EstimatorChoice(est, "change detection", None)
     est = OnlineEstimator(method, h, prior=prior, forgetting=forgetting_fallback, **kwargs)  # type: ignore[arg-type]
     gate = "" if residual_gate is None else f", fit-residual gate {residual_gate:g}"
-    return EstimatorChoice(
-        est, f"forgetting lambda={forgetting_fallback:g}{gate} (no change detection yet)", residual_gate
-    )
+    why = "change detection off" if not detect_changes else "the estimator has no change detection yet"
+    return EstimatorChoice(est, f"forgetting lambda={forgetting_fallback:g}{gate} ({why})", residual_gate)
 
 
 # ============================================================================ trajectories

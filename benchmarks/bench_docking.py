@@ -20,10 +20,12 @@ error = measured pose vs the reference at the same step); the same over the tran
 the end of the identification manoeuvre to the stand-off point: the largest accelerations); the
 final docking errors (mean; over all episodes); Δv = Σ|F_cmd| Δt / m_true [m/s] (mean); and
 closed-loop steps/s (median over episodes; env + trajectory + estimator + controller + recording,
-single process).  Ratio rows: per-episode ``adaptive / oracle`` post-grasp RMS position error.
+single process), per second of process CPU time (robust when other jobs share the machine) and
+per wall-clock second.  Ratio rows: per-episode ``adaptive / oracle`` post-grasp RMS position error.
 
     python benchmarks/bench_docking.py                 # 50 episodes (~1-2 min)
     python benchmarks/bench_docking.py --episodes 8    # quick check
+    python benchmarks/bench_docking.py --no-change-detection   # the forgetting fallback
 """
 
 from __future__ import annotations
@@ -55,7 +57,9 @@ def random_robot(rng: np.random.Generator) -> InertialParameters:
     return InertialParameters.from_com_inertia(mass, com, R @ J_principal @ R.T)
 
 
-def run(n_episodes: int, controllers: tuple[str, ...], first_seed: int) -> dict[str, list]:
+def run(
+    n_episodes: int, controllers: tuple[str, ...], first_seed: int, detect_changes: bool = True
+) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
     for i in range(n_episodes):
         seed = first_seed + i
@@ -64,7 +68,7 @@ def run(n_episodes: int, controllers: tuple[str, ...], first_seed: int) -> dict[
             env = FreeFlyerDockingEnv(robot=robot)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # rejected-step warnings are counted by the estimator
-                results[c].append(run_docking_episode(env, c, seed=seed))
+                results[c].append(run_docking_episode(env, c, seed=seed, detect_changes=detect_changes))
     return results
 
 
@@ -75,8 +79,9 @@ def _fmt(x: float, scale: float = 1.0, digits: int = 2) -> str:
 def table(results: dict[str, list]) -> str:
     lines = [
         "| controller | success | RMS pos after grasp [mm] | RMS att after grasp [°] | RMS pos transfer [mm] "
-        "| final pos err [mm] | final att err [°] | final speed [mm/s] | Δv [m/s] | steps/s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| final pos err [mm] | final att err [°] | final speed [mm/s] | Δv [m/s] "
+        "| steps/s (CPU) | steps/s (wall) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c, eps in results.items():
         pg = np.array([e.rms_after(e.t_grasp) for e in eps])
@@ -90,6 +95,7 @@ def table(results: dict[str, list]) -> str:
             f"| {_fmt(np.mean([e.final_attitude_error for e in eps]), 180 / math.pi, 3)} "
             f"| {_fmt(np.mean([e.final_speed for e in eps]), 1e3, 1)} "
             f"| {_fmt(np.mean([e.delta_v for e in eps]), 1.0, 3)} "
+            f"| {np.median([e.steps_per_cpu_second for e in eps]):.0f} "
             f"| {np.median([e.steps_per_second for e in eps]):.0f} |"
         )
     return "\n".join(lines)
@@ -135,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         default=",".join(DOCKING_CONTROLLERS),
         help=f"comma-separated subset of {','.join(DOCKING_CONTROLLERS)}",
     )
+    parser.add_argument(
+        "--no-change-detection",
+        action="store_true",
+        help="adaptive controllers: forgetting + fit-residual gate even if the estimator detects changes",
+    )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
@@ -143,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     started = time.perf_counter()
-    results = run(args.episodes, controllers, args.first_seed)
+    results = run(args.episodes, controllers, args.first_seed, not args.no_change_detection)
     elapsed = time.perf_counter() - started
     adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})
     print(

@@ -587,6 +587,7 @@ class DockingEpisode:
     delta_v: float
     steps: int
     wall_time: float
+    cpu_time: float
     plan: Any
     t: FloatArray = field(repr=False)
     position_error: FloatArray = field(repr=False)
@@ -602,6 +603,11 @@ class DockingEpisode:
         """Closed-loop steps per wall-clock second (env + trajectory + estimator + controller)."""
         return self.steps / self.wall_time if self.wall_time > 0 else math.inf
 
+    @property
+    def steps_per_cpu_second(self) -> float:
+        """Closed-loop steps per second of process CPU time (robust on a shared machine)."""
+        return self.steps / self.cpu_time if self.cpu_time > 0 else math.inf
+
     def rms_after(self, t_from: float | None, t_to: float = math.inf) -> tuple[float, float]:
         """RMS (position [m], attitude [rad]) tracking error over ``t_from < t ≤ t_to``
         (NaN if empty or ``t_from`` is None)."""
@@ -616,14 +622,22 @@ class DockingEpisode:
         )
 
 
-def make_docking_agent(env: FreeFlyerDockingEnv, obs: FloatArray, controller: str, **plan_kwargs: Any) -> Any:
+def make_docking_agent(
+    env: FreeFlyerDockingEnv,
+    obs: FloatArray,
+    controller: str,
+    *,
+    detect_changes: bool = True,
+    **plan_kwargs: Any,
+) -> Any:
     """The agent of one benchmark controller for the episode that starts with ``obs``.
 
     ``"oracle"`` and ``"nominal"``: fixed-model tracking controllers (the oracle's model is replaced
     by the truth by :func:`run_docking_episode`); ``"adaptive-dqvi4"`` / ``"adaptive-fd"``: the
     :class:`~adaptive.adaptive_control.AdaptiveTrackingAgent` with an online estimator
     (:func:`~adaptive.adaptive_control.make_estimator`: change detection if available, else
-    forgetting with a fit-quality gate).  All use :func:`~adaptive.adaptive_control.plan_docking_trajectory`
+    forgetting with a fit-quality gate; ``detect_changes=False`` forces the latter).  All use
+    :func:`~adaptive.adaptive_control.plan_docking_trajectory`
     from the observation (start pose, pick-up point, port pose) and the robot's nominal model.
     """
     from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator, plan_docking_trajectory
@@ -640,7 +654,9 @@ def make_docking_agent(env: FreeFlyerDockingEnv, obs: FloatArray, controller: st
         agent = AdaptiveTrackingAgent(ctrl, plan.trajectory)
         agent.adaptation = "none"  # type: ignore[attr-defined]
     else:
-        choice = make_estimator(controller.split("-", 1)[1], env.control_dt, env.robot)
+        choice = make_estimator(
+            controller.split("-", 1)[1], env.control_dt, env.robot, detect_changes=detect_changes
+        )
         agent = AdaptiveTrackingAgent(
             ctrl, plan.trajectory, choice.estimator, max_residual_rms=choice.max_residual_rms
         )
@@ -656,6 +672,7 @@ def run_docking_episode(
     *,
     max_time: float | None = None,
     on_step: Any = None,
+    detect_changes: bool = True,
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -674,7 +691,7 @@ def run_docking_episode(
     from adaptive.inertia import InertialParameters
 
     obs, info = env.reset(seed=seed)
-    agent = make_docking_agent(env, obs, controller, **plan_kwargs)
+    agent = make_docking_agent(env, obs, controller, detect_changes=detect_changes, **plan_kwargs)
     if controller == "oracle":
         agent.set_model(InertialParameters.from_pi(info["params"]))
     inv_limits = 1.0 / env.actuators.limits
@@ -689,6 +706,7 @@ def run_docking_episode(
     truth_changes: list[tuple[int, InertialParameters]] = [(0, env.params)]
     t_grasp = None
     started = time.perf_counter()
+    cpu_started = time.process_time()
     k = 0
     while k < n_max:
         wrench = agent.act(k * dt, obs[0:7], obs[7:13])
@@ -711,6 +729,7 @@ def run_docking_episode(
         if terminated:
             break
     wall = time.perf_counter() - started
+    cpu = time.process_time() - cpu_started
 
     def timeline(changes: list[tuple[int, InertialParameters]]) -> tuple[FloatArray, FloatArray]:
         mass, com = np.empty(k), np.empty((k, 3))
@@ -737,6 +756,7 @@ def run_docking_episode(
         delta_v=float(np.sum(np.linalg.norm(forces[:k], axis=1) / true_mass) * dt),
         steps=k,
         wall_time=wall,
+        cpu_time=cpu,
         plan=agent.plan,
         t=np.arange(k) * dt,
         position_error=np.linalg.norm(poses[:, :3] - refs[:, :3], axis=1),
