@@ -9,16 +9,18 @@
    **commanded** wrench, held over ``[t, t + h)``, and the **measured** pose, exactly what a robot
    knows (never the simulator's true wrench, parameters or events);
 3. if the new estimate is *good* (status ``converged``, fitted to this step's data, physically
-   consistent, and the equilibrated information matrix at least ``min_excitation_rcond`` away
-   from singular), it becomes the controller's model from the next step on (certainty
-   equivalence); otherwise the controller keeps the model it has.
+   consistent, the equilibrated information matrix at least ``min_excitation_rcond`` away from
+   singular and, optionally, a small fit residual), it becomes the controller's model from the
+   next step on (certainty equivalence); otherwise the controller keeps the model it has.
 
 Without an estimator the agent is a fixed-model controller (the *nominal* or, with the true
 parameters swapped in by the caller, the *oracle* of the docking benchmark).
 
-Parameter changes (a grasp) are the estimator's business: build it with ``detect_changes=True``
-once that is implemented; until then a forgetting factor < 1 lets old data fade
-(:func:`make_estimator` picks what is available and says which).
+Parameter changes (a grasp) are the estimator's business, and the agent is never told of them:
+:func:`make_estimator` asks for the estimator's change detection (``detect_changes=True``) and,
+where that is not available, falls back to forgetting (λ = 0.8) plus the agent's fit-residual
+gate, which keeps fits spanning the change out of the controller (see
+:class:`AdaptiveTrackingAgent`); it says which it built.
 
 :func:`plan_docking_trajectory` builds the reference for ``FreeFlyerDocking-v0`` from the
 observation: start → pick-up point (stop), a short hold for the capture, a small multi-axis
