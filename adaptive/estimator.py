@@ -61,6 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
+from adaptive.changes import DEFAULT_CONFIRM, DEFAULT_THRESHOLD, ChangeEvent, ResidualChangeDetector, Verdict
 from adaptive.dualquat import skew
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.recursive import RecursiveQR
@@ -72,6 +73,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "METHODS",
+    "ChangeEvent",
     "EstimateResult",
     "EstimationRun",
     "OnlineEstimator",
@@ -142,6 +144,8 @@ class EstimateResult:
         warnings: messages issued during this update (e.g. a rejected step).
         R: the fit's triangular factor (10×10) when ``from_data`` (else None); used by
             :attr:`standard_errors`.
+        change: the :class:`~adaptive.changes.ChangeEvent` confirmed at this update (change
+            detection), else None.
 
     CONVERGED means "the data determine π and the answer is consistent", not "accurate": right
     after the excitation starts the fit rests on few rows.  :attr:`relative_std` quantifies it.
@@ -158,6 +162,7 @@ class EstimateResult:
     from_data: bool
     warnings: tuple[str, ...] = ()
     R: FloatArray | None = None
+    change: ChangeEvent | None = None
 
     @cached_property
     def standard_errors(self) -> FloatArray | None:
@@ -221,6 +226,7 @@ class EstimateResult:
             "from_data": self.from_data,
             "relative_std": self.relative_std,
             "warnings": list(self.warnings),
+            "change": None if self.change is None else self.change.to_dict(),
         }
 
 
@@ -328,6 +334,15 @@ _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
 _RCOND_REPORT_EVERY = 20
 #: Samples between a row's node and the sample that completes it.
 _NODE_LAG = {"dqvi": 1, "dqvi4": 2, "fd": 1}
+#: The block of node k depends on the motion over the intervals ``[k − a, k + b]`` (``(a, b)``);
+#: FD's b = 1 covers the twist sample at the end of its interval.
+_STENCIL_SPAN = {"dqvi": (1, 0), "dqvi4": (2, 1), "fd": (0, 1)}
+#: Recall of earlier fits after a change: stored fits, new blocks a candidate must explain, and
+#: the bound on their mean normalised innovation (≈ 1 for the right parameters; a change the
+#: detector can see gives ≥ its threshold).
+_BANK_SIZE = 4
+_RECALL_BLOCKS = 8
+_RECALL_MEAN = 3.0
 
 
 def _block_matrix(method: str, h: float) -> FloatArray:
@@ -476,8 +491,19 @@ class OnlineEstimator:
             regularisation).  Must be physically consistent when ``consistency`` is True.
         forgetting: exponential forgetting factor λ ∈ (0, 1] of the recursive QR (1 = none); a
             block j steps old has weight λ^j.
-        detect_changes: reserved for payload-change detection (next issue): ``True`` raises
-            NotImplementedError for now.
+        detect_changes: test every new block against the fit before it enters it
+            (:mod:`adaptive.changes`): a failing block is held out; ``change_confirm`` consecutive
+            failures confirm a change, which restarts the fit (the last good estimate is kept as the
+            prior until the new data determine π; blocks whose stencils may straddle the change are
+            dropped).  Confirmed changes are in :attr:`changes` and in the result's ``change``.
+        change_threshold, change_confirm: the detector's threshold on the normalised innovation
+            (default 30) and the number of consecutive failing blocks that confirm a change
+            (default 2); see :class:`adaptive.changes.ResidualChangeDetector`.
+        recall_fits: with change detection, keep the fits of the last few parameter states (up to
+            4) and, after a change, test the first new blocks against them as well: when one of
+            them explains 8 new blocks (mean normalised innovation < 3, none above the threshold),
+            e.g. the robot without its payload after a release, that fit is resumed with the new
+            blocks added, instead of a fit from scratch (:attr:`recalls`).  Default True.
         smooth: pose smoothing, ``"auto"`` | ``"none"`` | an odd window length ≥ 3.  Reserved:
             ``"auto"`` currently behaves exactly as ``"none"`` (poses are used as given); an integer
             window raises NotImplementedError for now.
@@ -515,6 +541,9 @@ class OnlineEstimator:
         eps: float = CONSISTENCY_EPS,
         keep_rows: bool = False,
         max_relative_std: float | None = None,
+        change_threshold: float = DEFAULT_THRESHOLD,
+        change_confirm: int = DEFAULT_CONFIRM,
+        recall_fits: bool = True,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -527,11 +556,6 @@ class OnlineEstimator:
         if not isinstance(detect_changes, (bool, np.bool_)):
             raise ValueError(f"detect_changes: expected a bool, got {detect_changes!r}")
         self.smooth = _validate_smooth(smooth)
-        if detect_changes:
-            raise NotImplementedError(
-                "detect_changes=True: payload-change detection is not implemented yet (planned with the "
-                "payload-change issue); use forgetting < 1 for slow drifts meanwhile"
-            )
         if isinstance(self.smooth, int):
             raise NotImplementedError(
                 f"smooth={self.smooth}: pose smoothing is not implemented yet (planned with the pose-noise "
@@ -569,6 +593,19 @@ class OnlineEstimator:
             self.prior = InertialParameters.coerce(prior, "prior")
             if self.consistency:
                 self.prior.require_consistent("prior")
+        self._detector = (
+            ResidualChangeDetector(change_threshold, change_confirm) if self.detect_changes else None
+        )
+        #: confirmed parameter changes (change detection), oldest first
+        self.changes: list[ChangeEvent] = []
+        #: blocks held out of the fit by the change test / dropped after a change (straddling it)
+        self.n_held_out = 0
+        self.n_dropped = 0
+        #: recall: ``(t, t_change_of_the_stored_fit)`` for every resumed earlier fit
+        self.recall_fits = bool(recall_fits)
+        self.recalls: list[tuple[float, float]] = []
+        self._bank: list[tuple[RecursiveQR, FloatArray | None, float]] = []
+        self._candidates: list[list[Any]] = []
         self._qr = RecursiveQR(10, forgetting)
         self._sdp = _SdpAdapter(eps) if self.consistency else None
         self.rejected_steps: list[RejectedStep] = []
@@ -584,6 +621,11 @@ class OnlineEstimator:
     def _reset_stream(self) -> None:
         """Empty the sample history (the QR is not touched)."""
         self._n = 0  # samples received
+        self._t0 = 0.0  # time of sample 0 of this stream
+        self._drop_until_node = -1  # change detection: blocks of nodes <= this are dropped
+        self._run_start_node = -1  # node of the first block of the current run of failures
+        if self._detector is not None:
+            self._detector.clear()
         self._t_prev: float | None = None
         self._pose_lists = _Ring(3)  # pose of sample j as a Python list (for the scalar kernel)
         self._twists = _Ring(2)
@@ -608,7 +650,9 @@ class OnlineEstimator:
             self._last_good = None
         self._qr.reset()
         self._excited = False
-        self._reset_stream()
+        self._bank = []
+        self._candidates = []
+        self._reset_stream()  # also clears the change detector's run
         self._latest = self._make_fallback_result(self._latest.t, Status.WARMING_UP, ())
 
     @property
@@ -669,6 +713,7 @@ class OnlineEstimator:
         self._twists[j] = twist
         w_prev, self._w_pending = self._w_pending, wrench
         if j == 0:
+            self._t0 = t
             self._latest = self._make_fallback_result(t, Status.WARMING_UP, ())
             return self._latest
         messages: list[str] = []
@@ -702,6 +747,9 @@ class OnlineEstimator:
             complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
         if complete:
             np.dot(self._M, self._register_flat, out=self._block_flat)
+            if self._detector is not None:
+                self._latest = self._fit_block_detecting(t, j - _NODE_LAG[method], messages)
+                return self._latest
             try:
                 self._qr.update(self._block_H, self._block_T)
             except ValueError as exc:  # non-finite row (overflow of absurd inputs): not fitted
@@ -717,6 +765,123 @@ class OnlineEstimator:
         else:
             self._latest = self._replace_status(t, None, messages)
         return self._latest
+
+    def _fit_block_detecting(self, t: float, node: int, messages: list[str]) -> EstimateResult:
+        """Change detection path of :meth:`update`: test the new block (in ``self._block``) against
+        the fit, then add it, hold it out, or restart the fit (:mod:`adaptive.changes`)."""
+        det = self._detector
+        assert det is not None
+        node_t = self._t0 + node * self.h
+        if node <= self._drop_until_node:  # may straddle the change just detected
+            self.n_dropped += 1
+            return self._replace_status(t, None, messages)
+        if self._candidates:
+            recalled = self._test_candidates(t, messages)
+            if recalled is not None:
+                return recalled
+        qr = self._qr
+        rows_before = qr.effective_rows
+        rss_before = qr.rss
+        state = qr.snapshot() if self._excited else None
+        try:
+            qr.update(self._block_H, self._block_T)
+        except ValueError as exc:  # non-finite row (overflow of absurd inputs): not fitted
+            messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc})")
+            return self._replace_status(t, None, messages)
+        verdict = Verdict.UNTESTED
+        if state is not None:
+            delta = qr.rss - self.forgetting * rss_before
+            verdict = det.test(
+                delta, self.forgetting * rss_before, self.forgetting * rows_before - 10.0, 6, node_t
+            )
+        else:
+            det.clear()
+        if verdict is Verdict.UNTESTED or verdict is Verdict.PASS:
+            if self.keep_rows:
+                self.rows.append((node_t, self._block_H.copy(), self._block_T.copy()))
+            return self._solve(t, messages)
+        assert state is not None
+        qr.restore(state)  # held out (and stays out)
+        self.n_held_out += 1
+        if len(det.run) == 1:
+            self._run_start_node = node
+        if verdict is Verdict.FAIL:
+            return self._replace_status(t, None, messages)
+        # confirmed: restart the fit after the stencil of the first failing block
+        a, b = _STENCIL_SPAN[self.method]
+        k_f = self._run_start_node
+        event = ChangeEvent(
+            t_detected=t,
+            t_change=self._t0 + (k_f + b) * self.h,
+            t_first_failure=self._t0 + k_f * self.h,
+            statistics=tuple(det.run),
+            n_held_out=len(det.run),
+        )
+        self.changes.append(event)
+        self._drop_until_node = k_f + a + b
+        det.clear()
+        if self.recall_fits and self._excited:
+            self._bank.insert(0, (qr.copy(), self._last_good, event.t_change))
+            del self._bank[_BANK_SIZE:]
+            # the fits before the previous ones, as candidates for the new data (not this one)
+            self._candidates = [[entry[0].copy(), 0.0, 0, i] for i, entry in enumerate(self._bank) if i > 0]
+        else:
+            self._candidates = []
+        qr.reset()
+        self._excited = False
+        messages.append(
+            f"parameter change detected at t = {t:.6g} s (near t = {event.t_change:.6g} s); the fit restarts "
+            "and the last good estimate is kept until the new data determine the parameters"
+        )
+        result = self._make_fallback_result(t, Status.WARMING_UP, messages)
+        result.change = event
+        return result
+
+    def _test_candidates(self, t: float, messages: list[str]) -> EstimateResult | None:
+        """Recall (after a change): test the new block against the stored fits of earlier
+        parameter states; once one has explained ``_RECALL_BLOCKS`` new blocks with a mean
+        normalised innovation below ``_RECALL_MEAN`` (and none above the threshold) it becomes the
+        fit again, with the new blocks added.  Returns the new result then, else None."""
+        det = self._detector
+        assert det is not None
+        lam = self.forgetting
+        keep = []
+        for cand in self._candidates:
+            cqr = cand[0]
+            rows_before, rss_before = cqr.effective_rows, cqr.rss
+            try:
+                cqr.update(self._block_H, self._block_T)
+            except ValueError:
+                continue
+            s = det.statistic(cqr.rss - lam * rss_before, lam * rss_before, lam * rows_before - 10.0, 6)
+            if not s <= det.threshold:
+                continue
+            cand[1] += s
+            cand[2] += 1
+            keep.append(cand)
+        self._candidates = keep
+        done = [c for c in keep if c[2] >= _RECALL_BLOCKS]
+        if not done:
+            return None
+        self._candidates = []
+        best = min(done, key=lambda c: c[1])
+        if best[1] / best[2] >= _RECALL_MEAN:
+            return None
+        cqr, _, _, index = best
+        _, _pi_old, t_old = self._bank.pop(index)
+        # the current (young) fit's rows are a subset of the new blocks the candidate absorbed
+        self._qr = cqr
+        self._excited = False
+        self.recalls.append((t, t_old))
+        messages.append(
+            f"t = {t:.6g} s: the new data match the parameters fitted before t = {t_old:.6g} s; that fit "
+            f"is resumed ({_RECALL_BLOCKS} new blocks, mean normalised innovation {best[1] / best[2]:.3g})"
+        )
+        if self.keep_rows:
+            self.rows.append(
+                (t - _NODE_LAG[self.method] * self.h, self._block_H.copy(), self._block_T.copy())
+            )
+        return self._solve(t, messages)
 
     def _check_step(
         self,

@@ -402,8 +402,7 @@ def test_bad_options(kwargs, match):
 
 
 def test_reserved_options():
-    with pytest.raises(NotImplementedError, match="detect_changes"):
-        OnlineEstimator(detect_changes=True)
+    assert OnlineEstimator(detect_changes=True).detect_changes
     with pytest.raises(NotImplementedError, match="smooth=11"):
         OnlineEstimator(smooth=11)
     assert OnlineEstimator(smooth="none").smooth == "none"

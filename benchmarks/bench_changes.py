@@ -1,0 +1,208 @@
+"""Change detection on the simulator: detection delay, time to 1 %, false alarms (issue 4).
+
+Data come from ``FreeFlyer-v0`` itself (its integrator, its momentum-conserving grasp/release and
+its noise model): the main parameter set (robot "paper"), the §7 multisine excitation from rest,
+§7 noise as the env's actuation noise (std 1e-3/√h on every commanded wrench component: the
+estimator gets the commanded wrench, so this is wrench measurement noise) and its unmeasured
+acceleration disturbance (std 1e-5/√h), exact poses.  The estimator is given only
+``(t, measured pose, commanded wrench)``: never the env's events.
+
+Scenarios:
+* events: a 2 kg payload (0.1 m cube, CoM at (0.3, −0.2, 0.15) m in B, |r| = 0.39 m) grasped at
+  15 s, released at 22 s; 30 s.  Detection delay = first confirmed change after the event minus
+  the event time; time to 1 % = time after the event from which all three group errors
+  (ESTIMATOR_SPEC §7) stay below 1 % until the next event / the end.
+* no events: 60 s; any confirmed change is a false alarm.  At the §7 noise and at 10×.
+
+Run:  .venv/bin/python benchmarks/bench_changes.py [--seeds 20] [--methods dqvi4,dqvi]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
+from adaptive.estimator import OnlineEstimator
+from adaptive.excitation import paper_excitation
+from adaptive.inertia import InertialParameters, group_errors
+from adaptive.robots import PAPER_MAIN
+from freeflyer_env.dynamics import initial_state
+from freeflyer_env.payload import Payload, grasp, release
+
+H = 0.05
+SIGMA_WRENCH = 1e-3 / np.sqrt(H)
+SIGMA_ACCEL = 1e-5 / np.sqrt(H)
+LIMITS = np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
+PAYLOAD = Payload.box(mass=2.0, size=[0.1, 0.1, 0.1], com_B=[0.3, -0.2, 0.15])
+EVENTS = (grasp(15.0, PAYLOAD), release(22.0))
+
+
+def simulate_env(
+    seed: int,
+    duration: float,
+    events: tuple = (),
+    noise_scale: float = 1.0,
+    position_noise_std: float = 0.0,
+    attitude_noise_std: float = 0.0,
+) -> dict[str, np.ndarray | list]:
+    """One FreeFlyer-v0 run with the §7 excitation: ``t`` (N+1,), measured ``poses`` (N+1, 7),
+    commanded ``wrenches`` (N, 6), true ``params`` (N+1, 10) (π in effect over [t_k, t_{k+1})) and
+    the env's ``events`` (for scoring only)."""
+    n = round(duration / H)
+    excitation = paper_excitation(n, H, PAPER_MAIN)
+    env = gym.make(
+        "FreeFlyer-v0",
+        robot="paper",
+        payloads=list(events),
+        max_episode_steps=None,
+        torque_noise_std=SIGMA_WRENCH * noise_scale,
+        force_noise_std=SIGMA_WRENCH * noise_scale,
+        angular_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
+        linear_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
+        position_noise_std=position_noise_std,
+        attitude_noise_std=attitude_noise_std,
+        max_position_error=float("inf"),
+        max_angular_velocity=float("inf"),
+    )
+    obs, info = env.reset(seed=seed, options={"state": initial_state()})
+    t, poses, wrenches, seen = [0.0], [obs[:7].copy()], [], []
+    params = [np.asarray(info["params"], dtype=float)]
+    for k in range(n):
+        obs, _, _, _, info = env.step(excitation[k] / LIMITS)
+        wrenches.append(np.asarray(info["wrench_commanded_B"], dtype=float))
+        poses.append(obs[:7].copy())
+        t.append(float(info["time"]))
+        params.append(np.asarray(info["params"], dtype=float))  # π in effect from t_{k+1} on
+        if info["event"] is not None:
+            seen.append(dict(info["event"]))
+    env.close()
+    return {
+        "t": np.array(t),
+        "poses": np.array(poses),
+        "wrenches": np.array(wrenches),
+        "params": np.array(params),
+        "events": seen,
+    }
+
+
+def stream(run: dict, method: str, **kwargs) -> tuple[OnlineEstimator, list, float]:
+    """Stream a run through an estimator; returns it, the results and the median update time [µs]."""
+    est = OnlineEstimator(method, H, detect_changes=True, **kwargs)
+    results, times = [], []
+    t, poses, wrenches = run["t"], run["poses"], run["wrenches"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k in range(len(wrenches)):
+            t0 = time.perf_counter_ns()
+            results.append(est.update(t[k], poses[k], wrenches[k]))
+            times.append(time.perf_counter_ns() - t0)
+    return est, results, float(np.median(times)) / 1e3
+
+
+def max_group_error(pi_hat: np.ndarray | None, pi_true: np.ndarray) -> float:
+    if pi_hat is None:
+        return float("inf")
+    e = group_errors(InertialParameters.from_pi(pi_hat), InertialParameters.from_pi(pi_true))
+    return max(e["inertia"], e["com"], e["mass"])
+
+
+def score_events(run: dict, est: OnlineEstimator, results: list, tol: float = 0.01) -> list[dict]:
+    """Per true event: detection delay [s] (None if missed), time to ``tol`` [s] (None if never)."""
+    t = run["t"]
+    ev_times = [e["time"] for e in run["events"]]
+    out = []
+    for i, te in enumerate(ev_times):
+        t_end = ev_times[i + 1] if i + 1 < len(ev_times) else t[len(results) - 1] + H
+        det = [c.t_detected for c in est.changes if te - 1e-9 <= c.t_detected < t_end]
+        ks = [k for k in range(len(results)) if te - 1e-9 <= t[k] < t_end - 1e-9]
+        errs = [max_group_error(results[k].pi, run["params"][k]) for k in ks]
+        t_ok = None
+        for j in range(len(ks) - 1, -1, -1):  # last sample above tol; stays below after it
+            if errs[j] >= tol:
+                t_ok = None if j == len(ks) - 1 else t[ks[j + 1]] - te
+                break
+        else:
+            t_ok = 0.0
+        out.append(
+            {
+                "kind": run["events"][i]["kind"],
+                "delay": None if not det else det[0] - te,
+                "extra_detections": max(0, len(det) - 1),
+                "time_to_tol": t_ok,
+                "final_error": errs[-1],
+            }
+        )
+    return out
+
+
+def _stats(values: list[float | None]) -> str:
+    """``median [min, max]`` of the values that exist, plus how many are missing."""
+    got = [v for v in values if v is not None]
+    if not got:
+        return f"none ({len(values)} missing)"
+    a = np.array(got)
+    missing = len(values) - len(got)
+    return f"{np.median(a):.3g} [{a.min():.3g}, {a.max():.3g}]" + (f" ({missing} missing)" if missing else "")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--methods", default="dqvi4,dqvi")
+    args = parser.parse_args()
+    seeds = range(args.seeds)
+    print(f"{args.seeds} seeds; values: median [min, max] over seeds; h = {H} s")
+    print(
+        "| method | recall | noise | event | detection delay [s] | time to 1 % [s] | final max error "
+        "| spurious |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for method in args.methods.split(","):
+        for recall in (True, False):
+            for scale in (1.0, 10.0):
+                rows: dict[str, list] = {"grasp": [], "release": []}
+                spurious = 0
+                for seed in seeds:
+                    run = simulate_env(seed, 30.0, EVENTS, noise_scale=scale)
+                    est, res, _ = stream(run, method, recall_fits=recall)
+                    for r in score_events(run, est, res):
+                        rows[r["kind"]].append(r)
+                        spurious += r["extra_detections"]
+                    spurious += len([c for c in est.changes if c.t_detected < run["events"][0]["time"]])
+                for kind, rs in rows.items():
+                    print(
+                        f"| {method} | {'on' if recall else 'off'} | x{scale:g} | {kind} | "
+                        f"{_stats([r['delay'] for r in rs])} | {_stats([r['time_to_tol'] for r in rs])} | "
+                        f"{_stats([r['final_error'] for r in rs])} | {spurious} |"
+                    )
+    print()
+    print(
+        "| method | noise | runs (60 s, no event) | false detections | largest passing statistic "
+        "| update [us] |"
+    )
+    print("|---|---|---|---|---|---|")
+    for method in args.methods.split(","):
+        for scale in (1.0, 10.0):
+            n_false, margins, tus = 0, [], []
+            threshold = None
+            for seed in seeds:
+                run = simulate_env(1000 + seed, 60.0, (), noise_scale=scale)
+                est, _, tu = stream(run, method)
+                n_false += len(est.changes)
+                assert est._detector is not None
+                margins.append(est._detector.max_passing_statistic)
+                threshold = est._detector.threshold
+                tus.append(tu)
+            print(
+                f"| {method} | x{scale:g} | {args.seeds} | {n_false} | median {np.median(margins):.3g}, "
+                f"max {max(margins):.3g} (threshold {threshold:g}) | {np.median(tus):.1f} |"
+            )
+
+
+if __name__ == "__main__":
+    main()

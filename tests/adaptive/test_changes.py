@@ -1,0 +1,229 @@
+"""Change detection (adaptive.changes, OnlineEstimator(detect_changes=True)), ESTIMATOR_SPEC §10.
+
+Data come from FreeFlyer-v0 (its integrator, its momentum-conserving grasp and its release, its
+actuation noise = wrench measurement noise for an estimator fed the commanded wrench, its
+acceleration disturbance), main set, §7 excitation and noise; the estimator never sees the env's
+events.  Truth is the env's ``info["params"]``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
+from adaptive.changes import ChangeEvent, ResidualChangeDetector, Verdict
+from adaptive.estimator import OnlineEstimator, Status
+from adaptive.excitation import paper_excitation
+from adaptive.inertia import InertialParameters, group_errors
+from adaptive.robots import PAPER_MAIN
+from freeflyer_env.dynamics import initial_state
+from freeflyer_env.payload import Payload, grasp, release
+
+H = 0.05
+SIGMA_WRENCH = 1e-3 / math.sqrt(H)
+SIGMA_ACCEL = 1e-5 / math.sqrt(H)
+LIMITS = np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
+PAYLOAD = Payload.box(mass=2.0, size=[0.1, 0.1, 0.1], com_B=[0.3, -0.2, 0.15])
+T_GRASP, T_RELEASE = 15.0, 22.0
+
+
+def simulate_env(seed: int, duration: float, events=(), noise_scale: float = 1.0) -> dict:
+    n = round(duration / H)
+    excitation = paper_excitation(n, H, PAPER_MAIN)
+    env = gym.make(
+        "FreeFlyer-v0",
+        robot="paper",
+        payloads=list(events),
+        max_episode_steps=None,
+        torque_noise_std=SIGMA_WRENCH * noise_scale,
+        force_noise_std=SIGMA_WRENCH * noise_scale,
+        angular_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
+        linear_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
+        max_position_error=math.inf,
+        max_angular_velocity=math.inf,
+    )
+    obs, info = env.reset(seed=seed, options={"state": initial_state()})
+    t, poses, wrenches, params, seen = [0.0], [obs[:7].copy()], [], [np.asarray(info["params"])], []
+    for k in range(n):
+        obs, _, _, _, info = env.step(excitation[k] / LIMITS)
+        wrenches.append(np.asarray(info["wrench_commanded_B"], dtype=float))
+        poses.append(obs[:7].copy())
+        t.append(float(info["time"]))
+        params.append(np.asarray(info["params"], dtype=float))  # in effect from t_{k+1} on
+        if info["event"] is not None:
+            seen.append(dict(info["event"]))
+    env.close()
+    return {
+        "t": np.array(t),
+        "poses": np.array(poses),
+        "wrenches": np.array(wrenches),
+        "params": params,
+        "events": seen,
+    }
+
+
+def stream(run: dict, method: str = "dqvi4", **kwargs) -> tuple[OnlineEstimator, list]:
+    est = OnlineEstimator(method, H, detect_changes=True, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning expected on this data
+        res = [
+            est.update(run["t"][k], run["poses"][k], run["wrenches"][k]) for k in range(len(run["wrenches"]))
+        ]
+    return est, res
+
+
+def max_error(result, pi_true) -> float:
+    e = group_errors(InertialParameters.from_pi(result.pi), InertialParameters.from_pi(pi_true))
+    return max(e.values())
+
+
+@pytest.fixture(scope="module")
+def event_runs() -> list[dict]:
+    return [simulate_env(seed, 30.0, (grasp(T_GRASP, PAYLOAD), release(T_RELEASE))) for seed in (0, 1, 2)]
+
+
+# ----------------------------------------------------------------------------- the detector
+def test_detector_confirms_after_consecutive_failures_and_counts_outliers():
+    det = ResidualChangeDetector(threshold=30.0, confirm=2, min_dof=30)
+    # s = Δrss / (k σ̂²), σ̂² = rss/dof: 6 rows, rss 60, dof 60 → s = Δrss / 6
+    assert det.statistic(12.0, 60.0, 60.0, 6) == pytest.approx(2.0)
+    assert det.test(30.0, 60.0, 20.0, 6, 0.0) is Verdict.UNTESTED  # dof below min_dof
+    assert det.test(30.0, 60.0, 60.0, 6, 0.1) is Verdict.PASS  # s = 5
+    assert det.test(600.0, 60.0, 60.0, 6, 0.2) is Verdict.FAIL  # s = 100
+    assert det.test(30.0, 60.0, 60.0, 6, 0.3) is Verdict.PASS  # a lone failure is an outlier
+    assert det.n_outliers == 1
+    assert det.test(600.0, 60.0, 60.0, 6, 0.4) is Verdict.FAIL
+    assert det.test(6e6, 60.0, 60.0, 6, 0.5) is Verdict.CHANGE
+    assert det.run_start_t == 0.4 and det.run == [100.0, 1e6]
+    assert det.test(math.nan, 60.0, 60.0, 6, 0.6) is not Verdict.PASS  # NaN never passes
+    assert det.max_passing_statistic == 5.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"threshold": 1.0}, "threshold"),
+        ({"confirm": 0}, "confirm"),
+        ({"confirm": True}, "confirm"),
+        ({"min_dof": 0.5}, "min_dof"),
+        ({"threshold": math.nan}, "threshold"),
+    ],
+)
+def test_detector_bad_options(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ResidualChangeDetector(**kwargs)
+
+
+def test_estimator_statistic_is_the_batch_cost_increase():
+    """The block statistic is Δrss·dof/(6 rss) with Δrss the increase of the batch LS cost
+    (independent computation with lstsq on the kept rows)."""
+    run = simulate_env(5, 6.0)
+    est = OnlineEstimator("dqvi4", H, detect_changes=True, keep_rows=True)
+    seen: list[float] = []
+    orig = est._detector.statistic
+    est._detector.statistic = lambda d, r, dof, k: seen.append(orig(d, r, dof, k)) or seen[-1]  # type: ignore[method-assign]
+    for k in range(len(run["wrenches"])):
+        est.update(run["t"][k], run["poses"][k], run["wrenches"][k])
+    H_all = np.concatenate([r[1] for r in est.rows])
+    T_all = np.concatenate([r[2] for r in est.rows])
+    n = len(est.rows)
+
+    # the statistic of the last block, from batch fits with and without it
+    def rss(m):
+        pi = np.linalg.lstsq(H_all[: 6 * m], T_all[: 6 * m], rcond=None)[0]
+        return float(np.sum((H_all[: 6 * m] @ pi - T_all[: 6 * m]) ** 2))
+
+    before, after = rss(n - 1), rss(n)
+    expected = (after - before) * (6 * (n - 1) - 10) / (6 * before)
+    assert seen[-1] == pytest.approx(expected, rel=1e-6)
+
+
+# ----------------------------------------------------------------------------- on the simulator
+def test_grasp_and_release_detected_within_0p2_s_and_errors_below_1pct_within_2p5_s(event_runs):
+    for run in event_runs:
+        assert [e["time"] for e in run["events"]] == [T_GRASP, T_RELEASE]
+        est, res = stream(run)
+        detected = [c.t_detected for c in est.changes]
+        assert len(detected) == 2, detected
+        for t_event, t_det, change in zip((T_GRASP, T_RELEASE), detected, est.changes, strict=True):
+            assert 0.0 < t_det - t_event <= 0.2 + 1e-9
+            assert t_event - H - 1e-9 <= change.t_change <= t_event + 2 * H + 1e-9
+        t = run["t"]
+        for t_event, t_end in ((T_GRASP, T_RELEASE), (T_RELEASE, 30.0)):
+            ks = [k for k in range(len(res)) if t_event + 2.5 - 1e-9 <= t[k] < t_end - 1e-9]
+            worst = max(max_error(res[k], run["params"][k]) for k in ks)
+            assert worst < 0.01, (t_event, worst)
+
+
+def test_failing_blocks_are_held_out_and_straddling_blocks_dropped(event_runs):
+    """§10 pitfall: no block whose stencil straddles the grasp is ever fitted (DQVI4 node t_k uses
+    the intervals [t_{k−2}, t_{k+2}), so nodes t_e − h, t_e, t_e + h straddle an event at t_e)."""
+    run = event_runs[0]
+    est, res = stream(run, keep_rows=True)
+    nodes = np.array([r[0] for r in est.rows])
+    straddling = (nodes > T_GRASP - 1.5 * H) & (nodes < T_GRASP + 1.5 * H)
+    assert not np.any(straddling), nodes[straddling]
+    assert est.n_held_out >= 2 and est.n_dropped >= 1
+    first = est.changes[0]
+    assert isinstance(first, ChangeEvent) and min(first.statistics) > est._detector.threshold
+    # the result at the detection carries the event; the estimate is then the old one, not a fit
+    k_det = round(first.t_detected / H)
+    assert res[k_det].change is first and res[k_det].status is Status.WARMING_UP
+    assert not res[k_det].from_data
+    np.testing.assert_array_equal(res[k_det].pi, res[k_det - 1].pi)
+    assert res[k_det + 1].change is None
+    assert res[k_det].to_dict()["change"]["t_detected"] == first.t_detected
+
+
+def test_release_resumes_the_fit_of_the_robot_without_payload(event_runs):
+    run = event_runs[1]
+    est, res = stream(run)
+    assert len(est.recalls) == 1 and est.recalls[0][0] < T_RELEASE + 1.0
+    k = round((T_RELEASE + 1.0) / H)
+    assert max_error(res[k], run["params"][k]) < 0.01
+    est2, _res2 = stream(run, recall_fits=False)
+    assert est2.recalls == [] and [round(c.t_detected, 2) for c in est2.changes] == [
+        round(c.t_detected, 2) for c in est.changes
+    ]
+
+
+@pytest.mark.parametrize("noise_scale", [1.0, 10.0])
+@pytest.mark.parametrize("seed", [100, 101])
+def test_no_false_detection_without_events(seed, noise_scale):
+    run = simulate_env(seed, 60.0, (), noise_scale=noise_scale)
+    assert run["events"] == []
+    est, res = stream(run)
+    assert est.changes == [] and est.n_held_out == 0
+    # margin: the largest statistic stays an order of magnitude below the threshold
+    assert est._detector.max_passing_statistic < est._detector.threshold / 3
+    assert res[-1].status is Status.CONVERGED and max_error(res[-1], run["params"][-1]) < 0.01 * noise_scale
+
+
+def test_detection_with_forgetting_and_with_dqvi(event_runs):
+    run = event_runs[2]
+    for kwargs in ({"forgetting": 0.999}, {"method": "dqvi"}):
+        method = kwargs.pop("method", "dqvi4")
+        est, _res = stream(run, method, **kwargs)
+        assert len(est.changes) == 2, (method, kwargs, est.changes)
+        delays = [c.t_detected - e for c, e in zip(est.changes, (T_GRASP, T_RELEASE), strict=True)]
+        assert all(0.0 < d <= 0.2 + 1e-9 for d in delays), (method, delays)
+
+
+def test_reset_clears_the_detector_and_the_recall_bank(event_runs):
+    run = event_runs[0]
+    est, _ = stream(run)
+    est.reset()
+    assert est._bank == [] and est._candidates == [] and est._detector.run == []
+    assert len(est.changes) == 2  # the record of past changes is kept
+
+
+def test_detect_changes_option_validation():
+    with pytest.raises(ValueError, match="detect_changes"):
+        OnlineEstimator(detect_changes=1)
+    with pytest.raises(ValueError, match="threshold"):
+        OnlineEstimator(detect_changes=True, change_threshold=0.5)
