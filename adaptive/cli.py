@@ -99,7 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--detect-changes",
         action="store_true",
-        help="detect payload changes and restart the fit (not implemented yet: exits with status 2)",
+        help="detect parameter changes (payload grasps/releases) from the residuals and restart the fit; "
+        "the times are reported (JSON 'changes')",
     )
     parser.add_argument(
         "--smooth",
@@ -127,7 +128,7 @@ def _result_json(run: EstimationRun, n_samples: int) -> dict[str, Any]:
         "h": run.h,
         "estimate": _estimate_dict(run),
         "physically_consistent": bool(final.physically_consistent),
-        "changes": [],
+        "changes": [c.t_detected for c in run.changes],
         "warnings": list(run.warnings),
         "status": final.status.value,
         "n_rows": final.n_rows,
@@ -147,7 +148,14 @@ def _write_trace(path: str, run: EstimationRun) -> None:
             writer.writerow([repr(float(res.t)), *cells, res.status.value])
 
 
-def _table(run: EstimationRun, source: str, n_samples: int, smooth: str | int, consistency: bool) -> str:
+def _table(
+    run: EstimationRun,
+    source: str,
+    n_samples: int,
+    smooth: str | int,
+    consistency: bool,
+    detect_changes: bool,
+) -> str:
     final = run.final
     lines = [
         f"{source}: {n_samples} samples, h = {run.h:.6g} s, method {run.method}, "
@@ -171,7 +179,19 @@ def _table(run: EstimationRun, source: str, n_samples: int, smooth: str | int, c
             f"  physically consistent: {'yes' if final.physically_consistent else 'NO'} "
             f"(lambda_min of the pseudo-inertia {final.lambda_min_P:.4g})",
         ]
-    lines.append("changes: none detected (change detection is off)")
+    if not detect_changes:
+        lines.append("changes: none detected (change detection is off)")
+    elif not run.changes:
+        lines.append("changes: none detected")
+    for c in run.changes:
+        lines.append(
+            f"change: detected at t = {c.t_detected:.6g} s (change near t = {c.t_change:.6g} s; "
+            "the fit restarted)"
+        )
+    for t_resume, t_old in run.recalls:
+        lines.append(
+            f"  at t = {t_resume:.6g} s the data matched the fit from before t = {t_old:.6g} s: resumed"
+        )
     for w in run.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
@@ -180,8 +200,6 @@ def _table(run: EstimationRun, source: str, n_samples: int, smooth: str | int, c
 def run_cli(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.detect_changes:
-        raise BadInput("--detect-changes: payload-change detection is not implemented yet")
     if isinstance(args.smooth, int):
         raise BadInput(
             f"--smooth {args.smooth}: pose smoothing windows are not implemented yet (use auto or none)"
@@ -206,7 +224,12 @@ def run_cli(argv: Sequence[str] | None) -> int:
         )
     try:
         run = estimate_from_log(
-            log, args.method, consistency=args.consistency, forgetting=args.forgetting, smooth=args.smooth
+            log,
+            args.method,
+            consistency=args.consistency,
+            forgetting=args.forgetting,
+            smooth=args.smooth,
+            detect_changes=args.detect_changes,
         )
     except ValueError as exc:
         raise BadInput(str(exc)) from None
@@ -220,7 +243,7 @@ def run_cli(argv: Sequence[str] | None) -> int:
         _check_finite_json(out)
         print(json.dumps(out, allow_nan=False))
     else:
-        print(_table(run, args.log, log.n_samples, args.smooth, args.consistency))
+        print(_table(run, args.log, log.n_samples, args.smooth, args.consistency, args.detect_changes))
     return 0
 
 

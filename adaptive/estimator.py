@@ -52,7 +52,7 @@ import operator
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from functools import cached_property
 from typing import Any
@@ -1066,7 +1066,8 @@ def _validate_smooth(smooth: Any) -> str | int:
 @dataclass(frozen=True, eq=False)
 class EstimationRun:
     """Result of :func:`estimate_from_log`: the final result, one result per sample (``trace``),
-    the rejected steps and a de-duplicated list of warnings (runs of rejected steps summarised)."""
+    the rejected steps, a de-duplicated list of warnings (runs of rejected steps summarised), the
+    detected parameter changes and the resumed earlier fits (``(t, t_change)``, change detection)."""
 
     final: EstimateResult
     trace: list[EstimateResult]
@@ -1074,6 +1075,8 @@ class EstimationRun:
     warnings: list[str]
     method: str
     h: float
+    changes: list[ChangeEvent] = field(default_factory=list)
+    recalls: list[tuple[float, float]] = field(default_factory=list)
 
 
 def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
@@ -1120,5 +1123,12 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
     if trace and trace[-1].status == Status.SOLVER_FAILURE:
         messages.append("the SDP failed at the last sample; the last good estimate was kept")
     return EstimationRun(
-        trace[-1] if trace else est.estimate, trace, list(est.rejected_steps), messages, method, log.h
+        trace[-1] if trace else est.estimate,
+        trace,
+        list(est.rejected_steps),
+        messages,
+        method,
+        log.h,
+        list(est.changes),
+        list(est.recalls),
     )

@@ -149,7 +149,6 @@ def test_bad_input_exit_2_with_one_line(capsys, logs, tmp_path):
     _bad(capsys, [good, "--smooth", "4"], "--smooth")
     _bad(capsys, [good, "--smooth", "fancy"], "--smooth")
     _bad(capsys, [good, "--smooth", "11"], "not implemented yet")
-    _bad(capsys, [good, "--detect-changes"], "not implemented yet")
     _bad(capsys, [good, "--bogus"], "unrecognized arguments")
     _bad(capsys, [str(logs["no_twist"]), "--method", "fd"], "needs the twist columns")
     _bad(capsys, [good, "--trace", str(tmp_path / "no" / "dir" / "t.csv")], "--trace")
@@ -187,3 +186,42 @@ def test_subprocess(logs, tmp_path, how):
     bad = subprocess.run([*cmd, str(tmp_path / "nope.csv")], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2
     assert bad.stdout == "" and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+
+
+def test_detect_changes_reports_the_grasp_time(capsys, tmp_path):
+    """A log from FreeFlyer-v0 with a 2 kg grasp at 10 s (momentum conserved, §7 wrench noise):
+    --detect-changes reports one change within 0.2 s after it; without it, "changes" is empty."""
+    import gymnasium as gym
+
+    import freeflyer_env  # noqa: F401
+    from freeflyer_env.payload import Payload, grasp
+
+    n = round(16.0 / H)
+    W = paper_excitation(n, H, PAPER_MAIN)
+    env = gym.make(
+        "FreeFlyer-v0",
+        payloads=[grasp(10.0, Payload.box(mass=2.0, size=[0.1] * 3, com_B=[0.3, -0.2, 0.15]))],
+        max_episode_steps=None,
+        torque_noise_std=1e-3 / np.sqrt(H),
+        force_noise_std=1e-3 / np.sqrt(H),
+        max_position_error=float("inf"),
+    )
+    obs, _ = env.reset(seed=3, options={"state": initial_state()})
+    t, poses, wrenches = [], [], []
+    for k in range(n):
+        t.append(k * H)
+        poses.append(obs[:7].copy())
+        obs, _, _, _, info = env.step(W[k] / np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0]))
+        wrenches.append(info["wrench_commanded_B"])
+    path = tmp_path / "grasp.csv"
+    write_log_csv(path, t, poses, wrenches)
+    on = _json(capsys, [str(path), "--json", "--detect-changes"])
+    assert len(on["changes"]) == 1 and 10.0 < on["changes"][0] <= 10.2 + 1e-9
+    assert on["status"] == "converged" and on["n_rows"] > 0
+    # the final estimate is the payload-carrying body's (7 kg), fitted from the data after the grasp
+    assert abs(on["estimate"]["mass"] - 7.0) < 0.07
+    off = _json(capsys, [str(path), "--json"])
+    assert off["changes"] == []
+    assert abs(off["estimate"]["mass"] - 7.0) > 0.2  # the old rows bias the fit without detection
+    assert main([str(path), "--detect-changes"]) == 0
+    assert "change: detected at t = 10.1" in capsys.readouterr().out
