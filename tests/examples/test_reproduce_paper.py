@@ -1,0 +1,141 @@
+"""Smoke and correctness tests of examples/reproduce_paper.py (quick configuration).
+
+The expected numbers come from ESTIMATOR_SPEC §7/§9 (written out here, not imported from the
+script, so a wrong constant in the script is caught too) and from independent computations.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptive.inertia import InertialParameters
+from adaptive.regressors import fd_regressor
+from adaptive.robots import PAPER_MAIN, PAPER_SET_III
+
+pytest.importorskip("matplotlib")
+
+SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "reproduce_paper.py"
+
+#: ESTIMATOR_SPEC §9, "ours noise-free": FD forward / DQVI (inertia, CoM, mass).
+SPEC_NOISE_FREE_RATIOS = {
+    "main": (1.92, 22.7, 6.39),
+    "(i)": (9.75, 50.5, 211.0),
+    "(ii)": (2.86, 52.4, 41.7),
+    "(iii)": (0.74, 195.0, 20.0),
+}
+
+
+@pytest.fixture(scope="module")
+def rp():
+    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["reproduce_paper"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def quick_run(rp, tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    status = rp.main(["--quick", "--out", str(out)])
+    return status, out
+
+
+def test_quick_run_writes_every_output(quick_run):
+    status, out = quick_run
+    assert status == 0
+    for name in ("fig4_main_noise_free.png", "fig5_main_noisy.png", "table1.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
+    md = (out / "table1.md").read_text()
+    for row in ("| main |", "| (i) |", "| (ii) |", "| (iii) |"):
+        assert row in md
+    for heading in ("Table I", "Absolute final errors", "## Checks against ESTIMATOR_SPEC §9", "## Reading"):
+        assert heading in md
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"] == {"seeds": 2, "duration_s": 30.0, "h": 0.05}
+    for s in results["sets"].values():
+        for method in ("dqvi", "dqvi4", "fd_forward", "fd_central"):
+            errors = np.array(s["noisy_errors"][method])
+            assert errors.shape == (2, 3) and np.all(np.isfinite(errors)) and np.all(errors > 0)
+        assert s["rejected_steps"] == 0  # body-scaled §7 excitation: |ω| h ≤ 0.1 rad
+
+
+def test_noise_free_ratios_match_spec(quick_run):
+    """Deterministic part of Table I: the noise-free FD-forward/DQVI ratios of §9 within 10 %."""
+    _, out = quick_run
+    results = json.loads((out / "results.json").read_text())
+    for name, expected in SPEC_NOISE_FREE_RATIOS.items():
+        got = results["sets"][name]["ratio_fd_forward_over_dqvi"]["noise_free"]
+        np.testing.assert_allclose(got, expected, rtol=0.10, err_msg=name)
+
+
+def test_dqvi4_noise_free_errors_are_fourth_order_small(quick_run):
+    """§11: noise-free DQVI4 on the main set 2.9e-6 / 5.8e-6 / 1.3e-6 (within 10 %)."""
+    _, out = quick_run
+    results = json.loads((out / "results.json").read_text())
+    got = results["sets"]["main"]["noise_free_errors"]["dqvi4"]
+    np.testing.assert_allclose(got, (2.9e-6, 5.8e-6, 1.3e-6), rtol=0.10)
+
+
+def test_simulated_noise_has_the_section7_statistics(rp):
+    """Wrench noise std 1e-3/√h on every measured W_k; noise-free logs carry the commanded wrench."""
+    h = 0.05
+    clean = rp.simulate_log(PAPER_MAIN, None)
+    noisy = rp.simulate_log(PAPER_MAIN, 3)
+    assert clean.poses.shape == (601, 7) and clean.twists.shape == (601, 6)
+    np.testing.assert_array_equal(clean.wrenches[:-1], clean.commanded)
+    noise = noisy.wrenches[:-1] - noisy.commanded
+    assert abs(noise.std() / (1e-3 / math.sqrt(h)) - 1.0) < 0.05  # 3600 samples: SE ≈ 1.2 %
+    assert abs(noise.mean()) < 4 * 4.47e-3 / math.sqrt(noise.size)
+    # process noise: same commanded wrench, slightly different trajectory (not the same one)
+    np.testing.assert_array_equal(noisy.commanded, clean.commanded)
+    drift = np.abs(noisy.poses[:, :3] - clean.poses[:, :3]).max()
+    assert 1e-7 < drift < 1e-2
+    # poses are [p_I, q_IB] with unit quaternions
+    np.testing.assert_allclose(np.linalg.norm(noisy.poses[:, 3:], axis=1), 1.0, atol=1e-12)
+
+
+def test_parameter_errors_against_known_perturbation(rp):
+    truth = PAPER_MAIN
+    delta = np.array([0.01, -0.02, 0.03, 0.1, -0.2, 0.05])
+    j6 = truth.pi[:6] * (1.0 + delta)
+    m_hat = truth.mass * 1.04
+    com_hat = truth.com_B + np.array([0.005, 0.0, -0.01])  # r = (0.05, 0.1, 0.05)
+    pi_hat = np.concatenate([j6, m_hat * com_hat, [m_hat]])
+    err = rp.parameter_errors(pi_hat, truth)
+    np.testing.assert_allclose(err[:6], np.abs(delta), rtol=1e-12)
+    np.testing.assert_allclose(err[6:9], [0.1, 0.0, 0.2], atol=1e-12)
+    assert err[9] == pytest.approx(0.04, rel=1e-12)
+    # r = 0 (set iii): absolute CoM error in metres
+    pi3 = PAPER_SET_III.pi.copy()
+    pi3[6:9] = PAPER_SET_III.mass * np.array([0.0, 0.003, -0.004])
+    np.testing.assert_allclose(rp.parameter_errors(pi3, PAPER_SET_III)[6:9], [0.0, 0.003, 0.004], atol=1e-15)
+
+
+def test_fd_central_online_estimate_ends_at_the_batch_least_squares(rp):
+    """The composed recursive QR + SDP for FD central ends at the LS fit of every central row
+    (numpy lstsq), the fit being physically consistent here; earlier samples hold estimates once
+    the 30-row minimum is reached."""
+    log = rp.simulate_log(PAPER_MAIN, 0, duration_s=10.0)
+    trace = rp.online_trace(log, "fd_central")
+    rows = fd_regressor(log.twists, log.wrenches[:-1], log.h, "central")
+    pi_ls = np.linalg.lstsq(rows.H.reshape(-1, 10), rows.T.reshape(-1), rcond=None)[0]
+    assert InertialParameters.from_pi(pi_ls).is_physically_consistent()
+    np.testing.assert_allclose(trace.final_pi, pi_ls, rtol=1e-9, atol=1e-12)
+    first = int(np.argmax(trace.has_estimate))
+    assert first == 6  # rows at nodes 1…5 (30 rows) complete at sample 6
+    assert trace.has_estimate[first:].all()
+
+
+def test_bad_seed_count_is_a_usage_error(rp):
+    with pytest.raises(SystemExit) as exc:
+        rp.main(["--seeds", "0", "--out", "/nonexistent/never-written"])
+    assert exc.value.code == 2
