@@ -1,0 +1,321 @@
+"""Train an excitation policy on ``FreeFlyerExcitation-v0`` with stable-baselines3 PPO.
+
+Why PPO (and not SAC).  The env is cheap to simulate (≈ 0.3 ms per step including the estimator)
+and the training budget is wall-clock on two shared CPU cores.  PPO spends that budget on
+environment steps: one gradient pass per rollout of ``n_envs × n_steps`` samples, a few
+milliseconds per thousand steps, so ~1–2 M steps fit in 15 minutes.  SAC does a gradient step
+per environment step (two critics and an actor, batch 256): on this CPU that is ≈ 3–5 ms per
+step, i.e. at most ≈ 200–300 k steps in the same time, and its replay buffer does not buy much
+when samples are this cheap.  PPO is also insensitive to the reward's scale (advantages are
+normalised), works directly with the telescoping "decrease of log error" reward and with SB3's
+vector envs, and gives a deterministic (mean) policy for evaluation.
+
+Usage (console script ``freeflyer-train-excitation`` once registered, meanwhile
+``python -m agents.train``)::
+
+    python -m agents.train --timesteps 1500000 --seed 0 --out runs/ppo_excitation
+
+writes ``DIR/policy.zip`` (the SB3 PPO model), ``DIR/config.json`` (every setting, the env
+kwargs, the SB3 and torch versions, the command line, the wall time), ``DIR/progress.csv``
+(timesteps, wall time, mean episode return and final error of the last episodes) and
+``DIR/learning_curve.png`` (if matplotlib is installed).  TensorBoard is off unless
+``--tensorboard DIR`` is given.  A progress line is printed (tqdm if installed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import platform
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Hyper-parameters of the shipped policy (see agents/README.md).
+DEFAULT_PPO: dict[str, Any] = {
+    "n_steps": 256,
+    "batch_size": 256,
+    "n_epochs": 10,
+    "learning_rate": 3e-4,
+    "gamma": 0.995,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+    "vf_coef": 0.5,
+    "max_grad_norm": 0.5,
+}
+DEFAULT_NET_ARCH: list[int] = [64, 64]
+#: Initial log standard deviation of the Gaussian policy: std 0.37 of the normalised action (the
+#: SB3 default, std 1, makes the untrained robot drift out of the box or tumble within seconds).
+DEFAULT_LOG_STD_INIT = -1.0
+#: Env kwargs used in training (and by default in evaluation): the env's defaults.
+DEFAULT_ENV_KWARGS: dict[str, Any] = {}
+
+
+def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], vec: str = "dummy"):
+    """An SB3 vector env of ``FreeFlyerExcitation-v0`` (each wrapped in ``Monitor``), env i seeded
+    with ``seed + i`` at its first reset."""
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
+
+    cls = SubprocVecEnv if vec == "subproc" else DummyVecEnv
+    return sb3_make_vec_env(
+        FreeFlyerExcitationEnv,
+        n_envs=n_envs,
+        seed=seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=cls,
+        monitor_kwargs={"info_keywords": ("error",)},
+    )
+
+
+def _progress_callback(total: int, out_dir: Path, every: int = 10_000):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Progress(BaseCallback):
+        """Progress bar (tqdm, else a line every ``every`` steps) and ``progress.csv``."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.returns: deque[float] = deque(maxlen=100)
+            self.errors: deque[float] = deque(maxlen=100)
+            self.episodes = 0
+            self.t0 = time.perf_counter()
+            self.last = 0
+            self.rows: list[dict[str, float]] = []
+            try:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, unit="step", dynamic_ncols=True, mininterval=2.0)
+            except ImportError:  # pragma: no cover - tqdm is a dependency of many things, not ours
+                self.bar = None
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                ep = info.get("episode")
+                if ep is not None:
+                    self.episodes += 1
+                    self.returns.append(float(ep["r"]))
+                    self.errors.append(float(info.get("error", math.nan)))
+            n = self.num_timesteps
+            if n - self.last >= every or (n >= total > self.last):
+                wall = time.perf_counter() - self.t0
+                ret = float(np.mean(self.returns)) if self.returns else math.nan
+                err = float(np.median(self.errors)) if self.errors else math.nan
+                row = {
+                    "timesteps": n,
+                    "wall_s": wall,
+                    "episodes": self.episodes,
+                    "mean_return": ret,
+                    "median_final_error": err,
+                }
+                self.rows.append(row)
+                msg = f"return {ret:7.3f}  final error {err:.2e}  ({self.episodes} episodes)"
+                if self.bar is not None:
+                    self.bar.update(n - self.bar.n)
+                    self.bar.set_postfix_str(msg)
+                else:
+                    rate = n / max(wall, 1e-9)
+                    print(f"{n:>9d}/{total} steps  {wall:6.0f} s  {rate:6.0f} steps/s  {msg}", flush=True)
+                self.last = n
+                with open(out_dir / "progress.csv", "w", newline="") as fh:
+                    w = csv.DictWriter(fh, fieldnames=list(row))
+                    w.writeheader()
+                    w.writerows(self.rows)
+            return True
+
+        def _on_training_end(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+
+    return Progress()
+
+
+def plot_learning_curve(progress_csv: Path, out_png: Path) -> bool:
+    """Mean episode return and median final error against timesteps; False without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    with open(progress_csv) as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return False
+    t = np.array([float(r["timesteps"]) for r in rows])
+    ret = np.array([float(r["mean_return"]) for r in rows])
+    err = np.array([float(r["median_final_error"]) for r in rows])
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
+    a1.plot(t, ret)
+    a1.set_ylabel("mean episode return (last 100)")
+    a1.grid(True, alpha=0.3)
+    a2.semilogy(t, err)
+    a2.set_ylabel("median final error (last 100)")
+    a2.set_xlabel("timesteps")
+    a2.grid(True, which="both", alpha=0.3)
+    fig.suptitle("PPO on FreeFlyerExcitation-v0")
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+    return True
+
+
+def train(
+    out_dir: str | Path,
+    timesteps: int = 1_500_000,
+    seed: int = 0,
+    n_envs: int = 8,
+    vec: str = "dummy",
+    env_kwargs: dict[str, Any] | None = None,
+    ppo_kwargs: dict[str, Any] | None = None,
+    net_arch: list[int] | None = None,
+    tensorboard: str | None = None,
+    progress_every: int = 10_000,
+    torch_threads: int = 1,
+    log_std_init: float = DEFAULT_LOG_STD_INIT,
+    argv: list[str] | None = None,
+):
+    """Train PPO; save ``policy.zip``, ``config.json``, ``progress.csv`` (and the curve) in ``out_dir``.
+
+    Returns the trained model.  Training robots come from the envs' seeds ``seed … seed+n_envs−1``
+    (evaluation uses seeds from :data:`agents.evaluate.HELD_OUT_SEED_BASE`, disjoint).
+    """
+    import stable_baselines3
+    import torch
+    from stable_baselines3 import PPO
+
+    if timesteps < 1:
+        raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
+    if n_envs < 1:
+        raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
+    if vec not in ("dummy", "subproc"):
+        raise ValueError(f"vec: expected 'dummy' or 'subproc', got {vec!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(torch_threads)
+    env_kwargs = dict(DEFAULT_ENV_KWARGS if env_kwargs is None else env_kwargs)
+    ppo = {**DEFAULT_PPO, **(ppo_kwargs or {})}
+    arch = list(DEFAULT_NET_ARCH if net_arch is None else net_arch)
+    config = {
+        "algorithm": "PPO",
+        "env_id": "FreeFlyerExcitation-v0",
+        "env_kwargs": env_kwargs,
+        "timesteps": int(timesteps),
+        "seed": int(seed),
+        "n_envs": int(n_envs),
+        "vec": vec,
+        "ppo": ppo,
+        "policy": "MlpPolicy",
+        "net_arch": arch,
+        "activation": "tanh",
+        "log_std_init": log_std_init,
+        "torch_threads": torch_threads,
+        "versions": {
+            "python": platform.python_version(),
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+        },
+        "command": " ".join(["python -m agents.train", *(argv if argv is not None else [])]),
+    }
+    venv = make_vec_env(n_envs, seed, env_kwargs, vec)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        tensorboard_log=tensorboard,
+        policy_kwargs={"net_arch": arch, "activation_fn": torch.nn.Tanh, "log_std_init": log_std_init},
+        device="cpu",
+        **ppo,
+    )
+    callback = _progress_callback(int(timesteps), out, progress_every)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=int(timesteps), callback=callback)
+    wall = time.perf_counter() - t0
+    venv.close()
+    model.save(out / "policy.zip")
+    config["wall_time_s"] = round(wall, 1)
+    config["steps_per_s"] = round(model.num_timesteps / wall, 1)
+    with open(out / "config.json", "w") as fh:
+        json.dump(config, fh, indent=2)
+    if (out / "progress.csv").exists():
+        plot_learning_curve(out / "progress.csv", out / "learning_curve.png")
+    return model
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="freeflyer-train-excitation",
+        description="Train a PPO excitation policy on FreeFlyerExcitation-v0 (stable-baselines3).",
+    )
+    p.add_argument("--out", required=True, help="output directory (policy.zip, config.json, progress.csv)")
+    p.add_argument("--timesteps", type=int, default=1_500_000, help="environment steps (default 1.5M)")
+    p.add_argument("--seed", type=int, default=0, help="seed of PPO and of the training envs (default 0)")
+    p.add_argument("--n-envs", type=int, default=8, help="parallel envs (default 8)")
+    p.add_argument(
+        "--vec",
+        choices=("dummy", "subproc"),
+        default="dummy",
+        help="vector env: in-process (default) or one process per env",
+    )
+    p.add_argument(
+        "--env-kwargs", default="{}", help="JSON object of FreeFlyerExcitation-v0 keyword arguments"
+    )
+    p.add_argument("--ppo-kwargs", default="{}", help="JSON object overriding PPO hyper-parameters")
+    p.add_argument(
+        "--net-arch",
+        default=",".join(map(str, DEFAULT_NET_ARCH)),
+        help="hidden layer sizes, comma separated (default 64,64)",
+    )
+    p.add_argument("--tensorboard", default=None, help="TensorBoard log directory (off by default)")
+    p.add_argument("--progress-every", type=int, default=10_000, help="progress/CSV interval in steps")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_list = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(args_list)
+    try:
+        env_kwargs = json.loads(args.env_kwargs)
+        ppo_kwargs = json.loads(args.ppo_kwargs)
+        net_arch = [int(x) for x in args.net_arch.split(",") if x.strip()]
+    except (json.JSONDecodeError, ValueError) as exc:
+        print(f"freeflyer-train-excitation: bad argument: {exc}", file=sys.stderr)
+        return 2
+    if not isinstance(env_kwargs, dict) or not isinstance(ppo_kwargs, dict):
+        print("freeflyer-train-excitation: --env-kwargs/--ppo-kwargs must be JSON objects", file=sys.stderr)
+        return 2
+    try:
+        train(
+            args.out,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            n_envs=args.n_envs,
+            vec=args.vec,
+            env_kwargs=env_kwargs,
+            ppo_kwargs=ppo_kwargs,
+            net_arch=net_arch,
+            tensorboard=args.tensorboard,
+            progress_every=args.progress_every,
+            argv=args_list,
+        )
+    except ValueError as exc:
+        print(f"freeflyer-train-excitation: {exc}", file=sys.stderr)
+        return 2
+    print(f"saved {Path(args.out) / 'policy.zip'} and config.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
