@@ -10,8 +10,9 @@
    knows (never the simulator's true wrench, parameters or events);
 3. if the new estimate is *good* (status ``converged``, fitted to this step's data, physically
    consistent, the equilibrated information matrix at least ``min_excitation_rcond`` away from
-   singular and, optionally, a small fit residual), it becomes the controller's model from the
-   next step on (certainty equivalence); otherwise the controller keeps the model it has.
+   singular, relative standard errors ≤ 5 % and, optionally, a small fit residual), it becomes
+   the controller's model from the next step on (certainty equivalence); otherwise the
+   controller keeps the model it has.
 
 Without an estimator the agent is a fixed-model controller (the *nominal* or, with the true
 parameters swapped in by the caller, the *oracle* of the docking benchmark).
@@ -83,6 +84,14 @@ class AdaptiveTrackingAgent:
             forgetting flushes the old rows.  ``None`` (default) disables it; it must sit above
             the residual level of the data (noise), so it suits the noise-free simulator.  It
             never resets or alters the estimator (it is not change detection).
+        max_relative_std: precision test (default 0.05): accept only fits whose relative standard
+            errors (:attr:`~adaptive.estimator.EstimateResult.relative_std`) of the inertia and of
+            the mass are at most this, and of the first moment ``‖se(m r)‖/m`` at most this many
+            metres.  Exact data pass it trivially; with noisy poses and no smoothing the raw DQVI
+            fits are far off (ESTIMATOR_SPEC §10) and, without this test, the controller adopts
+            them (measured: 1 mm / 0.1° pose noise, 4 of 4 docking episodes time out with garbage
+            models; with it the agent stays on its prior, i.e. flies as the nominal controller).
+            Evaluated only for a would-be swap.  ``None`` disables it.
     """
 
     def __init__(
@@ -94,6 +103,7 @@ class AdaptiveTrackingAgent:
         min_excitation_rcond: float = 1e-4,
         min_relative_change: float = 1e-4,
         max_residual_rms: float | None = None,
+        max_relative_std: float | None = 0.05,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
             raise ValueError(
@@ -129,6 +139,15 @@ class AdaptiveTrackingAgent:
             self.max_residual_rms: float | None = gate
         else:
             self.max_residual_rms = None
+        if max_relative_std is not None:
+            tol = float(max_relative_std)
+            if not (tol > 0.0 and math.isfinite(tol)):
+                raise ValueError(
+                    f"max_relative_std: expected a positive number or None, got {max_relative_std!r}"
+                )
+            self.max_relative_std: float | None = tol
+        else:
+            self.max_relative_std = None
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
@@ -172,14 +191,23 @@ class AdaptiveTrackingAgent:
 
     def is_good(self, result: EstimateResult) -> bool:
         """The acceptance test of an estimate (see the class docstring)."""
-        return self._acceptable(result) and result.physically_consistent
+        return self._acceptable(result) and result.physically_consistent and self._precise(result)
+
+    def _precise(self, result: EstimateResult) -> bool:
+        tol = self.max_relative_std
+        if tol is None:
+            return True
+        rel = result.relative_std
+        return rel is not None and max(rel["inertia"], rel["mass"], rel["com_m"]) <= tol
 
     def _maybe_swap(self, result: EstimateResult) -> None:
         pi = result.pi
         assert pi is not None
         old = self._model_pi
         d = pi - old
-        if float(d @ d) <= self.min_relative_change**2 * float(old @ old) or not result.physically_consistent:
+        if float(d @ d) <= self.min_relative_change**2 * float(old @ old):
+            return
+        if not (result.physically_consistent and self._precise(result)):
             return
         try:
             self.controller.set_model(pi)

@@ -628,6 +628,7 @@ def make_docking_agent(
     controller: str,
     *,
     detect_changes: bool = True,
+    estimator_options: Mapping[str, Any] | None = None,
     **plan_kwargs: Any,
 ) -> Any:
     """The agent of one benchmark controller for the episode that starts with ``obs``.
@@ -636,7 +637,8 @@ def make_docking_agent(
     by the truth by :func:`run_docking_episode`); ``"adaptive-dqvi4"`` / ``"adaptive-fd"``: the
     :class:`~adaptive.adaptive_control.AdaptiveTrackingAgent` with an online estimator
     (:func:`~adaptive.adaptive_control.make_estimator`: change detection if available, else
-    forgetting with a fit-quality gate; ``detect_changes=False`` forces the latter).  All use
+    forgetting with a fit-quality gate; ``detect_changes=False`` forces the latter;
+    ``estimator_options`` go to the :class:`~adaptive.estimator.OnlineEstimator`).  All use
     :func:`~adaptive.adaptive_control.plan_docking_trajectory`
     from the observation (start pose, pick-up point, port pose) and the robot's nominal model.
     """
@@ -655,7 +657,11 @@ def make_docking_agent(
         agent.adaptation = "none"  # type: ignore[attr-defined]
     else:
         choice = make_estimator(
-            controller.split("-", 1)[1], env.control_dt, env.robot, detect_changes=detect_changes
+            controller.split("-", 1)[1],
+            env.control_dt,
+            env.robot,
+            detect_changes=detect_changes,
+            **dict(estimator_options or {}),
         )
         agent = AdaptiveTrackingAgent(
             ctrl, plan.trajectory, choice.estimator, max_residual_rms=choice.max_residual_rms
@@ -673,6 +679,7 @@ def run_docking_episode(
     max_time: float | None = None,
     on_step: Any = None,
     detect_changes: bool = True,
+    estimator_options: Mapping[str, Any] | None = None,
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -691,7 +698,14 @@ def run_docking_episode(
     from adaptive.inertia import InertialParameters
 
     obs, info = env.reset(seed=seed)
-    agent = make_docking_agent(env, obs, controller, detect_changes=detect_changes, **plan_kwargs)
+    agent = make_docking_agent(
+        env,
+        obs,
+        controller,
+        detect_changes=detect_changes,
+        estimator_options=estimator_options,
+        **plan_kwargs,
+    )
     if controller == "oracle":
         agent.set_model(InertialParameters.from_pi(info["params"]))
     inv_limits = 1.0 / env.actuators.limits

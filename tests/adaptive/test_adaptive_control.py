@@ -160,6 +160,8 @@ def test_agent_validation():
         AdaptiveTrackingAgent(ctrl, traj, min_excitation_rcond=1.5)
     with pytest.raises(ValueError, match="max_residual_rms"):
         AdaptiveTrackingAgent(ctrl, traj, max_residual_rms=0.0)
+    with pytest.raises(ValueError, match="max_relative_std"):
+        AdaptiveTrackingAgent(ctrl, traj, max_relative_std=-1.0)
 
 
 def test_make_estimator_uses_change_detection_when_available_else_forgetting():
@@ -183,9 +185,11 @@ def test_make_estimator_uses_change_detection_when_available_else_forgetting():
 PAYLOAD = Payload.box(4.0, [0.3, 0.2, 0.25], [0.25, -0.3, 0.1], name="test payload")
 
 
-def fly(agent, t_grasp=2.8, duration=8.0, h=0.05):
+def fly(agent, t_grasp=2.8, duration=8.0, h=0.05, pose_noise=0.0):
     """The plant (the env's integrator, not the estimator's model): PAPER_MAIN, grasping PAYLOAD
-    (at rest) at ``t_grasp`` with momentum conservation; the agent never hears of it."""
+    (at rest) at ``t_grasp`` with momentum conservation; the agent never hears of it.  Optional
+    white pose noise: ``pose_noise`` [m] on the position, ``pose_noise`` [rad] per attitude axis."""
+    rng = np.random.default_rng(5)
     params = PAPER_MAIN
     model = RigidBodyModel.from_params(params)
     x = np.concatenate([[1.0, 0, 0, 0], [0.0, 0, 0], np.zeros(6)])
@@ -194,6 +198,9 @@ def fly(agent, t_grasp=2.8, duration=8.0, h=0.05):
     for k in range(round(duration / h)):
         t = k * h
         pose = np.concatenate([x[4:7], x[0:4]])
+        if pose_noise > 0.0:
+            pose[:3] += pose_noise * rng.standard_normal(3)
+            pose[3:] = quat_multiply(pose[3:], quat_from_rotation_vector(pose_noise * rng.standard_normal(3)))
         w = agent.act(t, pose, x[7:13])
         masses.append(agent.controller.model.mass)
         errors.append(np.linalg.norm(pose[:3] - agent.last_reference.pose_I[:3]))
@@ -239,19 +246,50 @@ def test_adaptive_agent_converges_to_the_new_body_and_only_adopts_consistent_fit
     assert agent.n_model_updates >= 1
 
 
-def test_without_the_fit_gate_forgetting_adopts_a_fit_of_neither_body():
-    """Why the gate exists (while the estimator has no change detection): the rows straddling the
-    grasp's momentum jump make fits that are neither the old nor the new body."""
+@pytest.mark.parametrize("gate", ["none", "precision only"])
+def test_without_the_fit_gates_forgetting_adopts_a_fit_of_neither_body(gate):
+    """Why the gates exist (while the estimator has no change detection): the rows straddling the
+    grasp's momentum jump make fits that are neither the old nor the new body; either gate (the
+    residual's, or the precision's, whose standard errors the straddling residual inflates) keeps
+    them out."""
     choice = make_estimator("dqvi4", 0.05, PAPER_MAIN, detect_changes=False)
     agent = AdaptiveTrackingAgent(
-        SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), choice.estimator
+        SE3TrackingController(PAPER_MAIN),
+        docking_like_trajectory(),
+        choice.estimator,
+        max_relative_std=None if gate == "none" else 0.05,
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         masses, _, truth = fly(agent)
     m0, m1 = PAPER_MAIN.mass, truth.mass
     far = (np.abs(masses - m0) > 0.05 * m0) & (np.abs(masses - m1) > 0.05 * m1)
-    assert far.any()
+    assert far.any() == (gate == "none")
+    if gate != "none":
+        assert masses[-1] == pytest.approx(m1, rel=1e-3)
+
+
+@pytest.mark.parametrize("max_relative_std", [None, 0.05])
+def test_precision_gate_keeps_noisy_raw_fits_out_of_the_controller(max_relative_std):
+    """1 mm / 1 mrad pose noise, no smoothing: raw DQVI4 fits are far off (ESTIMATOR_SPEC §10).
+    Without the precision test the controller adopts them; with it (the default) it keeps models
+    near the true bodies (here: its prior)."""
+    choice = make_estimator("dqvi4", 0.05, PAPER_MAIN, detect_changes=False, residual_gate=None)
+    agent = AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN),
+        docking_like_trajectory(),
+        choice.estimator,
+        max_relative_std=max_relative_std,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        masses, _, truth = fly(agent, pose_noise=1e-3)
+    m0, m1 = PAPER_MAIN.mass, truth.mass
+    near = (np.abs(masses - m0) <= 0.05 * m0) | (np.abs(masses - m1) <= 0.05 * m1)
+    if max_relative_std is None:
+        assert not near.all()
+    else:
+        assert near.all()
 
 
 def test_fixed_model_agent_keeps_its_model():
