@@ -59,7 +59,11 @@ def summary(ep: DockingEpisode, env: FreeFlyerDockingEnv) -> list[tuple[str, str
             f"{np.array2string(ep.true_com_B[-1], precision=4)} m",
         ),
         ("delta-v", f"{ep.delta_v:.3f} m/s"),
-        ("closed-loop speed", f"{ep.steps_per_second:.0f} steps/s ({ep.steps} steps)"),
+        (
+            "closed-loop speed",
+            f"{ep.steps_per_cpu_second:.0f} steps per CPU-second ({ep.steps_per_second:.0f} per wall-clock "
+            f"second, {ep.steps} steps)",
+        ),
     ]
     return rows
 
