@@ -114,6 +114,8 @@ SPEC_SWEEP_SPANS = {"inertia": (0.4, 15.0), "com": (3.7, 129.0), "mass": (1.6, 2
 SPEC_MIDPOINT_SPANS = {"inertia": (0.1, 0.4), "com": (0.46, 1.0), "mass": (0.14, 1.3)}
 #: ESTIMATOR_SPEC §11: DQVI4 final errors with the §7 noise (median of 3 seeds, even nodes only).
 SPEC_DQVI4_NOISY = {"main": (1.8e-4, 2.7e-4, 9.2e-5), "(i)": (1.4e-4, 4.9e-5, 3.5e-5)}
+#: ESTIMATOR_SPEC §9 finding 2: set (ii) with the §7 noise × 10, FD forward / DQVI ratios.
+SPEC_NOISE_X10_SET_II = (1.71, 3.15, 7.07)
 #: Amplitude × frequency scalings of the sweep (main set, noise-free).
 SWEEP_AMPLITUDES = (0.5, 1.0, 2.0, 4.0)
 SWEEP_FREQUENCIES = (0.5, 1.0, 2.0)
@@ -129,6 +131,7 @@ class Config:
     seeds: int = 10
     duration_s: float = DURATION_S
     h: float = H_S
+    #: also run the excitation sweep and the noise × 10 runs (§9 findings 1, 2)
     sweep: bool = True
 
 
@@ -191,10 +194,12 @@ def simulate_log(
     duration_s: float = DURATION_S,
     h: float = H_S,
     wrenches_B: FloatArray | None = None,
+    noise_scale: float = 1.0,
 ) -> SimulatedLog:
     """Simulate the §7 experiment for ``params``: body-scaled excitation (or ``wrenches_B`` (N, 6)),
     from rest at the origin; ``seed`` None → noise-free, else ``numpy.random.default_rng(seed)``
-    draws the disturbance accelerations (N, 6) first, then the wrench noise (N, 6)."""
+    draws the disturbance accelerations (N, 6) first, then the wrench noise (N, 6), both with
+    ``noise_scale`` × the §7 densities."""
     n = round(duration_s / h)
     if n < 5 or not math.isclose(n * h, duration_s, rel_tol=1e-9):
         raise ValueError(
@@ -207,8 +212,8 @@ def simulate_log(
         disturbance, measured = None, W.copy()
     else:
         rng = np.random.default_rng(seed)
-        disturbance = rng.normal(0.0, PROCESS_NOISE_DENSITY / math.sqrt(h), (n, 6))
-        measured = W + rng.normal(0.0, WRENCH_NOISE_DENSITY / math.sqrt(h), (n, 6))
+        disturbance = rng.normal(0.0, noise_scale * PROCESS_NOISE_DENSITY / math.sqrt(h), (n, 6))
+        measured = W + rng.normal(0.0, noise_scale * WRENCH_NOISE_DENSITY / math.sqrt(h), (n, 6))
     X = simulate(initial_state(), params, W, h, disturbance)
     poses = np.concatenate([X[:, 4:7], X[:, 0:4]], axis=1)  # state [q, p, ω, v] → pose [p, q]
     return SimulatedLog(
@@ -332,6 +337,19 @@ def excitation_sweep(config: Config) -> dict[tuple[float, float], SweepPoint]:
     return out
 
 
+def noise_x10_ratios(config: Config, name: str = "(ii)", scale: float = 10.0) -> FloatArray:
+    """Per-seed FD forward / DQVI ratios (seeds, 3) of set ``name`` with the noise × ``scale``
+    (§9 finding 2: more noise moves every ratio toward 1)."""
+    params = SETS[name]
+    out = []
+    for seed in range(config.seeds):
+        log = simulate_log(params, seed, config.duration_s, config.h, noise_scale=scale)
+        fd = final_group_errors(online_trace(log, "fd_forward"), params)
+        dq = final_group_errors(online_trace(log, "dqvi"), params)
+        out.append(fd / dq)
+    return np.array(out)
+
+
 # ============================================================================= reporting
 def _median_iqr(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     return np.median(x, axis=0), np.percentile(x, 25, axis=0), np.percentile(x, 75, axis=0)
@@ -447,10 +465,12 @@ def spec_checks(results: dict[str, SetResult]) -> list[str]:
 
 
 def finding_checks(
-    results: dict[str, SetResult], sweep: dict[tuple[float, float], SweepPoint] | None
+    results: dict[str, SetResult],
+    sweep: dict[tuple[float, float], SweepPoint] | None,
+    noise_x10: FloatArray | None = None,
 ) -> list[str]:
-    """Comparison with the spans of ESTIMATOR_SPEC §9 findings 1 (excitation sweep) and 4 (FD
-    midpoint / DQVI over the four sets), one line each."""
+    """Comparison with ESTIMATOR_SPEC §9 findings 1 (excitation sweep), 2 (set (ii) with the noise
+    × 10), 4 (FD midpoint / DQVI over the four sets) and with §11 (DQVI4 with noise), one line each."""
     out = []
 
     def fmt(lo: FloatArray, hi: FloatArray) -> str:
@@ -469,6 +489,16 @@ def finding_checks(
         out.append(
             f"finding 1 (sweep, FD forward / DQVI noise-free): {fmt(lo, hi)} vs spec "
             f"{fmt(*np.array(list(SPEC_SWEEP_SPANS.values())).T)}: {verdict}"
+        )
+    if noise_x10 is not None:
+        med, lo, hi = _median_iqr(noise_x10)
+        cells = [
+            f"{_mi(med[i], lo[i], hi[i])} vs {_g(ref)} ({_rel_diff(med[i], ref):.0%} apart)"
+            for i, ref in enumerate(SPEC_NOISE_X10_SET_II)
+        ]
+        out.append(
+            f"finding 2 (set (ii), noise × 10, FD forward / DQVI, median [IQR] of {len(noise_x10)} seeds vs "
+            f"spec): {'; '.join(cells)}; paper 1.92 / 3.05 / 20.1"
         )
     ref = np.array(list(SPEC_MIDPOINT_SPANS.values())).T
     nf = np.array([r.noise_free_ratio("fd_midpoint", "dqvi") for r in results.values()])
@@ -501,7 +531,11 @@ def finding_checks(
 BIAS_LIMITED_FACTOR = 1.5
 
 
-def reading(results: dict[str, SetResult], sweep: dict[tuple[float, float], SweepPoint] | None) -> str:
+def reading(
+    results: dict[str, SetResult],
+    sweep: dict[tuple[float, float], SweepPoint] | None,
+    noise_x10: FloatArray | None = None,
+) -> str:
     """The honest reading of the reproduced numbers (generated from them)."""
     med_ratio = {n: np.median(r.ratios(), axis=0) for n, r in results.items()}
 
@@ -566,36 +600,61 @@ def reading(results: dict[str, SetResult], sweep: dict[tuple[float, float], Swee
     )
     if "(iii)" in results:
         r3 = med_ratio["(iii)"]
+        nf3 = results["(iii)"].noise_free
         gain = "no inertia gain" if r3[0] < 1.5 else f"an inertia gain of only {_g(r3[0])}×"
         parts.append(
             f"**Set (iii): {gain}.** The median inertia ratio is {_g(r3[0])}× (paper 1.06×): the small body "
             "translates fast, and DQVI's truncation error contains a rotation–translation coupling term that "
-            "exists only in the discretization (spec §3.5) and dominates its torque rows. Its CoM and mass "
-            f"still gain {_g(r3[1])}× and {_g(r3[2])}×."
+            "exists only in the discretization (spec §3.5) and dominates its torque rows. It is a "
+            f"truncation error: noise-free, DQVI's inertia error is {_g(nf3['dqvi'][0])} and DQVI4's "
+            f"{_g(nf3['dqvi4'][0])}. Its CoM and mass still gain {_g(r3[1])}× and {_g(r3[2])}×."
         )
     paper_rows = [n for n in results if PAPER_RATIOS[n] is not None]
     if paper_rows:
+        same = []
+        mass_best = max(paper_rows, key=lambda n: med_ratio[n][2])
+        if mass_best == max(paper_rows, key=lambda n: PAPER_RATIOS[n][2]):
+            same.append(f"the mass gains most in {mass_best}")
+        if "(iii)" in paper_rows and med_ratio["(iii)"][0] < 1.5 and PAPER_RATIOS["(iii)"][0] < 1.5:
+            same.append("no inertia gain in (iii)")
+        pattern = f"Qualitatively the pattern agrees ({', '.join(same)}). " if same else ""
         cmp = "; ".join(
             f"{n} {' / '.join(_g(v) for v in med_ratio[n])} vs {' / '.join(_g(v) for v in PAPER_RATIOS[n])}"
             for n in paper_rows
         )
         parts.append(
             "**Beside the paper's Table I** (inertia / CoM / mass, ours vs paper): "
-            f"{cmp}. Qualitatively the pattern agrees (mass gains most in (i), no inertia gain in (iii)); "
-            "the paper's excitation for these sets and its noise model are not fully stated, and the "
+            f"{cmp}. {pattern}"
+            "The paper's excitation for these sets and its noise model are not fully stated, and the "
             "ratios are excitation-dependent, so the individual values are not reproducible."
+            + (
+                " With the noise × 10, set (ii) gives "
+                f"{' / '.join(_g(v) for v in np.median(noise_x10, axis=0))} (paper 1.92 / 3.05 / 20.1): more "
+                "noise moves every ratio toward 1, so the paper's small CoM ratios suggest a higher "
+                "effective noise than §7's reading of its densities."
+                if noise_x10 is not None
+                else ""
+            )
         )
     cen = np.array([r.noise_free_ratio("fd_central", "dqvi") for r in results.values()])
     mid = np.array([r.noise_free_ratio("fd_midpoint", "dqvi") for r in results.values()])
     cen_noisy = np.array([np.median(r.ratios("fd_central", "dqvi"), axis=0) for r in results.values()])
     mid_noisy = np.array([np.median(r.ratios("fd_midpoint", "dqvi"), axis=0) for r in results.values()])
 
+    second_order = np.concatenate([cen, mid, cen_noisy, mid_noisy])
+    inertia_note = (
+        ": it beats DQVI on the inertia in every set, with or without noise, and is comparable on CoM "
+        "and mass"
+        if second_order[:, 0].max() < 1.0
+        else ""
+    )
+
     def spans(x: FloatArray) -> str:
         return " / ".join(f"{_g(x[:, i].min())}–{_g(x[:, i].max())}" for i in range(3))
 
     parts.append(
         "**The gain is against a first-order baseline.** A second-order FD with the same measured twists "
-        "has a smaller truncation error than DQVI. Error ratio FD/DQVI (inertia / CoM / mass, range over "
+        f"is a much stronger baseline{inertia_note}. Error ratio FD/DQVI (inertia / CoM / mass, range over "
         f"the four sets; below 1 the FD is better): noise-free FD central {spans(cen)}, FD midpoint "
         f"{spans(mid)}; with the §7 noise (medians) FD central {spans(cen_noisy)}, FD midpoint "
         f"{spans(mid_noisy)}. DQVI's practical advantage is that it needs **only poses** (no twist "
@@ -716,7 +775,7 @@ def _plot_table(results: dict[str, SetResult], config: Config, path: Path) -> No
 
 
 # ============================================================================= main
-def _results_json(results, sweep, checks, config, runtime_s) -> dict:
+def _results_json(results, sweep, noise_x10, checks, findings, config, runtime_s) -> dict:
     def per_set(r: SetResult) -> dict:
         return {
             "noisy_errors": {m: v.tolist() for m, v in r.noisy.items()},
@@ -741,9 +800,68 @@ def _results_json(results, sweep, checks, config, runtime_s) -> dict:
             | {m: v.tolist() for m, v in p.errors.items()}
             for (a, f), p in sweep.items()
         ],
+        "noise_x10_set_ii_ratios": None if noise_x10 is None else noise_x10.tolist(),
         "disagreements_with_spec": checks,
+        "finding_checks": findings,
         "runtime_s": runtime_s,
     }
+
+
+def report_markdown(
+    results: dict[str, SetResult],
+    config: Config,
+    sweep: dict[tuple[float, float], SweepPoint] | None,
+    noise_x10: FloatArray | None,
+    checks: list[str],
+    findings: list[str],
+    quick: bool,
+    figure: str,
+) -> str:
+    """The whole Markdown report; ``figure`` is the path of the Fig. 5-style PNG relative to it."""
+    md = [
+        "# Table I of Ekal & Ventura (ICRA 2020), reproduced",
+        "",
+        f"Generated by `python examples/reproduce_paper.py --seeds {config.seeds}"
+        + (" --quick" if quick else "")
+        + "` (ESTIMATOR_SPEC §7 experiments; every estimate is the online one of the streaming "
+        "estimator, recursive QR + SDP, after every sample).",
+        "",
+        f"![Fig. 5 style: main set with the §7 noise, relative error of each parameter over time]({figure})",
+        "",
+        "## Reading",
+        "",
+        reading(results, sweep, noise_x10),
+        "",
+        "## Tables",
+        "",
+        table_markdown(results, config),
+        "",
+    ]
+    if sweep is not None:
+        md += [sweep_markdown(sweep), ""]
+    md += ["## Checks against ESTIMATOR_SPEC §9 and §11", ""]
+    md += [f"- {c}" for c in findings]
+    md += [f"- {c}" for c in checks] or [
+        f"- every Table I number is within {AGREEMENT_RTOL:.0%} of the spec's"
+    ]
+    if checks:
+        md += [
+            "",
+            f"(Noise-free numbers are deterministic; noisy medians over {config.seeds} seeds depend on the "
+            "seed set, see the IQRs.)",
+        ]
+    return "\n".join(md) + "\n"
+
+
+def _write_small_png(src: Path, dst: Path) -> None:
+    """Copy a PNG, palette-quantised to 64 colours when Pillow is available (≈ 3× smaller)."""
+    try:
+        from PIL import Image
+    except ImportError:
+        dst.write_bytes(src.read_bytes())
+        return
+    with Image.open(src) as im:
+        im.convert("RGB").quantize(colors=64).save(dst, optimize=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -753,7 +871,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--seeds", type=int, default=None, help="noise seeds per set (default 10; 2 with --quick)"
     )
     parser.add_argument(
-        "--quick", action="store_true", help="smoke-test configuration: 2 seeds, no excitation sweep"
+        "--quick",
+        action="store_true",
+        help="smoke-test configuration: 2 seeds, no excitation sweep, no noise × 10 runs",
+    )
+    parser.add_argument(
+        "--docs",
+        type=Path,
+        default=None,
+        help="also write table1.md and a small figures/fig5_main_noisy.png into this directory (e.g. docs)",
     )
     args = parser.parse_args(argv)
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else 10)
@@ -773,6 +899,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     results = {name: run_set(name, config, keep_traces=name == "main") for name in SETS}
     sweep = excitation_sweep(config) if config.sweep else None
+    noise_x10 = noise_x10_ratios(config) if config.sweep else None
     t_compute = time.perf_counter() - t0
 
     _plot_parameter_errors(
@@ -790,44 +917,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     _plot_table(results, config, out_dir / "table1.png")
     checks = spec_checks(results)
+    findings = finding_checks(results, sweep, noise_x10)
     runtime = time.perf_counter() - t0
 
-    md = [
-        "# Table I of Ekal & Ventura (ICRA 2020), reproduced",
-        "",
-        f"Generated by `python examples/reproduce_paper.py --seeds {seeds}"
-        + (" --quick" if args.quick else "")
-        + "` (ESTIMATOR_SPEC §7 experiments; every estimate is the online one of the streaming "
-        "estimator, recursive QR + SDP).",
-        "",
-        table_markdown(results, config),
-        "",
-    ]
-    if sweep is not None:
-        md += [sweep_markdown(sweep), ""]
-    md += ["## Checks against ESTIMATOR_SPEC §9", ""]
-    md += [f"- {c}" for c in finding_checks(results, sweep)]
-    md += [f"- {c}" for c in checks] or [
-        f"- every reproduced number is within {AGREEMENT_RTOL:.0%} of the spec's"
-    ]
-    if checks:
-        md += [
-            "",
-            f"(Noise-free numbers are deterministic; noisy medians over {seeds} seeds depend on the "
-            "seed set, see the IQRs.)",
-        ]
-    md += ["", "## Reading", "", reading(results, sweep), ""]
-    text = "\n".join(md)
+    def report(figure: str) -> str:
+        return report_markdown(results, config, sweep, noise_x10, checks, findings, args.quick, figure)
+
+    text = report("fig5_main_noisy.png")
     (out_dir / "table1.md").write_text(text)
     (out_dir / "results.json").write_text(
-        json.dumps(_results_json(results, sweep, checks, config, runtime), indent=1)
+        json.dumps(_results_json(results, sweep, noise_x10, checks, findings, config, runtime), indent=1)
     )
     print(text)
-    print(
-        f"\nwrote {out_dir}/: fig4_main_noise_free.png, fig5_main_noisy.png, table1.png, table1.md, "
-        "results.json "
-        f"(runtime {runtime:.1f} s, of which computing {t_compute:.1f} s)"
-    )
+    written = "fig4_main_noise_free.png, fig5_main_noisy.png, table1.png, table1.md, results.json"
+    if args.docs is not None:
+        (args.docs / "figures").mkdir(parents=True, exist_ok=True)
+        _write_small_png(out_dir / "fig5_main_noisy.png", args.docs / "figures" / "fig5_main_noisy.png")
+        (args.docs / "table1.md").write_text(report("figures/fig5_main_noisy.png"))
+        written += f"; {args.docs}/: table1.md, figures/fig5_main_noisy.png"
+    print(f"\nwrote {out_dir}/: {written} (runtime {runtime:.1f} s, of which computing {t_compute:.1f} s)")
     return 0
 
 
