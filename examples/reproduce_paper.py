@@ -234,7 +234,9 @@ def online_trace(log: SimulatedLog, method: str, **estimator_kwargs) -> OnlineTr
     pi = np.zeros((n, 10))
     has = np.zeros(n, dtype=bool)
     if method in ("dqvi", "dqvi4", "fd_forward"):
-        run = estimate_from_log(log, "fd" if method == "fd_forward" else method, **estimator_kwargs)
+        # the experiment feeds the exact poses as given: no pose smoothing, whatever the default
+        kwargs = {"smooth": "none", **estimator_kwargs}
+        run = estimate_from_log(log, "fd" if method == "fd_forward" else method, **kwargs)
         for k, res in enumerate(run.trace):
             if res.pi is not None:
                 pi[k], has[k] = res.pi, True
