@@ -59,10 +59,10 @@ def _smooth(text: str) -> str | int:
         n = int(t)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"expected auto, none or an odd window length N >= 3, got {text!r}"
+            f"expected auto, none or an odd window length N >= 5, got {text!r}"
         ) from None
-    if n < 3 or n % 2 == 0:
-        raise argparse.ArgumentTypeError(f"expected an odd window length N >= 3, got {text!r}")
+    if n < 5 or n % 2 == 0:
+        raise argparse.ArgumentTypeError(f"expected an odd window length N >= 5, got {text!r}")
     return n
 
 
@@ -107,8 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_smooth,
         default="auto",
         metavar="auto|none|N",
-        help="pose smoothing: auto (default; currently the same as none), none, or an odd window N (not "
-        "implemented yet)",
+        help="pose smoothing: auto (default: smooth only noisy poses, window chosen from the observed noise "
+        "and motion), none, or an odd window N >= 5 (estimates lag by N//2 samples)",
     )
     parser.add_argument("--trace", metavar="OUT.csv", help="write the per-step estimate to OUT.csv")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
@@ -148,6 +148,13 @@ def _write_trace(path: str, run: EstimationRun) -> None:
             writer.writerow([repr(float(res.t)), *cells, res.status.value])
 
 
+def _smoothing_note(run: EstimationRun, smooth: str | int) -> str:
+    if smooth == "auto":
+        w = run.smoothing_window
+        return f" (chose {'none' if w is None else f'window {w}'})" if run.method != "fd" else " (fd: none)"
+    return ""
+
+
 def _table(
     run: EstimationRun,
     source: str,
@@ -159,8 +166,7 @@ def _table(
     final = run.final
     lines = [
         f"{source}: {n_samples} samples, h = {run.h:.6g} s, method {run.method}, "
-        f"consistency {'on' if consistency else 'off'}, smoothing {smooth}"
-        + (" (= none for now)" if smooth == "auto" else ""),
+        f"consistency {'on' if consistency else 'off'}, smoothing {smooth}" + _smoothing_note(run, smooth),
         f"status: {final.status.value} ({final.n_rows} rows, rss {final.rss:.3g})",
     ]
     params = final.params
@@ -200,9 +206,10 @@ def _table(
 def run_cli(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if isinstance(args.smooth, int):
+    if isinstance(args.smooth, int) and args.method == "fd":
         raise BadInput(
-            f"--smooth {args.smooth}: pose smoothing windows are not implemented yet (use auto or none)"
+            f"--smooth {args.smooth}: --method fd uses the logged twists, not the poses; smoothing applies "
+            "to dqvi4 / dqvi"
         )
     try:
         log = read_log_csv(args.log)

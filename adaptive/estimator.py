@@ -38,11 +38,33 @@ consecutive rejected steps.
 Excitation.  The fit is used once ``min_rows`` rows exist and the column-equilibrated R is well
 conditioned (``excitation_rcond``).  That detects rank deficiency (at rest, translation without
 rotation, rotation about one axis), not a fit dominated by noise: noisy poses of a robot at rest
-give full-rank garbage rows (pose noise is the subject of the ``smooth`` option, not implemented
-yet).
+give full-rank garbage rows (pose noise is the subject of the ``smooth`` option).
 
-Not implemented yet (reserved, validated, documented): ``detect_changes=True`` and integer
-``smooth`` windows raise NotImplementedError; ``smooth="auto"`` currently means ``"none"``.
+Pose smoothing (``smooth``; ESTIMATOR_SPEC §10).  Noisy poses are smoothed on the fly by
+:class:`adaptive.smoothing.PoseSmoother` (biweight-weighted cubic local fit, on the manifold for
+the attitude) before they enter the stencils; each smoothed pose is paired with its own sample's
+wrench and twist, so the rows equal those of the batch-smoothed poses (tested).  **Rows, hence
+estimates, are delayed by ``window // 2`` samples** (the result's ``t`` stays the newest input
+time).  ``smooth="auto"`` (default) decides once, from the first samples, which it also fits as
+given meanwhile (provisionally): poses whose noise (:func:`~adaptive.smoothing.estimate_pose_noise`)
+would put less than :data:`AUTO_EXACT_ACCEL` into the rows are used as given, decided after
+:data:`AUTO_EARLY_SAMPLES` samples (the results are then identical to ``smooth="none"``'s from
+that sample on; before it the status is WARMING_UP with the prior).  Otherwise the provisional
+fit is hidden (WARMING_UP, prior) until, after :data:`AUTO_SMOOTH_SAMPLES` samples (10 s at
+h = 0.05 s), the window of :func:`~adaptive.smoothing.choose_smoothing` for the observed noise and
+motion is chosen, with the CoM bias weight from the prior's |r| or a first fit of the buffer
+(unless its error model predicts < :data:`AUTO_MIN_ERROR` without smoothing: then the poses are
+used as given); the fit then restarts and the buffered samples are replayed through the smoother
+(one burst of work, ≈ 0.1 s, at the decision).  The rule cannot tell unmodelled process
+disturbance from pose noise: exact poses at 10× the §7 acceleration disturbance get window 5
+(errors unchanged within seeds).  ``method="fd"`` uses the given twists and never smooths.
+Measured (benchmarks/bench_pose_noise.py, main set, 30 s, 10 seeds): see that script's output.
+
+Change detection (``detect_changes``; ESTIMATOR_SPEC §10, :mod:`adaptive.changes`): each new
+block is tested against the fit before it enters it; failing blocks are held out, two in a row
+restart the fit (the old estimate is kept until the new data determine π), dropping the blocks
+whose stencils may straddle the change (with smoothing, widened by the smoothing window), and
+earlier fits are recalled when the new data match them (a release).
 """
 
 from __future__ import annotations
@@ -51,6 +73,7 @@ import math
 import operator
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -68,6 +91,15 @@ from adaptive.recursive import RecursiveQR
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE
 from adaptive.rigid_body import G_matrix, newton_euler_regressor
 from adaptive.sdp import ConsistentLeastSquares
+from adaptive.smoothing import (
+    EXACT_POSE_THRESHOLD,
+    PoseSmoother,
+    choose_smoothing,
+    com_bias_weight,
+    estimate_motion_scale,
+    estimate_pose_noise,
+    smoothing_error_model,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -90,6 +122,18 @@ METHODS = ("dqvi4", "dqvi", "fd")
 TIME_STEP_RTOL = 1e-4
 #: A pose quaternion whose norm differs from 1 by more than this is an error (else renormalised).
 QUAT_NORM_TOL = 1e-3
+#: ``smooth="auto"``: samples buffered before the window is chosen (10 s at h = 0.05 s: the motion
+#: spectra, hence the CoM bias weight, need that much); an early check after AUTO_EARLY_SAMPLES
+#: lets poses whose noise is negligible through with little delay (see :data:`AUTO_EXACT_ACCEL`).
+AUTO_SMOOTH_SAMPLES = 200
+AUTO_EARLY_SAMPLES = 12
+#: Early "no smoothing": the acceleration noise ``3 σ / h²`` the pose noise σ would put into the
+#: rows is below this [m/s², rad/s²] for both channels (h = 0.05 s: σ < 8e-7 m / rad).
+AUTO_EXACT_ACCEL = 1e-3
+#: ``smooth="auto"`` smooths only when the model of :func:`adaptive.smoothing.choose_smoothing`
+#: predicts a relative parameter error above this without smoothing (0.1 %).
+AUTO_MIN_ERROR = 1e-3
+AUTO_MAX_WINDOW = 61
 
 
 class Status(str, Enum):
@@ -504,9 +548,10 @@ class OnlineEstimator:
             them explains 8 new blocks (mean normalised innovation < 3, none above the threshold),
             e.g. the robot without its payload after a release, that fit is resumed with the new
             blocks added, instead of a fit from scratch (:attr:`recalls`).  Default True.
-        smooth: pose smoothing, ``"auto"`` | ``"none"`` | an odd window length ≥ 3.  Reserved:
-            ``"auto"`` currently behaves exactly as ``"none"`` (poses are used as given); an integer
-            window raises NotImplementedError for now.
+        smooth: pose smoothing, ``"auto"`` (default; module doc) | ``"none"`` | an odd window
+            length ≥ 5 (cubic biweight fit; rows delayed by ``window // 2`` samples).
+            :attr:`smoothing_window` / :attr:`smoothing_delay` give the window in use and the delay,
+            :attr:`smoothing_messages` the auto decision.  Not available with ``method="fd"``.
         max_step_rotation_rad: reject steps whose rotation per sample exceeds this (0, π/2]; the
             spec found 0.25–0.5 rad necessary on fast-spinning data (§8 notes).  Default
             :data:`adaptive.regressors.DEFAULT_MAX_STEP_ANGLE` (0.35 rad).
@@ -556,10 +601,10 @@ class OnlineEstimator:
         if not isinstance(detect_changes, (bool, np.bool_)):
             raise ValueError(f"detect_changes: expected a bool, got {detect_changes!r}")
         self.smooth = _validate_smooth(smooth)
-        if isinstance(self.smooth, int):
-            raise NotImplementedError(
-                f"smooth={self.smooth}: pose smoothing is not implemented yet (planned with the pose-noise "
-                "issue); use 'none' (or 'auto', which currently means 'none')"
+        if isinstance(self.smooth, int) and method == "fd":
+            raise ValueError(
+                f"smooth: method 'fd' uses the given twists, not the poses, so smooth={self.smooth} does "
+                "nothing; differentiate noisy poses with adaptive.smoothing.twists_from_poses instead"
             )
         max_rot = float(max_step_rotation_rad)
         if not (0.0 < max_rot <= math.pi / 2):
@@ -607,6 +652,19 @@ class OnlineEstimator:
         self._bank: list[tuple[RecursiveQR, FloatArray | None, float]] = []
         self._candidates: list[list[Any]] = []
         self._qr = RecursiveQR(10, forgetting)
+        # pose smoothing: "pending" (auto, deciding), "on" (a PoseSmoother) or None (poses as given)
+        self.smoothing_window: int | None = None
+        self.smoothing_delay = 0
+        self.smoothing_messages: list[str] = []
+        self._smoother: PoseSmoother | None = None
+        self._smooth_state: str | None = None
+        self._delayed: deque[tuple[float, list[float], FloatArray | None]] = deque(maxlen=1)
+        self._auto_buffer: list[tuple[float, list[float], list[float], FloatArray | None]] = []
+        self._auto_com_offset = None if self.prior is None else float(np.linalg.norm(self.prior.com_B))
+        if isinstance(self.smooth, int):
+            self._set_smoothing(self.smooth)
+        elif self.smooth == "auto" and method != "fd":
+            self._smooth_state = "pending"
         self._sdp = _SdpAdapter(eps) if self.consistency else None
         self.rejected_steps: list[RejectedStep] = []
         self.keep_rows = bool(keep_rows)
@@ -620,12 +678,17 @@ class OnlineEstimator:
     # ------------------------------------------------------------------ state
     def _reset_stream(self) -> None:
         """Empty the sample history (the QR is not touched)."""
-        self._n = 0  # samples received
+        self._n = 0  # samples in the stencils (after smoothing: lags the input by the delay)
+        self._n_raw = 0  # samples received
         self._t0 = 0.0  # time of sample 0 of this stream
         self._drop_until_node = -1  # change detection: blocks of nodes <= this are dropped
         self._run_start_node = -1  # node of the first block of the current run of failures
         if self._detector is not None:
             self._detector.clear()
+        if getattr(self, "_smoother", None) is not None:
+            self._smoother.reset()
+        self._delayed = deque(maxlen=self.smoothing_delay + 1)
+        self._auto_buffer = []
         self._t_prev: float | None = None
         self._pose_lists = _Ring(3)  # pose of sample j as a Python list (for the scalar kernel)
         self._twists = _Ring(2)
@@ -657,7 +720,7 @@ class OnlineEstimator:
 
     @property
     def n_samples(self) -> int:
-        return self._n
+        return self._n_raw
 
     @property
     def n_rows(self) -> int:
@@ -704,11 +767,21 @@ class OnlineEstimator:
         twist = None if twist_B is None else _sample_vector(twist_B, 6, "twist_B")[0].copy()
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
+        # ---- accepted
+        self._t_prev = t
+        self._n_raw += 1
+        if self._smooth_state is None:
+            return self._ingest(t, p, wrench, twist)
+        result = self._smooth_stage(t, p, wrench, twist)
+        result.t = t
+        return result
 
-        # ---- accepted: update the history
+    def _ingest(
+        self, t: float, p: list[float], wrench: list[float], twist: FloatArray | None
+    ) -> EstimateResult:
+        """Add a validated sample (after smoothing, if any) to the regressor stencils and the fit."""
         j = self._n
         self._n = j + 1
-        self._t_prev = t
         self._pose_lists[j] = p
         self._twists[j] = twist
         w_prev, self._w_pending = self._w_pending, wrench
@@ -766,6 +839,152 @@ class OnlineEstimator:
             self._latest = self._replace_status(t, None, messages)
         return self._latest
 
+    # ------------------------------------------------------------------ pose smoothing
+    def _smooth_stage(
+        self, t: float, p: list[float], wrench: list[float], twist: FloatArray | None
+    ) -> EstimateResult:
+        """Smoothing path of :meth:`update`: the ``smooth="auto"`` decision, then the streaming
+        smoother, whose output (sample ``k − delay``) is paired with that sample's wrench/twist."""
+        if self._smooth_state == "pending":
+            buf = self._auto_buffer
+            buf.append((t, p, wrench, twist))
+            core = self._ingest(t, p, wrench, twist)  # provisional: the poses as given
+            n = len(buf)
+            if n == AUTO_EARLY_SAMPLES or n >= AUTO_SMOOTH_SAMPLES:
+                window, reason = self._auto_window(n >= AUTO_SMOOTH_SAMPLES)
+                if window != "pending":
+                    message = f"smooth='auto' at t = {t:.6g} s: {reason}"
+                    self.smoothing_messages.append(message)
+                    self._auto_buffer = []
+                    if window is None:  # the fit already holds every sample, as given
+                        self._set_smoothing(None)
+                        core.warnings = (*core.warnings, message)
+                        return core
+                    self._restart_core()
+                    self._set_smoothing(window)
+                    result = core
+                    for sample in buf:  # replay through the smoother (once, at the decision)
+                        result = self._push_smoothed(*sample)
+                    result.warnings = (*result.warnings, message)
+                    return result
+            # undecided: the provisional fit is not returned (it may rest on noisy poses)
+            return EstimateResult(
+                t,
+                self._fallback_pi,
+                Status.WARMING_UP,
+                self._n_raw,
+                core.n_rows,
+                core.rss,
+                core.excitation_rcond,
+                False,
+                False,
+                core.warnings,
+            )
+        return self._push_smoothed(t, p, wrench, twist)
+
+    def _restart_core(self) -> None:
+        """Forget everything the provisional (unsmoothed) fit of the auto decision produced."""
+        t_prev, n_raw = self._t_prev, self._n_raw
+        self._qr.reset()
+        self._excited = False
+        self._last_good = None
+        self._bank, self._candidates = [], []
+        self.changes, self.recalls, self.rejected_steps, self.rows = [], [], [], []
+        self.n_held_out = self.n_dropped = 0
+        if self._detector is not None:
+            det = self._detector
+            self._detector = ResidualChangeDetector(det.threshold, det.confirm, det.min_dof)
+        self._reset_stream()
+        self._t_prev, self._n_raw = t_prev, n_raw
+        self._latest = self._make_fallback_result(t_prev, Status.WARMING_UP, ())
+
+    def _push_smoothed(
+        self, t: float, p: list[float], wrench: list[float], twist: FloatArray | None
+    ) -> EstimateResult:
+        smoother = self._smoother
+        assert smoother is not None
+        self._delayed.append((t, wrench, twist))  # maxlen delay + 1: samples k − delay … k
+        out = smoother.push(p)
+        if out is None:
+            return self._replace_status(t, None, [])
+        t_s, w_s, tw_s = self._delayed.popleft()
+        return self._ingest(t_s, out.tolist(), w_s, tw_s)
+
+    def _auto_window(self, final: bool) -> tuple[int | str | None, str]:
+        """``smooth="auto"``: no smoothing when the poses are exact, or when the model of
+        :func:`adaptive.smoothing.choose_smoothing` predicts that pose noise costs less than
+        :data:`AUTO_MIN_ERROR` without smoothing; else the window that model picks (decided on the
+        first :data:`AUTO_SMOOTH_SAMPLES` samples; exact-looking data already after
+        :data:`AUTO_EARLY_SAMPLES`).  Returns ``(window or None, reason)`` or ``("pending", "")``."""
+        poses = np.array([b[1] for b in self._auto_buffer])
+        noise = estimate_pose_noise(poses, self.h)
+        sp, sa = noise.sigma_position_m, noise.sigma_attitude_rad
+        text = f"pose noise {sp:.3g} m, {sa:.3g} rad"
+        if sp < EXACT_POSE_THRESHOLD and sa < EXACT_POSE_THRESHOLD:
+            return None, f"{text}: exact poses, no smoothing"
+        accel_noise = 3.0 * max(sp, sa) / (self.h * self.h)
+        if accel_noise < AUTO_EXACT_ACCEL:
+            return None, f"{text}: acceleration noise {accel_noise:.2g} < {AUTO_EXACT_ACCEL:g}, no smoothing"
+        if not final:
+            return "pending", ""
+        motion = estimate_motion_scale(poses, self.h, sp, sa)
+        kappa = com_bias_weight(motion, self._auto_com_offset)
+        stencil = "dqvi4" if self.method == "dqvi4" else "dqvi"
+        args = (sp, sa, self.h, motion, 3, 1, len(poses), stencil, kappa)
+        e_none = smoothing_error_model(None, *args).total
+        limit = AUTO_MIN_ERROR
+        if e_none < limit:
+            return None, f"{text}: predicted error without smoothing {e_none:.2g} < {limit:g}, no smoothing"
+
+        def choose(bias_weight: float) -> int | None:
+            return choose_smoothing(
+                sp,
+                sa,
+                self.h,
+                motion,
+                3,
+                1,
+                n_samples=len(poses),
+                max_window=AUTO_MAX_WINDOW,
+                stencil=stencil,
+                bias_weight=bias_weight,
+            )
+
+        window = choose(kappa)
+        com_source = "prior"
+        if window is not None and self._auto_com_offset is None:
+            # no prior: |r| from a first fit of the buffered samples smoothed with that window
+            trial = OnlineEstimator(
+                self.method, self.h, smooth=window, max_step_rotation_rad=self.max_step_rotation_rad
+            )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RejectedStepWarning)
+                for sample in self._auto_buffer:
+                    trial.update(sample[0], sample[1], sample[2], sample[3])
+            params = trial.estimate.params
+            if params is not None:
+                r = float(np.linalg.norm(params.com_B))
+                window = choose(com_bias_weight(motion, r))
+                com_source = f"a first fit, |r| = {r:.3g} m"
+            else:
+                com_source = "none"
+        text += f", CoM offset from {com_source}"
+        if window is None:
+            return None, f"{text}: no smoothing (the error model prefers none)"
+        return window, f"{text}: smoothing window {window} (rows delayed by {window // 2} samples)"
+
+    def _set_smoothing(self, window: int | None) -> None:
+        self.smoothing_window = window
+        if window is None:
+            self._smooth_state = None
+            self._smoother = None
+            self.smoothing_delay = 0
+        else:
+            self._smooth_state = "on"
+            self._smoother = PoseSmoother(window)
+            self.smoothing_delay = self._smoother.delay
+            self._delayed = deque(maxlen=self.smoothing_delay + 1)
+
     def _fit_block_detecting(self, t: float, node: int, messages: list[str]) -> EstimateResult:
         """Change detection path of :meth:`update`: test the new block (in ``self._block``) against
         the fit, then add it, hold it out, or restart the fit (:mod:`adaptive.changes`)."""
@@ -810,15 +1029,16 @@ class OnlineEstimator:
         # confirmed: restart the fit after the stencil of the first failing block
         a, b = _STENCIL_SPAN[self.method]
         k_f = self._run_start_node
+        d = self.smoothing_delay  # a smoothed pose mixes the raw poses within ±d samples
         event = ChangeEvent(
-            t_detected=t,
-            t_change=self._t0 + (k_f + b) * self.h,
+            t_detected=t + d * self.h,  # t is the (delayed) time of the smoothed stream
+            t_change=self._t0 + (k_f + b + d) * self.h,
             t_first_failure=self._t0 + k_f * self.h,
             statistics=tuple(det.run),
             n_held_out=len(det.run),
         )
         self.changes.append(event)
-        self._drop_until_node = k_f + a + b
+        self._drop_until_node = k_f + a + b + 2 * d
         det.clear()
         if self.recall_fits and self._excited:
             self._bank.insert(0, (qr.copy(), self._last_good, event.t_change))
@@ -949,7 +1169,7 @@ class OnlineEstimator:
         self._excited = True
         if self.max_relative_std is not None:
             trial = EstimateResult(
-                t, pi, Status.CONVERGED, self._n, n_rows, qr.rss, rcond, False, True, (), R
+                t, pi, Status.CONVERGED, self._n_raw, n_rows, qr.rss, rcond, False, True, (), R
             )
             rel = trial.relative_std
             if rel is None or max(rel["inertia"], rel["mass"]) > self.max_relative_std:
@@ -969,7 +1189,7 @@ class OnlineEstimator:
         elif pi[9] != 0.0:
             self._last_good = pi
         return EstimateResult(
-            t, pi, Status.CONVERGED, self._n, n_rows, qr.rss, rcond, active, True, tuple(messages), R
+            t, pi, Status.CONVERGED, self._n_raw, n_rows, qr.rss, rcond, active, True, tuple(messages), R
         )
 
     def _make_fallback_result(
@@ -979,7 +1199,7 @@ class OnlineEstimator:
             t,
             self._fallback,
             status,
-            self._n,
+            self._n_raw,
             self._qr.n_rows,
             self._qr.rss,
             rcond,
@@ -995,7 +1215,7 @@ class OnlineEstimator:
             t,
             prev.pi,
             prev.status if status is None else status,
-            self._n,
+            self._n_raw,
             prev.n_rows,
             prev.rss,
             prev.excitation_rcond,
@@ -1053,12 +1273,12 @@ def _validate_smooth(smooth: Any) -> str | int:
             smooth = int(text)
         except ValueError:
             raise ValueError(
-                f"smooth: expected 'auto', 'none' or an odd window length >= 3, got {smooth!r}"
+                f"smooth: expected 'auto', 'none' or an odd window length >= 5, got {smooth!r}"
             ) from None
     if isinstance(smooth, (bool, np.bool_)) or not isinstance(smooth, (int, np.integer)):
-        raise ValueError(f"smooth: expected 'auto', 'none' or an odd window length >= 3, got {smooth!r}")
-    if smooth < 3 or smooth % 2 == 0:
-        raise ValueError(f"smooth: expected an odd window length >= 3, got {smooth!r}")
+        raise ValueError(f"smooth: expected 'auto', 'none' or an odd window length >= 5, got {smooth!r}")
+    if smooth < 5 or smooth % 2 == 0:
+        raise ValueError(f"smooth: expected an odd window length >= 5, got {smooth!r}")
     return int(smooth)
 
 
@@ -1077,6 +1297,7 @@ class EstimationRun:
     h: float
     changes: list[ChangeEvent] = field(default_factory=list)
     recalls: list[tuple[float, float]] = field(default_factory=list)
+    smoothing_window: int | None = None
 
 
 def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
@@ -1131,4 +1352,5 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
         log.h,
         list(est.changes),
         list(est.recalls),
+        est.smoothing_window,
     )

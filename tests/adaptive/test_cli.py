@@ -148,7 +148,7 @@ def test_bad_input_exit_2_with_one_line(capsys, logs, tmp_path):
     _bad(capsys, [good, "--forgetting", "abc"], "--forgetting")
     _bad(capsys, [good, "--smooth", "4"], "--smooth")
     _bad(capsys, [good, "--smooth", "fancy"], "--smooth")
-    _bad(capsys, [good, "--smooth", "11"], "not implemented yet")
+    _bad(capsys, [good, "--smooth", "3"], "--smooth")
     _bad(capsys, [good, "--bogus"], "unrecognized arguments")
     _bad(capsys, [str(logs["no_twist"]), "--method", "fd"], "needs the twist columns")
     _bad(capsys, [good, "--trace", str(tmp_path / "no" / "dir" / "t.csv")], "--trace")

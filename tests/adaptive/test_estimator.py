@@ -401,14 +401,13 @@ def test_bad_options(kwargs, match):
         OnlineEstimator(**kwargs)
 
 
-def test_reserved_options():
+def test_formerly_reserved_options():
     assert OnlineEstimator(detect_changes=True).detect_changes
-    with pytest.raises(NotImplementedError, match="smooth=11"):
-        OnlineEstimator(smooth=11)
+    assert OnlineEstimator(smooth=11).smoothing_delay == 5
     assert OnlineEstimator(smooth="none").smooth == "none"
 
 
-def test_smooth_auto_currently_equals_none(main_log):
+def test_smooth_auto_equals_none_on_exact_poses(main_log):
     short = RobotLog(main_log.t[:100], main_log.poses[:100], main_log.wrenches[:100], None, H)
     a = estimate_from_log(short, smooth="auto").final
     b = estimate_from_log(short, smooth="none").final
