@@ -24,7 +24,7 @@ setup: $(VENV)/.core
 setup-dev: $(VENV)/.dev
 
 demo: $(VENV)/.core
-	$(PY) examples/simulate_grasp.py
+	$(PY) examples/adaptive_docking.py
 
 test: $(VENV)/.dev
 	$(PY) -m ruff check .

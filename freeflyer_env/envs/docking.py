@@ -10,7 +10,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.envs.registration import register, registry
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
@@ -783,11 +782,5 @@ def run_docking_episode(
     )
 
 
-#: Registration (``freeflyer_env/__init__.py`` should own this; guarded so that both can coexist).
+#: Registered by ``import freeflyer_env``.
 DOCKING_ENV_ID = "FreeFlyerDocking-v0"
-if DOCKING_ENV_ID not in registry:
-    register(
-        id=DOCKING_ENV_ID,
-        entry_point="freeflyer_env.envs.docking:FreeFlyerDockingEnv",
-        max_episode_steps=1200,  # 60 s at the default control_dt = 0.05 s
-    )
