@@ -7,16 +7,20 @@ of std 1e-3/√h on every measured ``W_k`` and a held disturbance acceleration o
 (velocity process noise).  DQVI / DQVI4 get the exact poses and FD the exact twists of the disturbed
 trajectory; all get the same noisy wrench.  Every estimate is the *online* one, after every sample:
 :func:`adaptive.estimator.estimate_from_log` (recursive QR + SDP) for ``dqvi``, ``dqvi4`` and
-``fd_forward``; for the second-order FD baselines (``fd_central``, and ``fd_midpoint`` in the
-noise-free comparisons), which :class:`~adaptive.estimator.OnlineEstimator` does not offer, the
+``fd_forward``; for the second-order FD baselines (``fd_central``, and ``fd_midpoint`` of §9 finding
+4), which :class:`~adaptive.estimator.OnlineEstimator` does not offer, the
 rows of :func:`adaptive.regressors.fd_regressor` stream through
 :class:`~adaptive.recursive.RecursiveQR` and :class:`~adaptive.sdp.ConsistentLeastSquares`.
 
-Outputs (in ``--out``, default ``out/paper``): ``fig4_main_noise_free.png``, ``fig5_main_noisy.png``
-(relative error of each parameter over time), ``table1.png`` (ratios and absolute errors),
-``table1.md`` (the tables, checks against the spec and a reading), ``results.json``.
+Outputs (in ``--out``, default ``out/paper``; ``out/paper_quick`` with ``--quick``):
+``fig4_main_noise_free.png``, ``fig5_main_noisy.png`` (relative error of each parameter over time),
+``table1.png`` (ratios and absolute errors), ``table1.md`` (the tables, checks against the spec and
+a reading), ``results.json``; with ``--docs DIR`` also ``DIR/table1.md`` and a small
+``DIR/figures/fig5_main_noisy.png`` (the copies the README shows).
 
-    python examples/reproduce_paper.py [--out DIR] [--seeds N] [--quick]
+    python examples/reproduce_paper.py [--out DIR] [--seeds N] [--quick] [--docs DIR]
+
+Runtime: ≈ 20 s of CPU for the full run (10 seeds), ≈ 7 s with ``--quick``.
 """
 
 from __future__ import annotations
@@ -868,7 +872,12 @@ def _write_small_png(src: Path, dst: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("out/paper"), help="output directory (created)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (created; default out/paper, out/paper_quick)",
+    )
     parser.add_argument(
         "--seeds", type=int, default=None, help="noise seeds per set (default 10; 2 with --quick)"
     )
@@ -895,7 +904,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("error: matplotlib is needed for the figures (pip install 'freeflyer[plot]')", file=sys.stderr)
         return 2
     config = Config(seeds=seeds, sweep=not args.quick)
-    out_dir: Path = args.out
+    out_dir: Path = (
+        args.out if args.out is not None else Path("out/paper_quick" if args.quick else "out/paper")
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
