@@ -55,6 +55,11 @@ DEFAULT_THRESHOLD = 30.0
 DEFAULT_CONFIRM = 2
 #: Residual degrees of freedom (rows − 10) the fit needs before blocks are tested.
 DEFAULT_MIN_DOF = 30
+#: CUSUM of the (clipped) statistics: drift ν subtracted per block and alarm level.
+DEFAULT_CUSUM_DRIFT = 3.0
+DEFAULT_CUSUM_THRESHOLD = 30.0
+#: Statistics kept per excursion of the CUSUM (for the event record).
+_MAX_RUN_RECORD = 64
 
 
 class Verdict(str, Enum):
@@ -68,6 +73,9 @@ class Verdict(str, Enum):
     FAIL = "fail"
     #: Failed and confirms a change: hold it out and restart the fit.
     CHANGE = "change"
+    #: Passed, but the CUSUM of the recent statistics crossed its level: a smaller change that
+    #: began with the excursion's first block; restart the fit from after it.
+    DRIFT = "drift"
 
 
 @dataclass(frozen=True)
@@ -80,8 +88,10 @@ class ChangeEvent:
             of the first failing block (exact for a grasp whose twist jump is seen at once; at most
             a few samples late otherwise).
         t_first_failure: node time [s] of the first failing block.
-        statistics: the normalised innovations ``s`` of the failing blocks (first one first).
+        statistics: the normalised innovations ``s`` of the failing blocks (first one first); for
+            a CUSUM detection, those of the excursion (up to 64).
         n_held_out: blocks held out of the fit for this change (the failing ones).
+        test: ``"consecutive"`` (consecutive failing blocks) or ``"cusum"``.
     """
 
     t_detected: float
@@ -89,6 +99,7 @@ class ChangeEvent:
     t_first_failure: float
     statistics: tuple[float, ...]
     n_held_out: int
+    test: str = "consecutive"
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -97,6 +108,7 @@ class ChangeEvent:
             "t_first_failure": self.t_first_failure,
             "statistics": list(self.statistics),
             "n_held_out": self.n_held_out,
+            "test": self.test,
         }
 
 
@@ -107,10 +119,23 @@ class ResidualChangeDetector:
     would cause, the cost before it and the fit's residual degrees of freedom.  The detector keeps
     only the run of consecutive failures.
 
+    A second, slower test catches changes too small for the per-block threshold (e.g. the release
+    of a light payload, which leaves the twist continuous, seen through smoothed noisy poses): the
+    CUSUM ``S ← max(0, S + min(s, threshold/2) − cusum_drift)`` over the tested blocks, alarm when
+    ``S > cusum_threshold`` (:attr:`Verdict.DRIFT`); the change is dated to the first block of the
+    excursion (where S left 0).  Clipping at half the threshold keeps a lone outlier from raising
+    the alarm on its own.  The estimator leaves it off by default (``change_cusum=None``).
+    Measured without events (60 s, 4 seeds each at §7 noise, 10×, and with 0.1 mm / 1 mm pose
+    noise smoothed; clip at the threshold): max S 5.5 for ν = 3 (level 30); but in long runs
+    with heavy payloads and smoothed noisy poses the residual level varies with the motion and
+    the CUSUM raises false alarms (benchmarks/bench_soak.py --cusum 30).
+
     Arguments:
         threshold: a block fails when ``s > threshold`` (> 1).
         confirm: consecutive failures that confirm a change (≥ 1).
         min_dof: residual degrees of freedom of the fit before testing starts (≥ 1).
+        cusum_drift, cusum_threshold: ν > 1 and the alarm level (> 0); ``cusum_threshold=inf``
+            disables the CUSUM.
     """
 
     def __init__(
@@ -118,6 +143,8 @@ class ResidualChangeDetector:
         threshold: float = DEFAULT_THRESHOLD,
         confirm: int = DEFAULT_CONFIRM,
         min_dof: float = DEFAULT_MIN_DOF,
+        cusum_drift: float = DEFAULT_CUSUM_DRIFT,
+        cusum_threshold: float = DEFAULT_CUSUM_THRESHOLD,
     ) -> None:
         threshold = float(threshold)
         if not (math.isfinite(threshold) and threshold > 1.0):
@@ -127,9 +154,27 @@ class ResidualChangeDetector:
         min_dof = float(min_dof)
         if not (math.isfinite(min_dof) and min_dof >= 1.0):
             raise ValueError(f"min_dof: expected a number >= 1, got {min_dof!r}")
+        cusum_drift = float(cusum_drift)
+        if not (math.isfinite(cusum_drift) and cusum_drift > 1.0):
+            raise ValueError(f"cusum_drift: expected a finite number > 1, got {cusum_drift!r}")
+        cusum_threshold = float(cusum_threshold)
+        if not cusum_threshold > 0.0:
+            raise ValueError(
+                f"cusum_threshold: expected a positive number (inf: off), got {cusum_threshold!r}"
+            )
         self.threshold = threshold
         self.confirm = confirm
         self.min_dof = min_dof
+        self.cusum_drift = cusum_drift
+        self.cusum_threshold = cusum_threshold
+        #: the CUSUM, the node time of its excursion's first block and the excursion's statistics
+        self.cusum = 0.0
+        self.excursion_start_t: float | None = None
+        self.excursion: list[float] = []
+        #: True when the last tested block started a CUSUM excursion
+        self.excursion_started = False
+        #: the largest CUSUM value that did not raise the alarm (all time)
+        self.max_cusum = 0.0
         #: statistics of the current run of consecutive failures
         self.run: list[float] = []
         #: node time of the first block of the current run (None without a run)
@@ -154,12 +199,18 @@ class ResidualChangeDetector:
             return Verdict.UNTESTED
         s = self.statistic(delta_rss, rss, dof, n_rows_block)
         self.n_tested += 1
+        self._update_cusum(s, t_node)
         if s <= self.threshold:  # NaN fails
             if self.run:
                 self.n_outliers += 1
-            self.clear()
+            self.run = []
+            self.run_start_t = None
             if s > self.max_passing_statistic:
                 self.max_passing_statistic = s
+            if self.cusum > self.cusum_threshold:
+                return Verdict.DRIFT
+            if self.cusum > self.max_cusum:
+                self.max_cusum = self.cusum
             return Verdict.PASS
         self.n_failed += 1
         if not self.run:
@@ -167,7 +218,26 @@ class ResidualChangeDetector:
         self.run.append(s)
         return Verdict.CHANGE if len(self.run) >= self.confirm else Verdict.FAIL
 
+    def _update_cusum(self, s: float, t_node: float) -> None:
+        clip = 0.5 * self.threshold
+        step = (min(s, clip) if s == s else clip) - self.cusum_drift
+        self.excursion_started = self.cusum == 0.0 and step > 0.0
+        if self.excursion_started:
+            self.excursion_start_t = t_node
+            self.excursion = []
+        self.cusum = max(0.0, self.cusum + step)
+        if self.cusum > 0.0:
+            if len(self.excursion) < _MAX_RUN_RECORD:
+                self.excursion.append(s)
+        else:
+            self.excursion_start_t = None
+            self.excursion = []
+
     def clear(self) -> None:
-        """Forget the current run of failures (after a restart of the fit)."""
+        """Forget the current run of failures and the CUSUM (after a restart of the fit)."""
         self.run = []
         self.run_start_t = None
+        self.cusum = 0.0
+        self.excursion_start_t = None
+        self.excursion = []
+        self.excursion_started = False

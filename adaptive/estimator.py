@@ -134,6 +134,8 @@ AUTO_EXACT_ACCEL = 1e-3
 #: predicts a relative parameter error above this without smoothing (0.1 %).
 AUTO_MIN_ERROR = 1e-3
 AUTO_MAX_WINDOW = 61
+#: Rejected-step records kept (memory stays bounded on endless streams; older ones are counted).
+MAX_REJECTED_RECORDS = 10_000
 
 
 class Status(str, Enum):
@@ -385,6 +387,8 @@ _STENCIL_SPAN = {"dqvi": (1, 0), "dqvi4": (2, 1), "fd": (0, 1)}
 #: the bound on their mean normalised innovation (≈ 1 for the right parameters; a change the
 #: detector can see gives ≥ its threshold).
 _BANK_SIZE = 4
+#: Recent fitted blocks kept for a restart after a CUSUM alarm (the excursion's blocks were fitted).
+_RECENT_BLOCKS = 64
 _RECALL_BLOCKS = 8
 _RECALL_MEAN = 3.0
 
@@ -543,6 +547,11 @@ class OnlineEstimator:
         change_threshold, change_confirm: the detector's threshold on the normalised innovation
             (default 30) and the number of consecutive failing blocks that confirm a change
             (default 2); see :class:`adaptive.changes.ResidualChangeDetector`.
+        change_cusum: the alarm level of the detector's CUSUM (drift 3 per block) for changes too
+            small for the per-block threshold, e.g. 30; None (default) = off.  Measured in the soak
+            (benchmarks/bench_soak.py, smoothed 0.1 mm poses): it catches light releases the
+            per-block test misses, but the smoothed rows' residual level varies with the motion and
+            raises false alarms (restarts) too, hence off by default.
         recall_fits: with change detection, keep the fits of the last few parameter states (up to
             4) and, after a change, test the first new blocks against them as well: when one of
             them explains 8 new blocks (mean normalised innovation < 3, none above the threshold),
@@ -589,6 +598,7 @@ class OnlineEstimator:
         change_threshold: float = DEFAULT_THRESHOLD,
         change_confirm: int = DEFAULT_CONFIRM,
         recall_fits: bool = True,
+        change_cusum: float | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -639,7 +649,13 @@ class OnlineEstimator:
             if self.consistency:
                 self.prior.require_consistent("prior")
         self._detector = (
-            ResidualChangeDetector(change_threshold, change_confirm) if self.detect_changes else None
+            ResidualChangeDetector(
+                change_threshold,
+                change_confirm,
+                cusum_threshold=math.inf if change_cusum is None else change_cusum,
+            )
+            if self.detect_changes
+            else None
         )
         #: confirmed parameter changes (change detection), oldest first
         self.changes: list[ChangeEvent] = []
@@ -666,7 +682,10 @@ class OnlineEstimator:
         elif self.smooth == "auto" and method != "fd":
             self._smooth_state = "pending"
         self._sdp = _SdpAdapter(eps) if self.consistency else None
-        self.rejected_steps: list[RejectedStep] = []
+        #: the most recent rejected steps (at most :data:`MAX_REJECTED_RECORDS`; all of them are
+        #: counted in :attr:`n_rejected_steps`)
+        self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
+        self.n_rejected_steps = 0
         self.keep_rows = bool(keep_rows)
         self.rows: list[tuple[float, FloatArray, FloatArray]] = []
         self._reset_stream()
@@ -683,6 +702,8 @@ class OnlineEstimator:
         self._t0 = 0.0  # time of sample 0 of this stream
         self._drop_until_node = -1  # change detection: blocks of nodes <= this are dropped
         self._run_start_node = -1  # node of the first block of the current run of failures
+        self._recent: deque[tuple[int, FloatArray, FloatArray]] = deque(maxlen=_RECENT_BLOCKS)
+        self._pre_excursion: tuple[Any, int] | None = None
         if self._detector is not None:
             self._detector.clear()
         if getattr(self, "_smoother", None) is not None:
@@ -889,11 +910,15 @@ class OnlineEstimator:
         self._excited = False
         self._last_good = None
         self._bank, self._candidates = [], []
-        self.changes, self.recalls, self.rejected_steps, self.rows = [], [], [], []
+        self.changes, self.recalls, self.rows = [], [], []
+        self.rejected_steps.clear()
+        self.n_rejected_steps = 0
         self.n_held_out = self.n_dropped = 0
         if self._detector is not None:
             det = self._detector
-            self._detector = ResidualChangeDetector(det.threshold, det.confirm, det.min_dof)
+            self._detector = ResidualChangeDetector(
+                det.threshold, det.confirm, det.min_dof, det.cusum_drift, det.cusum_threshold
+            )
         self._reset_stream()
         self._t_prev, self._n_raw = t_prev, n_raw
         self._latest = self._make_fallback_result(t_prev, Status.WARMING_UP, ())
@@ -1015,11 +1040,16 @@ class OnlineEstimator:
             )
         else:
             det.clear()
+        if det.excursion_started:
+            self._pre_excursion = (state, node)  # the fit before the CUSUM's excursion began
         if verdict is Verdict.UNTESTED or verdict is Verdict.PASS:
             if self.keep_rows:
                 self.rows.append((node_t, self._block_H.copy(), self._block_T.copy()))
+            self._recent.append((node, self._block_H.copy(), self._block_T.copy()))
             return self._solve(t, messages)
         assert state is not None
+        if verdict is Verdict.DRIFT:
+            return self._restart_after_drift(t, node, state, messages)
         qr.restore(state)  # held out (and stays out)
         self.n_held_out += 1
         if len(det.run) == 1:
@@ -1049,11 +1079,65 @@ class OnlineEstimator:
             self._candidates = []
         qr.reset()
         self._excited = False
+        self._recent.clear()
+        self._pre_excursion = None
         messages.append(
-            f"parameter change detected at t = {t:.6g} s (near t = {event.t_change:.6g} s); the fit restarts "
+            f"parameter change detected at t = {event.t_detected:.6g} s (near t = {event.t_change:.6g} s); "
+            "the fit restarts "
             "and the last good estimate is kept until the new data determine the parameters"
         )
         result = self._make_fallback_result(t, Status.WARMING_UP, messages)
+        result.change = event
+        return result
+
+    def _restart_after_drift(self, t: float, node: int, state: Any, messages: list[str]) -> EstimateResult:
+        """CUSUM alarm: the change began with the excursion's first block k_f; restart the fit with
+        the recent blocks whose stencils lie after k_f's (they were fitted into the old fit)."""
+        det = self._detector
+        assert det is not None
+        qr = self._qr
+        pre_state, k_f = self._pre_excursion if self._pre_excursion is not None else (state, node)
+        a, b = _STENCIL_SPAN[self.method]
+        d = self.smoothing_delay
+        event = ChangeEvent(
+            t_detected=t + d * self.h,
+            t_change=self._t0 + (k_f + b + d) * self.h,
+            t_first_failure=self._t0 + k_f * self.h,
+            statistics=tuple(det.excursion),
+            n_held_out=0,
+            test="cusum",
+        )
+        self.changes.append(event)
+        drop_until = k_f + a + b + 2 * d
+        self._drop_until_node = drop_until  # later blocks may straddle the change too
+        det.clear()
+        if self.recall_fits and self._excited and pre_state is not None:
+            old = qr.copy()
+            old.restore(pre_state)
+            self._bank.insert(0, (old, self._last_good, event.t_change))
+            del self._bank[_BANK_SIZE:]
+            self._candidates = [[entry[0].copy(), 0.0, 0, i] for i, entry in enumerate(self._bank) if i > 0]
+        else:
+            self._candidates = []
+        qr.reset()
+        self._excited = False
+        self._pre_excursion = None
+        reuse = [blk for blk in self._recent if blk[0] > drop_until]
+        n_recent = len(self._recent) + 1
+        if node > drop_until:
+            reuse.append((node, self._block_H.copy(), self._block_T.copy()))
+        self._recent.clear()
+        for blk in reuse:
+            qr.update(blk[1], blk[2])
+            self._recent.append(blk)
+        self.n_dropped += n_recent - len(reuse)
+        messages.append(
+            f"parameter change detected at t = {event.t_detected:.6g} s by the CUSUM (began near t = "
+            f"{event.t_change:.6g} s); the fit restarts from {len(reuse)} recent block(s) after it"
+        )
+        result = (
+            self._solve(t, messages) if reuse else self._make_fallback_result(t, Status.WARMING_UP, messages)
+        )
         result.change = event
         return result
 
@@ -1128,6 +1212,7 @@ class OnlineEstimator:
             self._in_rejected_run = False
             return True
         self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
+        self.n_rejected_steps += 1
         msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
         messages.append(msg)
         if not self._in_rejected_run:

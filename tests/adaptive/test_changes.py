@@ -89,7 +89,7 @@ def event_runs() -> list[dict]:
 
 # ----------------------------------------------------------------------------- the detector
 def test_detector_confirms_after_consecutive_failures_and_counts_outliers():
-    det = ResidualChangeDetector(threshold=30.0, confirm=2, min_dof=30)
+    det = ResidualChangeDetector(threshold=30.0, confirm=2, min_dof=30, cusum_threshold=math.inf)
     # s = Δrss / (k σ̂²), σ̂² = rss/dof: 6 rows, rss 60, dof 60 → s = Δrss / 6
     assert det.statistic(12.0, 60.0, 60.0, 6) == pytest.approx(2.0)
     assert det.test(30.0, 60.0, 20.0, 6, 0.0) is Verdict.UNTESTED  # dof below min_dof
@@ -227,3 +227,103 @@ def test_detect_changes_option_validation():
         OnlineEstimator(detect_changes=1)
     with pytest.raises(ValueError, match="threshold"):
         OnlineEstimator(detect_changes=True, change_threshold=0.5)
+
+
+def test_cusum_accumulates_moderate_statistics_and_dates_the_excursion():
+    """s = 6 per block (below the threshold 30) raises S by 3 per block: alarm at the 11th block
+    (S = 33 > 30), dated to the excursion's first block; s ≤ ν never starts one."""
+    det = ResidualChangeDetector(threshold=30.0, cusum_drift=3.0, cusum_threshold=30.0)
+    # s = Δrss / 6 with rss = dof = 60
+    for i in range(5):
+        assert det.test(6.0, 60.0, 60.0, 6, 0.05 * i) is Verdict.PASS  # s = 1
+    assert det.cusum == 0.0
+    verdicts = [det.test(36.0, 60.0, 60.0, 6, 1.0 + 0.05 * i) for i in range(11)]
+    assert verdicts[:10] == [Verdict.PASS] * 10 and verdicts[10] is Verdict.DRIFT
+    assert det.excursion_start_t == 1.0 and det.cusum == pytest.approx(33.0)
+    det.clear()
+    assert det.cusum == 0.0 and det.excursion == []
+    # a lone huge outlier adds at most threshold/2 − ν = 12: no alarm on its own
+    off = ResidualChangeDetector(cusum_threshold=30.0)
+    assert off.test(6e6, 60.0, 60.0, 6, 0.0) is Verdict.FAIL
+    assert off.test(6.0, 60.0, 60.0, 6, 0.05) is Verdict.PASS and off.cusum == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="cusum_drift"):
+        ResidualChangeDetector(cusum_drift=1.0)
+
+
+def test_cusum_option_detects_a_light_release_through_smoothed_noisy_poses():
+    """A 0.54 kg payload at 0.49 m released with no separation velocity (the twist stays
+    continuous) seen through 0.1 mm / 0.01° poses: the per-block test alone misses it (its
+    statistics stay ≈ 3–9), the CUSUM (change_cusum=30) detects it within 2 s and the estimate
+    returns to the robot without payload."""
+    box = Payload.box(mass=0.5413, size=[0.2, 0.3, 0.25], com_B=[0.0929, -0.0976, 0.4730])
+    n = round(45.0 / H)
+    excitation = paper_excitation(n, H, PAPER_MAIN)
+    env = gym.make(
+        "FreeFlyer-v0",
+        payloads=[grasp(10.0, box), release(36.3)],
+        max_episode_steps=n + 1,
+        torque_noise_std=SIGMA_WRENCH,
+        force_noise_std=SIGMA_WRENCH,
+        angular_accel_disturbance_std=SIGMA_ACCEL,
+        linear_accel_disturbance_std=SIGMA_ACCEL,
+        position_noise_std=1e-4,
+        attitude_noise_std=math.radians(0.01),
+        max_position_error=math.inf,
+        max_angular_velocity=math.inf,
+    )
+    obs, _ = env.reset(seed=0, options={"state": initial_state()})
+    t, poses, wrenches = [], [], []
+    for k in range(n):
+        t.append(k * H)
+        poses.append(obs[:7].copy())
+        wrenches.append(excitation[k])
+        obs, _, _, _, _ = env.step(excitation[k] / LIMITS)
+    base = PAPER_MAIN.pi
+    results = {}
+    for cusum in (None, 30.0):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            est = OnlineEstimator("dqvi4", H, detect_changes=True, change_cusum=cusum)
+            res = [est.update(t[k], poses[k], wrenches[k]) for k in range(n)]
+        results[cusum] = (est, res)
+    est, res = results[30.0]
+    after = [c for c in est.changes if c.t_detected > 36.3]
+    assert after and after[0].t_detected < 36.3 + 2.0 and after[0].test == "cusum"
+    assert max(errors(res[-1].pi, base).values()) < 0.01
+    est0, res0 = results[None]
+    assert not [c for c in est0.changes if c.t_detected > 36.3]  # missed without the CUSUM
+    assert max(errors(res0[-1].pi, base).values()) > 0.05
+
+
+def errors(pi_hat, pi_true) -> dict[str, float]:
+    return group_errors(InertialParameters.from_pi(pi_hat), InertialParameters.from_pi(pi_true))
+
+
+def test_forgetting_tracks_a_slow_drift_without_false_detections():
+    """Fuel use: mass and inertia fall by 10 % over 60 s (continuous twist; simulated step by step
+    with the current parameters).  Change detection stays silent; forgetting λ = 0.99 (memory
+    h/(1 − λ) = 5 s) tracks it with a lag error ≈ rate × memory = 0.17 %/s × 5 s ≈ 0.8 %, while
+    λ = 1 averages over the run (≈ 5 %)."""
+    from freeflyer_env.dynamics import simulate
+
+    n = round(60.0 / H)
+    rng = np.random.default_rng(0)
+    excitation = paper_excitation(n, H, PAPER_MAIN)
+    x = initial_state()
+    poses, pis = [], []
+    for k in range(n + 1):
+        scale = 1.0 - 0.1 * min(k * H / 60.0, 1.0)
+        p = InertialParameters(PAPER_MAIN.mass * scale, PAPER_MAIN.com_B, PAPER_MAIN.inertia_B * scale)
+        pis.append(p.pi)
+        poses.append(np.concatenate([x[4:7], x[0:4]]))
+        if k < n:
+            x = simulate(x, p, excitation[k : k + 1], H, rng.normal(0.0, SIGMA_ACCEL, (1, 6)))[-1]
+    wrenches = excitation + rng.normal(0.0, SIGMA_WRENCH, excitation.shape)
+    final = {}
+    for lam in (1.0, 0.99):
+        est = OnlineEstimator("dqvi4", H, detect_changes=True, forgetting=lam)
+        for k in range(n):
+            res = est.update(k * H, poses[k], wrenches[k])
+        assert est.changes == []
+        final[lam] = max(errors(res.pi, pis[n - 1]).values())
+    assert final[0.99] < 0.015 and final[1.0] > 0.03, final
