@@ -116,6 +116,7 @@ def main() -> None:
     obs, info = env.reset(seed=args.seed, options={"state": initial_state()})
     est = OnlineEstimator("dqvi4", H, detect_changes=True, change_cusum=args.cusum)
     times = np.zeros(n)
+    cpu = np.zeros(n)  # thread CPU time: excludes preemption by other processes
     true_events: list[float] = []
     check_at: dict[int, float] = {}  # step index → event time (5 s after each event)
     errors_5s: list[float] = []
@@ -124,9 +125,10 @@ def main() -> None:
     params = np.asarray(info["params"], dtype=float)
     print(f"{len(schedule)} scheduled events over {n * H:.0f} s; blocks of {BLOCK} steps:")
     print(
-        "| steps | update median [us] | p99 [us] | RSS [MB] | items held by the estimator | changes so far |"
+        "| steps | update median [us] | p99 [us] | CPU p99 / max [us] | RSS [MB] | items held by the "
+        "estimator | changes so far |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     t_wall = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -136,9 +138,11 @@ def main() -> None:
             # §7 multisine plus a weak rate damping on the measured twist (keeps |ω| bounded over
             # hours of random grasps); the estimator gets this commanded wrench
             wrench = np.clip(excitation[k] - DAMPING * obs[7:13], -LIMITS, LIMITS)
+            c0 = time.thread_time_ns()
             t0 = time.perf_counter_ns()
             res = est.update(t_k, pose, wrench)
             times[k] = time.perf_counter_ns() - t0
+            cpu[k] = time.thread_time_ns() - c0
             # checks (the estimate at t_k against the parameters in effect over [t_k, t_{k+1}))
             if res.pi is not None:
                 if not np.all(np.isfinite(res.pi)) or not math.isfinite(res.rss):
@@ -166,10 +170,12 @@ def main() -> None:
                 raise RuntimeError(f"episode ended at step {k}")
             if (k + 1) % BLOCK == 0:
                 blk = times[k + 1 - BLOCK : k + 1] / 1e3
+                blk_cpu = cpu[k + 1 - BLOCK : k + 1] / 1e3
                 rss = _rss_mb()
                 held = _estimator_items(est)
                 print(
-                    f"| {k + 1} | {np.median(blk):.1f} | {np.percentile(blk, 99):.0f} | {rss:.1f} | "
+                    f"| {k + 1} | {np.median(blk):.1f} | {np.percentile(blk, 99):.0f} | "
+                    f"{np.percentile(blk_cpu, 99):.0f} / {blk_cpu.max():.0f} | {rss:.1f} | "
                     f"{held} | {len(est.changes)} |"
                 )
     wall = time.perf_counter() - t_wall
