@@ -225,3 +225,39 @@ def test_detect_changes_reports_the_grasp_time(capsys, tmp_path):
     assert abs(off["estimate"]["mass"] - 7.0) > 0.2  # the old rows bias the fit without detection
     assert main([str(path), "--detect-changes"]) == 0
     assert "change: detected at t = 10.1" in capsys.readouterr().out
+
+
+def test_smooth_auto_and_window_on_noisy_poses(capsys, tmp_path):
+    """A log with 0.1 mm / 0.01° pose noise from FreeFlyer-v0's sensor model: the default
+    (--smooth auto) and --smooth 13 give the mass within 0.5 %; --smooth none is biased by the
+    noise (errors in variables, ESTIMATOR_SPEC §10)."""
+    import gymnasium as gym
+
+    import freeflyer_env  # noqa: F401
+
+    n = round(20.0 / H)
+    W = paper_excitation(n, H, PAPER_MAIN)
+    env = gym.make(
+        "FreeFlyer-v0",
+        max_episode_steps=n + 1,
+        torque_noise_std=1e-3 / np.sqrt(H),
+        force_noise_std=1e-3 / np.sqrt(H),
+        position_noise_std=1e-4,
+        attitude_noise_std=np.radians(0.01),
+        max_position_error=float("inf"),
+    )
+    obs, _ = env.reset(seed=4, options={"state": initial_state()})
+    t, poses = [], []
+    for k in range(n):
+        t.append(k * H)
+        poses.append(obs[:7].copy())
+        obs, _, _, _, _ = env.step(W[k] / np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0]))
+    path = tmp_path / "noisy.csv"
+    write_log_csv(path, t, poses, W)
+    for extra in ([], ["--smooth", "13"]):
+        out = _json(capsys, [str(path), "--json", *extra])
+        assert abs(out["estimate"]["mass"] - 5.0) < 0.025, (extra, out["estimate"]["mass"])
+    raw = _json(capsys, [str(path), "--json", "--smooth", "none"])
+    assert abs(raw["estimate"]["mass"] - 5.0) > 0.25
+    assert main([str(path)]) == 0
+    assert "smoothing auto (chose window" in capsys.readouterr().out
