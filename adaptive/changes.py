@@ -124,11 +124,11 @@ class ResidualChangeDetector:
     CUSUM ``S ← max(0, S + min(s, threshold/2) − cusum_drift)`` over the tested blocks, alarm when
     ``S > cusum_threshold`` (:attr:`Verdict.DRIFT`); the change is dated to the first block of the
     excursion (where S left 0).  Clipping at half the threshold keeps a lone outlier from raising
-    the alarm on its own.  The estimator leaves it off by default (``change_cusum=None``).
-    Measured without events (60 s, 4 seeds each at §7 noise, 10×, and with 0.1 mm / 1 mm pose
-    noise smoothed; clip at the threshold): max S 5.5 for ν = 3 (level 30); but in long runs
-    with heavy payloads and smoothed noisy poses the residual level varies with the motion and
-    the CUSUM raises false alarms (benchmarks/bench_soak.py --cusum 30).
+    the alarm on its own.  Measured without events (60 s runs: 20 seeds at §7 noise and at 10×,
+    10 seeds each with 0.1 mm and 1 mm pose noise, smoothed): no alarm, max S 4.8 (level 30).  In
+    the long soak with heavy payloads (benchmarks/bench_soak.py) the smoothed rows' residual
+    level varies with the motion and some alarms are spurious (the fit then restarts and
+    reconverges).
 
     Arguments:
         threshold: a block fails when ``s > threshold`` (> 1).

@@ -84,7 +84,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
-from adaptive.changes import DEFAULT_CONFIRM, DEFAULT_THRESHOLD, ChangeEvent, ResidualChangeDetector, Verdict
+from adaptive.changes import (
+    DEFAULT_CONFIRM,
+    DEFAULT_CUSUM_THRESHOLD,
+    DEFAULT_THRESHOLD,
+    ChangeEvent,
+    ResidualChangeDetector,
+    Verdict,
+)
 from adaptive.dualquat import skew
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.recursive import RecursiveQR
@@ -547,11 +554,13 @@ class OnlineEstimator:
         change_threshold, change_confirm: the detector's threshold on the normalised innovation
             (default 30) and the number of consecutive failing blocks that confirm a change
             (default 2); see :class:`adaptive.changes.ResidualChangeDetector`.
-        change_cusum: the alarm level of the detector's CUSUM (drift 3 per block) for changes too
-            small for the per-block threshold, e.g. 30; None (default) = off.  Measured in the soak
-            (benchmarks/bench_soak.py, smoothed 0.1 mm poses): it catches light releases the
-            per-block test misses, but the smoothed rows' residual level varies with the motion and
-            raises false alarms (restarts) too, hence off by default.
+        change_cusum: the alarm level of the detector's CUSUM (drift 3 per block, statistics clipped
+            at half the threshold) for changes too small for the per-block threshold, default 30;
+            None = off.  It catches e.g. light releases seen through smoothed noisy poses, which
+            the per-block test misses (the soak, benchmarks/bench_soak.py); no false detection in
+            the 60 s no-event runs (20 seeds, §7 noise and 10×; 10 seeds with 0.1 mm / 1 mm pose
+            noise: max CUSUM 4.8); after a CUSUM alarm the fit restarts from the recent blocks
+            after the excursion's start.
         recall_fits: with change detection, keep the fits of the last few parameter states (up to
             4) and, after a change, test the first new blocks against them as well: when one of
             them explains 8 new blocks (mean normalised innovation < 3, none above the threshold),
@@ -598,7 +607,7 @@ class OnlineEstimator:
         change_threshold: float = DEFAULT_THRESHOLD,
         change_confirm: int = DEFAULT_CONFIRM,
         recall_fits: bool = True,
-        change_cusum: float | None = None,
+        change_cusum: float | None = DEFAULT_CUSUM_THRESHOLD,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")

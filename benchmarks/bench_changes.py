@@ -154,22 +154,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--methods", default="dqvi4,dqvi")
+    parser.add_argument(
+        "--cusum", type=float, default=30.0, help="change_cusum level (default 30; <= 0: off)"
+    )
+    parser.add_argument("--no-recall-off", action="store_true", help="skip the recall_fits=False rows")
     args = parser.parse_args()
+    if args.cusum is not None and args.cusum <= 0:
+        args.cusum = None
     seeds = range(args.seeds)
-    print(f"{args.seeds} seeds; values: median [min, max] over seeds; h = {H} s")
+    print(f"{args.seeds} seeds; values: median [min, max] over seeds; h = {H} s; change_cusum {args.cusum}")
     print(
         "| method | recall | noise | event | detection delay [s] | time to 1 % [s] | final max error "
         "| spurious |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for method in args.methods.split(","):
-        for recall in (True, False):
+        for recall in (True,) if args.no_recall_off else (True, False):
             for scale in (1.0, 10.0):
                 rows: dict[str, list] = {"grasp": [], "release": []}
                 spurious = 0
                 for seed in seeds:
                     run = simulate_env(seed, 30.0, EVENTS, noise_scale=scale)
-                    est, res, _ = stream(run, method, recall_fits=recall)
+                    est, res, _ = stream(run, method, recall_fits=recall, change_cusum=args.cusum)
                     for r in score_events(run, est, res):
                         rows[r["kind"]].append(r)
                         spurious += r["extra_detections"]
@@ -192,7 +198,7 @@ def main() -> None:
             threshold = None
             for seed in seeds:
                 run = simulate_env(1000 + seed, 60.0, (), noise_scale=scale)
-                est, _, tu = stream(run, method)
+                est, _, tu = stream(run, method, change_cusum=args.cusum)
                 n_false += len(est.changes)
                 assert est._detector is not None
                 margins.append(est._detector.max_passing_statistic)

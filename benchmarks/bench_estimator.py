@@ -2,6 +2,8 @@
 
 Cases (h = 0.05 s, §7 excitation, 2,400 samples = 120 s per run, noise of §7):
   (a) main set: the LS solution is consistent, the SDP is skipped (Cholesky test only);
+  (c) as (a) with change detection (block test by a tentative QR update, snapshot/restore);
+  (d) as (a) with pose smoothing, window 13 (streaming PoseSmoother, local-chart attitudes);
   (b) a body whose inertia about the CoM violates the triangle inequality (J_C = diag(0.5, 0.5, 1.5)):
       the LS fit converges to an inconsistent π, so the constraint is active at (almost) every step;
   (b') as (b) with the SDP forced through clarabel (no active-set Newton shortcut);
@@ -47,8 +49,10 @@ def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
     return log_from_states(X, W + rng.normal(0.0, 1e-3 / math.sqrt(H), W.shape), H)
 
 
-def time_updates(log: RobotLog, method: str, force_clarabel: bool = False, keep_qr: bool = False):
-    est = OnlineEstimator(method, H)
+def time_updates(
+    log: RobotLog, method: str, force_clarabel: bool = False, keep_qr: bool = False, **kwargs: object
+):
+    est = OnlineEstimator(method, H, **kwargs)
     if force_clarabel:
         est._sdp.force_clarabel = True
     twists = log.twists if method == "fd" else None
@@ -140,18 +144,20 @@ def main() -> None:
     medians: dict[str, float] = {}
     qr_states = None
     cases = [
-        ("(a) LS consistent, dqvi4 (default)", log_a, "dqvi4", False),
-        ("(a) LS consistent, dqvi", log_a, "dqvi", False),
-        ("(a) LS consistent, fd", log_a, "fd", False),
-        ("(b) constraint active, dqvi4", log_b, "dqvi4", False),
-        ("(b) constraint active, dqvi", log_b, "dqvi", False),
-        ("(b') constraint active, dqvi4, SDP via clarabel", log_b, "dqvi4", True),
+        ("(a) LS consistent, dqvi4 (default)", log_a, "dqvi4", False, {}),
+        ("(a) LS consistent, dqvi", log_a, "dqvi", False, {}),
+        ("(a) LS consistent, fd", log_a, "fd", False, {}),
+        ("(c) as (a) dqvi4, detect_changes=True", log_a, "dqvi4", False, {"detect_changes": True}),
+        ("(d) as (a) dqvi4, smooth=13", log_a, "dqvi4", False, {"smooth": 13}),
+        ("(b) constraint active, dqvi4", log_b, "dqvi4", False, {}),
+        ("(b) constraint active, dqvi", log_b, "dqvi", False, {}),
+        ("(b') constraint active, dqvi4, SDP via clarabel", log_b, "dqvi4", True, {}),
     ]
-    for name, log, method, force in cases:
+    for name, log, method, force, kwargs in cases:
         best = None
         for r in range(args.repeats):
             keep = qr_states is None and r == 0 and name.startswith("(b)")
-            t_us, active, res, states, sdp_us = time_updates(log, method, force, keep_qr=keep)
+            t_us, active, res, states, sdp_us = time_updates(log, method, force, keep, **kwargs)
             if states:
                 qr_states = states
             if best is None or np.median(t_us) < np.median(best[0]):

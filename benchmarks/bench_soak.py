@@ -91,7 +91,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--verbose", action="store_true", help="one line per event")
-    parser.add_argument("--cusum", type=float, default=None, help="change_cusum level (default off)")
+    parser.add_argument(
+        "--cusum", type=float, default=30.0, help="change_cusum level (default 30; <= 0: off)"
+    )
     parser.add_argument("--pose-noise", type=float, default=1e-4, help="position noise std [m] (0: exact)")
     args = parser.parse_args()
     n = args.steps
@@ -114,7 +116,8 @@ def main() -> None:
         max_angular_velocity=math.inf,
     )
     obs, info = env.reset(seed=args.seed, options={"state": initial_state()})
-    est = OnlineEstimator("dqvi4", H, detect_changes=True, change_cusum=args.cusum)
+    cusum = args.cusum if args.cusum > 0 else None
+    est = OnlineEstimator("dqvi4", H, detect_changes=True, change_cusum=cusum)
     times = np.zeros(n)
     cpu = np.zeros(n)  # thread CPU time: excludes preemption by other processes
     true_events: list[float] = []
@@ -190,7 +193,13 @@ def main() -> None:
         else:
             missed += 1
     matched = sum(1 for d in detected if any(te < d <= te + slack for te in true_events))
-    extra = len(detected) - matched
+    late = sum(
+        1
+        for d in detected
+        if not any(te < d <= te + slack for te in true_events)
+        and any(te < d <= te + 5.0 for te in true_events)
+    )
+    extra = len(detected) - matched - late
     print()
     print(f"wall time {wall:.0f} s for {n} steps (env + estimator); smoothing window {est.smoothing_window}")
     print(
@@ -200,8 +209,8 @@ def main() -> None:
     d = np.array(delays) if delays else np.array([math.nan])
     print(
         f"events: {len(true_events)}; detected within {slack:.2f} s: {len(delays)} (delay median "
-        f"{np.median(d):.3g} s, max {d.max():.3g} s); missed {missed}; extra detections {extra}; "
-        f"recalls {len(est.recalls)}"
+        f"{np.median(d):.3g} s, max {d.max():.3g} s); not within it {missed}; later detections (within "
+        f"5 s of an event) {late}; other detections {extra}; recalls {len(est.recalls)}"
     )
     if args.verbose:
         for te, err in zip(true_events, errors_5s, strict=False):

@@ -301,9 +301,10 @@ def errors(pi_hat, pi_true) -> dict[str, float]:
 
 def test_forgetting_tracks_a_slow_drift_without_false_detections():
     """Fuel use: mass and inertia fall by 10 % over 60 s (continuous twist; simulated step by step
-    with the current parameters).  Change detection stays silent; forgetting λ = 0.99 (memory
-    h/(1 − λ) = 5 s) tracks it with a lag error ≈ rate × memory = 0.17 %/s × 5 s ≈ 0.8 %, while
-    λ = 1 averages over the run (≈ 5 %)."""
+    with the current parameters).  With forgetting λ = 0.99 (memory h/(1 − λ) = 5 s) the detector
+    stays silent and the fit tracks with a lag error ≈ rate × memory = 0.17 %/s × 5 s ≈ 0.8 %;
+    λ = 1 without the CUSUM averages over the run (≈ 5 %); λ = 1 with the CUSUM flags the
+    accumulated drift (restarts) and ends closer than the average."""
     from freeflyer_env.dynamics import simulate
 
     n = round(60.0 / H)
@@ -319,11 +320,14 @@ def test_forgetting_tracks_a_slow_drift_without_false_detections():
         if k < n:
             x = simulate(x, p, excitation[k : k + 1], H, rng.normal(0.0, SIGMA_ACCEL, (1, 6)))[-1]
     wrenches = excitation + rng.normal(0.0, SIGMA_WRENCH, excitation.shape)
-    final = {}
-    for lam in (1.0, 0.99):
-        est = OnlineEstimator("dqvi4", H, detect_changes=True, forgetting=lam)
+    final, kinds = {}, {}
+    for lam, cusum in ((0.99, 30.0), (1.0, None), (1.0, 30.0)):
+        est = OnlineEstimator("dqvi4", H, detect_changes=True, forgetting=lam, change_cusum=cusum)
         for k in range(n):
             res = est.update(k * H, poses[k], wrenches[k])
-        assert est.changes == []
-        final[lam] = max(errors(res.pi, pis[n - 1]).values())
-    assert final[0.99] < 0.015 and final[1.0] > 0.03, final
+        kinds[lam, cusum] = [c.test for c in est.changes]
+        final[lam, cusum] = max(errors(res.pi, pis[n - 1]).values())
+    assert kinds[0.99, 30.0] == [] and kinds[1.0, None] == [], kinds
+    assert kinds[1.0, 30.0] and set(kinds[1.0, 30.0]) == {"cusum"}
+    assert final[0.99, 30.0] < 0.015 and final[1.0, None] > 0.03, final
+    assert final[1.0, 30.0] < final[1.0, None]
