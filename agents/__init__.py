@@ -1,1 +1,14 @@
-"""Optional RL agents (the ``rl`` extra: stable-baselines3 + torch)."""
+"""Optional RL agents (the ``rl`` extra: stable-baselines3 + torch).
+
+Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerExcitation-v0``
+(:mod:`freeflyer_env.envs.excitation`):
+
+* :mod:`agents.train` — PPO training (``python -m agents.train`` / ``freeflyer-train-excitation``);
+* :mod:`agents.evaluate` — comparison with non-learned baselines on held-out robots
+  (``python -m agents.evaluate``);
+* :mod:`agents.baselines` — zero wrench, random multisine, the seed paper's sinusoids and the
+  information-optimal (D-optimal) multisine;
+* ``agents/policies/ppo_excitation.zip`` — the shipped policy (see ``agents/README.md``).
+
+Importing :mod:`agents` itself imports neither torch nor stable-baselines3.
+"""

@@ -37,7 +37,7 @@ from adaptive.excitation import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PH
 from adaptive.inertia import InertialParameters
 from adaptive.regressors import dqvi4_regressor
 from adaptive.robots import PRESETS
-from freeflyer_env.dynamics import simulate
+from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 
 FloatArray = NDArray[np.float64]
 
@@ -55,6 +55,9 @@ INFO_OPTIMAL_CACHE = Path(__file__).parent / "policies" / "information_optimal.j
 #: Frequency bounds of the optimised multisine [Hz] (0.05 Hz: one period in 20 s; 1 Hz: 20 samples
 #: per period).
 FREQ_BOUNDS_HZ = (0.05, 1.0)
+#: The env's termination thresholds (defaults of FreeFlyerExcitation-v0) [rad/s], [m].
+LOST_ANGULAR_SPEED = 10.0
+LOST_DISTANCE = 5.0
 
 
 @dataclass(frozen=True)
@@ -144,11 +147,17 @@ def information_objective(
     ms = Multisine(x[:6], x[6:12], x[12:18])
     actions = ms.actions(n_steps, dt)
     W = actions * _limits(torque_limit, force_limit)
-    x0 = np.zeros(13)
-    x0[0] = 1.0
-    X = simulate(x0, nominal, W, dt)
-    if not np.all(np.isfinite(X)):
-        return 1e6
+    model = RigidBodyModel.from_params(nominal)
+    X = np.empty((n_steps + 1, 13))
+    X[0] = 0.0
+    X[0, 0] = 1.0
+    for k in range(n_steps):
+        X[k + 1] = integrate_interval(X[k], model, W[k], dt)
+        s = X[k + 1]
+        # the env would terminate here (lost / tumbling): stop (a spinning body is also slow to
+        # integrate); the sooner, the worse
+        if s[7:10] @ s[7:10] > LOST_ANGULAR_SPEED**2 or s[4:7] @ s[4:7] > LOST_DISTANCE**2:
+            return 1e4 * (2.0 - k / n_steps)
     poses = X[:, [4, 5, 6, 0, 1, 2, 3]]
     rows = dqvi4_regressor(poses, W, dt)
     tr = float(np.trace(nominal.inertia_B))
@@ -176,15 +185,25 @@ def information_optimal_multisine(
     **objective_kwargs: Any,
 ) -> tuple[Multisine, dict[str, Any]]:
     """Optimise the multisine for ``nominal`` (L-BFGS-B from ``n_starts`` starts: the paper's
-    frequencies/phases at half amplitude, then random ones); returns it and a record of the run."""
+    frequencies and torque phases at half the §7 body-scaled amplitudes, force phases π/2, then
+    random ones on that scale); returns it and a record of the run."""
     rng = np.random.default_rng(seed)
     bounds = [(0.0, 1.0)] * 6 + [FREQ_BOUNDS_HZ] * 6 + [(0.0, 2 * np.pi)] * 6
-    starts = [np.concatenate([np.full(6, 0.5), PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD])]
+    # starts on the body's scale: half the paper's body-scaled amplitudes, then random ones
+    # (per group at most that scale); otherwise a light body starts out tumbling
+    lim = _limits(objective_kwargs.get("torque_limit", 2.0), objective_kwargs.get("force_limit", 3.0))
+    body = PAPER_AMPLITUDES.copy()
+    body[:3] *= np.trace(nominal.inertia_B) / 6.5
+    body[3:] *= nominal.mass / 5.0
+    body = np.minimum(body / lim, 1.0)
+    # force phases π/2 (cosines): a force A cos(2πft) from rest gives a bounded, drift-free
+    # displacement, so the starts stay in the box (with the paper's phases the body drifts away)
+    drift_free = np.concatenate([PAPER_PHASES_RAD[:3], np.full(3, np.pi / 2)])
+    starts = [np.concatenate([0.5 * body, PAPER_FREQUENCIES_HZ, drift_free])]
     for _ in range(n_starts - 1):
+        phases = np.concatenate([rng.uniform(0, 2 * np.pi, 3), np.full(3, np.pi / 2)])
         starts.append(
-            np.concatenate(
-                [rng.uniform(0.2, 0.8, 6), rng.uniform(*FREQ_BOUNDS_HZ, 6), rng.uniform(0, 2 * np.pi, 6)]
-            )
+            np.concatenate([body * rng.uniform(0.2, 0.8, 6), rng.uniform(*FREQ_BOUNDS_HZ, 6), phases])
         )
     best = None
     t0 = time.perf_counter()
@@ -237,34 +256,37 @@ def load_information_optimal(path: Path = INFO_OPTIMAL_CACHE) -> dict[str, Multi
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Recompute the cache of information-optimal multisines for every preset."""
+    """Recompute the cached information-optimal multisines (all presets, or ``--presets``); the
+    cache file is rewritten after every preset (existing entries of other presets are kept)."""
     import argparse
 
     p = argparse.ArgumentParser(description="Optimise the information-optimal multisine of every preset.")
     p.add_argument("--out", default=str(INFO_OPTIMAL_CACHE))
-    p.add_argument("--starts", type=int, default=4)
-    p.add_argument("--maxiter", type=int, default=60)
+    p.add_argument("--starts", type=int, default=2)
+    p.add_argument("--maxiter", type=int, default=25)
+    p.add_argument("--presets", default=",".join(PRESETS), help="comma-separated preset names")
     args = p.parse_args(argv)
-    out: dict[str, Any] = {
-        "settings": {
-            "starts": args.starts,
-            "maxiter": args.maxiter,
-            "n_steps": 400,
-            "dt": 0.05,
-            "penalty_weight": 10.0,
-        },
-        "presets": {},
+    path = Path(args.out)
+    out: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"presets": {}}
+    settings = {
+        "starts": args.starts,
+        "maxiter": args.maxiter,
+        "n_steps": 400,
+        "dt": 0.05,
+        "penalty_weight": 10.0,
     }
-    for name, params in PRESETS.items():
-        _ms, rec = information_optimal_multisine(params, n_starts=args.starts, maxiter=args.maxiter)
-        out["presets"][name] = rec
+    for name in [n.strip() for n in args.presets.split(",") if n.strip()]:
+        if name not in PRESETS:
+            raise SystemExit(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
+        _ms, rec = information_optimal_multisine(PRESETS[name], n_starts=args.starts, maxiter=args.maxiter)
+        out["presets"][name] = {**rec, "settings": settings}
         print(
             f"{name}: objective {rec['objective']:.3f} "
             f"({rec['evaluations']} evaluations, {rec['seconds']} s)",
             flush=True,
         )
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=2))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=2))
     return 0
 
 

@@ -6,8 +6,9 @@ Every strategy runs on the same held-out episodes: ``env.reset(seed=s)`` with
 streams), so the robot, start state and all noise draws are identical across strategies; same
 actuator limits, workspace, speed limits and duration (the env's defaults unless ``--env-kwargs``).
 
-Strategies: the learned policy (deterministic, ``--policy``, default the shipped
-``agents/policies/ppo_excitation.zip``), zero wrench, a random multisine (seeded per robot), the
+Strategies: the learned policy (``--policy``, default the shipped
+``agents/policies/ppo_excitation.zip``; sampled actions as trained, seeded, and its mean action
+alone), zero wrench, a random multisine (seeded per robot), the
 seed paper's sinusoids scaled to the limits and body-scaled, and the information-optimal
 multisine of the episode's nominal robot (:mod:`agents.baselines`).
 
@@ -87,13 +88,20 @@ def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> d
     }
 
 
-def learned_strategy(policy_path: str | Path) -> Strategy:
+def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> Strategy:
+    """The PPO policy.  By default its actions are *sampled* (the Gaussian policy as trained, with
+    torch's generator seeded by the episode's seed, so evaluations are reproducible):
+    the trained policy's mean action keeps the robot in the box and its learned noise (std ≈
+    0.13–0.34 of the limits) is a large part of the excitation (see agents/README.md), so the
+    mean action alone (``deterministic=True``) excites much less."""
+    import torch
     from stable_baselines3 import PPO
 
     model = PPO.load(str(policy_path), device="cpu")
 
     def make(env: FreeFlyerExcitationEnv, seed: int):
-        return lambda obs, t: model.predict(obs, deterministic=True)[0]
+        torch.manual_seed(seed)
+        return lambda obs, t: model.predict(obs, deterministic=deterministic)[0]
 
     return make
 
@@ -121,7 +129,8 @@ def info_optimal_strategy() -> Strategy:
 def default_strategies(policy: str | Path | None) -> dict[str, Strategy]:
     strategies: dict[str, Strategy] = {}
     if policy is not None:
-        strategies["learned policy (PPO)"] = learned_strategy(policy)
+        strategies["learned policy (PPO, sampled)"] = learned_strategy(policy)
+        strategies["learned policy (PPO, mean action)"] = learned_strategy(policy, deterministic=True)
     lim = lambda env: (float(env._action_scale[0]), float(env._action_scale[3]))  # noqa: E731
     strategies.update(
         {

@@ -2,18 +2,19 @@
 
 Why PPO (and not SAC).  The env is cheap to simulate (≈ 0.3 ms per step including the estimator)
 and the training budget is wall-clock on two shared CPU cores.  PPO spends that budget on
-environment steps: one gradient pass per rollout of ``n_envs × n_steps`` samples, a few
-milliseconds per thousand steps, so ~1–2 M steps fit in 15 minutes.  SAC does a gradient step
-per environment step (two critics and an actor, batch 256): on this CPU that is ≈ 3–5 ms per
-step, i.e. at most ≈ 200–300 k steps in the same time, and its replay buffer does not buy much
+environment steps: one gradient pass per rollout of ``n_envs × n_steps`` samples, so the run is
+env-bound (measured: ≈ 1,500 steps/s with 8 in-process envs on an idle core, ≈ 800 steps/s on the
+shared, loaded machine: the shipped 1.2 M-step policy took 25 min).  SAC does a gradient step
+per environment step (two critics and an actor, batch 256): on this CPU that is several ms per
+step, i.e. only a few hundred thousand steps in the same time, and its replay buffer buys little
 when samples are this cheap.  PPO is also insensitive to the reward's scale (advantages are
-normalised), works directly with the telescoping "decrease of log error" reward and with SB3's
-vector envs, and gives a deterministic (mean) policy for evaluation.
+normalised), works directly with SB3's vector envs, and its Gaussian policy's learned noise
+turned out to be part of the excitation (see agents/README.md).
 
 Usage (console script ``freeflyer-train-excitation`` once registered, meanwhile
 ``python -m agents.train``)::
 
-    python -m agents.train --timesteps 1500000 --seed 0 --out runs/ppo_excitation
+    python -m agents.train --timesteps 1200000 --seed 0 --out runs/ppo_excitation
 
 writes ``DIR/policy.zip`` (the SB3 PPO model), ``DIR/config.json`` (every setting, the env
 kwargs, the SB3 and torch versions, the command line, the wall time), ``DIR/progress.csv``
@@ -157,6 +158,7 @@ def plot_learning_curve(progress_csv: Path, out_png: Path) -> bool:
     err = np.array([float(r["median_final_error"]) for r in rows])
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
     a1.plot(t, ret)
+    a1.set_yscale("symlog", linthresh=1.0)
     a1.set_ylabel("mean episode return (last 100)")
     a1.grid(True, alpha=0.3)
     a2.semilogy(t, err)
@@ -172,7 +174,7 @@ def plot_learning_curve(progress_csv: Path, out_png: Path) -> bool:
 
 def train(
     out_dir: str | Path,
-    timesteps: int = 1_500_000,
+    timesteps: int = 1_200_000,
     seed: int = 0,
     n_envs: int = 8,
     vec: str = "dummy",
@@ -260,7 +262,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train a PPO excitation policy on FreeFlyerExcitation-v0 (stable-baselines3).",
     )
     p.add_argument("--out", required=True, help="output directory (policy.zip, config.json, progress.csv)")
-    p.add_argument("--timesteps", type=int, default=1_500_000, help="environment steps (default 1.5M)")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=1_200_000,
+        help="environment steps (default 1.2M, as the shipped policy)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of PPO and of the training envs (default 0)")
     p.add_argument("--n-envs", type=int, default=8, help="parallel envs (default 8)")
     p.add_argument(

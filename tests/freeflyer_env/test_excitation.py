@@ -55,12 +55,13 @@ def test_gymnasium_check_env():
 
 
 def test_sb3_check_env_and_vector_env():
-    sb3 = pytest.importorskip("stable_baselines3")
+    pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     sb3_check_env(FreeFlyerExcitationEnv(), warn=False)
-    venv = make_vec_env(FreeFlyerExcitationEnv, n_envs=2, seed=3, vec_env_cls=sb3.common.vec_env.DummyVecEnv)
+    venv = make_vec_env(FreeFlyerExcitationEnv, n_envs=2, seed=3, vec_env_cls=DummyVecEnv)
     obs = venv.reset()
     assert obs.shape == (2, len(EXCITATION_OBSERVATION_LABELS))
     for _ in range(5):
