@@ -39,7 +39,7 @@ def simulate_env(seed: int, duration: float, events=(), noise_scale: float = 1.0
         "FreeFlyer-v0",
         robot="paper",
         payloads=list(events),
-        max_episode_steps=None,
+        max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
         torque_noise_std=SIGMA_WRENCH * noise_scale,
         force_noise_std=SIGMA_WRENCH * noise_scale,
         angular_accel_disturbance_std=SIGMA_ACCEL * noise_scale,

@@ -201,7 +201,7 @@ def test_detect_changes_reports_the_grasp_time(capsys, tmp_path):
     env = gym.make(
         "FreeFlyer-v0",
         payloads=[grasp(10.0, Payload.box(mass=2.0, size=[0.1] * 3, com_B=[0.3, -0.2, 0.15]))],
-        max_episode_steps=None,
+        max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
         torque_noise_std=1e-3 / np.sqrt(H),
         force_noise_std=1e-3 / np.sqrt(H),
         max_position_error=float("inf"),

@@ -37,7 +37,7 @@ def simulate_env(seed: int, duration: float, pose_noise=(0.0, 0.0), events=()) -
         "FreeFlyer-v0",
         robot="paper",
         payloads=list(events),
-        max_episode_steps=None,
+        max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
         torque_noise_std=SIGMA_WRENCH,
         force_noise_std=SIGMA_WRENCH,
         angular_accel_disturbance_std=SIGMA_ACCEL,
