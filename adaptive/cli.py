@@ -3,10 +3,14 @@
 Contract: ARCHITECTURE.md §4.2 (options, JSON keys, trace columns, exit status); the log format is
 §4.1 (:mod:`adaptive.logs`).  Exit status 0 on success, 2 on bad input (a missing or unreadable
 file, a log breaking a rule of §4.1, a bad option value, ``--method fd`` without twist columns,
-an option not implemented yet) with one line on stderr and no traceback.
+``--method fd`` with ``--smooth N``) with one line on stderr and no traceback.
 
 Besides the contract's JSON keys the object has ``"status"`` (the final :class:`Status` value, e.g.
 ``"insufficient_excitation"``; ``"estimate"`` is then the prior or null) and ``"n_rows"``.
+``"changes"`` lists the times [s] at which ``--detect-changes`` confirmed a parameter change
+(detection times; the change itself lies up to 0.2 s earlier, plus ``window // 2`` samples with
+pose smoothing).  ``--smooth auto`` (default) smooths only noisy poses (see
+:mod:`adaptive.estimator`); with smoothing the estimates lag the log by ``window // 2`` samples.
 """
 
 from __future__ import annotations
