@@ -157,11 +157,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     pseudo-inertia SDP solution (``adaptive.sdp.ConsistentLeastSquares`` on the estimator's R, z),
     which is recomputed only every ``solve_every`` steps (default 5) and on the last step; in
     between the last consistent estimate is kept.  This is the estimator's own consistent answer at
-    those steps at a fraction of the cost (measured: ≈ 0.35 ms per env step with the SDP solved
-    whenever needed, ≈ 0.25 ms with ``solve_every=5``, 2-core machine; ``benchmarks/
-    bench_excitation.py``).  At a payload event the estimator is restarted (oracle change
-    detection) and the error baseline is re-taken against the new truth, so the event itself is
-    neither rewarded nor penalised.
+    those steps at a fraction of the cost (measured, ``benchmarks/bench_excitation.py``, §7 excitation
+    of the paper robot, 2-core machine at load ≈ 2: 0.43 ms per env step with ``solve_every=1``,
+    0.33 ms with the default 5, against 0.065 ms for ``FreeFlyer-v0``).  At a payload event the
+    estimator is restarted (oracle change detection) and the error baseline is re-taken against
+    the new truth, so the event itself is neither rewarded nor penalised.
 
     By default the actuators have the seed paper's wrench noise (σ = 1e-3/√0.05 = 4.47e-3 Nm, N per
     axis, ESTIMATOR_SPEC §7) and process disturbance (4.47e-5 rad/s², m/s²); pose sensors are
@@ -238,6 +238,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
       ``com_offset_m=0.05``: the ranges of :func:`random_robot`.
     * ``duration=20.0`` [s]: episode length.
     * ``estimator_method="dqvi4"``: ``"dqvi4"`` or ``"dqvi"`` (the pose-only methods).
+    * ``solve_every=5``: steps between SDP solves when the LS estimate is inconsistent (see above).
     * ``estimate_weight=1.0``, ``error_floor=1e-5``, ``error_ceiling=10.0``, ``com_floor_m=0.05``.
     * ``workspace_half_width=1.0`` [m], ``workspace_margin=0.25`` [m], ``workspace_weight=1.0``.
     * ``max_angular_speed=2.0`` [rad/s], ``max_linear_speed=0.5`` [m/s], ``speed_weight=1.0``.
