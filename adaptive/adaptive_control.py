@@ -18,10 +18,14 @@ Without an estimator the agent is a fixed-model controller (the *nominal* or, wi
 parameters swapped in by the caller, the *oracle* of the docking benchmark).
 
 Parameter changes (a grasp) are the estimator's business, and the agent is never told of them:
-:func:`make_estimator` asks for the estimator's change detection (``detect_changes=True``) and,
-where that is not available, falls back to forgetting (λ = 0.8) plus the agent's fit-residual
-gate, which keeps fits spanning the change out of the controller (see
+:func:`make_estimator` builds the estimator with its change detection (``detect_changes=True``);
+``detect_changes=False`` is the explicit alternative of forgetting (λ = 0.8) plus the agent's
+fit-residual gate, which keeps fits spanning the change out of the controller (see
 :class:`AdaptiveTrackingAgent`); it says which it built.
+
+With noisy poses the estimator's default ``smooth="auto"`` returns the prior (status
+``warming_up``, ``from_data`` false) for its first 10 s while it decides on a smoothing window:
+the agent adopts no estimate then, i.e. it flies on its initial (nominal) model.
 
 :func:`plan_docking_trajectory` builds the reference for ``FreeFlyerDocking-v0`` from the
 observation: start → pick-up point (stop), a short hold for the capture, a small multi-axis
@@ -238,29 +242,27 @@ def make_estimator(
     prior: object,
     *,
     detect_changes: bool = True,
-    forgetting_fallback: float = 0.8,
+    forgetting: float = 0.8,
     residual_gate: float | None = 1e-3,
     **kwargs: object,
 ) -> EstimatorChoice:
     """An :class:`OnlineEstimator` for an adaptive agent, and how it handles parameter changes.
 
-    With ``detect_changes`` it asks for the estimator's change detection; if that raises
-    ``NotImplementedError`` (not landed yet) it falls back to exponential forgetting with factor
-    ``forgetting_fallback`` (per sample; memory ≈ ``h / (1 − λ)``, 0.25 s at the defaults) and
-    recommends the fit-quality gate ``residual_gate`` (see :class:`AdaptiveTrackingAgent`; the
-    default 1e-3 suits noise-free data only).  Other keyword arguments go to the estimator.
+    ``detect_changes=True`` (default): the estimator's change detection (reset on a detected
+    change; no fit gate needed).  ``detect_changes=False`` is the explicit alternative (an ablation,
+    or for slow drifts only): exponential forgetting with factor ``forgetting`` (per sample;
+    memory ≈ ``h / (1 − λ)``, 0.25 s at the defaults) and the recommended fit-quality gate
+    ``residual_gate`` for :class:`AdaptiveTrackingAgent` (the default 1e-3 suits noise-free data
+    only).  Other keyword arguments go to the estimator (with change detection, ``forgetting=λ``
+    among them adds forgetting on top).
     """
     if detect_changes:
-        try:
-            est = OnlineEstimator(method, h, prior=prior, detect_changes=True, **kwargs)  # type: ignore[arg-type]
-        except NotImplementedError:
-            pass
-        else:
-            return EstimatorChoice(est, "change detection", None)
-    est = OnlineEstimator(method, h, prior=prior, forgetting=forgetting_fallback, **kwargs)  # type: ignore[arg-type]
+        est = OnlineEstimator(method, h, prior=prior, detect_changes=True, **kwargs)  # type: ignore[arg-type]
+        return EstimatorChoice(est, "change detection", None)
+    est = OnlineEstimator(method, h, prior=prior, forgetting=forgetting, **kwargs)  # type: ignore[arg-type]
     gate = "" if residual_gate is None else f", fit-residual gate {residual_gate:g}"
-    why = "change detection off" if not detect_changes else "the estimator has no change detection yet"
-    return EstimatorChoice(est, f"forgetting lambda={forgetting_fallback:g}{gate} ({why})", residual_gate)
+    description = f"forgetting lambda={forgetting:g}{gate} (change detection off)"
+    return EstimatorChoice(est, description, residual_gate)
 
 
 # ============================================================================ trajectories

@@ -13,7 +13,19 @@ same episode (same robot, seed, payload) is flown by each controller:
 
 All use the same plan (``adaptive.adaptive_control.plan_docking_trajectory``): approach, capture,
 a 4 s identification manoeuvre (±0.02 rad, ±1 cm), transfer, final approach.  Noise-free sensors
-and actuators (the env defaults).
+and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE` (env arguments):
+
+* pose sensor: white, 1 mm per position axis and 0.1° per attitude axis (``position_noise_std``,
+  ``attitude_noise_std``; a localization filter's level, issue 4);
+* twist sensor: white, 2 mm/s and 0.2°/s per axis: the pose noise over a ~0.5 s filter time constant
+  (what the same filter's velocity output would carry; raw differencing of the poses at h = 0.05 s
+  would give ≈ 28 mm/s, 2.8°/s);
+* actuation: white wrench noise of std 1e-3/√h (≈ 4.5 mN, mNm at h = 0.05 s) on every commanded
+  component, and an unmeasured held acceleration disturbance of std 1e-5/√h: the §7 levels of
+  ESTIMATOR_SPEC (as in ``bench_changes.py``).
+
+The estimators keep their defaults (DQVI4: ``smooth="auto"``, which decides on a smoothing window
+after its first 10 s of data and returns the prior until then; FD: the measured, noisy twists).
 
 Columns: success rate; RMS position / attitude tracking error after the grasp (mean over episodes;
 error = measured pose vs the reference at the same step); the same over the transfer phase (from
@@ -25,7 +37,8 @@ per wall-clock second.  Ratio rows: per-episode ``adaptive / oracle`` post-grasp
 
     python benchmarks/bench_docking.py                 # 50 episodes (~1-2 min)
     python benchmarks/bench_docking.py --episodes 8    # quick check
-    python benchmarks/bench_docking.py --no-change-detection   # the forgetting fallback
+    python benchmarks/bench_docking.py --noise         # the same with sensor and actuation noise
+    python benchmarks/bench_docking.py --no-change-detection   # ablation: forgetting + residual gate
 """
 
 from __future__ import annotations
@@ -57,15 +70,33 @@ def random_robot(rng: np.random.Generator) -> InertialParameters:
     return InertialParameters.from_com_inertia(mass, com, R @ J_principal @ R.T)
 
 
+H = 0.05
+#: ``--noise``: sensor and actuation noise of the env (see the module docstring).
+NOISE: dict[str, float] = {
+    "position_noise_std": 1e-3,
+    "attitude_noise_std": math.radians(0.1),
+    "linear_velocity_noise_std": 2e-3,
+    "angular_velocity_noise_std": math.radians(0.2),
+    "torque_noise_std": 1e-3 / math.sqrt(H),
+    "force_noise_std": 1e-3 / math.sqrt(H),
+    "angular_accel_disturbance_std": 1e-5 / math.sqrt(H),
+    "linear_accel_disturbance_std": 1e-5 / math.sqrt(H),
+}
+
+
 def run(
-    n_episodes: int, controllers: tuple[str, ...], first_seed: int, detect_changes: bool = True
+    n_episodes: int,
+    controllers: tuple[str, ...],
+    first_seed: int,
+    detect_changes: bool = True,
+    env_options: dict[str, float] | None = None,
 ) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
     for i in range(n_episodes):
         seed = first_seed + i
         robot = random_robot(np.random.default_rng([2026, seed]))
         for c in controllers:
-            env = FreeFlyerDockingEnv(robot=robot)
+            env = FreeFlyerDockingEnv(robot=robot, control_dt=H, **(env_options or {}))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # rejected-step warnings are counted by the estimator
                 results[c].append(run_docking_episode(env, c, seed=seed, detect_changes=detect_changes))
@@ -144,7 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-change-detection",
         action="store_true",
-        help="adaptive controllers: forgetting + fit-residual gate even if the estimator detects changes",
+        help="ablation: adaptive controllers with forgetting + a fit-residual gate, no change detection",
+    )
+    parser.add_argument(
+        "--noise",
+        action="store_true",
+        help="sensor (pose 1 mm / 0.1 deg, twist 2 mm/s / 0.2 deg/s) and actuation noise (section 7 levels)",
     )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
@@ -154,12 +190,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     started = time.perf_counter()
-    results = run(args.episodes, controllers, args.first_seed, not args.no_change_detection)
+    env_options = NOISE if args.noise else None
+    results = run(args.episodes, controllers, args.first_seed, not args.no_change_detection, env_options)
     elapsed = time.perf_counter() - started
     adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})
     print(
         f"FreeFlyerDocking-v0, {args.episodes} seeded episodes (seeds {args.first_seed}.."
-        f"{args.first_seed + args.episodes - 1}), random robots and payloads, noise-free; "
+        f"{args.first_seed + args.episodes - 1}), random robots and payloads, "
+        f"{'noise: ' + ', '.join(f'{k}={v:.3g}' for k, v in NOISE.items()) if args.noise else 'noise-free'}; "
         f"adaptation: {'; '.join(adaptations) or 'n/a'}\n"
     )
     print(table(results))

@@ -24,7 +24,7 @@ from adaptive.dualquat import (
     quat_to_rotation_matrix,
     quat_to_rotation_vector,
 )
-from adaptive.estimator import OnlineEstimator
+from adaptive.estimator import OnlineEstimator, Status
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PAPER_MAIN
 from adaptive.trajectory import MinimumJerkTrajectory
@@ -164,21 +164,30 @@ def test_agent_validation():
         AdaptiveTrackingAgent(ctrl, traj, max_relative_std=-1.0)
 
 
-def test_make_estimator_uses_change_detection_when_available_else_forgetting():
-    try:
-        OnlineEstimator("dqvi4", 0.05, prior=PAPER_MAIN, detect_changes=True)
-        available = True
-    except NotImplementedError:
-        available = False
+def test_make_estimator_builds_change_detection_or_explicit_forgetting():
     choice = make_estimator("dqvi4", 0.05, PAPER_MAIN)
-    if available:
-        assert choice.description == "change detection" and choice.estimator.detect_changes
-        assert choice.max_residual_rms is None
-    else:
-        assert choice.estimator.forgetting == 0.8 and "forgetting" in choice.description
-        assert choice.max_residual_rms == 1e-3
-    off = make_estimator("fd", 0.05, PAPER_MAIN, detect_changes=False, forgetting_fallback=0.9)
+    assert choice.description == "change detection" and choice.estimator.detect_changes
+    assert choice.estimator.forgetting == 1.0 and choice.max_residual_rms is None
+    off = make_estimator("fd", 0.05, PAPER_MAIN, detect_changes=False, forgetting=0.9)
     assert off.estimator.forgetting == 0.9 and off.estimator.method == "fd"
+    assert not off.estimator.detect_changes and off.max_residual_rms == 1e-3
+    assert "forgetting" in off.description
+
+
+def test_agent_keeps_its_prior_while_the_auto_smoother_warms_up():
+    """Noisy poses, default ``smooth="auto"``: for its first 10 s the estimator returns the prior
+    without data (``warming_up``); the agent must fly on its initial model meanwhile."""
+    choice = make_estimator("dqvi4", 0.05, PAPER_MAIN)
+    agent = AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), choice.estimator
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        masses, errors, _ = fly(agent, t_grasp=20.0, duration=9.5, pose_noise=1e-3)
+    assert agent.last_estimate is not None and agent.last_estimate.status is Status.WARMING_UP
+    assert not agent.last_estimate.from_data
+    assert np.all(masses == PAPER_MAIN.mass) and agent.n_model_updates == 0
+    assert math.isfinite(errors.max())
 
 
 # ---------------------------------------------------------------------------------------- closed loop
