@@ -4,6 +4,7 @@ the estimator inside the env."""
 from __future__ import annotations
 
 import math
+import pickle
 
 import gymnasium as gym
 import numpy as np
@@ -67,6 +68,27 @@ def test_sb3_check_env_and_vector_env():
     for _ in range(5):
         obs, rew, _done, _infos = venv.step(np.zeros((2, 6), dtype=np.float32))
     assert rew.shape == (2,) and np.all(np.isfinite(obs))
+    venv.close()
+
+
+def test_pickles_and_continues_identically():
+    env = FreeFlyerExcitationEnv(robots="paper")
+    env.reset(seed=4)
+    for k in range(30):
+        env.step(paper_action(k))
+    clone = pickle.loads(pickle.dumps(env))
+    for k in range(30, 80):
+        oa, ra, *_ = env.step(paper_action(k))
+        ob, rb, *_ = clone.step(paper_action(k))
+        np.testing.assert_array_equal(oa[:14], ob[:14])  # same physics and noise draws
+        assert ra == pytest.approx(rb, abs=1e-9)  # the rebuilt SDP solver gives the same estimate
+
+
+def test_async_vector_env():
+    venv = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="async")
+    obs, _ = venv.reset(seed=0)
+    obs, rew, *_ = venv.step(np.zeros((2, 6), dtype=np.float32))
+    assert obs.shape == (2, 35) and np.all(np.isfinite(rew))
     venv.close()
 
 
