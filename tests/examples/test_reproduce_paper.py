@@ -139,3 +139,69 @@ def test_bad_seed_count_is_a_usage_error(rp):
     with pytest.raises(SystemExit) as exc:
         rp.main(["--seeds", "0", "--out", "/nonexistent/never-written"])
     assert exc.value.code == 2
+
+
+# ----------------------------------------------------------------------------- beyond the paper
+#: Issue 4 targets (written out here): smoothed pose-only estimate, all groups, at 30 s.
+POSE_NOISE_TARGETS = {"1 mm / 0.1°": 0.03, "0.1 mm / 0.01°": 0.005}
+
+
+def test_quick_run_has_the_beyond_the_paper_tables(quick_run):
+    _, out = quick_run
+    md = (out / "table1.md").read_text()
+    assert "## Beyond the paper" in md
+    for row in (
+        '| 1 mm / 0.1° | DQVI4, smooth="auto" |',
+        "| 0.1 mm / 0.01° | FD forward, twists from the poses |",
+    ):
+        assert row in md
+    assert "| grasp |" in md and "| release |" in md and "False detections" in md
+    beyond = json.loads((out / "results.json").read_text())["beyond_the_paper"]
+    pose = beyond["pose_noise"]
+    assert set(pose) == set(POSE_NOISE_TARGETS)
+    for level, target in POSE_NOISE_TARGETS.items():
+        auto = np.array(pose[level]["dqvi4_auto"])
+        raw = np.array(pose[level]["dqvi4_none"])
+        assert auto.shape == (1, 3) and np.all(np.isfinite(auto))
+        assert np.all(auto <= target), (level, auto)
+        # raw noisy poses: errors-in-variables shrink the estimate (ESTIMATOR_SPEC §10), ≥ 10× worse
+        assert np.all(raw >= 10.0 * auto), (level, raw, auto)
+        window = pose[level]["window"][0]
+        assert window == int(window) and window % 2 == 1 and window > 3
+    # the FD baseline fed from the same poses reaches the 1 mm target too
+    assert np.all(np.array(pose["1 mm / 0.1°"]["fd_from_poses"]) <= 0.03)
+    cd = beyond["change_detection"]
+    for kind in ("grasp", "release"):
+        (score,) = cd["events"][kind]
+        assert score["delay_s"] is not None and 0.0 <= score["delay_s"] <= 0.2
+        assert score["time_to_tol_s"] is not None and score["time_to_tol_s"] <= 2.5
+        assert score["extra_detections"] == 0
+    assert cd["detections_before_first_event"] == 0
+    assert cd["false_detections"] == {"1": [0]}
+
+
+def test_score_events_on_a_constructed_case(rp):
+    """An event at 5 s, a change confirmed at 5.1 s, estimates off by 10 % in mass until 6.0 s:
+    delay 0.1 s, time to 1 % 1.0 s; an estimate that never recovers gives None."""
+    h = 0.05
+    t = np.arange(201) * h
+    old, new = PAPER_MAIN.pi, PAPER_SET_III.pi
+    params = np.array([old if tk < 5.0 - 1e-9 else new for tk in t])
+    run = rp.EnvRun(t, np.zeros((201, 7)), np.zeros((200, 6)), params, (5.0,), ("grasp",))
+
+    class Result:
+        def __init__(self, pi):
+            self.pi = pi
+
+    class Change:
+        t_detected = 5.1
+
+    bad = new.copy()
+    bad[6:10] *= 1.1  # mass 10 % off, CoM unchanged
+    results = [Result(old if tk < 5.0 - 1e-9 else (bad if tk < 6.0 - 1e-9 else new)) for tk in t[:200]]
+    (score,) = rp.score_events(run, [Change()], results, h)
+    assert score["kind"] == "grasp" and score["extra_detections"] == 0
+    assert score["delay_s"] == pytest.approx(0.1)
+    assert score["time_to_tol_s"] == pytest.approx(1.0)
+    (never,) = rp.score_events(run, [], [Result(bad) for _ in t[:200]], h)
+    assert never["delay_s"] is None and never["time_to_tol_s"] is None
