@@ -380,6 +380,25 @@ _REGISTER: dict[str, tuple[int, int]] = {
     "dqvi4": (4, 2 * _NP_DQVI + 6),
     "fd": (1, _NP_FD + 6),
 }
+
+
+def _slot_gather(method: str) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Index pairs ``(I1, I2)`` with ``slot = u[I1] * u[I2]`` (:data:`_REGISTER`'s slot, all at once)
+    for ``u = [z…, W (6), 1.0]``: ``z = z_f`` (dqvi), ``z_f + z_g`` (dqvi4) or the FD vector (13);
+    the wrench entries are multiplied by 1.0 (exact), so the slot equals the scalar products."""
+    qmap = _FD_ROW if method == "fd" else _DQVI_UV
+    n_z = {"dqvi": 8, "dqvi4": 16, "fd": 13}[method]
+    first = [i for i, _ in qmap.pairs]
+    second = [j for _, j in qmap.pairs]
+    if method == "dqvi4":  # the products of g follow those of f
+        first, second = first + [i + 8 for i in first], second + [j + 8 for j in second]
+    first += list(range(n_z, n_z + 6))
+    second += [n_z + 6] * 6
+    return np.array(first, dtype=np.intp), np.array(second, dtype=np.intp)
+
+
+_GATHER = {method: _slot_gather(method) for method in _REGISTER}
+_ONE = [1.0]
 #: 0-based index of the first sample that completes a row.
 _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
 #: With λ = 1, once excited, the (then purely informative) excitation rcond is re-evaluated only
@@ -508,20 +527,6 @@ class _SdpAdapter:
 
 
 # ============================================================================ the estimator
-class _Ring:
-    """Fixed-length ring of recent per-sample items (index by sample number)."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.items: list[Any] = [None] * size
-
-    def __getitem__(self, k: int) -> Any:
-        return self.items[k % self.size]
-
-    def __setitem__(self, k: int, value: Any) -> None:
-        self.items[k % self.size] = value
-
-
 def _sample_vector(value: ArrayLike, n: int, name: str) -> tuple[FloatArray, list[float]]:
     """Validate a sample vector of shape (n,); return it and its values as a list."""
     arr = value if type(value) is np.ndarray and value.dtype == np.float64 else np.asarray(value, dtype=float)
@@ -720,13 +725,20 @@ class OnlineEstimator:
         self._delayed = deque(maxlen=self.smoothing_delay + 1)
         self._auto_buffer = []
         self._t_prev: float | None = None
-        self._pose_lists = _Ring(3)  # pose of sample j as a Python list (for the scalar kernel)
-        self._twists = _Ring(2)
-        self._step_ok = _Ring(4)  # validity of step k → k+1, stored at k
+        # rings indexed by sample number modulo their length (plain lists: the hot path)
+        self._poses: list[list[float] | None] = [None] * 3  # pose of sample j (for the scalar kernel)
+        self._twists: list[FloatArray | None] = [None] * 2
+        self._step_ok = [False] * 4  # validity of step k → k+1, stored at k
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
         self._in_rejected_run = False
-        self._register = np.zeros(_REGISTER[self.method])  # see _REGISTER
-        self._register_flat = self._register.reshape(-1)
+        # The shift register of _REGISTER as a doubled ring: sample j writes its slot at rows
+        # j mod n and j mod n + n, so rows j mod n + 1 … j mod n + n are the n newest slots, oldest
+        # first, as one contiguous window (no shifting; the same values in the same order).
+        n_slots, width = _REGISTER[self.method]
+        self._n_slots = n_slots
+        self._register = np.zeros((2 * n_slots, width))
+        self._windows = [self._register[s + 1 : s + 1 + n_slots].reshape(-1) for s in range(n_slots)]
+        self._gather = _GATHER[self.method]
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
         self._block_flat = self._block.reshape(66)
@@ -812,51 +824,51 @@ class OnlineEstimator:
         """Add a validated sample (after smoothing, if any) to the regressor stencils and the fit."""
         j = self._n
         self._n = j + 1
-        self._pose_lists[j] = p
-        self._twists[j] = twist
+        poses, twists, step_ok = self._poses, self._twists, self._step_ok
+        poses[j % 3] = p
+        twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
         if j == 0:
             self._t0 = t
             self._latest = self._make_fallback_result(t, Status.WARMING_UP, ())
             return self._latest
         messages: list[str] = []
-        z_f, angle = _relative_pose_z(self._pose_lists[j - 1], p)
-        twist_prev = self._twists[j - 1]
+        z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)
+        twist_prev = twists[(j - 1) % 2]
         if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
             ok = True  # fast path of _check_step
             self._in_rejected_run = False
         else:
             ok = self._check_step(t - self.h, t, angle, twist_prev, twist, messages)
-        self._step_ok[j - 1] = ok
-        reg = self._register
+        step_ok[(j - 1) % 4] = ok
         method = self.method
-        if method != "fd":
-            reg[:-1] = reg[1:]
         if method == "fd":
-            va = self._twists[j - 1].tolist()
+            va = twist_prev.tolist()
             inv_h = 1.0 / self.h
-            zv = [1.0, *va, *[(b - a) * inv_h for a, b in zip(va, twist.tolist(), strict=True)]]
-            reg[-1] = _FD_ROW.products(zv) + w_prev
+            u = [1.0, *va, *[(b - a) * inv_h for a, b in zip(va, twist.tolist(), strict=True)]]
             complete = ok
         elif method == "dqvi":
-            reg[-1] = _DQVI_UV.products(z_f) + w_prev
+            u = z_f
             # node k = j − 1: steps k−1, k
-            complete = j >= 2 and ok and self._step_ok[j - 2]
+            complete = j >= 2 and ok and step_ok[(j - 2) % 4]
         else:
-            z_g = _relative_pose_z(self._pose_lists[j - 2], p)[0] if j >= 2 else _ZERO8
-            reg[-1] = _DQVI_UV.products(z_f) + _DQVI_UV.products(z_g) + w_prev
-            # node k = j − 2: steps k−2 … k+1
-            s = self._step_ok
-            complete = j >= 4 and ok and s[j - 2] and s[j - 3] and s[j - 4]
+            z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8
+            u = z_f + z_g
+            # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
+            complete = j >= 4 and ok and step_ok[(j - 2) % 4] and step_ok[(j - 3) % 4] and step_ok[j % 4]
+        # this sample's slot of the register (module doc: the products p(z) and the wrench W_{j−1})
+        n_slots = self._n_slots
+        slot = j % n_slots
+        u_arr = np.array(u + w_prev + _ONE)
+        reg = self._register
+        np.multiply(u_arr.take(self._gather[0]), u_arr.take(self._gather[1]), out=reg[slot])
+        reg[slot + n_slots] = reg[slot]
         if complete:
-            np.dot(self._M, self._register_flat, out=self._block_flat)
+            np.dot(self._M, self._windows[slot], out=self._block_flat)
             if self._detector is not None:
                 self._latest = self._fit_block_detecting(t, j - _NODE_LAG[method], messages)
                 return self._latest
-            try:
-                self._qr.update(self._block_H, self._block_T)
-            except ValueError as exc:  # non-finite row (overflow of absurd inputs): not fitted
-                messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc})")
+            if not self._add_block(self._qr, t, messages):
                 self._latest = self._replace_status(t, None, messages)
                 return self._latest
             if self.keep_rows:
@@ -868,6 +880,30 @@ class OnlineEstimator:
         else:
             self._latest = self._replace_status(t, None, messages)
         return self._latest
+
+    def _add_block(self, qr: RecursiveQR, t: float, messages: list[str]) -> bool:
+        """Add the block in ``self._block`` to ``qr``; False (and a message) if it is not fitted.
+
+        A block whose squared entries sum to a finite value goes through the unchecked update
+        (its QR cannot overflow then); anything else (non-finite or overflowing rows from absurd
+        inputs) through the checked :meth:`RecursiveQR.update`, which rolls back and raises.
+        """
+        flat = self._block_flat
+        if math.isfinite(flat @ flat):
+            try:
+                qr.update_unchecked(self._block)
+            except ValueError as exc:  # not expected for such a block; the factor is invalid now
+                qr.reset()
+                self._excited = False
+                messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc}); the fit was reset")
+                return False
+            return True
+        try:
+            qr.update(self._block_H, self._block_T)
+        except ValueError as exc:  # non-finite row (overflow of absurd inputs): not fitted
+            messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc})")
+            return False
+        return True
 
     # ------------------------------------------------------------------ pose smoothing
     def _smooth_stage(
@@ -1036,10 +1072,7 @@ class OnlineEstimator:
         rows_before = qr.effective_rows
         rss_before = qr.rss
         state = qr.snapshot() if self._excited else None
-        try:
-            qr.update(self._block_H, self._block_T)
-        except ValueError as exc:  # non-finite row (overflow of absurd inputs): not fitted
-            messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc})")
+        if not self._add_block(qr, t, messages):
             return self._replace_status(t, None, messages)
         verdict = Verdict.UNTESTED
         if state is not None:
@@ -1235,8 +1268,8 @@ class OnlineEstimator:
         n_rows = qr.n_rows
         if n_rows < self.min_rows:
             return self._make_fallback_result(t, Status.WARMING_UP, messages)
-        R = qr.R
-        z = qr.z
+        R_view, z = qr.factors_view()  # z: read-only, valid until the next update
+        R = R_view.copy(order="C")  # kept by the result; C order, so R.T is LAPACK's lower factor
         sticky = self._excited and self.forgetting == 1.0
         if sticky and self._n % _RCOND_REPORT_EVERY != 0:
             # Without forgetting the information matrix RᵀR only grows (in the PSD order) as rows are
@@ -1273,7 +1306,7 @@ class OnlineEstimator:
             if not _is_pd_pseudo_inertia(pi, self.eps):
                 active = True
                 assert self._sdp is not None
-                pi_sdp, status = self._sdp.solve(R, z, pi)
+                pi_sdp, status = self._sdp.solve(R, z.copy(), pi)  # z: a view of the live factor
                 # the SDP's answer must itself pass a strict Cholesky test of P(π)
                 if pi_sdp is None or not _is_pd_pseudo_inertia(pi_sdp, 0.0):
                     messages.append(f"SDP solver failure at t = {t:.6g} s ({status})")
