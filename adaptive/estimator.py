@@ -121,6 +121,7 @@ __all__ = [
     "Status",
     "dqvi_half_blocks",
     "estimate_from_log",
+    "row_noise_inflation",
 ]
 
 #: Regressor methods: Richardson DQVI (§11, default), DQVI (§3.5), FD forward (§4, needs twists).
@@ -197,6 +198,8 @@ class EstimateResult:
         warnings: messages issued during this update (e.g. a rejected step).
         R: the fit's triangular factor (10×10) when ``from_data`` (else None); used by
             :attr:`standard_errors`.
+        noise_inflation: the factor c of :attr:`standard_errors` for the method's correlated row
+            noise (:func:`row_noise_inflation`; 1 for white rows).
         change: the :class:`~adaptive.changes.ChangeEvent` confirmed at this update (change
             detection), else None.
 
@@ -216,22 +219,33 @@ class EstimateResult:
     warnings: tuple[str, ...] = ()
     R: FloatArray | None = None
     change: ChangeEvent | None = None
+    noise_inflation: float = 1.0
 
     @cached_property
     def standard_errors(self) -> FloatArray | None:
-        """Standard errors of the LS fit's π (10,): ``σ̂ ‖row_i(R⁻¹)‖`` with
-        ``σ̂² = rss/(n_rows − 10)``; None without a fit from data.
+        """Standard errors of the LS fit's π (10,): ``c σ̂ ‖row_i(R⁻¹)‖`` with
+        ``σ̂² = rss/(n_rows − 10)`` and ``c`` = :attr:`noise_inflation`; None without a fit from data.
 
-        Valid for white, unbiased residuals.  Rows of neighbouring nodes share wrench samples, so
-        this somewhat underestimates (measured on §7 noise with DQVI4: |error|/SE ≈ 1.5 rms); DQVI
-        and FD are bias-limited at the §7 noise (ESTIMATOR_SPEC §9), so their true errors exceed it.
+        ``σ̂ ‖row_i(R⁻¹)‖`` is the OLS standard error for white rows.  The rows' wrench noise is
+        not white: the node wrench of neighbouring nodes shares samples (DQVI4's weights
+        ``[−1, 13, 13, −1]/24``), and for regressors that vary slowly against the sample rate the
+        OLS covariance is then ``c²`` times the white-row one, ``c = |Σw| / ‖w‖``
+        (:func:`row_noise_inflation`: 1.30 for DQVI4, √2 for DQVI, 1 for FD).  Measured on the §7
+        main set (30 s): the exact sandwich standard errors ``(HᵀH)⁻¹ Hᵀ V H (HᵀH)⁻¹`` (V from
+        the weights) are 1.3007–1.3014 (DQVI4) and 1.412–1.414 (DQVI) times the white-row ones on
+        every component, and with the §7 noise the DQVI4 errors over 40 seeds have rms 0.97 in
+        units of these standard errors (1.26 without c).  GLS with that V is no better than OLS
+        there (standard errors equal within 0.2 %): the regressors are slow.  Valid for wrench noise; not
+        calibrated for pose noise (errors in the regressors, or smoothed poses) or for
+        bias-limited fits (DQVI and FD at the §7 noise, ESTIMATOR_SPEC §9).
         """
         if self.R is None or self.n_rows <= 10:
             return None
         R_inv, info = lapack.dtrtri(self.R, lower=0)
         if info != 0:
             return None
-        return math.sqrt(self.rss / (self.n_rows - 10)) * np.sqrt(np.einsum("ij,ij->i", R_inv, R_inv))
+        sigma = self.noise_inflation * math.sqrt(self.rss / (self.n_rows - 10))
+        return sigma * np.sqrt(np.einsum("ij,ij->i", R_inv, R_inv))
 
     @cached_property
     def relative_std(self) -> dict[str, float] | None:
@@ -399,6 +413,24 @@ def _slot_gather(method: str) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 
 _GATHER = {method: _slot_gather(method) for method in _REGISTER}
 _ONE = [1.0]
+#: Weights of the wrench samples in a row's node wrench (``T̄_k = Σ w_i W_{k−a+i}``, _block_matrix).
+_NODE_WRENCH_WEIGHTS = {
+    "dqvi": (0.5, 0.5),
+    "dqvi4": (-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 24.0),
+    "fd": (1.0,),
+}
+
+
+def row_noise_inflation(method: str) -> float:
+    """``|Σw| / ‖w‖`` for the node-wrench weights w of ``method``: the factor by which white
+    wrench noise, filtered by w into the rows, inflates the OLS standard errors over the white-row
+    formula when the regressors vary slowly against the sample rate (the noise's spectrum at low
+    frequency is ``(Σw)² σ²`` while the rows' marginal variance, which ``rss`` estimates, is
+    ``‖w‖² σ²``).  DQVI4: √(576/340) ≈ 1.302; DQVI: √2; FD: 1."""
+    w = _NODE_WRENCH_WEIGHTS[method]
+    return abs(math.fsum(w)) / math.sqrt(math.fsum(x * x for x in w))
+
+
 #: 0-based index of the first sample that completes a row.
 _FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
 #: With λ = 1, once excited, the (then purely informative) excitation rcond is re-evaluated only
@@ -447,15 +479,15 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     if method == "dqvi":  # slots: [f_{k−1}, W_{k−1}], [f_k, W_k]
         put_H(0, 0, -(2.0 / h**2) * A_V)
         put_H(1, 0, (2.0 / h**2) * A_U)
-        put_T(0, 0.5)
-        put_T(1, 0.5)
+        put_T(0, _NODE_WRENCH_WEIGHTS["dqvi"][0])
+        put_T(1, _NODE_WRENCH_WEIGHTS["dqvi"][1])
     elif method == "dqvi4":  # slot s = 0 … 3 holds [p(f_{k−2+s}), p(g_{k−3+s}), W_{k−2+s}]
         a, b = 8.0 / (3.0 * h * h), 1.0 / (6.0 * h * h)
         put_H(1, 0, -a * A_V)  # f_{k−1}
         put_H(2, 0, a * A_U)  # f_k
         put_H(1, P, b * A_V)  # g_{k−2}
         put_H(3, P, -b * A_U)  # g_k
-        for slot, weight in enumerate((-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 24.0)):
+        for slot, weight in enumerate(_NODE_WRENCH_WEIGHTS["dqvi4"]):
             put_T(slot, weight)
     else:  # fd: [p(1, V_k, (V_{k+1} − V_k)/h), W_k]
         put_H(0, 0, _FD_ROW.A)
@@ -643,6 +675,7 @@ class OnlineEstimator:
             raise ValueError(f"eps: expected a non-negative margin, got {eps!r}")
         self.method = method
         self.h = h
+        self._noise_inflation = row_noise_inflation(method)
         self.consistency = bool(consistency)
         self.forgetting = forgetting
         self.detect_changes = bool(detect_changes)
@@ -1296,7 +1329,18 @@ class OnlineEstimator:
         self._excited = True
         if self.max_relative_std is not None:
             trial = EstimateResult(
-                t, pi, Status.CONVERGED, self._n_raw, n_rows, qr.rss, rcond, False, True, (), R
+                t,
+                pi,
+                Status.CONVERGED,
+                self._n_raw,
+                n_rows,
+                qr.rss,
+                rcond,
+                False,
+                True,
+                (),
+                R,
+                noise_inflation=self._noise_inflation,
             )
             rel = trial.relative_std
             if rel is None or max(rel["inertia"], rel["mass"]) > self.max_relative_std:
@@ -1316,7 +1360,18 @@ class OnlineEstimator:
         elif pi[9] != 0.0:
             self._last_good = pi
         return EstimateResult(
-            t, pi, Status.CONVERGED, self._n_raw, n_rows, qr.rss, rcond, active, True, tuple(messages), R
+            t,
+            pi,
+            Status.CONVERGED,
+            self._n_raw,
+            n_rows,
+            qr.rss,
+            rcond,
+            active,
+            True,
+            tuple(messages),
+            R,
+            noise_inflation=self._noise_inflation,
         )
 
     def _make_fallback_result(
@@ -1350,6 +1405,7 @@ class OnlineEstimator:
             prev.from_data,
             tuple(messages),
             prev.R,
+            noise_inflation=prev.noise_inflation,
         )
 
 
