@@ -26,6 +26,13 @@ and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE
 
 The estimators keep their defaults (DQVI4: ``smooth="auto"``, which decides on a smoothing window
 after its first 10 s of data and returns the prior until then; FD: the measured, noisy twists).
+What ``--noise`` shows (50 episodes, 2026-12-13): both adaptive controllers fly exactly as the
+nominal one (no estimate is ever adopted).  The agent's precision gate (relative standard errors
+≤ 5 %) never passes: mass (≤ 1 %) and CoM (≤ 1 cm) are precise, the inertia is not (7–37 % at the
+end of the episodes; the docking motion's angular accelerations are small against 0.1° pose noise
+differentiated twice), and the FD fits on the noisy measured twists are biased (errors-in-variables,
+mass ≈ −85 %).  Neither the 10 s warm-up nor the ≈ 4 s detection delay is the cause: fits restarted
+exactly at the grasp are no better.
 
 Columns: success rate; RMS position / attitude tracking error after the grasp (mean over episodes;
 error = measured pose vs the reference at the same step); the same over the transfer phase (from
