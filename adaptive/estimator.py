@@ -772,6 +772,7 @@ class OnlineEstimator:
         self._register = np.zeros((2 * n_slots, width))
         self._windows = [self._register[s + 1 : s + 1 + n_slots].reshape(-1) for s in range(n_slots)]
         self._gather = _GATHER[self.method]
+        self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
         self._block_flat = self._block.reshape(66)
@@ -890,12 +891,12 @@ class OnlineEstimator:
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
             complete = j >= 4 and ok and step_ok[(j - 2) % 4] and step_ok[(j - 3) % 4] and step_ok[j % 4]
         # this sample's slot of the register (module doc: the products p(z) and the wrench W_{j−1})
-        n_slots = self._n_slots
-        slot = j % n_slots
-        u_arr = np.array(u + w_prev + _ONE)
+        slot = j % self._n_slots
+        u_arr = self._u
+        u_arr[:] = u + w_prev + _ONE  # (a preallocated buffer: faster than np.array of the list)
         reg = self._register
-        np.multiply(u_arr.take(self._gather[0]), u_arr.take(self._gather[1]), out=reg[slot])
-        reg[slot + n_slots] = reg[slot]
+        np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=reg[slot])
+        reg[slot + self._n_slots] = reg[slot]
         if complete:
             np.dot(self._M, self._windows[slot], out=self._block_flat)
             if self._detector is not None:
