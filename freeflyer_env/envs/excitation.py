@@ -15,7 +15,6 @@ from typing import Any, ClassVar, SupportsFloat
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.envs.registration import register, registry
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
@@ -619,8 +618,3 @@ def _positive(value: Any, name: str) -> float:
     if x == 0.0:
         raise ValueError(f"{name}: expected a number > 0, got {value!r}")
     return x
-
-
-# Until freeflyer_env/__init__.py registers it (the guard keeps both registrations compatible).
-if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="freeflyer_env.envs.excitation:FreeFlyerExcitationEnv")
