@@ -11,8 +11,9 @@
 3. if the new estimate is *good* (status ``converged``, fitted to this step's data, physically
    consistent, the equilibrated information matrix at least ``min_excitation_rcond`` away from
    singular, relative standard errors ≤ 5 % and, optionally, a small fit residual), it becomes
-   the controller's model from the next step on (certainty equivalence); otherwise the
-   controller keeps the model it has.
+   the controller's model from the next step on (certainty equivalence); if only its mass and CoM
+   are that precise (noisy poses: the inertia is the hard part), the controller takes those with
+   the inertia about the CoM it had (``partial_adoption``); otherwise it keeps the model it has.
 
 Without an estimator the agent is a fixed-model controller (the *nominal* or, with the true
 parameters swapped in by the caller, the *oracle* of the docking benchmark).
@@ -48,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from adaptive.control import SE3TrackingController
 from adaptive.dualquat import quat_conjugate, quat_multiply, quat_to_rotation_matrix, quat_to_rotation_vector
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
+from adaptive.inertia import InertialParameters
 from adaptive.trajectory import MinimumJerkTrajectory, ReferenceState, as_pose, minimum_jerk_duration
 
 FloatArray = NDArray[np.float64]
@@ -96,6 +98,22 @@ class AdaptiveTrackingAgent:
             them (measured: 1 mm / 0.1° pose noise, 4 of 4 docking episodes time out with garbage
             models; with it the agent stays on its prior, i.e. flies as the nominal controller).
             Evaluated only for a would-be swap.  ``None`` disables it.
+        partial_adoption: when the whole estimate fails the precision test but its mass and first
+            moment pass it (``mass`` and ``com_m`` of ``relative_std`` at most ``max_relative_std``),
+            adopt the estimate's mass ``m̂`` and CoM ``r̂ = (m r)^/m̂`` with the current model's
+            inertia about its CoM ``J_C`` (the prior's until a full estimate has been adopted):
+            ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)`` (parallel-axis theorem), physically consistent
+            whenever the current model is and ``m̂ > 0`` (checked before the swap).  With noisy
+            poses the docking motion determines mass and CoM well but the inertia poorly (its
+            angular accelerations are small against the pose noise differentiated twice).  Default
+            True (measured with ``benchmarks/bench_docking.py --noise``: post-grasp RMS position
+            error 17.5 → 9.3 mm, oracle 2.09 mm).  Estimates that pass the test in full are adopted
+            in full as before.  No effect when ``max_relative_std`` is None, and used only with an
+            estimator that detects changes (``detect_changes``; it holds suspect blocks out of the
+            fit, so fits do not span a grasp): with forgetting instead, a fit sliding from the old
+            to the new body over the forgetting memory has mass and CoM errors of a few % that do
+            not show its bias (measured: 2–3 % while m̂ goes 5 → 9 kg), and only the inertia's
+            large errors keep it out of the controller.
     """
 
     def __init__(
@@ -108,6 +126,7 @@ class AdaptiveTrackingAgent:
         min_relative_change: float = 1e-4,
         max_residual_rms: float | None = None,
         max_relative_std: float | None = 0.05,
+        partial_adoption: bool = True,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
             raise ValueError(
@@ -152,11 +171,19 @@ class AdaptiveTrackingAgent:
             self.max_relative_std: float | None = tol
         else:
             self.max_relative_std = None
+        self.partial_adoption = bool(partial_adoption)
+        self._partial_ok = (
+            self.partial_adoption
+            and self.max_relative_std is not None
+            and estimator is not None
+            and bool(estimator.detect_changes)
+        )
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
         self._model_pi = controller.model.pi
         self.n_model_updates = 0
+        self.n_partial_updates = 0
         self.last_reference: ReferenceState | None = None
         self.last_estimate: EstimateResult | None = None
 
@@ -198,20 +225,48 @@ class AdaptiveTrackingAgent:
         return self._acceptable(result) and result.physically_consistent and self._precise(result)
 
     def _precise(self, result: EstimateResult) -> bool:
+        return self._precision(result)[0]
+
+    def _precision(self, result: EstimateResult) -> tuple[bool, bool]:
+        """(whole estimate precise, mass and first moment precise) under ``max_relative_std``."""
         tol = self.max_relative_std
         if tol is None:
-            return True
+            return True, True
         rel = result.relative_std
-        return rel is not None and max(rel["inertia"], rel["mass"], rel["com_m"]) <= tol
+        if rel is None:
+            return False, False
+        mass_com = max(rel["mass"], rel["com_m"]) <= tol
+        return mass_com and rel["inertia"] <= tol, mass_com
+
+    def mass_com_model(self, pi: ArrayLike) -> InertialParameters:
+        """The estimate's mass and CoM with the current model's inertia about its CoM (see
+        ``partial_adoption``): ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``."""
+        pi = np.asarray(pi, dtype=float)
+        mass = float(pi[9])
+        if not (mass > 0.0 and math.isfinite(mass)):
+            raise ValueError(f"pi: expected a positive mass pi[9], got {mass!r}")
+        return InertialParameters.from_com_inertia(mass, pi[6:9] / mass, self.controller.model.inertia_C)
 
     def _maybe_swap(self, result: EstimateResult) -> None:
         pi = result.pi
         assert pi is not None
+        if not result.physically_consistent:
+            return
+        full, mass_com = self._precision(result)
+        partial = not full and mass_com and self._partial_ok
+        if not (full or partial):
+            return
+        if partial:
+            try:
+                composed = self.mass_com_model(pi)
+            except ValueError:
+                return
+            if not composed.is_physically_consistent():
+                return
+            pi = composed.pi
         old = self._model_pi
         d = pi - old
         if float(d @ d) <= self.min_relative_change**2 * float(old @ old):
-            return
-        if not (result.physically_consistent and self._precise(result)):
             return
         try:
             self.controller.set_model(pi)
@@ -219,6 +274,7 @@ class AdaptiveTrackingAgent:
             return
         self._model_pi = pi.copy()
         self.n_model_updates += 1
+        self.n_partial_updates += int(partial)
 
     def set_model(self, params: object) -> None:
         """Replace the controller's model from outside (e.g. the oracle's true parameters)."""

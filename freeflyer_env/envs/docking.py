@@ -635,9 +635,10 @@ def make_docking_agent(
     ``"oracle"`` and ``"nominal"``: fixed-model tracking controllers (the oracle's model is replaced
     by the truth by :func:`run_docking_episode`); ``"adaptive-dqvi4"`` / ``"adaptive-fd"``: the
     :class:`~adaptive.adaptive_control.AdaptiveTrackingAgent` with an online estimator
-    (:func:`~adaptive.adaptive_control.make_estimator`: change detection if available, else
-    forgetting with a fit-quality gate; ``detect_changes=False`` forces the latter;
-    ``estimator_options`` go to the :class:`~adaptive.estimator.OnlineEstimator`).  All use
+    (:func:`~adaptive.adaptive_control.make_estimator`: the estimator's change detection;
+    ``detect_changes=False``: forgetting + the agent's fit-residual gate; ``estimator_options`` go
+    to the :class:`~adaptive.estimator.OnlineEstimator`; the agent's defaults otherwise, among them
+    the precision gate with partial adoption of mass and CoM).  All use
     :func:`~adaptive.adaptive_control.plan_docking_trajectory`
     from the observation (start pose, pick-up point, port pose) and the robot's nominal model.
     """

@@ -24,8 +24,8 @@ from adaptive.dualquat import (
     quat_to_rotation_matrix,
     quat_to_rotation_vector,
 )
-from adaptive.estimator import OnlineEstimator, Status
-from adaptive.inertia import InertialParameters
+from adaptive.estimator import EstimateResult, OnlineEstimator, Status
+from adaptive.inertia import InertialParameters, attach_payload
 from adaptive.robots import PAPER_MAIN
 from adaptive.trajectory import MinimumJerkTrajectory
 from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
@@ -311,3 +311,83 @@ def test_fixed_model_agent_keeps_its_model():
     assert math.isfinite(errors.max())
     agent.set_model(InertialParameters.from_pi(truth.pi))
     assert agent.controller.model.mass == pytest.approx(truth.mass)
+
+
+# ---------------------------------------------------------------------------------------- partial adoption
+class ScriptedEstimator(OnlineEstimator):
+    """Returns one crafted CONVERGED fit with chosen standard errors: ``R = diag(1/se)`` and
+    ``rss = n_rows − 10`` make ``standard_errors == se`` (σ̂ = 1, no noise inflation)."""
+
+    def __init__(self, pi, se):
+        super().__init__("dqvi4", 0.05, prior=PAPER_MAIN, detect_changes=True)
+        self.pi_fit, self.se = np.asarray(pi, float), np.asarray(se, float)
+
+    def update(self, t, pose, wrench_B, twist_B=None):
+        n_rows = 600
+        return EstimateResult(
+            t=t, pi=self.pi_fit.copy(), status=Status.CONVERGED, n_samples=100, n_rows=n_rows,
+            rss=float(n_rows - 10), excitation_rcond=1.0, constraint_active=False, from_data=True,
+            R=np.diag(1.0 / self.se),
+        )  # fmt: skip
+
+
+def _scripted_fit(inertia_rel_se, mass_rel_se, com_se_m):
+    """The true grasped body (PAPER_MAIN + PAYLOAD) with its J_C 30 % off, and the fit's standard
+    errors: relative on ‖J₆‖ and m, absolute [m] on ‖m r‖/m."""
+    truth = attach_payload(PAPER_MAIN, PAYLOAD.params)
+    fit = InertialParameters.from_com_inertia(truth.mass, truth.com_B, 1.3 * truth.inertia_C)
+    pi = fit.pi
+    se = np.concatenate(
+        [
+            np.full(6, inertia_rel_se * np.linalg.norm(pi[:6]) / math.sqrt(6.0)),
+            np.full(3, com_se_m * fit.mass / math.sqrt(3.0)),
+            [mass_rel_se * fit.mass],
+        ]
+    )
+    return truth, fit, se
+
+
+def test_partial_adoption_takes_mass_and_com_with_the_priors_inertia_about_the_com():
+    """Imprecise inertia (20 %), precise mass (0.5 %) and CoM (5 mm): the controller gets m̂ and r̂
+    with the prior's J_C moved to B by the parallel-axis theorem (computed here independently)."""
+    truth, fit, se = _scripted_fit(0.20, 0.005, 0.005)
+    est = ScriptedEstimator(fit.pi, se)
+    rel = est.update(0.0, CENTER, np.zeros(6)).relative_std
+    assert rel["inertia"] == pytest.approx(0.20) and rel["mass"] == pytest.approx(0.005)
+    agent = AdaptiveTrackingAgent(SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), est)
+    agent.act(0.0, CENTER, np.zeros(6))
+    model = agent.controller.model
+    assert agent.n_model_updates == 1 and agent.n_partial_updates == 1
+    assert model.mass == pytest.approx(truth.mass, rel=1e-12)
+    np.testing.assert_allclose(model.com_B, truth.com_B, atol=1e-12)
+    r, m = truth.com_B, truth.mass
+    r0, m0 = PAPER_MAIN.com_B, PAPER_MAIN.mass
+    J_C_prior = PAPER_MAIN.inertia_B - m0 * (r0 @ r0 * np.eye(3) - np.outer(r0, r0))
+    expected_J_B = J_C_prior + m * (r @ r * np.eye(3) - np.outer(r, r))
+    np.testing.assert_allclose(model.inertia_B, expected_J_B, rtol=1e-12, atol=1e-12)
+    assert model.is_physically_consistent()
+    # a second identical fit changes nothing (the composed model is already in place)
+    agent.act(0.05, CENTER, np.zeros(6))
+    assert agent.n_model_updates == 1
+
+
+@pytest.mark.parametrize(
+    ("case", "errors"),
+    [("all precise", (0.01, 0.005, 0.005)), ("option off", (0.20, 0.005, 0.005)),
+     ("mass imprecise", (0.20, 0.10, 0.005)), ("com imprecise", (0.20, 0.005, 0.08))],
+)  # fmt: skip
+def test_partial_adoption_only_when_the_inertia_alone_fails(case, errors):
+    _, fit, se = _scripted_fit(*errors)
+    agent = AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN),
+        docking_like_trajectory(),
+        ScriptedEstimator(fit.pi, se),
+        partial_adoption=case != "option off",
+    )
+    agent.act(0.0, CENTER, np.zeros(6))
+    model = agent.controller.model
+    if case == "all precise":  # the whole estimate, its own inertia included
+        np.testing.assert_allclose(model.pi, fit.pi, rtol=1e-12)
+        assert agent.n_partial_updates == 0
+    else:
+        assert agent.n_model_updates == 0 and model == PAPER_MAIN
