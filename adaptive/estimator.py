@@ -770,14 +770,30 @@ class OnlineEstimator:
         n_slots, width = _REGISTER[self.method]
         self._n_slots = n_slots
         self._register = np.zeros((2 * n_slots, width))
-        self._windows = [self._register[s + 1 : s + 1 + n_slots].reshape(-1) for s in range(n_slots)]
         self._gather = _GATHER[self.method]
         self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
         self._M = _block_matrix(self.method, self.h)
         self._block = np.empty((6, 11))
+        self._make_views()
+
+    def _make_views(self) -> None:
+        """The hot path's views into ``_register`` and ``_block`` (rebuilt after unpickling)."""
+        n_slots = self._n_slots
+        self._windows = [self._register[s + 1 : s + 1 + n_slots].reshape(-1) for s in range(n_slots)]
         self._block_flat = self._block.reshape(66)
         self._block_H = self._block[:, :10]
         self._block_T = self._block[:, 10]
+
+    _VIEWS = ("_windows", "_block_flat", "_block_H", "_block_T")
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Views would be pickled as independent copies (the hot path would then write into dead
+        # arrays): drop them and rebuild them from their bases in __setstate__.
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_views()
 
     def reset(self, keep_estimate: bool = True) -> None:
         """Forget every row and the sample history (the next sample starts a new stream).

@@ -303,6 +303,25 @@ class RecursiveQR:
         self._n_rows = state.n_rows
         self._effective_rows = state.effective_rows
 
+    def __getstate__(self) -> dict[str, object]:
+        # The work stacks hold views into one another (see _Stack); pickling or deep-copying them
+        # member by member would turn the views into independent arrays and silently break the
+        # factor, so only the settings and the state are stored and the stacks are rebuilt.
+        return {
+            "n_params": self._n,
+            "forgetting": self._lam,
+            "rcond_tol": self._rcond_tol,
+            "r_aug": self._r_aug.copy(order="F"),
+            "n_rows": self._n_rows,
+            "effective_rows": self._effective_rows,
+        }
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__init__(state["n_params"], state["forgetting"], state["rcond_tol"])  # type: ignore[misc]
+        self._r_aug[:] = state["r_aug"]
+        self._n_rows = int(state["n_rows"])  # type: ignore[call-overload]
+        self._effective_rows = float(state["effective_rows"])  # type: ignore[arg-type]
+
     def copy(self) -> RecursiveQR:
         """Independent copy (same settings and state)."""
         out = RecursiveQR(self._n, self._lam, self._rcond_tol)

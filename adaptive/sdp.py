@@ -56,6 +56,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import clarabel
 import numpy as np
@@ -378,6 +379,32 @@ class ConsistentLeastSquares:
         self._K11_tl, self._K11_col, self._K11_row = K[:_N, :_N], K[:_N, _N], K[_N, :_N]
         self._rhs11 = np.empty(_N + 1)
         self._rhs11_top = self._rhs11[:_N]
+
+    # Pickling: clarabel's solver and settings objects cannot be pickled, and the Newton work
+    # arrays are views of one another; store the arguments and the warm-start state, rebuild the rest.
+    def __getstate__(self) -> dict[str, Any]:
+        settings = {
+            name: getattr(self.settings, name)
+            for name in dir(self.settings)
+            if not name.startswith("_") and isinstance(getattr(self.settings, name), (bool, int, float, str))
+        }
+        return {
+            "args": (self.eps, self.lambda_tol, self.rcond_tol, self.active_set),
+            "newton_max_iter": self.newton_max_iter,
+            "polish": self.polish,
+            "settings": settings,
+            "warm": (self._last_u, self._last_pi, self._last_mu),
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        settings = clarabel.DefaultSettings()
+        for name, value in state["settings"].items():
+            setattr(settings, name, value)
+        eps, lambda_tol, rcond_tol, active_set = state["args"]
+        self.__init__(  # type: ignore[misc]
+            eps, lambda_tol, rcond_tol, active_set, settings, state["newton_max_iter"], state["polish"]
+        )
+        self._last_u, self._last_pi, self._last_mu = state["warm"]
 
     def reset(self) -> None:
         """Forget the warm-start state (last answer, its face and multiplier; the default prior
