@@ -102,18 +102,22 @@ class AdaptiveTrackingAgent:
             moment pass it (``mass`` and ``com_m`` of ``relative_std`` at most ``max_relative_std``),
             adopt the estimate's mass ``m̂`` and CoM ``r̂ = (m r)^/m̂`` with the current model's
             inertia about its CoM ``J_C`` (the prior's until a full estimate has been adopted):
-            ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)`` (parallel-axis theorem), physically consistent
-            whenever the current model is and ``m̂ > 0`` (checked before the swap).  With noisy
-            poses the docking motion determines mass and CoM well but the inertia poorly (its
-            angular accelerations are small against the pose noise differentiated twice).  Default
-            True (measured with ``benchmarks/bench_docking.py --noise``: post-grasp RMS position
-            error 17.5 → 9.3 mm, oracle 2.09 mm).  Estimates that pass the test in full are adopted
-            in full as before.  No effect when ``max_relative_std`` is None, and used only with an
-            estimator that detects changes (``detect_changes``; it holds suspect blocks out of the
-            fit, so fits do not span a grasp): with forgetting instead, a fit sliding from the old
-            to the new body over the forgetting memory has mass and CoM errors of a few % that do
-            not show its bias (measured: 2–3 % while m̂ goes 5 → 9 kg), and only the inertia's
-            large errors keep it out of the controller.
+            ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)`` (parallel-axis theorem; physically consistent
+            whenever the current model is and ``m̂ > 0``, checked before the swap).  Estimates that
+            pass the test in full are adopted in full as before.  With noisy poses the docking
+            motion determines mass and CoM well but the inertia poorly (its angular accelerations
+            are small against the pose noise differentiated twice).  ``None`` (default): on for a
+            DQVI4 estimator with change detection, off otherwise; ``True`` / ``False`` force it
+            (no effect without ``max_relative_std``).  Why the default is that narrow (measured
+            with ``benchmarks/bench_docking.py --noise``, 50 episodes, 2026-12-13): DQVI4 with
+            change detection gains (post-grasp RMS position error 17.5 → 9.8 mm, oracle 2.1 mm;
+            98 % success as before), but the FD fits on noisy measured twists are biased
+            (errors-in-variables) with small standard errors, and adopting their mass and CoM
+            crashes the robot (FD: 98 → 32 % success); with forgetting instead of change
+            detection, a fit sliding from the old to the new body over the forgetting memory has
+            mass errors of 2–3 % that do not show its bias (m̂ going 5 → 9 kg), and only the
+            inertia's large errors keep it out.  Change detection holds suspect blocks out of
+            the fit, so its fits do not span a grasp.
     """
 
     def __init__(
@@ -126,7 +130,7 @@ class AdaptiveTrackingAgent:
         min_relative_change: float = 1e-4,
         max_residual_rms: float | None = None,
         max_relative_std: float | None = 0.05,
-        partial_adoption: bool = True,
+        partial_adoption: bool | None = None,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
             raise ValueError(
@@ -171,13 +175,14 @@ class AdaptiveTrackingAgent:
             self.max_relative_std: float | None = tol
         else:
             self.max_relative_std = None
-        self.partial_adoption = bool(partial_adoption)
-        self._partial_ok = (
-            self.partial_adoption
-            and self.max_relative_std is not None
-            and estimator is not None
-            and bool(estimator.detect_changes)
-        )
+        if partial_adoption is not None and not isinstance(partial_adoption, (bool, np.bool_)):
+            raise ValueError(f"partial_adoption: expected True, False or None, got {partial_adoption!r}")
+        if partial_adoption is None:
+            partial_adoption = (
+                estimator is not None and estimator.method == "dqvi4" and bool(estimator.detect_changes)
+            )
+        self.partial_adoption = bool(partial_adoption) and estimator is not None
+        self._partial_ok = self.partial_adoption and self.max_relative_std is not None
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"

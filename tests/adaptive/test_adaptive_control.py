@@ -162,6 +162,8 @@ def test_agent_validation():
         AdaptiveTrackingAgent(ctrl, traj, max_residual_rms=0.0)
     with pytest.raises(ValueError, match="max_relative_std"):
         AdaptiveTrackingAgent(ctrl, traj, max_relative_std=-1.0)
+    with pytest.raises(ValueError, match="partial_adoption"):
+        AdaptiveTrackingAgent(ctrl, traj, partial_adoption="yes")
 
 
 def test_make_estimator_builds_change_detection_or_explicit_forgetting():
@@ -391,3 +393,18 @@ def test_partial_adoption_only_when_the_inertia_alone_fails(case, errors):
         assert agent.n_partial_updates == 0
     else:
         assert agent.n_model_updates == 0 and model == PAPER_MAIN
+
+
+def test_partial_adoption_default_is_dqvi4_with_change_detection_only():
+    """FD fits on noisy twists and forgetting fits across a change have biased, precise-looking
+    mass (see the class docstring): partial adoption is off for them unless asked for."""
+
+    def agent(method, detect, **kw):
+        est = OnlineEstimator(method, 0.05, prior=PAPER_MAIN, detect_changes=detect)
+        return AdaptiveTrackingAgent(SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), est, **kw)
+
+    assert agent("dqvi4", True).partial_adoption
+    assert not agent("fd", True).partial_adoption
+    assert not agent("dqvi4", False).partial_adoption
+    assert agent("fd", True, partial_adoption=True).partial_adoption
+    assert not agent("dqvi4", True, partial_adoption=False).partial_adoption
