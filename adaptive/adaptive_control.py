@@ -118,6 +118,13 @@ class AdaptiveTrackingAgent:
             mass errors of 2–3 % that do not show its bias (m̂ going 5 → 9 kg), and only the
             inertia's large errors keep it out.  Change detection holds suspect blocks out of
             the fit, so its fits do not span a grasp.
+        partial_max_relative_std: the precision test of partial adoption (default 0.05; the
+            smaller of it and ``max_relative_std`` applies to ``mass`` and ``com_m``).  The
+            standard errors do not show the bias of fits on noisy poses: in 1 of 50 noisy docking
+            episodes (seed 47) a pre-grasp fit with m̂ 42 % low at se 2.8 % is adopted, the
+            post-grasp fit stays just above 5 % and the robot collides.  Measured (50 noisy
+            episodes): 0.05 → 98 % success, post-grasp RMS 9.8 mm; 0.03 → 98 %, 12.1 mm; 0.02 →
+            100 %, 13.0 mm (later adoption); the default keeps 0.05.
     """
 
     def __init__(
@@ -131,6 +138,7 @@ class AdaptiveTrackingAgent:
         max_residual_rms: float | None = None,
         max_relative_std: float | None = 0.05,
         partial_adoption: bool | None = None,
+        partial_max_relative_std: float = 0.05,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
             raise ValueError(
@@ -183,6 +191,12 @@ class AdaptiveTrackingAgent:
             )
         self.partial_adoption = bool(partial_adoption) and estimator is not None
         self._partial_ok = self.partial_adoption and self.max_relative_std is not None
+        tol_p = float(partial_max_relative_std)
+        if not (tol_p > 0.0 and math.isfinite(tol_p)):
+            raise ValueError(
+                f"partial_max_relative_std: expected a positive number, got {partial_max_relative_std!r}"
+            )
+        self.partial_max_relative_std = tol_p
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
@@ -233,15 +247,17 @@ class AdaptiveTrackingAgent:
         return self._precision(result)[0]
 
     def _precision(self, result: EstimateResult) -> tuple[bool, bool]:
-        """(whole estimate precise, mass and first moment precise) under ``max_relative_std``."""
+        """(whole estimate precise under ``max_relative_std``, mass and first moment precise under
+        ``min(max_relative_std, partial_max_relative_std)``)."""
         tol = self.max_relative_std
         if tol is None:
             return True, True
         rel = result.relative_std
         if rel is None:
             return False, False
-        mass_com = max(rel["mass"], rel["com_m"]) <= tol
-        return mass_com and rel["inertia"] <= tol, mass_com
+        mass_com = max(rel["mass"], rel["com_m"])
+        full = mass_com <= tol and rel["inertia"] <= tol
+        return full, mass_com <= min(tol, self.partial_max_relative_std)
 
     def mass_com_model(self, pi: ArrayLike) -> InertialParameters:
         """The estimate's mass and CoM with the current model's inertia about its CoM (see

@@ -164,6 +164,8 @@ def test_agent_validation():
         AdaptiveTrackingAgent(ctrl, traj, max_relative_std=-1.0)
     with pytest.raises(ValueError, match="partial_adoption"):
         AdaptiveTrackingAgent(ctrl, traj, partial_adoption="yes")
+    with pytest.raises(ValueError, match="partial_max_relative_std"):
+        AdaptiveTrackingAgent(ctrl, traj, partial_max_relative_std=0.0)
 
 
 def test_make_estimator_builds_change_detection_or_explicit_forgetting():
@@ -376,7 +378,8 @@ def test_partial_adoption_takes_mass_and_com_with_the_priors_inertia_about_the_c
 @pytest.mark.parametrize(
     ("case", "errors"),
     [("all precise", (0.01, 0.005, 0.005)), ("option off", (0.20, 0.005, 0.005)),
-     ("mass imprecise", (0.20, 0.10, 0.005)), ("com imprecise", (0.20, 0.005, 0.08))],
+     ("mass imprecise", (0.20, 0.10, 0.005)), ("com imprecise", (0.20, 0.005, 0.08)),
+     ("above the partial tolerance", (0.20, 0.03, 0.005))],
 )  # fmt: skip
 def test_partial_adoption_only_when_the_inertia_alone_fails(case, errors):
     _, fit, se = _scripted_fit(*errors)
@@ -385,6 +388,7 @@ def test_partial_adoption_only_when_the_inertia_alone_fails(case, errors):
         docking_like_trajectory(),
         ScriptedEstimator(fit.pi, se),
         partial_adoption=case != "option off",
+        partial_max_relative_std=0.02,
     )
     agent.act(0.0, CENTER, np.zeros(6))
     model = agent.controller.model
