@@ -268,10 +268,17 @@ class AdaptiveTrackingAgent:
             raise ValueError(f"pi: expected a positive mass pi[9], got {mass!r}")
         return InertialParameters.from_com_inertia(mass, pi[6:9] / mass, self.controller.model.inertia_C)
 
+    def _close_to_model(self, pi: FloatArray) -> bool:
+        old = self._model_pi
+        d = pi - old
+        return float(d @ d) <= self.min_relative_change**2 * float(old @ old)
+
     def _maybe_swap(self, result: EstimateResult) -> None:
         pi = result.pi
         assert pi is not None
-        if not result.physically_consistent:
+        # Cheap test first: an estimate that already equals the model (to min_relative_change)
+        # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
+        if self._close_to_model(pi) or not result.physically_consistent:
             return
         full, mass_com = self._precision(result)
         partial = not full and mass_com and self._partial_ok
@@ -285,9 +292,7 @@ class AdaptiveTrackingAgent:
             if not composed.is_physically_consistent():
                 return
             pi = composed.pi
-        old = self._model_pi
-        d = pi - old
-        if float(d @ d) <= self.min_relative_change**2 * float(old @ old):
+        if partial and self._close_to_model(pi):
             return
         try:
             self.controller.set_model(pi)
