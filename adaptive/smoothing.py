@@ -432,6 +432,25 @@ def _rotation_matrices(q: FloatArray) -> FloatArray:
     )
 
 
+def _checked_continuous_pose(
+    pose: ArrayLike, last_q: tuple[float, float, float, float] | None
+) -> tuple[FloatArray, float, float, float, tuple[float, float, float, float]]:
+    """Validate one streamed pose (7,) ``[p_I, q_IB]``; return it, its position components and its
+    quaternion renormalised with the sign continuous with ``last_q`` (ValueError for a bad shape, a
+    non-finite value or a quaternion norm off by more than the push tolerance)."""
+    x = np.asarray(pose, dtype=float)
+    if x.shape != (7,):
+        raise ValueError(f"pose: expected an array of shape (7,) [p_I, q_IB], got {x.shape}")
+    px, py, pz, qw, qx, qy, qz = x.tolist()
+    nq2 = qw * qw + qx * qx + qy * qy + qz * qz
+    if not (math.isfinite(px + py + pz + nq2) and abs(nq2 - 1.0) <= _PUSH_NORM2_TOL):
+        raise ValueError(f"pose: expected finite values and a unit quaternion, got {x.tolist()}")
+    inv = 1.0 / math.sqrt(nq2)
+    if last_q is not None and qw * last_q[0] + qx * last_q[1] + qy * last_q[2] + qz * last_q[3] < 0.0:
+        inv = -inv
+    return x, px, py, pz, (qw * inv, qx * inv, qy * inv, qz * inv)
+
+
 class PoseSmoother:
     """Streaming centred pose smoother, identical to :func:`smooth_poses` in the interior (to 1e-14).
 
@@ -483,21 +502,10 @@ class PoseSmoother:
         The quaternion is renormalised and made sign-continuous before buffering (as in the batch
         function); a quaternion norm off by more than 1e-3 or a non-finite value is a ValueError.
         """
-        x = np.asarray(pose, dtype=float)
-        if x.shape != (7,):
-            raise ValueError(f"pose: expected an array of shape (7,) [p_I, q_IB], got {x.shape}")
-        px, py, pz, qw, qx, qy, qz = x.tolist()
-        nq2 = qw * qw + qx * qx + qy * qy + qz * qz
-        if not (math.isfinite(px + py + pz + nq2) and abs(nq2 - 1.0) <= _PUSH_NORM2_TOL):
-            raise ValueError(f"pose: expected finite values and a unit quaternion, got {x.tolist()}")
-        last = self._last_q
-        inv = 1.0 / math.sqrt(nq2)
-        if last is not None and qw * last[0] + qx * last[1] + qy * last[2] + qz * last[3] < 0.0:
-            inv = -inv
+        x, px, py, pz, q = _checked_continuous_pose(pose, self._last_q)
         if self.window == 0:
             self.n_pushed += 1
             return np.array(x)  # untouched
-        q = (qw * inv, qx * inv, qy * inv, qz * inv)
         self._last_q = q
         w = self.window
         slot = self.n_pushed % w
@@ -640,18 +648,7 @@ class PoseNoiseEstimator:
 
     def push(self, pose: ArrayLike) -> None:
         """Add one pose (7,) ``[p_I, q_IB]`` (renormalised, made sign-continuous)."""
-        x = np.asarray(pose, dtype=float)
-        if x.shape != (7,):
-            raise ValueError(f"pose: expected an array of shape (7,) [p_I, q_IB], got {x.shape}")
-        px, py, pz, qw, qx, qy, qz = x.tolist()
-        nq2 = qw * qw + qx * qx + qy * qy + qz * qz
-        if not (math.isfinite(px + py + pz + nq2) and abs(nq2 - 1.0) <= _PUSH_NORM2_TOL):
-            raise ValueError(f"pose: expected finite values and a unit quaternion, got {x.tolist()}")
-        last = self._last_q
-        inv = 1.0 / math.sqrt(nq2)
-        if last is not None and qw * last[0] + qx * last[1] + qy * last[2] + qz * last[3] < 0.0:
-            inv = -inv
-        q = (qw * inv, qx * inv, qy * inv, qz * inv)
+        _, px, py, pz, q = _checked_continuous_pose(pose, self._last_q)
         self._last_q = q
         m1 = self.order + 1
         slot = self.n_pushed % m1

@@ -23,15 +23,12 @@ import argparse
 import time
 import warnings
 
-import gymnasium as gym
 import numpy as np
 
 import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
 from adaptive.estimator import OnlineEstimator
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
-from adaptive.robots import PAPER_MAIN
-from freeflyer_env.dynamics import initial_state
+from freeflyer_env.experiments import run_paper_experiment
 from freeflyer_env.payload import Payload, grasp, release
 
 H = 0.05
@@ -49,45 +46,20 @@ def simulate_env(
     noise_scale: float = 1.0,
     position_noise_std: float = 0.0,
     attitude_noise_std: float = 0.0,
-) -> dict[str, np.ndarray | list]:
-    """One FreeFlyer-v0 run with the §7 excitation: ``t`` (N+1,), measured ``poses`` (N+1, 7),
-    commanded ``wrenches`` (N, 6), true ``params`` (N+1, 10) (π in effect over [t_k, t_{k+1})) and
-    the env's ``events`` (for scoring only)."""
-    n = round(duration / H)
-    excitation = paper_excitation(n, H, PAPER_MAIN)
-    env = gym.make(
-        "FreeFlyer-v0",
-        robot="paper",
-        payloads=list(events),
-        max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
-        torque_noise_std=SIGMA_WRENCH * noise_scale,
-        force_noise_std=SIGMA_WRENCH * noise_scale,
-        angular_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
-        linear_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
-        position_noise_std=position_noise_std,
-        attitude_noise_std=attitude_noise_std,
-        max_position_error=float("inf"),
-        max_angular_velocity=float("inf"),
+) -> dict[str, np.ndarray | tuple]:
+    """One FreeFlyer-v0 run of the §7 experiment (freeflyer_env.experiments) as a dict: ``t``,
+    measured ``poses``, commanded ``wrenches``, true ``params`` and the env's ``events``."""
+    return vars(
+        run_paper_experiment(
+            seed,
+            duration,
+            events=events,
+            noise_scale=noise_scale,
+            position_noise_std=position_noise_std,
+            attitude_noise_std=attitude_noise_std,
+            h=H,
+        )
     )
-    obs, info = env.reset(seed=seed, options={"state": initial_state()})
-    t, poses, wrenches, seen = [0.0], [obs[:7].copy()], [], []
-    params = [np.asarray(info["params"], dtype=float)]
-    for k in range(n):
-        obs, _, _, _, info = env.step(excitation[k] / LIMITS)
-        wrenches.append(np.asarray(info["wrench_commanded_B"], dtype=float))
-        poses.append(obs[:7].copy())
-        t.append(float(info["time"]))
-        params.append(np.asarray(info["params"], dtype=float))  # π in effect from t_{k+1} on
-        if info["event"] is not None:
-            seen.append(dict(info["event"]))
-    env.close()
-    return {
-        "t": np.array(t),
-        "poses": np.array(poses),
-        "wrenches": np.array(wrenches),
-        "params": np.array(params),
-        "events": seen,
-    }
 
 
 def stream(run: dict, method: str, **kwargs) -> tuple[OnlineEstimator, list, float]:

@@ -779,53 +779,29 @@ def simulate_env(
     commanded wrench, so this is wrench measurement noise) and acceleration disturbance (1e-5/√h),
     both × ``noise_scale``; white pose noise ``position_noise_std`` [m] per axis and
     ``attitude_noise_std`` [rad] per body axis from the env's pose sensor model."""
-    import gymnasium as gym
-
-    import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
+    from freeflyer_env.experiments import run_paper_experiment
     from freeflyer_env.payload import Payload, grasp, release
 
-    n = round(duration_s / h)
     events = []
     if with_payload:
         payload = Payload.box(mass=PAYLOAD_MASS_KG, size=[0.1, 0.1, 0.1], com_B=list(PAYLOAD_COM_B))
         events = [grasp(T_GRASP_S, payload), release(T_RELEASE_S)]
-    wrench_std = noise_scale * WRENCH_NOISE_DENSITY / math.sqrt(h)
-    accel_std = noise_scale * PROCESS_NOISE_DENSITY / math.sqrt(h)
-    env = gym.make(
-        "FreeFlyer-v0",
-        robot="paper",
-        payloads=events,
-        control_dt=h,
-        max_episode_steps=n + 1,
-        torque_noise_std=wrench_std,
-        force_noise_std=wrench_std,
-        angular_accel_disturbance_std=accel_std,
-        linear_accel_disturbance_std=accel_std,
+    run = run_paper_experiment(
+        seed,
+        duration_s,
+        events=events,
+        noise_scale=noise_scale,
         position_noise_std=position_noise_std,
         attitude_noise_std=attitude_noise_std,
-        max_position_error=float("inf"),
-        max_angular_velocity=float("inf"),
+        h=h,
     )
-    limits = env.unwrapped.actuators.limits
-    excitation = paper_excitation(n, h, PAPER_MAIN)
-    if np.any(np.abs(excitation) > limits):
-        raise RuntimeError("the §7 excitation exceeds FreeFlyer-v0's actuator limits")
-    obs, info = env.reset(seed=seed, options={"state": initial_state()})
-    t, poses, wrenches = [0.0], [obs[:7].copy()], []
-    params = [np.asarray(info["params"], dtype=float)]
-    ev_t, ev_k = [], []
-    for k in range(n):
-        obs, _, _, _, info = env.step(excitation[k] / limits)
-        wrenches.append(np.asarray(info["wrench_commanded_B"], dtype=float))
-        poses.append(obs[:7].copy())
-        t.append(float(info["time"]))
-        params.append(np.asarray(info["params"], dtype=float))
-        if info["event"] is not None:
-            ev_t.append(float(info["event"]["time"]))
-            ev_k.append(str(info["event"]["kind"]))
-    env.close()
     return EnvRun(
-        np.array(t), np.array(poses), np.array(wrenches), np.array(params), tuple(ev_t), tuple(ev_k)
+        run.t,
+        run.poses,
+        run.wrenches,
+        run.params,
+        tuple(float(e["time"]) for e in run.events),
+        tuple(str(e["kind"]) for e in run.events),
     )
 
 

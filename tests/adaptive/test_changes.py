@@ -22,6 +22,7 @@ from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import PAPER_MAIN
 from freeflyer_env.dynamics import initial_state
+from freeflyer_env.experiments import run_paper_experiment
 from freeflyer_env.payload import Payload, grasp, release
 
 H = 0.05
@@ -33,38 +34,7 @@ T_GRASP, T_RELEASE = 15.0, 22.0
 
 
 def simulate_env(seed: int, duration: float, events=(), noise_scale: float = 1.0) -> dict:
-    n = round(duration / H)
-    excitation = paper_excitation(n, H, PAPER_MAIN)
-    env = gym.make(
-        "FreeFlyer-v0",
-        robot="paper",
-        payloads=list(events),
-        max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
-        torque_noise_std=SIGMA_WRENCH * noise_scale,
-        force_noise_std=SIGMA_WRENCH * noise_scale,
-        angular_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
-        linear_accel_disturbance_std=SIGMA_ACCEL * noise_scale,
-        max_position_error=math.inf,
-        max_angular_velocity=math.inf,
-    )
-    obs, info = env.reset(seed=seed, options={"state": initial_state()})
-    t, poses, wrenches, params, seen = [0.0], [obs[:7].copy()], [], [np.asarray(info["params"])], []
-    for k in range(n):
-        obs, _, _, _, info = env.step(excitation[k] / LIMITS)
-        wrenches.append(np.asarray(info["wrench_commanded_B"], dtype=float))
-        poses.append(obs[:7].copy())
-        t.append(float(info["time"]))
-        params.append(np.asarray(info["params"], dtype=float))  # in effect from t_{k+1} on
-        if info["event"] is not None:
-            seen.append(dict(info["event"]))
-    env.close()
-    return {
-        "t": np.array(t),
-        "poses": np.array(poses),
-        "wrenches": np.array(wrenches),
-        "params": params,
-        "events": seen,
-    }
+    return vars(run_paper_experiment(seed, duration, events=events, noise_scale=noise_scale, h=H))
 
 
 def stream(run: dict, method: str = "dqvi4", **kwargs) -> tuple[OnlineEstimator, list]:
@@ -196,7 +166,7 @@ def test_release_resumes_the_fit_of_the_robot_without_payload(event_runs):
 @pytest.mark.parametrize("seed", [100, 101])
 def test_no_false_detection_without_events(seed, noise_scale):
     run = simulate_env(seed, 60.0, (), noise_scale=noise_scale)
-    assert run["events"] == []
+    assert len(run["events"]) == 0
     est, res = stream(run)
     assert est.changes == [] and est.n_held_out == 0
     # margin: the largest statistic stays an order of magnitude below the threshold

@@ -9,17 +9,14 @@ from __future__ import annotations
 import math
 import warnings
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
 from adaptive.estimator import OnlineEstimator, Status
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
-from adaptive.robots import PAPER_MAIN
 from adaptive.smoothing import edge_width, smooth_poses, twists_from_poses
-from freeflyer_env.dynamics import initial_state
+from freeflyer_env.experiments import run_paper_experiment
 from freeflyer_env.payload import Payload, grasp
 
 H = 0.05
@@ -31,32 +28,16 @@ FINE = (1e-4, math.radians(0.01))
 
 
 def simulate_env(seed: int, duration: float, pose_noise=(0.0, 0.0), events=()) -> dict:
-    n = round(duration / H)
-    excitation = paper_excitation(n, H, PAPER_MAIN)
-    env = gym.make(
-        "FreeFlyer-v0",
-        robot="paper",
-        payloads=list(events),
-        max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
-        torque_noise_std=SIGMA_WRENCH,
-        force_noise_std=SIGMA_WRENCH,
-        angular_accel_disturbance_std=SIGMA_ACCEL,
-        linear_accel_disturbance_std=SIGMA_ACCEL,
-        position_noise_std=pose_noise[0],
-        attitude_noise_std=pose_noise[1],
-        max_position_error=math.inf,
-        max_angular_velocity=math.inf,
+    return vars(
+        run_paper_experiment(
+            seed,
+            duration,
+            events=events,
+            position_noise_std=pose_noise[0],
+            attitude_noise_std=pose_noise[1],
+            h=H,
+        )
     )
-    obs, info = env.reset(seed=seed, options={"state": initial_state()})
-    t, poses, wrenches, params = [0.0], [obs[:7].copy()], [], [np.asarray(info["params"])]
-    for k in range(n):
-        obs, _, _, _, info = env.step(excitation[k] / LIMITS)
-        wrenches.append(np.asarray(info["wrench_commanded_B"], dtype=float))
-        poses.append(obs[:7].copy())
-        t.append(float(info["time"]))
-        params.append(np.asarray(info["params"], dtype=float))
-    env.close()
-    return {"t": np.array(t), "poses": np.array(poses), "wrenches": np.array(wrenches), "params": params}
 
 
 def stream(est: OnlineEstimator, t, poses, wrenches, twists=None) -> list:
