@@ -22,7 +22,12 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
+#: How far from 1 a quaternion's norm may be before it is an input error; quaternions within it are
+#: renormalised.  The one tolerance of the project (logs, estimator, regressors, references).
+QUAT_NORM_TOL = 1e-3
+
 __all__ = [
+    "QUAT_NORM_TOL",
     "as_dual_quaternion",
     "as_quaternion",
     "dq_conjugate",

@@ -96,7 +96,7 @@ from adaptive.changes import (
     ResidualChangeDetector,
     Verdict,
 )
-from adaptive.dualquat import skew
+from adaptive.dualquat import QUAT_NORM_TOL, skew
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.instrumental import LaggedInstruments
 from adaptive.recursive import RecursiveQR
@@ -139,7 +139,6 @@ METHODS = ("dqvi4", "dqvi", "fd")
 #: Relative tolerance on each time step ``t_k − t_{k−1}`` against ``h`` (same as the log reader).
 TIME_STEP_RTOL = 1e-4
 #: A pose quaternion whose norm differs from 1 by more than this is an error (else renormalised).
-QUAT_NORM_TOL = 1e-3
 #: ``smooth="auto"``: time [s] of samples buffered before the window is chosen (the motion
 #: spectra, hence the CoM bias weight, need that much: their resolution is 1/(this) Hz whatever the
 #: sample rate); an early check after AUTO_EARLY_SAMPLES lets poses whose noise is negligible

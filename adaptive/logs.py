@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive.dualquat import QUAT_NORM_TOL
+
 FloatArray = NDArray[np.float64]
 
 __all__ = [
@@ -53,7 +55,6 @@ WRENCH_COLUMNS = ("tx", "ty", "tz", "fx", "fy", "fz")
 #: Columns every log must have.
 REQUIRED_COLUMNS = ("t", *POSE_COLUMNS, *WRENCH_COLUMNS)
 #: A quaternion whose norm differs from 1 by more than this is an error; below, it is renormalised.
-QUAT_NORM_TOL = 1e-3
 #: Relative tolerance on each time step against the mean step h.  1e-4 admits timestamps printed
 #: with 6 decimals up to t ≈ 10⁵ s at h = 0.05 s, and rejects any real jitter or dropped sample.
 TIME_STEP_RTOL = 1e-4

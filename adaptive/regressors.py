@@ -62,6 +62,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.rigid_body import newton_euler_regressor
 
 FloatArray = NDArray[np.float64]
@@ -110,7 +111,6 @@ STENCIL_INTERVALS: dict[str, tuple[int, ...]] = {
 }
 
 #: Tolerance on ``| |q| − 1 |`` of input poses (as contract 4.1); within it, q is renormalised.
-_QUAT_NORM_TOL = 1e-3
 
 
 class RegressorRows(NamedTuple):
@@ -190,11 +190,11 @@ def _check_poses(poses: ArrayLike, min_len: int) -> FloatArray:
         bad = int(np.argwhere(~np.isfinite(P))[0, 0])
         raise ValueError(f"poses: non-finite value in row {bad}")
     norm = np.sqrt(P[:, 3] * P[:, 3] + P[:, 4] * P[:, 4] + P[:, 5] * P[:, 5] + P[:, 6] * P[:, 6])
-    off = np.abs(norm - 1.0) > _QUAT_NORM_TOL
+    off = np.abs(norm - 1.0) > QUAT_NORM_TOL
     if np.any(off):
         bad = int(np.argmax(off))
         raise ValueError(
-            f"poses: quaternion norm {norm[bad]:.6g} in row {bad} is off by more than {_QUAT_NORM_TOL:g}"
+            f"poses: quaternion norm {norm[bad]:.6g} in row {bad} is off by more than {QUAT_NORM_TOL:g}"
         )
     out = P.copy()
     out[:, 3:] = P[:, 3:] / norm[:, None]

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import (
+    QUAT_NORM_TOL,
     quat_conjugate,
     quat_multiply,
     quat_to_rotation_matrix,
@@ -52,7 +53,6 @@ __all__ = [
 
 #: A pose's quaternion may deviate from unit norm by at most this much (it is renormalised);
 #: the same tolerance as the robot-log contract (ARCHITECTURE §4.1).
-QUAT_NORM_TOL = 1e-3
 
 #: Peak of ``ds/dτ`` and of ``|d²s/dτ²|`` for the quintic minimum-jerk law (at τ = ½ and
 #: τ = ½ ∓ √3/6): 15/8 and 10/√3.

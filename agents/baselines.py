@@ -6,7 +6,7 @@ respect the same actuator limits as the learned policy.
 
 * :func:`zero_wrench` — A = 0 (the robot drifts on its small initial twist).
 * :func:`random_multisine` — A_i ~ U(0.2, 1), f_i ~ U(0.05, 1) Hz, φ_i ~ U(0, 2π) from a seed.
-* :func:`paper_sinusoids` — the seed paper's §7 multisine (``adaptive.excitation``), frequencies
+* :func:`paper_sinusoids` — the seed paper's §7 multisine (``adaptive.signals``), frequencies
   and phases as printed, amplitudes *scaled to the limits*: the torque amplitudes
   (0.8, 1.0, 1.2) Nm multiplied by ``torque_limit / 1.2`` and the force amplitudes
   (1.5, 1.2, 1.0) N by ``force_limit / 1.5`` (the largest one of each group at the limit).
@@ -33,10 +33,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from adaptive.excitation import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from adaptive.inertia import InertialParameters
 from adaptive.regressors import dqvi4_regressor
 from adaptive.robots import PRESETS
+from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 
 FloatArray = NDArray[np.float64]

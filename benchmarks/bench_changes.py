@@ -27,12 +27,13 @@ import numpy as np
 
 import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
 from adaptive.estimator import OnlineEstimator
+from adaptive.signals import paper_noise
 from freeflyer_env.experiments import EventScore, ExperimentRun, run_paper_experiment, score_events
 from freeflyer_env.payload import Payload, grasp, release
 
 H = 0.05
-SIGMA_WRENCH = 1e-3 / np.sqrt(H)
-SIGMA_ACCEL = 1e-5 / np.sqrt(H)
+SIGMA_WRENCH = paper_noise(H).wrench
+SIGMA_ACCEL = paper_noise(H).acceleration
 LIMITS = np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
 PAYLOAD = Payload.box(mass=2.0, size=[0.1, 0.1, 0.1], com_B=[0.3, -0.2, 0.15])
 EVENTS = (grasp(15.0, PAYLOAD), release(22.0))

@@ -73,6 +73,7 @@ import numpy as np
 
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
+from adaptive.signals import paper_noise
 from freeflyer_env.envs.docking import DOCKING_CONTROLLERS, FreeFlyerDockingEnv, run_docking_episode
 
 
@@ -96,10 +97,10 @@ NOISE: dict[str, float] = {
     "attitude_noise_std": math.radians(0.1),
     "linear_velocity_noise_std": 2e-3,
     "angular_velocity_noise_std": math.radians(0.2),
-    "torque_noise_std": 1e-3 / math.sqrt(H),
-    "force_noise_std": 1e-3 / math.sqrt(H),
-    "angular_accel_disturbance_std": 1e-5 / math.sqrt(H),
-    "linear_accel_disturbance_std": 1e-5 / math.sqrt(H),
+    "torque_noise_std": paper_noise(H).wrench,
+    "force_noise_std": paper_noise(H).wrench,
+    "angular_accel_disturbance_std": paper_noise(H).acceleration,
+    "linear_accel_disturbance_std": paper_noise(H).acceleration,
 }
 
 

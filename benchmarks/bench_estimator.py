@@ -24,7 +24,6 @@ Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time
 import timeit
@@ -33,10 +32,10 @@ import warnings
 import numpy as np
 
 from adaptive.estimator import OnlineEstimator
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.logs import RobotLog, log_from_states
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
 
 H = 0.05
@@ -47,9 +46,9 @@ INCONSISTENT = InertialParameters.from_com_inertia(5.0, np.array([0.05, 0.1, 0.0
 def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
     rng = np.random.default_rng(seed)
     W = paper_excitation(n, H, params)
-    D = rng.normal(0.0, 1e-5 / math.sqrt(H), (n, 6))
+    D = rng.normal(0.0, paper_noise(H).acceleration, (n, 6))
     X = simulate(initial_state(), params, W, H, D)
-    return log_from_states(X, W + rng.normal(0.0, 1e-3 / math.sqrt(H), W.shape), H)
+    return log_from_states(X, W + rng.normal(0.0, paper_noise(H).wrench, W.shape), H)
 
 
 def time_updates(

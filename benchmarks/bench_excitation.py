@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from adaptive.excitation import paper_excitation
+from adaptive.signals import paper_excitation
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 

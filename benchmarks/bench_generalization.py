@@ -12,7 +12,7 @@ flies ``FreeFlyer-v0`` (its integrator, its momentum-conserving grasp, its noise
   ``s7x10`` (both × 10); ``s7+p01`` / ``s7+p1`` (§7 plus white pose noise 0.1 mm / 0.01° and
   1 mm / 0.1° per sample and axis, the env's sensor model),
 
-with the §7 multisine, body-scaled (:func:`adaptive.excitation.paper_excitation`), from rest, for
+with the §7 multisine, body-scaled (:func:`adaptive.signals.paper_excitation`), from rest, for
 30 s.  The actuator limits are set to twice the excitation amplitudes so that the wrench noise is
 never clipped.  For change detection a second run grasps at 15 s a box payload of 40 % of the
 robot's mass whose CoM sits at half the robot's radius of gyration ``ρ = √(tr J_C / 2m)`` from B

@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
-from adaptive.excitation import paper_excitation
 from adaptive.regressors import dqvi4_row, dqvi_row, relative_pose
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
 
 

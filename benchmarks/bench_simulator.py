@@ -32,8 +32,8 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from adaptive.dualquat import rotation_angle_between  # noqa: E402
-from adaptive.excitation import paper_excitation  # noqa: E402
 from adaptive.robots import ASTROBEE, PAPER_MAIN  # noqa: E402
+from adaptive.signals import paper_excitation  # noqa: E402
 from freeflyer_env.dynamics import (  # noqa: E402
     MAX_SUBSTEP_ANGLE,
     BatchRigidBodyModel,

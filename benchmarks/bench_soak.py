@@ -31,9 +31,9 @@ import numpy as np
 
 import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
 from adaptive.estimator import OnlineEstimator
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state
 from freeflyer_env.payload import Payload, grasp, release
 
@@ -106,10 +106,10 @@ def main() -> None:
         robot="paper",
         payloads=schedule,
         max_episode_steps=n + 1,
-        torque_noise_std=1e-3 / math.sqrt(H),
-        force_noise_std=1e-3 / math.sqrt(H),
-        angular_accel_disturbance_std=1e-5 / math.sqrt(H),
-        linear_accel_disturbance_std=1e-5 / math.sqrt(H),
+        torque_noise_std=paper_noise(H).wrench,
+        force_noise_std=paper_noise(H).wrench,
+        angular_accel_disturbance_std=paper_noise(H).acceleration,
+        linear_accel_disturbance_std=paper_noise(H).acceleration,
         position_noise_std=args.pose_noise,
         attitude_noise_std=math.radians(0.1) * args.pose_noise / 1e-3,
         max_position_error=math.inf,

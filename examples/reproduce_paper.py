@@ -47,19 +47,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.estimator import estimate_from_log
-from adaptive.excitation import (
-    PAPER_AMPLITUDES,
-    PAPER_FREQUENCIES_HZ,
-    PAPER_PHASES_RAD,
-    paper_excitation,
-    sinusoid_wrenches,
-)
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.information import cramer_rao_bound, predicted_group_errors
 from adaptive.recursive import RecursiveQR
 from adaptive.regressors import fd_regressor
 from adaptive.robots import PAPER_MAIN, PAPER_SET_I, PAPER_SET_II, PAPER_SET_III
 from adaptive.sdp import ConsistentLeastSquares
+from adaptive.signals import (
+    PAPER_AMPLITUDES,
+    PAPER_FREQUENCIES_HZ,
+    PAPER_PHASES_RAD,
+    paper_excitation,
+    sinusoid_wrenches,
+)
 from freeflyer_env.dynamics import initial_state, simulate
 from freeflyer_env.experiments import ExperimentRun, run_paper_experiment, score_events
 

@@ -29,9 +29,9 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import PRESETS
+from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state
 from freeflyer_env.payload import PayloadEvent
 

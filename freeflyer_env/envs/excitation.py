@@ -21,6 +21,7 @@ from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
 from adaptive.sdp import ConsistentLeastSquares
+from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.validation import coerce_robot
@@ -41,9 +42,9 @@ ENV_ID = "FreeFlyerExcitation-v0"
 #: Presets the randomised robots are drawn around (uniformly), by default.
 DEFAULT_PRESETS: tuple[str, ...] = ("paper", "paper_i", "paper_ii", "paper_iii", "astrobee")
 #: The seed paper's wrench noise, ``1e-3/√h`` at h = 0.05 s (ESTIMATOR_SPEC §7) [Nm, N].
-PAPER_WRENCH_NOISE_STD = 1e-3 / math.sqrt(0.05)
+PAPER_WRENCH_NOISE_STD = paper_noise(0.05).wrench
 #: The seed paper's process disturbance, ``1e-5/√h`` at h = 0.05 s [rad/s², m/s²].
-PAPER_DISTURBANCE_STD = 1e-5 / math.sqrt(0.05)
+PAPER_DISTURBANCE_STD = paper_noise(0.05).acceleration
 
 #: Reward terms of ``FreeFlyerExcitation-v0``, in summation order.
 EXCITATION_REWARD_TERMS: tuple[str, ...] = (

@@ -14,9 +14,9 @@ from functools import cached_property
 import numpy as np
 import pytest
 
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
 
 #: Sample periods of the spec's convergence studies (§8 T6, §11).

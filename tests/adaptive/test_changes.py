@@ -18,16 +18,16 @@ import pytest
 import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
 from adaptive.changes import ChangeEvent, ResidualChangeDetector, Verdict
 from adaptive.estimator import OnlineEstimator, Status
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state
 from freeflyer_env.experiments import run_paper_experiment
 from freeflyer_env.payload import Payload, grasp, release
 
 H = 0.05
-SIGMA_WRENCH = 1e-3 / math.sqrt(H)
-SIGMA_ACCEL = 1e-5 / math.sqrt(H)
+SIGMA_WRENCH = paper_noise(H).wrench
+SIGMA_ACCEL = paper_noise(H).acceleration
 LIMITS = np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
 PAYLOAD = Payload.box(mass=2.0, size=[0.1, 0.1, 0.1], com_B=[0.3, -0.2, 0.15])
 T_GRASP, T_RELEASE = 15.0, 22.0

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from adaptive.cli import TRACE_COLUMNS, main
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.logs import log_from_states, write_log_csv
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
 
 H = 0.05
@@ -212,8 +212,8 @@ def test_detect_changes_reports_the_grasp_time(capsys, tmp_path):
         "FreeFlyer-v0",
         payloads=[grasp(10.0, Payload.box(mass=2.0, size=[0.1] * 3, com_B=[0.3, -0.2, 0.15]))],
         max_episode_steps=n + 1,  # (None keeps the registered 400-step limit)
-        torque_noise_std=1e-3 / np.sqrt(H),
-        force_noise_std=1e-3 / np.sqrt(H),
+        torque_noise_std=paper_noise(H).wrench,
+        force_noise_std=paper_noise(H).wrench,
         max_position_error=float("inf"),
     )
     obs, _ = env.reset(seed=3, options={"state": initial_state()})
@@ -250,8 +250,8 @@ def test_smooth_auto_and_window_on_noisy_poses(capsys, tmp_path):
     env = gym.make(
         "FreeFlyer-v0",
         max_episode_steps=n + 1,
-        torque_noise_std=1e-3 / np.sqrt(H),
-        force_noise_std=1e-3 / np.sqrt(H),
+        torque_noise_std=paper_noise(H).wrench,
+        force_noise_std=paper_noise(H).wrench,
         position_noise_std=1e-4,
         attitude_noise_std=np.radians(0.01),
         max_position_error=float("inf"),

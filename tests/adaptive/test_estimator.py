@@ -26,13 +26,13 @@ from adaptive.estimator import (
     dqvi_half_blocks,
     estimate_from_log,
 )
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.information import cramer_rao_bound, predicted_group_errors
 from adaptive.logs import RobotLog, log_from_states
 from adaptive.regressors import dqvi4_regressor, dqvi_regressor, fd_regressor
 from adaptive.rigid_body import G_matrix
 from adaptive.robots import PAPER_MAIN, PAPER_SET_III
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
 
 H = 0.05
@@ -50,9 +50,9 @@ def _sim_log(params, duration, h=H, seed=None, body_scaled=True, with_twist=True
     if seed is None:
         return _log(simulate(initial_state(), params, W, h), W, h, with_twist)
     rng = np.random.default_rng(seed)
-    D = rng.normal(0.0, 1e-5 / math.sqrt(h), (n, 6))
+    D = rng.normal(0.0, paper_noise(h).acceleration, (n, 6))
     X = simulate(initial_state(), params, W, h, D)
-    return _log(X, W + rng.normal(0.0, 1e-3 / math.sqrt(h), W.shape), h, with_twist)
+    return _log(X, W + rng.normal(0.0, paper_noise(h).wrench, W.shape), h, with_twist)
 
 
 @pytest.fixture(scope="module")
@@ -601,7 +601,7 @@ def test_estimator_attains_the_cramer_rao_bound(method):
     wrench noise: issue 3's "≤ 3e-4" for the CoM is below what these data determine (it takes
     ≈ 45 s of this excitation), while inertia (1.6e-4) and mass (8e-5) are well inside it."""
     truth, h, n = PAPER_MAIN, H, 600
-    sigma = 1e-3 / math.sqrt(h)  # §7 wrench noise per sample
+    sigma = paper_noise(h).wrench  # §7 wrench noise per sample
     W = paper_excitation(n, h, truth)
     X = simulate(initial_state(), truth, W, h)
     log = _log(X, W)

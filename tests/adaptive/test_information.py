@@ -8,20 +8,18 @@ estimator attaining it (and never beating it).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.information import cramer_rao_bound, fisher_information, predicted_group_errors
 from adaptive.rigid_body import newton_euler_regressor
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
 
 H = 0.05
-SIGMA = 1e-3 / math.sqrt(H)  # ESTIMATOR_SPEC §7 wrench noise per sample
+SIGMA = paper_noise(H).wrench  # ESTIMATOR_SPEC §7 wrench noise per sample
 
 
 @pytest.fixture(scope="module")

@@ -15,13 +15,14 @@ import pytest
 import freeflyer_env  # noqa: F401  (registers FreeFlyer-v0)
 from adaptive.estimator import OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, group_errors
+from adaptive.signals import paper_noise
 from adaptive.smoothing import edge_width, smooth_poses, twists_from_poses
 from freeflyer_env.experiments import run_paper_experiment
 from freeflyer_env.payload import Payload, grasp
 
 H = 0.05
-SIGMA_WRENCH = 1e-3 / math.sqrt(H)
-SIGMA_ACCEL = 1e-5 / math.sqrt(H)
+SIGMA_WRENCH = paper_noise(H).wrench
+SIGMA_ACCEL = paper_noise(H).acceleration
 LIMITS = np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
 COARSE = (1e-3, math.radians(0.1))
 FINE = (1e-4, math.radians(0.01))

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from adaptive.estimator import OnlineEstimator
-from adaptive.excitation import paper_excitation
 from adaptive.recursive import RecursiveQR
 from adaptive.robots import PAPER_MAIN
 from adaptive.sdp import ConsistentLeastSquares
+from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
 
 H = 0.05

@@ -16,8 +16,8 @@ from adaptive.dualquat import (
     quat_to_rotation_matrix,
     rotation_angle_between,
 )
-from adaptive.excitation import paper_excitation
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import paper_excitation, paper_noise
 from adaptive.smoothing import (
     EXACT_POSE_THRESHOLD,
     KERNELS,
@@ -300,7 +300,7 @@ def test_auto_rule_on_exact_poses_of_a_disturbed_trajectory() -> None:
     n = 600
     wrenches = paper_excitation(n, H, PAPER_MAIN)
     for scale in (1.0, 10.0):
-        disturbance = scale * 1e-5 / np.sqrt(H) * np.random.default_rng(4).standard_normal((n, 6))
+        disturbance = scale * paper_noise(H).acceleration * np.random.default_rng(4).standard_normal((n, 6))
         states = simulate(initial_state(), PAPER_MAIN, wrenches, H, disturbance)
         poses = np.concatenate([states[:, 4:7], states[:, 0:4]], axis=1)
         noise = estimate_pose_noise(poses, H)

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from adaptive.excitation import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from adaptive.robots import PAPER_MAIN
+from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from agents import baselines, evaluate, train
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 

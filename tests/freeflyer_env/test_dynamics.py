@@ -12,9 +12,9 @@ from adaptive.dualquat import (
     quat_to_rotation_matrix,
     rotation_angle_between,
 )
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, box_inertia_C
 from adaptive.robots import ASTROBEE, PAPER_MAIN, PAPER_SET_I
+from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import (
     BatchRigidBodyModel,
     RigidBodyModel,

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from adaptive.excitation import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import ASTROBEE, PAPER_MAIN, PRESETS
+from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from freeflyer_env.envs.excitation import (
     ENV_ID,
     EXCITATION_OBSERVATION_LABELS,

@@ -13,8 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from adaptive.excitation import paper_excitation
 from adaptive.robots import PAPER_MAIN, PAPER_SET_III
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.experiments import EventScore, ExperimentRun, run_paper_experiment, score_events
 
 H = 0.05
@@ -125,7 +125,7 @@ def test_paper_experiment_noise_is_measurement_noise_by_default():
     with ``wrench_noise="actuation"`` the noise is applied instead and the returned wrench is the
     commanded one, so the body moves differently."""
     n, h = 400, 0.05
-    sigma = 1e-3 / np.sqrt(h)
+    sigma = paper_noise(h).wrench
     commanded = paper_excitation(n, h, PAPER_MAIN)
     meas = run_paper_experiment(3, n * h, h=h)
     noise = meas.wrenches - commanded

@@ -49,10 +49,10 @@ from adaptive.dualquat import (
     rotation_angle_between,
 )
 from adaptive.estimator import Status, estimate_from_log
-from adaptive.excitation import paper_excitation
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.logs import RobotLog, log_from_states, validate_log_arrays
 from adaptive.robots import ASTROBEE, PAPER_MAIN
+from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
 
 mujoco = pytest.importorskip("mujoco")

@@ -1,6 +1,9 @@
-"""Excitation signals: the seed paper's multi-sine body wrench (ESTIMATOR_SPEC §7)."""
+"""The seed paper's experiment signals: its multi-sine body wrench and its noise model (ESTIMATOR_SPEC §7)."""
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -11,9 +14,13 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "PAPER_AMPLITUDES",
+    "PAPER_DISTURBANCE_DENSITY",
     "PAPER_FREQUENCIES_HZ",
     "PAPER_PHASES_RAD",
+    "PAPER_WRENCH_NOISE_DENSITY",
+    "PaperNoise",
     "paper_excitation",
+    "paper_noise",
     "sinusoid_wrenches",
 ]
 
@@ -48,3 +55,31 @@ def paper_excitation(
         amp[:3] *= np.trace(params.inertia_B) / 6.5
         amp[3:] *= params.mass / 5.0
     return sinusoid_wrenches(np.arange(n_samples) * h, amp, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD)
+
+
+#: The seed paper's wrench-noise density [N/√Hz, Nm/√Hz] (ESTIMATOR_SPEC §7).
+PAPER_WRENCH_NOISE_DENSITY = 1e-3
+#: The seed paper's velocity process-noise density [m/s²/√Hz, rad/s²/√Hz] (ESTIMATOR_SPEC §7).
+PAPER_DISTURBANCE_DENSITY = 1e-5
+
+
+class PaperNoise(NamedTuple):
+    """Per-sample standard deviations of the seed paper's noise at one sample period."""
+
+    wrench: float
+    """white noise on every measured wrench component ``W_k`` [N, Nm]"""
+    acceleration: float
+    """unmeasured disturbance acceleration held over each interval [m/s², rad/s²]"""
+
+
+def paper_noise(h: float) -> PaperNoise:
+    """The seed paper's noise densities as per-sample standard deviations at sample period ``h`` [s].
+
+    A white density σ_d [unit/√Hz] sampled every h seconds has per-sample std ``σ_d/√h``: wrench
+    ``1e-3/√h`` (4.47e-3 at h = 0.05 s) and disturbance acceleration ``1e-5/√h``.
+    """
+    h = float(h)
+    if not (math.isfinite(h) and h > 0.0):
+        raise ValueError(f"h: expected a positive sample period in seconds, got {h!r}")
+    root_h = math.sqrt(h)
+    return PaperNoise(PAPER_WRENCH_NOISE_DENSITY / root_h, PAPER_DISTURBANCE_DENSITY / root_h)
