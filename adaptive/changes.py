@@ -213,6 +213,8 @@ class ResidualChangeDetector:
         self.n_outliers = 0
         #: the largest statistic of a passing block (all time): the margin below the threshold
         self.max_passing_statistic = 0.0
+        #: the statistic of the last tested block (None before any)
+        self.last_statistic: float | None = None
 
     def statistic(
         self, delta_rss: float, rss: float, dof: float, n_rows_block: int, signal_power: float = 0.0
@@ -244,6 +246,7 @@ class ResidualChangeDetector:
             self.clear()
             return Verdict.UNTESTED
         s = self.statistic(delta_rss, self.floored_rss(rss, dof, signal_power), dof, n_rows_block)
+        self.last_statistic = s
         self.n_tested += 1
         self._update_cusum(s, t_node)
         if s <= self.threshold:  # NaN fails

@@ -70,6 +70,7 @@ earlier fits are recalled when the new data match them (a release).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -119,13 +120,17 @@ _dtrtrs = lapack.dtrtrs
 _dtrcon = lapack.dtrcon
 
 __all__ = [
+    "CONSISTENCY_MODES",
     "METHODS",
+    "SDP_SOLVERS",
     "ChangeEvent",
+    "DetectorStatistics",
     "EstimateResult",
     "EstimationRun",
     "OnlineEstimator",
     "RejectedStep",
     "RejectedStepWarning",
+    "SolverStats",
     "Status",
     "auto_max_window",
     "auto_smooth_samples",
@@ -242,6 +247,8 @@ class EstimateResult:
             noise (:func:`row_noise_inflation`; 1 for white rows).
         change: the :class:`~adaptive.changes.ChangeEvent` confirmed at this update (change
             detection), else None.
+        ls_consistent: for a fit from data with ``consistency`` "always" or "lazy": whether the
+            least-squares π passed the Cholesky test of ``P(π) − εI`` (None when not tested).
 
     CONVERGED means "the data determine π and the answer is consistent", not "accurate": right
     after the excitation starts the fit rests on few rows.  :attr:`relative_std` quantifies it.
@@ -260,6 +267,7 @@ class EstimateResult:
     R: FloatArray | None = None
     change: ChangeEvent | None = None
     noise_inflation: float = 1.0
+    ls_consistent: bool | None = None
 
     @cached_property
     def standard_errors(self) -> FloatArray | None:
@@ -591,27 +599,99 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[flo
 
 
 # ============================================================================ consistency
+#: ``consistency`` modes: enforce at every update, on read (:meth:`OnlineEstimator.consistent_estimate`)
+#: or never.  True and False mean "always" and "none".
+CONSISTENCY_MODES = ("always", "lazy", "none")
+#: ``sdp_solver`` choices: the certified active-set Newton with clarabel as its fallback, or clarabel
+#: for every constrained solve.
+SDP_SOLVERS = ("auto", "clarabel")
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    """Counts of the estimator's SDP solves: ``n_solves``, their total wall time ``time_s`` [s] and
+    how they were answered (``solved_by``: ``{"ls" | "active_set" | "sdp" | "none": count}``)."""
+
+    n_solves: int
+    time_s: float
+    solved_by: dict[str, int]
+
+
+@dataclass(frozen=True)
+class DetectorStatistics:
+    """Read-only view of the change detector (:class:`adaptive.changes.ResidualChangeDetector`):
+    its threshold, the largest statistic of a passing block, the statistic of the last tested
+    block (None before any), the current run of failing statistics, the CUSUM and its largest
+    value that raised no alarm, and the counts of tested / failed blocks and single outliers."""
+
+    threshold: float
+    max_passing_statistic: float
+    last_statistic: float | None
+    run: tuple[float, ...]
+    cusum: float
+    max_cusum: float
+    n_tested: int
+    n_failed: int
+    n_outliers: int
+
+
+def _consistency_mode(value: Any) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return "always" if value else "none"
+    if isinstance(value, str) and value in CONSISTENCY_MODES:
+        return value
+    modes = ", ".join(CONSISTENCY_MODES)
+    raise ValueError(f"consistency: expected True, False or one of {modes}, got {value!r}")
+
+
 class _SdpAdapter:
     """Adapter to :class:`adaptive.sdp.ConsistentLeastSquares`: ``solve(R, z, pi_ls)`` →
     ``(π or None, status text)``; a rank-deficient solve counts as a failure here (the estimator
     checks excitation itself and never uses a regularised answer)."""
 
-    def __init__(self, eps: float) -> None:
-        self._solver = ConsistentLeastSquares(eps)
-        #: always solve the conic problem with clarabel (skip the active-set shortcut; benchmarks)
-        self.force_clarabel = False
-        #: number of solves and their total wall time [ns] (for latency attribution)
+    def __init__(self, eps: float, method: str = "auto") -> None:
+        self.eps = eps
+        self.method = method
+        self._cls: ConsistentLeastSquares | None = None  # built at the first solve (clarabel set-up)
+        #: number of solves and their total wall time [ns]
         self.n_solves = 0
         self.time_ns = 0
         #: how the solves were answered: {"ls" | "active_set" | "sdp" | "none": count}
         self.solved_by: dict[str, int] = {}
 
-    def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
-        t0 = time.perf_counter_ns()
-        res = self._solver.solve(R, z, pi_ls=pi_ls, method="clarabel" if self.force_clarabel else "auto")
+    @property
+    def _solver(self) -> ConsistentLeastSquares:
+        if self._cls is None:
+            self._cls = ConsistentLeastSquares(self.eps)
+        return self._cls
+
+    def _count(self, t0: int, solved_by: str) -> None:
         self.time_ns += time.perf_counter_ns() - t0
         self.n_solves += 1
-        self.solved_by[res.solved_by] = self.solved_by.get(res.solved_by, 0) + 1
+        self.solved_by[solved_by] = self.solved_by.get(solved_by, 0) + 1
+
+    def stats(self) -> SolverStats:
+        return SolverStats(self.n_solves, self.time_ns * 1e-9, dict(self.solved_by))
+
+    def solve_lazy(
+        self, qr: RecursiveQR, iv: tuple[FloatArray, FloatArray] | None, pi_ls: FloatArray, prior: Any
+    ) -> FloatArray | None:
+        """The consistent estimate of a fit whose LS (or IV) solution ``pi_ls`` failed the Cholesky
+        test: :meth:`ConsistentLeastSquares.solve_recursive` on the fit's QR (as a caller holding the
+        fit would do), or :meth:`~ConsistentLeastSquares.solve` on the IV factors; None on failure."""
+        t0 = time.perf_counter_ns()
+        if iv is None and self.method == "auto":
+            res = self._solver.solve_recursive(qr, prior=prior)
+        else:
+            R, z = (qr.R, qr.z) if iv is None else iv
+            res = self._solver.solve(R, z, pi_ls=pi_ls, prior=prior, method=self.method)
+        self._count(t0, res.solved_by)
+        return res.pi if res.ok else None
+
+    def solve(self, R: FloatArray, z: FloatArray, pi_ls: FloatArray) -> tuple[FloatArray | None, str]:
+        t0 = time.perf_counter_ns()
+        res = self._solver.solve(R, z, pi_ls=pi_ls, method=self.method)
+        self._count(t0, res.solved_by)
         status = f"{res.status.value} by {res.solved_by} {res.solver_status}".strip()
         if not res.ok or res.rank_deficient:
             return None, status
@@ -646,7 +726,11 @@ class OnlineEstimator:
         method: ``"dqvi4"`` (Richardson DQVI, §11; default), ``"dqvi"`` (§3.5) or ``"fd"`` (FD
             forward, §4; needs ``twist_B`` at every sample).
         h: sample period [s]; consecutive ``t`` must differ by h within ``TIME_STEP_RTOL``.
-        consistency: enforce ``P(π) ⪰ εI`` (every returned estimate is then physically consistent).
+        consistency: ``"always"`` (or True, default): enforce ``P(π) ⪰ εI`` at every update (every
+            returned estimate is then physically consistent); ``"lazy"``: :meth:`update` returns the
+            least-squares fit (with its Cholesky test in ``ls_consistent``) and
+            :meth:`consistent_estimate` solves the SDP when it is read; ``"none"`` (or False): no
+            constraint.
         prior: parameters returned until the data determine π (and kept when they stop doing so);
             an :class:`InertialParameters`, a mapping or a π 10-vector.  It is a fallback only (no
             regularisation).  Must be physically consistent when ``consistency`` is True.
@@ -704,6 +788,9 @@ class OnlineEstimator:
             squares on measurement noise.  With ``detect_changes`` the detector still tests the
             least-squares fit (its statistics are calibrated for it); the IV sums follow the fit
             through hold-outs, restarts and recalls.
+        sdp_solver: ``"auto"`` (default: the certified active-set Newton, clarabel as its fallback)
+            or ``"clarabel"`` (every constrained solve by clarabel; for comparisons).  Counts and
+            time of the solves: :attr:`solver_stats`.
     """
 
     def __init__(
@@ -711,7 +798,7 @@ class OnlineEstimator:
         method: str = "dqvi4",
         h: float = 0.05,
         *,
-        consistency: bool = True,
+        consistency: bool | str = True,
         prior: Any = None,
         forgetting: float = 1.0,
         detect_changes: bool = False,
@@ -728,6 +815,7 @@ class OnlineEstimator:
         change_cusum: float | None = DEFAULT_CUSUM_THRESHOLD,
         change_relative_floor: float = DEFAULT_RELATIVE_FLOOR,
         instruments: int | None = None,
+        sdp_solver: str = "auto",
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -773,7 +861,11 @@ class OnlineEstimator:
         self.method = method
         self.h = h
         self._noise_inflation = row_noise_inflation(method)
-        self.consistency = bool(consistency)
+        #: "always", "lazy" or "none" (module doc)
+        self.consistency = _consistency_mode(consistency)
+        if sdp_solver not in SDP_SOLVERS:
+            raise ValueError(f"sdp_solver: expected one of {', '.join(SDP_SOLVERS)}, got {sdp_solver!r}")
+        self.sdp_solver = sdp_solver
         self.forgetting = forgetting
         self.detect_changes = bool(detect_changes)
         self.max_step_rotation_rad = max_rot
@@ -790,7 +882,7 @@ class OnlineEstimator:
         self.prior: InertialParameters | None = None
         if prior is not None:
             self.prior = InertialParameters.coerce(prior, "prior")
-            if self.consistency:
+            if self.consistency != "none":
                 self.prior.require_consistent("prior")
         self._detector = (
             ResidualChangeDetector(
@@ -831,7 +923,9 @@ class OnlineEstimator:
             self._set_smoothing(self.smooth)
         elif self.smooth == "auto" and method != "fd":
             self._smooth_state = "pending"
-        self._sdp = _SdpAdapter(eps) if self.consistency else None
+        self._sdp = _SdpAdapter(eps, sdp_solver)
+        self._lazy: tuple[EstimateResult, EstimateResult] | None = None  # (latest, its consistent estimate)
+        self._last_consistent: FloatArray | None = None
         #: the most recent rejected steps (at most :data:`MAX_REJECTED_RECORDS`; all of them are
         #: counted in :attr:`n_rejected_steps`)
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
@@ -907,6 +1001,7 @@ class OnlineEstimator:
         """
         if not keep_estimate:
             self._last_good = None
+            self._last_consistent = None
         self._qr.reset()
         if self._iv is not None:
             self._iv.reset()
@@ -929,6 +1024,126 @@ class OnlineEstimator:
     def estimate(self) -> EstimateResult:
         """The latest :class:`EstimateResult` (also returned by :meth:`update`)."""
         return self._latest
+
+    # ------------------------------------------------------------------ information and consistency
+    def _scaled_R(self, scale: ArrayLike | None) -> FloatArray:
+        R = self._qr.R
+        if scale is None:
+            return R
+        s = np.asarray(scale, dtype=float)
+        if s.shape != (10,) or not np.all(np.isfinite(s)):
+            raise ValueError(f"scale: expected 10 finite column scales (one per entry of pi), got {s.shape}")
+        return R * s
+
+    def fit_factors(self) -> tuple[FloatArray, FloatArray]:
+        """Copies of the least-squares fit's ``(R, z)`` (R 10×10 upper triangular, z (10,)): the
+        fit's cost is ``‖Rπ − z‖² + rss`` (docs/estimation.md#recursive-qr)."""
+        return self._qr.R, self._qr.z
+
+    def information_matrix(self, scale: ArrayLike | None = None) -> FloatArray:
+        """``S RᵀR S`` (10×10): the forgetting-weighted Gram matrix ``Σ λ^j H̄ᵀH̄`` of the rows in the
+        fit (wrench units), with ``S = diag(scale)`` if given (e.g. typical sizes of π's entries);
+        zeros before any row (docs/information.md#fisher-information)."""
+        R = self._scaled_R(scale)
+        return R.T @ R
+
+    def information_singular_values(self, scale: ArrayLike | None = None) -> FloatArray:
+        """Singular values (10,, descending) of ``R S``: their squares are the eigenvalues of
+        :meth:`information_matrix` with the same ``scale``."""
+        return np.linalg.svd(self._scaled_R(scale), compute_uv=False)
+
+    def consistent_estimate(self, prior: ArrayLike | None = None) -> EstimateResult:
+        """A physically consistent estimate of the current fit, computed when read and cached until
+        the next :meth:`update` (the point of ``consistency="lazy"``; works in every mode).
+
+        The latest result when it passes the Cholesky test of ``P(π) − εI``; else the SDP
+        ``min ‖Rπ − z‖ s.t. P(π) ⪰ εI`` on the fit's (R, z) (docs/consistency.md#the-sdp), with
+        ``prior`` as the pull in unexcited directions and the fallback (default: the last consistent
+        estimate, else the estimator's prior).  If the latest result is not a fit from data, or the
+        solve fails (status SOLVER_FAILURE), the fallback is returned with ``from_data`` False.
+        """
+        latest = self._latest
+        cached = self._lazy
+        if cached is not None and cached[0] is latest:
+            return cached[1]
+        if prior is not None:
+            fallback: FloatArray | None = InertialParameters.coerce(prior, "prior").pi
+        elif self._last_consistent is not None:
+            fallback = self._last_consistent
+        else:
+            fallback = self._fallback_pi
+        out = self._consistent_of(latest, fallback)
+        if out.from_data:
+            self._last_consistent = out.pi
+        self._lazy = (latest, out)
+        return out
+
+    def _consistent_of(self, latest: EstimateResult, fallback: FloatArray | None) -> EstimateResult:
+        if self.consistency == "always":  # every result is consistent already
+            return latest
+        if not latest.from_data or latest.pi is None:
+            return dataclasses.replace(latest, pi=fallback, from_data=False, R=None)
+        ok = latest.ls_consistent
+        if ok is None:
+            ok = _is_pd_pseudo_inertia(latest.pi.tolist(), self.eps)
+        if ok:
+            return latest
+        iv = None if self._iv is None else self._iv.factors()
+        pi = self._sdp.solve_lazy(self._qr, iv, latest.pi, fallback)
+        if pi is None:
+            return dataclasses.replace(
+                latest,
+                pi=fallback,
+                status=Status.SOLVER_FAILURE,
+                from_data=False,
+                R=None,
+                warnings=(*latest.warnings, f"SDP solver failure at t = {latest.t:.6g} s"),
+            )
+        return dataclasses.replace(latest, pi=pi, constraint_active=True)
+
+    @property
+    def solver_stats(self) -> SolverStats:
+        """Counts and total time of the SDP solves so far (:class:`SolverStats`)."""
+        return self._sdp.stats()
+
+    @property
+    def detector_statistics(self) -> DetectorStatistics | None:
+        """The change detector's statistics (:class:`DetectorStatistics`), None without
+        ``detect_changes``."""
+        det = self._detector
+        if det is None:
+            return None
+        return DetectorStatistics(
+            det.threshold,
+            det.max_passing_statistic,
+            det.last_statistic,
+            tuple(det.run),
+            det.cusum,
+            det.max_cusum,
+            det.n_tested,
+            det.n_failed,
+            det.n_outliers,
+        )
+
+    @property
+    def n_banked_fits(self) -> int:
+        """Fits of earlier parameter states kept for recall (at most 4)."""
+        return len(self._bank)
+
+    @property
+    def n_recall_candidates(self) -> int:
+        """Stored fits currently being tested against the new data after a change."""
+        return len(self._candidates)
+
+    @property
+    def n_pending_declared(self) -> int:
+        """Declared changes not yet applied in the (possibly delayed) sample stream."""
+        return len(self._declared)
+
+    @property
+    def n_buffered_samples(self) -> int:
+        """Samples held by the smoothing front end (the delay line and the ``smooth="auto"`` buffer)."""
+        return len(self._delayed) + len(self._auto_buffer)
 
     @property
     def _fallback(self) -> FloatArray | None:
@@ -1209,7 +1424,7 @@ class OnlineEstimator:
         if self._iv is not None:
             self._iv.reset()
         self._excited = False
-        self._last_good = None
+        self._last_good = self._last_consistent = None
         self._bank, self._candidates = [], []
         self.changes, self.recalls, self.rows = [], [], []
         self.rejected_steps.clear()
@@ -1645,19 +1860,25 @@ class OnlineEstimator:
             if rel is None or max(rel["inertia"], rel["mass"]) > self.max_relative_std:
                 return self._make_fallback_result(t, Status.WARMING_UP, messages, rcond)
         active = False
-        if self.consistency:
+        ls_ok = None
+        mode = self.consistency
+        if mode == "always":
             if not _is_pd_pseudo_inertia(pi_list, self.eps):
-                active = True
-                assert self._sdp is not None
+                active, ls_ok = True, False
                 pi_sdp, status = self._sdp.solve(R, z.copy(), pi)  # z: a view of the live factor
                 # the SDP's answer must itself pass a strict Cholesky test of P(π)
                 if pi_sdp is None or not _is_pd_pseudo_inertia(pi_sdp.tolist(), 0.0):
                     messages.append(f"SDP solver failure at t = {t:.6g} s ({status})")
                     return self._make_fallback_result(t, Status.SOLVER_FAILURE, messages, rcond)
                 pi = pi_sdp
+            else:
+                ls_ok = True
             self._last_good = pi
-        elif pi[9] != 0.0:
-            self._last_good = pi
+        else:
+            if mode == "lazy":
+                ls_ok = _is_pd_pseudo_inertia(pi_list, self.eps)
+            if pi[9] != 0.0:
+                self._last_good = pi
         return EstimateResult(  # positional: cheaper (hot path)
             t,
             pi,
@@ -1672,6 +1893,7 @@ class OnlineEstimator:
             R,
             None,
             self._noise_inflation,
+            ls_ok,
         )
 
     def _make_fallback_result(
@@ -1705,7 +1927,9 @@ class OnlineEstimator:
             prev.from_data,
             tuple(messages),
             prev.R,
-            noise_inflation=prev.noise_inflation,
+            None,
+            prev.noise_inflation,
+            prev.ls_consistent,
         )
 
 

@@ -136,9 +136,10 @@ def main() -> None:
                 run = simulate_env(1000 + seed, 60.0, (), noise_scale=scale)
                 est, _, tu = stream(run, method, change_cusum=args.cusum)
                 n_false += len(est.changes)
-                assert est._detector is not None
-                margins.append(est._detector.max_passing_statistic)
-                threshold = est._detector.threshold
+                stats = est.detector_statistics
+                assert stats is not None
+                margins.append(stats.max_passing_statistic)
+                threshold = stats.threshold
                 tus.append(tu)
             print(
                 f"| {method} | x{scale:g} | {args.seeds} | {n_false} | median {np.median(margins):.3g}, "

@@ -63,9 +63,7 @@ def time_updates(
     P(π) by ``eigvalsh``) after the run, or, with ``check_between``, right after each update: that
     untimed work between updates evicts the update's code and data from the CPU caches, like the
     other work of a control loop would."""
-    est = OnlineEstimator(method, H, **kwargs)
-    if force_clarabel:
-        est._sdp.force_clarabel = True
+    est = OnlineEstimator(method, H, sdp_solver="clarabel" if force_clarabel else "auto", **kwargs)
     twists = log.twists if method == "fd" else None
     times = np.empty(log.n_samples)
     cpu = np.empty(log.n_samples)
@@ -87,11 +85,11 @@ def time_updates(
             if check_between:
                 assert res.pi is None or res.physically_consistent
             if keep_qr and k >= SKIP and res.constraint_active:
-                qr_states.append((est._qr.R, est._qr.z))
+                qr_states.append(est.fit_factors())
     assert all(r.pi is None or r.physically_consistent for r in results)
-    sdp = est._sdp
-    sdp_us = sdp.time_ns / max(sdp.n_solves, 1) * 1e-3 if hasattr(sdp, "time_ns") else float("nan")
-    by = getattr(sdp, "solved_by", {})
+    stats = est.solver_stats
+    sdp_us = stats.time_s / max(stats.n_solves, 1) * 1e6
+    by = stats.solved_by
     return times[SKIP:] * 1e-3, active, res, qr_states, (sdp_us, by, cpu[SKIP:] * 1e-3)
 
 

@@ -79,9 +79,9 @@ def _estimator_items(est: OnlineEstimator) -> int:
         + len(est.recalls)
         + len(est.rejected_steps)
         + len(est.rows)
-        + len(est._bank)
-        + len(est._candidates)
-        + len(est._delayed)
+        + est.n_banked_fits
+        + est.n_recall_candidates
+        + est.n_buffered_samples
         + len(est.smoothing_messages)
     )
 

@@ -94,9 +94,6 @@ def test_estimator_statistic_is_the_batch_cost_increase():
     (independent computation with lstsq on the kept rows)."""
     run = simulate_env(5, 6.0)
     est = OnlineEstimator("dqvi4", H, detect_changes=True, keep_rows=True)
-    seen: list[float] = []
-    orig = est._detector.statistic
-    est._detector.statistic = lambda d, r, dof, k: seen.append(orig(d, r, dof, k)) or seen[-1]  # type: ignore[method-assign]
     for k in range(len(run["wrenches"])):
         est.update(run["t"][k], run["poses"][k], run["wrenches"][k])
     H_all = np.concatenate([r[1] for r in est.rows])
@@ -110,7 +107,7 @@ def test_estimator_statistic_is_the_batch_cost_increase():
 
     before, after = rss(n - 1), rss(n)
     expected = (after - before) * (6 * (n - 1) - 10) / (6 * before)
-    assert seen[-1] == pytest.approx(expected, rel=1e-6)
+    assert est.detector_statistics.last_statistic == pytest.approx(expected, rel=1e-6)
 
 
 # ----------------------------------------------------------------------------- on the simulator
@@ -140,7 +137,7 @@ def test_failing_blocks_are_held_out_and_straddling_blocks_dropped(event_runs):
     assert not np.any(straddling), nodes[straddling]
     assert est.n_held_out >= 2 and est.n_dropped >= 1
     first = est.changes[0]
-    assert isinstance(first, ChangeEvent) and min(first.statistics) > est._detector.threshold
+    assert isinstance(first, ChangeEvent) and min(first.statistics) > est.detector_statistics.threshold
     # the result at the detection carries the event; the estimate is then the old one, not a fit
     k_det = round(first.t_detected / H)
     assert res[k_det].change is first and res[k_det].status is Status.WARMING_UP
@@ -170,7 +167,8 @@ def test_no_false_detection_without_events(seed, noise_scale):
     est, res = stream(run)
     assert est.changes == [] and est.n_held_out == 0
     # margin: the largest statistic stays an order of magnitude below the threshold
-    assert est._detector.max_passing_statistic < est._detector.threshold / 3
+    stats = est.detector_statistics
+    assert stats.max_passing_statistic < stats.threshold / 3
     assert res[-1].status is Status.CONVERGED and max_error(res[-1], run["params"][-1]) < 0.01 * noise_scale
 
 
@@ -188,7 +186,7 @@ def test_reset_clears_the_detector_and_the_recall_bank(event_runs):
     run = event_runs[0]
     est, _ = stream(run)
     est.reset()
-    assert est._bank == [] and est._candidates == [] and est._detector.run == []
+    assert est.n_banked_fits == 0 and est.n_recall_candidates == 0 and est.detector_statistics.run == ()
     assert len(est.changes) == 2  # the record of past changes is kept
 
 

@@ -100,4 +100,4 @@ def test_declare_change_validation():
         est.declare_change(float("nan"))
     est.declare_change()
     est.reset()
-    assert not est._declared and not est._declared_all
+    assert est.n_pending_declared == 0
