@@ -26,19 +26,30 @@ FloatArray = NDArray[np.float64]
 #: renormalised.  The one tolerance of the project (logs, estimator, regressors, references).
 QUAT_NORM_TOL = 1e-3
 
+#: The same tolerance on ``|q|²`` for hot paths that skip the square root: ``(1 + tol)² − 1``,
+#: written ``2 tol + tol²`` (the float 2.001e-3 exactly).  ``| |q|² − 1 | ≤ QUAT_NORM2_TOL`` accepts
+#: ``|q|`` in ``[√(1 − 2.001e-3), 1 + tol]`` = ``[0.998999, 1.001]``: the upper bound is that of
+#: :data:`QUAT_NORM_TOL`, the lower one is looser by 1.0e-6.
+QUAT_NORM2_TOL = 2.0 * QUAT_NORM_TOL + QUAT_NORM_TOL * QUAT_NORM_TOL
+
 __all__ = [
+    "QUAT_NORM2_TOL",
     "QUAT_NORM_TOL",
     "as_dual_quaternion",
     "as_quaternion",
     "dq_conjugate",
     "dq_multiply",
     "dq_to_pose",
+    "make_sign_continuous",
     "pose_to_dq",
     "quat_conjugate",
     "quat_exp",
+    "quat_exp_fast",
     "quat_from_rotation_vector",
     "quat_from_scipy",
+    "quat_left_matrix",
     "quat_log",
+    "quat_log_continuous",
     "quat_multiply",
     "quat_normalize",
     "quat_to_rotation_matrix",
@@ -46,6 +57,7 @@ __all__ = [
     "quat_to_scipy",
     "rotation_angle_between",
     "skew",
+    "so3_right_jacobian_times",
 ]
 
 
@@ -99,6 +111,41 @@ def quat_conjugate(q: ArrayLike) -> FloatArray:
     return out
 
 
+def quat_left_matrix(q: ArrayLike) -> FloatArray:
+    """Matrix ``L(q)`` (..., 4, 4) of left multiplication, ``q ∘ x = L(q) x``, for ``q`` (..., 4).
+
+    ``L(q)ᵀ = L(q*)``, so for unit ``q`` the rows of ``X @ L(q)`` are ``q* ∘ x_j``.
+    """
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([w, -x, -y, -z], -1),
+            np.stack([x, w, -z, y], -1),
+            np.stack([y, z, w, -x], -1),
+            np.stack([z, -y, x, w], -1),
+        ],
+        axis=-2,
+    )
+
+
+def make_sign_continuous(q: ArrayLike) -> FloatArray:
+    """Sequence of quaternions (N, 4) with signs flipped so that ``q_k · q_{k−1} ≥ 0`` (q_0 kept).
+
+    ``q`` and ``−q`` are the same rotation; a sequence without sign jumps can be differenced,
+    filtered or logged relative to one of its samples along the continuous branch.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise ValueError(f"q: expected quaternions of shape (N, 4), got {q.shape}")
+    if len(q) < 2:
+        return q.copy()
+    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
+    sign = np.ones(len(q))
+    sign[1:] = np.cumprod(np.where(dots < 0.0, -1.0, 1.0))
+    return q * sign[:, None]
+
+
 def quat_normalize(q: ArrayLike) -> FloatArray:
     """Return ``q / |q|``; raises ValueError for a (near-)zero quaternion."""
     q = as_quaternion(q)
@@ -137,6 +184,15 @@ def quat_exp(half_rotvec: ArrayLike) -> FloatArray:
     return np.concatenate([np.cos(angle), sin_over * u], axis=-1)
 
 
+def quat_exp_fast(half_rotvec: ArrayLike) -> FloatArray:
+    """:func:`quat_exp` for large batches ``(..., 3)`` → ``(..., 4)``: the same formula, with the
+    norm summed by ``einsum`` (faster on large batches; it can differ from :func:`quat_exp` in the
+    last bit).  The smoothing filters use it, so their outputs are defined by it."""
+    u = np.asarray(half_rotvec, dtype=float)
+    a = np.sqrt(np.einsum("...i,...i->...", u, u))
+    return np.concatenate([np.cos(a)[..., None], (np.sinc(a / np.pi))[..., None] * u], axis=-1)
+
+
 def quat_from_rotation_vector(rotvec: ArrayLike) -> FloatArray:
     """Unit quaternion of the rotation by ``|θ|`` [rad] about ``θ/|θ|`` (``θ`` of shape (..., 3))."""
     rotvec = np.asarray(rotvec, dtype=float)
@@ -156,6 +212,24 @@ def quat_log(q: ArrayLike) -> FloatArray:
     return scale * v
 
 
+def quat_log_continuous(q: ArrayLike) -> FloatArray:
+    """Half rotation vector ``(..., 3)`` of unit quaternions ``(..., 4)``, *without* a sign flip.
+
+    The formula of :func:`quat_log` without its clip of ``w`` and with the norm summed by
+    ``einsum`` (faster on large batches; it can differ from :func:`quat_log` in the last bit).  For
+    a sign-continuous sequence (:func:`make_sign_continuous`) taken relative to one of its own
+    samples, ``q_c* ∘ q_j``, this is the continuous branch (valid for relative rotations below 2π
+    within the stencil).  The smoothing filters use it, so their outputs are defined by it.
+    """
+    q = np.asarray(q, dtype=float)
+    v = q[..., 1:]
+    vn = np.sqrt(np.einsum("...i,...i->...", v, v))
+    angle = np.arctan2(vn, q[..., 0])
+    safe = np.where(vn > 1e-300, vn, 1.0)
+    scale = np.where(vn > 1e-300, angle / safe, 1.0)
+    return scale[..., None] * v
+
+
 def quat_to_rotation_vector(q: ArrayLike) -> FloatArray:
     """Rotation vector (axis × angle, angle in [0, π]) of a unit quaternion; ``q`` and ``−q`` agree."""
     q = np.asarray(q, dtype=float)
@@ -167,6 +241,25 @@ def rotation_angle_between(q_a: ArrayLike, q_b: ArrayLike) -> FloatArray:
     """Angle [rad] of the relative rotation ``q_a* ∘ q_b``, in [0, π]."""
     rel = quat_multiply(quat_conjugate(q_a), q_b)
     return np.linalg.norm(quat_to_rotation_vector(rel), axis=-1)
+
+
+def so3_right_jacobian_times(phi: ArrayLike, x: ArrayLike) -> FloatArray:
+    """``J_r(φ) x`` for rotation vectors ``φ`` [rad] and vectors ``x``, both (..., 3).
+
+    ``J_r = I − a S(φ) + b S(φ)²`` with ``a = (1 − cos θ)/θ²``, ``b = (θ − sin θ)/θ³``,
+    ``θ = |φ|`` (Taylor series below θ = 1e-4).  It maps the rate of a rotation vector to the body
+    rate: ``d/dt exp(φ) = exp(φ) S(J_r(φ) φ̇)``, so ``ω_B = J_r(φ) φ̇`` for ``q = q_0 ∘ exp(φ/2)``.
+    """
+    phi = np.asarray(phi, dtype=float)
+    x = np.asarray(x, dtype=float)
+    th2 = np.einsum("...i,...i->...", phi, phi)
+    th = np.sqrt(th2)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - np.sin(ths)) / ths**3)
+    cx = np.cross(phi, x)
+    return x - a[..., None] * cx + b[..., None] * np.cross(phi, cx)
 
 
 def quat_to_scipy(q: ArrayLike) -> FloatArray:

@@ -1,0 +1,239 @@
+"""The rule behind ``smooth="auto"``: which smoothing window, if any (docs/smoothing.md#auto-rule).
+
+:func:`smoothing_error_model` predicts the relative parameter error of a window from the pose
+noise and the motion's acceleration spectra (docs/smoothing.md#error-model): the bias of the
+filter against the noise it leaves in the regressor's second differences.
+:func:`choose_smoothing` minimises it, :func:`com_bias_weight` weights the bias for the small
+first-moment group, and :func:`auto_smoothing_window` chains noise estimate, spectrum and choice
+on a whole log.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from adaptive.smoothing._checks import (
+    DEFAULT_KERNEL,
+    FloatArray,
+    check_h,
+    check_poses,
+    check_sigmas,
+    check_window,
+)
+from adaptive.smoothing.filters import savgol_centre_coefficients
+from adaptive.smoothing.noise import EXACT_POSE_THRESHOLD, estimate_pose_noise
+from adaptive.smoothing.spectrum import MotionScale, estimate_motion_scale
+
+__all__ = [
+    "ACCELERATION_STENCILS",
+    "SmoothingErrorModel",
+    "auto_smoothing_window",
+    "choose_smoothing",
+    "com_bias_weight",
+    "smoothing_error_model",
+]
+
+#: Second-derivative stencils (weights on poses k−r … k+r, per h'²) of the pose-only regressors:
+#: DQVI (docs/dqvi.md#regressor-rows) and the Richardson DQVI4 (docs/richardson.md#richardson-rows):
+#: ``(4 Δ²_h − Δ²_2h / 4) / 3``, the 4th-order stencil.
+ACCELERATION_STENCILS: dict[str, FloatArray] = {
+    "dqvi": np.array([1.0, -2.0, 1.0]),
+    "dqvi4": np.array([-1.0 / 12.0, 4.0 / 3.0, -5.0 / 2.0, 4.0 / 3.0, -1.0 / 12.0]),
+}
+
+
+class SmoothingErrorModel(NamedTuple):
+    """Predicted relative parameter error contributions of one window (:func:`smoothing_error_model`)."""
+
+    window: int
+    bias_position: float
+    bias_attitude: float
+    noise_position: float
+    noise_attitude: float
+
+    @property
+    def total(self) -> float:
+        return self.bias_position + self.bias_attitude + self.noise_position + self.noise_attitude
+
+
+def smoothing_error_model(
+    window: int | None,
+    sigma_position_m: float,
+    sigma_attitude_rad: float,
+    h: float,
+    motion: MotionScale,
+    polyorder: int = 3,
+    subsample: int = 1,
+    n_samples: int | None = None,
+    stencil: str = "dqvi",
+    bias_weight: float = 1.0,
+    kernel: str = DEFAULT_KERNEL,
+) -> SmoothingErrorModel:
+    """The error model that :func:`choose_smoothing` minimises (see there for the formula)."""
+    h = check_h(h)
+    window = check_window(window, polyorder)
+    if int(subsample) != subsample or subsample < 1:
+        raise ValueError(f"subsample: expected an integer >= 1, got {subsample!r}")
+    if stencil not in ACCELERATION_STENCILS:
+        raise ValueError(f"stencil: expected one of {sorted(ACCELERATION_STENCILS)}, got {stencil!r}")
+    if not np.isfinite(bias_weight) or bias_weight <= 0.0:
+        raise ValueError(f"bias_weight: expected a positive number, got {bias_weight!r}")
+    c = savgol_centre_coefficients(window, polyorder, kernel)
+    half = len(c) // 2
+    n = int(subsample)
+    # The regressor's acceleration stencil (per h'², at stride n) applied to the smoothed sequence.
+    d = ACCELERATION_STENCILS[stencil]
+    r = len(d) // 2
+    d2 = np.zeros(len(c) + 2 * r * n)
+    for i, di in enumerate(d):
+        d2[i * n : i * n + len(c)] += di * c
+    gain2 = float(d2 @ d2) / (n * h) ** 4  # noise variance of the acceleration per σ²
+    j = np.arange(-half, half + 1)
+    H = np.cos(np.outer(motion.omega_rad_s, j * h)) @ c  # SG frequency response (real, symmetric)
+    out = []
+    for sigma, S in ((sigma_position_m, motion.psd_position), (sigma_attitude_rad, motion.psd_attitude)):
+        tot = float(S.sum())
+        if tot <= 0.0:
+            out.append((0.0, 0.0))
+            continue
+        bias = bias_weight * abs(float(np.sum((1.0 - H) * S)) / tot)
+        rho2 = sigma**2 * gain2 / tot
+        noise = rho2 + (np.sqrt(rho2 / n_samples) if n_samples else 0.0)
+        out.append((bias, float(noise)))
+    return SmoothingErrorModel(window, out[0][0], out[1][0], out[0][1], out[1][1])
+
+
+def choose_smoothing(
+    sigma_position_m: float,
+    sigma_attitude_rad: float,
+    h: float,
+    motion: MotionScale,
+    polyorder: int = 3,
+    subsample: int = 1,
+    n_samples: int | None = None,
+    max_window: int = 101,
+    stencil: str = "dqvi",
+    bias_weight: float = 1.0,
+    kernel: str = DEFAULT_KERNEL,
+) -> int | None:
+    """The SG window for ``--smooth auto``: None (no smoothing) or an odd window.
+
+    Derivation.  The regressor is (to leading order) linear in the accelerations, formed as second
+    differences of the poses at step ``h' = n h`` (n = ``subsample``).  Smoothing with weights
+    ``c_w`` multiplies each frequency of the acceleration by the filter response
+    ``H_w(ω) = Σ_j c_j cos(ω j h)`` and turns white pose noise σ into acceleration noise of
+    variance ``σ² ‖D_n c_w‖² / h'⁴`` (``D_n c`` the regressor's stencil, default ``[1, −2, 1]``,
+    at stride n, convolved with the weights; no smoothing: ``6 σ²/h'⁴``).  For least squares on a
+    regressor a = H·a_true + noise, the relative parameter error is, to leading order, the
+    shrinkage of the signal plus the errors-in-variables attenuation plus the random part:
+
+        e(w) = Σ_channels [ κ |Σ_ω (1 − H_w(ω)) S(ω)| / A²  +  ρ_w²  +  ρ_w / √N ],
+        ρ_w² = σ² ‖D_n c_w‖² / (h'⁴ A²),     A² = Σ_ω S(ω),
+
+    per channel (positions with σ_p and the translational acceleration spectrum S; attitudes with
+    σ_a and the angular one), N = ``n_samples`` (term dropped when None), κ = ``bias_weight``.
+    For small ωh the bias term is ``κ |β_w| (hΩ)^(p+1)`` with ``β_w = Σ_j c_j j^(p+1) / (p+1)!``
+    (∝ w^(p+1)) and ``Ω^(p+1) = Σ ω^(p+1) S / Σ S`` (a ratio of higher-derivative to acceleration
+    energies, :meth:`MotionScale.bandwidth_rad_s`); for the biweight kernel ρ_w² falls like
+    w^(−5), so ``w* ≈ (5 C / (4 κ B))^(1/9)`` for ``e ≈ B w⁴ + C w⁻⁵`` (the code minimises the
+    exact e(w)).  The rule returns the window minimising e(w) over {no smoothing} ∪ {odd w,
+    p+2 ≤ w ≤ max_window}.  Exact poses (both σ below :data:`EXACT_POSE_THRESHOLD`) give None
+    regardless of the spectrum.  Not modelled: the noise in the velocity terms (σ/h, smaller by
+    h) and the DQVI truncation error (independent of w; it grows like h'² with subsampling, so
+    compare subsampling choices with it added).
+
+    ``bias_weight`` κ: the relative error of a *small* parameter group is amplified against the
+    acceleration shrinkage.  For the CoM (first moment c = m r, seen through ``ω̇ × c``-type terms
+    next to ``m v̇``) the amplification is at most ``κ = A_p / (|r| A_a)`` (:func:`com_bias_weight`).
+    The optimum moves only like κ^(−1/9) (κ = 4: windows × 0.86).
+    ``stencil`` selects the regressor's acceleration stencil (:data:`ACCELERATION_STENCILS`:
+    "dqvi", or the Richardson "dqvi4" whose 4th-order stencil has noise gain 9.85 instead of 6).
+
+    The derivation and the check of the rule against measured errors: docs/smoothing.md#error-model,
+    docs/smoothing.md#checks.
+
+    Args:
+        sigma_position_m, sigma_attitude_rad: per-axis white-noise std (e.g. from
+            :func:`estimate_pose_noise`).
+        h: pose sample step [s].
+        motion: acceleration spectra (:func:`estimate_motion_scale`).
+        polyorder, subsample, n_samples, max_window, stencil, bias_weight: as above.
+        kernel: the smoothing kernel that will be used (:data:`~adaptive.smoothing.KERNELS`).
+    """
+    h = check_h(h)
+    check_sigmas(sigma_position_m, sigma_attitude_rad)
+    if sigma_position_m < EXACT_POSE_THRESHOLD and sigma_attitude_rad < EXACT_POSE_THRESHOLD:
+        return None
+    args = (
+        sigma_position_m,
+        sigma_attitude_rad,
+        h,
+        motion,
+        polyorder,
+        subsample,
+        n_samples,
+        stencil,
+        bias_weight,
+        kernel,
+    )
+    best_w, best_e = None, smoothing_error_model(None, *args).total
+    start = polyorder + 2 if polyorder % 2 else polyorder + 1
+    for w in range(start, int(max_window) + 1, 2):
+        e = smoothing_error_model(w, *args).total
+        if e < best_e:
+            best_w, best_e = w, e
+    return best_w
+
+
+def com_bias_weight(motion: MotionScale, com_offset_m: float | None) -> float:
+    """Bias weight κ = max(1, A_p / (|r| A_a)) for the CoM group (see :func:`choose_smoothing`).
+
+    Derivation: a relative shrinkage ε of the accelerations leaves a translational-row residual of
+    order ``ε m A_p`` that the first-moment columns (magnitude ``m |r| A_a``) can absorb, so the
+    CoM's relative error is up to ``ε A_p / (|r| A_a)`` (an upper bound: the two are not fully
+    correlated).  ``com_offset_m`` = |r| from a prior or the current estimate; None or ≤ 1 mm
+    gives 1 (the CoM metric is then absolute, not relative).
+    """
+    if com_offset_m is None or com_offset_m <= 1e-3:
+        return 1.0
+    a_p = float(np.sqrt(motion.psd_position.sum()))
+    a_a = float(np.sqrt(motion.psd_attitude.sum()))
+    if a_a <= 0.0:
+        return 1.0
+    return max(1.0, a_p / (float(com_offset_m) * a_a))
+
+
+def auto_smoothing_window(
+    poses: ArrayLike,
+    h: float,
+    polyorder: int = 3,
+    subsample: int = 1,
+    max_window: int = 101,
+    stencil: str = "dqvi",
+    com_offset_m: float | None = None,
+    kernel: str = DEFAULT_KERNEL,
+) -> int | None:
+    """``--smooth auto`` on a whole log: noise level, motion spectra, then :func:`choose_smoothing`.
+
+    ``com_offset_m``: |r| from a prior or a first (smoothed) estimate, for :func:`com_bias_weight`.
+    """
+    arr = check_poses(poses, min_len=16)
+    noise = estimate_pose_noise(arr, h)
+    if noise.sigma_position_m < EXACT_POSE_THRESHOLD and noise.sigma_attitude_rad < EXACT_POSE_THRESHOLD:
+        return None
+    motion = estimate_motion_scale(arr, h, *noise)
+    return choose_smoothing(
+        *noise,
+        h,
+        motion,
+        polyorder,
+        subsample,
+        n_samples=len(arr),
+        max_window=min(max_window, len(arr)),
+        stencil=stencil,
+        bias_weight=com_bias_weight(motion, com_offset_m),
+        kernel=kernel,
+    )
