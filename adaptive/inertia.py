@@ -1,18 +1,20 @@
 """Inertial parameters of a rigid body about its reference point B.
 
-The ten parameters (ESTIMATOR_SPEC §1) are ``π = [Jxx, Jyy, Jzz, Jxy, Jxz, Jyz, m rx, m ry, m rz, m]``
+The ten parameters (docs/conventions.md#parameter-vector) are
+``π = [Jxx, Jyy, Jzz, Jxy, Jxz, Jyz, m rx, m ry, m rz, m]``
 with ``J_B`` the rotational inertia about B in body axes (matrix entries, ``Jxy = −∫xy dm``),
 ``r = C − B`` the centre-of-mass offset in body coordinates [m] and ``m`` the mass [kg].
 
 ``π`` is linear in the mass distribution, so two bodies rigidly joined (both described about the
 same point B in the same axes) have ``π_total = π_1 + π_2``: :func:`attach_payload` and
 :func:`detach_payload` use exactly that.  Physical consistency is the positive definiteness of the
-pseudo-inertia ``P(π) = ∫ [ρ;1][ρ;1]ᵀ dm`` (Wensing et al. 2017).
+pseudo-inertia ``P(π) = ∫ [ρ;1][ρ;1]ᵀ dm`` (Wensing et al. 2017; docs/conventions.md#pseudo-inertia).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,10 +34,12 @@ __all__ = [
     "group_errors",
     "inertia_from_vector6",
     "inertia_to_vector6",
+    "is_pd_pseudo_inertia",
     "pseudo_inertia",
+    "pseudo_inertia_basis",
 ]
 
-#: Default margin ε of the consistency test ``P(π) ⪰ ε I`` (units of π), ESTIMATOR_SPEC §6.
+#: Default margin ε of the consistency test ``P(π) ⪰ ε I`` (units of π), see docs/consistency.md#the-sdp.
 CONSISTENCY_EPS = 1e-6
 
 
@@ -60,16 +64,63 @@ def inertia_from_vector6(j6: ArrayLike) -> FloatArray:
     return np.array([[jxx, jxy, jxz], [jxy, jyy, jyz], [jxz, jyz, jzz]])
 
 
-def pseudo_inertia(pi: ArrayLike) -> FloatArray:
-    """Pseudo-inertia ``P(π) = [[½ tr(J_B) I − J_B, m r], [m rᵀ, m]]`` (4×4, linear in π)."""
-    pi = _vector(pi, 10, "pi")
-    J = inertia_from_vector6(pi[:6])
-    P = np.empty((4, 4))
-    P[:3, :3] = 0.5 * np.trace(J) * np.eye(3) - J
-    P[:3, 3] = pi[6:9]
-    P[3, :3] = pi[6:9]
-    P[3, 3] = pi[9]
-    return P
+def pseudo_inertia(pi: ArrayLike, *, check: bool = True) -> FloatArray:
+    """Pseudo-inertia ``P(π) = [[½ tr(J_B) I − J_B, m r], [m rᵀ, m]]`` (4×4, linear in π).
+
+    The one definition of P(π) in the package: the basis of :func:`pseudo_inertia_basis` and the
+    SDP's svec form are derived from it.  ``check=False`` skips the validation of π (shape (10,),
+    finite) for callers that hold an already validated float vector.
+    """
+    if check:
+        pi = _vector(pi, 10, "pi")
+    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi.tolist() if isinstance(pi, np.ndarray) else pi
+    half = 0.5 * (jxx + jyy + jzz)
+    return np.array(
+        [
+            [half - jxx, -jxy, -jxz, hx],
+            [-jxy, half - jyy, -jyz, hy],
+            [-jxz, -jyz, half - jzz, hz],
+            [hx, hy, hz, m],
+        ]
+    )
+
+
+def pseudo_inertia_basis() -> FloatArray:
+    """``E[i] = P(e_i)`` (10, 4, 4), so that ``P(π) = Σ_i π_i E[i]``: the linear map of
+    :func:`pseudo_inertia` as data, for gradients ``∂(uᵀP(π)u)/∂π_i = uᵀE[i]u``.
+
+    (Zeros are stored as +0.0, so that sums over the basis do not depend on signed zeros.)
+    """
+    return np.array([pseudo_inertia(e, check=False) for e in np.eye(10)]) + 0.0
+
+
+def is_pd_pseudo_inertia(pi: Sequence[float], eps: float = 0.0) -> bool:
+    """The consistency test: True iff ``P(π) − eps I`` is positive definite (strictly).
+
+    ``eps = 0`` is physical consistency; the estimator and the SDP use the margin
+    :data:`CONSISTENCY_EPS`.  The 4×4 Cholesky factorisation is written out in scalar arithmetic
+    (several times cheaper than building P and calling LAPACK), for the estimator's per-update use:
+    π is not validated; pass 10 floats, fastest as a list (``ndarray.tolist()``; numpy scalars
+    work too, and then the answer is a ``numpy.bool_``).  Any NaN gives False.
+    """
+    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi
+    half_trace = 0.5 * (jxx + jyy + jzz)
+    d0 = half_trace - jxx - eps
+    if not d0 > 0.0:
+        return False
+    l00 = math.sqrt(d0)
+    l10, l20, l30 = -jxy / l00, -jxz / l00, hx / l00
+    d1 = half_trace - jyy - eps - l10 * l10
+    if not d1 > 0.0:
+        return False
+    l11 = math.sqrt(d1)
+    l21 = (-jyz - l20 * l10) / l11
+    l31 = (hy - l30 * l10) / l11
+    d2 = half_trace - jzz - eps - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return False
+    l32 = (hz - l30 * l20 - l31 * l21) / math.sqrt(d2)
+    return m - eps - l30 * l30 - l31 * l31 - l32 * l32 > 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,12 +237,8 @@ class InertialParameters:
         return float(np.linalg.eigvalsh(self.pseudo_inertia())[0])
 
     def is_physically_consistent(self, eps: float = 0.0) -> bool:
-        """True iff ``P(π) − eps I`` is positive definite (Cholesky test)."""
-        try:
-            np.linalg.cholesky(self.pseudo_inertia() - eps * np.eye(4))
-        except np.linalg.LinAlgError:
-            return False
-        return True
+        """True iff ``P(π) − eps I`` is positive definite (:func:`is_pd_pseudo_inertia`)."""
+        return is_pd_pseudo_inertia(self.pi.tolist(), eps)
 
     def require_consistent(self, name: str = "parameters", eps: float = 0.0) -> None:
         """Raise ValueError unless physically consistent."""
@@ -259,7 +306,7 @@ def detach_payload(composite: InertialParameters, payload: InertialParameters) -
 
 
 def group_errors(estimate: InertialParameters, truth: InertialParameters) -> dict[str, float]:
-    """Group errors of ESTIMATOR_SPEC §7: relative inertia (6 entries), CoM and mass errors.
+    """Group errors (docs/experiments.md#error-metrics): relative inertia (6 entries), CoM and mass errors.
 
     The CoM error is relative to ``|r|`` and absolute (in metres) when the true ``r`` is zero.
     """

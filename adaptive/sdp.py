@@ -64,7 +64,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import blas, lapack
 
-from adaptive.inertia import CONSISTENCY_EPS, pseudo_inertia
+from adaptive.inertia import CONSISTENCY_EPS, is_pd_pseudo_inertia, pseudo_inertia, pseudo_inertia_basis
 from adaptive.recursive import RecursiveQR
 
 FloatArray = NDArray[np.float64]
@@ -109,62 +109,20 @@ def _face_pairs(
 _FACE_PAIRS = {r: _face_pairs(r) for r in (1, 2, 3)}
 
 
+#: clarabel's svec order of a symmetric 4×4 matrix: the upper triangle column by column.
+_SVEC_ORDER = [(i, j) for j in range(4) for i in range(j + 1)]
+
+
 def pseudo_inertia_svec_matrix() -> FloatArray:
-    """The 10×10 matrix B with ``svec(P(π)) = B π`` (ESTIMATOR_SPEC §6, clarabel's svec order
-    (0,0),(0,1),(1,1),(0,2),(1,2),(2,2),(0,3),(1,3),(2,3),(3,3), off-diagonals times √2)."""
-    B = np.zeros((10, 10))
-    B[0, :3] = [-0.5, 0.5, 0.5]
-    B[1, 3] = -_SQRT2
-    B[2, :3] = [0.5, -0.5, 0.5]
-    B[3, 4] = -_SQRT2
-    B[4, 5] = -_SQRT2
-    B[5, :3] = [0.5, 0.5, -0.5]
-    B[6, 6] = B[7, 7] = B[8, 8] = _SQRT2
-    B[9, 9] = 1.0
-    return B
+    """The 10×10 matrix B with ``svec(P(π)) = B π`` (docs/consistency.md#clarabel-form), from the
+    basis of :func:`adaptive.inertia.pseudo_inertia`: clarabel's svec order
+    (0,0),(0,1),(1,1),(0,2),(1,2),(2,2),(0,3),(1,3),(2,3),(3,3), off-diagonals times √2."""
+    return np.array([[E[i, j] * (1.0 if i == j else _SQRT2) for E in _E] for i, j in _SVEC_ORDER])
 
 
-def _pseudo_inertia_basis() -> FloatArray:
-    """``E[i] = P(e_i)`` (10, 4, 4): ``P(π) = Σ π_i E[i]``."""
-    E = np.zeros((10, 4, 4))
-    for i, (a, b) in enumerate([(0, 0), (1, 1), (2, 2)]):
-        E[i, :3, :3] = 0.5 * np.eye(3)
-        E[i, a, b] -= 1.0
-    for i, (a, b) in zip((3, 4, 5), [(0, 1), (0, 2), (1, 2)], strict=True):
-        E[i, a, b] = E[i, b, a] = -1.0
-    for i in range(3):
-        E[6 + i, i, 3] = E[6 + i, 3, i] = 1.0
-    E[9, 3, 3] = 1.0
-    return E
-
-
-_E = _pseudo_inertia_basis()
+_E = pseudo_inertia_basis()
 _E_FLAT = np.ascontiguousarray(_E.reshape(10, 16).T)  # (16, 10): vec(P(π)) = _E_FLAT @ π
 _E_U = np.ascontiguousarray(_E.transpose(1, 0, 2).reshape(4, 40))  # (u @ _E_U)[4k + j] = (uᵀE_k)_j
-
-
-def _cholesky_test(pi: list[float], eps: float) -> bool:
-    """True iff ``P(π) − εI`` is positive definite: the Cholesky factorisation of the 4×4 matrix
-    written out in scalar arithmetic (1.6 µs against 6 µs for building P and calling LAPACK
-    ``dpotrf``; equal answers on 20 000 random π).  Any NaN makes it False."""
-    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi
-    half_trace = 0.5 * (jxx + jyy + jzz)
-    d0 = half_trace - jxx - eps
-    if not d0 > 0.0:
-        return False
-    l00 = math.sqrt(d0)
-    l10, l20, l30 = -jxy / l00, -jxz / l00, hx / l00
-    d1 = half_trace - jyy - eps - l10 * l10
-    if not d1 > 0.0:
-        return False
-    l11 = math.sqrt(d1)
-    l21 = (-jyz - l20 * l10) / l11
-    l31 = (hy - l30 * l10) / l11
-    d2 = half_trace - jzz - eps - l20 * l20 - l21 * l21
-    if not d2 > 0.0:
-        return False
-    l32 = (hz - l30 * l20 - l31 * l21) / math.sqrt(d2)
-    return m - eps - l30 * l30 - l31 * l31 - l32 * l32 > 0.0
 
 
 def default_clarabel_settings() -> clarabel.DefaultSettings:
@@ -419,12 +377,13 @@ class ConsistentLeastSquares:
         return (_E_FLAT @ pi).reshape(4, 4, order="F")
 
     def is_consistent(self, pi: ArrayLike) -> bool:
-        """Cholesky test of ``P(π) − εI``: True iff positive definite (see :func:`_cholesky_test`)."""
+        """Cholesky test of ``P(π) − εI`` (:func:`adaptive.inertia.is_pd_pseudo_inertia`): True iff
+        positive definite; π is checked for shape (10,) (ValueError)."""
         arr = pi if type(pi) is np.ndarray and pi.dtype == np.float64 else np.asarray(pi, dtype=float)
         values = arr.tolist()
         if len(values) != _N or not isinstance(values[0], float):
             raise ValueError(f"pi: expected a vector of shape (10,), got {np.shape(pi)}")
-        return _cholesky_test(values, self.eps)
+        return is_pd_pseudo_inertia(values, self.eps)
 
     def lambda_min(self, pi: FloatArray) -> float:
         """``λ_min(P(π))``."""

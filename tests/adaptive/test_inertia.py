@@ -16,7 +16,9 @@ from adaptive.inertia import (
     group_errors,
     inertia_from_vector6,
     inertia_to_vector6,
+    is_pd_pseudo_inertia,
     pseudo_inertia,
+    pseudo_inertia_basis,
 )
 from adaptive.robots import PRESETS
 
@@ -153,6 +155,64 @@ def test_coerce_accepts_mapping_vector6_and_pi():
 def test_pseudo_inertia_shape_error():
     with pytest.raises(ValueError, match=r"pi: expected shape \(10,\)"):
         pseudo_inertia(np.zeros(9))
+    with pytest.raises(ValueError, match="pi: contains non-finite"):
+        pseudo_inertia([np.nan] + [1.0] * 9)
+
+
+def test_pseudo_inertia_basis_is_the_linear_map_of_pseudo_inertia():
+    E = pseudo_inertia_basis()
+    assert E.shape == (10, 4, 4) and not np.any(np.signbit(E[E == 0.0]))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pi = rng.standard_normal(10)
+        P = pseudo_inertia(pi)
+        np.testing.assert_allclose(np.tensordot(pi, E, axes=1), P, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(pseudo_inertia(pi, check=False), P)
+        np.testing.assert_array_equal(pseudo_inertia(pi.tolist(), check=False), P)
+        assert np.array_equal(P, P.T)
+
+
+def lapack_cholesky_ok(P: np.ndarray) -> bool:
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-6, 1e-2])
+def test_is_pd_pseudo_inertia_is_the_cholesky_test_of_p_minus_eps_i(eps):
+    """Same verdict as LAPACK's Cholesky factorisation wherever λ_min(P − εI) is not within
+    rounding of 0; strict (P = εI exactly is not positive definite); NaN is never consistent."""
+    rng = np.random.default_rng(4)
+    n_true = n_checked = 0
+    for i in range(4000):
+        pi = rng.normal(0.0, 1.0, 10) * rng.choice([1.0, 0.01, 100.0])
+        if i % 2:
+            pi[:3] = np.abs(pi[:3]) * 5.0
+            pi[9] = abs(pi[9]) * 10.0
+        P = pseudo_inertia(pi) - eps * np.eye(4)
+        lam = np.linalg.eigvalsh(P)
+        if abs(lam[0]) <= 1e-12 * max(1.0, abs(lam[-1])):
+            continue  # on the boundary: both verdicts are right
+        expected = lapack_cholesky_ok(P)
+        assert is_pd_pseudo_inertia(pi.tolist(), eps) is expected
+        assert is_pd_pseudo_inertia(pi, eps) == expected  # any sequence of 10 numbers (np.bool_)
+        n_true += expected
+        n_checked += 1
+    assert 100 < n_true < n_checked - 100  # both outcomes exercised
+    identity = [2.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # P(π) = I
+    assert is_pd_pseudo_inertia(identity, 0.999) and not is_pd_pseudo_inertia(identity, 1.0)
+    bad = PRESETS["paper"].pi.tolist()
+    assert is_pd_pseudo_inertia(bad, eps)
+    bad[4] = float("nan")
+    assert not is_pd_pseudo_inertia(bad, eps)
+
+
+def test_is_physically_consistent_uses_the_margin():
+    thin = InertialParameters.from_com_inertia(1.0, np.zeros(3), np.diag([1e-7, 1.0, 1.0]))
+    assert 0.0 < thin.min_pseudo_inertia_eigenvalue() < 1e-6
+    assert thin.is_physically_consistent() and not thin.is_physically_consistent(1e-6)
 
 
 def test_group_errors():
