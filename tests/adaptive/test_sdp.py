@@ -1,15 +1,17 @@
-"""ConsistentLeastSquares: clarabel SDP vs cvxpy/SCS (ESTIMATOR_SPEC §8 T9), the LS shortcut,
+"""ConsistentLeastSquares: clarabel SDP vs cvxpy/SCS (docs/consistency.md#checks), the LS shortcut,
 the active-set Newton path, status handling and rank deficiency."""
 
 from __future__ import annotations
 
 import math
+import pickle
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from adaptive.inertia import InertialParameters, pseudo_inertia
+from adaptive.recursive import RecursiveQR
 from adaptive.rigid_body import newton_euler_regressor
 from adaptive.robots import PAPER_MAIN, PAPER_SET_I
 from adaptive.sdp import (
@@ -19,6 +21,8 @@ from adaptive.sdp import (
     default_clarabel_settings,
     pseudo_inertia_svec_matrix,
 )
+from adaptive.sdp_clarabel import ClarabelProblem
+from adaptive.sdp_newton import ActiveSetNewton
 
 EPS = 1e-6
 H_STEP = 0.05
@@ -174,8 +178,6 @@ def test_active_set_newton_tracks_a_stream_like_clarabel():
 def test_stream_switching_between_rank_one_and_rank_two_faces():
     """A CoM far outside a small body: the optimal face switches between rank 1 and 2 during the
     stream; the face Newton must follow it and agree with clarabel at every checked step."""
-    from adaptive.recursive import RecursiveQR
-
     rng = np.random.default_rng(1)
     truth = PAPER_MAIN.pi.copy()
     truth[6:9] = [4.0, 3.0, 2.0]
@@ -239,13 +241,13 @@ def test_inconsistent_solver_answer_is_never_ok(monkeypatch, status):
     solver = ConsistentLeastSquares(active_set=False, polish=False)
     bad_pi = np.linalg.solve(R, z)  # the inconsistent LS solution
     fake = SimpleNamespace(status=status, x=[*bad_pi, 0.0], iterations=3)
-    monkeypatch.setattr(type(solver._full), "solve", lambda self, *a, **k: fake)
+    monkeypatch.setattr(ClarabelProblem, "solve", lambda self, *a, **k: fake)
     res = solver.solve(R, z)
     assert res.status is ConsistentLSStatus.FAILED and res.pi is None
     # and a consistent answer with AlmostSolved is accepted as such
     good = PAPER_MAIN.pi
     monkeypatch.setattr(
-        type(solver._full),
+        ClarabelProblem,
         "solve",
         lambda self, *a, **k: SimpleNamespace(status=status, x=[*good, 0.0], iterations=3),
     )
@@ -257,18 +259,18 @@ def test_inconsistent_solver_answer_is_never_ok(monkeypatch, status):
 def test_polish_certifies_only_true_optima(t9_problems):
     """The face-Newton polish turns a rough conic answer into the certified optimum (cvxpy's), and
     from a point near a wrong face it either finds the optimum or gives up."""
-    solver = ConsistentLeastSquares()
+    newton = ActiveSetNewton(EPS)
     rng = np.random.default_rng(16)
     for R, z, pi_ls, x_ref, obj_ref in t9_problems[:10]:
         rough = x_ref + 1e-7 * rng.standard_normal(10) * np.abs(x_ref)
-        out = solver._polish(R, z, rough)
+        out = newton.polish(R, z, rough)
         assert out is not None
         pi, _, _, lam0 = out
         assert lam0 == pytest.approx(lambda_min(pi), abs=1e-14)
         assert abs(float(np.linalg.norm(R @ pi - z)) - obj_ref) <= 1e-8 * obj_ref
         assert abs(lambda_min(pi) - EPS) <= 1e-12 * max(1.0, np.linalg.eigvalsh(pseudo_inertia(pi))[-1])
         # a wrong start (the LS solution's face) never yields a wrong "certified" answer
-        out = solver._polish(R, z, pi_ls)
+        out = newton.polish(R, z, pi_ls)
         if out is not None:
             assert abs(float(np.linalg.norm(R @ out[0] - z)) - obj_ref) <= 1e-8 * obj_ref
 
@@ -307,8 +309,6 @@ def test_entries_below_the_diagonal_are_ignored():
 
 
 def test_solve_recursive_matches_solve_on_all_paths():
-    from adaptive.recursive import RecursiveQR
-
     rng = np.random.default_rng(17)
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0
@@ -362,3 +362,67 @@ def test_is_consistent_validates_its_input():
     for bad in (np.zeros(9), np.zeros((2, 10))):
         with pytest.raises(ValueError, match="pi"):
             solver.is_consistent(bad)
+
+
+def test_method_clarabel_is_a_public_choice_on_both_entry_points():
+    rng = np.random.default_rng(19)
+    bad = PAPER_MAIN.pi.copy()
+    bad[2] = 4.0
+    H, T = multisine_rows(rng, 60, bad, 4.47e-3)
+    qr = RecursiveQR()
+    for k in range(60):
+        qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
+    a = ConsistentLeastSquares().solve_recursive(qr, method="clarabel")
+    b = ConsistentLeastSquares().solve(qr.R, qr.z, method="clarabel")
+    assert a.ok and a.solved_by == b.solved_by == "sdp" and a.iterations == b.iterations > 0
+    np.testing.assert_array_equal(a.pi, b.pi)
+    auto = ConsistentLeastSquares().solve_recursive(qr)
+    assert auto.solved_by == "active_set"
+    assert abs(auto.objective - a.objective) <= 1e-8 * a.objective
+    with pytest.raises(ValueError, match="method"):
+        ConsistentLeastSquares().solve_recursive(qr, method="newton")
+
+
+def test_solve_counts_count_every_solve_by_path():
+    rng = np.random.default_rng(20)
+    solver = ConsistentLeastSquares()
+    assert solver.solve_counts == {"ls": 0, "active_set": 0, "sdp": 0, "failed": 0}
+    H, T = multisine_rows(rng, 60, PAPER_MAIN.pi, 4.47e-3)
+    R, z = economy_qr(H, T)
+    solver.solve(R, z)
+    qr = RecursiveQR()
+    qr.update(H, T)
+    solver.solve_recursive(qr)
+    R_bad, z_bad = inconsistent_problem(rng, 0)
+    assert solver.solve(R_bad, z_bad).solved_by == "active_set"
+    solver.solve(R_bad, z_bad, method="clarabel")
+    solver.reset()  # keeps the counts
+    assert solver.solve_counts == {"ls": 2, "active_set": 1, "sdp": 1, "failed": 0}
+    settings = default_clarabel_settings()
+    settings.max_iter = 1
+    failing = ConsistentLeastSquares(settings=settings, active_set=False)
+    assert not failing.solve(R_bad, z_bad).ok
+    assert failing.solve_counts == {"ls": 0, "active_set": 0, "sdp": 1, "failed": 1}
+
+
+def test_pickled_solver_continues_the_stream_identically():
+    """Pickling keeps the options, the counts and the warm start (last answer, face, multiplier):
+    the LS and Newton paths continue bit for bit.  (clarabel's instance is rebuilt at its next
+    solve, which fixes its equilibration anew: its answers agree only to its tolerances.)"""
+    rng = np.random.default_rng(21)
+    truth = PAPER_MAIN.pi.copy()
+    truth[2] = 4.0
+    H, T = multisine_rows(rng, 80, truth, 0.01)
+    qr, solver = RecursiveQR(), ConsistentLeastSquares(polish=False, newton_max_iter=6)
+    for k in range(40):
+        qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
+        solver.solve_recursive(qr)
+    clone = pickle.loads(pickle.dumps(solver))
+    assert clone.solve_counts == solver.solve_counts
+    assert (clone.polish, clone.newton_max_iter, clone.eps) == (False, 6, solver.eps)
+    for k in range(40, 80):
+        qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
+        a, b = solver.solve_recursive(qr), clone.solve_recursive(qr)
+        assert (a.solved_by, a.iterations, a.status) == (b.solved_by, b.iterations, b.status)
+        assert a.solved_by == "active_set"
+        np.testing.assert_array_equal(a.pi, b.pi)
