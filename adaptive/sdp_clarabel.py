@@ -69,7 +69,6 @@ def default_clarabel_settings() -> clarabel.DefaultSettings:
     return st
 
 
-
 class ClarabelProblem:
     """One clarabel instance (built at the first solve, which also fixes clarabel's
     equilibration; updated in place afterwards) for ``min ‖Mπ − y‖ s.t. P(π) ⪰ εI`` with a fixed pattern of M:
@@ -145,4 +144,3 @@ class ClarabelProblem:
         else:
             self.solver.update(A=self.data, b=self.b)
         return self.solver.solve()
-

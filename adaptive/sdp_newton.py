@@ -137,7 +137,6 @@ class ActiveSetNewton:
         Ru = np.triu(R)
         return self.face_newton(Ru.T @ Ru, Ru.T @ z, x, r, fit_multiplier=True)
 
-
     def newton_rank1(
         self,
         G: FloatArray,

@@ -18,16 +18,28 @@ Statistics are over the updates after the first 50 samples (those only fill the 
 Each case prints wall-clock latency and, for the same run, the thread's CPU time: on a shared
 2-core machine the wall-clock tail (p99) is dominated by preemption (≈ 4 ms scheduler ticks when
 other processes compete for the cores); the CPU time is what the code itself costs.
+Old against new (``--compare PATH``, PATH a checkout of another commit, e.g. the pre-refactor one):
+the cases (a)–(b') run in alternating subprocesses (old, new, old, new, …; ``--repeats`` pairs, the
+order of each pair alternating too), each importing ``adaptive`` from its own checkout and timing
+the same logs (made once, here); per case it prints the median over the runs of each run's median
+thread CPU time per update, for old and new, their ratio and the interquartile range of the runs.
+
 Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [--ref-solves M]
+      .venv/bin/python benchmarks/bench_estimator.py --compare /path/to/old/checkout [--steps N] [--repeats R]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 import timeit
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -136,12 +148,100 @@ def fmt_cpu(cpu_us: np.ndarray) -> str:
     )
 
 
+#: The cases of the old-against-new comparison: (name, log, method, SDP via clarabel, options).
+COMPARE_CASES = [
+    ("(a) LS consistent, dqvi4", "a", "dqvi4", False, {}),
+    ("(a) LS consistent, dqvi", "a", "dqvi", False, {}),
+    ("(a) LS consistent, fd", "a", "fd", False, {}),
+    ("(c) dqvi4, detect_changes=True", "a", "dqvi4", False, {"detect_changes": True}),
+    ("(d) dqvi4, smooth=13", "a", "dqvi4", False, {"smooth": 13}),
+    ("(b) constraint active, dqvi4", "b", "dqvi4", False, {}),
+    ("(b) constraint active, dqvi", "b", "dqvi", False, {}),
+    ("(b') constraint active, dqvi4, clarabel", "b", "dqvi4", True, {}),
+]
+
+
+def _worker(logs_path: str) -> None:
+    """One run of the comparison cases with the ``adaptive`` on ``sys.path``: prints a JSON dict
+    {case: median thread CPU time per update [us]}.  Uses only the API common to old and new."""
+    from adaptive.estimator import OnlineEstimator as Estimator
+
+    data = np.load(logs_path)
+    out = {}
+    for name, key, method, clarabel, kwargs in COMPARE_CASES:
+        t, poses, wrenches, twists = (data[f"{key}_{f}"] for f in ("t", "poses", "wrenches", "twists"))
+        if clarabel:
+            try:
+                est = Estimator(method, H, sdp_solver="clarabel", **kwargs)
+            except TypeError:  # the pre-refactor estimator: its private benchmark hook
+                est = Estimator(method, H, **kwargs)
+                est._sdp.force_clarabel = True
+        else:
+            est = Estimator(method, H, **kwargs)
+        cpu = np.empty(len(t))
+        clock = time.thread_time_ns
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for k in range(len(t)):
+                tw = twists[k] if method == "fd" else None
+                c0 = clock()
+                est.update(t[k], poses[k], wrenches[k], tw)
+                cpu[k] = clock() - c0
+        out[name] = float(np.median(cpu[SKIP:])) * 1e-3
+    print(json.dumps(out))
+
+
+def compare(old_root: str, steps: int, repeats: int) -> None:
+    """Old against new in alternating subprocesses (module doc)."""
+    new_root = str(Path(__file__).resolve().parents[1])
+    old_root = str(Path(old_root).resolve())
+    n = steps + SKIP
+    with tempfile.TemporaryDirectory() as tmp:
+        logs_path = os.path.join(tmp, "logs.npz")
+        arrays = {}
+        for key, params in (("a", PAPER_MAIN), ("b", INCONSISTENT)):
+            log = make_log(params, n)
+            arrays.update({f"{key}_t": log.t, f"{key}_poses": log.poses, f"{key}_wrenches": log.wrenches})
+            arrays[f"{key}_twists"] = log.twists
+        np.savez(logs_path, **arrays)
+        runs: dict[str, dict[str, list[float]]] = {"old": {}, "new": {}}
+        for r in range(repeats):
+            order = ("old", "new") if r % 2 == 0 else ("new", "old")
+            for side in order:
+                root = old_root if side == "old" else new_root
+                env = dict(os.environ, PYTHONPATH=root)
+                cmd = [sys.executable, __file__, "--worker", logs_path]
+                res = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True, check=True)
+                for name, us in json.loads(res.stdout.strip().splitlines()[-1]).items():
+                    runs[side].setdefault(name, []).append(us)
+    print(
+        f"old {old_root} against new {new_root}: {steps} timed updates per run, {repeats} runs each, "
+        f"alternating; thread CPU time per update, median over runs of each run's median [us]"
+    )
+    print(f"{'case':42s} {'old':>8s} {'new':>8s} {'new/old':>8s}   {'old IQR':>15s}   {'new IQR':>15s}")
+    for name, *_ in COMPARE_CASES:
+        a, b = np.array(runs["old"][name]), np.array(runs["new"][name])
+        qa, qb = np.percentile(a, [25, 75]), np.percentile(b, [25, 75])
+        print(
+            f"{name:42s} {np.median(a):8.1f} {np.median(b):8.1f} {np.median(b) / np.median(a):8.3f}   "
+            f"{qa[0]:6.1f} – {qa[1]:6.1f}   {qb[0]:6.1f} – {qb[1]:6.1f}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2400)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ref-solves", type=int, default=100)
+    ap.add_argument("--compare", metavar="PATH", help="checkout of the old commit to compare against")
+    ap.add_argument("--worker", metavar="LOGS", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        _worker(args.worker)
+        return
+    if args.compare:
+        compare(args.compare, args.steps, max(args.repeats, 7))
+        return
     n = args.steps + SKIP
     a6 = np.ones(6)
     unit = min(timeit.repeat(lambda: np.add(a6, a6), number=20000, repeat=5)) / 20000 * 1e6

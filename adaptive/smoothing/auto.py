@@ -5,11 +5,13 @@ noise and the motion's acceleration spectra (docs/smoothing.md#error-model): the
 filter against the noise it leaves in the regressor's second differences.
 :func:`choose_smoothing` minimises it, :func:`com_bias_weight` weights the bias for the small
 first-moment group, and :func:`auto_smoothing_window` chains noise estimate, spectrum and choice
-on a whole log.
+on a whole log.  :func:`auto_rule` is the one rule: the estimator's ``smooth="auto"`` runs it on
+its first samples, :func:`auto_smoothing_window` on a whole log.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -24,12 +26,23 @@ from adaptive.smoothing._checks import (
     check_window,
 )
 from adaptive.smoothing.filters import savgol_centre_coefficients
+from adaptive.smoothing.jumps import detect_velocity_jumps, longest_segment
 from adaptive.smoothing.noise import EXACT_POSE_THRESHOLD, estimate_pose_noise
 from adaptive.smoothing.spectrum import MotionScale, estimate_motion_scale
 
 __all__ = [
     "ACCELERATION_STENCILS",
+    "AUTO_COM_SIGNIFICANCE",
+    "AUTO_EARLY_SAMPLES",
+    "AUTO_EXACT_ACCEL",
+    "AUTO_MAX_WINDOW_SECONDS",
+    "AUTO_MIN_ERROR",
+    "AUTO_SMOOTH_SECONDS",
+    "FirstFit",
     "SmoothingErrorModel",
+    "auto_max_window",
+    "auto_rule",
+    "auto_smooth_samples",
     "auto_smoothing_window",
     "choose_smoothing",
     "com_bias_weight",
@@ -206,34 +219,154 @@ def com_bias_weight(motion: MotionScale, com_offset_m: float | None) -> float:
     return max(1.0, a_p / (float(com_offset_m) * a_a))
 
 
+#: Time [s] of samples ``smooth="auto"`` buffers before the window is chosen (the motion spectra,
+#: hence the CoM bias weight, need that much: their resolution is 1/(this) Hz whatever the sample
+#: rate); an early check after AUTO_EARLY_SAMPLES lets poses whose noise is negligible through with
+#: little delay (see :data:`AUTO_EXACT_ACCEL`).
+AUTO_SMOOTH_SECONDS = 10.0
+AUTO_EARLY_SAMPLES = 12
+#: "No smoothing" early: the acceleration noise ``3 σ / h²`` the pose noise σ would put into the
+#: rows is below this [m/s², rad/s²] for both channels (h = 0.05 s: σ < 8e-7 m / rad).
+AUTO_EXACT_ACCEL = 1e-3
+#: Smooth only when the error model predicts a relative parameter error above this without
+#: smoothing (0.1 %).
+AUTO_MIN_ERROR = 1e-3
+#: Largest window [s] the rule may choose.  In time, not samples: the window the error model wants
+#: spans about the same time at every rate (the biweight's noise gain per window falls like w⁻⁵
+#: while the rows' noise per sample grows like h⁻⁴), so a cap in samples would starve fast rates
+#: (docs/smoothing.md#auto-rule).
+AUTO_MAX_WINDOW_SECONDS = 3.05
+#: Without a prior, a first fit's CoM offset |r̂| sets the CoM bias weight (:func:`com_bias_weight`,
+#: κ ∝ 1/|r|) only when it exceeds this many of its own standard errors; else r is treated as
+#: unknown and κ = 1 (pure-noise offsets of a robot with r = 0 would otherwise halve the window;
+#: docs/smoothing.md#auto-rule).
+AUTO_COM_SIGNIFICANCE = 3.0
+
+#: A first fit for the CoM offset: ``first_fit(window, change_times) → (|r̂| [m], its standard
+#: error [m])`` of the buffered samples smoothed with ``window`` (changes declared at
+#: ``change_times``), or None when that fit has no estimate.
+FirstFit = Callable[[int, list[float]], "tuple[float, float] | None"]
+
+
+def auto_smooth_samples(h: float) -> int:
+    """Samples the rule needs at step ``h`` [s] before it decides: :data:`AUTO_SMOOTH_SECONDS`
+    (200 at h = 0.05 s), at least ``2 · AUTO_EARLY_SAMPLES``."""
+    return max(2 * AUTO_EARLY_SAMPLES, round(AUTO_SMOOTH_SECONDS / h))
+
+
+def auto_max_window(h: float) -> int:
+    """Largest odd window [samples] the rule may choose at step ``h`` [s]:
+    :data:`AUTO_MAX_WINDOW_SECONDS` (61 at h = 0.05 s), at least 5."""
+    n = max(5, round(AUTO_MAX_WINDOW_SECONDS / h))
+    return n if n % 2 else n - 1
+
+
+def auto_rule(
+    times: Sequence[float],
+    poses: ArrayLike,
+    h: float,
+    method: str,
+    *,
+    final: bool = True,
+    change_times: Sequence[float] = (),
+    com_offset_m: float | None = None,
+    first_fit: FirstFit | None = None,
+) -> tuple[int | str | None, str]:
+    """The ``smooth="auto"`` rule (docs/smoothing.md#auto-rule) on the samples ``times`` [s],
+    ``poses`` (N, 7) at step ``h`` for the regressor ``method`` ("dqvi4" or "dqvi").
+
+    No smoothing when the poses are exact, or when their acceleration noise is below
+    :data:`AUTO_EXACT_ACCEL` (both decidable early: ``final=False``), or when the model of
+    :func:`choose_smoothing` predicts an error below :data:`AUTO_MIN_ERROR` without smoothing; else
+    the window that model picks, up to :func:`auto_max_window`.  The motion spectrum is taken on the
+    longest stretch between ``change_times`` and the detected twist jumps (a grasp's twist jump
+    would look like broadband acceleration).  The CoM bias weight comes from ``com_offset_m`` (a
+    prior's |r|) or, when it is None, from ``first_fit`` if its |r̂| is significant.
+
+    Returns ``(window or None, reason)``, or ``("pending", "")`` when ``final`` is False and the
+    early checks do not decide.
+    """
+    poses = np.asarray(poses, dtype=float)
+    noise = estimate_pose_noise(poses, h)
+    sp, sa = noise.sigma_position_m, noise.sigma_attitude_rad
+    text = f"pose noise {sp:.3g} m, {sa:.3g} rad"
+    if sp < EXACT_POSE_THRESHOLD and sa < EXACT_POSE_THRESHOLD:
+        return None, f"{text}: exact poses, no smoothing"
+    accel_noise = 3.0 * max(sp, sa) / (h * h)
+    if accel_noise < AUTO_EXACT_ACCEL:
+        return None, f"{text}: acceleration noise {accel_noise:.2g} < {AUTO_EXACT_ACCEL:g}, no smoothing"
+    if not final:
+        return "pending", ""
+
+    # undeclared changes (a grasp the gripper did not report) show as twist jumps: the motion
+    # spectrum and the first fit below must not straddle them either
+    jump_times = [times[int(c)] for c in detect_velocity_jumps(poses, h, sp, sa)]
+    cuts = sorted(t_c for t_c in (*change_times, *jump_times) if times[0] < t_c < times[-1])
+    lo, hi = longest_segment(len(times), [int(np.searchsorted(times, t_c)) for t_c in cuts])
+    segment = poses[lo:hi] if hi - lo >= 16 else poses
+    motion = estimate_motion_scale(segment, h, sp, sa, split_at_jumps=False)
+    kappa = com_bias_weight(motion, com_offset_m)
+    stencil = "dqvi4" if method == "dqvi4" else "dqvi"
+    args = (sp, sa, h, motion, 3, 1, len(poses), stencil, kappa)
+    e_none = smoothing_error_model(None, *args).total
+    if e_none < AUTO_MIN_ERROR:
+        return (
+            None,
+            f"{text}: predicted error without smoothing {e_none:.2g} < {AUTO_MIN_ERROR:g}, no smoothing",
+        )
+
+    def choose(bias_weight: float) -> int | None:
+        return choose_smoothing(
+            sp,
+            sa,
+            h,
+            motion,
+            3,
+            1,
+            n_samples=len(poses),
+            max_window=auto_max_window(h),
+            stencil=stencil,
+            bias_weight=bias_weight,
+        )
+
+    window = choose(kappa)
+    com_source = "prior"
+    if window is not None and com_offset_m is None:
+        # no prior: |r| from a first fit of the samples smoothed with that window (with the changes
+        # in the buffer declared, so that a fit across a grasp does not invent a large |r|)
+        fitted = None if first_fit is None else first_fit(window, sorted({*change_times, *jump_times}))
+        if fitted is not None:
+            r, se = fitted
+            if r > AUTO_COM_SIGNIFICANCE * se:
+                window = choose(com_bias_weight(motion, r))
+                com_source = f"a first fit, |r| = {r:.3g} m (standard error {se:.2g} m)"
+            else:  # r is indistinguishable from 0: no CoM bias weight (κ = 1, the window above)
+                com_source = (
+                    f"a first fit, |r| = {r:.3g} m, not distinguishable from 0 (standard error "
+                    f"{se:.2g} m): CoM bias weight 1"
+                )
+        else:
+            com_source = "none"
+    text += f", CoM offset from {com_source}"
+    if window is None:
+        return None, f"{text}: no smoothing (the error model prefers none)"
+    return window, f"{text}: smoothing window {window} (rows delayed by {window // 2} samples)"
+
+
 def auto_smoothing_window(
     poses: ArrayLike,
     h: float,
-    polyorder: int = 3,
-    subsample: int = 1,
-    max_window: int = 101,
-    stencil: str = "dqvi",
+    method: str = "dqvi",
     com_offset_m: float | None = None,
-    kernel: str = DEFAULT_KERNEL,
+    change_times: Sequence[float] = (),
+    first_fit: FirstFit | None = None,
 ) -> int | None:
-    """``--smooth auto`` on a whole log: noise level, motion spectra, then :func:`choose_smoothing`.
-
-    ``com_offset_m``: |r| from a prior or a first (smoothed) estimate, for :func:`com_bias_weight`.
-    """
+    """:func:`auto_rule` on a whole log of poses (N, 7) sampled at ``h`` [s] from t = 0: the window
+    ``smooth="auto"`` would choose on these samples, or None (no smoothing)."""
     arr = check_poses(poses, min_len=16)
-    noise = estimate_pose_noise(arr, h)
-    if noise.sigma_position_m < EXACT_POSE_THRESHOLD and noise.sigma_attitude_rad < EXACT_POSE_THRESHOLD:
-        return None
-    motion = estimate_motion_scale(arr, h, *noise)
-    return choose_smoothing(
-        *noise,
-        h,
-        motion,
-        polyorder,
-        subsample,
-        n_samples=len(arr),
-        max_window=min(max_window, len(arr)),
-        stencil=stencil,
-        bias_weight=com_bias_weight(motion, com_offset_m),
-        kernel=kernel,
+    h = check_h(h)
+    times = (h * np.arange(len(arr))).tolist()
+    window, _ = auto_rule(
+        times, arr, h, method, change_times=change_times, com_offset_m=com_offset_m, first_fit=first_fit
     )
+    return None if isinstance(window, str) else window

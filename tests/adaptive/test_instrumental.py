@@ -141,4 +141,13 @@ def test_instruments_validation_and_pickling():
         np.testing.assert_array_equal(ra.pi, rb.pi)
     assert ra.status is Status.CONVERGED
     a.reset()
-    assert a.n_rows == 0 and a._iv.n_rows == 0
+    assert a.n_rows == 0
+    # the reset also forgot the IV sums: the same samples again give a fresh estimator's results
+    # (to rounding: the SDP's warm start survives a reset)
+    fresh = OnlineEstimator("dqvi4", h, instruments=6, smooth="none")
+    for k in range(240):
+        ra, rf = (e.update(run.t[k], run.poses[k], run.wrenches[k]) for e in (a, fresh))
+        assert ra.status is rf.status and ra.from_data == rf.from_data
+        if rf.from_data:
+            np.testing.assert_allclose(ra.pi, rf.pi, rtol=1e-9, atol=0.0)
+    assert ra.status is Status.CONVERGED

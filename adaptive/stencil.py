@@ -1,0 +1,449 @@
+"""The regressor stencil of the streaming estimator: constant tables per (method, h), the sample
+rings and shift register, the step guard, and :meth:`Stencil.push`, which returns the block
+``[H̄ | T̄]`` (6 × 11) that a new sample completes.
+
+A DQVI row is ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))`` where ``U``/``V`` are the parts of the row's
+blocks that depend on one relative pose ``f = (Φ, Ψ, c, s)`` only (docs/dqvi.md#regressor-rows).
+Every entry of ``U`` and ``V`` is a homogeneous quadratic in ``z = [c, s, Φ, Ψ]``: a constant
+matrix times the 24 products ``z_i z_j`` that occur, built once, at import, by polarisation of the
+readable reference :func:`dqvi_half_blocks`.  The products of each relative pose are computed once
+per sample (scalar arithmetic) into a shift register, and the whole block of a DQVI or DQVI4 row
+(steps h and 2h and the node wrench, docs/richardson.md#richardson-rows) is one matrix–vector
+product with a constant matrix cached per (method, h).  The FD-forward row (docs/fd.md#fd-schemes)
+uses the same trick on :func:`~adaptive.rigid_body.newton_euler_regressor`.  The tests check the
+fast rows against the batch regressors of :mod:`adaptive.regressors`.
+
+Step rejection (docs/dqvi.md#step-rejection).  A step ``k → k+1`` is *rejected*, and no row whose
+stencil touches it is formed, when its relative rotation angle ``θ_k = 2 atan2(|Φ_k|, c_k)``
+exceeds ``max_step_rotation_rad``, or (when twists are given at both ends) ``|ω| h`` at either
+end does.  ``|Φ|`` near 1 does not catch aliasing (a true rotation θ > π per step looks like
+2π − θ), which is why the twist test exists; without twists, only steps whose apparent angle
+exceeds the threshold are caught.  Every rejected step is recorded and a
+:class:`~adaptive.results.RejectedStepWarning` is issued at the first step of each run of
+consecutive rejected steps.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import operator
+import warnings
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from adaptive.dualquat import skew
+from adaptive.results import RejectedStep, RejectedStepWarning
+from adaptive.rigid_body import G_matrix, newton_euler_regressor
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "FIRST_ROW_SAMPLE",
+    "MAX_REJECTED_RECORDS",
+    "NODE_LAG",
+    "STENCIL_SPAN",
+    "Stencil",
+    "dqvi_half_blocks",
+    "row_noise_inflation",
+]
+
+#: Rejected-step records kept (memory stays bounded on endless streams; older ones are counted).
+MAX_REJECTED_RECORDS = 10_000
+
+
+def dqvi_half_blocks(phi: ArrayLike, psi: ArrayLike, c: float, s: float) -> tuple[FloatArray, FloatArray]:
+    """The two one-interval parts ``(U, V)`` (each 6×10) of the DQVI row (docs/dqvi.md#regressor-rows).
+
+    For the relative pose ``f = (Φ, Ψ, c, s)`` with ``X = cI − S(Φ)``, ``Y = cI + S(Φ)``,
+    ``P = sI − S(Ψ)``, ``Q = sI + S(Ψ)``:
+
+        U(f) = [[Y G(Φ), Q S(Φ) − Y S(Ψ), sΨ], [0, Y S(Φ), YΨ]]
+        V(f) = [[X G(Φ), P S(Φ) − X S(Ψ), sΨ], [0, X S(Φ), XΨ]]
+
+    and the (unscaled) row is ``H_k = U(f_k) − V(f_{k−1})``, which reproduces ``A_k … E_k``.
+    This is the readable reference; the estimator evaluates it through :class:`_QuadraticMap`.
+    """
+    phi = np.asarray(phi, dtype=float)
+    psi = np.asarray(psi, dtype=float)
+    I3 = np.eye(3)
+    S_phi, S_psi = skew(phi), skew(psi)
+    X, Y = c * I3 - S_phi, c * I3 + S_phi
+    P, Q = s * I3 - S_psi, s * I3 + S_psi
+    G = G_matrix(phi)
+    U = np.zeros((6, 10))
+    V = np.zeros((6, 10))
+    U[:3, :6], V[:3, :6] = Y @ G, X @ G
+    U[:3, 6:9], V[:3, 6:9] = Q @ S_phi - Y @ S_psi, P @ S_phi - X @ S_psi
+    U[:3, 9] = V[:3, 9] = s * psi
+    U[3:, 6:9], V[3:, 6:9] = Y @ S_phi, X @ S_phi
+    U[3:, 9], V[3:, 9] = Y @ psi, X @ psi
+    return U, V
+
+
+class _QuadraticMap:
+    """Evaluate a homogeneous quadratic map ``F: Rⁿ → R^m`` as ``F(z) = A p(z)``, where
+    ``p(z) = [z_i z_j for (i, j) in pairs]`` are the products that occur (i ≤ j) and A (m, len(pairs))
+    is built once by polarisation: ``F(e_i)`` for i = j and ``F(e_i + e_j) − F(e_i) − F(e_j)`` for
+    i < j.  Exact for quadratic F (the check in ``__init__`` guards that).  Only 24 of the 36
+    products of ``z = [c, s, Φ, Ψ]`` occur in the DQVI blocks, 18 of 91 in the FD row."""
+
+    def __init__(self, func: Callable[[FloatArray], FloatArray], n: int) -> None:
+        eye = np.eye(n)
+        diag = [np.asarray(func(eye[i]), dtype=float).ravel() for i in range(n)]
+        cols: list[FloatArray] = []
+        pairs: list[tuple[int, int]] = []
+        for i in range(n):
+            for j in range(i, n):
+                if i == j:
+                    col = diag[i]
+                else:
+                    col = np.asarray(func(eye[i] + eye[j]), dtype=float).ravel() - diag[i] - diag[j]
+                if np.any(col != 0.0):
+                    cols.append(col)
+                    pairs.append((i, j))
+        self.A = np.ascontiguousarray(np.array(cols).T)
+        self.pairs = pairs
+        self.n = n
+        self._first = operator.itemgetter(*[i for i, _ in pairs])
+        self._second = operator.itemgetter(*[j for _, j in pairs])
+        z = np.linspace(-0.7, 0.9, n)
+        if not np.allclose(self(z), np.asarray(func(z), dtype=float).ravel(), rtol=1e-12, atol=1e-14):
+            raise AssertionError("_QuadraticMap: the map is not a homogeneous quadratic")
+
+    def products(self, z: Any) -> list[float]:
+        """``p(z)`` for a sequence z of length n (Python floats: the hot path)."""
+        return list(map(operator.mul, self._first(z), self._second(z)))
+
+    def __call__(self, z: FloatArray) -> FloatArray:
+        return self.A @ np.array(self.products(list(z)))
+
+
+def _dqvi_uv_of_z(z: FloatArray) -> FloatArray:
+    """``[U.ravel(), V.ravel()]`` (120,) of ``z = [c, s, Φ(3), Ψ(3)]``."""
+    U, V = dqvi_half_blocks(z[2:5], z[5:8], z[0], z[1])
+    return np.concatenate([U.ravel(), V.ravel()])
+
+
+def _fd_row_of_z(z: FloatArray) -> FloatArray:
+    """Homogenised Newton–Euler regressor: ``Y(ω, v, z0 ω̇, z0 v̇)`` for ``z = [z0, ω, v, ω̇, v̇]``
+    (degree 2: Y is quadratic in the twist and linear in the accelerations, with no cross terms)."""
+    z0 = z[0]
+    return newton_euler_regressor(z[1:4], z[4:7], z0 * z[7:10], z0 * z[10:13]).ravel()
+
+
+_DQVI_UV = _QuadraticMap(_dqvi_uv_of_z, 8)
+_FD_ROW = _QuadraticMap(_fd_row_of_z, 13)
+_NP_DQVI = len(_DQVI_UV.pairs)  # 24
+_NP_FD = len(_FD_ROW.pairs)  # 18
+
+
+#: The stencil's inputs are one shift register of per-sample slots (oldest first).  The slot
+#: written at sample j holds the products p(z) (:class:`_QuadraticMap`) of the relative pose(s)
+#: that sample completes and the wrench W_{j−1} that became known: dqvi ``[p(f_{j−1}), W_{j−1}]``
+#: (2 slots), dqvi4 ``[p(f_{j−1}), p(g_{j−2}), W_{j−1}]`` (4 slots; g = two-step relative pose),
+#: fd ``[p([1, V_{j−1}, (V_j − V_{j−1})/h]), W_{j−1}]`` (1 slot).  ``(n_slots, slot width)``:
+_REGISTER: dict[str, tuple[int, int]] = {
+    "dqvi": (2, _NP_DQVI + 6),
+    "dqvi4": (4, 2 * _NP_DQVI + 6),
+    "fd": (1, _NP_FD + 6),
+}
+
+
+def _slot_gather(method: str) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Index pairs ``(I1, I2)`` with ``slot = u[I1] * u[I2]`` (:data:`_REGISTER`'s slot, all at once)
+    for ``u = [z…, W (6), 1.0]``: ``z = z_f`` (dqvi), ``z_f + z_g`` (dqvi4) or the FD vector (13);
+    the wrench entries are multiplied by 1.0 (exact), so the slot equals the scalar products."""
+    qmap = _FD_ROW if method == "fd" else _DQVI_UV
+    n_z = {"dqvi": 8, "dqvi4": 16, "fd": 13}[method]
+    first = [i for i, _ in qmap.pairs]
+    second = [j for _, j in qmap.pairs]
+    if method == "dqvi4":  # the products of g follow those of f
+        first, second = first + [i + 8 for i in first], second + [j + 8 for j in second]
+    first += list(range(n_z, n_z + 6))
+    second += [n_z + 6] * 6
+    return np.array(first, dtype=np.intp), np.array(second, dtype=np.intp)
+
+
+_GATHER = {method: _slot_gather(method) for method in _REGISTER}
+_ONE = [1.0]
+#: Weights of the wrench samples in a row's node wrench (``T̄_k = Σ w_i W_{k−a+i}``, _block_matrix).
+_NODE_WRENCH_WEIGHTS = {
+    "dqvi": (0.5, 0.5),
+    "dqvi4": (-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 24.0),
+    "fd": (1.0,),
+}
+
+
+def row_noise_inflation(method: str) -> float:
+    """``|Σw| / ‖w‖`` for the node-wrench weights w of ``method``: the factor by which white
+    wrench noise, filtered by w into the rows, inflates the OLS standard errors over the white-row
+    formula when the regressors vary slowly against the sample rate (the noise's spectrum at low
+    frequency is ``(Σw)² σ²`` while the rows' marginal variance, which ``rss`` estimates, is
+    ``‖w‖² σ²``).  DQVI4: √(576/340) ≈ 1.302; DQVI: √2; FD: 1."""
+    w = _NODE_WRENCH_WEIGHTS[method]
+    return abs(math.fsum(w)) / math.sqrt(math.fsum(x * x for x in w))
+
+
+#: 0-based index of the first sample that completes a row.
+FIRST_ROW_SAMPLE = {"dqvi": 2, "dqvi4": 4, "fd": 1}
+#: Samples between a row's node and the sample that completes it.
+NODE_LAG = {"dqvi": 1, "dqvi4": 2, "fd": 1}
+#: The block of node k depends on the motion over the intervals ``[k − a, k + b]`` (``(a, b)``);
+#: FD's b = 1 covers the twist sample at the end of its interval.
+STENCIL_SPAN = {"dqvi": (1, 0), "dqvi4": (2, 1), "fd": (0, 1)}
+
+
+def _block_matrix(method: str, h: float) -> FloatArray:
+    """M (66, n_slots · width) with ``[H̄ | T̄].ravel() = M @ register`` (rows in wrench units, scaled as in
+    docs/dqvi.md#regressor-rows) for the register of :data:`_REGISTER`.
+
+    dqvi (node k = j − 1): ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))``, ``T̄_k = ½(W_{k−1} + W_k)``.
+    dqvi4 (node k = j − 2): ``(4 H̄(h) − H̄(2h))/3`` with ``H̄(2h) = (1/(2h²))(U(g_k) − V(g_{k−2}))``,
+    i.e. weights ``a = 8/(3h²)`` on the h row and ``−b = −1/(6h²)`` on the 2h row;
+    ``T̃ = (4 T̄(h) − T̄(2h))/3 = (13/24)(W_{k−1} + W_k) − (1/24)(W_{k−2} + W_{k+1})`` (node
+    wrench of the n = 2 rule, docs/richardson.md#richardson-rows).  fd (node k = j − 1):
+    ``Y(V_k, (V_{k+1} − V_k)/h) = W_k``.
+    """
+    A_U, A_V = _DQVI_UV.A[:60], _DQVI_UV.A[60:]
+    n_slots, width = _REGISTER[method]
+    M = np.zeros((66, n_slots * width))
+
+    def put_H(slot: int, offset: int, coef: FloatArray) -> None:
+        c0 = slot * width + offset
+        for i in range(6):
+            M[i * 11 : i * 11 + 10, c0 : c0 + coef.shape[1]] += coef[i * 10 : (i + 1) * 10]
+
+    def put_T(slot: int, weight: float) -> None:
+        c0 = (slot + 1) * width - 6
+        for i in range(6):
+            M[i * 11 + 10, c0 + i] += weight
+
+    P = _NP_DQVI
+    if method == "dqvi":  # slots: [f_{k−1}, W_{k−1}], [f_k, W_k]
+        put_H(0, 0, -(2.0 / h**2) * A_V)
+        put_H(1, 0, (2.0 / h**2) * A_U)
+        put_T(0, _NODE_WRENCH_WEIGHTS["dqvi"][0])
+        put_T(1, _NODE_WRENCH_WEIGHTS["dqvi"][1])
+    elif method == "dqvi4":  # slot s = 0 … 3 holds [p(f_{k−2+s}), p(g_{k−3+s}), W_{k−2+s}]
+        a, b = 8.0 / (3.0 * h * h), 1.0 / (6.0 * h * h)
+        put_H(1, 0, -a * A_V)  # f_{k−1}
+        put_H(2, 0, a * A_U)  # f_k
+        put_H(1, P, b * A_V)  # g_{k−2}
+        put_H(3, P, -b * A_U)  # g_k
+        for slot, weight in enumerate(_NODE_WRENCH_WEIGHTS["dqvi4"]):
+            put_T(slot, weight)
+    else:  # fd: [p(1, V_k, (V_{k+1} − V_k)/h), W_k]
+        put_H(0, 0, _FD_ROW.A)
+        put_T(0, 1.0)
+    return np.ascontiguousarray(M)
+
+
+@functools.lru_cache(maxsize=16)
+def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
+    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
+    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
+    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
+    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
+    the register or keeping it twice.)"""
+    M = _block_matrix(method, h)
+    n_slots, width = _REGISTER[method]
+    out = []
+    for s in range(n_slots):
+        Ms = np.empty_like(M)
+        for i in range(n_slots):
+            r = (s + 1 + i) % n_slots
+            Ms[:, r * width : (r + 1) * width] = M[:, i * width : (i + 1) * width]
+        Ms.flags.writeable = False
+        out.append(Ms)
+    return tuple(out)
+
+
+_ZERO8 = [0.0] * 8
+
+
+def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
+    """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``) and its rotation angle [rad];
+    poses as lists ``[p_I, q_IB]`` with unit quaternions.
+
+    ``f_a = q_a*∘q_b``, ``t = R_aᵀ(l_b − l_a)``, ``Ψ = ½ (c t − Φ×t)``, ``s = −½ Φ·t``
+    (docs/dqvi.md#relative-pose).
+    Scalar arithmetic: this runs once per sample in the hot path.
+    """
+    lax, lay, laz, aw, ax, ay, az = pose_a
+    lbx, lby, lbz, bw, bx, by, bz = pose_b
+    # f_a = q_a* ∘ q_b
+    c = aw * bw + ax * bx + ay * by + az * bz
+    fx = aw * bx - ax * bw - ay * bz + az * by
+    fy = aw * by + ax * bz - ay * bw - az * bx
+    fz = aw * bz - ax * by + ay * bx - az * bw
+    if c < 0.0:
+        c, fx, fy, fz = -c, -fx, -fy, -fz
+    # t = R(q_a)ᵀ d = d − 2w (u×d) + 2 u×(u×d), u = vec(q_a), d = l_b − l_a
+    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
+    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
+    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
+    tx = dx - 2.0 * aw * cx + 2.0 * ccx
+    ty = dy - 2.0 * aw * cy + 2.0 * ccy
+    tz = dz - 2.0 * aw * cz + 2.0 * ccz
+    # Ψ = ½ (c t − Φ×t), s = −½ Φ·t
+    psx = 0.5 * (c * tx - (fy * tz - fz * ty))
+    psy = 0.5 * (c * ty - (fz * tx - fx * tz))
+    psz = 0.5 * (c * tz - (fx * ty - fy * tx))
+    s = -0.5 * (fx * tx + fy * ty + fz * tz)
+    angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)
+    return [c, s, fx, fy, fz, psx, psy, psz], angle
+
+
+class Stencil:
+    """The sample history of one stream: rings of the last poses and twists, the validity of the
+    last steps, and the shift register of per-sample products (:data:`_REGISTER`).
+
+    :meth:`push` takes one validated sample and returns the block ``[H̄ | T̄]`` (6 × 11, a view
+    reused at the next push: copy it to keep it) of the node it completes, or None.  After a push,
+    :attr:`node` is the node index of the block and :attr:`missed` tells whether a sample that
+    should have completed a block did not (a rejected step in its stencil).
+    """
+
+    def __init__(self, method: str, h: float, max_step_rotation_rad: float) -> None:
+        self.method = method
+        self.h = h
+        self.max_step_rotation_rad = max_step_rotation_rad
+        self._lag = NODE_LAG[method]
+        self._first_row = FIRST_ROW_SAMPLE[method]
+        n_slots, width = _REGISTER[method]
+        self._n_slots = n_slots
+        self._register = np.zeros((n_slots, width))
+        self._gather = _GATHER[method]
+        self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
+        self.block = np.empty((6, 11))
+        self._make_views()
+        #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
+        self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
+        self.n_rejected_steps = 0
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the sample history (the next sample is sample 0 of a new stream)."""
+        self.n = 0  # samples pushed
+        self.t0 = 0.0  # time of sample 0
+        self.node = -1
+        self.missed = False
+        # rings indexed by sample number modulo their length (plain lists: the hot path)
+        self._poses: list[list[float] | None] = [None] * 3
+        self._twists: list[list[float] | None] = [None] * 2
+        self._step_ok = [False] * 4  # validity of step k → k+1, stored at k
+        self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
+        self._in_rejected_run = False
+        self._register.fill(0.0)
+
+    def clear_records(self) -> None:
+        """Forget the rejected-step records."""
+        self.rejected_steps.clear()
+        self.n_rejected_steps = 0
+
+    def _make_views(self) -> None:
+        """The hot path's views into the register and the block, and the shared block matrices
+        (rebuilt after unpickling)."""
+        self._register_flat = self._register.reshape(-1)
+        self._M_rot = _rotated_block_matrices(self.method, self.h)
+        self.block_flat = self.block.reshape(66)
+        self.block_H = self.block[:, :10]
+        self.block_T = self.block[:, 10]
+
+    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot")
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Views would be pickled as independent copies (the hot path would then write into dead
+        # arrays): drop them and rebuild them from their bases in __setstate__.
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_views()
+
+    def push(
+        self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, messages: list[str]
+    ) -> FloatArray | None:
+        """Add sample ``(t, pose p, wrench, twist)`` (validated lists); the completed block or None."""
+        j = self.n
+        self.n = j + 1
+        poses, twists, step_ok = self._poses, self._twists, self._step_ok
+        poses[j % 3] = p
+        twists[j % 2] = twist
+        w_prev, self._w_pending = self._w_pending, wrench
+        if j == 0:
+            self.t0 = t
+            self.missed = False
+            return None
+        z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
+        twist_prev = twists[(j - 1) % 2]
+        if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
+            ok = True  # fast path of _check_step
+            self._in_rejected_run = False
+        else:
+            ok = self._check_step(t - self.h, t, angle, twist_prev, twist, messages)
+        step_ok[(j - 1) % 4] = ok
+        method = self.method
+        if method == "fd":
+            inv_h = 1.0 / self.h
+            u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
+            complete = ok
+        elif method == "dqvi":
+            u = z_f
+            # node k = j − 1: steps k−1, k
+            complete = j >= 2 and ok and step_ok[(j - 2) % 4]
+        else:
+            z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
+            u = z_f + z_g
+            # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
+            complete = j >= 4 and ok and step_ok[(j - 2) % 4] and step_ok[(j - 3) % 4] and step_ok[j % 4]
+        # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
+        slot = j % self._n_slots
+        u_arr = self._u
+        u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
+        np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
+        if complete:
+            self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
+            self.node = j - self._lag
+            return self.block
+        self.missed = not ok or j >= self._first_row
+        return None
+
+    def _check_step(
+        self,
+        t_a: float,
+        t_b: float,
+        angle: float,
+        twist_a: list[float] | None,
+        twist_b: list[float] | None,
+        messages: list[str],
+    ) -> bool:
+        omega_h = None
+        if twist_a is not None and twist_b is not None:
+            ax, ay, az = twist_a[:3]
+            bx, by, bz = twist_b[:3]
+            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+        limit = self.max_step_rotation_rad
+        reason = None
+        if omega_h is not None and omega_h > math.pi:
+            reason = f"|omega| h = {omega_h:.3g} rad > pi: the step is aliased"
+        elif omega_h is not None and omega_h > limit:
+            reason = f"|omega| h = {omega_h:.3g} rad > max_step_rotation_rad = {limit:g}"
+        elif angle > limit:
+            reason = f"rotation per sample {angle:.3g} rad > max_step_rotation_rad = {limit:g}"
+        if reason is None:
+            self._in_rejected_run = False
+            return True
+        self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
+        self.n_rejected_steps += 1
+        msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
+        messages.append(msg)
+        if not self._in_rejected_run:
+            warnings.warn(msg, RejectedStepWarning, stacklevel=4)
+        self._in_rejected_run = True
+        return False
