@@ -1,4 +1,5 @@
-"""``python -m adaptive LOG.csv ...``: the same command as ``freeflyer-estimate`` (ARCHITECTURE.md §4.2)."""
+"""``python -m adaptive LOG.csv ...``: the same command as ``freeflyer-estimate``
+(docs/contracts.md#freeflyer-estimate)."""
 
 import sys
 

@@ -1,4 +1,4 @@
-"""Online detection of abrupt parameter changes (payload grasps / releases), ESTIMATOR_SPEC §10.
+"""Online detection of abrupt parameter changes (payload grasps / releases), docs/changes.md.
 
 Test.  Before a new regressor block ``(H̄_k, T̄_k)`` (k rows, 6 for a body wrench) enters the
 recursive least squares it is tested against the current fit.  The statistic is the *normalised
@@ -9,11 +9,11 @@ innovation*
 
 where ``Δrss_k = eᵀ(I + H̄ (RᵀR)⁻¹ H̄ᵀ)⁻¹ e`` (``e = T̄_k − H̄_k π̂``) is the increase of the LS cost,
 i.e. the innovation whitened by the parameter uncertainty of the fit; under "no change" and white
-residuals ``s_k ≈ χ²_k / k`` (mean 1).  A block with ``s_k > threshold`` **fails**: it is held out
-of the fit (and stays out: §10's pitfall — a block straddling the momentum jump of a physical grasp
-has ``s ≈ 10⁵`` and, if fitted, inflates rss enough to mask every later failure).  A change is
-**confirmed** when ``confirm`` consecutive blocks fail; a single failing block followed by a
-passing one is an outlier (counted, still held out).
+residuals ``s_k ≈ χ²_k / k`` (mean 1). A block with ``s_k > threshold`` **fails**: it is held out of
+the fit (and stays out, docs/changes.md#residual-test: a block straddling the momentum jump of a
+physical grasp has ``s ≈ 10⁵`` and, if fitted, inflates rss enough to mask every later failure). A
+change is **confirmed** when ``confirm`` consecutive blocks fail; a single failing block followed by
+a passing one is an outlier (counted, still held out).
 
 The estimator (:class:`adaptive.estimator.OnlineEstimator` with ``detect_changes=True``) then
 restarts the fit: the QR is emptied, the last good estimate is kept as the prior until the new
@@ -21,21 +21,19 @@ data determine π again (and, with ``max_relative_std``, until they do so precis
 block whose stencil may straddle the event is dropped: the new fit takes only blocks whose stencil
 lies entirely after the stencil of the first failing block.
 
-Why this statistic and threshold (measured, benchmarks/bench_changes.py, main set, DQVI4): with
-no event the largest ``s`` over 60 s runs stays in the single digits at the §7 noise and at 10×
-(the residuals are noise-limited for DQVI4; DQVI's truncation residual varies with the motion and
-raises the tail), while the first blocks after a 2 kg grasp give ``s`` of 10³–10⁶.  The default
-threshold 30 (the spec's) leaves a wide margin on both sides.  Testing starts only once the fit
-has ``min_dof`` residual degrees of freedom (σ̂² is then known within ≈ ±25 %).
+Why this statistic and threshold: with no event the statistic stays of order 1 (the residuals
+are noise-limited), while the first blocks after a grasp give ``s`` several orders of magnitude
+above the default threshold 30, which leaves a wide margin on both sides (the margins measured by
+benchmarks/bench_changes.py; docs/changes.md#checks).  Testing starts only once the fit has
+``min_dof`` residual degrees of freedom (σ̂² is then known within ≈ ±25 %).
 
 Model-error floor (``relative_floor`` δ, default 1e-3).  ``σ̂²`` measures the rows' noise only when
 the noise dominates the residual.  On exact (noise-free) data the residual is the regressor's
 truncation error: deterministic, smooth in time and far from stationary (it follows the motion's
-higher derivatives), at 1e-8 (h = 0.01 s) … 2e-4 (h = 0.1 s) of the wrench's rms for DQVI4.  The
-statistic then compares the local truncation error with its average, phases of intense motion give
-``s`` ≈ 3–10 for hundreds of consecutive blocks, and the CUSUM raised 2–11 false alarms per 30 s on
-every noise-free run of benchmarks/bench_generalization.py (4 robots × h ∈ {0.01 … 0.1} s).  The
-variance in the statistic is therefore floored at the rows' *model accuracy*:
+higher derivatives).  The statistic then compares the local truncation error with its average,
+phases of intense motion give ``s`` of a few for hundreds of consecutive blocks, and the CUSUM
+raises false alarms on noise-free runs (benchmarks/bench_generalization.py).  The variance in the
+statistic is therefore floored at the rows' *model accuracy*:
 
     s_k = Δrss_k / (k max(σ̂², δ² P_T)),      P_T = mean square of the block's right-hand side
                                               (per row, over the blocks seen, with forgetting),
@@ -43,13 +41,13 @@ variance in the statistic is therefore floored at the rows' *model accuracy*:
 i.e. residuals below δ = 0.1 % of the wrench are attributed to model error, never to a change (the
 same 0.1 % below which ``smooth="auto"`` calls a predicted parameter error negligible).  A change
 then needs an innovation of about ``√threshold · δ`` ≈ 0.5 % of the wrench in one block, or ≈ 0.2 %
-sustained (the CUSUM).  With the §7 noise the floor is inactive (σ̂/rms T = 2e-3 … 1e-2) except on
-heavy, strongly driven robots (50 kg, body-scaled: 4e-4 … 5e-4, where it lowers ``s`` ≈ 3×).
+sustained (the CUSUM).  With the paper's noise (docs/experiments.md#noise-model) the floor is
+inactive except on heavy, strongly driven robots.
 
 Limits.  A change too small to move the residual by ``√threshold`` noise standard deviations is
 not seen (it is left to forgetting, ``forgetting < 1``); a second change within the warm-up after
-a restart (``min_dof`` + 10 rows, ≈ 0.35 s with DQVI4 at h = 0.05 s) is not tested for.  FD
-forward's own O(h) residual is large and motion-dependent, which hides changes (ESTIMATOR_SPEC §10).
+a restart (``min_dof`` + 10 rows) is not tested for.  FD forward's own O(h) residual is large and
+motion-dependent, which hides changes (docs/changes.md#residual-test).
 """
 
 from __future__ import annotations
@@ -68,7 +66,7 @@ __all__ = [
     "Verdict",
 ]
 
-#: Default threshold on the normalised innovation ``s_k`` (ESTIMATOR_SPEC §10: 30).
+#: Default threshold on the normalised innovation ``s_k`` (docs/changes.md#residual-test).
 DEFAULT_THRESHOLD = 30.0
 #: Consecutive failing blocks that confirm a change.
 DEFAULT_CONFIRM = 2
@@ -145,11 +143,9 @@ class ResidualChangeDetector:
     CUSUM ``S ← max(0, S + min(s, threshold/2) − cusum_drift)`` over the tested blocks, alarm when
     ``S > cusum_threshold`` (:attr:`Verdict.DRIFT`); the change is dated to the first block of the
     excursion (where S left 0).  Clipping at half the threshold keeps a lone outlier from raising
-    the alarm on its own.  Measured without events (60 s runs: 20 seeds at §7 noise and at 10×,
-    10 seeds each with 0.1 mm and 1 mm pose noise, smoothed): no alarm, max S 4.8 (level 30).  In
-    the long soak with heavy payloads (benchmarks/bench_soak.py) the smoothed rows' residual
-    level varies with the motion and some alarms are spurious (the fit then restarts and
-    reconverges).
+    the alarm on its own (docs/changes.md#cusum; its false-alarm checks: benchmarks/bench_changes.py
+    and benchmarks/bench_soak.py, where, with heavy payloads, the smoothed rows' residual level
+    varies with the motion and some alarms are spurious: the fit then restarts and reconverges).
 
     Arguments:
         threshold: a block fails when ``s > threshold`` (> 1).

@@ -1,8 +1,9 @@
 """``freeflyer-estimate``: estimate a free-flyer's inertial parameters from a robot log CSV.
 
-Contract: ARCHITECTURE.md §4.2 (options, JSON keys, trace columns, exit status); the log format is
-§4.1 (:mod:`adaptive.logs`).  Exit status 0 on success, 2 on bad input (a missing or unreadable
-file, a log breaking a rule of §4.1, a bad option value, ``--method fd`` without twist columns,
+Contract: docs/contracts.md#freeflyer-estimate (options, JSON keys, trace columns, exit status);
+the log format is docs/contracts.md#robot-logs (:mod:`adaptive.logs`).  Exit status 0 on success, 2
+on bad input (a missing or unreadable file, a log breaking a rule of the log format, a bad option
+value, ``--method fd`` without twist columns,
 ``--method fd`` with ``--smooth N``) with one line on stderr and no traceback.
 
 Besides the contract's JSON keys the object has ``"status"`` (the final :class:`Status` value, e.g.
@@ -89,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
             "tx,ty,tz,fx,fy,fz; wrench held over [t_k, t_k+1))."
         ),
     )
-    parser.add_argument("log", metavar="LOG.csv", help="robot log (ARCHITECTURE.md contract 4.1)")
+    parser.add_argument("log", metavar="LOG.csv", help="robot log (docs/contracts.md#robot-logs)")
     parser.add_argument(
         "--method",
         choices=METHODS,

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from adaptive.fit import Fit
+from adaptive.inertia import is_pd_pseudo_inertia
 from adaptive.recursive import RecursiveQR
 from adaptive.results import EstimateResult, SolverStats, Status
 from adaptive.sdp import ConsistentLeastSquares
@@ -238,11 +239,11 @@ class ConsistentSolve:
         ls_ok = None
         mode = self.mode
         if mode == "always":
-            if not _is_pd_pseudo_inertia(pi_list, self.eps):
+            if not is_pd_pseudo_inertia(pi_list, self.eps):
                 active, ls_ok = True, False
                 pi_sdp, status = self.sdp.solve(R, z.copy(), pi)  # z: a view of the live factor
                 # the SDP's answer must itself pass a strict Cholesky test of P(π)
-                if pi_sdp is None or not _is_pd_pseudo_inertia(pi_sdp.tolist(), 0.0):
+                if pi_sdp is None or not is_pd_pseudo_inertia(pi_sdp.tolist(), 0.0):
                     messages.append(f"SDP solver failure at t = {t:.6g} s ({status})")
                     return self.fallback(fit, t_out, Status.SOLVER_FAILURE, messages, n_samples, rcond)
                 pi = pi_sdp
@@ -251,7 +252,7 @@ class ConsistentSolve:
             self.last_good = pi
         else:
             if mode == "lazy":
-                ls_ok = _is_pd_pseudo_inertia(pi_list, self.eps)
+                ls_ok = is_pd_pseudo_inertia(pi_list, self.eps)
             if pi[9] != 0.0:
                 self.last_good = pi
         return EstimateResult(  # positional: cheaper (hot path)
@@ -298,7 +299,7 @@ class ConsistentSolve:
             return dataclasses.replace(latest, pi=fallback, from_data=False, R=None)
         ok = latest.ls_consistent
         if ok is None:
-            ok = _is_pd_pseudo_inertia(latest.pi.tolist(), self.eps)
+            ok = is_pd_pseudo_inertia(latest.pi.tolist(), self.eps)
         if ok:
             return latest
         iv = None if fit.iv is None else fit.iv.factors()
@@ -313,28 +314,3 @@ class ConsistentSolve:
                 warnings=(*latest.warnings, f"SDP solver failure at t = {latest.t:.6g} s"),
             )
         return dataclasses.replace(latest, pi=pi, constraint_active=True)
-
-
-def _is_pd_pseudo_inertia(pi: list[float], eps: float) -> bool:
-    """True iff ``P(π) − eps I`` is positive definite (4×4 Cholesky in scalar arithmetic); π as a
-    list of 10 floats."""
-    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi
-    half = 0.5 * (jxx + jyy + jzz)
-    a00, a11, a22, a33 = half - jxx - eps, half - jyy - eps, half - jzz - eps, m - eps
-    a10, a20, a21, a30, a31, a32 = -jxy, -jxz, -jyz, hx, hy, hz
-    if not a00 > 0.0:
-        return False
-    l00 = math.sqrt(a00)
-    l10, l20, l30 = a10 / l00, a20 / l00, a30 / l00
-    d1 = a11 - l10 * l10
-    if not d1 > 0.0:
-        return False
-    l11 = math.sqrt(d1)
-    l21, l31 = (a21 - l20 * l10) / l11, (a31 - l30 * l10) / l11
-    d2 = a22 - l20 * l20 - l21 * l21
-    if not d2 > 0.0:
-        return False
-    l22 = math.sqrt(d2)
-    l32 = (a32 - l30 * l20 - l31 * l21) / l22
-    d3 = a33 - l30 * l30 - l31 * l31 - l32 * l32
-    return d3 > 0.0

@@ -2,7 +2,7 @@
 
 For a rigid body whose poses (hence twists and accelerations) are known and whose held body wrench
 ``W_k`` over ``[t_k, t_k + h)`` is measured with white noise of std σ per component and sample,
-Newton–Euler holds at every instant of the interval (ESTIMATOR_SPEC §2):
+Newton–Euler holds at every instant of the interval (docs/dynamics.md#newton-euler-about-b):
 
     W_k = Y(V(t), V̇(t)) π,       W_k^measured = W_k + e_k,   e_k ~ N(0, σ² I₆),
 
@@ -10,14 +10,13 @@ so each sample carries the information ``Y_kᵀ Y_k / σ²`` about π, whatever 
 no unbiased estimator has a covariance below the Cramér–Rao bound ``(Σ_k Y_kᵀ Y_k)⁻¹ σ²``.  Here
 ``Y_k`` is the regressor at the start of the interval, with ``V̇ = M⁻¹ (W_k − bias(V_k))`` from
 the parameters (the truth on simulated data; on a real log, an estimate: the plug-in bound).
-Sampling Y at the end of the interval instead changes the bound by O(h) (0.1 % on the §7 main
-set at h = 0.05 s).
+Sampling Y at the end of the interval instead changes the bound by O(h)
+(docs/information.md#cramer-rao-bound).
 
-Measured (tests/adaptive/test_information.py, test_estimator.py): on the §7 main set (30 s,
-σ = 1e-3/√h) the DQVI4 and DQVI fits' exact covariances are within 1 % of this bound on every
-parameter (efficient), and the bound's median group errors are 1.6e-4 (inertia), 3.66e-4 (CoM)
-and 8.0e-5 (mass).  Use it to judge an excitation before flying it, or to tell whether an
-accuracy target is reachable at all on given data.
+The checks (tests/adaptive/test_information.py, test_estimator.py; docs/information.md#checks):
+on the paper's main set the DQVI4 and DQVI fits' exact covariances meet this bound on every
+parameter (the fits are efficient).  Use it to judge an excitation before flying it, or to tell
+whether an accuracy target is reachable at all on given data.
 """
 
 from __future__ import annotations
@@ -101,7 +100,8 @@ def cramer_rao_bound(
 def predicted_group_errors(
     params: InertialParameters, covariance: ArrayLike, n_draws: int = 20_000, seed: int = 0
 ) -> dict[str, float]:
-    """Median §7 group errors (inertia, CoM, mass; as :func:`adaptive.inertia.group_errors`) of
+    """Median group errors (inertia, CoM, mass; as :func:`adaptive.inertia.group_errors`,
+    docs/experiments.md#error-metrics) of
     estimates ``π̂ ~ N(π, covariance)``, by Monte Carlo with ``n_draws`` draws (seeded)."""
     params = InertialParameters.coerce(params, "params")
     cov = np.asarray(covariance, dtype=float)

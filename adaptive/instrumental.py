@@ -1,15 +1,14 @@
 """Recursive instrumental-variable (IV) least squares for regressors that are noisy themselves.
 
 Least squares on rows ``H_k π ≈ T_k`` is unbiased when the noise is in ``T_k`` only (wrench
-*measurement* noise, ESTIMATOR_SPEC §7).  When the noise moves the body instead (actuation noise:
-the applied wrench differs randomly from the commanded one the estimator is given; or process
-noise), the poses, hence the regressor ``H_k`` built from them, are correlated with the residual
-of the same rows, and least squares is biased: it shrinks the inertia of light robots
-(README, "Known limits").  An instrument ``Z_k`` correlated with ``H_k`` but not with that
-residual removes the bias.  Here ``Z_k = H_{k−L}``: the regressor block ``L`` blocks earlier,
-whose poses end before the noise in block k's residual begins (``L`` larger than the block's
-stencil plus twice any pose-smoothing delay), while a smooth excitation keeps it correlated with
-``H_k``.
+*measurement* noise, docs/experiments.md#noise-model). When the noise moves the body instead
+(actuation noise: the applied wrench differs randomly from the commanded one the estimator is given;
+or process noise), the poses, hence the regressor ``H_k`` built from them, are correlated with the
+residual of the same rows, and least squares is biased: it shrinks the inertia of light robots
+(README, "Known limits"). An instrument ``Z_k`` correlated with ``H_k`` but not with that residual
+removes the bias. Here ``Z_k = H_{k−L}``: the regressor block ``L`` blocks earlier, whose poses end
+before the noise in block k's residual begins (``L`` larger than the block's stencil plus twice any
+pose-smoothing delay), while a smooth excitation keeps it correlated with ``H_k``.
 
 With the sums ``S_zz = Σ λ^j Z_jᵀZ_j``, ``S_zh = Σ λ^j Z_jᵀH_j``, ``S_zt = Σ λ^j Z_jᵀT_j`` and the
 Cholesky factor ``S_zz = L Lᵀ``, the (just-identified) IV estimate ``π = S_zh⁻¹ S_zt`` minimises

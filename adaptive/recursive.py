@@ -1,4 +1,4 @@
-"""Recursive economy QR least squares with exponential forgetting (ESTIMATOR_SPEC §6).
+"""Recursive economy QR least squares with exponential forgetting (docs/estimation.md#recursive-qr).
 
 The estimator stacks regressor rows ``H_k`` (k × n) and targets ``T_k`` (k,) one block per control
 step and needs ``π̂ = argmin Σ_k λ^(K−1−k) ‖H_k π − T_k‖²`` after every block.  Instead of keeping
@@ -7,16 +7,14 @@ the rows, :class:`RecursiveQR` keeps the upper-triangular factor of the *augment
     R_aug = [[R, z], [0, ρ]]   (n+1 × n+1),   with   ‖Hπ − T‖² = ‖Rπ − z‖² + ρ²,
 
 so ``rss = ρ²`` is the residual sum of squares of the LS solution ``π̂ = R⁻¹ z``.  Each block is
-one Householder QR (LAPACK ``dgeqrf``) of ``[√λ R_aug; H_k T_k]``, which is the spec's update
+one Householder QR (LAPACK ``dgeqrf``) of ``[√λ R_aug; H_k T_k]``, which is the update
 ``[√λR; H_k] = Q R'``, ``z' = Q₁ᵀ[√λz; T_k]``, ``rss' = λ rss + ‖[√λz; T_k]‖² − ‖z'‖²`` written
 without the cancellation of the last formula (the new residual is read off the factor).
 
-Measured (benchmarks/bench_sdp.py, this machine): one 6-row update costs ≈ 11 µs, against ≈ 38 µs
-for ``np.linalg.qr`` on the same stack (mostly wrapper overhead and C→Fortran copies).  For a hot
-loop that validates its own data, :meth:`RecursiveQR.update_unchecked` takes a ready ``[H | T]``
-block (≈ 7 µs without forgetting; dgeqrf itself is ≈ 5.3 µs with positional arguments, 0.6 µs
-more with keywords) and :meth:`RecursiveQR.factors_view` reads ``(R, z)`` without copies (0.08 µs,
-against 2.6 µs for ``R`` and ``z``).
+For a hot loop that validates its own data, :meth:`RecursiveQR.update_unchecked` takes a ready
+``[H | T]`` block (LAPACK called with positional arguments, cheaper than keywords) and
+:meth:`RecursiveQR.factors_view` reads ``(R, z)`` without copies; benchmarks/bench_sdp.py times
+them against ``np.linalg.qr`` on the same stack.
 """
 
 from __future__ import annotations
@@ -36,10 +34,9 @@ __all__ = ["DEFAULT_RCOND_TOL", "LeastSquaresSolution", "QRState", "RecursiveQR"
 #: Default threshold on the reciprocal condition number of R (LAPACK ``dtrcon``, 1-norm estimate
 #: of ``1/(‖R‖₁‖R⁻¹‖₁)``, within a factor n of ``σ_min(R)/σ_max(R)``).  Below it the information
 #: matrix ``RᵀR`` (condition number ≈ rcond⁻²) is numerically singular for double precision and
-#: :meth:`RecursiveQR.solve` reports rank deficiency instead of returning a solution.  Measured on
-#: DQVI rows of the §7 excitation from rest (main set, set iii, Astrobee): rcond ≈ 2e-9 after two
-#: row blocks, 1e-4 after 5, 3e-4 … 1e-3 after 10 (0.5 s), 0.04–0.07 after 5 s, 0.1–0.24 after
-#: 30 s; a robot at rest or translating without rotating gives rcond = 0 (exactly zero columns).
+#: :meth:`RecursiveQR.solve` reports rank deficiency instead of returning a solution.  A robot at
+#: rest or translating without rotating gives rcond = 0 (exactly zero columns); an excited fit
+#: is many orders of magnitude above it within a few blocks (docs/estimation.md#excitation-test).
 #: An estimator wanting an "insufficient excitation" threshold passes a larger ``rcond_tol``.
 DEFAULT_RCOND_TOL = 1e-10
 

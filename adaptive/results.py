@@ -151,7 +151,7 @@ class EstimateResult:
     @cached_property
     def lambda_min_P(self) -> float | None:
         """``λ_min(P(pi))`` of the returned estimate (None if ``pi`` is None); computed on access."""
-        return None if self.pi is None else float(np.linalg.eigvalsh(pseudo_inertia(self.pi))[0])
+        return None if self.pi is None else float(np.linalg.eigvalsh(pseudo_inertia(self.pi, check=False))[0])
 
     @cached_property
     def params(self) -> InertialParameters | None:

@@ -1,8 +1,10 @@
 """Change detection on the simulator: detection delay, time to 1 %, false alarms (issue 4).
 
 Data come from ``FreeFlyer-v0`` itself (its integrator, its momentum-conserving grasp/release and
-its noise model): the main parameter set (robot "paper"), the §7 multisine excitation from rest,
-§7 noise as the env's actuation noise (std 1e-3/√h on every commanded wrench component: the
+its noise model): the main parameter set (robot "paper"), the paper multisine excitation from rest
+(docs/experiments.md#excitation),
+paper noise (docs/experiments.md#noise-model) as the env's actuation noise (std 1e-3/√h on every commanded
+wrench component: the
 estimator gets the commanded wrench, so this is wrench measurement noise) and its unmeasured
 acceleration disturbance (std 1e-5/√h), exact poses.  The estimator is given only
 ``(t, measured pose, commanded wrench)``: never the env's events.
@@ -11,8 +13,9 @@ Scenarios:
 * events: a 2 kg payload (0.1 m cube, CoM at (0.3, −0.2, 0.15) m in B, |r| = 0.39 m) grasped at
   15 s, released at 22 s; 30 s.  Detection delay = first confirmed change after the event minus
   the event time; time to 1 % = time after the event from which all three group errors
-  (ESTIMATOR_SPEC §7) stay below 1 % until the next event / the end.
-* no events: 60 s; any confirmed change is a false alarm.  At the §7 noise and at 10×.
+  (docs/experiments.md#error-metrics) stay below 1 % until the next event / the end.
+* no events: 60 s; any confirmed change is a false alarm.  At the paper noise
+(docs/experiments.md#noise-model) and at 10×.
 
 Run:  .venv/bin/python benchmarks/bench_changes.py [--seeds 20] [--methods dqvi4,dqvi]
 """
@@ -47,7 +50,8 @@ def simulate_env(
     position_noise_std: float = 0.0,
     attitude_noise_std: float = 0.0,
 ) -> dict[str, np.ndarray | tuple]:
-    """One FreeFlyer-v0 run of the §7 experiment (freeflyer_env.experiments) as a dict: ``t``,
+    """One FreeFlyer-v0 run of the paper experiment (docs/experiments.md) (freeflyer_env.experiments) as a
+    dict: ``t``,
     measured ``poses``, commanded ``wrenches``, true ``params`` and the env's ``events``."""
     return vars(
         run_paper_experiment(

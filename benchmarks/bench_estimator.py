@@ -1,6 +1,7 @@
 """Per-update latency of OnlineEstimator (regressor rows + recursive QR + excitation test + consistency).
 
-Cases (h = 0.05 s, §7 excitation, 2,400 samples = 120 s per run, noise of §7):
+Cases (h = 0.05 s, paper excitation (docs/experiments.md#excitation), 2,400 samples = 120 s per run, paper
+noise):
   (a) main set: the LS solution is consistent, the SDP is skipped (Cholesky test only);
   (a') as (a), each result checked (``eigvalsh`` of P(π)) right after its update, untimed: work
       between updates evicts the estimator's code and data from the CPU caches (as the rest of a

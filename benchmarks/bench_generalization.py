@@ -1,18 +1,20 @@
 """Generalisation matrix of the online estimator: other robots, sample periods and noise levels.
 
-The estimator was tuned on one setting (ESTIMATOR_SPEC §7 main set, h = 0.05 s).  This script
+The estimator was tuned on one setting (the paper's main set, h = 0.05 s,
+docs/experiments.md#parameter-sets).  This script
 flies ``FreeFlyer-v0`` (its integrator, its momentum-conserving grasp, its noise models) over
 
 * sample period h ∈ {0.01, 0.02, 0.05, 0.1} s,
 * robots: PAPER_MAIN (5 kg), PAPER_SET_III (6 kg, J ≈ 0.05 kg m², r = 0), ASTROBEE (9.6 kg,
   J ≈ 0.15, r = 0) and HEAVY (50 kg, J_C = diag(8, 10, 12) kg m², |r| = 0.2 m),
 * noise: ``none``; ``s7`` (wrench std 1e-3/√h as the env's actuation noise, held acceleration
-  disturbance 1e-5/√h); ``s7meas`` (the same wrench noise as §7 defines it: measurement noise on the
+  disturbance 1e-5/√h); ``s7meas`` (the same wrench noise as the paper defines it: measurement noise on the
   wrench the estimator gets, the robot driven by the commanded one);
-  ``s7x10`` (both × 10); ``s7+p01`` / ``s7+p1`` (§7 plus white pose noise 0.1 mm / 0.01° and
+  ``s7x10`` (both × 10); ``s7+p01`` / ``s7+p1`` (the paper noise plus white pose noise 0.1 mm / 0.01° and
   1 mm / 0.1° per sample and axis, the env's sensor model),
 
-with the §7 multisine, body-scaled (:func:`adaptive.signals.paper_excitation`), from rest, for
+with the paper multisine (docs/experiments.md#excitation), body-scaled
+(:func:`adaptive.signals.paper_excitation`), from rest, for
 30 s.  The actuator limits are set to twice the excitation amplitudes so that the wrench noise is
 never clipped.  For change detection a second run grasps at 15 s a box payload of 40 % of the
 robot's mass whose CoM sits at half the robot's radius of gyration ``ρ = √(tr J_C / 2m)`` from B
@@ -57,10 +59,11 @@ ROBOTS: dict[str, InertialParameters] = {
     "astrobee": ASTROBEE,
     "heavy": HEAVY,
 }
-#: noise name → (scale of the §7 wrench / disturbance noise, pose noise std [m], [rad], wrench noise
+#: noise name → (scale of the paper wrench / disturbance noise, pose noise std [m], [rad], wrench noise
 #: model): "actuation" is the env's (and freeflyer_env.experiments'): the robot is driven by the
 #: commanded wrench plus the noise and the estimator gets the commanded one; "measurement" is
-#: ESTIMATOR_SPEC §7's: the robot is driven by the commanded wrench and the estimator gets it plus
+#: the paper's (docs/experiments.md#noise-model): the robot is driven by the commanded wrench and the
+#: estimator gets it plus
 #: the noise.  They differ: actuation noise moves the poses, so the regressor is correlated with the
 #: rows' error and least squares attenuates the inertia by ≈ σ²/(σ² + torque signal variance).
 NOISES: dict[str, tuple[float, float, float, str]] = {
@@ -94,7 +97,8 @@ def fly(
     events: tuple = (),
     duration_s: float = DURATION_S,
 ) -> ExperimentRun:
-    """The §7 experiment for any robot flown by FreeFlyer-v0 at step h, actuator limits at twice
+    """The paper experiment (docs/experiments.md) for any robot flown by FreeFlyer-v0 at step h, actuator
+    limits at twice
     the excitation's peak (nothing clipped)."""
     scale, sp, sa, model = NOISES[noise]
     return run_paper_experiment(
@@ -253,7 +257,7 @@ def main() -> None:
         noises = tuple(args.noise.split(","))
     t_start = time.perf_counter()
     print(
-        "DQVI4 default options, 30 s body-scaled §7 excitation; errors: final group errors (CoM in m "
+        "DQVI4 default options, 30 s body-scaled paper excitation; errors: final group errors (CoM in m "
         "when r = 0); z: error / own relative_std; FD0: detections on the event-free run; delay, pre, "
         "xtra, t1%, e_end: grasp of 40 % mass at 15 s (detect_changes=True)"
     )

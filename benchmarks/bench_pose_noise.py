@@ -1,9 +1,10 @@
 """Pose noise: ``smooth="auto"`` of OnlineEstimator and the fair FD baseline (issue 4).
 
-FreeFlyer-v0, main set, §7 excitation and noise (actuation noise as wrench noise, acceleration
+FreeFlyer-v0, main set, paper excitation (docs/experiments.md#excitation) and noise (actuation noise as
+wrench noise, acceleration
 disturbance), 30 s, white pose noise from the env's sensor model (``position_noise_std`` per axis,
 ``attitude_noise_std``: a small random body rotation per axis).  Final estimate at 30 s
-(recursive QR + SDP), group errors of ESTIMATOR_SPEC §7, median and max over the seeds.
+(recursive QR + SDP), group errors (docs/experiments.md#error-metrics), median and max over the seeds.
 
 Rows:
 * ``dqvi4 auto`` / ``dqvi auto``: the estimator with its default ``smooth="auto"`` (the window

@@ -2,7 +2,8 @@
 streamed through OnlineEstimator with change detection (issue 4; a benchmark, not CI).
 
 One episode of ``--steps`` control steps (h = 0.05 s: 10⁵ steps = 5000 s) of the main set under
-the §7 multisine, §7 noise (actuation noise = wrench noise for the estimator, which gets the
+the paper multisine (docs/experiments.md#excitation), paper noise (docs/experiments.md#noise-model)
+(actuation noise = wrench noise for the estimator, which gets the
 commanded wrench; acceleration disturbance), pose noise 0.1 mm / 0.01° (so ``smooth="auto"``
 smooths), and a random schedule: alternately a grasp of a random box (mass U(0.5, 3) kg, edges
 U(0.1, 0.4) m, CoM offset U(0.2, 0.6) m in a random direction) and a release, 10–40 s apart.
@@ -99,7 +100,7 @@ def main() -> None:
     n = args.steps
     rng = np.random.default_rng(args.seed)
     schedule = random_schedule(rng, n * H)
-    # §7 excitation for the whole run (multisine, periodic, zero mean)
+    # paper excitation (docs/experiments.md#excitation) for the whole run (multisine, periodic, zero mean)
     excitation = paper_excitation(n, H, PAPER_MAIN)
     env = gym.make(
         "FreeFlyer-v0",
@@ -138,7 +139,8 @@ def main() -> None:
         for k in range(n):
             t_k = k * H
             pose = obs[:7].copy()
-            # §7 multisine plus a weak rate damping on the measured twist (keeps |ω| bounded over
+            # paper multisine (docs/experiments.md#excitation) plus a weak rate damping on the measured twist
+            # (keeps |ω| bounded over
             # hours of random grasps); the estimator gets this commanded wrench
             wrench = np.clip(excitation[k] - DAMPING * obs[7:13], -LIMITS, LIMITS)
             c0 = time.thread_time_ns()

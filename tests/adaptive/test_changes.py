@@ -1,8 +1,9 @@
-"""Change detection (adaptive.changes, OnlineEstimator(detect_changes=True)), ESTIMATOR_SPEC §10.
+"""Change detection (adaptive.changes, OnlineEstimator(detect_changes=True)), docs/changes.md.
 
 Data come from FreeFlyer-v0 (its integrator, its momentum-conserving grasp and its release, its
 actuation noise = wrench measurement noise for an estimator fed the commanded wrench, its
-acceleration disturbance), main set, §7 excitation and noise; the estimator never sees the env's
+acceleration disturbance), main set, paper excitation (docs/experiments.md#excitation) and noise; the
+estimator never sees the env's
 events.  Truth is the env's ``info["params"]``.
 """
 
@@ -128,7 +129,8 @@ def test_grasp_and_release_detected_within_0p2_s_and_errors_below_1pct_within_2p
 
 
 def test_failing_blocks_are_held_out_and_straddling_blocks_dropped(event_runs):
-    """§10 pitfall: no block whose stencil straddles the grasp is ever fitted (DQVI4 node t_k uses
+    """The pitfall of docs/changes.md#residual-test: no block whose stencil straddles the grasp is ever
+    fitted (DQVI4 node t_k uses
     the intervals [t_{k−2}, t_{k+2}), so nodes t_e − h, t_e, t_e + h straddle an event at t_e)."""
     run = event_runs[0]
     est, res = stream(run, keep_rows=True)

@@ -1,4 +1,4 @@
-"""``freeflyer-estimate`` (ARCHITECTURE.md contract 4.2): JSON schema, trace file, exit status and
+"""``freeflyer-estimate`` (docs/contracts.md#freeflyer-estimate): JSON schema, trace file, exit status and
 one-line errors, via ``main([...])`` and via subprocess (console script and ``python -m adaptive``)."""
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def test_instruments_option_fits_by_instrumental_variables(capsys, logs):
 
 
 def test_rejected_steps_are_reported_as_warnings(capsys, tmp_path):
-    """Set (iii) under the unscaled excitation spins beyond |ω| h = π (ESTIMATOR_SPEC §9 finding 5)."""
+    """Set (iii) under the unscaled excitation spins beyond |ω| h = π (docs/table1.md)."""
     from adaptive.robots import PAPER_SET_III
 
     n = 600
@@ -199,7 +199,7 @@ def test_subprocess(logs, tmp_path, how):
 
 
 def test_detect_changes_reports_the_grasp_time(capsys, tmp_path):
-    """A log from FreeFlyer-v0 with a 2 kg grasp at 10 s (momentum conserved, §7 wrench noise):
+    """A log from FreeFlyer-v0 with a 2 kg grasp at 10 s (momentum conserved, paper wrench noise):
     --detect-changes reports one change within 0.2 s after it; without it, "changes" is empty."""
     import gymnasium as gym
 
@@ -240,7 +240,7 @@ def test_detect_changes_reports_the_grasp_time(capsys, tmp_path):
 def test_smooth_auto_and_window_on_noisy_poses(capsys, tmp_path):
     """A log with 0.1 mm / 0.01° pose noise from FreeFlyer-v0's sensor model: the default
     (--smooth auto) and --smooth 13 give the mass within 0.5 %; --smooth none is biased by the
-    noise (errors in variables, ESTIMATOR_SPEC §10)."""
+    noise (errors in variables, docs/smoothing.md#error-model)."""
     import gymnasium as gym
 
     import freeflyer_env  # noqa: F401

@@ -44,7 +44,8 @@ def grasp_release():
 
 
 def test_declared_changes_restart_the_fit_at_the_event(grasp_release):
-    """Exact poses, §7 noise, 2 kg grasp at 15 s, release at 22 s, no detector: each declaration
+    """Exact poses, paper noise (docs/experiments.md#noise-model), 2 kg grasp at 15 s, release at 22 s, no
+    detector: each declaration
     restarts the fit with the first block whose stencil lies after the event; the 3 DQVI4 blocks
     whose stencils straddle it are not fitted; 1 s after each event the error is below 5 %
     (measured 1.9 % / 0.2 %), at the end 0.3 % (measured 0.08 %)."""

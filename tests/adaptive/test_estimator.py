@@ -43,7 +43,8 @@ def _log(states: np.ndarray, wrenches: np.ndarray, h: float = H, with_twist: boo
 
 
 def _sim_log(params, duration, h=H, seed=None, body_scaled=True, with_twist=True) -> RobotLog:
-    """§7 excitation; with ``seed``, the §7 noise: wrench noise std 1e-3/√h on the measured wrench
+    """paper excitation (docs/experiments.md#excitation); with ``seed``, the paper noise
+    (docs/experiments.md#noise-model): wrench noise std 1e-3/√h on the measured wrench
     and a held disturbance acceleration of std 1e-5/√h (unmeasured)."""
     n = round(duration / h)
     W = paper_excitation(n, h, params, body_scaled=body_scaled)
@@ -70,7 +71,7 @@ def _inconsistent_truth() -> InertialParameters:
 @pytest.mark.parametrize(
     ("method", "expected"),
     [
-        # ESTIMATOR_SPEC §8 T7 (noise-free batch LS, 30 s, h = 0.05) and §11's table
+        # docs/dqvi.md#checks (noise-free batch LS, 30 s, h = 0.05) and docs/richardson.md#checks
         ("dqvi", {"inertia": 9.2e-4, "com": 1.4e-3, "mass": 3.7e-4}),
         ("dqvi4", {"inertia": 2.9e-6, "com": 5.8e-6, "mass": 1.3e-6}),
         ("fd", {"inertia": 1.8e-3, "com": 3.2e-2, "mass": 2.4e-3}),
@@ -93,7 +94,8 @@ NOISE_SEEDS = range(16)
 
 
 def _group_errors_of_pi(pi: np.ndarray, truth: InertialParameters) -> np.ndarray:
-    """§7 group errors (inertia, CoM, mass) of many π at once (rows of ``pi``), as group_errors."""
+    """group errors (docs/experiments.md#error-metrics) (inertia, CoM, mass) of many π at once (rows of
+    ``pi``), as group_errors."""
     j_true = truth.pi[:6]
     inertia = np.linalg.norm(pi[:, :6] - j_true, axis=1) / np.linalg.norm(j_true)
     com = np.linalg.norm(pi[:, 6:9] / pi[:, 9:10] - truth.com_B, axis=1) / np.linalg.norm(truth.com_B)
@@ -102,7 +104,8 @@ def _group_errors_of_pi(pi: np.ndarray, truth: InertialParameters) -> np.ndarray
 
 
 def test_dqvi4_with_paper_noise_is_at_its_noise_floor():
-    """§7 noise, main set, 30 s, 16 fixed seeds: the DQVI4 errors are what the estimator's own
+    """paper noise (docs/experiments.md#noise-model), main set, 30 s, 16 fixed seeds: the DQVI4 errors are
+    what the estimator's own
     standard errors predict, inertia and mass meet issue 3's 3e-4, and the CoM median matches the
     noise-limited prediction, which is above 3e-4 for this excitation and noise.
 
@@ -174,7 +177,7 @@ def test_streaming_rows_equal_batch_regressors(main_log, method):
 
 
 def test_dqvi_half_blocks_reproduce_spec_blocks():
-    """H_k = U(f_k) − V(f_{k−1}) reproduces A_k … E_k of §3.5 written out directly."""
+    """H_k = U(f_k) − V(f_{k−1}) reproduces A_k … E_k of docs/dqvi.md#regressor-rows written out directly."""
     rng = np.random.default_rng(0)
     p0, g0, p1, g1 = (rng.normal(scale=0.3, size=3) for _ in range(4))
     c0, c1 = math.sqrt(1 - p0 @ p0), math.sqrt(1 - p1 @ p1)
@@ -299,7 +302,7 @@ def test_one_warning_per_run_of_rejected_steps():
 
 
 def test_fast_spin_up_of_small_body_rejects_steps_and_stays_consistent():
-    """§9 finding 5: set (iii) under the unscaled excitation spins up beyond |ω|h = π."""
+    """docs/table1.md: set (iii) under the unscaled excitation spins up beyond |ω|h = π."""
     log = _sim_log(PAPER_SET_III, 30.0, body_scaled=False)
     assert (np.linalg.norm(log.twists[:, :3], axis=1) * H).max() > math.pi
     run = estimate_from_log(log, "dqvi")
@@ -554,7 +557,8 @@ def test_reset_keeps_the_last_estimate_until_new_data_determine_pi(main_log):
 # ----------------------------------------------------------------------------- uncertainty
 def _node_wrench_noise_correlation(method: str, n_nodes: int) -> np.ndarray:
     """Correlation over nodes of one component of the rows' wrench noise: white wrench noise per
-    sample filtered by the node-wrench weights of ESTIMATOR_SPEC §3.5 / §11 (independent of the
+    sample filtered by the node-wrench weights of docs/dqvi.md#regressor-rows /
+    docs/richardson.md#richardson-rows (independent of the
     estimator's code)."""
     w = {"dqvi": np.array([1.0, 1.0]) / 2.0, "dqvi4": np.array([-1.0, 13.0, 13.0, -1.0]) / 24.0}[method]
     acf = np.array([w[: len(w) - m] @ w[m:] for m in range(len(w))])
@@ -593,15 +597,16 @@ def test_standard_errors_equal_the_sandwich_covariance_and_ols_is_efficient(meth
 @pytest.mark.parametrize("method", ["dqvi4", "dqvi"])
 def test_estimator_attains_the_cramer_rao_bound(method):
     """The exact covariance of the estimator's fit for white wrench noise (the sandwich of its kept
-    rows with the node wrench's filter, ESTIMATOR_SPEC §3.5 / §11) equals the Cramér–Rao bound of
+    rows with the node wrench's filter, docs/dqvi.md#regressor-rows, docs/richardson.md#richardson-rows)
+    equals the Cramér–Rao bound of
     the data (adaptive.information: from the Newton–Euler regressor of the true motion, checked in
     test_information.py), within
     1 % on every parameter (measured 0.03–0.6 %): no estimator from these poses and wrenches can
-    do better.  On the §7 main set for 30 s the bound's median CoM error is 3.66e-4 at the §7
+    do better.  On the paper main set for 30 s the bound's median CoM error is 3.66e-4 at the paper
     wrench noise: issue 3's "≤ 3e-4" for the CoM is below what these data determine (it takes
     ≈ 45 s of this excitation), while inertia (1.6e-4) and mass (8e-5) are well inside it."""
     truth, h, n = PAPER_MAIN, H, 600
-    sigma = paper_noise(h).wrench  # §7 wrench noise per sample
+    sigma = paper_noise(h).wrench  # paper wrench noise per sample
     W = paper_excitation(n, h, truth)
     X = simulate(initial_state(), truth, W, h)
     log = _log(X, W)

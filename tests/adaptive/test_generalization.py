@@ -1,8 +1,10 @@
-"""The estimator away from its tuning point (ESTIMATOR_SPEC §7 main set at h = 0.05 s): other sample
+"""The estimator away from its tuning point (the paper's main set at h = 0.05 s,
+docs/experiments.md#parameter-sets): other sample
 periods and robots (benchmarks/bench_generalization.py has the whole matrix).
 
 Data come from FreeFlyer-v0 (its integrator, momentum-conserving grasp and noise models) driven
-from rest by the body-scaled §7 multisine, with actuator limits at twice the excitation so that
+from rest by the body-scaled paper multisine (docs/experiments.md#excitation), with actuator limits at twice
+the excitation so that
 nothing saturates.
 """
 
@@ -31,8 +33,10 @@ HEAVY = InertialParameters.from_com_inertia(
 
 
 def fly(robot, h, duration, seed=0, noise_scale=0.0, pose_noise=(0.0, 0.0), events=()):
-    """(t, poses, commanded wrenches, true π per sample) of the §7 experiment for ``robot`` (the
-    §7 noise × ``noise_scale`` as actuation noise; actuator limits at twice the excitation)."""
+    """(t, poses, commanded wrenches, true π per sample) of the paper experiment (docs/experiments.md) for
+    ``robot`` (the
+    paper noise (docs/experiments.md#noise-model) × ``noise_scale`` as actuation noise; actuator
+    limits at twice the excitation)."""
     run = run_paper_experiment(
         seed,
         duration,
@@ -145,7 +149,7 @@ def test_auto_smoothing_of_a_robot_without_com_offset_ignores_the_noise_in_the_f
     """Set (iii) (r = 0) with 1 mm / 0.1° pose noise, no prior: the first fit's |r̂| (≈ 2 mm) is
     noise, within 3 of its standard errors, so the CoM bias weight stays 1.  Taking it at face
     value (κ = A_p / (|r̂| A_a) ≈ 10²) halved the window (15 / 13 instead of 29) and left 4–8 %
-    inertia and mass errors; the §10 target for this noise is ≤ 3 % (tests/adaptive/test_noisy_poses.py)."""
+    inertia and mass errors; the target for this noise is ≤ 3 % (tests/adaptive/test_noisy_poses.py)."""
     h = 0.05
     for seed in (0, 1):
         t, poses, wrenches, params = fly(

@@ -19,12 +19,12 @@ from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
 
 H = 0.05
-SIGMA = paper_noise(H).wrench  # ESTIMATOR_SPEC §7 wrench noise per sample
+SIGMA = paper_noise(H).wrench  # the paper's wrench noise per sample (docs/experiments.md#noise-model)
 
 
 @pytest.fixture(scope="module")
 def motion():
-    n = 200  # 10 s of the §7 excitation
+    n = 200  # 10 s of the paper excitation (docs/experiments.md#excitation)
     W = paper_excitation(n, H, PAPER_MAIN)
     X = simulate(initial_state(), PAPER_MAIN, W, H)
     return X, W
@@ -44,7 +44,7 @@ def _rows_by_differencing(X: np.ndarray, W: np.ndarray, dt: float = 1e-6) -> np.
 
 
 def test_bound_is_the_covariance_of_least_squares_on_exact_rows(motion):
-    """Monte Carlo: LS on the exact rows with 400 draws of the §7 wrench noise has the bound's
+    """Monte Carlo: LS on the exact rows with 400 draws of the paper wrench noise has the bound's
     covariance (diagonal ratios: each within ±30 %, their mean within ±10 %; the sampling error of
     a variance from 400 draws is ≈ 7 %)."""
     X, W = motion

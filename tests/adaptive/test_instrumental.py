@@ -1,6 +1,6 @@
 """Instrumental variables (adaptive.instrumental, OnlineEstimator(instruments=L)) for actuation noise.
 
-With the §7 wrench noise on the *applied* wrench (the estimator gets the commanded one), the noise
+With the paper wrench noise on the *applied* wrench (the estimator gets the commanded one), the noise
 moves the body and least squares underestimates the inertia of the light set (iii) robot (20 % at
 h = 0.01 s); lagged regressor blocks as instruments remove that bias.  On measurement noise (no
 bias) IV and LS agree within their errors.

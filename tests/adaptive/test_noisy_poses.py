@@ -1,6 +1,7 @@
 """Noisy localization: OnlineEstimator's ``smooth`` option on data from FreeFlyer-v0's own sensor
 noise model (white position noise per axis, small random body rotation per axis), main set,
-§7 excitation and noise, 30 s (ESTIMATOR_SPEC §10, issue 4 targets: 1 mm / 0.1° → all group errors
+paper excitation (docs/experiments.md#excitation) and noise, 30 s (docs/smoothing.md, issue 4 targets: 1 mm /
+0.1° → all group errors
 ≤ 3 %; 0.1 mm / 0.01° → ≤ 0.5 %).  Truth is the env's ``info["params"]``.
 """
 
@@ -89,7 +90,8 @@ def test_auto_smoothing_meets_the_pose_noise_targets(coarse_runs, level, tol):
 
 
 def test_raw_noisy_poses_fail_without_smoothing(coarse_runs):
-    """The errors-in-variables effect of §10: raw DQVI4 on 1 mm / 0.1° poses shrinks π towards 0."""
+    """The errors-in-variables effect (docs/smoothing.md#error-model): raw DQVI4 on 1 mm / 0.1° poses shrinks
+    π towards 0."""
     run = coarse_runs[0]
     res = stream(OnlineEstimator("dqvi4", H, smooth="none"), run["t"], run["poses"], run["wrenches"])
     e = errors(res[-1].pi, run["params"][-1])

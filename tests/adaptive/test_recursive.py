@@ -1,4 +1,4 @@
-"""RecursiveQR against batch least squares (ESTIMATOR_SPEC §8 T8) and its bookkeeping."""
+"""RecursiveQR against batch least squares (docs/estimation.md#checks) and its bookkeeping."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ def multisine_rows(
     rng: np.random.Generator, n_steps: int, pi_true: np.ndarray, noise_std: float, rotate: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """Newton–Euler rows (n_steps, 6, 10) and noisy wrenches (n_steps, 6) on a smooth multisine
-    twist (|ω| ~ 1 rad/s, |v| ~ 1 m/s, like the §7 excitation); no rotation if ``rotate`` is False."""
+    twist (|ω| ~ 1 rad/s, |v| ~ 1 m/s, like the paper excitation, docs/experiments.md#excitation);
+    no rotation if ``rotate`` is False."""
     t = np.arange(n_steps)[:, None] * H_STEP
     amp = rng.uniform(0.3, 1.0, 6)
     freq = rng.uniform(0.05, 0.4, 6)
