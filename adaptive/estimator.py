@@ -323,11 +323,9 @@ class OnlineEstimator:
         self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), self._n_raw)
 
     def reset(self, keep_estimate: bool = True) -> None:
-        """Forget every row and the sample history (the next sample starts a new stream).
-
-        With ``keep_estimate`` the last good estimate (else the prior) is returned until the new
-        data determine π again; otherwise only the prior is.  Rejected-step records are kept.
-        """
+        """Forget every row and the sample history (the next sample starts a new stream); with
+        ``keep_estimate`` the last good estimate (else the prior) is returned until the new data
+        determine π again, otherwise the prior.  Rejected-step records are kept."""
         self._restart(keep_estimate)
 
     @property
@@ -430,7 +428,9 @@ class OnlineEstimator:
                 fit.iv.add(st.block_H, st.block_T, cm.iv_lag)
             if self.keep_rows:
                 cm.rows.append((t - NODE_LAG[self.method] * self.h, st.block_H.copy(), st.block_T.copy()))
-            self._latest = self._solve(t, messages, t_out)
+            self._latest = self._solver.solve(  # (not via _solve: one call less in the hot path)
+                fit, t, messages, self._n_raw, st.n, self._latest.excitation_rcond, t_out
+            )
         return self._latest
 
     def _solve(self, t: float, messages: list[str], t_out: float) -> EstimateResult:
