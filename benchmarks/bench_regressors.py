@@ -1,67 +1,66 @@
-"""Per-sample cost of the streaming regressor rows (adaptive.regressors streaming API).
+"""Cost of the batch regressors (adaptive.regressors) on a simulated log.
 
-Simulates the §7 main-set excitation and feeds the poses one at a time through ``relative_pose`` +
-``dqvi_row`` (DQVI) and ``dqvi4_row`` (DQVI4) exactly as the module docstring describes; prints the
-median and p90 per call over ``--samples`` samples, ``--repeats`` times.
+Simulates the paper's main-set excitation (docs/experiments.md#excitation) for ``--samples``
+samples at h = 0.05 s and times :func:`dqvi_regressor`, :func:`dqvi4_regressor` and
+:func:`fd_regressor` (forward) on the whole log, ``--repeats`` times (thread CPU time); prints the
+median and the spread (min–max) per call [ms] and per row [µs].  The online estimator does not
+use these functions (it evaluates the same rows through a precomputed map, see
+``benchmarks/bench_estimator.py``).
 
-    .venv/bin/python benchmarks/bench_regressors.py
+    .venv/bin/python benchmarks/bench_regressors.py [--samples 5000] [--repeats 7]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import numpy as np
 
-from adaptive.regressors import dqvi4_row, dqvi_row, relative_pose
+from adaptive.regressors import RegressorRows, dqvi4_regressor, dqvi_regressor, fd_regressor
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
 
 
-def run_once(poses: np.ndarray, W: np.ndarray, h: float) -> list[np.ndarray]:
-    clock = time.perf_counter_ns
-    t_rel, t_row, t_dqvi, t_dqvi4 = [], [], [], []
-    rel = [relative_pose(poses[0], poses[1])]
-    rel2: list = [None, None]
-    for n in range(2, len(poses)):
+def time_call(fn: Callable[[], RegressorRows], repeats: int) -> tuple[np.ndarray, int]:
+    """Thread CPU times [s] of ``repeats`` calls of ``fn`` and the number of rows it returns."""
+    clock = time.thread_time_ns
+    times = []
+    n_rows = 0
+    for _ in range(repeats):
         t0 = clock()
-        rel.append(relative_pose(poses[n - 1], poses[n]))
-        t1 = clock()
-        k = n - 1
-        dqvi_row(rel[k - 1], rel[k], W[k - 1], W[k], h)
-        t2 = clock()
-        t_rel.append(t1 - t0)
-        t_row.append(t2 - t1)
-        t_dqvi.append(t2 - t0)
-        t3 = clock()
-        rel2.append(relative_pose(poses[n - 2], poses[n]))
-        if n >= 4:
-            k = n - 2
-            dqvi4_row(rel[k - 1], rel[k], rel2[k], rel2[k + 2], W[k - 2], W[k - 1], W[k], W[k + 1], h)
-            t_dqvi4.append((t1 - t0) + (clock() - t3))
-    return [np.array(x) / 1e3 for x in (t_rel, t_row, t_dqvi, t_dqvi4)]
+        rows = fn()
+        times.append(clock() - t0)
+        n_rows = len(rows.nodes)
+    return np.array(times) / 1e9, n_rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=5000)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
+    if args.samples < 5 or args.repeats < 1:
+        parser.error("--samples: expected at least 5; --repeats: expected at least 1")
     h = 0.05
     W = paper_excitation(args.samples, h, PAPER_MAIN)
     X = simulate(initial_state(), PAPER_MAIN, W, h)
     poses = np.concatenate([X[:, 4:7], X[:, :4]], axis=1)
-    names = ("relative_pose", "dqvi_row", "DQVI per sample", "DQVI4 per sample")
-    print("median / p90 per call [us]")
-    for _ in range(args.repeats):
-        res = run_once(poses, W, h)
+    twists = X[:, 7:13]
+    cases = {
+        "dqvi_regressor": lambda: dqvi_regressor(poses, W, h),
+        "dqvi4_regressor": lambda: dqvi4_regressor(poses, W, h),
+        "fd_regressor (forward)": lambda: fd_regressor(twists, W, h, "forward"),
+    }
+    print(f"{args.samples} samples, {args.repeats} repeats (thread CPU time): median [min–max]")
+    for name, fn in cases.items():
+        t, n_rows = time_call(fn, args.repeats)
+        per_row = t / n_rows * 1e6
         print(
-            " | ".join(
-                f"{nm}: {np.median(x):.1f} / {np.percentile(x, 90):.1f}"
-                for nm, x in zip(names, res, strict=True)
-            )
+            f"{name:24s} {np.median(t) * 1e3:8.2f} ms [{t.min() * 1e3:.2f}–{t.max() * 1e3:.2f}]"
+            f"   {np.median(per_row):6.3f} µs/row [{per_row.min():.3f}–{per_row.max():.3f}]"
         )
 
 

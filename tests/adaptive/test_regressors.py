@@ -28,16 +28,11 @@ from adaptive.regressors import (
     STENCIL_INTERVALS,
     check_steps,
     dqvi4_regressor,
-    dqvi4_row,
+    dqvi_half_blocks,
     dqvi_regressor,
-    dqvi_row,
-    dqvi_row_with_node_wrench,
     fd_regressor,
-    node_wrench_2h,
     node_wrench_weights,
-    relative_pose,
     relative_pose_parameters,
-    richardson_row,
     rows_touching_invalid,
     step_rotation_angles,
     twist_step_angles,
@@ -418,31 +413,34 @@ def test_fd_row_counts_and_nodes() -> None:
         assert list(fd_regressor(V, W, 0.1, "backward").nodes) == list(range(1, n_w))
 
 
-# ------------------------------------------------------------------- streaming vs batch
+# -------------------------------------------------------- one interval at a time vs batch
+def _interval_blocks(P: np.ndarray, j: int, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``U``, ``V`` (6, 10) of the single interval ``p_j → p_{j+stride}``, from its own parameters
+    (the way an online estimator forms them, one relative pose at a time)."""
+    rp = relative_pose_parameters(P[j : j + stride + 1 : stride])
+    return dqvi_half_blocks(rp.phi[0], rp.psi[0], rp.c[0], rp.s[0])
+
+
 def _stream_rows(P: np.ndarray, W: np.ndarray, h: float) -> tuple[np.ndarray, ...]:
-    """Feed samples one at a time the way an online estimator would."""
-    rel_h: list = []
-    rel_2h: list = []
+    """DQVI and DQVI4 rows node by node from single-interval half blocks."""
     H1, T1, H4, T4 = [], [], [], []
-    for n in range(1, len(P)):
-        rel_h.append(relative_pose(P[n - 1], P[n]))  # interval n−1
-        if n >= 2:
-            rel_2h.append(relative_pose(P[n - 2], P[n]))  # 2h interval starting at n−2
-            k = n - 1
-            H, T = dqvi_row(rel_h[k - 1], rel_h[k], W[k - 1], W[k], h)
-            H1.append(H)
-            T1.append(T)
-        if n >= 4:
-            k = n - 2
-            H, T = dqvi4_row(
-                rel_h[k - 1], rel_h[k], rel_2h[k - 2], rel_2h[k], W[k - 2], W[k - 1], W[k], W[k + 1], h
-            )
-            H4.append(H)
-            T4.append(T)
+    for k in range(1, len(P) - 1):
+        U, _ = _interval_blocks(P, k)
+        _, V = _interval_blocks(P, k - 1)
+        H1.append(2.0 / h**2 * (U - V))
+        T1.append(0.5 * (W[k - 1] + W[k]))
+    w2 = node_wrench_weights(2)
+    for k in range(2, len(P) - 2):
+        U2, _ = _interval_blocks(P, k, 2)
+        _, V2 = _interval_blocks(P, k - 2, 2)
+        H_2h = 2.0 / (2.0 * h) ** 2 * (U2 - V2)
+        T_2h = w2[0] * (W[k - 1] + W[k]) + w2[1] * (W[k - 2] + W[k + 1])
+        H4.append((4.0 * H1[k - 1] - H_2h) / 3.0)
+        T4.append((4.0 * T1[k - 1] - T_2h) / 3.0)
     return np.array(H1), np.array(T1), np.array(H4), np.array(T4)
 
 
-def test_streaming_rows_equal_batch_rows(main_runs: dict[float, Run]) -> None:
+def test_single_interval_blocks_give_the_batch_rows(main_runs: dict[float, Run]) -> None:
     rng = np.random.default_rng(7)
     large = random_large_step_poses(60, rng, max_angle=3.0)
     large[::3, 3:] *= -1.0
@@ -455,24 +453,14 @@ def test_streaming_rows_equal_batch_rows(main_runs: dict[float, Run]) -> None:
             assert np.max(np.abs(got - want)) <= 1e-14 * max(1.0, np.max(np.abs(want)))
 
 
-def test_streaming_pieces_compose_to_the_dqvi4_row(main_runs: dict[float, Run]) -> None:
-    run = main_runs[0.05]
-    P, W, h, k = run.poses, run.wrenches, run.h, 250
-    r_prev, r_curr = relative_pose(P[k - 1], P[k]), relative_pose(P[k], P[k + 1])
-    r2_prev, r2_curr = relative_pose(P[k - 2], P[k]), relative_pose(P[k], P[k + 2])
-    row_h = dqvi_row(r_prev, r_curr, W[k - 1], W[k], h)
-    row_2h = dqvi_row_with_node_wrench(
-        r2_prev, r2_curr, node_wrench_2h(W[k - 2], W[k - 1], W[k], W[k + 1]), 2 * h
-    )
-    H, T = richardson_row(row_h, row_2h)
-    H4, T4 = dqvi4_row(r_prev, r_curr, r2_prev, r2_curr, W[k - 2], W[k - 1], W[k], W[k + 1], h)
-    np.testing.assert_allclose(H, H4, rtol=0, atol=1e-14 * np.abs(H4).max())
-    np.testing.assert_allclose(T, T4, rtol=0, atol=1e-15)
-    rp = relative_pose_parameters(P[k - 1 : k + 1])
-    np.testing.assert_array_equal(np.array(r_prev.phi), rp.phi[0])
-    np.testing.assert_array_equal(np.array(r_prev.psi), rp.psi[0])
-    assert (r_prev.c, r_prev.s) == (rp.c[0], rp.s[0])
-    assert r_prev.angle == pytest.approx(rp.angle[0], abs=1e-15)
+def test_single_interval_parameters_equal_the_batch_ones(main_runs: dict[float, Run]) -> None:
+    """The parameters of one interval do not depend on the batch they are computed in."""
+    P, k = main_runs[0.05].poses, 250
+    full, full2 = relative_pose_parameters(P), relative_pose_parameters(P, 2)
+    for stride, batch in ((1, full), (2, full2)):
+        one = relative_pose_parameters(P[k : k + stride + 1 : stride])
+        for got, want in zip(one, batch, strict=True):
+            np.testing.assert_array_equal(got[0], want[k])
 
 
 def test_wrench_array_may_have_one_row_per_sample(main_runs: dict[float, Run]) -> None:
