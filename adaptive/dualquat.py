@@ -1,7 +1,7 @@
 """Quaternion and dual-quaternion algebra (scalar first, ``[w, x, y, z]``).
 
-Conventions (ESTIMATOR_SPEC §1): a unit quaternion ``q_IB`` maps body coordinates into inertial
-ones, ``x_I = R(q_IB) x_B``; the Hamilton product is
+Conventions (docs/conventions.md#quaternions-and-dual-quaternions): a unit quaternion ``q_IB``
+maps body coordinates into inertial ones, ``x_I = R(q_IB) x_B``; the Hamilton product is
 ``a∘b = [a0 b0 − av·bv ; a0 bv + b0 av + av×bv]``.  All functions accept arrays with leading batch
 dimensions (``(..., 4)``) unless stated otherwise and never modify their inputs.
 
@@ -12,7 +12,8 @@ Dual quaternions ``d = d_a + ε d_b`` (``ε² = 0``) are arrays of shape ``(...,
 ``[d_a (w, x, y, z), d_b (w, x, y, z)]``.  Product
 ``(a1 + ε b1)⊗(a2 + ε b2) = a1∘a2 + ε (a1∘b2 + b1∘a2)``, conjugate ``d* = a* + ε b*`` (both parts;
 the inverse of a unit DQ).  A pose (position ``l = p_I`` of B in I, attitude ``q = q_IB``) is the
-unit DQ ``p = q + ε ½ l̂∘q``, and ``l = 2 vec(p_b∘q*)`` (ESTIMATOR_SPEC §1, §5 D4, D8).
+unit DQ ``p = q + ε ½ l̂∘q``, and ``l = 2 vec(p_b∘q*)`` (the product and the conjugate as the
+paper intends them, not as printed: docs/dqvi.md#differences-from-the-paper).
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ __all__ = [
     "as_quaternion",
     "dq_conjugate",
     "dq_multiply",
-    "dq_to_pose",
     "make_sign_continuous",
     "pose_to_dq",
     "quat_conjugate",
@@ -51,7 +51,6 @@ __all__ = [
     "quat_log",
     "quat_log_continuous",
     "quat_multiply",
-    "quat_normalize",
     "quat_to_rotation_matrix",
     "quat_to_rotation_vector",
     "quat_to_scipy",
@@ -144,15 +143,6 @@ def make_sign_continuous(q: ArrayLike) -> FloatArray:
     sign = np.ones(len(q))
     sign[1:] = np.cumprod(np.where(dots < 0.0, -1.0, 1.0))
     return q * sign[:, None]
-
-
-def quat_normalize(q: ArrayLike) -> FloatArray:
-    """Return ``q / |q|``; raises ValueError for a (near-)zero quaternion."""
-    q = as_quaternion(q)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(n < 1e-12):
-        raise ValueError("q: cannot normalise a zero quaternion")
-    return q / n
 
 
 def quat_to_rotation_matrix(q: ArrayLike) -> FloatArray:
@@ -316,11 +306,3 @@ def pose_to_dq(p_I: ArrayLike, q_IB: ArrayLike) -> FloatArray:
     l_hat = np.concatenate([np.zeros((*l.shape[:-1], 1)), l], axis=-1)
     q_b, l_hat = np.broadcast_arrays(q, l_hat)
     return np.concatenate([q_b, 0.5 * quat_multiply(l_hat, q_b)], axis=-1)
-
-
-def dq_to_pose(d: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Inverse of :func:`pose_to_dq`: ``(p_I (..., 3), q_IB (..., 4))`` with ``l = 2 vec(p_b∘q*)``."""
-    d = as_dual_quaternion(d)
-    q = d[..., :4]
-    l_hat = 2.0 * quat_multiply(d[..., 4:], quat_conjugate(q))
-    return l_hat[..., 1:], q.copy()

@@ -17,7 +17,6 @@ from adaptive.dualquat import (
     pose_to_dq,
     quat_from_rotation_vector,
     quat_multiply,
-    quat_normalize,
     quat_to_rotation_matrix,
     skew,
 )
@@ -74,7 +73,8 @@ def ls_group_errors(rows: tuple, truth: InertialParameters = PAPER_MAIN) -> np.n
 
 def random_large_step_poses(n: int, rng: np.random.Generator, max_angle: float = 2.5) -> np.ndarray:
     """(n, 7) poses whose consecutive rotations are 0.3 … max_angle rad and translations ~0.5 m."""
-    q = [quat_normalize(rng.normal(size=4))]
+    q0 = rng.normal(size=4)
+    q = [q0 / np.linalg.norm(q0, axis=-1, keepdims=True)]
     l = [rng.normal(size=3)]
     for _ in range(n - 1):
         axis = rng.normal(size=3)
