@@ -1,7 +1,7 @@
 """Continuous Newton–Euler equations of a free rigid body about its reference point B.
 
 Body twist ``V = [ω; v]`` (``v`` the velocity of B), body wrench ``W = [τ; F]`` (torque about B),
-both in body coordinates (ESTIMATOR_SPEC §2):
+both in body coordinates (docs/dynamics.md#newton-euler-about-b):
 
     M V̇ + [ω×L + v×p ; ω×p] = W,     [L; p] = M V.
 
@@ -63,7 +63,7 @@ def newton_euler_wrench(params: InertialParameters, twist_B: ArrayLike, twist_do
 def newton_euler_regressor(
     omega_B: ArrayLike, v_B: ArrayLike, omega_dot_B: ArrayLike, v_dot_B: ArrayLike
 ) -> FloatArray:
-    """6×10 regressor ``Y`` with ``Y π = W`` (ESTIMATOR_SPEC §2); inputs of shape (..., 3).
+    """6×10 regressor ``Y`` with ``Y π = W`` (docs/dynamics.md#regressor-y); inputs of shape (..., 3).
 
     ``Y = [[G(ω̇) + S(ω) G(ω), −S(v̇) + S(v×ω), 0], [0, S(ω̇) + S(ω)², v̇ + ω×v]]``.
     """

@@ -32,7 +32,7 @@ __all__ = [
     "velocity_jump_statistic",
 ]
 
-#: Half-width [s] of the local fits of :func:`velocity_jump_statistic` (10 samples at h = 0.05 s).
+#: Half-width [s] of the local fits of :func:`velocity_jump_statistic` (15 samples at h = 0.05 s).
 JUMP_HALF_WINDOW_S = 0.75
 #: Degree of the smooth-motion polynomial of the jump test (even: with a symmetric window the odd
 #: terms of the motion are orthogonal to the kink, so the first misfit term is of degree 6).
@@ -58,7 +58,8 @@ def _kink_weights(half: int, polyorder: int = JUMP_POLYORDER) -> FloatArray:
 
 
 def jump_half_window(h: float) -> int:
-    """Half-width [samples] of the jump test at step ``h``: :data:`JUMP_HALF_WINDOW_S`, at least 4."""
+    """Half-width [samples] of the jump test at step ``h``: :data:`JUMP_HALF_WINDOW_S`, at least
+    :data:`JUMP_POLYORDER`."""
     return max(JUMP_POLYORDER, round(JUMP_HALF_WINDOW_S / check_h(h)))
 
 
@@ -77,12 +78,12 @@ def velocity_jump_statistic(
     fitted, per axis, with a polynomial of degree ``polyorder`` (even) plus a kink
     ``β max(j − c, 0)``; ``T = Σ_axes (β̂ / (σ ‖g‖))²`` over the 3 position axes (σ_p) and the 3
     attitude axes (σ_a), g = :func:`_kink_weights`.  Under white pose noise and a motion that the
-    polynomial follows, T ~ χ²₆.  A step Δv gives ``β = Δv h`` against a noise std ``σ ‖g‖``
-    (L = 10: ‖g‖ = 0.10, i.e. 10× the per-sample noise of a velocity difference); its
-    acceleration spike Δv/h is only ``Δv h / (√6 σ)`` noise stds of a second difference, so a
-    per-sample test would not see what this one sees at 4 × the SNR (L = 10, degree 4).  A
-    channel whose σ is below :data:`EXACT_POSE_THRESHOLD` is left out of T (its noise is then the
-    integrator's, not white).  Fewer than ``2L+1`` poses: empty arrays.
+    polynomial follows, T ~ χ²₆.  A step Δv gives ``β = Δv h`` against a noise std ``σ ‖g‖``, with
+    ``‖g‖ ≪ 1`` for a long window, while its acceleration spike Δv/h is only ``Δv h / (√6 σ)``
+    noise stds of a second difference: the matched filter sees jumps that a per-sample test
+    misses (docs/smoothing.md#velocity-jumps).  A channel whose σ is below
+    :data:`EXACT_POSE_THRESHOLD` is left out of T (its noise is then the integrator's, not white).
+    Fewer than ``2L+1`` poses: empty arrays.
     """
     h = check_h(h)
     arr = check_poses(poses)

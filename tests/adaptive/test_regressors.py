@@ -1,6 +1,8 @@
-"""The DQVI / DQVI4 / FD regressors against physics, independent computations and the numbers of
-ESTIMATOR_SPEC §8 (T1, T2, T3, T6, T7) and §11.  Tolerances are the spec's: T1/T2 bounds as
-stated, observed orders within ±0.1, values within 10 % for the same excitation and sampling."""
+"""The DQVI / DQVI4 / FD regressors against physics, independent computations and the reference
+numbers of the checks T1, T2, T3, T6, T7 (docs/dqvi.md#checks), of the Richardson rows
+(docs/richardson.md#checks) and of the FD baselines (docs/fd.md#checks).  Tolerances: T1/T2 bounds
+as stated there, observed orders within ±0.1, values within 10 % for the same excitation and
+sampling."""
 
 from __future__ import annotations
 
@@ -93,9 +95,9 @@ def dq_relative(poses: np.ndarray) -> np.ndarray:
     return np.where(f[:, :1] < 0.0, -f, f)
 
 
-def spec_rows(poses: np.ndarray, h: float, printed_b: bool = False) -> np.ndarray:
-    """H̄_k of §3.5 with the 3×3 matrices X, Y, P, Q written out (and, optionally, the paper's
-    printed B_k of §5 D1); (N−2, 6, 10)."""
+def matrix_rows(poses: np.ndarray, h: float, printed_b: bool = False) -> np.ndarray:
+    """H̄_k (docs/dqvi.md#regressor-rows) with the 3×3 matrices X, Y, P, Q written out (and,
+    optionally, the paper's printed B_k, docs/dqvi.md#differences-from-the-paper); (N−2, 6, 10)."""
     f = dq_relative(poses)
     phi, psi, c, s = f[:, 1:4], f[:, 5:8], f[:, 0], f[:, 4]
     eye = np.eye(3)
@@ -120,13 +122,14 @@ def spec_rows(poses: np.ndarray, h: float, printed_b: bool = False) -> np.ndarra
 
 
 def discrete_action(poses_dq: np.ndarray, M: np.ndarray, h: float) -> float:
-    """Σ_k ℓ(f_k), ℓ(f) = (2/h) xᵀ M x, x = [vec f_a; vec f_b] (§3.2); poses as (N, 8) DQs."""
+    """Σ_k ℓ(f_k), ℓ(f) = (2/h) xᵀ M x, x = [vec f_a; vec f_b] (docs/dqvi.md#discrete-lagrangian);
+    poses as (N, 8) DQs."""
     f = dq_multiply(dq_conjugate(poses_dq[:-1]), poses_dq[1:])
     x = np.concatenate([f[:, 1:4], f[:, 5:8]], axis=1)
     return float((2.0 / h) * np.einsum("ki,ij,kj->", x, M, x))
 
 
-# -------------------------------------------------------------------------------- T1, §3.1
+# ------------------------------------------------------------ T1, docs/dqvi.md#relative-pose
 def test_t1_unit_condition_on_sampled_data(main_runs: dict[float, Run]) -> None:
     # f by dual-quaternion algebra (10 s, |l| ≤ 7 m: its rounding grows with |l|, 1.1e-15 at 19 m)
     f = dq_relative(main_runs[0.05].first(10.0).poses)
@@ -160,12 +163,12 @@ def test_relative_pose_sign_branch_and_angle() -> None:
     np.testing.assert_allclose(rp.psi, expected_psi, atol=1e-14)
 
 
-# --------------------------------------------------------------------- §3.5 formula and T2
-def test_rows_equal_the_spec_matrix_formulas() -> None:
+# ---------------------------------------------------- docs/dqvi.md#regressor-rows formula and T2
+def test_rows_equal_the_matrix_formulas() -> None:
     rng = np.random.default_rng(11)
     for poses, h in ((random_large_step_poses(30, rng), 0.05), (random_large_step_poses(30, rng, 0.4), 0.1)):
         H, _, nodes = dqvi_regressor(poses, np.zeros((len(poses) - 1, 6)), h)
-        H_ref = spec_rows(poses, h)
+        H_ref = matrix_rows(poses, h)
         np.testing.assert_array_equal(nodes, np.arange(1, len(poses) - 1))
         assert np.max(np.abs(H - H_ref)) <= 1e-12 * np.max(np.abs(H_ref))
 
@@ -175,11 +178,11 @@ def _action_gradient_mismatch(poses: np.ndarray, pi: np.ndarray, h: float, print
     M = InertialParameters.from_pi(pi).spatial_inertia()
     dq = pose_to_dq(poses[:, :3], poses[:, 3:])
     H_bar = (
-        spec_rows(poses, h, printed_b=True)
+        matrix_rows(poses, h, printed_b=True)
         if printed_b
         else dqvi_regressor(poses, np.zeros((len(poses) - 1, 6)), h).H
     )
-    H = (h**2 / 2.0) * H_bar  # unscaled rows of §3.5
+    H = (h**2 / 2.0) * H_bar  # unscaled rows (docs/dqvi.md#regressor-rows)
     eps = 1e-6
     worst = 0.0
     for k in range(1, len(poses) - 1):
@@ -203,17 +206,18 @@ def test_t2_rows_are_the_discrete_action_derivative_and_the_printed_b_is_not() -
     poses = random_large_step_poses(8, rng)
     pi = PAPER_MAIN.pi
     assert _action_gradient_mismatch(poses, pi, 0.05, printed_b=False) <= 1e-8
-    # §5 D1: the printed B_k fails (spec: relative mismatch 0.3; here 0.42)
+    # the paper's printed B_k fails (docs/dqvi.md#differences-from-the-paper)
     assert _action_gradient_mismatch(poses, pi, 0.05, printed_b=True) > 0.1
 
 
-def test_section5_effects_of_the_printed_equations(main_runs: dict[float, Run]) -> None:
-    """§5 D1 (printed B_k): residual 65 % of the signal at every h, LS errors 10 % / 33 % / 14 %;
-    D3 (one wrench per node): residual 14× larger at h = 0.05, CoM error 6× larger."""
+def test_effects_of_the_printed_equations(main_runs: dict[float, Run]) -> None:
+    """docs/dqvi.md#differences-from-the-paper: the printed B_k gives a residual of 65 % of the
+    signal at every h and LS errors 10 % / 33 % / 14 %; one wrench per node gives a residual 14×
+    larger at h = 0.05 and a CoM error 6× larger."""
     for h in (0.1, 0.05, 0.025):
         run = main_runs[h]
         T = 0.5 * (run.wrenches[:-1] + run.wrenches[1:])
-        H_printed = spec_rows(run.poses, h, printed_b=True)
+        H_printed = matrix_rows(run.poses, h, printed_b=True)
         assert within(rms(residual((H_printed, T))) / rms(T), 0.65), h
         if h == 0.05:
             for got, want in zip(ls_group_errors((H_printed, T)), (0.10, 0.33, 0.14), strict=True):
@@ -225,7 +229,8 @@ def test_section5_effects_of_the_printed_equations(main_runs: dict[float, Run]) 
 
 
 def test_translational_rows_sanity_limit(main_runs: dict[float, Run]) -> None:
-    """§3.5: with r = 0 the force rows are ``(m/h²) R_kᵀ (l_{k+1} − 2 l_k + l_{k−1}) + O(h²)``."""
+    """With r = 0 the force rows are ``(m/h²) R_kᵀ (l_{k+1} − 2 l_k + l_{k−1}) + O(h²)``
+    (docs/dqvi.md#regressor-rows)."""
     pi0 = PI_MAIN.copy()
     pi0[6:9] = 0.0
     gaps = []
@@ -246,8 +251,8 @@ def test_t3_residual_sign_and_node_wrench(main_runs: dict[float, Run]) -> None:
         H, T, nodes = dqvi_regressor(run.poses, run.wrenches, h)
         Hpi = np.einsum("kij,j->ki", H, PI_MAIN)
         plus.append(np.max(np.abs(Hpi - T)))
-        minus.append(np.max(np.abs(Hpi + T)))  # §5 D2: T_k = −(h²/2) τ_k
-        one_sided.append(np.max(np.abs(Hpi - run.wrenches[nodes])))  # §5 D3: one wrench per node
+        minus.append(np.max(np.abs(Hpi + T)))  # the printed sign T_k = −(h²/2) τ_k
+        one_sided.append(np.max(np.abs(Hpi - run.wrenches[nodes])))  # the printed one wrench per node
     for got, want in zip(plus, (2.3e-2, 5.9e-3, 1.5e-3), strict=True):
         assert within(got, want), (plus, "T3 + sign")
     assert np.all(np.abs(orders(plus) - 2.0) <= 0.1), orders(plus)
@@ -278,8 +283,9 @@ def test_t6_residual_rms_orders(main_runs: dict[float, Run]) -> None:
         assert within(got, want)
 
 
-# ------------------------------------------------------------------------------ T7 and §11
-#: §11 table (main set, §7 excitation, noise-free batch LS; inertia / CoM / mass).
+# --------------------------------------------------------------- T7 and docs/richardson.md#checks
+#: Reference errors of docs/richardson.md#checks (main set, docs/experiments.md#excitation,
+#: noise-free batch LS; inertia / CoM / mass).
 DQVI_TABLE = {0.1: (3.7e-3, 5.8e-3, 1.3e-3), 0.05: (9.2e-4, 1.4e-3, 3.7e-4), 0.025: (2.3e-4, 3.4e-4, 1.0e-4)}
 DQVI4_TABLE = {0.1: (4.5e-5, 9.5e-5, 1.9e-5), 0.05: (2.9e-6, 5.8e-6, 1.3e-6), 0.025: (1.8e-7, 3.5e-7, 8.6e-8)}
 
@@ -299,8 +305,8 @@ def test_t7_batch_ls_errors_dqvi(ls_errors: dict) -> None:
     for h, want in DQVI_TABLE.items():
         for got, w in zip(e[h], want, strict=True):
             assert within(got, w), (h, e[h], want)
-    # order 2 in the asymptotic range.  The mass converges to it late: the spec's own table gives
-    # 1.81 (0.1 → 0.05) and 1.89 (0.05 → 0.025); we measure 1.76, 1.90, 1.95 (→ 0.0125).
+    # order 2 in the asymptotic range.  The mass converges to it late: its observed order grows
+    # with every halving of h and reaches 2 at the finest step (docs/dqvi.md#checks).
     for group in range(2):
         o = orders([e[h][group] for h in (0.05, 0.025, 0.0125)])
         assert np.all(np.abs(o - 2.0) <= 0.1), (group, o)
@@ -312,7 +318,7 @@ def test_t7_batch_ls_errors_fd_forward(ls_errors: dict) -> None:
     e = ls_errors["fd_forward"]
     for got, w in zip(e[0.05], (1.8e-3, 3.2e-2, 2.4e-3), strict=True):
         assert within(got, w), e[0.05]
-    for group in range(2):  # mass is irregular (spec)
+    for group in range(2):  # the mass error is irregular (docs/fd.md#checks)
         o = orders([e[h][group] for h in (0.05, 0.025, 0.0125)])
         assert np.all(np.abs(o - 1.0) <= 0.1), (group, o)
 
@@ -398,7 +404,7 @@ def test_fd_residual_orders_on_exact_states(main_runs: dict[float, Run]) -> None
     for scheme, order in expected_order.items():
         o = orders(res[scheme])
         assert np.all(np.abs(o - order) <= 0.1), (scheme, o)
-    # §9 finding 4: FD midpoint's O(h²) constant is smaller than DQVI's
+    # FD midpoint's O(h²) constant is smaller than DQVI's (docs/table1.md)
     run = main_runs[0.05]
     assert res["midpoint"][0] < rms(residual(dqvi_regressor(run.poses, run.wrenches, 0.05)))
 
@@ -496,19 +502,29 @@ def test_step_angles_and_aliasing_synthetic() -> None:
 
 
 def test_step_validity_on_a_fast_spinning_body(run_factory: Callable[..., Run]) -> None:
-    """§9 finding 5: set (iii) under the unscaled excitation spins past |ω| h = π."""
+    """Set (iii) under the unscaled excitation spins past |ω| h = π (docs/dqvi.md#step-rejection)."""
     run = run_factory(PAPER_SET_III, 0.05, 30.0, body_scaled=False)
-    assert np.max(np.linalg.norm(run.twists[:, :3], axis=1)) > 60.0  # spec: 76 rad/s
+    assert np.max(np.linalg.norm(run.twists[:, :3], axis=1)) > 60.0
     chk = check_steps(run.poses, run.twists, run.h)
     assert chk.aliased.sum() > 10
     assert np.all(chk.invalid[chk.aliased])
-    # |Φ| near 1 does not catch aliasing (§8 notes: 4 of 146 flagged)
+    # |Φ| near 1 does not catch aliasing (docs/dqvi.md#step-rejection)
     phi_norm = np.linalg.norm(relative_pose_parameters(run.poses).phi, axis=1)
     assert np.sum(phi_norm[chk.aliased] >= 0.999) < 0.5 * chk.aliased.sum()
     # the main set stays far below the limit: nothing flagged
     main = run_factory(PAPER_MAIN, 0.05, 30.0)
     assert not check_steps(main.poses, main.twists, 0.05).invalid.any()
-    assert DEFAULT_MAX_STEP_ANGLE >= 0.25 and DEFAULT_MAX_STEP_ANGLE <= 0.5
+
+
+def test_default_step_limit_keeps_quarter_radian_steps_and_flags_half_radian_ones() -> None:
+    """The default limit lies in the 0.25–0.5 rad band of docs/dqvi.md#step-rejection."""
+    angles = np.concatenate([[0.0], np.cumsum([0.25, 0.5, 0.1])])
+    q = quat_from_rotation_vector(angles[:, None] * np.array([0.0, 0.6, 0.8]))
+    P = np.concatenate([np.zeros((len(q), 3)), q], axis=1)
+    np.testing.assert_array_equal(check_steps(P).invalid, [False, True, False])
+    np.testing.assert_array_equal(
+        check_steps(P).invalid, check_steps(P, max_step_angle=DEFAULT_MAX_STEP_ANGLE).invalid
+    )
 
 
 def test_rows_touching_invalid_follow_the_stencils() -> None:

@@ -11,6 +11,7 @@ import pytest
 from scipy.signal import savgol_coeffs
 
 from adaptive.dualquat import (
+    QUAT_NORM_TOL,
     quat_from_rotation_vector,
     quat_multiply,
     quat_to_rotation_matrix,
@@ -44,7 +45,8 @@ DEG = np.pi / 180.0
 
 @pytest.fixture(scope="module")
 def exact_poses() -> np.ndarray:
-    """30 s of the §7 main-set motion (exact poses [p_I, q_IB]), 601 samples."""
+    """30 s of the main-set motion under the paper's excitation (docs/experiments.md#excitation),
+    exact poses [p_I, q_IB], 601 samples."""
     n = 600
     wrenches = paper_excitation(n, H, PAPER_MAIN)
     states = simulate(initial_state(), PAPER_MAIN, wrenches, H)
@@ -294,9 +296,10 @@ def test_noise_estimate_ignores_a_momentum_jump(exact_poses: np.ndarray) -> None
 
 
 def test_auto_rule_on_exact_poses_of_a_disturbed_trajectory() -> None:
-    """§7 process noise makes exact poses slightly rough (motion, not pose noise).  At the §7 level
-    the roughness stays below the exact-pose threshold: no smoothing.  At 10× it reads as ~1e-7 m of
-    'noise' and the rule may pick a minimal window, but only one whose predicted effect is negligible."""
+    """The paper's process noise (docs/experiments.md#noise-model) makes exact poses slightly rough
+    (motion, not pose noise).  At the paper's level the roughness stays below the exact-pose
+    threshold: no smoothing.  At 10× it reads as ~1e-7 m of 'noise' and the rule may pick a minimal
+    window, but only one whose predicted effect is negligible."""
     n = 600
     wrenches = paper_excitation(n, H, PAPER_MAIN)
     for scale in (1.0, 10.0):
@@ -340,9 +343,9 @@ def test_auto_rule_leaves_exact_poses_untouched(exact_poses: np.ndarray) -> None
     assert choose_smoothing(0.5 * EXACT_POSE_THRESHOLD, 0.5 * EXACT_POSE_THRESHOLD, H, motion) is None
 
 
-def test_auto_rule_windows_at_the_spec_noise_levels(exact_poses: np.ndarray) -> None:
+def test_auto_rule_windows_at_the_documented_noise_levels(exact_poses: np.ndarray) -> None:
     """Sensible windows: smoothing at 0.1 mm / 0.01°, longer at 1 mm / 0.1°, within the range where
-    the SG bias on this motion stays below the noise (ESTIMATOR_SPEC §10 used 11 and 21 + ×2)."""
+    the SG bias on this motion stays below the noise (docs/smoothing.md#auto-rule)."""
     windows = []
     for sigma_p, sigma_a in [(1e-5, 0.001 * DEG), (1e-4, 0.01 * DEG), (1e-3, 0.1 * DEG), (1e-2, 1.0 * DEG)]:
         noisy = add_pose_noise(exact_poses, sigma_p, sigma_a, np.random.default_rng(11))
@@ -452,3 +455,28 @@ def test_bad_input_raises_value_error(exact_poses: np.ndarray) -> None:
         s.push(np.zeros(6))
     with pytest.raises(ValueError, match="sigma_position_m"):
         choose_smoothing(-1.0, 0.0, H, MotionScale.single_tone(0.2, 0.4, 2.0))
+
+
+@pytest.mark.parametrize("streamed", [False, True])
+def test_quaternion_norm_tolerance_is_the_project_one(exact_poses: np.ndarray, streamed: bool) -> None:
+    """Batch and streamed poses accept a quaternion norm within QUAT_NORM_TOL of 1 (renormalised)
+    and reject one beyond it (the streamed check works on |q|², docs/contracts.md#robot-logs)."""
+    pose = exact_poses[100].copy()
+
+    def accepts(norm: float) -> bool:
+        p = pose.copy()
+        p[3:] *= norm
+        try:
+            if streamed:
+                PoseSmoother(None).push(p)
+                PoseNoiseEstimator(H).push(p)
+            else:
+                estimate_pose_noise(np.vstack([exact_poses[:20], p]), H)
+        except ValueError:
+            return False
+        return True
+
+    inside = 1.0 - 0.999 * QUAT_NORM_TOL, 1.0 + 0.999 * QUAT_NORM_TOL
+    outside = 1.0 - 1.002 * QUAT_NORM_TOL, 1.0 + 1.001 * QUAT_NORM_TOL
+    assert all(accepts(n) for n in inside)
+    assert not any(accepts(n) for n in outside)
