@@ -51,7 +51,7 @@ quat4 = (
 
 
 # ------------------------------------------------------------------------------- quaternions
-def test_rotation_matrix_matches_scipy_and_the_closed_form() -> None:
+def test_rotation_matrix_matches_scipy_and_spec_formula() -> None:
     q = random_unit_quaternions(50)
     R = quat_to_rotation_matrix(q)
     R_scipy = Rotation.from_quat(quat_to_scipy(q)).as_matrix()
@@ -120,7 +120,7 @@ def test_quaternion_validators() -> None:
 
 
 # --------------------------------------------------------------------------- dual quaternions
-def test_dq_product_matches_the_definition_not_the_printed_one() -> None:
+def test_dq_product_matches_the_spec_formula_not_the_printed_one() -> None:
     d1, d2 = RNG.normal(size=8), RNG.normal(size=8)
     a1, b1, a2, b2 = d1[:4], d1[4:], d2[:4], d2[4:]
     expected = np.concatenate([quat_multiply(a1, a2), quat_multiply(a1, b2) + quat_multiply(b1, a2)])

@@ -164,7 +164,7 @@ def test_relative_pose_sign_branch_and_angle() -> None:
 
 
 # ---------------------------------------------------- docs/dqvi.md#regressor-rows formula and T2
-def test_rows_equal_the_matrix_formulas() -> None:
+def test_rows_equal_the_spec_matrix_formulas() -> None:
     rng = np.random.default_rng(11)
     for poses, h in ((random_large_step_poses(30, rng), 0.05), (random_large_step_poses(30, rng, 0.4), 0.1)):
         H, _, nodes = dqvi_regressor(poses, np.zeros((len(poses) - 1, 6)), h)
@@ -210,7 +210,7 @@ def test_t2_rows_are_the_discrete_action_derivative_and_the_printed_b_is_not() -
     assert _action_gradient_mismatch(poses, pi, 0.05, printed_b=True) > 0.1
 
 
-def test_effects_of_the_printed_equations(main_runs: dict[float, Run]) -> None:
+def test_section5_effects_of_the_printed_equations(main_runs: dict[float, Run]) -> None:
     """docs/dqvi.md#differences-from-the-paper: the printed B_k gives a residual of 65 % of the
     signal at every h and LS errors 10 % / 33 % / 14 %; one wrench per node gives a residual 14×
     larger at h = 0.05 and a CoM error 6× larger."""
@@ -419,7 +419,7 @@ def test_fd_row_counts_and_nodes() -> None:
         assert list(fd_regressor(V, W, 0.1, "backward").nodes) == list(range(1, n_w))
 
 
-# -------------------------------------------------------- one interval at a time vs batch
+# ------------------------------------------------------- streaming (one interval at a time) vs batch
 def _interval_blocks(P: np.ndarray, j: int, stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """``U``, ``V`` (6, 10) of the single interval ``p_j → p_{j+stride}``, from its own parameters
     (the way an online estimator forms them, one relative pose at a time)."""
@@ -427,26 +427,35 @@ def _interval_blocks(P: np.ndarray, j: int, stride: int = 1) -> tuple[np.ndarray
     return dqvi_half_blocks(rp.phi[0], rp.psi[0], rp.c[0], rp.s[0])
 
 
-def _stream_rows(P: np.ndarray, W: np.ndarray, h: float) -> tuple[np.ndarray, ...]:
-    """DQVI and DQVI4 rows node by node from single-interval half blocks."""
-    H1, T1, H4, T4 = [], [], [], []
-    for k in range(1, len(P) - 1):
-        U, _ = _interval_blocks(P, k)
-        _, V = _interval_blocks(P, k - 1)
-        H1.append(2.0 / h**2 * (U - V))
-        T1.append(0.5 * (W[k - 1] + W[k]))
+def _streamed_dqvi_row(P: np.ndarray, W: np.ndarray, h: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """DQVI row of node k from the intervals after and before it: ``(2/h²)(U(f_k) − V(f_{k−1}))``."""
+    U, _ = _interval_blocks(P, k)
+    _, V = _interval_blocks(P, k - 1)
+    return 2.0 / h**2 * (U - V), 0.5 * (W[k - 1] + W[k])
+
+
+def _streamed_dqvi4_row(P: np.ndarray, W: np.ndarray, h: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Richardson row of node k from its pieces: the h row, the 2h row of the 2h intervals around
+    the node and the n = 2 node wrench."""
+    H_h, T_h = _streamed_dqvi_row(P, W, h, k)
+    U2, _ = _interval_blocks(P, k, 2)
+    _, V2 = _interval_blocks(P, k - 2, 2)
+    H_2h = 2.0 / (2.0 * h) ** 2 * (U2 - V2)
     w2 = node_wrench_weights(2)
-    for k in range(2, len(P) - 2):
-        U2, _ = _interval_blocks(P, k, 2)
-        _, V2 = _interval_blocks(P, k - 2, 2)
-        H_2h = 2.0 / (2.0 * h) ** 2 * (U2 - V2)
-        T_2h = w2[0] * (W[k - 1] + W[k]) + w2[1] * (W[k - 2] + W[k + 1])
-        H4.append((4.0 * H1[k - 1] - H_2h) / 3.0)
-        T4.append((4.0 * T1[k - 1] - T_2h) / 3.0)
-    return np.array(H1), np.array(T1), np.array(H4), np.array(T4)
+    T_2h = w2[0] * (W[k - 1] + W[k]) + w2[1] * (W[k - 2] + W[k + 1])
+    return (4.0 * H_h - H_2h) / 3.0, (4.0 * T_h - T_2h) / 3.0
 
 
-def test_single_interval_blocks_give_the_batch_rows(main_runs: dict[float, Run]) -> None:
+def _stream_rows(P: np.ndarray, W: np.ndarray, h: float) -> tuple[np.ndarray, ...]:
+    """DQVI and DQVI4 rows node by node, from single-interval half blocks."""
+    rows1 = [_streamed_dqvi_row(P, W, h, k) for k in range(1, len(P) - 1)]
+    rows4 = [_streamed_dqvi4_row(P, W, h, k) for k in range(2, len(P) - 2)]
+    H1, T1 = (np.array(x) for x in zip(*rows1, strict=True))
+    H4, T4 = (np.array(x) for x in zip(*rows4, strict=True))
+    return H1, T1, H4, T4
+
+
+def test_streaming_rows_equal_batch_rows(main_runs: dict[float, Run]) -> None:
     rng = np.random.default_rng(7)
     large = random_large_step_poses(60, rng, max_angle=3.0)
     large[::3, 3:] *= -1.0
@@ -459,13 +468,19 @@ def test_single_interval_blocks_give_the_batch_rows(main_runs: dict[float, Run])
             assert np.max(np.abs(got - want)) <= 1e-14 * max(1.0, np.max(np.abs(want)))
 
 
-def test_single_interval_parameters_equal_the_batch_ones(main_runs: dict[float, Run]) -> None:
-    """The parameters of one interval do not depend on the batch they are computed in."""
-    P, k = main_runs[0.05].poses, 250
-    full, full2 = relative_pose_parameters(P), relative_pose_parameters(P, 2)
-    for stride, batch in ((1, full), (2, full2)):
+def test_streaming_pieces_compose_to_the_dqvi4_row(main_runs: dict[float, Run]) -> None:
+    run = main_runs[0.05]
+    P, W, h, k = run.poses, run.wrenches, run.h, 250
+    H, T = _streamed_dqvi4_row(P, W, h, k)
+    rows4 = dqvi4_regressor(P, W, h)
+    i = int(np.flatnonzero(rows4.nodes == k)[0])
+    H4, T4 = rows4.H[i], rows4.T[i]
+    np.testing.assert_allclose(H, H4, rtol=0, atol=1e-14 * np.abs(H4).max())
+    np.testing.assert_allclose(T, T4, rtol=0, atol=1e-15)
+    # the parameters of one interval do not depend on the batch they are computed in
+    for stride in (1, 2):
         one = relative_pose_parameters(P[k : k + stride + 1 : stride])
-        for got, want in zip(one, batch, strict=True):
+        for got, want in zip(one, relative_pose_parameters(P, stride), strict=True):
             np.testing.assert_array_equal(got[0], want[k])
 
 

@@ -343,7 +343,7 @@ def test_auto_rule_leaves_exact_poses_untouched(exact_poses: np.ndarray) -> None
     assert choose_smoothing(0.5 * EXACT_POSE_THRESHOLD, 0.5 * EXACT_POSE_THRESHOLD, H, motion) is None
 
 
-def test_auto_rule_windows_at_the_documented_noise_levels(exact_poses: np.ndarray) -> None:
+def test_auto_rule_windows_at_the_spec_noise_levels(exact_poses: np.ndarray) -> None:
     """Sensible windows: smoothing at 0.1 mm / 0.01°, longer at 1 mm / 0.1°, within the range where
     the SG bias on this motion stays below the noise (docs/smoothing.md#auto-rule)."""
     windows = []
