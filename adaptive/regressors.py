@@ -171,13 +171,15 @@ def _check_wrenches(wrenches: ArrayLike, n_samples: int) -> FloatArray:
 
 
 # ------------------------------------------------------------------------------- the rows
-def _relative_parts(ax, ay, az, aw, a1, a2, a3, bx, by, bz, bw, b1, b2, b3):
-    """Φ, Ψ, c, s of ``f = p_a* ⊗ p_b`` for unit quaternions a, b and positions (ax, ay, az), (bx, …)
-    (arrays of one shape, one entry per interval).
+def _relative_parts(pa: FloatArray, pb: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``(Φ (J, 3), Ψ (J, 3), c (J,), s (J,))`` of ``f_j = pa_j* ⊗ pb_j`` for validated poses
+    ``pa``, ``pb`` (J, 7) ``[p_I, q_IB]`` with unit quaternions.
 
     ``f_a = q_a*∘q_b``, ``t = R(q_a)ᵀ (l_b − l_a)``, ``Ψ = ½ (c t − Φ×t)``, ``s = −½ Φ·t``
     (docs/dqvi.md#relative-pose), after flipping the sign of f so that ``c = f_a,0 ≥ 0``.
     """
+    ax, ay, az, aw, a1, a2, a3 = (pa[:, i] for i in range(7))
+    bx, by, bz, bw, b1, b2, b3 = (pb[:, i] for i in range(7))
     f0 = aw * bw + a1 * b1 + a2 * b2 + a3 * b3
     f1 = aw * b1 - bw * a1 - (a2 * b3 - a3 * b2)
     f2 = aw * b2 - bw * a2 - (a3 * b1 - a1 * b3)
@@ -201,7 +203,7 @@ def _relative_parts(ax, ay, az, aw, a1, a2, a3, bx, by, bz, bw, b1, b2, b3):
     g2 = 0.5 * (c * t2 - (p3 * t1 - p1 * t3))
     g3 = 0.5 * (c * t3 - (p1 * t2 - p2 * t1))
     s = -0.5 * (p1 * t1 + p2 * t2 + p3 * t3)
-    return p1, p2, p3, g1, g2, g3, c, s
+    return np.stack([p1, p2, p3], axis=-1), np.stack([g1, g2, g3], axis=-1), c, s
 
 
 def dqvi_half_blocks(
@@ -222,8 +224,16 @@ def dqvi_half_blocks(
     """
     phi = np.asarray(phi, dtype=float)
     psi = np.asarray(psi, dtype=float)
-    c = np.asarray(c, dtype=float)[..., None, None]
-    s = np.asarray(s, dtype=float)[..., None, None]
+    c = np.asarray(c, dtype=float)
+    s = np.asarray(s, dtype=float)
+    if phi.ndim == 0 or phi.shape[-1] != 3 or psi.shape != phi.shape:
+        raise ValueError(f"phi, psi: expected vectors of one shape (..., 3), got {phi.shape} and {psi.shape}")
+    if c.shape != phi.shape[:-1] or s.shape != phi.shape[:-1]:
+        raise ValueError(
+            f"c, s: expected scalars of shape {phi.shape[:-1]} (one per phi), got {c.shape}, {s.shape}"
+        )
+    c = c[..., None, None]
+    s = s[..., None, None]
     I3 = np.eye(3)
     S_phi, S_psi = skew(phi), skew(psi)
     X, Y = c * I3 - S_phi, c * I3 + S_phi
@@ -243,11 +253,12 @@ def _row_scale(h: float) -> float:
     return 2.0 / (h * h)
 
 
-def _combine_row(after_curr, before_prev, scale):
-    return scale * (after_curr - before_prev)
+def _combine_row(u_after: FloatArray, v_before: FloatArray, scale: float) -> FloatArray:
+    """``scale (U(f_k) − V(f_{k−1}))``: the row of the node between the two intervals."""
+    return scale * (u_after - v_before)
 
 
-def _node_wrench(w_prev, w_curr):
+def _node_wrench(w_prev: FloatArray, w_curr: FloatArray) -> FloatArray:
     return 0.5 * (w_prev + w_curr)
 
 
@@ -255,26 +266,21 @@ _C13_24 = 13.0 / 24.0
 _C1_24 = 1.0 / 24.0
 
 
-def _dqvi4_node_wrench(w_km2, w_km1, w_k, w_kp1):
+def _dqvi4_node_wrench(
+    w_km2: FloatArray, w_km1: FloatArray, w_k: FloatArray, w_kp1: FloatArray
+) -> FloatArray:
     # (4 · ½(W_{k−1} + W_k) − [⅜(W_{k−1} + W_k) + ⅛(W_{k−2} + W_{k+1})]) / 3, simplified
     return _C13_24 * (w_km1 + w_k) - _C1_24 * (w_km2 + w_kp1)
 
 
-def _richardson(a_h, a_2h):
+def _richardson(a_h: FloatArray, a_2h: FloatArray) -> FloatArray:
     return (4.0 * a_h - a_2h) / 3.0
 
 
 # -------------------------------------------------------------------------------- batch API
 def _relative_batch(P: FloatArray, stride: int) -> tuple[FloatArray, FloatArray]:
     """The (J, 6, 10) half blocks ``U(f_j)``, ``V(f_j)`` of ``f_j = p_j* ⊗ p_{j+stride}``."""
-    p1, p2, p3, g1, g2, g3, c, s = _relative_parts(
-        *(P[:-stride, i] for i in range(7)), *(P[stride:, i] for i in range(7))
-    )
-    return dqvi_half_blocks(np.stack([p1, p2, p3], axis=-1), np.stack([g1, g2, g3], axis=-1), c, s)
-
-
-def _angle_from_parts(p1, p2, p3, c):
-    return 2.0 * np.arctan2(np.sqrt(p1 * p1 + p2 * p2 + p3 * p3), c)
+    return dqvi_half_blocks(*_relative_parts(P[:-stride], P[stride:]))
 
 
 def relative_pose_parameters(poses: ArrayLike, stride: int = 1) -> RelativePoseParameters:
@@ -287,16 +293,10 @@ def relative_pose_parameters(poses: ArrayLike, stride: int = 1) -> RelativePoseP
     if int(stride) != stride or stride < 1:
         raise ValueError(f"stride: expected a positive integer, got {stride!r}")
     P = _check_poses(poses, stride + 1)
-    p1, p2, p3, g1, g2, g3, c, s = _relative_parts(
-        *(P[:-stride, i] for i in range(7)), *(P[stride:, i] for i in range(7))
-    )
-    return RelativePoseParameters(
-        np.stack([p1, p2, p3], axis=-1),
-        np.stack([g1, g2, g3], axis=-1),
-        c,
-        s,
-        _angle_from_parts(p1, p2, p3, c),
-    )
+    phi, psi, c, s = _relative_parts(P[:-stride], P[stride:])
+    p1, p2, p3 = phi[:, 0], phi[:, 1], phi[:, 2]
+    angle = 2.0 * np.arctan2(np.sqrt(p1 * p1 + p2 * p2 + p3 * p3), c)
+    return RelativePoseParameters(phi, psi, c, s, angle)
 
 
 def dqvi_regressor(poses: ArrayLike, wrenches: ArrayLike, h: float) -> RegressorRows:

@@ -604,6 +604,10 @@ def test_bad_inputs_raise_value_errors_naming_the_field() -> None:
         check_steps(twists=np.zeros((3, 6)))
     with pytest.raises(ValueError, match="max_step_angle"):
         check_steps(P, max_step_angle=-1.0)
+    with pytest.raises(ValueError, match=r"phi, psi: expected vectors of one shape \(\.\.\., 3\)"):
+        dqvi_half_blocks(np.zeros(4), np.zeros(4), 1.0, 0.0)
+    with pytest.raises(ValueError, match="c, s: expected scalars of shape"):
+        dqvi_half_blocks(np.zeros((2, 3)), np.zeros((2, 3)), 1.0, np.zeros(2))
     # slightly denormalised quaternions (within the log tolerance) are renormalised, not rejected
     near = P.copy()
     near[:, 3] = 1.0005
