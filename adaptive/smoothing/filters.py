@@ -5,7 +5,8 @@ The DQVI regressor is a second difference of poses, so white pose noise enters i
 holds the filters of the pose-only remedy:
 
 * :func:`savgol_centre_coefficients`: the centre weights of a polynomial fit, unweighted (classic
-  Savitzky–Golay, ``"uniform"``) or biweight-weighted (``"biweight"``, the default).  The regressor
+  Savitzky–Golay, ``"uniform"``) or biweight-weighted (``"biweight"``, the smoothers' default,
+  :data:`DEFAULT_KERNEL`).  The regressor
   differences the smoothed poses twice; the biweight tapers the weights to zero at the window
   ends, where the jumps of the uniform weights dominate the second difference, so at equal bias
   it puts far less noise into the rows.
