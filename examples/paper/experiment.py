@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PAPER_MAIN, PAPER_SET_I, PAPER_SET_II, PAPER_SET_III
-from adaptive.signals import PAPER_DISTURBANCE_DENSITY, PAPER_WRENCH_NOISE_DENSITY, paper_excitation
+from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import IDX_OMEGA, IDX_P, IDX_Q, IDX_V, initial_state, simulate
 
 FloatArray = NDArray[np.float64]
@@ -40,7 +40,6 @@ __all__ = [
     "Config",
     "SimulatedLog",
     "simulate_log",
-    "wrench_noise_std",
 ]
 
 H_S = 0.05
@@ -94,17 +93,6 @@ class SimulatedLog:
     commanded: FloatArray
 
 
-def wrench_noise_std(h: float, noise_scale: float = 1.0) -> float:
-    """Per-sample std [N, Nm] of the wrench measurement noise at sample period ``h`` [s]
-    (docs/experiments.md#noise-model), × ``noise_scale``."""
-    return noise_scale * PAPER_WRENCH_NOISE_DENSITY / math.sqrt(h)
-
-
-def _disturbance_std(h: float, noise_scale: float) -> float:
-    """Per-sample std [rad/s², m/s²] of the held disturbance acceleration, × ``noise_scale``."""
-    return noise_scale * PAPER_DISTURBANCE_DENSITY / math.sqrt(h)
-
-
 def simulate_log(
     params: InertialParameters,
     seed: int | None,
@@ -128,9 +116,10 @@ def simulate_log(
     if seed is None:
         disturbance, measured = None, W.copy()
     else:
+        noise = paper_noise(h)  # docs/experiments.md#noise-model
         rng = np.random.default_rng(seed)
-        disturbance = rng.normal(0.0, _disturbance_std(h, noise_scale), (n, 6))
-        measured = W + rng.normal(0.0, wrench_noise_std(h, noise_scale), (n, 6))
+        disturbance = rng.normal(0.0, noise_scale * noise.acceleration, (n, 6))
+        measured = W + rng.normal(0.0, noise_scale * noise.wrench, (n, 6))
     X = simulate(initial_state(), params, W, h, disturbance)
     return SimulatedLog(
         t=np.arange(n + 1) * h,

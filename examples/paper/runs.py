@@ -10,10 +10,16 @@ from numpy.typing import NDArray
 
 from adaptive.information import cramer_rao_bound, predicted_group_errors
 from adaptive.robots import PAPER_MAIN
-from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD, sinusoid_wrenches
+from adaptive.signals import (
+    PAPER_AMPLITUDES,
+    PAPER_FREQUENCIES_HZ,
+    PAPER_PHASES_RAD,
+    paper_noise,
+    sinusoid_wrenches,
+)
 
 from .estimators import OnlineTrace, final_group_errors, online_trace
-from .experiment import ALL_METHODS, GROUPS, METHODS, SETS, Config, simulate_log, wrench_noise_std
+from .experiment import ALL_METHODS, GROUPS, METHODS, SETS, Config, simulate_log
 
 FloatArray = NDArray[np.float64]
 
@@ -69,7 +75,7 @@ def run_set(name: str, config: Config, keep_traces: bool = False) -> SetResult:
     params = SETS[name]
     out = SetResult(name)
     log = simulate_log(params, None, config.duration_s, config.h)
-    cov = cramer_rao_bound(params, log.twists, log.commanded, wrench_noise_std(config.h))
+    cov = cramer_rao_bound(params, log.twists, log.commanded, paper_noise(config.h).wrench)
     predicted = predicted_group_errors(params, cov)
     out.bound = np.array([predicted[g] for g in GROUPS])
     for method in ALL_METHODS:
