@@ -45,7 +45,7 @@ def reference_checks(results: dict[str, SetResult]) -> list[str]:
             d = rel_diff(nf[i], ref)
             if d > AGREEMENT_RTOL:
                 out.append(
-                    f"{name} {g}: noise-free ratio {fmt_g(nf[i])} vs spec {fmt_g(ref)} ({d:.0%} apart)"
+                    f"{name} {g}: noise-free ratio {fmt_g(nf[i])} vs reference {fmt_g(ref)} ({d:.0%} apart)"
                 )
         med, lo, hi = median_iqr(res.ratios())
         for i, g in enumerate(GROUPS):
@@ -54,8 +54,9 @@ def reference_checks(results: dict[str, SetResult]) -> list[str]:
             if d > AGREEMENT_RTOL:
                 inside = "inside" if lo[i] <= ref <= hi[i] else "OUTSIDE"
                 out.append(
-                    f"{name} {g}: noisy median ratio {fmt_g(med[i])} vs spec {fmt_g(ref)} ({d:.0%} apart; "
-                    f"the spec's median is {inside} our IQR [{fmt_g(lo[i])}, {fmt_g(hi[i])}])"
+                    f"{name} {g}: noisy median ratio {fmt_g(med[i])} vs reference {fmt_g(ref)} "
+                    f"({d:.0%} apart; the reference median is {inside} our IQR "
+                    f"[{fmt_g(lo[i])}, {fmt_g(hi[i])}])"
                 )
         for m in ("dqvi", "fd_forward"):
             med, lo, hi = median_iqr(res.noisy[m])
@@ -65,8 +66,8 @@ def reference_checks(results: dict[str, SetResult]) -> list[str]:
                 if d > AGREEMENT_RTOL + _rounding_allowance(ref):
                     inside = "inside" if lo[i] <= ref <= hi[i] else "OUTSIDE"
                     out.append(
-                        f"{name} {METHODS[m]} {g}: median error {fmt_g(med[i])} vs spec {fmt_g(ref)} "
-                        f"({d:.0%} apart; spec {inside} our IQR)"
+                        f"{name} {METHODS[m]} {g}: median error {fmt_g(med[i])} vs reference {fmt_g(ref)} "
+                        f"({d:.0%} apart; reference {inside} our IQR)"
                     )
     return out
 
@@ -96,7 +97,7 @@ def finding_checks(
         lo, hi = r.min(axis=0), r.max(axis=0)
         verdict = "agrees" if _spans_agree(lo, hi, DESIGN_SWEEP_SPANS) else "DIFFERS"
         out.append(
-            f"finding 1 (sweep, FD forward / DQVI noise-free): {fmt_spans(lo, hi)} vs spec "
+            f"excitation sweep (FD forward / DQVI noise-free): {fmt_spans(lo, hi)} vs reference "
             f"{fmt_spans(*np.array(list(DESIGN_SWEEP_SPANS.values())).T)}: {verdict}"
         )
     if noise_x10 is not None:
@@ -106,8 +107,8 @@ def finding_checks(
             for i, ref in enumerate(DESIGN_NOISE_X10_SET_II)
         ]
         out.append(
-            f"finding 2 (set (ii), noise × 10, FD forward / DQVI, median [IQR] of {len(noise_x10)} seeds vs "
-            f"spec): {'; '.join(cells)}; paper {fmt_triple(PAPER_RATIOS['(ii)'])}"
+            f"set (ii) with the noise × 10 (FD forward / DQVI, median [IQR] of {len(noise_x10)} seeds vs "
+            f"reference): {'; '.join(cells)}; paper {fmt_triple(PAPER_RATIOS['(ii)'])}"
         )
     ref = np.array(list(DESIGN_MIDPOINT_SPANS.values())).T
     nf = np.array([r.noise_free_ratio("fd_midpoint", "dqvi") for r in results.values()])
@@ -119,17 +120,17 @@ def finding_checks(
 
     nf_lo, nf_hi, noisy_lo, noisy_hi = nf.min(0), nf.max(0), noisy.min(0), noisy.max(0)
     out.append(
-        "finding 4 (FD midpoint / DQVI over the sets, called noise-free in the spec): spec "
+        "FD midpoint / DQVI over the sets (called noise-free in the reference): reference "
         f"{fmt_spans(*ref)}; ours noise-free {fmt_spans(nf_lo, nf_hi)} ({worst(nf_lo, nf_hi)}); ours with "
-        f"the §7 noise (medians) {fmt_spans(noisy_lo, noisy_hi)} ({worst(noisy_lo, noisy_hi)})"
+        f"the paper's noise (medians) {fmt_spans(noisy_lo, noisy_hi)} ({worst(noisy_lo, noisy_hi)})"
     )
     for name, ref3 in DESIGN_DQVI4_NOISY.items():
         if name not in results:
             continue
         e = results[name].noisy["dqvi4"]
         out.append(
-            f"§11 DQVI4 with the §7 noise, set {name}: spec (median of 3 seeds, rows at even nodes only) "
-            f"{fmt_triple(ref3)}; ours (online, rows at every node) median of seeds 0–2 "
+            f"DQVI4 with the paper's noise, set {name}: reference (median of 3 seeds, rows at even nodes "
+            f"only) {fmt_triple(ref3)}; ours (online, rows at every node) median of seeds 0–2 "
             f"{fmt_triple(np.median(e[:3], axis=0))}, of all {len(e)} seeds "
             f"{fmt_triple(np.median(e, axis=0))}"
         )

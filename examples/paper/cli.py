@@ -96,7 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     plot_parameter_errors(
         results["main"].traces_seed0,
         PAPER_MAIN,
-        "Fig. 5 style — main set, §7 noise (seed 0): relative error of each parameter "
+        "Fig. 5 style — main set, the paper's noise (seed 0): relative error of each parameter "
         "(online, recursive QR + SDP)",
         out_dir / "fig5_main_noisy.png",
     )

@@ -27,12 +27,17 @@ from .experiment import ALL_METHODS, GROUPS, MIN_ROWS, SimulatedLog
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "FD_TRACE_SCHEMES",
     "OnlineTrace",
+    "fd_scheme_trace",
     "final_group_errors",
     "group_error_vector",
     "online_trace",
     "parameter_errors",
 ]
+
+#: FD schemes whose row at node k is complete at sample k + 1 (the backward row is complete at k).
+FD_TRACE_SCHEMES = ("forward", "midpoint", "central")
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,7 +65,7 @@ def online_trace(log: SimulatedLog, method: str, **estimator_kwargs) -> OnlineTr
         return _library_trace(log, method, estimator_kwargs)
     if method not in ("fd_central", "fd_midpoint"):
         raise ValueError(f"method: expected one of {list(ALL_METHODS)}, got {method!r}")
-    return _second_order_fd_trace(log, method.removeprefix("fd_"))
+    return fd_scheme_trace(log, method.removeprefix("fd_"))
 
 
 def _library_trace(log: SimulatedLog, method: str, estimator_kwargs: dict) -> OnlineTrace:
@@ -76,9 +81,14 @@ def _library_trace(log: SimulatedLog, method: str, estimator_kwargs: dict) -> On
     return OnlineTrace(log.t, pi, has, len(run.rejected_steps))
 
 
-def _second_order_fd_trace(log: SimulatedLog, scheme: str) -> OnlineTrace:
-    """Recursive QR + SDP over the FD rows of ``scheme`` ("central" or "midpoint"), an estimate
-    after each row once :data:`~paper.experiment.MIN_ROWS` rows are in."""
+def fd_scheme_trace(log: SimulatedLog, scheme: str) -> OnlineTrace:
+    """Recursive QR + SDP over the rows of :func:`adaptive.regressors.fd_regressor` for ``scheme``
+    (one of :data:`FD_TRACE_SCHEMES`), an estimate at every sample once
+    :data:`~paper.experiment.MIN_ROWS` rows are in.  With ``scheme="forward"`` it gives the
+    estimates of ``OnlineEstimator("fd")`` at every sample (tests/examples/test_reproduce_paper.py):
+    the second-order schemes are the same estimator with other rows."""
+    if scheme not in FD_TRACE_SCHEMES:
+        raise ValueError(f"scheme: expected one of {FD_TRACE_SCHEMES}, got {scheme!r}")
     n = len(log.t)
     pi = np.zeros((n, 10))
     has = np.zeros(n, dtype=bool)
@@ -91,7 +101,7 @@ def _second_order_fd_trace(log: SimulatedLog, scheme: str) -> OnlineTrace:
             continue
         res = solver.solve_recursive(qr)
         if res.ok and not res.rank_deficient:
-            k = node + 1  # central row k needs V_{k+1}; midpoint row k needs V_{k+1}: known at t_{k+1}
+            k = node + 1  # the row at node k needs V_{k+1}: known at t_{k+1}
             pi[k], has[k] = res.pi, True
     # a sample completing no row keeps the previous estimate (as the online estimator does)
     for k in range(1, n):

@@ -70,7 +70,7 @@ def plot_table(results: dict[str, SetResult], config: Config, path: Path) -> Non
         med, lo, hi = median_iqr(res.ratios())
         ax.bar(x, med, color="tab:gray", alpha=0.6, label=f"reproduced (median, IQR, {config.seeds} seeds)")
         ax.errorbar(x, med, yerr=[med - lo, hi - med], fmt="none", color="k", capsize=3)
-        ax.plot(x, [s[0] for s in DESIGN_RATIOS[name]], "o", color="tab:green", label="ESTIMATOR_SPEC §9")
+        ax.plot(x, [s[0] for s in DESIGN_RATIOS[name]], "o", color="tab:green", label="design reference")
         if PAPER_RATIOS[name] is not None:
             ax.plot(x, PAPER_RATIOS[name], "x", color="tab:red", ms=9, mew=2, label="paper Table I")
         ax.axhline(10.0, color="gray", ls=":", lw=1)

@@ -43,13 +43,13 @@ TEMPLATES: dict[str, str] = {
     "bias_exceptions": " (the exceptions, where the noise shows: {exceptions})",
     "bias_sweep": (
         " Over amplitude × {{{amplitudes}}} and frequency × {{{frequencies}}} of the main-set excitation "
-        "the noise-free ratio spans {spans} (spec §9: {reference_spans})."
+        "the noise-free ratio spans {spans} (design reference: {reference_spans})."
     ),
     "set_iii": (
         "**Set (iii): {gain}.** The median inertia ratio is {inertia}× (paper {paper_inertia}×): the small "
         "body translates fast, and DQVI's truncation error contains a rotation–translation coupling term "
-        "that exists only in the discretization (spec §3.5) and dominates its torque rows. It is a "
-        "truncation error: noise-free, DQVI's inertia error is {dqvi_noise_free} and DQVI4's "
+        "that exists only in the discretization (docs/dqvi.md#regressor-rows) and dominates its torque "
+        "rows. It is a truncation error: noise-free, DQVI's inertia error is {dqvi_noise_free} and DQVI4's "
         "{dqvi4_noise_free}. Its CoM and mass still gain {com}× and {mass}×."
     ),
     "beside_paper": (
@@ -60,14 +60,14 @@ TEMPLATES: dict[str, str] = {
     "pattern": "Qualitatively the pattern agrees ({same}). ",
     "noise_x10": (
         " With the noise × 10, set (ii) gives {ratios} (paper {paper}): more noise moves every ratio "
-        "toward 1, so the paper's small CoM ratios suggest a higher effective noise than §7's reading of "
-        "its densities."
+        "toward 1, so the paper's small CoM ratios suggest a higher effective noise than this reading of "
+        "its densities (docs/experiments.md#noise-model)."
     ),
     "second_order": (
         "**The gain is against a first-order baseline.** A second-order FD with the same measured twists "
         "is a much stronger baseline{inertia_note}. Error ratio FD/DQVI (inertia / CoM / mass, range over "
         "the four sets; below 1 the FD is better): noise-free FD central {central}, FD midpoint "
-        "{midpoint}; with the §7 noise (medians) FD central {central_noisy}, FD midpoint "
+        "{midpoint}; with the paper's noise (medians) FD central {central_noisy}, FD midpoint "
         "{midpoint_noisy}. DQVI's practical advantage is that it needs **only poses** (no twist "
         "measurement, no differentiation of velocities)."
     ),
@@ -76,14 +76,15 @@ TEMPLATES: dict[str, str] = {
         "and mass"
     ),
     "dqvi4": (
-        "**DQVI4 removes the bias.** The Richardson-extrapolated DQVI (spec §11, still poses only) is "
-        "fourth-order: noise-free final errors ≤ {noise_free_max} over all sets and groups (main "
-        "{noise_free_main}). With the §7 noise it becomes noise-limited: its median error is up to "
+        "**DQVI4 removes the bias.** The Richardson-extrapolated DQVI (docs/richardson.md, still poses "
+        "only) is fourth-order: noise-free final errors ≤ {noise_free_max} over all sets and groups (main "
+        "{noise_free_main}). With the paper's noise it becomes noise-limited: its median error is up to "
         "{gain_max}× below DQVI's (main {dqvi4_main} vs {dqvi_main}){no_gain} That floor is the data's: "
-        "the Cramér–Rao bound of the §7 wrench noise on these motions (adaptive.information) predicts "
-        "median errors of {bound_main} on the main set, and DQVI4's medians are {bound_lo}–{bound_hi}× "
-        "the bound over all sets and groups (a median of {n_seeds} seeds scatters around its prediction: "
-        "by ≈ ±40 % for one parameter like the mass, a half-normal error)."
+        "the Cramér–Rao bound of the paper's wrench noise on these motions "
+        "(docs/information.md#cramer-rao-bound) predicts median errors of {bound_main} on the main set, "
+        "and DQVI4's medians are {bound_lo}–{bound_hi}× the bound over all sets and groups (a median of "
+        "{n_seeds} seeds scatters around its prediction: by ≈ ±40 % for one parameter like the mass, a "
+        "half-normal error)."
     ),
     "dqvi4_no_gain": ", and no better where DQVI was already at the noise floor ({where}).",
 }

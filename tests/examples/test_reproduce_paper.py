@@ -1,7 +1,9 @@
-"""Smoke and correctness tests of examples/reproduce_paper.py (quick configuration).
+"""Smoke and correctness tests of examples/reproduce_paper.py and its package examples/paper
+(quick configuration).
 
-The expected numbers come from ESTIMATOR_SPEC §7/§9 (written out here, not imported from the
-script, so a wrong constant in the script is caught too) and from independent computations.
+The expected numbers are the design reference values and the issue 4 targets of
+examples/paper/reference.json (read here with ``json``, independently of the package's loader,
+which is checked against it) and independent computations.
 """
 
 from __future__ import annotations
@@ -18,18 +20,27 @@ import pytest
 from adaptive.inertia import InertialParameters
 from adaptive.regressors import fd_regressor
 from adaptive.robots import PAPER_MAIN, PAPER_SET_III
+from adaptive.signals import paper_noise
 
 pytest.importorskip("matplotlib")
 
-SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "reproduce_paper.py"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+SCRIPT = EXAMPLES / "reproduce_paper.py"
+REFERENCE = json.loads((EXAMPLES / "paper" / "reference.json").read_text(encoding="utf-8"))
 
-#: ESTIMATOR_SPEC §9, "ours noise-free": FD forward / DQVI (inertia, CoM, mass).
-SPEC_NOISE_FREE_RATIOS = {
-    "main": (1.92, 22.7, 6.39),
-    "(i)": (9.75, 50.5, 211.0),
-    "(ii)": (2.86, 52.4, 41.7),
-    "(iii)": (0.74, 195.0, 20.0),
-}
+#: Design reference values: noise-free FD forward / DQVI (inertia, CoM, mass).
+NOISE_FREE_RATIOS = REFERENCE["design"]["ratios_noise_free"]
+#: Design reference values: noise-free DQVI4 final errors, main set.
+DQVI4_NOISE_FREE_MAIN = REFERENCE["design"]["dqvi4_noise_free_main"]
+#: Issue 4 targets: smoothed pose-only estimate, all groups, at 30 s.
+POSE_NOISE_TARGETS = REFERENCE["targets"]["pose_noise_max_group_error"]
+
+
+def _package_module(name: str):
+    """``examples/paper/<name>.py`` (the package the script puts on its path)."""
+    if str(EXAMPLES) not in sys.path:
+        sys.path.insert(0, str(EXAMPLES))
+    return importlib.import_module(f"paper.{name}")
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +68,8 @@ def test_quick_run_writes_every_output(quick_run):
     md = (out / "table1.md").read_text()
     for row in ("| main |", "| (i) |", "| (ii) |", "| (iii) |"):
         assert row in md
-    for heading in ("Table I", "Absolute final errors", "## Checks against ESTIMATOR_SPEC §9", "## Reading"):
+    headings = ("Table I", "Absolute final errors", "## Checks against the design reference", "## Reading")
+    for heading in headings:
         assert heading in md
     results = json.loads((out / "results.json").read_text())
     assert results["config"] == {"seeds": 2, "duration_s": 30.0, "h": 0.05}
@@ -65,36 +77,68 @@ def test_quick_run_writes_every_output(quick_run):
         for method in ("dqvi", "dqvi4", "fd_forward", "fd_central"):
             errors = np.array(s["noisy_errors"][method])
             assert errors.shape == (2, 3) and np.all(np.isfinite(errors)) and np.all(errors > 0)
-        assert s["rejected_steps"] == 0  # body-scaled §7 excitation: |ω| h ≤ 0.1 rad
+        assert s["rejected_steps"] == 0  # body-scaled excitation: |ω| h ≤ 0.1 rad
 
 
-def test_noise_free_ratios_match_spec(quick_run):
-    """Deterministic part of Table I: the noise-free FD-forward/DQVI ratios of §9 within 10 %."""
+def test_report_cites_only_the_repository(quick_run):
+    """The generated report points at docs/ pages, never at design notes outside the repository."""
+    _, out = quick_run
+    md = (out / "table1.md").read_text()
+    assert "ESTIMATOR_SPEC" not in md and "ARCHITECTURE" not in md and "§" not in md
+    assert "docs/experiments.md" in md
+
+
+def test_noise_free_ratios_match_the_design_reference(quick_run):
+    """Deterministic part of Table I: the noise-free FD-forward/DQVI ratios within 10 %."""
     _, out = quick_run
     results = json.loads((out / "results.json").read_text())
-    for name, expected in SPEC_NOISE_FREE_RATIOS.items():
+    for name, expected in NOISE_FREE_RATIOS.items():
         got = results["sets"][name]["ratio_fd_forward_over_dqvi"]["noise_free"]
         np.testing.assert_allclose(got, expected, rtol=0.10, err_msg=name)
 
 
 def test_dqvi4_noise_free_errors_are_fourth_order_small(quick_run):
-    """§11: noise-free DQVI4 on the main set 2.9e-6 / 5.8e-6 / 1.3e-6 (within 10 %)."""
+    """Noise-free DQVI4 on the main set: the design reference errors within 10 %."""
     _, out = quick_run
     results = json.loads((out / "results.json").read_text())
     got = results["sets"]["main"]["noise_free_errors"]["dqvi4"]
-    np.testing.assert_allclose(got, (2.9e-6, 5.8e-6, 1.3e-6), rtol=0.10)
+    np.testing.assert_allclose(got, DQVI4_NOISE_FREE_MAIN, rtol=0.10)
 
 
-def test_simulated_noise_has_the_section7_statistics(rp):
-    """Wrench noise std 1e-3/√h on every measured W_k; noise-free logs carry the commanded wrench."""
+def test_reference_loader_matches_the_json():
+    """The package's typed constants are the JSON's numbers (the script and this test share them)."""
+    reference = _package_module("reference")
+    design = REFERENCE["design"]
+    for name, v in REFERENCE["paper"]["ratios"].items():
+        assert reference.PAPER_RATIOS[name] == (None if v is None else tuple(v))
+    for name, v in design["ratios_median_q25_q75"].items():
+        assert reference.DESIGN_RATIOS[name] == tuple(tuple(x) for x in v)
+    for name, v in design["ratios_noise_free"].items():
+        assert reference.DESIGN_RATIOS_NOISE_FREE[name] == tuple(v)
+    for name, per in design["abs_errors_median"].items():
+        assert reference.DESIGN_ABS_ERRORS[name] == {m: tuple(v) for m, v in per.items()}
+    for name, key in (
+        ("DESIGN_SWEEP_SPANS", "sweep_ratio_spans_noise_free"),
+        ("DESIGN_MIDPOINT_SPANS", "midpoint_ratio_spans"),
+    ):
+        assert getattr(reference, name) == {g: tuple(v) for g, v in design[key].items()}
+    assert reference.DESIGN_NOISE_X10_SET_II == tuple(design["noise_x10_set_ii_ratios"])
+    assert reference.AGREEMENT_RTOL == design["agreement_rtol"] == 0.10
+    assert set(REFERENCE["provenance"]) == {"paper", "design", "targets"}
+
+
+def test_simulated_noise_has_the_paper_statistics(rp):
+    """Wrench noise std 1e-3/√h on every measured W_k (docs/experiments.md#noise-model);
+    noise-free logs carry the commanded wrench."""
     h = 0.05
+    std = paper_noise(h).wrench
     clean = rp.simulate_log(PAPER_MAIN, None)
     noisy = rp.simulate_log(PAPER_MAIN, 3)
     assert clean.poses.shape == (601, 7) and clean.twists.shape == (601, 6)
     np.testing.assert_array_equal(clean.wrenches[:-1], clean.commanded)
     noise = noisy.wrenches[:-1] - noisy.commanded
-    assert abs(noise.std() / (1e-3 / math.sqrt(h)) - 1.0) < 0.05  # 3600 samples: SE ≈ 1.2 %
-    assert abs(noise.mean()) < 4 * 4.47e-3 / math.sqrt(noise.size)
+    assert abs(noise.std() / std - 1.0) < 0.05  # 3600 samples: SE ≈ 1.2 %
+    assert abs(noise.mean()) < 4 * std / math.sqrt(noise.size)
     # process noise: same commanded wrench, slightly different trajectory (not the same one)
     np.testing.assert_array_equal(noisy.commanded, clean.commanded)
     drift = np.abs(noisy.poses[:, :3] - clean.poses[:, :3]).max()
@@ -135,6 +179,23 @@ def test_fd_central_online_estimate_ends_at_the_batch_least_squares(rp):
     assert trace.has_estimate[first:].all()
 
 
+def test_composed_fd_forward_is_the_online_estimator(rp):
+    """The composed FD estimator (fd_regressor rows, recursive QR + SDP) with the forward scheme
+    gives OnlineEstimator("fd")'s estimate at every sample: the second-order baselines differ from
+    the library's FD estimator only in their rows."""
+    fd_scheme_trace = _package_module("estimators").fd_scheme_trace
+    log = rp.simulate_log(PAPER_MAIN, 0, duration_s=10.0)
+    composed = fd_scheme_trace(log, "forward")
+    online = rp.online_trace(log, "fd_forward")
+    np.testing.assert_array_equal(composed.has_estimate, online.has_estimate)
+    scale = np.abs(online.final_pi).max()
+    np.testing.assert_allclose(composed.pi, online.pi, rtol=0, atol=1e-10 * scale)
+    with pytest.raises(ValueError, match="scheme"):
+        fd_scheme_trace(log, "backward")
+    with pytest.raises(ValueError, match="method"):
+        rp.online_trace(log, "fd_backward")
+
+
 def test_bad_seed_count_is_a_usage_error(rp):
     with pytest.raises(SystemExit) as exc:
         rp.main(["--seeds", "0", "--out", "/nonexistent/never-written"])
@@ -142,9 +203,6 @@ def test_bad_seed_count_is_a_usage_error(rp):
 
 
 # ----------------------------------------------------------------------------- beyond the paper
-#: Issue 4 targets (written out here): smoothed pose-only estimate, all groups, at 30 s.
-POSE_NOISE_TARGETS = {"1 mm / 0.1°": 0.03, "0.1 mm / 0.01°": 0.005}
-
 
 def test_quick_run_has_the_beyond_the_paper_tables(quick_run):
     _, out = quick_run
@@ -164,7 +222,8 @@ def test_quick_run_has_the_beyond_the_paper_tables(quick_run):
         raw = np.array(pose[level]["dqvi4_none"])
         assert auto.shape == (1, 3) and np.all(np.isfinite(auto))
         assert np.all(auto <= target), (level, auto)
-        # raw noisy poses: errors-in-variables shrink the estimate (ESTIMATOR_SPEC §10), ≥ 10× worse
+        # raw noisy poses: errors-in-variables shrink the estimate, ≥ 10× worse
+        # (docs/smoothing.md#error-model)
         assert np.all(raw >= 10.0 * auto), (level, raw, auto)
         window = pose[level]["window"][0]
         assert window == int(window) and window % 2 == 1 and window > 3
