@@ -11,6 +11,7 @@ The package behind ``python examples/reproduce_paper.py``, one job per module:
 * :mod:`paper.reading` — the prose of the report, a template with the numbers filled in;
 * :mod:`paper.report` — the Markdown tables, the report and ``results.json``;
 * :mod:`paper.figures` — the figures;
+* :mod:`paper.numbers` — number formatting and summary statistics;
 * :mod:`paper.cli` — the command line.
 
 The experiments are those of docs/experiments.md; the report is docs/table1.md.

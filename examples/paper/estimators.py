@@ -12,6 +12,7 @@ rows) through :class:`~adaptive.recursive.RecursiveQR` and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,12 +53,13 @@ class OnlineTrace:
 
     @property
     def final_pi(self) -> FloatArray:
+        """The estimate π (10,) at the last sample; ValueError if there is none."""
         if not self.has_estimate[-1]:
             raise ValueError("trace: no estimate at the final sample")
         return self.pi[-1]
 
 
-def online_trace(log: SimulatedLog, method: str, **estimator_kwargs) -> OnlineTrace:
+def online_trace(log: SimulatedLog, method: str, **estimator_kwargs: Any) -> OnlineTrace:
     """The online estimate after every sample of ``log`` for ``method`` (see the module doc);
     ``estimator_kwargs`` go to :class:`~adaptive.estimator.OnlineEstimator` (dqvi, dqvi4, fd_forward;
     the composed FD-central/midpoint estimator forms every row)."""
@@ -68,7 +70,7 @@ def online_trace(log: SimulatedLog, method: str, **estimator_kwargs) -> OnlineTr
     return fd_scheme_trace(log, method.removeprefix("fd_"))
 
 
-def _library_trace(log: SimulatedLog, method: str, estimator_kwargs: dict) -> OnlineTrace:
+def _library_trace(log: SimulatedLog, method: str, estimator_kwargs: dict[str, Any]) -> OnlineTrace:
     n = len(log.t)
     pi = np.zeros((n, 10))
     has = np.zeros(n, dtype=bool)

@@ -77,6 +77,12 @@ class Config:
     #: also run the excitation sweep and the noise × 10 runs
     sweep: bool = True
 
+    def __post_init__(self) -> None:
+        if not (isinstance(self.seeds, int) and self.seeds >= 1):
+            raise ValueError(f"seeds: expected a positive number of noise seeds, got {self.seeds!r}")
+        if not (math.isfinite(self.h) and self.h > 0.0):
+            raise ValueError(f"h: expected a positive sample period in seconds, got {self.h!r}")
+
 
 @dataclass(frozen=True, eq=False)
 class SimulatedLog:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,12 +30,12 @@ def fmt_median_iqr(med: float, lo: float, hi: float) -> str:
     return f"{fmt_g(med)} [{fmt_g(lo)}, {fmt_g(hi)}]"
 
 
-def fmt_triple(values) -> str:
+def fmt_triple(values: Iterable[float]) -> str:
     """Group values as ``a / b / c``."""
     return " / ".join(fmt_g(v) for v in values)
 
 
-def fmt_spans(lo, hi) -> str:
+def fmt_spans(lo: Iterable[float], hi: Iterable[float]) -> str:
     """Per-group spans as ``lo–hi / lo–hi / lo–hi``."""
     return " / ".join(f"{fmt_g(a)}–{fmt_g(b)}" for a, b in zip(lo, hi, strict=True))
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive.inertia import InertialParameters
 from adaptive.information import cramer_rao_bound, predicted_group_errors
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import (
@@ -44,6 +45,12 @@ SWEEP_FREQUENCIES = (0.5, 1.0, 2.0)
 SWEEP_MAX_STEP_ROTATION = math.pi / 2
 
 
+def _set_params(name: str) -> InertialParameters:
+    if name not in SETS:
+        raise ValueError(f"name: expected one of the parameter sets {list(SETS)}, got {name!r}")
+    return SETS[name]
+
+
 @dataclass(eq=False)
 class SetResult:
     """Final group errors of one parameter set: ``noisy[method]`` (seeds, 3) and
@@ -66,13 +73,14 @@ class SetResult:
         return self.noisy[num] / self.noisy[den]
 
     def noise_free_ratio(self, num: str = "fd_forward", den: str = "dqvi") -> FloatArray:
+        """Noise-free accuracy ratios ``num error / den error`` (3,)."""
         return self.noise_free[num] / self.noise_free[den]
 
 
 def run_set(name: str, config: Config, keep_traces: bool = False) -> SetResult:
     """All Table I runs of one parameter set: noise-free and ``config.seeds`` noisy seeds (with
     ``keep_traces``, the per-sample traces of the noise-free run and of seed 0 are kept)."""
-    params = SETS[name]
+    params = _set_params(name)
     out = SetResult(name)
     log = simulate_log(params, None, config.duration_s, config.h)
     cov = cramer_rao_bound(params, log.twists, log.commanded, paper_noise(config.h).wrench)
@@ -130,7 +138,7 @@ def excitation_sweep(config: Config) -> dict[tuple[float, float], SweepPoint]:
 def noise_x10_ratios(config: Config, name: str = "(ii)", scale: float = 10.0) -> FloatArray:
     """Per-seed FD forward / DQVI ratios (seeds, 3) of set ``name`` with the noise × ``scale``
     (more noise moves every ratio toward 1)."""
-    params = SETS[name]
+    params = _set_params(name)
     out = []
     for seed in range(config.seeds):
         log = simulate_log(params, seed, config.duration_s, config.h, noise_scale=scale)

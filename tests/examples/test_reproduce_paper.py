@@ -203,6 +203,18 @@ def test_bad_seed_count_is_a_usage_error(rp):
     assert exc.value.code == 2
 
 
+def test_bad_experiment_input_names_the_argument(rp):
+    runs = _package_module("runs")
+    with pytest.raises(ValueError, match="seeds"):
+        rp.Config(seeds=0)
+    with pytest.raises(ValueError, match="h: expected a positive"):
+        rp.Config(h=-0.05)
+    with pytest.raises(ValueError, match="name: expected one of the parameter sets"):
+        runs.run_set("(iv)", rp.Config(seeds=1))
+    with pytest.raises(ValueError, match="duration_s"):
+        rp.simulate_log(PAPER_MAIN, None, duration_s=0.12)
+
+
 # ----------------------------------------------------------------------------- beyond the paper
 
 def test_quick_run_has_the_beyond_the_paper_tables(quick_run):
