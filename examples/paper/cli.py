@@ -16,12 +16,10 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from adaptive.robots import PAPER_MAIN
-
 from .beyond import BeyondConfig, change_detection_runs, pose_noise_errors
 from .checks import finding_checks, reference_checks
 from .experiment import SETS, Config
-from .figures import plot_parameter_errors, plot_table, write_small_png
+from .figures import write_figures, write_small_png
 from .report import beyond_markdown, report_markdown, results_json
 from .runs import excitation_sweep, noise_x10_ratios, run_set
 
@@ -87,20 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t_beyond = time.perf_counter() - t_beyond
     t_compute = time.perf_counter() - t0
 
-    plot_parameter_errors(
-        results["main"].traces_noise_free,
-        PAPER_MAIN,
-        "Fig. 4 style — main set, noise-free: relative error of each parameter (online, recursive QR + SDP)",
-        out_dir / "fig4_main_noise_free.png",
-    )
-    plot_parameter_errors(
-        results["main"].traces_seed0,
-        PAPER_MAIN,
-        "Fig. 5 style — main set, the paper's noise (seed 0): relative error of each parameter "
-        "(online, recursive QR + SDP)",
-        out_dir / "fig5_main_noisy.png",
-    )
-    plot_table(results, config, out_dir / "table1.png")
+    write_figures(results, config, out_dir)
     checks = reference_checks(results)
     findings = finding_checks(results, sweep, noise_x10)
     runtime = time.perf_counter() - t0

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptive.inertia import InertialParameters
+from adaptive.robots import PAPER_MAIN
 
 from .estimators import OnlineTrace, parameter_errors
 from .experiment import GROUPS, METHODS, PARAMETER_NAMES, Config
@@ -17,7 +18,7 @@ from .numbers import median_iqr
 from .reference import DESIGN_RATIOS, PAPER_RATIOS
 from .runs import SetResult
 
-__all__ = ["METHOD_COLORS", "plot_parameter_errors", "plot_table", "write_small_png"]
+__all__ = ["METHOD_COLORS", "plot_parameter_errors", "plot_table", "write_figures", "write_small_png"]
 
 METHOD_COLORS = {
     "dqvi": "tab:blue",
@@ -94,6 +95,25 @@ def plot_table(results: dict[str, SetResult], config: Config, path: Path) -> Non
             ax.legend(fontsize=7, loc="upper left")
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def write_figures(results: dict[str, SetResult], config: Config, out_dir: Path) -> None:
+    """``fig4_main_noise_free.png``, ``fig5_main_noisy.png`` and ``table1.png`` in ``out_dir``
+    (the main set's traces must have been kept)."""
+    plot_parameter_errors(
+        results["main"].traces_noise_free,
+        PAPER_MAIN,
+        "Fig. 4 style — main set, noise-free: relative error of each parameter (online, recursive QR + SDP)",
+        out_dir / "fig4_main_noise_free.png",
+    )
+    plot_parameter_errors(
+        results["main"].traces_seed0,
+        PAPER_MAIN,
+        "Fig. 5 style — main set, the paper's noise (seed 0): relative error of each parameter "
+        "(online, recursive QR + SDP)",
+        out_dir / "fig5_main_noisy.png",
+    )
+    plot_table(results, config, out_dir / "table1.png")
 
 
 def write_small_png(src: Path, dst: Path) -> None:

@@ -16,6 +16,7 @@ from .beyond import (
     POSE_NOISE_ROWS,
     POSE_NOISE_TARGETS,
     RECOVERY_TARGET_S,
+    RECOVERY_TOL,
     T_GRASP_S,
     T_RELEASE_S,
     BeyondConfig,
@@ -121,24 +122,20 @@ def _stat(values: list[float | None], scale: float = 1.0) -> str:
     return txt + (f", {missing} missing" if missing else "")
 
 
-def beyond_markdown(pose: dict[str, dict[str, FloatArray]], changes: dict, config: BeyondConfig) -> str:
-    """The "beyond the paper" section: pose-noise table and change-detection table."""
+def _percent(fraction: float) -> str:
+    return f"{100.0 * fraction:g} %"
+
+
+def _pose_noise_section(pose: dict[str, dict[str, FloatArray]], config: BeyondConfig) -> list[str]:
+    targets = ", ".join(f"≤ {_percent(t)} at {label}" for label, t in POSE_NOISE_TARGETS.items())
     lines = [
-        "## Beyond the paper",
-        "",
-        "Conditions the paper does not treat (issue 4), on data from `FreeFlyer-v0` itself (its integrator, "
-        "its momentum-conserving grasp/release, its pose sensor and disturbance models): main set, the "
-        "paper's excitation from rest, h = 0.05 s, the paper's noise as wrench measurement noise on the "
-        "commanded wrench the estimators get and as the env's acceleration disturbance. The estimators "
-        "get only `(t, measured pose, commanded wrench)` (FD also the twists below), never the env's events.",
-        "",
         f"**Pose noise** (30 s; white pose noise from the env's sensor model, `position_noise_std` per axis "
         "and `attitude_noise_std` per body axis; final online estimate; group errors in %, median (max) "
         "over "
         f'{config.pose_seeds} seeds). `smooth="auto"` decides on a Savitzky–Golay window on the manifold '
         "from the first 10 s; FD forward gets body twists differentiated from the same noisy poses "
         "(`adaptive.smoothing.twists_from_poses`, the window DQVI4 chose) so the comparison stays fair. "
-        "Issue 4 targets for the smoothed estimator: ≤ 3 % at 1 mm / 0.1°, ≤ 0.5 % at 0.1 mm / 0.01°.",
+        f"Issue 4 targets for the smoothed estimator: {targets}.",
         "",
         "| pose noise | estimator | window [samples] | inertia [%] | CoM [%] | mass [%] | target met |",
         "|---|---|---|---|---|---|---|",
@@ -152,17 +149,22 @@ def beyond_markdown(pose: dict[str, dict[str, FloatArray]], changes: dict, confi
             cells = " | ".join(f"{fmt_g(m)} ({fmt_g(x)})" for m, x in zip(med, mx, strict=True))
             ok = "yes" if np.all(med <= 100.0 * POSE_NOISE_TARGETS[label]) else "no"
             lines.append(f"| {label} | {name} | {'none' if key == 'dqvi4_none' else wtxt} | {cells} | {ok} |")
+    return lines
+
+
+def _payload_section(changes: dict, config: BeyondConfig) -> list[str]:
     n_ev = config.event_seeds
-    lines += [
-        "",
+    lines = [
         f"**Payload grasp and release** (DQVI4, `detect_changes=True`, exact poses, the paper's noise; a "
         f"{PAYLOAD_MASS_KG:g} kg 0.1 m cube with its CoM at "
         f"({', '.join(f'{c:g}' for c in PAYLOAD_COM_B)}) m in "
         f"B grasped at {T_GRASP_S:g} s and released at {T_RELEASE_S:g} s; median (max) over {n_ev} seeds). "
-        "Detection delay: first confirmed change after the event; time to 1 %: from the event until all "
-        "three group errors stay below 1 %. Issue 4 targets: ≤ 0.2 s and ≤ 2.5 s.",
+        f"Detection delay: first confirmed change after the event; time to {_percent(RECOVERY_TOL)}: from "
+        f"the event until all three group errors stay below {_percent(RECOVERY_TOL)}. Issue 4 targets: "
+        f"≤ {DETECTION_TARGET_S:g} s and ≤ {RECOVERY_TARGET_S:g} s.",
         "",
-        "| event | detection delay [s] | time to 1 % [s] | extra detections | targets met |",
+        f"| event | detection delay [s] | time to {_percent(RECOVERY_TOL)} [s] | extra detections "
+        "| targets met |",
         "|---|---|---|---|---|",
     ]
     for kind, rows in changes["events"].items():
@@ -185,6 +187,24 @@ def beyond_markdown(pose: dict[str, dict[str, FloatArray]], changes: dict, confi
             for s, c in changes["false_detections"].items()
         )
         + ". (benchmarks/bench_changes.py and bench_pose_noise.py run the same cases over more seeds.)",
+    ]
+    return lines
+
+
+def beyond_markdown(pose: dict[str, dict[str, FloatArray]], changes: dict, config: BeyondConfig) -> str:
+    """The "beyond the paper" section: pose-noise table and change-detection table."""
+    lines = [
+        "## Beyond the paper",
+        "",
+        "Conditions the paper does not treat (issue 4), on data from `FreeFlyer-v0` itself (its integrator, "
+        "its momentum-conserving grasp/release, its pose sensor and disturbance models): main set, the "
+        "paper's excitation from rest, h = 0.05 s, the paper's noise as wrench measurement noise on the "
+        "commanded wrench the estimators get and as the env's acceleration disturbance. The estimators "
+        "get only `(t, measured pose, commanded wrench)` (FD also the twists below), never the env's events.",
+        "",
+        *_pose_noise_section(pose, config),
+        "",
+        *_payload_section(changes, config),
     ]
     return "\n".join(lines)
 
