@@ -191,16 +191,9 @@ class ConsistentLeastSquares:
         self._newton = ActiveSetNewton(eps, self.newton_max_iter)  # holds the last multiplier μ
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
-        self._counts = dict.fromkeys(("ls", "active_set", "sdp", "failed"), 0)
-
-    @property
-    def solve_counts(self) -> dict[str, int]:
-        """Solves since construction by how they were answered (``"ls"``, ``"active_set"``,
-        ``"sdp"``) and how many of them ``"failed"`` (a copy; :meth:`reset` keeps the counts)."""
-        return dict(self._counts)
 
     # Pickling: clarabel's solver and settings objects cannot be pickled, and the Newton work
-    # arrays are views of one another; store the arguments, the warm-start state and the counts,
+    # arrays are views of one another; store the arguments and the warm-start state,
     # rebuild the rest (clarabel's instance at its next solve, which fixes its equilibration anew).
     def __getstate__(self) -> dict[str, Any]:
         settings = {
@@ -214,7 +207,6 @@ class ConsistentLeastSquares:
             "polish": self.polish,
             "settings": settings,
             "warm": (self._last_u, self._last_pi, self._newton.last_mu),
-            "counts": dict(self._counts),
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -226,7 +218,6 @@ class ConsistentLeastSquares:
             eps, lambda_tol, rcond_tol, active_set, settings, state["newton_max_iter"], state["polish"]
         )
         self._last_u, self._last_pi, self._newton.last_mu = state["warm"]
-        self._counts.update(state.get("counts", {}))
 
     def reset(self) -> None:
         """Forget the warm-start state (last answer, its face and multiplier; the default prior
@@ -278,10 +269,7 @@ class ConsistentLeastSquares:
             lam = self.lambda_min(pi) if pi is not None else math.nan
         if pi is not None and lam is not None and not (lam >= self.eps - self.lambda_tol):
             pi, status = None, ConsistentLSStatus.FAILED
-        counts = self._counts
-        counts[by] += 1
         if status is ConsistentLSStatus.FAILED:
-            counts["failed"] += 1
             pi = None
             obj = math.nan
         else:
@@ -313,7 +301,6 @@ class ConsistentLeastSquares:
         if self.is_consistent(ls.pi):
             self._last_u = None
             self._last_pi = ls.pi
-            self._counts["ls"] += 1
             return ConsistentLSResult(
                 ls.pi,
                 ConsistentLSStatus.SOLVED,

@@ -383,30 +383,8 @@ def test_method_clarabel_is_a_public_choice_on_both_entry_points():
         ConsistentLeastSquares().solve_recursive(qr, method="newton")
 
 
-def test_solve_counts_count_every_solve_by_path():
-    rng = np.random.default_rng(20)
-    solver = ConsistentLeastSquares()
-    assert solver.solve_counts == {"ls": 0, "active_set": 0, "sdp": 0, "failed": 0}
-    H, T = multisine_rows(rng, 60, PAPER_MAIN.pi, 4.47e-3)
-    R, z = economy_qr(H, T)
-    solver.solve(R, z)
-    qr = RecursiveQR()
-    qr.update(H, T)
-    solver.solve_recursive(qr)
-    R_bad, z_bad = inconsistent_problem(rng, 0)
-    assert solver.solve(R_bad, z_bad).solved_by == "active_set"
-    solver.solve(R_bad, z_bad, method="clarabel")
-    solver.reset()  # keeps the counts
-    assert solver.solve_counts == {"ls": 2, "active_set": 1, "sdp": 1, "failed": 0}
-    settings = default_clarabel_settings()
-    settings.max_iter = 1
-    failing = ConsistentLeastSquares(settings=settings, active_set=False)
-    assert not failing.solve(R_bad, z_bad).ok
-    assert failing.solve_counts == {"ls": 0, "active_set": 0, "sdp": 1, "failed": 1}
-
-
 def test_pickled_solver_continues_the_stream_identically():
-    """Pickling keeps the options, the counts and the warm start (last answer, face, multiplier):
+    """Pickling keeps the options and the warm start (last answer, face, multiplier):
     the LS and Newton paths continue bit for bit.  (clarabel's instance is rebuilt at its next
     solve, which fixes its equilibration anew: its answers agree only to its tolerances.)"""
     rng = np.random.default_rng(21)
@@ -418,7 +396,6 @@ def test_pickled_solver_continues_the_stream_identically():
         qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
         solver.solve_recursive(qr)
     clone = pickle.loads(pickle.dumps(solver))
-    assert clone.solve_counts == solver.solve_counts
     assert (clone.polish, clone.newton_max_iter, clone.eps) == (False, 6, solver.eps)
     for k in range(40, 80):
         qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
