@@ -1,8 +1,9 @@
 """Per-call latency of the estimator's least-squares back end: RecursiveQR.update, the LS solve and
 consistency check, ConsistentLeastSquares.solve, and cvxpy (with Parameters) on the same SDP.
 
-Two streams of 6-row Newton–Euler blocks on a smooth multisine twist (h = 0.05 s, wrench noise
-4.47e-3 as in ESTIMATOR_SPEC §7), fed one block per control step:
+Three streams of 6-row Newton–Euler blocks on a smooth multisine twist (h = 0.05 s, the paper's
+wrench noise ``adaptive.signals.paper_noise(h).wrench``, docs/experiments.md#noise-model), fed one
+block per control step:
 
   (a) consistent: data from the paper's main body, so the LS solution is consistent (the SDP is
       skipped after the Cholesky test);
@@ -30,6 +31,7 @@ from adaptive.recursive import RecursiveQR
 from adaptive.rigid_body import newton_euler_regressor
 from adaptive.robots import PAPER_MAIN
 from adaptive.sdp import ConsistentLeastSquares
+from adaptive.signals import paper_noise
 
 H_STEP = 0.05
 WARMUP = 40  # steps before timing (R becomes full rank after 2)
@@ -44,7 +46,7 @@ def stream(n_steps: int, pi_true: np.ndarray, seed: int) -> tuple[np.ndarray, np
     arg = 2.0 * np.pi * freq * t + np.array([0.0, 1.1, 2.3, 0.5, 1.9, 3.1])
     twist, twist_dot = amp * np.sin(arg), amp * 2.0 * np.pi * freq * np.cos(arg)
     Y = newton_euler_regressor(twist[:, :3], twist[:, 3:], twist_dot[:, :3], twist_dot[:, 3:])
-    W = Y @ pi_true + 4.47e-3 * rng.standard_normal((n_steps, 6))
+    W = Y @ pi_true + paper_noise(H_STEP).wrench * rng.standard_normal((n_steps, 6))
     return Y, W
 
 

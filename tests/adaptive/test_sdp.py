@@ -23,9 +23,11 @@ from adaptive.sdp import (
 )
 from adaptive.sdp_clarabel import ClarabelProblem
 from adaptive.sdp_newton import ActiveSetNewton
+from adaptive.signals import paper_noise
 
 EPS = 1e-6
 H_STEP = 0.05
+NOISE = paper_noise(H_STEP).wrench
 
 
 def multisine_rows(rng: np.random.Generator, n_steps: int, pi_true: np.ndarray, noise_std: float):
@@ -136,7 +138,7 @@ def test_t9_consistent_data_sdp_returns_ls():
     solver = ConsistentLeastSquares(eps=EPS)
     for i in range(10):
         truth = (PAPER_MAIN if i % 2 else PAPER_SET_I).pi
-        H, T = multisine_rows(rng, 200, truth, 4.47e-3)
+        H, T = multisine_rows(rng, 200, truth, NOISE)
         R, z = economy_qr(H, T)
         pi_lstsq, *_ = np.linalg.lstsq(H, T, rcond=None)
         res = solver.solve(R, z)
@@ -313,7 +315,7 @@ def test_solve_recursive_matches_solve_on_all_paths():
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0
     for truth, expected_by in ((PAPER_MAIN.pi, "ls"), (bad, "active_set")):
-        H, T = multisine_rows(rng, 60, truth, 4.47e-3)
+        H, T = multisine_rows(rng, 60, truth, NOISE)
         qr = RecursiveQR()
         for k in range(60):
             qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
@@ -368,7 +370,7 @@ def test_method_clarabel_is_a_public_choice_on_both_entry_points():
     rng = np.random.default_rng(19)
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0
-    H, T = multisine_rows(rng, 60, bad, 4.47e-3)
+    H, T = multisine_rows(rng, 60, bad, NOISE)
     qr = RecursiveQR()
     for k in range(60):
         qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
