@@ -374,7 +374,7 @@ class ConsistentLeastSquares:
         if self.active_set:
             Ru = Rf if lower_is_zero else Rf * _TRIU_MASK  # entries below the diagonal are ignored
             RuT = Ru.T
-            G, Rtz = RuT.dot(Ru), RuT.dot(z)  # (ndarray.dot: ≈ 1 µs cheaper per call than @ on these)
+            G, Rtz = RuT.dot(Ru), RuT.dot(z)  # (ndarray.dot: cheaper than @ on small arrays)
             newton = self._newton.try_faces(G, Rtz, Rf, pi_ls, self._last_u, self._last_pi)
             if newton is not None:
                 pi, U, iters, lam0 = newton

@@ -2,8 +2,9 @@
 
 For random (R, z), including data generated from inconsistent "truths", heavy noise,
 rank-deficient R (zero or nearly collinear columns, R = 0) and badly scaled R, the result is
-either ``ok`` with ``λ_min(P(π)) ≥ ε − lambda_tol`` (checked here with the independent
-``adaptive.inertia`` implementation), or ``failed`` with ``pi`` None.  Both solver paths.
+either ``ok`` with ``λ_min(P(π)) ≥ ε − lambda_tol`` (checked here with numpy's eigenvalues of
+:func:`adaptive.inertia.pseudo_inertia`, independent of the solver's own λ_min and Cholesky test),
+or ``failed`` with ``pi`` None.  Both solver paths.
 """
 
 from __future__ import annotations
