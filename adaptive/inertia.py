@@ -37,6 +37,7 @@ __all__ = [
     "is_pd_pseudo_inertia",
     "pseudo_inertia",
     "pseudo_inertia_basis",
+    "pseudo_inertia_lambda_min",
 ]
 
 #: Default margin ε of the consistency test ``P(π) ⪰ ε I`` (units of π), see docs/consistency.md#the-sdp.
@@ -83,6 +84,12 @@ def pseudo_inertia(pi: ArrayLike, *, check: bool = True) -> FloatArray:
             [hx, hy, hz, m],
         ]
     )
+
+
+def pseudo_inertia_lambda_min(pi: ArrayLike, *, check: bool = True) -> float:
+    """``λ_min(P(π))`` (LAPACK ``syevd`` through numpy); positive iff π is physically consistent.
+    ``check`` as in :func:`pseudo_inertia`."""
+    return float(np.linalg.eigvalsh(pseudo_inertia(pi, check=check))[0])
 
 
 def pseudo_inertia_basis() -> FloatArray:
@@ -234,7 +241,7 @@ class InertialParameters:
 
     def min_pseudo_inertia_eigenvalue(self) -> float:
         """``λ_min(P(π))``; positive iff the parameters are physically consistent."""
-        return float(np.linalg.eigvalsh(self.pseudo_inertia())[0])
+        return pseudo_inertia_lambda_min(self.pi, check=False)
 
     def is_physically_consistent(self, eps: float = 0.0) -> bool:
         """True iff ``P(π) − eps I`` is positive definite (:func:`is_pd_pseudo_inertia`)."""

@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import blas, lapack
 
-from adaptive.inertia import CONSISTENCY_EPS, is_pd_pseudo_inertia, pseudo_inertia
+from adaptive.inertia import CONSISTENCY_EPS, is_pd_pseudo_inertia, pseudo_inertia_lambda_min
 from adaptive.recursive import RecursiveQR
 from adaptive.sdp_clarabel import (
     SVEC_I4,
@@ -87,6 +87,13 @@ _dtrcon = lapack.dtrcon
 _dsyev = lapack.dsyev
 _dtrmv = blas.dtrmv
 _TRIU_MASK = np.triu(np.ones((_N, _N)))
+
+
+def _data_scale(R: FloatArray) -> float:
+    """``s = ‖triu(R)‖_F/√10`` (1 if R = 0): clarabel sees ``R/s``, ``z/s`` (same minimiser), data
+    of order one whatever the number of rows, as its equilibration is fixed at the first solve."""
+    scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
+    return scale if scale > 0.0 else 1.0
 
 
 class ConsistentLSStatus(str, enum.Enum):
@@ -131,9 +138,7 @@ class ConsistentLSResult:
         """``λ_min(P(π))`` (NaN when failed); on the LS path computed on first access (the
         Cholesky test already established ``P(π) − εI ≻ 0``)."""
         if self._lambda_min is None:
-            self._lambda_min = (
-                math.nan if self.pi is None else float(np.linalg.eigvalsh(pseudo_inertia(self.pi))[0])
-            )
+            self._lambda_min = math.nan if self.pi is None else pseudo_inertia_lambda_min(self.pi)
         return self._lambda_min  # type: ignore[return-value]
 
 
@@ -383,8 +388,7 @@ class ConsistentLeastSquares:
         return self._solve_clarabel(Rf, z, t0)
 
     def _solve_clarabel(self, R: FloatArray, z: FloatArray, t0: float) -> ConsistentLSResult:
-        scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
-        scale = scale if scale > 0.0 else 1.0
+        scale = _data_scale(R)
         sol = self._full.solve(R / scale, z / scale)
         return self._finish_clarabel(sol, R, z, t0, rank_def=False, polish=self.polish)
 
@@ -421,12 +425,8 @@ class ConsistentLeastSquares:
             raise ValueError(f"prior: expected a finite vector of shape (10,), got {prior.shape}")
         if self._regularised is None:
             self._regularised = ClarabelProblem(self.eps, self.settings, with_prior_rows=True)
-        scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
-        scale = scale if scale > 0.0 else 1.0
+        scale = _data_scale(R)
         delta = _RANK_DEFICIENT_DELTA  # in the scaled problem, i.e. δ = 1e-4·‖R‖_F/√10
         y = np.concatenate([z / scale, delta * prior])
         sol = self._regularised.solve(R / scale, y, delta=delta)
-        result = self._finish_clarabel(sol, R, z, t0, rank_def=True)
-        return result
-
-    # ------------------------------------------------------------------ active-set Newton
+        return self._finish_clarabel(sol, R, z, t0, rank_def=True)

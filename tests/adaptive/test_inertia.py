@@ -19,6 +19,7 @@ from adaptive.inertia import (
     is_pd_pseudo_inertia,
     pseudo_inertia,
     pseudo_inertia_basis,
+    pseudo_inertia_lambda_min,
 )
 from adaptive.robots import PRESETS
 
@@ -212,6 +213,10 @@ def test_is_pd_pseudo_inertia_is_the_cholesky_test_of_p_minus_eps_i(eps):
 def test_is_physically_consistent_uses_the_margin():
     thin = InertialParameters.from_com_inertia(1.0, np.zeros(3), np.diag([1e-7, 1.0, 1.0]))
     assert 0.0 < thin.min_pseudo_inertia_eigenvalue() < 1e-6
+    assert thin.min_pseudo_inertia_eigenvalue() == pseudo_inertia_lambda_min(thin.pi)
+    assert pseudo_inertia_lambda_min([2.0, 2.0, 2.0, 0, 0, 0, 0, 0, 0, 1.0]) == pytest.approx(1.0, abs=1e-15)
+    with pytest.raises(ValueError, match="pi"):
+        pseudo_inertia_lambda_min(np.zeros(3))
     assert thin.is_physically_consistent() and not thin.is_physically_consistent(1e-6)
 
 
