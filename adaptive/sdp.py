@@ -156,6 +156,8 @@ class ConsistentLeastSquares:
         active_set: try the certified active-set Newton before clarabel (default True).
         settings: clarabel settings (default :func:`default_clarabel_settings`); presolve and
             chordal decomposition must be off (checked).
+
+    The options are fixed at construction (the clarabel problems are built with ε).
     """
 
     def __init__(
@@ -188,14 +190,18 @@ class ConsistentLeastSquares:
         self.lambda_tol = lambda_tol
         self.rcond_tol = float(rcond_tol)
         self.active_set = bool(active_set)
-        self.newton_max_iter = int(newton_max_iter)
         self.polish = bool(polish)
         self.settings = settings
         self._full = ClarabelProblem(eps, settings, with_prior_rows=False)
         self._regularised: ClarabelProblem | None = None
-        self._newton = ActiveSetNewton(eps, self.newton_max_iter)  # holds the last multiplier μ
+        self._newton = ActiveSetNewton(eps, newton_max_iter)  # holds the last multiplier μ
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
+
+    @property
+    def newton_max_iter(self) -> int:
+        """Newton steps per attempt (fixed at construction)."""
+        return self._newton.newton_max_iter
 
     # Pickling: clarabel's solver and settings objects cannot be pickled, and the Newton work
     # arrays are views of one another; store the arguments and the warm-start state,
