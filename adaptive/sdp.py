@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import blas, lapack
 
-from adaptive.inertia import CONSISTENCY_EPS, is_pd_pseudo_inertia, pseudo_inertia
+from adaptive.inertia import CONSISTENCY_EPS, is_pd_pseudo_inertia, pseudo_inertia_lambda_min
 from adaptive.recursive import RecursiveQR
 from adaptive.sdp_clarabel import (
     SVEC_I4,
@@ -87,6 +87,13 @@ _dtrcon = lapack.dtrcon
 _dsyev = lapack.dsyev
 _dtrmv = blas.dtrmv
 _TRIU_MASK = np.triu(np.ones((_N, _N)))
+
+
+def _data_scale(R: FloatArray) -> float:
+    """``s = ‖triu(R)‖_F/√10`` (1 if R = 0): clarabel sees ``R/s``, ``z/s`` (same minimiser), data
+    of order one whatever the number of rows, as its equilibration is fixed at the first solve."""
+    scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
+    return scale if scale > 0.0 else 1.0
 
 
 class ConsistentLSStatus(str, enum.Enum):
@@ -131,9 +138,7 @@ class ConsistentLSResult:
         """``λ_min(P(π))`` (NaN when failed); on the LS path computed on first access (the
         Cholesky test already established ``P(π) − εI ≻ 0``)."""
         if self._lambda_min is None:
-            self._lambda_min = (
-                math.nan if self.pi is None else float(np.linalg.eigvalsh(pseudo_inertia(self.pi))[0])
-            )
+            self._lambda_min = math.nan if self.pi is None else pseudo_inertia_lambda_min(self.pi)
         return self._lambda_min  # type: ignore[return-value]
 
 
@@ -151,6 +156,8 @@ class ConsistentLeastSquares:
         active_set: try the certified active-set Newton before clarabel (default True).
         settings: clarabel settings (default :func:`default_clarabel_settings`); presolve and
             chordal decomposition must be off (checked).
+
+    The options are fixed at construction (the clarabel problems are built with ε).
     """
 
     def __init__(
@@ -183,24 +190,21 @@ class ConsistentLeastSquares:
         self.lambda_tol = lambda_tol
         self.rcond_tol = float(rcond_tol)
         self.active_set = bool(active_set)
-        self.newton_max_iter = int(newton_max_iter)
         self.polish = bool(polish)
         self.settings = settings
         self._full = ClarabelProblem(eps, settings, with_prior_rows=False)
         self._regularised: ClarabelProblem | None = None
-        self._newton = ActiveSetNewton(eps, self.newton_max_iter)  # holds the last multiplier μ
+        self._newton = ActiveSetNewton(eps, newton_max_iter)  # holds the last multiplier μ
         self._last_u: FloatArray | None = None  # active eigenvector of the last constrained answer
         self._last_pi: FloatArray | None = None
-        self._counts = dict.fromkeys(("ls", "active_set", "sdp", "failed"), 0)
 
     @property
-    def solve_counts(self) -> dict[str, int]:
-        """Solves since construction by how they were answered (``"ls"``, ``"active_set"``,
-        ``"sdp"``) and how many of them ``"failed"`` (a copy; :meth:`reset` keeps the counts)."""
-        return dict(self._counts)
+    def newton_max_iter(self) -> int:
+        """Newton steps per attempt (fixed at construction)."""
+        return self._newton.newton_max_iter
 
     # Pickling: clarabel's solver and settings objects cannot be pickled, and the Newton work
-    # arrays are views of one another; store the arguments, the warm-start state and the counts,
+    # arrays are views of one another; store the arguments and the warm-start state,
     # rebuild the rest (clarabel's instance at its next solve, which fixes its equilibration anew).
     def __getstate__(self) -> dict[str, Any]:
         settings = {
@@ -214,7 +218,6 @@ class ConsistentLeastSquares:
             "polish": self.polish,
             "settings": settings,
             "warm": (self._last_u, self._last_pi, self._newton.last_mu),
-            "counts": dict(self._counts),
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -226,7 +229,6 @@ class ConsistentLeastSquares:
             eps, lambda_tol, rcond_tol, active_set, settings, state["newton_max_iter"], state["polish"]
         )
         self._last_u, self._last_pi, self._newton.last_mu = state["warm"]
-        self._counts.update(state.get("counts", {}))
 
     def reset(self) -> None:
         """Forget the warm-start state (last answer, its face and multiplier; the default prior
@@ -278,10 +280,7 @@ class ConsistentLeastSquares:
             lam = self.lambda_min(pi) if pi is not None else math.nan
         if pi is not None and lam is not None and not (lam >= self.eps - self.lambda_tol):
             pi, status = None, ConsistentLSStatus.FAILED
-        counts = self._counts
-        counts[by] += 1
         if status is ConsistentLSStatus.FAILED:
-            counts["failed"] += 1
             pi = None
             obj = math.nan
         else:
@@ -313,7 +312,6 @@ class ConsistentLeastSquares:
         if self.is_consistent(ls.pi):
             self._last_u = None
             self._last_pi = ls.pi
-            self._counts["ls"] += 1
             return ConsistentLSResult(
                 ls.pi,
                 ConsistentLSStatus.SOLVED,
@@ -387,7 +385,7 @@ class ConsistentLeastSquares:
         if self.active_set:
             Ru = Rf if lower_is_zero else Rf * _TRIU_MASK  # entries below the diagonal are ignored
             RuT = Ru.T
-            G, Rtz = RuT.dot(Ru), RuT.dot(z)  # (ndarray.dot: ≈ 1 µs cheaper per call than @ on these)
+            G, Rtz = RuT.dot(Ru), RuT.dot(z)  # (ndarray.dot: cheaper than @ on small arrays)
             newton = self._newton.try_faces(G, Rtz, Rf, pi_ls, self._last_u, self._last_pi)
             if newton is not None:
                 pi, U, iters, lam0 = newton
@@ -396,8 +394,7 @@ class ConsistentLeastSquares:
         return self._solve_clarabel(Rf, z, t0)
 
     def _solve_clarabel(self, R: FloatArray, z: FloatArray, t0: float) -> ConsistentLSResult:
-        scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
-        scale = scale if scale > 0.0 else 1.0
+        scale = _data_scale(R)
         sol = self._full.solve(R / scale, z / scale)
         return self._finish_clarabel(sol, R, z, t0, rank_def=False, polish=self.polish)
 
@@ -434,12 +431,8 @@ class ConsistentLeastSquares:
             raise ValueError(f"prior: expected a finite vector of shape (10,), got {prior.shape}")
         if self._regularised is None:
             self._regularised = ClarabelProblem(self.eps, self.settings, with_prior_rows=True)
-        scale = float(np.linalg.norm(np.triu(R))) / math.sqrt(_N)
-        scale = scale if scale > 0.0 else 1.0
+        scale = _data_scale(R)
         delta = _RANK_DEFICIENT_DELTA  # in the scaled problem, i.e. δ = 1e-4·‖R‖_F/√10
         y = np.concatenate([z / scale, delta * prior])
         sol = self._regularised.solve(R / scale, y, delta=delta)
-        result = self._finish_clarabel(sol, R, z, t0, rank_def=True)
-        return result
-
-    # ------------------------------------------------------------------ active-set Newton
+        return self._finish_clarabel(sol, R, z, t0, rank_def=True)

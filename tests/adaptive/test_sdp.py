@@ -23,9 +23,11 @@ from adaptive.sdp import (
 )
 from adaptive.sdp_clarabel import ClarabelProblem
 from adaptive.sdp_newton import ActiveSetNewton
+from adaptive.signals import paper_noise
 
 EPS = 1e-6
 H_STEP = 0.05
+NOISE = paper_noise(H_STEP).wrench
 
 
 def multisine_rows(rng: np.random.Generator, n_steps: int, pi_true: np.ndarray, noise_std: float):
@@ -136,7 +138,7 @@ def test_t9_consistent_data_sdp_returns_ls():
     solver = ConsistentLeastSquares(eps=EPS)
     for i in range(10):
         truth = (PAPER_MAIN if i % 2 else PAPER_SET_I).pi
-        H, T = multisine_rows(rng, 200, truth, 4.47e-3)
+        H, T = multisine_rows(rng, 200, truth, NOISE)
         R, z = economy_qr(H, T)
         pi_lstsq, *_ = np.linalg.lstsq(H, T, rcond=None)
         res = solver.solve(R, z)
@@ -313,7 +315,7 @@ def test_solve_recursive_matches_solve_on_all_paths():
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0
     for truth, expected_by in ((PAPER_MAIN.pi, "ls"), (bad, "active_set")):
-        H, T = multisine_rows(rng, 60, truth, 4.47e-3)
+        H, T = multisine_rows(rng, 60, truth, NOISE)
         qr = RecursiveQR()
         for k in range(60):
             qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
@@ -368,7 +370,7 @@ def test_method_clarabel_is_a_public_choice_on_both_entry_points():
     rng = np.random.default_rng(19)
     bad = PAPER_MAIN.pi.copy()
     bad[2] = 4.0
-    H, T = multisine_rows(rng, 60, bad, 4.47e-3)
+    H, T = multisine_rows(rng, 60, bad, NOISE)
     qr = RecursiveQR()
     for k in range(60):
         qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
@@ -383,30 +385,8 @@ def test_method_clarabel_is_a_public_choice_on_both_entry_points():
         ConsistentLeastSquares().solve_recursive(qr, method="newton")
 
 
-def test_solve_counts_count_every_solve_by_path():
-    rng = np.random.default_rng(20)
-    solver = ConsistentLeastSquares()
-    assert solver.solve_counts == {"ls": 0, "active_set": 0, "sdp": 0, "failed": 0}
-    H, T = multisine_rows(rng, 60, PAPER_MAIN.pi, 4.47e-3)
-    R, z = economy_qr(H, T)
-    solver.solve(R, z)
-    qr = RecursiveQR()
-    qr.update(H, T)
-    solver.solve_recursive(qr)
-    R_bad, z_bad = inconsistent_problem(rng, 0)
-    assert solver.solve(R_bad, z_bad).solved_by == "active_set"
-    solver.solve(R_bad, z_bad, method="clarabel")
-    solver.reset()  # keeps the counts
-    assert solver.solve_counts == {"ls": 2, "active_set": 1, "sdp": 1, "failed": 0}
-    settings = default_clarabel_settings()
-    settings.max_iter = 1
-    failing = ConsistentLeastSquares(settings=settings, active_set=False)
-    assert not failing.solve(R_bad, z_bad).ok
-    assert failing.solve_counts == {"ls": 0, "active_set": 0, "sdp": 1, "failed": 1}
-
-
 def test_pickled_solver_continues_the_stream_identically():
-    """Pickling keeps the options, the counts and the warm start (last answer, face, multiplier):
+    """Pickling keeps the options and the warm start (last answer, face, multiplier):
     the LS and Newton paths continue bit for bit.  (clarabel's instance is rebuilt at its next
     solve, which fixes its equilibration anew: its answers agree only to its tolerances.)"""
     rng = np.random.default_rng(21)
@@ -418,7 +398,6 @@ def test_pickled_solver_continues_the_stream_identically():
         qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
         solver.solve_recursive(qr)
     clone = pickle.loads(pickle.dumps(solver))
-    assert clone.solve_counts == solver.solve_counts
     assert (clone.polish, clone.newton_max_iter, clone.eps) == (False, 6, solver.eps)
     for k in range(40, 80):
         qr.update(H[6 * k : 6 * k + 6], T[6 * k : 6 * k + 6])
