@@ -47,7 +47,7 @@ from adaptive.changes import (
 from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, ConsistentSolve, consistency_mode
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
-from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE
+from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
     DetectorStatistics,
     EstimateResult,
@@ -60,7 +60,7 @@ from adaptive.results import (
 )
 from adaptive.smoothing.auto import FirstFit, auto_max_window, auto_smooth_samples
 from adaptive.smoothing_frontend import SmoothingFrontEnd, validate_smooth
-from adaptive.stencil import NODE_LAG, Stencil, dqvi_half_blocks, row_noise_inflation
+from adaptive.stencil import NODE_LAG, Stencil, row_noise_inflation
 
 FloatArray = NDArray[np.float64]
 
@@ -657,3 +657,8 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
         list(est.recalls),
         est.smoothing_window,
     )
+
+
+# The excitation env (freeflyer_env/envs/excitation.py) reads the fit's QR as ``estimator._qr`` until
+# it uses information_matrix / consistent_estimate; this read-only alias keeps it working meanwhile.
+OnlineEstimator._qr = property(lambda self: self._changes.fit.qr)  # type: ignore[attr-defined]

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from adaptive.changes import ChangeEvent
-from adaptive.inertia import InertialParameters, pseudo_inertia
+from adaptive.inertia import InertialParameters, pseudo_inertia_lambda_min
 
 FloatArray = NDArray[np.float64]
 
@@ -151,7 +151,7 @@ class EstimateResult:
     @cached_property
     def lambda_min_P(self) -> float | None:
         """``λ_min(P(pi))`` of the returned estimate (None if ``pi`` is None); computed on access."""
-        return None if self.pi is None else float(np.linalg.eigvalsh(pseudo_inertia(self.pi, check=False))[0])
+        return None if self.pi is None else pseudo_inertia_lambda_min(self.pi, check=False)
 
     @cached_property
     def params(self) -> InertialParameters | None:

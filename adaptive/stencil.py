@@ -6,7 +6,8 @@ A DQVI row is ``H̄_k = (2/h²)(U(f_k) − V(f_{k−1}))`` where ``U``/``V`` are
 blocks that depend on one relative pose ``f = (Φ, Ψ, c, s)`` only (docs/dqvi.md#regressor-rows).
 Every entry of ``U`` and ``V`` is a homogeneous quadratic in ``z = [c, s, Φ, Ψ]``: a constant
 matrix times the 24 products ``z_i z_j`` that occur, built once, at import, by polarisation of the
-readable reference :func:`dqvi_half_blocks`.  The products of each relative pose are computed once
+readable reference :func:`adaptive.regressors.dqvi_half_blocks`.  The products of each relative
+pose are computed once
 per sample (scalar arithmetic) into a shift register, and the whole block of a DQVI or DQVI4 row
 (steps h and 2h and the node wrench, docs/richardson.md#richardson-rows) is one matrix–vector
 product with a constant matrix cached per (method, h).  The FD-forward row (docs/fd.md#fd-schemes)
@@ -34,11 +35,11 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from adaptive.dualquat import skew
+from adaptive.regressors import dqvi_half_blocks
 from adaptive.results import RejectedStep, RejectedStepWarning
-from adaptive.rigid_body import G_matrix, newton_euler_regressor
+from adaptive.rigid_body import newton_euler_regressor
 
 FloatArray = NDArray[np.float64]
 
@@ -48,41 +49,11 @@ __all__ = [
     "NODE_LAG",
     "STENCIL_SPAN",
     "Stencil",
-    "dqvi_half_blocks",
     "row_noise_inflation",
 ]
 
 #: Rejected-step records kept (memory stays bounded on endless streams; older ones are counted).
 MAX_REJECTED_RECORDS = 10_000
-
-
-def dqvi_half_blocks(phi: ArrayLike, psi: ArrayLike, c: float, s: float) -> tuple[FloatArray, FloatArray]:
-    """The two one-interval parts ``(U, V)`` (each 6×10) of the DQVI row (docs/dqvi.md#regressor-rows).
-
-    For the relative pose ``f = (Φ, Ψ, c, s)`` with ``X = cI − S(Φ)``, ``Y = cI + S(Φ)``,
-    ``P = sI − S(Ψ)``, ``Q = sI + S(Ψ)``:
-
-        U(f) = [[Y G(Φ), Q S(Φ) − Y S(Ψ), sΨ], [0, Y S(Φ), YΨ]]
-        V(f) = [[X G(Φ), P S(Φ) − X S(Ψ), sΨ], [0, X S(Φ), XΨ]]
-
-    and the (unscaled) row is ``H_k = U(f_k) − V(f_{k−1})``, which reproduces ``A_k … E_k``.
-    This is the readable reference; the estimator evaluates it through :class:`_QuadraticMap`.
-    """
-    phi = np.asarray(phi, dtype=float)
-    psi = np.asarray(psi, dtype=float)
-    I3 = np.eye(3)
-    S_phi, S_psi = skew(phi), skew(psi)
-    X, Y = c * I3 - S_phi, c * I3 + S_phi
-    P, Q = s * I3 - S_psi, s * I3 + S_psi
-    G = G_matrix(phi)
-    U = np.zeros((6, 10))
-    V = np.zeros((6, 10))
-    U[:3, :6], V[:3, :6] = Y @ G, X @ G
-    U[:3, 6:9], V[:3, 6:9] = Q @ S_phi - Y @ S_psi, P @ S_phi - X @ S_psi
-    U[:3, 9] = V[:3, 9] = s * psi
-    U[3:, 6:9], V[3:, 6:9] = Y @ S_phi, X @ S_phi
-    U[3:, 9], V[3:, 9] = Y @ psi, X @ psi
-    return U, V
 
 
 class _QuadraticMap:
