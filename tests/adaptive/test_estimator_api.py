@@ -149,3 +149,31 @@ def test_detector_statistics(main_log):
     assert stats.n_tested > 0 and stats.n_failed == 0 and stats.run == ()
     assert 0.0 < stats.max_passing_statistic < stats.threshold
     assert stats.last_statistic is not None and stats.last_statistic <= stats.max_passing_statistic
+
+
+def test_auto_smoothing_is_the_one_rule_of_auto_smoothing_window():
+    """``smooth="auto"`` decides with :func:`adaptive.smoothing.auto_smoothing_window`'s rule on its
+    first ``auto_smooth_samples(h)`` samples (with a prior: its |r| sets the CoM bias weight)."""
+    from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
+    from adaptive.estimator import auto_smooth_samples
+    from adaptive.smoothing import auto_smoothing_window
+
+    log = _log(PAPER_MAIN, 260, seed=3)
+    rng = np.random.default_rng(5)
+    poses = log.poses.copy()
+    poses[:, :3] += rng.normal(0.0, 1e-3, (len(poses), 3))
+    for k in range(len(poses)):
+        poses[k, 3:] = quat_multiply(poses[k, 3:], quat_from_rotation_vector(rng.normal(0.0, 1.7e-3, 3)))
+    n = auto_smooth_samples(H)
+    com = float(np.linalg.norm(PAPER_MAIN.com_B))
+    for method in ("dqvi4", "dqvi"):
+        est = OnlineEstimator(method, H, prior=PAPER_MAIN)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for k in range(n):
+                est.update(log.t[k], poses[k], log.wrenches[k])
+        expected = auto_smoothing_window(poses[:n], H, method, com_offset_m=com)
+        assert expected is not None and est.smoothing_window == expected
+    exact = OnlineEstimator("dqvi4", H, prior=PAPER_MAIN)
+    _stream(exact, log, 20)
+    assert exact.smoothing_window is None and auto_smoothing_window(log.poses[:n], H, "dqvi4") is None
