@@ -408,7 +408,9 @@ class OnlineEstimator:
         if cm.detector is not None:
             action, event = cm.detect(t, node, messages)
             if action is FIT:
-                result = self._solve(t, messages, t_out)
+                result = self._solver.solve(
+                    cm.fit, t, messages, self._n_raw, st.n, self._latest.excitation_rcond, t_out
+                )
                 self._latest = result if event is None else with_fields(result, change=event)
             elif action is WARM:
                 self._latest = self._solver.fallback(
@@ -432,11 +434,6 @@ class OnlineEstimator:
                 fit, t, messages, self._n_raw, st.n, self._latest.excitation_rcond, t_out
             )
         return self._latest
-
-    def _solve(self, t: float, messages: list[str], t_out: float) -> EstimateResult:
-        return self._solver.solve(
-            self._changes.fit, t, messages, self._n_raw, self._stencil.n, self._latest.excitation_rcond, t_out
-        )
 
     def _restamp(self, t: float, status: Status | None, messages: Any) -> EstimateResult:
         """The previous result re-stamped with time t (no new rows this sample)."""
