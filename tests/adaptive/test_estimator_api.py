@@ -177,3 +177,29 @@ def test_auto_smoothing_is_the_one_rule_of_auto_smoothing_window():
     exact = OnlineEstimator("dqvi4", H, prior=PAPER_MAIN)
     _stream(exact, log, 20)
     assert exact.smoothing_window is None and auto_smoothing_window(log.poses[:n], H, "dqvi4") is None
+
+
+def test_results_are_never_changed_after_they_are_returned(main_log):
+    """Through the auto decision (a replay) and change detection, every returned result keeps the
+    fields it had when returned (the estimator builds new results instead of amending old ones)."""
+    from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
+
+    rng = np.random.default_rng(9)
+    poses = main_log.poses.copy()
+    poses[:, :3] += rng.normal(0.0, 1e-3, (len(poses), 3))
+    for k in range(len(poses)):
+        poses[k, 3:] = quat_multiply(poses[k, 3:], quat_from_rotation_vector(rng.normal(0.0, 1.7e-3, 3)))
+    est = OnlineEstimator("dqvi4", H, detect_changes=True)
+    seen = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k in range(main_log.n_samples):
+            r = est.update(main_log.t[k], poses[k], main_log.wrenches[k])
+            if k == 100:
+                est.declare_change()
+            seen.append((r, (r.t, r.status, r.warnings, r.change, None if r.pi is None else r.pi.copy())))
+    assert est.smoothing_window is not None and est.changes  # the decision and the change happened
+    for r, (t, status, warns, change, pi) in seen:
+        assert (r.t, r.status, r.warnings, r.change) == (t, status, warns, change)
+        assert (pi is None and r.pi is None) or np.array_equal(r.pi, pi)
+    assert [r.t for r, _ in seen] == list(main_log.t)  # each result carries its input time
