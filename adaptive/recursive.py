@@ -71,7 +71,7 @@ class QRState:
 
 class _Stack(NamedTuple):
     """Fortran-ordered work stack ``[R_aug; H_k T_k]`` ((n+1+k) × (n+1)) for blocks of k rows and
-    its precomputed views (creating views costs ≈ 0.4 µs each, so the hot path reuses these)."""
+    its precomputed views (creating a view is not free, so the hot path reuses these)."""
 
     W: FloatArray
     flat: FloatArray  # all of W, 1-D in memory order
@@ -242,7 +242,7 @@ class RecursiveQR:
 
     def update_unchecked(self, block: FloatArray) -> None:
         """:meth:`update` for a ready block ``[H | T]`` (k × (n+1) float64 ndarray: H in the first n
-        columns, T in the last), without validation or rollback (hot path, ≈ 5 µs cheaper).
+        columns, T in the last), without validation or rollback (the hot path).
 
         The caller is responsible for the block being a float64 ndarray of that shape (any memory
         order) with **finite** entries; only the shape is compared (cheaply, ValueError).  A
@@ -263,14 +263,14 @@ class RecursiveQR:
             # the whole (contiguous) stack: 2.5x faster than its strided top; the bottom is overwritten
             np.multiply(stack.flat, self._sqrt_lam, out=stack.flat)
         stack.bottom[...] = block
-        # positional (lwork, overwrite_a): f2py's keyword parsing costs ≈ 0.6 µs per call
+        # positional (lwork, overwrite_a): f2py's keyword parsing is slower
         info = _dgeqrf(W, n + 1, 1)[3]
         if info != 0 or not math.isfinite(W.item(n, n)):
             raise ValueError(
                 f"block: QR update gave a non-finite factor (non-finite or overflowing entries, LAPACK "
                 f"info={info}); the state is invalid until reset() or restore()"
             )
-        # No re-zeroing of the top's strictly lower triangle (saves ≈ 0.9 µs): its entries enter the QR
+        # No re-zeroing of the top's strictly lower triangle (one pass less): its entries enter the QR
         # as exact zeros, each Householder vector is zero there (a multiple of the zero input), so
         # the reflections only add exact products 0·w and the stored vector parts stay ±0.0 for
         # finite data (checked in the tests against update(), which zeroes them).

@@ -68,7 +68,7 @@ class RejectedStep:
 @dataclass(eq=False)
 class EstimateResult:
     """One estimate.  Read-only: the estimator never changes a result after returning it (the class
-    is not frozen only because a frozen dataclass costs ≈ 1.6 µs more to build, in the hot path).
+    is not frozen only because a frozen dataclass is several times slower to build, in the hot path).
 
     Attributes:
         t: time [s] of the newest sample (None before the first update).
