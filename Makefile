@@ -14,10 +14,10 @@ $(VENV)/.core: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install -q -e ".[plot]"
 	touch $@
 
-# Everything the tests need: dev tools and the rl extra (torch from the CPU wheel first).
+# Everything the tests need: dev tools, the rl extra (torch from the CPU wheel first) and the ros extra.
 $(VENV)/.dev: pyproject.toml | $(VENV)/bin/python
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[dev,rl]"
+	$(PY) -m pip install -q -e ".[dev,rl,ros]"
 	touch $@
 
 setup: $(VENV)/.core
