@@ -2,7 +2,7 @@
 
 Inputs: the measured pose ``[p_I, q_IB]`` (7,), the measured body twist ``[ω; v]`` (6,) (``v`` the
 velocity of the reference point B) and a :class:`~adaptive.trajectory.ReferenceState`.  Output:
-the body wrench ``[τ; F]`` (6,), torque about B, body coordinates (ARCHITECTURE §2).
+the body wrench ``[τ; F]`` (6,), torque about B, body coordinates (docs/conventions.md#frames-and-orderings).
 
 Errors (no Euler angles; the rotational and translational errors are decoupled, so the position
 of B converges along a straight line whatever the attitude error):

@@ -1,4 +1,4 @@
-"""Robot log CSV files (ARCHITECTURE.md contract 4.1): reading with validation, and writing.
+"""Robot log CSV files (docs/contracts.md#robot-logs): reading with validation, and writing.
 
 A log has a header row and one row per sample at a uniform time step:
 ``t,px,py,pz,qw,qx,qy,qz,wx,wy,wz,vx,vy,vz,tx,ty,tz,fx,fy,fz``
@@ -40,6 +40,7 @@ __all__ = [
     "TWIST_COLUMNS",
     "WRENCH_COLUMNS",
     "RobotLog",
+    "log_from_samples",
     "log_from_states",
     "read_log_csv",
     "validate_log_arrays",
@@ -139,7 +140,7 @@ def validate_log_arrays(
     source: str | None = None,
     time_rtol: float = TIME_STEP_RTOL,
 ) -> RobotLog:
-    """Validate in-memory arrays by the rules of contract 4.1 and return a :class:`RobotLog`.
+    """Validate in-memory arrays by the rules of docs/contracts.md#robot-logs and return a :class:`RobotLog`.
 
     Shapes: ``t`` (N,), ``poses`` (N, 7) ``[p_I, q_IB]``, ``wrenches`` (N, 6), ``twists`` (N, 6) or
     None.  Errors name the sample index (0-based) and the field.
@@ -168,7 +169,7 @@ def validate_log_arrays(
 
 
 def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_RTOL) -> RobotLog:
-    """Read and validate a robot log CSV (contract 4.1); see the module docstring for the rules.
+    """Read and validate a robot log CSV (docs/contracts.md#robot-logs; rules in the module docstring).
 
     Errors are ``ValueError`` messages of the form
     ``"run.csv: line 7 (data row 6), column 'qx': expected a number, got 'abc'"`` where *line*
@@ -265,7 +266,7 @@ def write_log_csv(
     twists: ArrayLike | None = None,
     extra: dict[str, ArrayLike] | None = None,
 ) -> None:
-    """Write a log CSV in the column order of contract 4.1 (twist columns only when given).
+    """Write a log CSV in the column order of docs/contracts.md#robot-logs (twist columns only when given).
 
     Values are written with ``repr`` (17 significant digits) so that reading returns the same
     floats.  ``extra`` adds further named columns (ignored by the reader).  The arrays are validated
@@ -294,15 +295,33 @@ def write_log_csv(
             writer.writerow([repr(float(x)) for x in row])
 
 
+def log_from_samples(
+    poses: ArrayLike,
+    wrenches_B: ArrayLike,
+    h: float,
+    *,
+    t0: float = 0.0,
+    twists: ArrayLike | None = None,
+) -> RobotLog:
+    """A validated :class:`RobotLog` of N samples at the uniform step ``h`` [s] from ``t0``.
+
+    ``poses`` (N, 7) ``[p_I, q_IB]``, ``wrenches_B`` (N, 6) ``[τ; F]`` held over ``[t_k, t_{k+1})``,
+    ``twists`` (N, 6) ``[ω_B; v_B]`` or None; the times are ``t_k = t0 + k h``.
+    """
+    n = np.shape(wrenches_B)[0] if np.ndim(wrenches_B) >= 1 else 0
+    t = t0 + h * np.arange(n)
+    return validate_log_arrays(t, poses, wrenches_B, twists)
+
+
 def log_from_states(
     states: ArrayLike, wrenches_B: ArrayLike, h: float, t0: float = 0.0, with_twist: bool = True
 ) -> RobotLog:
-    """Build a :class:`RobotLog` from simulator output.
+    """Compatibility name of :func:`freeflyer_env.state.log_from_states` (simulator states).
 
-    ``states`` (N+1, 13) ``[q_IB, p_I, ω_B, v_B]`` at ``t_k = t0 + k h`` (as returned by
-    ``freeflyer_env.dynamics.simulate``) and the held wrenches ``wrenches_B`` (N, 6).  The log has
-    N samples: sample k pairs the state at ``t_k`` with the wrench held over ``[t_k, t_{k+1})``;
-    the last state (which has no commanded wrench) is dropped.
+    ``states`` (N+1, 13) are the simulator's, in its layout ``[q_IB, p_I, ω_B, v_B]``
+    (docs/conventions.md#state-layouts); new code should call ``freeflyer_env.state.log_from_states``
+    (this layer does not import ``freeflyer_env``, so the split of the state below is the one copy
+    of that layout outside ``freeflyer_env.state``, kept until the callers have moved).
     """
     X = np.asarray(states, dtype=float)
     W = np.asarray(wrenches_B, dtype=float)
@@ -311,7 +330,5 @@ def log_from_states(
     if W.shape != (X.shape[0] - 1, 6):
         raise ValueError(f"wrenches_B: expected shape ({X.shape[0] - 1}, 6), got {W.shape}")
     n = W.shape[0]
-    t = t0 + h * np.arange(n)
     poses = np.hstack([X[:n, 4:7], X[:n, 0:4]])
-    twists = X[:n, 7:13] if with_twist else None
-    return validate_log_arrays(t, poses, W, twists)
+    return log_from_samples(poses, W, h, t0=t0, twists=X[:n, 7:13] if with_twist else None)

@@ -3,7 +3,7 @@
 A reference is sampled as a :class:`ReferenceState` at time ``t``: the pose ``[p_I, q_IB]`` (7,),
 the body twist ``[ω; v]`` (6,) of the *reference* body (``v`` the velocity of its point B, both in
 the reference's body coordinates) and the time derivative of those body coordinates (6,), i.e.
-exactly the quantities ``(q, p, V, V̇)`` of the simulator's state (ARCHITECTURE §2).
+exactly the quantities ``(q, p, V, V̇)`` of a rigid-body state (docs/conventions.md#state-layouts).
 
 :class:`MinimumJerkTrajectory` moves rest-to-rest from a start to a goal pose over a duration
 ``T`` with one scalar time law ``s(t)`` (default the quintic minimum-jerk law
@@ -16,7 +16,9 @@ exactly the quantities ``(q, p, V, V̇)`` of the simulator's state (ARCHITECTURE
 Its twist follows in closed form: ``ω_B = ṡ θ``, ``ω̇_B = s̈ θ`` (the axis is fixed in the body),
 ``v_B = Rᵀ ṗ_I`` and ``v̇_B = Rᵀ p̈_I − ω_B × v_B``.  Before ``t_start`` it holds the start pose
 and after ``t_start + T`` the goal pose, with zero twist.  :class:`WaypointTrajectory` chains
-such segments (the body stops at every waypoint).
+such segments (the body stops at every waypoint), :class:`SequencedTrajectory` chains any pieces
+with ``t_start`` / ``t_end``, and :class:`ExcitationManoeuvre` is a small rest-to-rest multi-axis
+wiggle about a pose (an identification manoeuvre).
 """
 
 from __future__ import annotations
@@ -39,20 +41,22 @@ from adaptive.dualquat import (
 
 FloatArray = NDArray[np.float64]
 TimeLaw = Callable[[float], tuple[float, float, float]]
+#: A reference trajectory: ``t [s] -> ReferenceState``.
+Trajectory = Callable[[float], "ReferenceState"]
 
 __all__ = [
     "QUAT_NORM_TOL",
+    "ExcitationManoeuvre",
     "MinimumJerkTrajectory",
     "ReferenceState",
+    "SequencedTrajectory",
+    "Trajectory",
     "WaypointTrajectory",
     "as_pose",
     "as_twist",
     "minimum_jerk_duration",
     "minimum_jerk_time_law",
 ]
-
-#: A pose's quaternion may deviate from unit norm by at most this much (it is renormalised);
-#: the same tolerance as the robot-log contract (ARCHITECTURE §4.1).
 
 #: Peak of ``ds/dτ`` and of ``|d²s/dτ²|`` for the quintic minimum-jerk law (at τ = ½ and
 #: τ = ½ ∓ √3/6): 15/8 and 10/√3.
@@ -366,3 +370,162 @@ class WaypointTrajectory:
             if t < seg.t_end:
                 return seg(t)
         return self.segments[-1](t)
+
+
+@dataclass(frozen=True, eq=False)
+class SequencedTrajectory:
+    """Pieces ``t -> ReferenceState`` back to back; each piece has ``t_start`` and ``t_end`` [s].
+
+    Before the first piece the first one is evaluated (it holds its start), after the last one the
+    last (it holds its goal).
+    """
+
+    pieces: tuple[Trajectory, ...]
+
+    def __post_init__(self) -> None:
+        pieces = tuple(self.pieces)
+        if not pieces:
+            raise ValueError("pieces: expected at least one trajectory piece")
+        for a, b in itertools.pairwise(pieces):
+            if abs(a.t_end - b.t_start) > 1e-9:  # type: ignore[attr-defined]
+                raise ValueError(
+                    f"pieces: a piece ends at {a.t_end:g} s but the next starts at {b.t_start:g} s"
+                )  # type: ignore[attr-defined]
+        object.__setattr__(self, "pieces", pieces)
+        object.__setattr__(self, "_ends", [p.t_end for p in pieces[:-1]])  # type: ignore[attr-defined]
+
+    @property
+    def t_start(self) -> float:
+        return self.pieces[0].t_start  # type: ignore[attr-defined]
+
+    @property
+    def t_end(self) -> float:
+        return self.pieces[-1].t_end  # type: ignore[attr-defined]
+
+    def __call__(self, t: float) -> ReferenceState:
+        for end, piece in zip(self._ends, self.pieces, strict=False):  # type: ignore[attr-defined]
+            if t < end:
+                return piece(t)
+        return self.pieces[-1](t)
+
+
+def _cross3(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _right_jacobian_times(phi: Sequence[float], x: Sequence[float]) -> tuple[float, float, float]:
+    """``J_r(φ) x`` of SO(3): ``x − (1 − cos θ)/θ² φ × x + (θ − sin θ)/θ³ φ × (φ × x)``."""
+    th = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    if th < 1e-4:
+        a, b = 0.5 - th * th / 24.0, 1.0 / 6.0 - th * th / 120.0
+    else:
+        a, b = (1.0 - math.cos(th)) / th**2, (th - math.sin(th)) / th**3
+    c = _cross3(phi, x)
+    d = _cross3(phi, c)
+    return (x[0] - a * c[0] + b * d[0], x[1] - a * c[1] + b * d[1], x[2] - a * c[2] + b * d[2])
+
+
+@dataclass(frozen=True, eq=False)
+class ExcitationManoeuvre:
+    """A small smooth multi-axis wiggle about ``center_pose_I`` (rest to rest) for identification.
+
+    Over ``[t_start, t_start + duration]`` with ``τ = (t − t_start)/duration`` and the envelope
+    ``e(τ) = sin²(πτ)``: attitude ``q = q_c ∘ exp(δθ)`` with ``δθ_i = amplitude_rad · e(τ) ·
+    sin(2π k_i τ)`` (body axes of ``q_c``, ``k = rotation_cycles``), position
+    ``p = p_c + δp`` with ``δp_i = amplitude_m · e(τ) · sin(2π m_i τ)`` (inertial axes,
+    ``m = translation_cycles``).  Cycles are multiples of ½ so that position, velocity and
+    acceleration are zero at both ends.  Different frequencies on every axis make the angular
+    velocity turn in all directions, which determines the whole inertia within one manoeuvre.
+
+    Twist: ``ω = J_r(δθ) δθ̇`` (exact), ``v_B = Rᵀ ṗ``; twist rate: ``v̇_B = Rᵀ p̈ − ω × v_B`` and
+    ``ω̇`` by a central difference of the exact ``ω`` (step 1e-4 s, error ~1e-9 relative).
+    """
+
+    center_pose_I: FloatArray
+    t_start: float
+    duration: float
+    amplitude_rad: float = 0.02
+    amplitude_m: float = 0.01
+    rotation_cycles: tuple[float, float, float] = (0.5, 1.0, 1.5)
+    translation_cycles: tuple[float, float, float] = (1.0, 1.5, 0.5)
+    _R_c: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        pose = as_pose(self.center_pose_I, "center_pose_I")
+        pose.setflags(write=False)
+        object.__setattr__(self, "center_pose_I", pose)
+        if not (math.isfinite(float(self.duration)) and float(self.duration) > 0.0):
+            raise ValueError(f"duration: expected a positive time [s], got {self.duration!r}")
+        for name in ("amplitude_rad", "amplitude_m"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: expected a finite amplitude >= 0, got {value!r}")
+            object.__setattr__(self, name, value)
+        for name in ("rotation_cycles", "translation_cycles"):
+            cycles = tuple(float(c) for c in getattr(self, name))
+            if len(cycles) != 3 or any(abs(2.0 * c - round(2.0 * c)) > 1e-12 or c <= 0.0 for c in cycles):
+                raise ValueError(f"{name}: expected 3 positive multiples of 1/2, got {cycles!r}")
+            object.__setattr__(self, name, cycles)
+        object.__setattr__(self, "duration", float(self.duration))
+        object.__setattr__(self, "t_start", float(self.t_start))
+
+    @property
+    def t_end(self) -> float:
+        return self.t_start + self.duration
+
+    def _offsets(
+        self, t: float, amplitude: float, cycles: Sequence[float]
+    ) -> tuple[list[float], list[float], list[float]]:
+        """(f, ḟ, f̈) per axis of ``amplitude · e(τ) · sin(2π k τ)`` (time derivatives)."""
+        T = self.duration
+        tau = (t - self.t_start) / T
+        two_pi_tau = 2.0 * math.pi * tau
+        e = math.sin(math.pi * tau) ** 2
+        de = math.pi * math.sin(two_pi_tau)
+        dde = 2.0 * math.pi**2 * math.cos(two_pi_tau)
+        f, df, ddf = [], [], []
+        for k in cycles:
+            w = 2.0 * math.pi * k
+            sg, cg = math.sin(w * tau), math.cos(w * tau)
+            f.append(amplitude * e * sg)
+            df.append(amplitude * (de * sg + e * w * cg) / T)
+            ddf.append(amplitude * (dde * sg + 2.0 * de * w * cg - e * w * w * sg) / (T * T))
+        return f, df, ddf
+
+    def _omega(self, t: float) -> tuple[float, float, float]:
+        """Body angular velocity ``J_r(δθ) δθ̇`` at time ``t`` (zero outside the manoeuvre)."""
+        if not self.t_start < t < self.t_end:
+            return (0.0, 0.0, 0.0)
+        th, dth, _ = self._offsets(t, self.amplitude_rad, self.rotation_cycles)
+        return _right_jacobian_times(th, dth)
+
+    def __call__(self, t: float) -> ReferenceState:
+        t = float(t)
+        if not self.t_start < t < self.t_end:
+            return ReferenceState._trusted(self.center_pose_I, np.zeros(6), np.zeros(6))
+        th, dth, _ = self._offsets(t, self.amplitude_rad, self.rotation_cycles)
+        omega = _right_jacobian_times(th, dth)
+        eps = 1e-4
+        t_lo, t_hi = max(t - eps, self.t_start), min(t + eps, self.t_end)
+        w_hi, w_lo = self._omega(t_hi), self._omega(t_lo)
+        omega_dot = [(a - b) / (t_hi - t_lo) for a, b in zip(w_hi, w_lo, strict=True)]
+        # q = q_c ∘ exp(½ δθ)
+        angle = math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
+        b0, k = math.cos(0.5 * angle), (math.sin(0.5 * angle) / angle if angle > 0.0 else 0.5)
+        b1, b2, b3 = k * th[0], k * th[1], k * th[2]
+        a0, a1, a2, a3 = self.center_pose_I[3:].tolist()
+        q = (
+            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+        )
+        dp, dp_dot, dp_ddot = self._offsets(t, self.amplitude_m, self.translation_cycles)
+        R = quat_to_rotation_matrix(np.array(q))
+        v_B = (R.T @ np.array(dp_dot)).tolist()
+        wxv = _cross3(omega, v_B)
+        v_dot_B = (R.T @ np.array(dp_ddot)).tolist()
+        pose = np.array([*(c + d for c, d in zip(self.center_pose_I[:3].tolist(), dp, strict=True)), *q])
+        twist = np.array([*omega, *v_B])
+        twist_dot = np.array([*omega_dot, *(a - b for a, b in zip(v_dot_B, wxv, strict=True))])
+        return ReferenceState._trusted(pose, twist, twist_dot)

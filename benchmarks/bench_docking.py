@@ -11,7 +11,7 @@ same episode (same robot, seed, payload) is flown by each controller:
   it, else forgetting + a fit-residual gate; the table's caption says which);
 * ``adaptive-fd``: the same with the FD-forward estimator (measured twists).
 
-All use the same plan (``adaptive.adaptive_control.plan_docking_trajectory``): approach, capture,
+All use the same plan (``freeflyer_env.docking_plan.plan_docking_trajectory``): approach, capture,
 a 4 s identification manoeuvre (±0.02 rad, ±1 cm), transfer, final approach.  Noise-free sensors
 and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE` (env arguments):
 
@@ -74,7 +74,8 @@ import numpy as np
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
-from freeflyer_env.envs.docking import DOCKING_CONTROLLERS, FreeFlyerDockingEnv, run_docking_episode
+from freeflyer_env.docking_runs import DOCKING_CONTROLLERS, run_docking_episode
+from freeflyer_env.envs.docking import FreeFlyerDockingEnv
 
 
 def random_robot(rng: np.random.Generator) -> InertialParameters:

@@ -24,12 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from freeflyer_env.envs.docking import (
-    DOCKING_CONTROLLERS,
-    DockingEpisode,
-    FreeFlyerDockingEnv,
-    run_docking_episode,
-)
+from freeflyer_env.docking_runs import DOCKING_CONTROLLERS, DockingEpisode, run_docking_episode
+from freeflyer_env.envs.docking import FreeFlyerDockingEnv
 
 
 def summary(ep: DockingEpisode, env: FreeFlyerDockingEnv) -> list[tuple[str, str]]:

@@ -3,6 +3,7 @@
 Each takes the raw value and the name of the argument it came from, and returns the value in its
 canonical form or raises ``ValueError`` naming that argument and the expected form (never a silent
 NaN).  The per-axis noise/limit vectors are validated by :func:`freeflyer_env.sensors.nonnegative_axes`.
+``unit_state`` takes the simulator's layout (:mod:`freeflyer_env.state`).
 """
 
 from __future__ import annotations
@@ -13,12 +14,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PRESETS
+from freeflyer_env.state import IDX_Q, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["coerce_robot", "finite_number", "unit_pose", "unit_state"]
+__all__ = ["coerce_robot", "finite_number", "finite_range", "unit_pose", "unit_state"]
 
 
 def finite_number(value: Any, name: str, *, positive: bool = False, allow_inf: bool = False) -> float:
@@ -34,17 +37,34 @@ def finite_number(value: Any, name: str, *, positive: bool = False, allow_inf: b
     return x
 
 
+def finite_range(
+    value: Any, name: str, *, positive: bool = False, upper: float | None = None
+) -> tuple[float, float]:
+    """``value`` as a finite range ``(low, high)`` with ``0 <= low <= high`` (``0 < low`` with
+    ``positive``; ``high <= upper`` if ``upper`` is given)."""
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a range (low, high), got {value!r}") from None
+    ok = math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi and (lo > 0.0 or not positive)
+    if not ok or (upper is not None and hi > upper):
+        bound = ("0 < low" if positive else "0 <= low") + " <= high"
+        bound += "" if upper is None else f" <= {upper:g}"
+        raise ValueError(f"{name}: expected a finite range (low, high) with {bound}, got {value!r}")
+    return lo, hi
+
+
 def unit_pose(value: Any, name: str) -> FloatArray:
     """A pose ``[p_I (3) [m], q_IB (w, x, y, z)]`` as a new float array (7,), finite, with its
-    quaternion normalised (its norm must be 1 within 1e-3)."""
+    quaternion normalised (its norm must be 1 within ``QUAT_NORM_TOL``)."""
     arr = np.array(value, dtype=float)
     if arr.shape != (7,) or not np.all(np.isfinite(arr)):
         raise ValueError(
             f"{name}: expected a finite pose [p_I (3), q_IB (w, x, y, z)] of shape (7,), got {arr!r}"
         )
     n = np.linalg.norm(arr[3:])
-    if abs(n - 1.0) > 1e-3:
-        raise ValueError(f"{name}: quaternion norm {n:.6g} is not 1 (tolerance 1e-3)")
+    if abs(n - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(f"{name}: quaternion norm {n:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})")
     arr[3:] /= n
     return arr
 
@@ -52,17 +72,17 @@ def unit_pose(value: Any, name: str) -> FloatArray:
 def unit_state(value: Any, name: str) -> FloatArray:
     """A rigid-body state ``[q_IB (w, x, y, z), p_I [m], ω_B [rad/s], v_B [m/s]]`` (the layout of
     ``freeflyer_env.dynamics``) as a new float array (13,), finite, with its quaternion normalised
-    (its norm must be 1 within 1e-3)."""
+    (its norm must be 1 within ``QUAT_NORM_TOL``)."""
     try:
         state = np.array(value, dtype=float)
     except (TypeError, ValueError):
         state = None
-    if state is None or state.shape != (13,) or not np.all(np.isfinite(state)):
+    if state is None or state.shape != (STATE_DIM,) or not np.all(np.isfinite(state)):
         raise ValueError(f"{name}: expected a finite 13-vector [q_IB, p_I, omega_B, v_B]")
-    qn = np.linalg.norm(state[:4])
-    if abs(qn - 1.0) > 1e-3:
-        raise ValueError(f"{name}: quaternion norm {qn:.6g} is not 1 (tolerance 1e-3)")
-    state[:4] /= qn
+    qn = np.linalg.norm(state[IDX_Q])
+    if abs(qn - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(f"{name}: quaternion norm {qn:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})")
+    state[IDX_Q] /= qn
     return state
 
 

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -16,19 +14,23 @@ from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.payload import EventRecord, Payload, grasp, grasp_twist_B
-from freeflyer_env.validation import finite_number, unit_pose, unit_state
+from freeflyer_env.state import IDX_OMEGA, IDX_P, state_from_pose_twist
+from freeflyer_env.tasks import DOCKING_OUTCOMES, attitude_angle, docking_outcome, is_captured, require_finite
+from freeflyer_env.validation import finite_number, finite_range, unit_pose, unit_state
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
-    "DOCKING_CONTROLLERS",
     "DOCKING_INFO_KEYS",
     "DOCKING_OBSERVATION_LABELS",
+    "DOCKING_OUTCOMES",
     "DOCKING_REWARD_TERMS",
-    "DockingEpisode",
+    "OBS_HOLDING",
+    "OBS_PICKUP",
+    "OBS_PORT",
+    "OBS_POSE",
+    "OBS_TWIST",
     "FreeFlyerDockingEnv",
-    "make_docking_agent",
-    "run_docking_episode",
     "sample_docking_payload",
 ]
 
@@ -63,19 +65,12 @@ DOCKING_INFO_KEYS: tuple[str, ...] = (
     "approach_speed",
     "pickup_distance",
 )
-_OUTCOMES = ("", "docked", "collision", "left_workspace", "tumbling")
-
-
-def _range(value: Any, name: str, *, low_min: float = 0.0, positive_low: bool = False) -> tuple[float, float]:
-    try:
-        lo, hi = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a range (low, high), got {value!r}") from None
-    ok = math.isfinite(lo) and math.isfinite(hi) and low_min <= lo <= hi and (lo > 0.0 or not positive_low)
-    if not ok:
-        bound = "0 < low" if positive_low else f"{low_min:g} <= low"
-        raise ValueError(f"{name}: expected a finite range (low, high) with {bound} <= high, got {value!r}")
-    return lo, hi
+#: Where the observation's parts are (see the class docstring's table).
+OBS_POSE = slice(0, 7)
+OBS_TWIST = slice(7, 13)
+OBS_PORT = slice(13, 20)
+OBS_PICKUP = slice(20, 23)
+OBS_HOLDING = 23
 
 
 def sample_docking_payload(
@@ -282,9 +277,9 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
             max_position_error=math.inf,
             **kwargs,
         )
-        self.payload_mass_ratio = _range(payload_mass_ratio, "payload_mass_ratio", positive_low=True)
-        self.payload_offset_range = _range(payload_offset_range, "payload_offset_range")
-        self.payload_size_range = _range(payload_size_range, "payload_size_range", positive_low=True)
+        self.payload_mass_ratio = finite_range(payload_mass_ratio, "payload_mass_ratio", positive=True)
+        self.payload_offset_range = finite_range(payload_offset_range, "payload_offset_range")
+        self.payload_size_range = finite_range(payload_size_range, "payload_size_range", positive=True)
         if isinstance(payload, str):
             if payload != "random":
                 raise ValueError(f"payload: expected 'random', a Payload or a mapping, got {payload!r}")
@@ -293,7 +288,7 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
             self.payload = Payload.coerce(payload, "payload")
             # fail early if the robot cannot hold it
             grasp_twist_B(self.robot, np.zeros(6), np.array([1.0, 0, 0, 0]), self.payload)
-        self.start_distance_range = _range(start_distance_range, "start_distance_range", positive_low=True)
+        self.start_distance_range = finite_range(start_distance_range, "start_distance_range", positive=True)
         cone = finite_number(start_cone_deg, "start_cone_deg")
         if cone > 90.0:
             raise ValueError(f"start_cone_deg: expected an angle in [0, 90] degrees, got {start_cone_deg!r}")
@@ -307,10 +302,7 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
                     f"pickup_position_I: expected a finite 3-vector [m], got {pickup_position_I!r}"
                 )
             self.pickup_position_I = pick
-        lo, hi = _range(pickup_fraction, "pickup_fraction")
-        if hi > 1.0:
-            raise ValueError(f"pickup_fraction: expected a range within [0, 1], got {pickup_fraction!r}")
-        self.pickup_fraction = (lo, hi)
+        self.pickup_fraction = finite_range(pickup_fraction, "pickup_fraction", upper=1.0)
         self.pickup_lateral = finite_number(pickup_lateral, "pickup_lateral")
         self.min_pickup_standoff = finite_number(min_pickup_standoff, "min_pickup_standoff")
         self.capture_radius = finite_number(capture_radius, "capture_radius", positive=True)
@@ -392,7 +384,7 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
         n = -quat_to_rotation_matrix(port[3:])[:, 0]
         self._normal = tuple(n.tolist())
         if "state" in options:
-            start_p = unit_state(options["state"], "options['state']")[4:7]  # the pick-up point needs it
+            start_p = unit_state(options["state"], "options['state']")[IDX_P]  # the pick-up point needs it
             self._start_state = None
         else:
             # direction within the cone about n: rotate n by a random tilt about a random perpendicular axis
@@ -412,7 +404,8 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
                 q = -q
             omega = rng.uniform(-self.initial_angular_velocity_range, self.initial_angular_velocity_range, 3)
             v = rng.uniform(-self.initial_linear_velocity_range, self.initial_linear_velocity_range, 3)
-            self._start_state = np.concatenate([q, start_p, omega, v])
+            pose = np.concatenate([start_p, q])
+            self._start_state = state_from_pose_twist(pose, np.concatenate([omega, v]))
         if self.pickup_position_I is not None:
             self._pickup = self.pickup_position_I.copy()
         else:
@@ -448,13 +441,8 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
         event = super()._advance(wrench_B)
         if self._holding or event is not None:
             return event
-        s = self._state
-        d = s[4:7] - self._pickup
-        r2 = self.capture_radius**2
-        if (
-            float(d @ d) <= r2
-            and float(s[10:13] @ s[10:13]) <= self.capture_speed**2
-            and float(s[7:10] @ s[7:10]) <= self.capture_angular_speed**2
+        if is_captured(
+            self._state, self._pickup, self.capture_radius, self.capture_speed, self.capture_angular_speed
         ):
             return self._capture()
         return None
@@ -474,17 +462,16 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
         rx, ry, rz, rw, rqx, rqy, rqz = self._reference_values
         nx, ny, nz = self._normal
         dx, dy, dz = px - rx, py - ry, pz - rz
-        dot = min(abs(qw * rw + qx * rqx + qy * rqy + qz * rqz), 1.0)
         return (
             math.sqrt(dx * dx + dy * dy + dz * dz),
-            2.0 * math.acos(dot),
+            attitude_angle(qw * rw + qx * rqx + qy * rqy + qz * rqz),
             math.sqrt(vx * vx + vy * vy + vz * vz),
             nx * dx + ny * dy + nz * dz,
         )
 
     def _pickup_distance(self) -> float:
         """True distance of B from the pick-up point [m]."""
-        px, py, pz = self._state[4:7].tolist()
+        px, py, pz = self._state[IDX_P].tolist()
         kx, ky, kz = self._pickup_values
         return math.sqrt((px - kx) ** 2 + (py - ky) ** 2 + (pz - kz) ** 2)
 
@@ -492,29 +479,26 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
     ) -> tuple[dict[str, float], bool]:
         s = self._state
-        if not math.isfinite(float(s @ s)):
-            raise RuntimeError(f"simulation state became non-finite at t = {self.time:g} s: {s}")
+        require_finite(float(s @ s), s, self.time)
         just_grasped = self._just_grasped
         self._just_grasped = False
         pos_err, att_err, speed, axial = self._step_errors = self._errors()
-        omega_sq = float(s[7:10] @ s[7:10])
-        outcome = ""
-        if (
-            self._holding
-            and pos_err <= self.dock_position_tolerance
-            and att_err <= math.radians(self.dock_attitude_tolerance_deg)
-            and speed <= self.max_dock_speed
-        ):
-            outcome = "docked"
-        elif (
-            pos_err <= self.contact_radius and speed > self.collision_speed
-        ) or axial < -self.contact_radius:
-            outcome = "collision"
-        elif pos_err > self.workspace_radius:
-            outcome = "left_workspace"
-        elif omega_sq > self._max_omega_sq:
-            outcome = "tumbling"
-        self._outcome = outcome
+        omega_sq = float(s[IDX_OMEGA] @ s[IDX_OMEGA])
+        outcome = self._outcome = docking_outcome(
+            holding=self._holding,
+            position_error=pos_err,
+            attitude_error=att_err,
+            speed=speed,
+            axial=axial,
+            omega_sq=omega_sq,
+            dock_position_tolerance=self.dock_position_tolerance,
+            dock_attitude_tolerance=math.radians(self.dock_attitude_tolerance_deg),
+            max_dock_speed=self.max_dock_speed,
+            contact_radius=self.contact_radius,
+            collision_speed=self.collision_speed,
+            workspace_radius=self.workspace_radius,
+            max_omega_sq=self._max_omega_sq,
+        )
         target_err = pos_err if self._holding else self._pickup_distance()
         vel_sq = omega_sq + speed * speed
         a = action
@@ -549,241 +533,3 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
             pickup_distance=self._pickup_distance(),
         )
         return info
-
-
-# ============================================================================ reference controllers
-#: The controllers of the docking benchmark (see :func:`run_docking_episode`).
-DOCKING_CONTROLLERS: tuple[str, ...] = ("oracle", "nominal", "adaptive-dqvi4", "adaptive-fd")
-
-
-@dataclass
-class DockingEpisode:
-    """Record of one closed-loop docking episode (:func:`run_docking_episode`).
-
-    Time series (one entry per control step, at the time the wrench was chosen): ``t`` [s],
-    ``position_error`` (|p_meas − p_ref| [m]) and ``attitude_error`` ([rad]) w.r.t. the agent's
-    reference, ``p_I`` (measured positions, (N, 3)), ``model_mass`` / ``model_com_B`` (what the
-    controller believed, [kg] / [m] (N, 3)), ``true_mass`` / ``true_com_B``.
-    """
-
-    controller: str
-    seed: int | None
-    adaptation: str
-    outcome: str
-    success: bool
-    t_grasp: float | None
-    t_end: float
-    final_position_error: float
-    final_attitude_error: float
-    final_speed: float
-    delta_v: float
-    steps: int
-    wall_time: float
-    cpu_time: float
-    plan: Any
-    t: FloatArray = field(repr=False)
-    position_error: FloatArray = field(repr=False)
-    attitude_error: FloatArray = field(repr=False)
-    p_I: FloatArray = field(repr=False)
-    model_mass: FloatArray = field(repr=False)
-    model_com_B: FloatArray = field(repr=False)
-    true_mass: FloatArray = field(repr=False)
-    true_com_B: FloatArray = field(repr=False)
-
-    @property
-    def steps_per_second(self) -> float:
-        """Closed-loop steps per wall-clock second (env + trajectory + estimator + controller)."""
-        return self.steps / self.wall_time if self.wall_time > 0 else math.inf
-
-    @property
-    def steps_per_cpu_second(self) -> float:
-        """Closed-loop steps per second of process CPU time (robust on a shared machine)."""
-        return self.steps / self.cpu_time if self.cpu_time > 0 else math.inf
-
-    def rms_after(self, t_from: float | None, t_to: float = math.inf) -> tuple[float, float]:
-        """RMS (position [m], attitude [rad]) tracking error over ``t_from < t ≤ t_to``
-        (NaN if empty or ``t_from`` is None)."""
-        if t_from is None:
-            return math.nan, math.nan
-        m = (self.t > t_from) & (self.t <= t_to)
-        if not m.any():
-            return math.nan, math.nan
-        return (
-            float(np.sqrt(np.mean(self.position_error[m] ** 2))),
-            float(np.sqrt(np.mean(self.attitude_error[m] ** 2))),
-        )
-
-
-def make_docking_agent(
-    env: FreeFlyerDockingEnv,
-    obs: FloatArray,
-    controller: str,
-    *,
-    detect_changes: bool = True,
-    estimator_options: Mapping[str, Any] | None = None,
-    **plan_kwargs: Any,
-) -> Any:
-    """The agent of one benchmark controller for the episode that starts with ``obs``.
-
-    ``"oracle"`` and ``"nominal"``: fixed-model tracking controllers (the oracle's model is replaced
-    by the truth by :func:`run_docking_episode`); ``"adaptive-dqvi4"`` / ``"adaptive-fd"``: the
-    :class:`~adaptive.adaptive_control.AdaptiveTrackingAgent` with an online estimator
-    (:func:`~adaptive.adaptive_control.make_estimator`: the estimator's change detection;
-    ``detect_changes=False``: forgetting + the agent's fit-residual gate; ``estimator_options`` go
-    to the :class:`~adaptive.estimator.OnlineEstimator`; the agent's defaults otherwise, among them
-    the precision gate with partial adoption of mass and CoM).  All use
-    :func:`~adaptive.adaptive_control.plan_docking_trajectory`
-    from the observation (start pose, pick-up point, port pose) and the robot's nominal model.
-    """
-    from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator, plan_docking_trajectory
-    from adaptive.control import SE3TrackingController
-
-    if controller not in DOCKING_CONTROLLERS:
-        raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
-    plan = plan_docking_trajectory(
-        obs[0:7], obs[20:23], obs[13:20], approach_normal_I=env.port_normal_I, **plan_kwargs
-    )
-    limits = env.actuators.limits
-    ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
-    if controller in ("oracle", "nominal"):
-        agent = AdaptiveTrackingAgent(ctrl, plan.trajectory)
-        agent.adaptation = "none"  # type: ignore[attr-defined]
-    else:
-        choice = make_estimator(
-            controller.split("-", 1)[1],
-            env.control_dt,
-            env.robot,
-            detect_changes=detect_changes,
-            **dict(estimator_options or {}),
-        )
-        agent = AdaptiveTrackingAgent(
-            ctrl, plan.trajectory, choice.estimator, max_residual_rms=choice.max_residual_rms
-        )
-        agent.adaptation = choice.description  # type: ignore[attr-defined]
-    agent.plan = plan  # type: ignore[attr-defined]
-    return agent
-
-
-def run_docking_episode(
-    env: FreeFlyerDockingEnv,
-    controller: str = "adaptive-dqvi4",
-    seed: int | None = None,
-    *,
-    max_time: float | None = None,
-    on_step: Any = None,
-    detect_changes: bool = True,
-    estimator_options: Mapping[str, Any] | None = None,
-    contact_switch: bool = False,
-    **plan_kwargs: Any,
-) -> DockingEpisode:
-    """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
-    :data:`DOCKING_CONTROLLERS`; returns a :class:`DockingEpisode`.
-
-    Each step: the agent maps the *observed* pose and twist to a body wrench (the estimator sees
-    the commanded wrench and the observed pose only), the wrench is normalised by the actuator
-    limits into the action, the env steps.  The oracle alone is told the truth: its model is set
-    to ``info["params"]`` at reset and after every event.  Runs until the episode terminates or
-    ``max_time`` (default: the env's TimeLimit, 60 s at 0.05 s, i.e. 1200 steps).  ``on_step(env,
-    agent, obs, info)`` is called after every step (e.g. to grab frames).
-
-    Δv (fuel) is ``Σ_k |F_cmd,k| Δt / m_k`` [m/s] with the commanded force and the true mass at
-    step k (the velocity change the thrusters could impart; torques not counted).
-
-    ``contact_switch``: the adaptive agents read the observation's ``holding`` flag (the gripper's
-    contact switch) and, when it changes, tell the estimator of a change at that step's time
-    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`) instead of waiting
-    for its change detection to find it.
-    """
-    from adaptive.inertia import InertialParameters
-
-    obs, info = env.reset(seed=seed)
-    agent = make_docking_agent(
-        env,
-        obs,
-        controller,
-        detect_changes=detect_changes,
-        estimator_options=estimator_options,
-        **plan_kwargs,
-    )
-    if controller == "oracle":
-        agent.set_model(InertialParameters.from_pi(info["params"]))
-    inv_limits = 1.0 / env.actuators.limits
-    dt = env.control_dt
-    horizon = 1200 * 0.05 if max_time is None else float(max_time)
-    n_max = round(horizon / dt)
-    # logs: preallocated rows, filled in the loop (cheap), reduced after it
-    poses = np.empty((n_max, 7))
-    refs = np.empty((n_max, 7))
-    forces = np.empty((n_max, 3))
-    model_changes: list[tuple[int, InertialParameters]] = [(0, agent.controller.model)]
-    truth_changes: list[tuple[int, InertialParameters]] = [(0, env.params)]
-    t_grasp = None
-    started = time.perf_counter()
-    cpu_started = time.process_time()
-    k = 0
-    while k < n_max:
-        wrench = agent.act(k * dt, obs[0:7], obs[7:13])
-        poses[k] = obs[0:7]
-        refs[k] = agent.last_reference.pose_I
-        forces[k] = wrench[3:]
-        model = agent.controller.model
-        if model is not model_changes[-1][1]:
-            model_changes.append((k, model))
-        holding_before = obs[23]
-        obs, _, terminated, _, info = env.step(wrench * inv_limits)
-        k += 1
-        if contact_switch and obs[23] != holding_before and controller.startswith("adaptive"):
-            agent.notify_change(float(info["time"]))
-        if info["event"] is not None:
-            truth_changes.append((k, env.params))
-            if t_grasp is None and info["event"]["kind"] == "grasp":
-                t_grasp = float(info["time"])
-            if controller == "oracle":
-                agent.set_model(InertialParameters.from_pi(info["params"]))
-        if on_step is not None:
-            on_step(env, agent, obs, info)
-        if terminated:
-            break
-    wall = time.perf_counter() - started
-    cpu = time.process_time() - cpu_started
-
-    def timeline(changes: list[tuple[int, InertialParameters]]) -> tuple[FloatArray, FloatArray]:
-        mass, com = np.empty(k), np.empty((k, 3))
-        for (k0, params), (k1, _) in zip(changes, [*changes[1:], (k, None)], strict=True):
-            mass[k0:k1] = params.mass
-            com[k0:k1] = params.com_B
-        return mass, com
-
-    model_mass, model_com = timeline(model_changes)
-    true_mass, true_com = timeline(truth_changes)
-    poses, refs = poses[:k], refs[:k]
-    dots = np.minimum(1.0, np.abs(np.einsum("ij,ij->i", poses[:, 3:], refs[:, 3:])))
-    return DockingEpisode(
-        controller=controller,
-        seed=seed,
-        adaptation=agent.adaptation,
-        outcome=info["outcome"] or "timeout",
-        success=bool(info["success"]),
-        t_grasp=t_grasp,
-        t_end=float(info["time"]),
-        final_position_error=float(info["position_error"]),
-        final_attitude_error=float(info["attitude_error"]),
-        final_speed=float(info["approach_speed"]),
-        delta_v=float(np.sum(np.linalg.norm(forces[:k], axis=1) / true_mass) * dt),
-        steps=k,
-        wall_time=wall,
-        cpu_time=cpu,
-        plan=agent.plan,
-        t=np.arange(k) * dt,
-        position_error=np.linalg.norm(poses[:, :3] - refs[:, :3], axis=1),
-        attitude_error=2.0 * np.arccos(dots),
-        p_I=poses[:, :3].copy(),
-        model_mass=model_mass,
-        model_com_B=model_com,
-        true_mass=true_mass,
-        true_com_B=true_com,
-    )
-
-
-#: Registered by ``import freeflyer_env``.
-DOCKING_ENV_ID = "FreeFlyerDocking-v0"

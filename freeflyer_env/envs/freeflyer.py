@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
 from adaptive.inertia import InertialParameters
-from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
+from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
 from freeflyer_env.payload import (
     EventRecord,
     Payload,
@@ -37,6 +37,8 @@ from freeflyer_env.sensors import (
     nonnegative_axes,
     sample_disturbance,
 )
+from freeflyer_env.state import IDX_P, IDX_Q, IDX_TWIST, POSE_FROM_STATE, STATE_DIM
+from freeflyer_env.tasks import HoldWeights, hold_reward_terms
 from freeflyer_env.validation import coerce_robot, finite_number, unit_pose, unit_state
 
 FloatArray = NDArray[np.float64]
@@ -60,9 +62,8 @@ REWARD_TERMS: tuple[str, ...] = (
     "reward_action",
     "reward_termination",
 )
-# observation = extended[_OBS_TAKE] with extended = [q, p, ω, v, p_ref, q_ref] (state then reference)
-_OBS_TAKE = np.array([4, 5, 6, 0, 1, 2, 3, 7, 8, 9, 10, 11, 12, *range(13, 20)])
-_POSE_TAKE = np.array([4, 5, 6, 0, 1, 2, 3])
+# observation = extended[_OBS_TAKE] with extended = [state (13), p_ref, q_ref]: pose, twist, reference
+_OBS_TAKE = np.concatenate([POSE_FROM_STATE, np.arange(STATE_DIM)[IDX_TWIST], np.arange(13, 20)])
 
 
 class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
@@ -278,6 +279,13 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._sensors_noisy = self.sensor_noise.pose_enabled or self.sensor_noise.twist_enabled
         self._max_pos_sq = self.max_position_error**2
         self._max_omega_sq = self.max_angular_velocity**2
+        self._weights = HoldWeights(
+            self.position_weight,
+            self.attitude_weight,
+            self.velocity_weight,
+            self.action_weight,
+            self.termination_penalty,
+        )
 
         # Rendering (only touched when render_mode is set).
         self._robot_box = (
@@ -299,8 +307,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._trail: deque[FloatArray] = deque(maxlen=200)
 
         # Episode state (set by reset).
-        self._state = np.zeros(13)
-        self._state[0] = 1.0
+        self._state = initial_state()
         self._extended = np.zeros(20)  # [state (13), p_ref (3), q_ref (4)] for fast observation
         self._set_params(self.robot, self._base_model, self._base_pi)
         self._reference = self.reference_pose_I.copy()
@@ -392,7 +399,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._set_reference(self._reference)
         self._trail.clear()
         if self.render_mode is not None:
-            self._trail.append(self._state[4:7].copy())
+            self._trail.append(self._state[IDX_P].copy())
         obs = self._observe()
         info = self._info(
             event, dict.fromkeys(self.reward_terms, 0.0), self._last_wrench, self._last_wrench.copy()
@@ -410,7 +417,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         reward = sum(terms.values())
         info = self._info(event, terms, wrench, wrench_cmd.copy() if wrench is wrench_cmd else wrench_cmd)
         if self.render_mode is not None:
-            self._trail.append(self._state[4:7].copy())
+            self._trail.append(self._state[IDX_P].copy())
             if self.render_mode == "human":
                 self.render()
         return obs, reward, terminated, False, info
@@ -423,7 +430,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             self._renderer = FrameRenderer(*self._render_args)
         s = self._state
         frame = self._renderer.render(
-            s[_POSE_TAKE],
+            s[POSE_FROM_STATE],
             self._robot_box,
             self._reference,
             [(p.size, p.com_B) for p in self._held],
@@ -482,7 +489,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         else:
             params, twist, _, _ = release_twist_B(
                 self._params,
-                self._state[7:13],
+                self._state[IDX_TWIST],
                 payload,
                 event.separation_velocity_B,
                 event.separation_angular_velocity_B,
@@ -499,14 +506,14 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         """Attach ``payload`` now: the body becomes robot + held payloads, with the
         momentum-conserving twist jump of :func:`~freeflyer_env.payload.grasp_twist_B`."""
         s = self._state
-        params, twist = grasp_twist_B(self._params, s[7:13], s[0:4], payload)
+        params, twist = grasp_twist_B(self._params, s[IDX_TWIST], s[IDX_Q], payload)
         self._held.append(payload)
         self._jump(params, twist)
 
     def _jump(self, params: InertialParameters, twist_B: FloatArray) -> None:
         """Switch the true body to ``params`` with the new twist ``[ω_B; v_B]`` (pose unchanged)."""
         state = self._state.copy()
-        state[7:13] = twist_B
+        state[IDX_TWIST] = twist_B
         self._state = state
         self._set_params(params)
 
@@ -519,8 +526,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ) -> dict[str, Any]:
         s = self._state
         info = {
-            "pose_I": s[_POSE_TAKE],
-            "twist_B": s[7:13].copy(),
+            "pose_I": s[POSE_FROM_STATE],
+            "twist_B": s[IDX_TWIST].copy(),
             "wrench_B": wrench_B,
             "params": self._pi.copy(),
             "event": event,
@@ -548,7 +555,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         q = quat_multiply(ref[3:], quat_from_rotation_vector(dtheta))
         w = rng.uniform(-self.initial_angular_velocity_range, self.initial_angular_velocity_range, 3)
         v = rng.uniform(-self.initial_linear_velocity_range, self.initial_linear_velocity_range, 3)
-        return np.concatenate([q / np.linalg.norm(q), p, w, v])
+        return initial_state(q, p, w, v)
 
     def _observe(self) -> FloatArray:
         """The sensors' report (see the observation table)."""
@@ -573,24 +580,12 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             wrench_B: the true applied wrench.
         Here: the hold-the-reference reward of the class docstring, from the true state.
         """
-        qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = self._state.tolist()
-        rx, ry, rz, rw, rqx, rqy, rqz = self._reference_values
-        a0, a1, a2, a3, a4, a5 = action.tolist()
-        dx, dy, dz = px - rx, py - ry, pz - rz
-        pos_sq = dx * dx + dy * dy + dz * dz
-        omega_sq = wx * wx + wy * wy + wz * wz
-        vel_sq = omega_sq + vx * vx + vy * vy + vz * vz
-        dot = abs(qw * rw + qx * rqx + qy * rqy + qz * rqz)
-        check = pos_sq + vel_sq + dot
-        if not math.isfinite(check):
-            raise RuntimeError(f"simulation state became non-finite at t = {self.time:g} s: {self._state}")
-        terminated = pos_sq > self._max_pos_sq or omega_sq > self._max_omega_sq
-        terms = {
-            "reward_position": -self.position_weight * math.sqrt(pos_sq),
-            "reward_attitude": -self.attitude_weight * 2.0 * math.acos(min(dot, 1.0)),
-            "reward_velocity": -self.velocity_weight * vel_sq,
-            "reward_action": -self.action_weight
-            * (a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5),
-            "reward_termination": -self.termination_penalty if terminated else 0.0,
-        }
-        return terms, terminated
+        return hold_reward_terms(
+            self._state,
+            self._reference_values,
+            action.tolist(),
+            self._weights,
+            self._max_pos_sq,
+            self._max_omega_sq,
+            self.time,
+        )

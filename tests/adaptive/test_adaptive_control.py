@@ -11,10 +11,7 @@ import pytest
 
 from adaptive.adaptive_control import (
     AdaptiveTrackingAgent,
-    ExcitationManoeuvre,
-    SequencedTrajectory,
     make_estimator,
-    plan_docking_trajectory,
 )
 from adaptive.control import SE3TrackingController
 from adaptive.dualquat import (
@@ -27,7 +24,8 @@ from adaptive.dualquat import (
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, attach_payload
 from adaptive.robots import PAPER_MAIN
-from adaptive.trajectory import MinimumJerkTrajectory
+from adaptive.trajectory import ExcitationManoeuvre, MinimumJerkTrajectory, SequencedTrajectory
+from freeflyer_env.docking_plan import plan_docking_trajectory
 from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 from freeflyer_env.payload import Payload, grasp_twist_B
 

@@ -12,11 +12,11 @@ from gymnasium.utils.env_checker import check_env
 from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PAPER_MAIN
+from freeflyer_env.docking_runs import run_docking_episode
 from freeflyer_env.envs.docking import (
     DOCKING_INFO_KEYS,
     DOCKING_REWARD_TERMS,
     FreeFlyerDockingEnv,
-    run_docking_episode,
 )
 from freeflyer_env.payload import Payload
 

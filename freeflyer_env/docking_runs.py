@@ -1,0 +1,268 @@
+"""Closed-loop docking episodes: the reference controllers of the docking benchmark.
+
+:func:`run_docking_episode` flies one ``FreeFlyerDocking-v0`` episode with one of
+:data:`DOCKING_CONTROLLERS` (an oracle and a nominal fixed-model controller, and the adaptive
+agents with the DQVI4 or FD online estimator) along the plan of
+:mod:`freeflyer_env.docking_plan`, and records it as a :class:`DockingEpisode`.  The benchmark
+(``benchmarks/bench_docking.py``), the demo (``examples/adaptive_docking.py``) and the tests use it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
+from adaptive.control import SE3TrackingController
+from adaptive.inertia import InertialParameters
+from freeflyer_env.docking_plan import DockingPlan, plan_docking_trajectory
+from freeflyer_env.envs.docking import (
+    OBS_HOLDING,
+    OBS_PICKUP,
+    OBS_PORT,
+    OBS_POSE,
+    OBS_TWIST,
+    FreeFlyerDockingEnv,
+)
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "DOCKING_CONTROLLERS",
+    "DockingEpisode",
+    "make_docking_agent",
+    "plan_for_observation",
+    "run_docking_episode",
+]
+
+#: The controllers of the docking benchmark (see :func:`run_docking_episode`).
+DOCKING_CONTROLLERS: tuple[str, ...] = ("oracle", "nominal", "adaptive-dqvi4", "adaptive-fd")
+
+
+@dataclass
+class DockingEpisode:
+    """Record of one closed-loop docking episode (:func:`run_docking_episode`).
+
+    Time series (one entry per control step, at the time the wrench was chosen): ``t`` [s],
+    ``position_error`` (|p_meas − p_ref| [m]) and ``attitude_error`` ([rad]) w.r.t. the agent's
+    reference, ``p_I`` (measured positions, (N, 3)), ``model_mass`` / ``model_com_B`` (what the
+    controller believed, [kg] / [m] (N, 3)), ``true_mass`` / ``true_com_B``.
+    """
+
+    controller: str
+    seed: int | None
+    adaptation: str
+    outcome: str
+    success: bool
+    t_grasp: float | None
+    t_end: float
+    final_position_error: float
+    final_attitude_error: float
+    final_speed: float
+    delta_v: float
+    steps: int
+    wall_time: float
+    cpu_time: float
+    plan: DockingPlan
+    t: FloatArray = field(repr=False)
+    position_error: FloatArray = field(repr=False)
+    attitude_error: FloatArray = field(repr=False)
+    p_I: FloatArray = field(repr=False)
+    model_mass: FloatArray = field(repr=False)
+    model_com_B: FloatArray = field(repr=False)
+    true_mass: FloatArray = field(repr=False)
+    true_com_B: FloatArray = field(repr=False)
+
+    @property
+    def steps_per_second(self) -> float:
+        """Closed-loop steps per wall-clock second (env + trajectory + estimator + controller)."""
+        return self.steps / self.wall_time if self.wall_time > 0 else math.inf
+
+    @property
+    def steps_per_cpu_second(self) -> float:
+        """Closed-loop steps per second of process CPU time (robust on a shared machine)."""
+        return self.steps / self.cpu_time if self.cpu_time > 0 else math.inf
+
+    def rms_after(self, t_from: float | None, t_to: float = math.inf) -> tuple[float, float]:
+        """RMS (position [m], attitude [rad]) tracking error over ``t_from < t ≤ t_to``
+        (NaN if empty or ``t_from`` is None)."""
+        if t_from is None:
+            return math.nan, math.nan
+        m = (self.t > t_from) & (self.t <= t_to)
+        if not m.any():
+            return math.nan, math.nan
+        return (
+            float(np.sqrt(np.mean(self.position_error[m] ** 2))),
+            float(np.sqrt(np.mean(self.attitude_error[m] ** 2))),
+        )
+
+
+def plan_for_observation(env: FreeFlyerDockingEnv, obs: FloatArray, **plan_kwargs: Any) -> DockingPlan:
+    """The episode's reference, :func:`~freeflyer_env.docking_plan.plan_docking_trajectory` from
+    the first observation (start pose, pick-up point, port pose) and the env's port normal."""
+    return plan_docking_trajectory(
+        obs[OBS_POSE], obs[OBS_PICKUP], obs[OBS_PORT], approach_normal_I=env.port_normal_I, **plan_kwargs
+    )
+
+
+def make_docking_agent(
+    env: FreeFlyerDockingEnv,
+    plan: DockingPlan,
+    controller: str,
+    *,
+    detect_changes: bool = True,
+    estimator_options: Mapping[str, Any] | None = None,
+) -> AdaptiveTrackingAgent:
+    """The agent of one benchmark controller, tracking ``plan`` (:func:`plan_for_observation`).
+
+    ``"oracle"`` and ``"nominal"``: fixed-model tracking controllers (the oracle's model is replaced
+    by the truth by :func:`run_docking_episode`); ``"adaptive-dqvi4"`` / ``"adaptive-fd"``: the
+    :class:`~adaptive.adaptive_control.AdaptiveTrackingAgent` with an online estimator
+    (:func:`~adaptive.adaptive_control.make_estimator`: the estimator's change detection;
+    ``detect_changes=False``: forgetting + the agent's fit-residual gate; ``estimator_options`` go
+    to the :class:`~adaptive.estimator.OnlineEstimator`; the agent's defaults otherwise, among them
+    the precision gate with partial adoption of mass and CoM).  All start from the robot's nominal
+    model; the agent's ``adaptation`` says how it handles changes.
+    """
+    if controller not in DOCKING_CONTROLLERS:
+        raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
+    limits = env.actuators.limits
+    ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
+    if controller in ("oracle", "nominal"):
+        return AdaptiveTrackingAgent(ctrl, plan.trajectory, adaptation="none")
+    choice = make_estimator(
+        controller.split("-", 1)[1],
+        env.control_dt,
+        env.robot,
+        detect_changes=detect_changes,
+        **dict(estimator_options or {}),
+    )
+    return AdaptiveTrackingAgent(
+        ctrl,
+        plan.trajectory,
+        choice.estimator,
+        max_residual_rms=choice.max_residual_rms,
+        adaptation=choice.description,
+    )
+
+
+def run_docking_episode(
+    env: FreeFlyerDockingEnv,
+    controller: str = "adaptive-dqvi4",
+    seed: int | None = None,
+    *,
+    max_time: float | None = None,
+    on_step: Callable[[FreeFlyerDockingEnv, AdaptiveTrackingAgent, FloatArray, dict[str, Any]], None]
+    | None = None,
+    detect_changes: bool = True,
+    estimator_options: Mapping[str, Any] | None = None,
+    contact_switch: bool = False,
+    **plan_kwargs: Any,
+) -> DockingEpisode:
+    """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
+    :data:`DOCKING_CONTROLLERS`; returns a :class:`DockingEpisode`.
+
+    Each step: the agent maps the *observed* pose and twist to a body wrench (the estimator sees
+    the commanded wrench and the observed pose only), the wrench is normalised by the actuator
+    limits into the action, the env steps.  The oracle alone is told the truth: its model is set
+    to ``info["params"]`` at reset and after every event.  Runs until the episode terminates or
+    ``max_time`` (default: the env's TimeLimit, 60 s at 0.05 s, i.e. 1200 steps).  ``on_step(env,
+    agent, obs, info)`` is called after every step (e.g. to grab frames).
+
+    Δv (fuel) is ``Σ_k |F_cmd,k| Δt / m_k`` [m/s] with the commanded force and the true mass at
+    step k (the velocity change the thrusters could impart; torques not counted).
+
+    ``contact_switch``: the adaptive agents read the observation's ``holding`` flag (the gripper's
+    contact switch) and, when it changes, tell the estimator of a change at that step's time
+    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`) instead of waiting
+    for its change detection to find it.
+    """
+    obs, info = env.reset(seed=seed)
+    plan = plan_for_observation(env, obs, **plan_kwargs)
+    agent = make_docking_agent(
+        env, plan, controller, detect_changes=detect_changes, estimator_options=estimator_options
+    )
+    if controller == "oracle":
+        agent.set_model(InertialParameters.from_pi(info["params"]))
+    inv_limits = 1.0 / env.actuators.limits
+    dt = env.control_dt
+    horizon = 1200 * 0.05 if max_time is None else float(max_time)
+    n_max = round(horizon / dt)
+    # logs: preallocated rows, filled in the loop (cheap), reduced after it
+    poses = np.empty((n_max, 7))
+    refs = np.empty((n_max, 7))
+    forces = np.empty((n_max, 3))
+    model_changes: list[tuple[int, InertialParameters]] = [(0, agent.controller.model)]
+    truth_changes: list[tuple[int, InertialParameters]] = [(0, env.params)]
+    t_grasp = None
+    started = time.perf_counter()
+    cpu_started = time.process_time()
+    k = 0
+    while k < n_max:
+        wrench = agent.act(k * dt, obs[OBS_POSE], obs[OBS_TWIST])
+        poses[k] = obs[OBS_POSE]
+        refs[k] = agent.last_reference.pose_I
+        forces[k] = wrench[3:]
+        model = agent.controller.model
+        if model is not model_changes[-1][1]:
+            model_changes.append((k, model))
+        holding_before = obs[OBS_HOLDING]
+        obs, _, terminated, _, info = env.step(wrench * inv_limits)
+        k += 1
+        if contact_switch and obs[OBS_HOLDING] != holding_before and controller.startswith("adaptive"):
+            agent.notify_change(float(info["time"]))
+        if info["event"] is not None:
+            truth_changes.append((k, env.params))
+            if t_grasp is None and info["event"]["kind"] == "grasp":
+                t_grasp = float(info["time"])
+            if controller == "oracle":
+                agent.set_model(InertialParameters.from_pi(info["params"]))
+        if on_step is not None:
+            on_step(env, agent, obs, info)
+        if terminated:
+            break
+    wall = time.perf_counter() - started
+    cpu = time.process_time() - cpu_started
+
+    def timeline(changes: list[tuple[int, InertialParameters]]) -> tuple[FloatArray, FloatArray]:
+        mass, com = np.empty(k), np.empty((k, 3))
+        for (k0, params), (k1, _) in zip(changes, [*changes[1:], (k, None)], strict=True):
+            mass[k0:k1] = params.mass
+            com[k0:k1] = params.com_B
+        return mass, com
+
+    model_mass, model_com = timeline(model_changes)
+    true_mass, true_com = timeline(truth_changes)
+    poses, refs = poses[:k], refs[:k]
+    dots = np.minimum(1.0, np.abs(np.einsum("ij,ij->i", poses[:, 3:], refs[:, 3:])))
+    return DockingEpisode(
+        controller=controller,
+        seed=seed,
+        adaptation=agent.adaptation,
+        outcome=info["outcome"] or "timeout",
+        success=bool(info["success"]),
+        t_grasp=t_grasp,
+        t_end=float(info["time"]),
+        final_position_error=float(info["position_error"]),
+        final_attitude_error=float(info["attitude_error"]),
+        final_speed=float(info["approach_speed"]),
+        delta_v=float(np.sum(np.linalg.norm(forces[:k], axis=1) / true_mass) * dt),
+        steps=k,
+        wall_time=wall,
+        cpu_time=cpu,
+        plan=plan,
+        t=np.arange(k) * dt,
+        position_error=np.linalg.norm(poses[:, :3] - refs[:, :3], axis=1),
+        attitude_error=2.0 * np.arccos(dots),
+        p_I=poses[:, :3].copy(),
+        model_mass=model_mass,
+        model_com_B=model_com,
+        true_mass=true_mass,
+        true_com_B=true_com,
+    )
