@@ -84,7 +84,7 @@ def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> d
         "max_outside_m": max_out,
         "steps_over_speed": over,
         "terminated": bool(terminated),
-        "steps": env._steps,
+        "steps": env.elapsed_steps,
     }
 
 
@@ -118,7 +118,7 @@ def info_optimal_strategy() -> Strategy:
     cache = load_information_optimal()
 
     def signal(env: FreeFlyerExcitationEnv, seed: int) -> Multisine:
-        name = env._nominal_name
+        name = env.nominal_name
         if name not in cache:  # a custom nominal robot: optimise now (≈ 1 min)
             cache[name] = information_optimal_multisine(env.nominal, n_starts=2, maxiter=40)[0]
         return cache[name]
@@ -131,7 +131,7 @@ def default_strategies(policy: str | Path | None) -> dict[str, Strategy]:
     if policy is not None:
         strategies["learned policy (PPO, sampled)"] = learned_strategy(policy)
         strategies["learned policy (PPO, mean action)"] = learned_strategy(policy, deterministic=True)
-    lim = lambda env: (float(env._action_scale[0]), float(env._action_scale[3]))  # noqa: E731
+    lim = lambda env: (float(env.actuators.limits[0]), float(env.actuators.limits[3]))  # noqa: E731
     strategies.update(
         {
             "zero wrench": open_loop(lambda env, s: zero_wrench()),

@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from freeflyer_env import EXCITATION_ID
+
 #: Hyper-parameters of the shipped policy (see agents/README.md).
 DEFAULT_PPO: dict[str, Any] = {
     "n_steps": 256,
@@ -210,7 +212,7 @@ def train(
     arch = list(DEFAULT_NET_ARCH if net_arch is None else net_arch)
     config = {
         "algorithm": "PPO",
-        "env_id": "FreeFlyerExcitation-v0",
+        "env_id": EXCITATION_ID,
         "env_kwargs": env_kwargs,
         "timesteps": int(timesteps),
         "seed": int(seed),

@@ -121,9 +121,9 @@ def bench_env(repeats: int, n_steps: int) -> str:
     try:
         import gymnasium
 
-        import freeflyer_env  # noqa: F401  (registers the envs)
+        from freeflyer_env import FREEFLYER_ID  # (importing freeflyer_env registers the envs)
 
-        env = gymnasium.make("FreeFlyer-v0")
+        env = gymnasium.make(FREEFLYER_ID)
     except Exception as exc:  # the env may not exist yet, or fail to build
         return f"FreeFlyer-v0 not available ({type(exc).__name__}: {exc})"
     rng = np.random.default_rng(0)

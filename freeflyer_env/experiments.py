@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import PRESETS
 from adaptive.signals import paper_excitation
+from freeflyer_env import FREEFLYER_ID
 from freeflyer_env.dynamics import initial_state
 from freeflyer_env.payload import PayloadEvent
 
@@ -107,7 +108,7 @@ def run_paper_experiment(
     actuation_std = wrench_std if wrench_noise == "actuation" else 0.0
     accel_std = noise_scale * PAPER_PROCESS_NOISE_DENSITY / math.sqrt(h)
     env = gym.make(
-        "FreeFlyer-v0",
+        FREEFLYER_ID,
         robot=robot,
         payloads=list(events),
         control_dt=h,

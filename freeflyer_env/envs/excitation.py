@@ -20,7 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
-from adaptive.sdp import ConsistentLeastSquares
 from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
@@ -30,7 +29,6 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "DEFAULT_PRESETS",
-    "ENV_ID",
     "EXCITATION_OBSERVATION_LABELS",
     "EXCITATION_REWARD_TERMS",
     "FreeFlyerExcitationEnv",
@@ -38,7 +36,6 @@ __all__ = [
     "random_robot",
 ]
 
-ENV_ID = "FreeFlyerExcitation-v0"
 #: Presets the randomised robots are drawn around (uniformly), by default.
 DEFAULT_PRESETS: tuple[str, ...] = ("paper", "paper_i", "paper_ii", "paper_iii", "astrobee")
 #: The seed paper's wrench noise, ``1e-3/√h`` at h = 0.05 s (ESTIMATOR_SPEC §7) [Nm, N].
@@ -67,6 +64,8 @@ EXCITATION_OBSERVATION_LABELS: tuple[str, ...] = (
     "est.from_data",
 )
 _N_OBS = len(EXCITATION_OBSERVATION_LABELS)  # 35
+#: The measured pose ``[p_I, q_IB]`` in the observation.
+OBS_POSE = slice(0, 7)
 
 
 # ============================================================================ pure functions
@@ -259,6 +258,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     """
 
     reward_terms: ClassVar[tuple[str, ...]] = EXCITATION_REWARD_TERMS
+    reset_options: ClassVar[tuple[str, ...]] = (*FreeFlyerEnv.reset_options, "robot", "nominal")
 
     def __init__(
         self,
@@ -336,7 +336,6 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if isinstance(solve_every, bool) or not isinstance(solve_every, int | np.integer) or solve_every < 1:
             raise ValueError(f"solve_every: expected an integer >= 1 (steps), got {solve_every!r}")
         self.solve_every = int(solve_every)
-        self._sdp = ConsistentLeastSquares()
         self.estimate_weight = _nonneg(estimate_weight, "estimate_weight")
         self.error_floor = _positive(error_floor, "error_floor")
         self.error_ceiling = _positive(error_ceiling, "error_ceiling")
@@ -362,6 +361,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         return self._nominal
 
     @property
+    def nominal_name(self) -> str:
+        """The preset name of :attr:`nominal`, or ``"custom"``."""
+        return self._nominal_name
+
+    @property
     def estimator(self) -> OnlineEstimator:
         """The estimator running inside the env (read it; do not feed it)."""
         return self._estimator
@@ -377,10 +381,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[FloatArray, dict[str, Any]]:
-        options = {} if options is None else dict(options)
-        self._robot_option = options.pop("robot", None)
-        self._nominal_option = options.pop("nominal", None)
         obs, info = super().reset(seed=seed, options=options)
+        # the error baseline L_0: the prior's error against the episode's truth (after t = 0 events)
+        self._truth_pi = self._pi
+        self._errors, self._log_error = self._error_of(self._prior_pi, self._pi)
+        self._last_pose = obs[OBS_POSE].copy()
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -402,14 +407,16 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
             if self.randomize
             else nominal
         )
-        if self._robot_option is not None:
-            if isinstance(self._robot_option, str):
-                name = self._robot_option
-            truth = coerce_robot(self._robot_option, "options['robot']")
-            nominal = truth if isinstance(self._robot_option, str) else nominal
-        if self._nominal_option is not None:
-            name = self._nominal_option if isinstance(self._nominal_option, str) else "custom"
-            nominal = coerce_robot(self._nominal_option, "options['nominal']")
+        robot_option = options.get("robot")
+        if robot_option is not None:
+            if isinstance(robot_option, str):
+                name = robot_option
+            truth = coerce_robot(robot_option, "options['robot']")
+            nominal = truth if isinstance(robot_option, str) else nominal
+        nominal_option = options.get("nominal")
+        if nominal_option is not None:
+            name = nominal_option if isinstance(nominal_option, str) else "custom"
+            nominal = coerce_robot(nominal_option, "options['nominal']")
         self._nominal_name, self._nominal = name, nominal
         # the base class starts every episode from self.robot / _base_model / _base_pi
         self.robot = truth
@@ -422,7 +429,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def _init_episode_estimator(self) -> None:
         nom = self._nominal
         self._estimator = OnlineEstimator(
-            self.estimator_method, self.control_dt, prior=nom, consistency=False
+            self.estimator_method, self.control_dt, prior=nom, consistency="lazy"
         )
         self._prior_pi = nom.pi
         self._estimate_pi = self._prior_pi  # the env's current (always consistent) estimate
@@ -434,13 +441,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._inertia_norm = tr / 3.0
         self._last_pose: FloatArray | None = None
         self._restart_estimator = False
-        self._truth_pi = None  # set at the first observation of the episode
+        self._truth_pi = None  # set by reset (the error baseline)
         self._errors = (math.nan,) * 3
         self._log_error = math.nan
         self._outside = self._over_speed = False
-        self._sdp_solves = 0
-        self._robot_option = getattr(self, "_robot_option", None)
-        self._nominal_option = getattr(self, "_nominal_option", None)
 
     def _error_of(self, pi_est: FloatArray, pi_true: FloatArray) -> tuple[tuple[float, float, float], float]:
         errs = normalised_errors(pi_est, pi_true, self.com_floor_m)
@@ -452,10 +456,6 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         sensors = super()._observe()
         obs = np.empty(_N_OBS)
         obs[:13] = sensors[:13]
-        if self._truth_pi is None:  # reset: the prior's error is the baseline L_0
-            self._truth_pi = self._pi
-            self._errors, self._log_error = self._error_of(self._prior_pi, self._pi)
-            self._last_pose = obs[:7].copy()
         self._fill_summary(obs)
         return obs
 
@@ -467,21 +467,21 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def _refresh_estimate(self, result: EstimateResult, force_solve: bool) -> bool:
         """Update the env's consistent estimate from this step's LS result; True if it changed.
 
-        The LS fit (``result.pi``, consistency off in the estimator) is used when it passes the
-        Cholesky test of ``P(π) − εI``; otherwise the pseudo-inertia SDP is solved on the
-        estimator's (R, z), but only every ``solve_every`` steps and on the last step
-        (``force_solve``); in between the last consistent estimate is kept.
+        The LS fit (``result.pi``; the estimator's consistency is lazy) is used when it passes the
+        Cholesky test of ``P(π) − εI`` (``result.ls_consistent``); otherwise the estimator's
+        :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on
+        its fit, pulled towards the env's last estimate) is read, but only every ``solve_every``
+        steps and on the last step (``force_solve``); in between the last consistent estimate is kept.
         """
         if not result.from_data or result.pi is None:
             return False
-        if self._sdp.is_consistent(result.pi):
+        if result.ls_consistent:
             self._estimate_pi = result.pi
         elif force_solve or self._steps % self.solve_every == 0:
-            res = self._sdp.solve_recursive(self._estimator._qr, prior=self._estimate_pi)
-            self._sdp_solves += 1
-            if not res.ok:
+            consistent = self._estimator.consistent_estimate(prior=self._estimate_pi)
+            if not consistent.from_data:
                 return False
-            self._estimate_pi = res.pi
+            self._estimate_pi = consistent.pi
         else:
             return False
         self._estimate_from_data = True
@@ -489,10 +489,9 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
 
     def _update_summary(self) -> None:
         """Refresh the estimator part of the observation (eigenvalues every ``solve_every`` steps)."""
-        qr = self._estimator._qr  # no public accessor of the information matrix's factor yet
-        if qr.n_rows > 0 and self._steps % self.solve_every == 0:
-            R = qr.R * self._eig_scale  # column scaling R S: the Gram matrix is S RᵀR S
-            sv = np.linalg.svd(R, compute_uv=False)
+        est = self._estimator
+        if est.n_rows > 0 and self._steps % self.solve_every == 0:
+            sv = est.information_singular_values(self._eig_scale)  # of R S: S RᵀR S = (R S)ᵀ(R S)
             self._eig_features = np.log10(1.0 + (sv * sv)[::-1]) / 10.0
         pi = self._estimate_pi
         f = self._est_features
@@ -515,7 +514,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RejectedStepWarning)
             result = est.update(t_k, self._last_pose, wrench_commanded_B)
-        self._last_pose = obs[:7].copy()
+        self._last_pose = obs[OBS_POSE].copy()
         s = self._state
         p = s[4:7] - self._reference[:3]
         w2 = float(s[7:10] @ s[7:10])

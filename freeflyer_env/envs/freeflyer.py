@@ -180,6 +180,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
     reward_terms: ClassVar[tuple[str, ...]] = REWARD_TERMS
+    #: The keys ``reset(options=...)`` accepts (subclasses add theirs; see ``_reset_task``).
+    reset_options: ClassVar[tuple[str, ...]] = ("state", "reference_pose_I", "payloads")
 
     def __init__(
         self,
@@ -336,6 +338,11 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         return self._steps * self.control_dt
 
     @property
+    def elapsed_steps(self) -> int:
+        """Control steps since reset."""
+        return self._steps
+
+    @property
     def held_payloads(self) -> tuple[Payload, ...]:
         return tuple(self._held)
 
@@ -370,10 +377,10 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     ) -> tuple[FloatArray, dict[str, Any]]:
         super().reset(seed=seed)
         options = {} if options is None else dict(options)
-        unknown = set(options) - {"state", "reference_pose_I", "payloads"}
+        unknown = set(options) - set(self.reset_options)
         if unknown:
             raise ValueError(
-                f"options: unknown keys {sorted(unknown)}; allowed: state, reference_pose_I, payloads"
+                f"options: unknown keys {sorted(unknown)}; allowed: {', '.join(self.reset_options)}"
             )
         rng = self.np_random
         self._reset_task(options)

@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PAPER_MAIN
+from freeflyer_env import DOCKING_ID
 from freeflyer_env.docking_runs import run_docking_episode
 from freeflyer_env.envs.docking import (
     DOCKING_INFO_KEYS,
@@ -38,7 +39,7 @@ def state(p_I, q_IB=PORT_Q, twist=(0.0,) * 6):
 
 def test_check_env_and_make():
     check_env(FreeFlyerDockingEnv(), skip_render_check=True)
-    env = gym.make("FreeFlyerDocking-v0", port_pose_I=PORT)
+    env = gym.make(DOCKING_ID, port_pose_I=PORT)
     assert env.spec.max_episode_steps == 1200
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
@@ -261,7 +262,7 @@ def test_contact_switch_declares_the_grasp_to_the_estimator():
 
 
 def test_vector_env_and_pickle():
-    envs = gym.make_vec("FreeFlyerDocking-v0", num_envs=2, vectorization_mode="sync")
+    envs = gym.make_vec(DOCKING_ID, num_envs=2, vectorization_mode="sync")
     obs, _ = envs.reset(seed=0)
     obs, _, _, _, info = envs.step(np.zeros((2, 6)))
     assert obs.shape == (2, 24) and list(info["outcome"]) == ["", ""]

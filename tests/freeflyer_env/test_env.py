@@ -14,7 +14,9 @@ import freeflyer_env  # noqa: F401  (registers the env)
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from adaptive.robots import ASTROBEE, PAPER_MAIN
-from freeflyer_env import dynamics
+from freeflyer_env import FREEFLYER_ID, dynamics
+from freeflyer_env.envs.docking import FreeFlyerDockingEnv
+from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 from freeflyer_env.envs.freeflyer import OBSERVATION_LABELS, REWARD_TERMS, FreeFlyerEnv
 from freeflyer_env.payload import Payload, RandomPayloads, grasp, release
 
@@ -41,9 +43,9 @@ def rest_state(p_I=(0.0, 0.0, 0.0), q_IB=(1.0, 0.0, 0.0, 0.0), twist=(0.0,) * 6)
 
 
 def test_registered_with_time_limit():
-    spec = gym.spec("FreeFlyer-v0")
+    spec = gym.spec(FREEFLYER_ID)
     assert spec.max_episode_steps == 400
-    env = gym.make("FreeFlyer-v0")
+    env = gym.make(FREEFLYER_ID)
     assert isinstance(env.unwrapped, FreeFlyerEnv)
     assert env.unwrapped.control_dt == 0.05
     assert env.unwrapped.robot == PAPER_MAIN
@@ -59,7 +61,7 @@ def test_gymnasium_check_env(kwargs):
 
 
 def test_gymnasium_check_env_with_render():
-    env = gym.make("FreeFlyer-v0", render_mode="rgb_array", payloads=SOON, render_width=64, render_height=48)
+    env = gym.make(FREEFLYER_ID, render_mode="rgb_array", payloads=SOON, render_width=64, render_height=48)
     with pytest.warns(UserWarning, match="infinity"):
         check_env(env.unwrapped)  # also tries render_mode="human" (off-screen without a display)
 
@@ -196,7 +198,7 @@ def test_robot_forms_and_presets():
     mapping = {"mass": 5.0, "com_B": [0.05, 0.1, 0.05], "inertia_B": [1.5, 2.0, 3.0, 0.1, 0.2, 0.3]}
     assert FreeFlyerEnv(robot=mapping).robot == PAPER_MAIN
     assert FreeFlyerEnv(robot=PAPER_MAIN).robot is PAPER_MAIN
-    env = gym.make("FreeFlyer-v0", robot="astrobee")
+    env = gym.make(FREEFLYER_ID, robot="astrobee")
     _, info = env.reset(seed=0)
     np.testing.assert_array_equal(info["params"], ASTROBEE.pi)
 
@@ -257,7 +259,7 @@ def test_termination_far_from_reference():
 
 
 def test_time_limit_truncates():
-    env = gym.make("FreeFlyer-v0", max_episode_steps=3)
+    env = gym.make(FREEFLYER_ID, max_episode_steps=3)
     env.reset(seed=0)
     flags = [env.step(np.zeros(6))[3] for _ in range(3)]
     assert flags == [False, False, True]
@@ -367,12 +369,12 @@ def assert_rollouts_identical(a, b):
 
 def test_same_seed_bit_identical_rollouts_through_grasp_and_release():
     kwargs = {"payloads": SOON, **NOISY}
-    a = rollout(gym.make("FreeFlyer-v0", **kwargs), 42, 12)
-    b = rollout(gym.make("FreeFlyer-v0", **kwargs), 42, 12)
+    a = rollout(gym.make(FREEFLYER_ID, **kwargs), 42, 12)
+    b = rollout(gym.make(FREEFLYER_ID, **kwargs), 42, 12)
     kinds = [r[5]["kind"] for r in a if r[5] is not None]
     assert kinds == ["grasp", "release"]
     assert_rollouts_identical(a, b)
-    c = rollout(gym.make("FreeFlyer-v0", **kwargs), 43, 12)
+    c = rollout(gym.make(FREEFLYER_ID, **kwargs), 43, 12)
     assert not np.array_equal(a[-1][0], c[-1][0])
 
 
@@ -390,7 +392,7 @@ def test_pickle_mid_episode_continues_identically():
 
 
 def test_make_vec_sync():
-    venv = gym.make_vec("FreeFlyer-v0", num_envs=3, vectorization_mode="sync", payloads=SOON)
+    venv = gym.make_vec(FREEFLYER_ID, num_envs=3, vectorization_mode="sync", payloads=SOON)
     obs, info = venv.reset(seed=0)
     assert obs.shape == (3, 20)
     for _ in range(6):
@@ -401,7 +403,7 @@ def test_make_vec_sync():
 
 
 def test_make_vec_async():
-    venv = gym.make_vec("FreeFlyer-v0", num_envs=2, vectorization_mode="async", robot="astrobee")
+    venv = gym.make_vec(FREEFLYER_ID, num_envs=2, vectorization_mode="async", robot="astrobee")
     obs, _ = venv.reset(seed=0)
     obs, *_ = venv.step(np.zeros((2, 6), dtype=np.float32))
     assert obs.shape == (2, 20)
@@ -466,18 +468,66 @@ def test_random_payloads_in_the_env():
     assert seen == 3
 
 
-def test_all_randomness_from_np_random(monkeypatch):
-    """No draws from numpy's global generator or Python's random module."""
+def _forbid_global_randomness(monkeypatch) -> None:
+    """Make every draw from a global or unseeded generator raise: all of ``numpy.random``'s
+    module-level functions (the legacy global ``RandomState``), ``numpy.random.default_rng()``
+    without a seed, and every function of Python's ``random`` module."""
     import random
 
     def forbidden(*args, **kwargs):
         raise AssertionError("global random state used")
 
-    monkeypatch.setattr(np.random, "uniform", forbidden)
-    monkeypatch.setattr(np.random, "normal", forbidden)
-    monkeypatch.setattr(np.random, "standard_normal", forbidden)
-    monkeypatch.setattr(random, "random", forbidden)
-    env = FreeFlyerEnv(payloads="random", **NOISY)
+    legacy = np.random.mtrand._rand  # the global RandomState behind np.random.<function>
+    for name in dir(np.random):
+        value = getattr(np.random, name)
+        if getattr(value, "__self__", None) is legacy or name in ("seed", "set_state", "get_state"):
+            monkeypatch.setattr(np.random, name, forbidden)
+    real_default_rng = np.random.default_rng
+
+    def seeded_only(seed=None, *args, **kwargs):
+        if seed is None:
+            raise AssertionError("unseeded numpy.random.default_rng() used")
+        return real_default_rng(seed, *args, **kwargs)
+
+    monkeypatch.setattr(np.random, "default_rng", seeded_only)
+    for name in random.__all__:
+        if getattr(getattr(random, name), "__self__", None) is random._inst:
+            monkeypatch.setattr(random, name, forbidden)
+
+
+def test_forbid_global_randomness_covers_the_global_generators(monkeypatch):
+    """The guard below can fail: it catches legacy functions, unseeded generators and ``random``."""
+    import random
+
+    _forbid_global_randomness(monkeypatch)
+    for draw in (
+        lambda: np.random.uniform(),  # noqa: NPY002
+        lambda: np.random.randint(3),  # noqa: NPY002
+        lambda: np.random.permutation(3),  # noqa: NPY002
+        lambda: np.random.seed(0),  # noqa: NPY002
+        lambda: np.random.default_rng().integers(3),
+        lambda: random.random(),
+        lambda: random.randint(0, 3),
+        lambda: random.shuffle([1, 2]),
+    ):
+        with pytest.raises(AssertionError):
+            draw()
+    np.random.default_rng(0).integers(3)  # seeded generators stay allowed
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: FreeFlyerEnv(payloads="random", **NOISY),
+        lambda: FreeFlyerDockingEnv(position_noise_std=1e-3, torque_noise_std=1e-3),
+        lambda: FreeFlyerExcitationEnv(payloads="random", position_noise_std=1e-4),
+    ],
+)
+def test_all_randomness_from_np_random(monkeypatch, make):
+    """No draws from numpy's global generator, unseeded generators or Python's random module:
+    every env's randomness comes from its seeded ``np_random``."""
+    _forbid_global_randomness(monkeypatch)
+    env = make()
     env.reset(seed=0)
     for _ in range(5):
         env.step(np.zeros(6))

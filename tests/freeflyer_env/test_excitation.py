@@ -15,8 +15,8 @@ from gymnasium.utils.env_checker import check_env
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import ASTROBEE, PAPER_MAIN, PRESETS
 from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
+from freeflyer_env import EXCITATION_ID
 from freeflyer_env.envs.excitation import (
-    ENV_ID,
     EXCITATION_OBSERVATION_LABELS,
     EXCITATION_REWARD_TERMS,
     FreeFlyerExcitationEnv,
@@ -97,7 +97,7 @@ def test_pickles_and_continues_identically(kwargs, seed, k_pickle, clone_of):
     env.reset(seed=seed)
     for k in range(k_pickle):
         env.step(paper_action(k))
-    solves_before = env._sdp_solves
+    solves_before = env.estimator.solver_stats.n_solves
     clone = clone_of(env)
     _assert_same_estimate(env, clone)
     events = 0
@@ -110,13 +110,13 @@ def test_pickles_and_continues_identically(kwargs, seed, k_pickle, clone_of):
         assert ia["estimate_status"] == ib["estimate_status"] and ia["error"] == ib["error"]
         _assert_same_estimate(env, clone)
         events += ia["event"] is not None
-    assert env._sdp_solves == clone._sdp_solves
+    assert env.estimator.solver_stats.n_solves == clone.estimator.solver_stats.n_solves
     if "solve_every" in kwargs:  # the case exercises what it claims to
-        assert env._sdp_solves > solves_before + 2 and events == 1
+        assert env.estimator.solver_stats.n_solves > solves_before + 2 and events == 1
 
 
 def test_async_vector_env():
-    venv = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="async")
+    venv = gym.make_vec(EXCITATION_ID, num_envs=2, vectorization_mode="async")
     obs, _ = venv.reset(seed=0)
     obs, rew, *_ = venv.step(np.zeros((2, 6), dtype=np.float32))
     assert obs.shape == (2, 35) and np.all(np.isfinite(rew))
@@ -124,7 +124,7 @@ def test_async_vector_env():
 
 
 def test_registered_and_gym_make():
-    env = gym.make(ENV_ID, robots="astrobee", duration=1.0)
+    env = gym.make(EXCITATION_ID, robots="astrobee", duration=1.0)
     assert isinstance(env.unwrapped, FreeFlyerExcitationEnv)
     env.reset(seed=0)
     n = 0
@@ -152,10 +152,9 @@ def test_observation_layout():
     assert obs[24] == pytest.approx(math.log(pi[9] / PAPER_MAIN.mass))
     np.testing.assert_allclose(obs[25:28], (pi[6:9] / pi[9] - PAPER_MAIN.com_B) / 0.1)
     # eigenvalue features: log10(1 + eig(S RᵀR S)) / 10, S the documented column scale
-    R = env.estimator._qr.R
     tr = np.trace(PAPER_MAIN.inertia_B)
     S = np.diag([tr / 2] * 6 + [0.5] * 3 + [5.0])
-    lam = np.linalg.eigvalsh(S @ R.T @ R @ S)
+    lam = np.linalg.eigvalsh(S @ env.estimator.information_matrix() @ S)
     np.testing.assert_allclose(obs[14:24], np.log10(1 + lam) / 10, rtol=1e-6, atol=1e-9)
 
 

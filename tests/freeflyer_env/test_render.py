@@ -9,6 +9,7 @@ import pytest
 
 import freeflyer_env  # noqa: F401
 from adaptive.dualquat import quat_from_rotation_vector
+from freeflyer_env import FREEFLYER_ID
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.payload import Payload, grasp
 from freeflyer_env.render import PAYLOAD, REFERENCE, FrameRenderer
@@ -95,7 +96,7 @@ def test_far_away_robot_does_not_break_the_renderer():
 def test_human_mode_off_screen(monkeypatch):
     matplotlib = pytest.importorskip("matplotlib")
     matplotlib.use("Agg")
-    env = gym.make("FreeFlyer-v0", render_mode="human", render_width=80, render_height=80)
+    env = gym.make(FREEFLYER_ID, render_mode="human", render_width=80, render_height=80)
     env.reset(seed=0)
     env.step(np.zeros(6))  # human mode renders on every step
     assert env.render() is None
@@ -105,7 +106,7 @@ def test_human_mode_off_screen(monkeypatch):
 def test_record_video(tmp_path):
     pytest.importorskip("moviepy")
     env = gym.wrappers.RecordVideo(
-        gym.make("FreeFlyer-v0", render_mode="rgb_array", render_width=64, render_height=64),
+        gym.make(FREEFLYER_ID, render_mode="rgb_array", render_width=64, render_height=64),
         str(tmp_path),
         episode_trigger=lambda _: True,
     )
@@ -119,7 +120,7 @@ def test_record_video(tmp_path):
 def test_render_collection_wrapper():
     """gymnasium's frame-collecting wrapper (what RecordVideo builds on) accepts our frames."""
     env = gym.wrappers.RenderCollection(
-        gym.make("FreeFlyer-v0", render_mode="rgb_array", render_width=48, render_height=32)
+        gym.make(FREEFLYER_ID, render_mode="rgb_array", render_width=48, render_height=32)
     )
     env.reset(seed=0)
     for _ in range(3):
