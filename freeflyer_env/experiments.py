@@ -1,7 +1,8 @@
-"""The seed paper's experiment (ESTIMATOR_SPEC §7) flown by ``FreeFlyer-v0``.
+"""The seed paper's experiment (docs/experiments.md) flown by ``FreeFlyer-v0``.
 
 One function shared by the tests, the benchmarks and ``examples/reproduce_paper.py``: the main
-robot driven from rest by the §7 multisine, with the §7 noise: wrench *measurement* noise (std
+robot driven from rest by the paper's multisine (docs/experiments.md#excitation), with its noise
+(docs/experiments.md#noise-model): wrench *measurement* noise (std
 1e-3/√h on every component of the wrench the estimator is given; the env flies the commanded
 wrench) and the env's acceleration disturbance (1e-5/√h), both × ``noise_scale``, optional white
 pose noise from the env's sensor model, and optional payload events (grasp / release, with the
@@ -31,7 +32,7 @@ from numpy.typing import NDArray
 
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import PRESETS
-from adaptive.signals import paper_excitation
+from adaptive.signals import PAPER_DISTURBANCE_DENSITY, PAPER_WRENCH_NOISE_DENSITY, paper_excitation
 from freeflyer_env import FREEFLYER_ID
 from freeflyer_env.dynamics import initial_state
 from freeflyer_env.payload import PayloadEvent
@@ -51,10 +52,9 @@ __all__ = [
     "score_events",
 ]
 
-#: §7: wrench measurement noise density [N/√Hz, Nm/√Hz] (per-sample std = density/√h).
-PAPER_WRENCH_NOISE_DENSITY = 1e-3
-#: §7: velocity process noise density [m/s²/√Hz, rad/s²/√Hz] (held disturbance std = density/√h).
-PAPER_PROCESS_NOISE_DENSITY = 1e-5
+#: The paper's velocity process noise density [m/s²/√Hz, rad/s²/√Hz] (held disturbance std =
+#: density/√h); the name of :data:`adaptive.signals.PAPER_DISTURBANCE_DENSITY` kept for callers.
+PAPER_PROCESS_NOISE_DENSITY = PAPER_DISTURBANCE_DENSITY
 
 
 @dataclass(frozen=True)
@@ -83,13 +83,13 @@ def run_paper_experiment(
     wrench_noise: str = "measurement",
     actuator_margin: float | None = None,
 ) -> ExperimentRun:
-    """Fly the §7 experiment for ``duration_s`` [s] at control step ``h`` [s] (see the module doc).
+    """Fly the paper's experiment for ``duration_s`` [s] at control step ``h`` [s] (see the module doc).
 
     The excitation is body-scaled for ``robot`` (a preset name or :class:`InertialParameters`);
     raises RuntimeError if it exceeds the env's actuator limits.  ``actuator_margin``: if given,
     the actuator limits are this many times the excitation's peak per axis (for robots the env's
     default limits do not fit) instead of the env's defaults.  ``wrench_noise``: ``"measurement"``
-    (§7; the returned wrenches are the commanded ones plus noise drawn from
+    (the paper's; the returned wrenches are the commanded ones plus noise drawn from
     ``numpy.random.default_rng([seed, 7])``) or
     ``"actuation"`` (the env's actuation noise; the returned wrenches are the commanded ones).
     """
@@ -125,7 +125,7 @@ def run_paper_experiment(
     )
     limits = env.unwrapped.actuators.limits
     if np.any(np.abs(excitation) > limits):
-        raise RuntimeError("the §7 excitation exceeds FreeFlyer-v0's actuator limits")
+        raise RuntimeError("the paper's excitation exceeds FreeFlyer-v0's actuator limits")
     obs, info = env.reset(seed=seed, options={"state": initial_state()})
     t, poses, wrenches = [0.0], [obs[:7].copy()], []
     params = [np.asarray(info["params"], dtype=float)]
@@ -172,7 +172,7 @@ class EventScore:
 
 
 def _max_group_error(pi_hat: FloatArray | None, pi_true: FloatArray) -> float:
-    """Largest of the ESTIMATOR_SPEC §7 group errors (inertia, CoM, mass); inf without an estimate."""
+    """Largest group error (inertia, CoM, mass; docs/experiments.md#error-metrics); inf without π̂."""
     if pi_hat is None:
         return math.inf
     e = group_errors(InertialParameters.from_pi(pi_hat), InertialParameters.from_pi(pi_true))

@@ -45,6 +45,7 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "EVENT_TIME_TOLERANCE",
     "EventRecord",
+    "EventSchedule",
     "Payload",
     "PayloadEvent",
     "RandomPayloads",
@@ -506,3 +507,25 @@ def resolve_schedule(
                 raise ValueError(f"{name}[{i}]: {exc}") from None
         out.append((step, ev, payload))
     return tuple(out)
+
+
+class EventSchedule:
+    """An episode's resolved events (:func:`resolve_schedule`) and which one is due next.
+
+    ``next_step`` is the control-step index at whose end the next event takes effect (-1 when
+    none is left); :meth:`pop` returns that event and its payload and moves on.
+    """
+
+    __slots__ = ("entries", "index", "next_step")
+
+    def __init__(self, entries: Sequence[tuple[int, PayloadEvent, Payload]] = ()) -> None:
+        self.entries = tuple(entries)
+        self.index = 0
+        self.next_step = self.entries[0][0] if self.entries else -1
+
+    def pop(self) -> tuple[PayloadEvent, Payload]:
+        """The due event and its payload; the schedule moves to the next one."""
+        _, event, payload = self.entries[self.index]
+        self.index += 1
+        self.next_step = self.entries[self.index][0] if self.index < len(self.entries) else -1
+        return event, payload

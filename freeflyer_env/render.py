@@ -17,17 +17,22 @@ mode; needs matplotlib and an interactive backend, otherwise it draws off-screen
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
+from adaptive.inertia import InertialParameters
+from freeflyer_env.payload import equivalent_box_size
+from freeflyer_env.validation import finite_number
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
-__all__ = ["BoxSpec", "FrameRenderer", "HumanViewer"]
+__all__ = ["BoxSpec", "EnvRendering", "FrameRenderer", "HumanViewer"]
 
 BACKGROUND = np.array([250, 250, 252], dtype=np.uint8)
 GRID = np.array([215, 218, 225], dtype=np.uint8)
@@ -292,3 +297,64 @@ class HumanViewer:
         if self._fig is not None:
             self._plt.close(self._fig)
             self._fig = None
+
+
+class EnvRendering:
+    """What an env needs to render: the lazily built :class:`FrameRenderer` and
+    :class:`HumanViewer`, the trail of B's positions and the robot's box (``"rgb_array"`` /
+    ``"human"`` modes of the envs)."""
+
+    def __init__(
+        self,
+        robot_box: BoxSpec,
+        width: int,
+        height: int,
+        extent: float,
+        fps: float,
+        trail_length: int = 200,
+    ) -> None:
+        self.robot_box = robot_box
+        self.size = (width, height, extent)
+        self.fps = fps
+        self.trail: deque[FloatArray] = deque(maxlen=trail_length)
+        self._renderer: FrameRenderer | None = None
+        self._viewer: HumanViewer | None = None
+
+    @classmethod
+    def for_robot(
+        cls, robot: InertialParameters, width: Any, height: Any, extent: Any, fps: float
+    ) -> EnvRendering:
+        """Validated settings for ``robot`` (drawn as its equivalent uniform box): ``width`` and
+        ``height`` integers >= 16 [px], ``extent`` the half-width of the view [m] (None: 1 m more
+        than 1.25 × the box's largest edge)."""
+        box = (equivalent_box_size(robot.inertia_C, robot.mass), robot.com_B.copy())
+        if extent is None:
+            extent = 1.0 + 1.25 * float(np.max(box[0]))
+        for name, value in (("render_width", width), ("render_height", height)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 16:
+                raise ValueError(f"{name} (render size): expected an integer >= 16 pixels, got {value!r}")
+        extent = finite_number(extent, "render_extent", positive=True)
+        return cls(box, int(width), int(height), extent, fps)
+
+    def frame(self, pose_I: FloatArray, reference_I: FloatArray, held: Sequence[BoxSpec]) -> Image:
+        """The scene with the robot at ``pose_I``, the reference pose and the held payload boxes."""
+        if self._renderer is None:
+            self._renderer = FrameRenderer(*self.size)
+        trail = np.array(self.trail) if len(self.trail) > 1 else None
+        return self._renderer.render(pose_I, self.robot_box, reference_I, held, trail)
+
+    def show(self, frame: Image) -> None:
+        """Show ``frame`` in the (lazily opened) matplotlib window."""
+        if self._viewer is None:
+            self._viewer = HumanViewer(self.fps)
+        self._viewer.show(frame)
+
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __getstate__(self) -> dict[str, object]:
+        state = self.__dict__.copy()
+        state["_viewer"] = None  # a matplotlib window is not picklable
+        return state

@@ -12,7 +12,8 @@ Shared by every env:
   their dot product, ``θ = 2 acos(min(|q_a · q_b|, 1))``;
 * :func:`is_lost` — the termination test (too far from the reference, or tumbling).
 
-Per task: :func:`hold_reward_terms` (``FreeFlyer-v0``), :func:`is_captured` and
+Per task: :func:`clip_action` (the action mapping of every env) and :func:`hold_reward_terms`
+(``FreeFlyer-v0``), :func:`is_captured` and
 :func:`docking_outcome` (``FreeFlyerDocking-v0``), :func:`excitation_penalties`
 (``FreeFlyerExcitation-v0``).
 """
@@ -23,8 +24,10 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
+from freeflyer_env.dynamics import initial_state
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
 
 FloatArray = NDArray[np.float64]
@@ -34,12 +37,14 @@ __all__ = [
     "ExcitationPenalties",
     "HoldWeights",
     "attitude_angle",
+    "clip_action",
     "docking_outcome",
     "excitation_penalties",
     "hold_reward_terms",
     "is_captured",
     "is_lost",
     "require_finite",
+    "sample_start_state",
 ]
 
 #: The outcomes of a docking episode (``info["outcome"]``; ``""`` while running).
@@ -69,6 +74,27 @@ def is_lost(distance_sq: float, omega_sq: float, max_distance_sq: float, max_ome
 
 
 # ============================================================================ FreeFlyer-v0
+def clip_action(action: ArrayLike, scale: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Validate and clip a normalised action; return ``(clipped action, wrench = action · scale)``.
+
+    ``action`` must be 6 finite numbers (``ValueError`` otherwise); values outside [-1, 1] are
+    clipped, not an error.  The returned action may be the caller's array when no clipping was
+    needed (never written to).
+    """
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action: expected 6 numbers (normalised wrench [tau; F]), got {action!r}") from None
+    if a.shape != (6,):
+        raise ValueError(f"action: expected shape (6,) (normalised wrench [tau; F]), got {a.shape}")
+    values = a.tolist()  # cheap checks on Python floats (this is on the hot path)
+    if not all(map(math.isfinite, values)):
+        raise ValueError(f"action: contains non-finite values {values}")
+    if max(values) > 1.0 or min(values) < -1.0:
+        a = a.clip(-1.0, 1.0)
+    return a, a * scale
+
+
 class HoldWeights(NamedTuple):
     """Reward weights of ``FreeFlyer-v0`` (see :func:`hold_reward_terms`)."""
 
@@ -112,6 +138,25 @@ def hold_reward_terms(
         "reward_termination": -weights.termination_penalty if terminated else 0.0,
     }
     return terms, terminated
+
+
+def sample_start_state(
+    rng: np.random.Generator,
+    reference: FloatArray,
+    position_range: float,
+    attitude_range: float,
+    angular_velocity_range: float,
+    linear_velocity_range: float,
+) -> FloatArray:
+    """A random start state around the pose ``reference`` ``[p_I, q_IB]`` (draw order fixed):
+    position ``p_ref + U(±position_range)`` per axis, attitude ``q_ref ∘ exp(½ δθ)`` with
+    ``δθ ~ U(±attitude_range)`` per body axis, ``ω_B``, ``v_B`` uniform in ``±`` their ranges."""
+    p = reference[:3] + rng.uniform(-position_range, position_range, 3)
+    dtheta = rng.uniform(-attitude_range, attitude_range, 3)
+    q = quat_multiply(reference[3:], quat_from_rotation_vector(dtheta))
+    w = rng.uniform(-angular_velocity_range, angular_velocity_range, 3)
+    v = rng.uniform(-linear_velocity_range, linear_velocity_range, 3)
+    return initial_state(q, p, w, v)
 
 
 # ============================================================================ FreeFlyerDocking-v0

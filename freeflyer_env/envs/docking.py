@@ -1,4 +1,39 @@
-"""``FreeFlyerDocking-v0``: pick up a payload on the way and dock at a port with the changed body."""
+"""``FreeFlyerDocking-v0``: pick up a payload on the way and dock at a port with the changed body.
+
+## Arguments
+Those of ``FreeFlyer-v0`` (``robot``, noise levels, actuator limits, ``control_dt``, reward
+weights ``position_weight`` …, ``max_angular_velocity``, ``termination_penalty``, rendering)
+except ``payloads``, ``reference_pose_I`` and ``initial_position_range`` /
+``initial_attitude_range`` / ``max_position_error``, which the task replaces with:
+
+* ``port_pose_I=None``: the docked pose ``[p_I, q_IB]`` (7,) (default origin, identity).
+* ``payload="random"``: a ``Payload`` (or mapping) for every episode, or ``"random"``: a solid
+  box drawn at each reset (:func:`sample_docking_payload`) with
+  ``payload_mass_ratio=(0.3, 1.5)`` (× the robot's mass), ``payload_offset_range=(0.1, 0.4)``
+  [m] (|CoM − B|, direction uniform), ``payload_size_range=(0.1, 0.4)`` [m] (box edges).
+* ``start_distance_range=(1.0, 3.0)`` [m], ``start_cone_deg=60.0``.
+* ``pickup_position_I=None``, ``pickup_fraction=(0.4, 0.7)``, ``pickup_lateral=0.3`` [m],
+  ``min_pickup_standoff=0.5`` [m].
+* ``capture_radius=0.05`` [m], ``capture_speed=0.02`` [m/s], ``capture_angular_speed=0.1`` [rad/s].
+* ``initial_angular_velocity_range=0.01`` [rad/s], ``initial_linear_velocity_range=0.01`` [m/s]
+  (smaller than ``FreeFlyer-v0``'s: the robot starts nearly at rest).
+* ``dock_position_tolerance=0.01`` [m], ``dock_attitude_tolerance_deg=1.0`` [°],
+  ``max_dock_speed=0.02`` [m/s].
+* ``contact_radius=0.02`` [m], ``collision_speed=0.05`` [m/s], ``workspace_radius=5.0`` [m].
+* ``grasp_bonus=20.0``, ``success_bonus=200.0``, ``termination_penalty=400.0``, and the base
+  weights with the defaults ``position_weight=0.05``, ``attitude_weight=0.05``,
+  ``velocity_weight=0.1``, ``action_weight=0.001``.
+
+Invalid arguments raise ``ValueError`` naming the argument.
+
+## Info
+Contract 4.3's keys (``pose_I``, ``twist_B``, ``wrench_B``, ``params``, ``event``, the
+``reward_*`` terms) and ``wrench_commanded_B``, ``time``, plus: ``success`` (bool),
+``holding`` (bool), ``outcome`` (``""`` while running, else as in Episode End),
+``position_error`` (|p_I − p_port| [m]), ``attitude_error`` (angle from the port attitude
+[rad]), ``approach_speed`` (|v_B| [m/s]) and ``pickup_distance`` (|p_I − p_pickup| [m]),
+all from the true state.
+"""
 
 from __future__ import annotations
 
@@ -182,39 +217,8 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
     Truncated by the ``TimeLimit`` of the registration, ``max_episode_steps=1200`` (60 s at the
     default ``control_dt``): a timeout is unsuccessful.
 
-    ## Arguments
-    Those of ``FreeFlyer-v0`` (``robot``, noise levels, actuator limits, ``control_dt``, reward
-    weights ``position_weight`` …, ``max_angular_velocity``, ``termination_penalty``, rendering)
-    except ``payloads``, ``reference_pose_I`` and ``initial_position_range`` /
-    ``initial_attitude_range`` / ``max_position_error``, which the task replaces with:
-
-    * ``port_pose_I=None``: the docked pose ``[p_I, q_IB]`` (7,) (default origin, identity).
-    * ``payload="random"``: a ``Payload`` (or mapping) for every episode, or ``"random"``: a solid
-      box drawn at each reset (:func:`sample_docking_payload`) with
-      ``payload_mass_ratio=(0.3, 1.5)`` (× the robot's mass), ``payload_offset_range=(0.1, 0.4)``
-      [m] (|CoM − B|, direction uniform), ``payload_size_range=(0.1, 0.4)`` [m] (box edges).
-    * ``start_distance_range=(1.0, 3.0)`` [m], ``start_cone_deg=60.0``.
-    * ``pickup_position_I=None``, ``pickup_fraction=(0.4, 0.7)``, ``pickup_lateral=0.3`` [m],
-      ``min_pickup_standoff=0.5`` [m].
-    * ``capture_radius=0.05`` [m], ``capture_speed=0.02`` [m/s], ``capture_angular_speed=0.1`` [rad/s].
-    * ``initial_angular_velocity_range=0.01`` [rad/s], ``initial_linear_velocity_range=0.01`` [m/s]
-      (smaller than ``FreeFlyer-v0``'s: the robot starts nearly at rest).
-    * ``dock_position_tolerance=0.01`` [m], ``dock_attitude_tolerance_deg=1.0`` [°],
-      ``max_dock_speed=0.02`` [m/s].
-    * ``contact_radius=0.02`` [m], ``collision_speed=0.05`` [m/s], ``workspace_radius=5.0`` [m].
-    * ``grasp_bonus=20.0``, ``success_bonus=200.0``, ``termination_penalty=400.0``, and the base
-      weights with the defaults ``position_weight=0.05``, ``attitude_weight=0.05``,
-      ``velocity_weight=0.1``, ``action_weight=0.001``.
-
-    Invalid arguments raise ``ValueError`` naming the argument.
-
-    ## Info
-    Contract 4.3's keys (``pose_I``, ``twist_B``, ``wrench_B``, ``params``, ``event``, the
-    ``reward_*`` terms) and ``wrench_commanded_B``, ``time``, plus: ``success`` (bool),
-    ``holding`` (bool), ``outcome`` (``""`` while running, else as in Episode End),
-    ``position_error`` (|p_I − p_port| [m]), ``attitude_error`` (angle from the port attitude
-    [rad]), ``approach_speed`` (|v_B| [m/s]) and ``pickup_distance`` (|p_I − p_pickup| [m]),
-    all from the true state.
+    ## Arguments, Info
+    In the module docstring (the reference of every argument and ``info`` key).
 
     ## Version History
     * v0: initial version.

@@ -4,6 +4,33 @@ The robot's true parameters are randomised around a preset at every reset; the
 :class:`~adaptive.estimator.OnlineEstimator` runs inside the env on the *commanded* wrenches and the
 observed (noisy, if configured) poses, and the reward is the decrease of the estimate's
 normalised error against the truth, minus workspace and speed penalties.
+
+## Arguments
+Those of ``FreeFlyer-v0`` (``control_dt``, limits, noise levels, ``payloads``, initial ranges,
+``reference_pose_I``, render options; its reward weights are unused) with these defaults
+changed as stated above, and:
+
+* ``robots=DEFAULT_PRESETS``: preset names (or ``InertialParameters``) to draw nominal robots
+  from; a single name or parameter set is accepted.
+* ``randomize=True``: draw the true robot around the nominal; False uses the nominal itself.
+* ``mass_scale=(0.8, 1.25)``, ``inertia_scale=(0.8, 1.25)``, ``axes_rotation_rad=0.3``,
+  ``com_offset_m=0.05``: the ranges of :func:`random_robot`.
+* ``duration=20.0`` [s]: episode length.
+* ``estimator_method="dqvi4"``: ``"dqvi4"`` or ``"dqvi"`` (the pose-only methods).
+* ``solve_every=5``: steps between SDP solves when the LS estimate is inconsistent (see above).
+* ``estimate_weight=1.0``, ``error_floor=1e-5``, ``error_ceiling=10.0``, ``com_floor_m=0.05``.
+* ``workspace_half_width=1.0`` [m], ``workspace_margin=0.25`` [m], ``workspace_weight=1.0``.
+* ``max_angular_speed=2.0`` [rad/s], ``max_linear_speed=0.5`` [m/s], ``speed_weight=1.0``.
+
+``reset(options=...)`` also accepts ``"robot"`` (the true robot for this episode; an
+``InertialParameters``, a mapping or a preset name) and ``"nominal"`` (the prior; default
+the true robot's preset when drawn, else the true robot itself).
+
+## Info
+As ``FreeFlyer-v0`` plus, at reset and every step: ``"estimate_pi"`` (π̂, 10),
+``"estimate_status"`` (the :class:`~adaptive.estimator.Status` value), ``"error"`` (e),
+``"error_inertia"``, ``"error_com"``, ``"error_mass"``, ``"outside_workspace"``,
+``"over_speed"`` (bools), ``"nominal"`` (the preset name or ``"custom"``).
 """
 
 from __future__ import annotations
@@ -23,7 +50,9 @@ from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
-from freeflyer_env.validation import coerce_robot
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
+from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
+from freeflyer_env.validation import coerce_robot, finite_number, finite_range
 
 FloatArray = NDArray[np.float64]
 
@@ -38,9 +67,9 @@ __all__ = [
 
 #: Presets the randomised robots are drawn around (uniformly), by default.
 DEFAULT_PRESETS: tuple[str, ...] = ("paper", "paper_i", "paper_ii", "paper_iii", "astrobee")
-#: The seed paper's wrench noise, ``1e-3/√h`` at h = 0.05 s (ESTIMATOR_SPEC §7) [Nm, N].
+#: The seed paper's wrench noise at h = 0.05 s (docs/experiments.md#noise-model) [Nm, N].
 PAPER_WRENCH_NOISE_STD = paper_noise(0.05).wrench
-#: The seed paper's process disturbance, ``1e-5/√h`` at h = 0.05 s [rad/s², m/s²].
+#: The seed paper's process disturbance at h = 0.05 s [rad/s², m/s²].
 PAPER_DISTURBANCE_STD = paper_noise(0.05).acceleration
 
 #: Reward terms of ``FreeFlyerExcitation-v0``, in summation order.
@@ -113,11 +142,12 @@ def normalised_errors(
 ) -> tuple[float, float, float]:
     """``(inertia, com, mass)`` errors of an estimate π̂ against the truth π (both (10,)).
 
-    As ESTIMATOR_SPEC §7 (``adaptive.inertia.group_errors``) except that the CoM error is divided
-    by ``max(|r|, com_floor_m)`` instead of ``|r|`` (so that robots with a CoM at or near B do not
-    make the relative error explode): inertia ``‖Ĵ₆ − J₆‖/‖J₆‖``, CoM ``‖r̂ − r‖ / max(‖r‖, floor)``,
-    mass ``|m̂ − m|/m``, with ``r̂ = (m r)^ / m̂``.  A non-positive estimated mass gives an infinite
-    CoM error.  (Scalar arithmetic: this runs every step.)
+    As the group errors of docs/experiments.md#error-metrics (``adaptive.inertia.group_errors``)
+    except that the CoM error is divided by ``max(|r|, com_floor_m)`` instead of ``|r|`` (so that
+    robots with a CoM at or near B do not make the relative error explode): inertia
+    ``‖Ĵ₆ − J₆‖/‖J₆‖``, CoM ``‖r̂ − r‖ / max(‖r‖, floor)``, mass ``|m̂ − m|/m``, with
+    ``r̂ = (m r)^ / m̂``.  A non-positive estimated mass gives an infinite CoM error.  (Scalar
+    arithmetic: this runs every step.)
     """
     e = np.asarray(pi_est, dtype=float).tolist()
     t = np.asarray(pi_true, dtype=float).tolist()
@@ -152,22 +182,20 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     DQVI ``"dqvi4"``, prior = nominal robot) receives, at every step k, the observed pose of
     ``t_k`` and the *commanded* wrench held over ``[t_k, t_{k+1})``: it never sees the truth or the
     actuation noise (the pose of ``t_{k+1}`` enters at the next step, so the estimate lags the
-    physics by one sample).  Its least squares is solved every step; the env's *current estimate*
-    is that LS solution when it is physically consistent (Cholesky test of ``P(π) − εI``), else the
-    pseudo-inertia SDP solution (``adaptive.sdp.ConsistentLeastSquares`` on the estimator's R, z),
-    which is recomputed only every ``solve_every`` steps (default 5) and on the last step; in
-    between the last consistent estimate is kept.  This is the estimator's own consistent answer at
-    those steps at a fraction of the cost (measured, ``benchmarks/bench_excitation.py``, §7 excitation
-    of the paper robot, 2-core machine at load ≈ 2: 0.43 ms per env step with ``solve_every=1``,
-    0.33 ms with the default 5, against 0.065 ms for ``FreeFlyer-v0``).  At a payload event the
-    estimator is restarted (oracle change detection) and the error baseline is re-taken against
-    the new truth, so the event itself is neither rewarded nor penalised.
+    physics by one sample).  The estimator's consistency is lazy: the env's *current estimate* is
+    the LS solution when it passes the Cholesky test of ``P(π) − εI``, else the estimator's
+    :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on its
+    fit, docs/consistency.md#the-sdp), read only every ``solve_every`` steps (default 5) and on the
+    last step; in between the last consistent estimate is kept (the per-step cost of both settings
+    is printed by ``benchmarks/bench_excitation.py``).  At a payload event the estimator is
+    restarted (oracle change detection) and the error baseline is re-taken against the new truth,
+    so the event itself is neither rewarded nor penalised.
 
-    By default the actuators have the seed paper's wrench noise (σ = 1e-3/√0.05 = 4.47e-3 Nm, N per
-    axis, ESTIMATOR_SPEC §7) and process disturbance (4.47e-5 rad/s², m/s²); pose sensors are
-    exact (set ``position_noise_std``/``attitude_noise_std`` for noisy poses).  The estimate's
-    accuracy is then limited by the information the motion collects, which is what the agent
-    controls.
+    By default the actuators have the seed paper's wrench noise (:func:`adaptive.signals.paper_noise`
+    at h = 0.05 s: σ = 4.47e-3 Nm, N per axis, docs/experiments.md#noise-model) and process
+    disturbance (4.47e-5 rad/s², m/s²); pose sensors are exact (set ``position_noise_std`` /
+    ``attitude_noise_std`` for noisy poses).  The estimate's accuracy is then limited by the
+    information the motion collects, which is what the agent controls.
 
     ## Action Space
     As ``FreeFlyer-v0``: ``Box(-1, 1, (6,), float32)``, the normalised body wrench ``[τ; F]``
@@ -226,32 +254,8 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     Truncated by the env itself after ``duration`` seconds (default 20 s = 400 steps); no
     ``TimeLimit`` is needed.
 
-    ## Arguments
-    Those of ``FreeFlyer-v0`` (``control_dt``, limits, noise levels, ``payloads``, initial ranges,
-    ``reference_pose_I``, render options; its reward weights are unused) with these defaults
-    changed as stated above, and:
-
-    * ``robots=DEFAULT_PRESETS``: preset names (or ``InertialParameters``) to draw nominal robots
-      from; a single name or parameter set is accepted.
-    * ``randomize=True``: draw the true robot around the nominal; False uses the nominal itself.
-    * ``mass_scale=(0.8, 1.25)``, ``inertia_scale=(0.8, 1.25)``, ``axes_rotation_rad=0.3``,
-      ``com_offset_m=0.05``: the ranges of :func:`random_robot`.
-    * ``duration=20.0`` [s]: episode length.
-    * ``estimator_method="dqvi4"``: ``"dqvi4"`` or ``"dqvi"`` (the pose-only methods).
-    * ``solve_every=5``: steps between SDP solves when the LS estimate is inconsistent (see above).
-    * ``estimate_weight=1.0``, ``error_floor=1e-5``, ``error_ceiling=10.0``, ``com_floor_m=0.05``.
-    * ``workspace_half_width=1.0`` [m], ``workspace_margin=0.25`` [m], ``workspace_weight=1.0``.
-    * ``max_angular_speed=2.0`` [rad/s], ``max_linear_speed=0.5`` [m/s], ``speed_weight=1.0``.
-
-    ``reset(options=...)`` also accepts ``"robot"`` (the true robot for this episode; an
-    ``InertialParameters``, a mapping or a preset name) and ``"nominal"`` (the prior; default
-    the true robot's preset when drawn, else the true robot itself).
-
-    ## Info
-    As ``FreeFlyer-v0`` plus, at reset and every step: ``"estimate_pi"`` (π̂, 10),
-    ``"estimate_status"`` (the :class:`~adaptive.estimator.Status` value), ``"error"`` (e),
-    ``"error_inertia"``, ``"error_com"``, ``"error_mass"``, ``"outside_workspace"``,
-    ``"over_speed"`` (bools), ``"nominal"`` (the preset name or ``"custom"``).
+    ## Arguments, Info
+    In the module docstring (the reference of every argument and ``info`` key).
 
     ## Version History
     * v0: initial version.
@@ -324,11 +328,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
             **kwargs,
         )
         self.randomize = bool(randomize)
-        self.mass_scale = _range(mass_scale, "mass_scale")
-        self.inertia_scale = _range(inertia_scale, "inertia_scale")
-        self.axes_rotation_rad = _nonneg(axes_rotation_rad, "axes_rotation_rad")
-        self.com_offset_m = _nonneg(com_offset_m, "com_offset_m")
-        self.duration = _positive(duration, "duration")
+        self.mass_scale = finite_range(mass_scale, "mass_scale", positive=True)
+        self.inertia_scale = finite_range(inertia_scale, "inertia_scale", positive=True)
+        self.axes_rotation_rad = finite_number(axes_rotation_rad, "axes_rotation_rad")
+        self.com_offset_m = finite_number(com_offset_m, "com_offset_m")
+        self.duration = finite_number(duration, "duration", positive=True)
         self.episode_steps = max(1, round(self.duration / self.control_dt))
         if estimator_method not in ("dqvi4", "dqvi"):
             raise ValueError(f"estimator_method: expected 'dqvi4' or 'dqvi', got {estimator_method!r}")
@@ -336,18 +340,18 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if isinstance(solve_every, bool) or not isinstance(solve_every, int | np.integer) or solve_every < 1:
             raise ValueError(f"solve_every: expected an integer >= 1 (steps), got {solve_every!r}")
         self.solve_every = int(solve_every)
-        self.estimate_weight = _nonneg(estimate_weight, "estimate_weight")
-        self.error_floor = _positive(error_floor, "error_floor")
-        self.error_ceiling = _positive(error_ceiling, "error_ceiling")
+        self.estimate_weight = finite_number(estimate_weight, "estimate_weight")
+        self.error_floor = finite_number(error_floor, "error_floor", positive=True)
+        self.error_ceiling = finite_number(error_ceiling, "error_ceiling", positive=True)
         if not self.error_ceiling > self.error_floor:
             raise ValueError("error_ceiling: expected a value > error_floor")
-        self.com_floor_m = _positive(com_floor_m, "com_floor_m")
-        self.workspace_half_width = _positive(workspace_half_width, "workspace_half_width")
-        self.workspace_margin = _positive(workspace_margin, "workspace_margin")
-        self.workspace_weight = _nonneg(workspace_weight, "workspace_weight")
-        self.max_angular_speed = _positive(max_angular_speed, "max_angular_speed")
-        self.max_linear_speed = _positive(max_linear_speed, "max_linear_speed")
-        self.speed_weight = _nonneg(speed_weight, "speed_weight")
+        self.com_floor_m = finite_number(com_floor_m, "com_floor_m", positive=True)
+        self.workspace_half_width = finite_number(workspace_half_width, "workspace_half_width", positive=True)
+        self.workspace_margin = finite_number(workspace_margin, "workspace_margin", positive=True)
+        self.workspace_weight = finite_number(workspace_weight, "workspace_weight")
+        self.max_angular_speed = finite_number(max_angular_speed, "max_angular_speed", positive=True)
+        self.max_linear_speed = finite_number(max_linear_speed, "max_linear_speed", positive=True)
+        self.speed_weight = finite_number(speed_weight, "speed_weight")
         self._log_floor = math.log10(self.error_floor)
         self._log_ceiling = math.log10(self.error_ceiling)
         self._nominal_name = self._nominals[0][0]
@@ -516,11 +520,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
             result = est.update(t_k, self._last_pose, wrench_commanded_B)
         self._last_pose = obs[OBS_POSE].copy()
         s = self._state
-        p = s[4:7] - self._reference[:3]
-        w2 = float(s[7:10] @ s[7:10])
-        if not math.isfinite(float(s @ s)):
-            raise RuntimeError(f"simulation state became non-finite at t = {self.time:g} s: {s}")
-        terminated = float(p @ p) > self._max_pos_sq or w2 > self._max_omega_sq
+        p = s[IDX_P] - self._reference[:3]
+        w2 = float(s[IDX_OMEGA] @ s[IDX_OMEGA])
+        require_finite(float(s @ s), s, self.time)
+        terminated = is_lost(float(p @ p), w2, self._max_pos_sq, self._max_omega_sq)
         last = terminated or self._steps >= self.episode_steps
         truth = self._truth_pi
         r_est = 0.0
@@ -536,20 +539,24 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._update_summary()
         self._fill_summary(obs)
 
-        out = np.maximum(np.abs(p) - self.workspace_half_width, 0.0)
-        d_out = float(np.sqrt(out @ out))
-        w = math.sqrt(w2)
-        v = math.sqrt(float(s[10:13] @ s[10:13]))
-        over_w = max(0.0, w - self.max_angular_speed) / self.max_angular_speed
-        over_v = max(0.0, v - self.max_linear_speed) / self.max_linear_speed
-        self._outside = d_out > 0.0
-        self._over_speed = over_w > 0.0 or over_v > 0.0
+        pen = excitation_penalties(
+            p,
+            math.sqrt(w2),
+            math.sqrt(float(s[IDX_V] @ s[IDX_V])),
+            half_width=self.workspace_half_width,
+            margin=self.workspace_margin,
+            workspace_weight=self.workspace_weight,
+            max_angular_speed=self.max_angular_speed,
+            max_linear_speed=self.max_linear_speed,
+            speed_weight=self.speed_weight,
+        )
+        self._outside, self._over_speed = pen.outside, pen.over_speed
         per_step_max = self.workspace_weight + 2.0 * self.speed_weight
         n_left = max(0, self.episode_steps - self._steps)
         terms = {
             "reward_estimate": r_est,
-            "reward_workspace": -self.workspace_weight * min(1.0, d_out / self.workspace_margin),
-            "reward_speed": -self.speed_weight * (min(1.0, over_w) + min(1.0, over_v)),
+            "reward_workspace": pen.workspace,
+            "reward_speed": pen.speed,
             "reward_termination": -(self.termination_penalty + per_step_max * n_left) if terminated else 0.0,
         }
         return terms, terminated
@@ -566,30 +573,3 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         info["over_speed"] = self._over_speed
         info["nominal"] = self._nominal_name
         return info
-
-
-def _range(value: Any, name: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a range (low, high), got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
-        raise ValueError(f"{name}: expected a range (low, high) with 0 < low <= high, got {value!r}")
-    return lo, hi
-
-
-def _nonneg(value: Any, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number >= 0, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return x
-
-
-def _positive(value: Any, name: str) -> float:
-    x = _nonneg(value, name)
-    if x == 0.0:
-        raise ValueError(f"{name}: expected a number > 0, got {value!r}")
-    return x

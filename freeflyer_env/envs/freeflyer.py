@@ -1,9 +1,59 @@
-"""``FreeFlyer-v0``: hold a reference pose with a 6-DoF free-flyer whose inertia changes at grasps."""
+"""``FreeFlyer-v0``: hold a reference pose with a 6-DoF free-flyer whose inertia changes at grasps.
+
+## Arguments
+All keyword-only, e.g. ``gymnasium.make("FreeFlyer-v0", robot="astrobee", payloads="random")``.
+
+* ``robot="paper"``: an ``InertialParameters``, a mapping (``mass``, ``com_B``, ``inertia_B``) or
+  a preset name of ``adaptive.robots.PRESETS`` (``"paper"`` = the seed paper's main robot,
+  ``"astrobee"``, ``"paper_i"``, ``"paper_ii"``, ``"paper_iii"``).
+* ``payloads=None``: no events; a list of ``PayloadEvent`` (or mappings); ``"random"``; or a
+  ``RandomPayloads`` with custom ranges (``freeflyer_env.payload``).
+* ``control_dt=0.05``: control step [s].
+* ``torque_limit=2.0`` [Nm], ``force_limit=3.0`` [N]: per-axis actuator limits (number or 3-vector).
+* ``position_noise_std=0`` [m], ``attitude_noise_std=0`` [rad]: pose sensor noise.
+* ``angular_velocity_noise_std=0`` [rad/s], ``linear_velocity_noise_std=0`` [m/s]: twist sensor.
+* ``torque_noise_std=0`` [Nm], ``force_noise_std=0`` [N]: actuation noise (number or 3-vector).
+* ``angular_accel_disturbance_std=0`` [rad/s²], ``linear_accel_disturbance_std=0`` [m/s²]:
+  process disturbance, held per step.
+* ``reference_pose_I=None``: the pose ``[p_I, q_IB]`` (7,) to hold (default origin, identity).
+* ``initial_position_range=0.5`` [m], ``initial_attitude_range=0.3`` [rad],
+  ``initial_angular_velocity_range=0.05`` [rad/s], ``initial_linear_velocity_range=0.05`` [m/s].
+* ``position_weight=1.0``, ``attitude_weight=0.5``, ``velocity_weight=0.1``,
+  ``action_weight=0.01``, ``termination_penalty=100.0``: reward weights.
+* ``max_position_error=10.0`` [m], ``max_angular_velocity=20.0`` [rad/s]: termination
+  thresholds (``float("inf")`` disables).
+* ``render_mode=None``: ``"rgb_array"`` (uint8 H×W×3 frames) or ``"human"`` (matplotlib window).
+* ``render_width=400``, ``render_height=400`` [px], ``render_extent=None`` (half-width of the
+  view [m]; default ``1 + 1.25 ×`` the robot's largest box edge).
+
+Invalid arguments raise ``ValueError`` naming the argument.
+
+``reset(options=...)`` accepts ``"state"`` (13,), ``"reference_pose_I"`` (7,) and ``"payloads"``
+(a schedule for this episode, same forms as the argument).
+
+## Info
+At reset and every step: ``"pose_I"`` (true ``[p_I, q_IB]``, 7), ``"twist_B"`` (true ``[ω_B; v_B]``),
+``"wrench_B"`` (true applied ``[τ; F]``), ``"params"`` (true current π, 10), ``"event"`` (``None``
+or an ``EventRecord``, a read-only mapping ``kind``/``time``/``scheduled_time``/``payload``/
+``mass``/``com_B`` of the grasp or release applied at the end of this step), the ``reward_*``
+terms (0 at reset), and the extras ``"wrench_commanded_B"`` (what a controller or estimator
+knows) and ``"time"`` [s].
+
+## Payload event timing
+An event scheduled at time t takes effect at the first control-step boundary ``n · control_dt ≥ t``
+(after integrating the step that contains t); two events may not share a boundary.
+
+## Subclassing
+Subclasses (docking, excitation) override ``_task_step(obs, action, wrench_commanded_B,
+wrench_B)`` (reward terms and termination; set the class attribute ``reward_terms`` to the
+term names), ``_observe`` / ``_make_observation_space`` and ``_reset_task(options)``; a moving
+reference is set with ``_set_reference``.  The physics (``_advance``: integration, payload
+events, the model rebuilt only at events), the action mapping (``wrench_from_action``) and
+``info`` stay shared.  The true state is ``self.state`` / ``self.params``.
+"""
 
 from __future__ import annotations
 
-import math
-from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar, SupportsFloat
 
@@ -12,21 +62,19 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
 from adaptive.inertia import InertialParameters
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
 from freeflyer_env.payload import (
     EventRecord,
+    EventSchedule,
     Payload,
-    PayloadEvent,
     RandomPayloads,
     coerce_payload_spec,
-    equivalent_box_size,
     grasp_twist_B,
     release_twist_B,
     resolve_schedule,
 )
-from freeflyer_env.render import FrameRenderer, HumanViewer
+from freeflyer_env.render import EnvRendering
 from freeflyer_env.sensors import (
     ActuatorModel,
     ProcessDisturbance,
@@ -38,7 +86,7 @@ from freeflyer_env.sensors import (
     sample_disturbance,
 )
 from freeflyer_env.state import IDX_P, IDX_Q, IDX_TWIST, POSE_FROM_STATE, STATE_DIM
-from freeflyer_env.tasks import HoldWeights, hold_reward_terms
+from freeflyer_env.tasks import HoldWeights, clip_action, hold_reward_terms, sample_start_state
 from freeflyer_env.validation import coerce_robot, finite_number, unit_pose, unit_state
 
 FloatArray = NDArray[np.float64]
@@ -123,56 +171,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     (left the workspace / tumbling).  Truncated by the ``TimeLimit`` of the registration:
     ``max_episode_steps=400`` (20 s at the default ``control_dt``).
 
-    ## Arguments
-    All keyword-only, e.g. ``gymnasium.make("FreeFlyer-v0", robot="astrobee", payloads="random")``.
-
-    * ``robot="paper"``: an ``InertialParameters``, a mapping (``mass``, ``com_B``, ``inertia_B``) or
-      a preset name of ``adaptive.robots.PRESETS`` (``"paper"`` = the seed paper's main robot,
-      ``"astrobee"``, ``"paper_i"``, ``"paper_ii"``, ``"paper_iii"``).
-    * ``payloads=None``: no events; a list of ``PayloadEvent`` (or mappings); ``"random"``; or a
-      ``RandomPayloads`` with custom ranges (``freeflyer_env.payload``).
-    * ``control_dt=0.05``: control step [s].
-    * ``torque_limit=2.0`` [Nm], ``force_limit=3.0`` [N]: per-axis actuator limits (number or 3-vector).
-    * ``position_noise_std=0`` [m], ``attitude_noise_std=0`` [rad]: pose sensor noise.
-    * ``angular_velocity_noise_std=0`` [rad/s], ``linear_velocity_noise_std=0`` [m/s]: twist sensor.
-    * ``torque_noise_std=0`` [Nm], ``force_noise_std=0`` [N]: actuation noise (number or 3-vector).
-    * ``angular_accel_disturbance_std=0`` [rad/s²], ``linear_accel_disturbance_std=0`` [m/s²]:
-      process disturbance, held per step.
-    * ``reference_pose_I=None``: the pose ``[p_I, q_IB]`` (7,) to hold (default origin, identity).
-    * ``initial_position_range=0.5`` [m], ``initial_attitude_range=0.3`` [rad],
-      ``initial_angular_velocity_range=0.05`` [rad/s], ``initial_linear_velocity_range=0.05`` [m/s].
-    * ``position_weight=1.0``, ``attitude_weight=0.5``, ``velocity_weight=0.1``,
-      ``action_weight=0.01``, ``termination_penalty=100.0``: reward weights.
-    * ``max_position_error=10.0`` [m], ``max_angular_velocity=20.0`` [rad/s]: termination
-      thresholds (``float("inf")`` disables).
-    * ``render_mode=None``: ``"rgb_array"`` (uint8 H×W×3 frames) or ``"human"`` (matplotlib window).
-    * ``render_width=400``, ``render_height=400`` [px], ``render_extent=None`` (half-width of the
-      view [m]; default ``1 + 1.25 ×`` the robot's largest box edge).
-
-    Invalid arguments raise ``ValueError`` naming the argument.
-
-    ``reset(options=...)`` accepts ``"state"`` (13,), ``"reference_pose_I"`` (7,) and ``"payloads"``
-    (a schedule for this episode, same forms as the argument).
-
-    ## Info
-    At reset and every step: ``"pose_I"`` (true ``[p_I, q_IB]``, 7), ``"twist_B"`` (true ``[ω_B; v_B]``),
-    ``"wrench_B"`` (true applied ``[τ; F]``), ``"params"`` (true current π, 10), ``"event"`` (``None``
-    or an ``EventRecord``, a read-only mapping ``kind``/``time``/``scheduled_time``/``payload``/
-    ``mass``/``com_B`` of the grasp or release applied at the end of this step), the ``reward_*``
-    terms (0 at reset), and the extras ``"wrench_commanded_B"`` (what a controller or estimator
-    knows) and ``"time"`` [s].
-
-    ## Payload event timing
-    An event scheduled at time t takes effect at the first control-step boundary ``n · control_dt ≥ t``
-    (after integrating the step that contains t); two events may not share a boundary.
-
-    ## Subclassing
-    Subclasses (docking, excitation) override ``_task_step(obs, action, wrench_commanded_B,
-    wrench_B)`` (reward terms and termination; set the class attribute ``reward_terms`` to the
-    term names), ``_observe`` / ``_make_observation_space`` and ``_reset_task(options)``; a moving
-    reference is set with ``_set_reference``.  The physics (``_advance``: integration, payload
-    events, the model rebuilt only at events), the action mapping (``wrench_from_action``) and
-    ``info`` stay shared.  The true state is ``self.state`` / ``self.params``.
+    ## Arguments, Info
+    In the module docstring (the reference of every argument and ``info`` key).
 
     ## Version History
     * v0: initial version.
@@ -290,23 +290,9 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         )
 
         # Rendering (only touched when render_mode is set).
-        self._robot_box = (
-            equivalent_box_size(self.robot.inertia_C, self.robot.mass),
-            self.robot.com_B.copy(),
+        self._rendering = EnvRendering.for_robot(
+            self.robot, render_width, render_height, render_extent, self.metadata["render_fps"]
         )
-        if render_extent is None:
-            render_extent = 1.0 + 1.25 * float(np.max(self._robot_box[0]))
-        for name, value in (("render_width", render_width), ("render_height", render_height)):
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 16:
-                raise ValueError(f"{name} (render size): expected an integer >= 16 pixels, got {value!r}")
-        self._render_args = (
-            int(render_width),
-            int(render_height),
-            finite_number(render_extent, "render_extent", positive=True),
-        )
-        self._renderer: FrameRenderer | None = None
-        self._viewer: HumanViewer | None = None
-        self._trail: deque[FloatArray] = deque(maxlen=200)
 
         # Episode state (set by reset).
         self._state = initial_state()
@@ -315,9 +301,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._reference = self.reference_pose_I.copy()
         self._reference_values = tuple(self._reference.tolist())
         self._steps = 0
-        self._schedule: tuple[tuple[int, PayloadEvent, Payload], ...] = ()
-        self._next_event = 0
-        self._next_event_step = -1
+        self._schedule = EventSchedule()
         self._held: list[Payload] = []
         self._last_wrench = np.zeros(6)
 
@@ -356,20 +340,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
 
         The returned action may be the caller's array when no clipping was needed (never written to).
         """
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"action: expected 6 numbers (normalised wrench [tau; F]), got {action!r}"
-            ) from None
-        if a.shape != (6,):
-            raise ValueError(f"action: expected shape (6,) (normalised wrench [tau; F]), got {a.shape}")
-        values = a.tolist()  # cheap checks on Python floats (this is on the hot path)
-        if not all(map(math.isfinite, values)):
-            raise ValueError(f"action: contains non-finite values {values}")
-        if max(values) > 1.0 or min(values) < -1.0:
-            a = a.clip(-1.0, 1.0)
-        return a, a * self._action_scale
+        return clip_action(action, self._action_scale)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -394,19 +365,17 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             else self._payload_spec
         )
         events = spec.sample(rng, self.robot) if isinstance(spec, RandomPayloads) else spec
-        self._schedule = resolve_schedule(events, self.robot, self.control_dt, "payloads")
-        self._next_event = 0
-        self._next_event_step = self._schedule[0][0] if self._schedule else -1
+        self._schedule = EventSchedule(resolve_schedule(events, self.robot, self.control_dt, "payloads"))
         self._held = []
         self._set_params(self.robot, self._base_model, self._base_pi)
         self._state = state
         self._steps = 0
         self._last_wrench = np.zeros(6)
-        event = self._apply_events() if self._next_event_step == 0 else None
+        event = self._apply_events() if self._schedule.next_step == 0 else None
         self._set_reference(self._reference)
-        self._trail.clear()
+        self._rendering.trail.clear()
         if self.render_mode is not None:
-            self._trail.append(self._state[IDX_P].copy())
+            self._rendering.trail.append(self._state[IDX_P].copy())
         obs = self._observe()
         info = self._info(
             event, dict.fromkeys(self.reward_terms, 0.0), self._last_wrench, self._last_wrench.copy()
@@ -424,7 +393,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         reward = sum(terms.values())
         info = self._info(event, terms, wrench, wrench_cmd.copy() if wrench is wrench_cmd else wrench_cmd)
         if self.render_mode is not None:
-            self._trail.append(self._state[IDX_P].copy())
+            self._rendering.trail.append(self._state[IDX_P].copy())
             if self.render_mode == "human":
                 self.render()
         return obs, reward, terminated, False, info
@@ -433,32 +402,15 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         if self.render_mode is None:
             gym.logger.warn('render() called without a render_mode; use render_mode="rgb_array" or "human"')
             return None
-        if self._renderer is None:
-            self._renderer = FrameRenderer(*self._render_args)
-        s = self._state
-        frame = self._renderer.render(
-            s[POSE_FROM_STATE],
-            self._robot_box,
-            self._reference,
-            [(p.size, p.com_B) for p in self._held],
-            np.array(self._trail) if len(self._trail) > 1 else None,
-        )
+        held = [(p.size, p.com_B) for p in self._held]
+        frame = self._rendering.frame(self._state[POSE_FROM_STATE], self._reference, held)
         if self.render_mode == "rgb_array":
             return frame
-        if self._viewer is None:
-            self._viewer = HumanViewer(self.metadata["render_fps"])
-        self._viewer.show(frame)
+        self._rendering.show(frame)
         return None
 
     def close(self) -> None:
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_viewer"] = None  # a matplotlib window is not picklable
-        return state
+        self._rendering.close()
 
     # ------------------------------------------------------------------ physics (shared)
     def _set_params(
@@ -484,13 +436,13 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._state = integrate_interval(self._state, self._model, wrench_B, self.control_dt, d)
         self._steps += 1
         self._last_wrench = wrench_B
-        if self._steps == self._next_event_step:
+        if self._steps == self._schedule.next_step:
             return self._apply_events()
         return None
 
     def _apply_events(self) -> EventRecord:
         """Apply the event due at the current step boundary (momentum-conserving twist jump)."""
-        _, event, payload = self._schedule[self._next_event]
+        event, payload = self._schedule.pop()
         if event.kind == "grasp":
             self._grasp(payload)
         else:
@@ -503,10 +455,6 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             )
             self._held.remove(payload)  # identity match (resolve_schedule returned the held object)
             self._jump(params, twist)
-        self._next_event += 1
-        self._next_event_step = (
-            self._schedule[self._next_event][0] if self._next_event < len(self._schedule) else -1
-        )
         return event.describe(payload, self.time)
 
     def _grasp(self, payload: Payload) -> None:
@@ -556,13 +504,14 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             self._reference = self.reference_pose_I.copy()
 
     def _sample_initial_state(self, rng: np.random.Generator) -> FloatArray:
-        ref = self._reference
-        p = ref[:3] + rng.uniform(-self.initial_position_range, self.initial_position_range, 3)
-        dtheta = rng.uniform(-self.initial_attitude_range, self.initial_attitude_range, 3)
-        q = quat_multiply(ref[3:], quat_from_rotation_vector(dtheta))
-        w = rng.uniform(-self.initial_angular_velocity_range, self.initial_angular_velocity_range, 3)
-        v = rng.uniform(-self.initial_linear_velocity_range, self.initial_linear_velocity_range, 3)
-        return initial_state(q, p, w, v)
+        return sample_start_state(
+            rng,
+            self._reference,
+            self.initial_position_range,
+            self.initial_attitude_range,
+            self.initial_angular_velocity_range,
+            self.initial_linear_velocity_range,
+        )
 
     def _observe(self) -> FloatArray:
         """The sensors' report (see the observation table)."""

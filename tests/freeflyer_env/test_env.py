@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -441,7 +442,7 @@ def test_subclass_can_replace_the_task():
 def test_every_constructor_argument_is_documented():
     import inspect
 
-    doc = FreeFlyerEnv.__doc__
+    doc = FreeFlyerEnv.__doc__ + sys.modules[FreeFlyerEnv.__module__].__doc__  # class + module docs
     for section in ("## Description", "## Action Space", "## Observation Space", "## Rewards",
                     "## Starting State", "## Episode End", "## Arguments", "## Version History"):  # fmt: skip
         assert section in doc
