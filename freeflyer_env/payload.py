@@ -523,6 +523,19 @@ class EventSchedule:
         self.index = 0
         self.next_step = self.entries[0][0] if self.entries else -1
 
+    @classmethod
+    def for_episode(
+        cls,
+        spec: RandomPayloads | Sequence[PayloadEvent],
+        rng: np.random.Generator,
+        robot: InertialParameters,
+        control_dt: float,
+    ) -> EventSchedule:
+        """The schedule of one episode: ``spec``'s events (drawn from ``rng`` if it is a
+        :class:`RandomPayloads`), resolved against ``robot`` (:func:`resolve_schedule`)."""
+        events = spec.sample(rng, robot) if isinstance(spec, RandomPayloads) else spec
+        return cls(resolve_schedule(events, robot, control_dt, "payloads"))
+
     def pop(self) -> tuple[PayloadEvent, Payload]:
         """The due event and its payload; the schedule moves to the next one."""
         _, event, payload = self.entries[self.index]

@@ -32,7 +32,7 @@ from freeflyer_env.validation import finite_number
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
-__all__ = ["BoxSpec", "EnvRendering", "FrameRenderer", "HumanViewer"]
+__all__ = ["BoxSpec", "EnvRendering", "FrameRenderer", "HumanViewer", "check_render_mode", "render_fps"]
 
 BACKGROUND = np.array([250, 250, 252], dtype=np.uint8)
 GRID = np.array([215, 218, 225], dtype=np.uint8)
@@ -297,6 +297,19 @@ class HumanViewer:
         if self._fig is not None:
             self._plt.close(self._fig)
             self._fig = None
+
+
+def check_render_mode(render_mode: str | None, modes: Sequence[str]) -> str | None:
+    """``render_mode`` if it is None or one of ``modes``; else ``ValueError``."""
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode: expected None or one of {list(modes)}, got {render_mode!r}")
+    return render_mode
+
+
+def render_fps(control_dt: float) -> float:
+    """Frames per second of a video with one frame per control step (an integer when it is one)."""
+    fps = 1.0 / control_dt
+    return round(fps) if abs(fps - round(fps)) < 1e-9 else fps
 
 
 class EnvRendering:

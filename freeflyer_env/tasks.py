@@ -21,14 +21,15 @@ Per task: :func:`clip_action` (the action mapping of every env) and :func:`hold_
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
 from freeflyer_env.dynamics import initial_state
-from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_TWIST, IDX_V, POSE_FROM_STATE
 
 FloatArray = NDArray[np.float64]
 
@@ -43,8 +44,11 @@ __all__ = [
     "hold_reward_terms",
     "is_captured",
     "is_lost",
+    "point_distance",
+    "port_errors",
     "require_finite",
     "sample_start_state",
+    "step_info",
 ]
 
 #: The outcomes of a docking episode (``info["outcome"]``; ``""`` while running).
@@ -140,6 +144,31 @@ def hold_reward_terms(
     return terms, terminated
 
 
+def step_info(
+    state: FloatArray,
+    pi: FloatArray,
+    event: Mapping[str, Any] | None,
+    terms: Mapping[str, float],
+    wrench_B: FloatArray,
+    wrench_commanded_B: FloatArray,
+    t: float,
+) -> dict[str, Any]:
+    """The ``info`` every env returns (docs/contracts.md#environments): the true pose, twist and
+    applied wrench, the true π, the event of this step, the commanded wrench, the time and the
+    reward terms."""
+    info = {
+        "pose_I": state[POSE_FROM_STATE],
+        "twist_B": state[IDX_TWIST].copy(),
+        "wrench_B": wrench_B,
+        "params": pi.copy(),
+        "event": event,
+        "wrench_commanded_B": wrench_commanded_B,
+        "time": t,
+    }
+    info.update(terms)
+    return info
+
+
 def sample_start_state(
     rng: np.random.Generator,
     reference: FloatArray,
@@ -177,6 +206,31 @@ def is_captured(
         and float(v @ v) <= capture_speed**2
         and float(w @ w) <= capture_angular_speed**2
     )
+
+
+def port_errors(
+    state: FloatArray, port: tuple[float, ...], normal: tuple[float, float, float]
+) -> tuple[float, float, float, float]:
+    """(position error |p − p_port| [m], attitude error [rad], speed |v_B| [m/s], axial distance
+    n·(p − p_port) [m]) of a state w.r.t. the port pose ``[p_I, q_IB]`` (7 floats) with outward
+    normal ``n``."""
+    qw, qx, qy, qz, px, py, pz, _, _, _, vx, vy, vz = state.tolist()
+    rx, ry, rz, rw, rqx, rqy, rqz = port
+    nx, ny, nz = normal
+    dx, dy, dz = px - rx, py - ry, pz - rz
+    return (
+        math.sqrt(dx * dx + dy * dy + dz * dz),
+        attitude_angle(qw * rw + qx * rqx + qy * rqy + qz * rqz),
+        math.sqrt(vx * vx + vy * vy + vz * vz),
+        nx * dx + ny * dy + nz * dz,
+    )
+
+
+def point_distance(state: FloatArray, point_I: tuple[float, float, float]) -> float:
+    """Distance [m] of B (of a state) from a point."""
+    px, py, pz = state[IDX_P].tolist()
+    kx, ky, kz = point_I
+    return math.sqrt((px - kx) ** 2 + (py - ky) ** 2 + (pz - kz) ** 2)
 
 
 def docking_outcome(

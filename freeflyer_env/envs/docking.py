@@ -50,7 +50,14 @@ from adaptive.inertia import InertialParameters
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.payload import EventRecord, Payload, grasp, grasp_twist_B
 from freeflyer_env.state import IDX_OMEGA, IDX_P, state_from_pose_twist
-from freeflyer_env.tasks import DOCKING_OUTCOMES, attitude_angle, docking_outcome, is_captured, require_finite
+from freeflyer_env.tasks import (
+    DOCKING_OUTCOMES,
+    docking_outcome,
+    is_captured,
+    point_distance,
+    port_errors,
+    require_finite,
+)
 from freeflyer_env.validation import finite_number, finite_range, unit_pose, unit_state
 
 FloatArray = NDArray[np.float64]
@@ -462,22 +469,11 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
     def _errors(self) -> tuple[float, float, float, float]:
         """True (position error [m], attitude error [rad], speed [m/s], axial distance [m]) of the
         current state w.r.t. the port (Python floats: this runs every step)."""
-        qw, qx, qy, qz, px, py, pz, _, _, _, vx, vy, vz = self._state.tolist()
-        rx, ry, rz, rw, rqx, rqy, rqz = self._reference_values
-        nx, ny, nz = self._normal
-        dx, dy, dz = px - rx, py - ry, pz - rz
-        return (
-            math.sqrt(dx * dx + dy * dy + dz * dz),
-            attitude_angle(qw * rw + qx * rqx + qy * rqy + qz * rqz),
-            math.sqrt(vx * vx + vy * vy + vz * vz),
-            nx * dx + ny * dy + nz * dz,
-        )
+        return port_errors(self._state, self._reference_values, self._normal)
 
     def _pickup_distance(self) -> float:
         """True distance of B from the pick-up point [m]."""
-        px, py, pz = self._state[IDX_P].tolist()
-        kx, ky, kz = self._pickup_values
-        return math.sqrt((px - kx) ** 2 + (py - ky) ** 2 + (pz - kz) ** 2)
+        return point_distance(self._state, self._pickup_values)
 
     def _task_step(
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray

@@ -61,6 +61,7 @@ __all__ = [
     "EXCITATION_OBSERVATION_LABELS",
     "EXCITATION_REWARD_TERMS",
     "FreeFlyerExcitationEnv",
+    "estimate_features",
     "normalised_errors",
     "random_robot",
 ]
@@ -166,6 +167,19 @@ def normalised_errors(
     return inertia, com, mass
 
 
+def estimate_features(
+    pi: FloatArray, prior_pi: FloatArray, inertia_norm: float, from_data: bool, out: FloatArray
+) -> None:
+    """Write the estimate part of the observation (entries 24–34 of the table) into ``out`` (11,):
+    ``log(m̂/m₀)``, ``(r̂ − r₀)/0.1 m``, ``(Ĵ₆ − J₀,₆)/inertia_norm`` (all clipped to ±10) and the
+    from-data flag."""
+    out[0] = math.log(pi[9] / prior_pi[9])
+    out[1:4] = (pi[6:9] / pi[9] - prior_pi[6:9] / prior_pi[9]) / 0.1
+    out[4:10] = (pi[:6] - prior_pi[:6]) / inertia_norm
+    np.clip(out[:10], -10.0, 10.0, out=out[:10])
+    out[10] = 1.0 if from_data else 0.0
+
+
 # ============================================================================ the env
 class FreeFlyerExcitationEnv(FreeFlyerEnv):
     """Excite a free-flyer so that its online inertial-parameter estimate becomes accurate.
@@ -186,10 +200,9 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     the LS solution when it passes the Cholesky test of ``P(π) − εI``, else the estimator's
     :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on its
     fit, docs/consistency.md#the-sdp), read only every ``solve_every`` steps (default 5) and on the
-    last step; in between the last consistent estimate is kept (the per-step cost of both settings
-    is printed by ``benchmarks/bench_excitation.py``).  At a payload event the estimator is
-    restarted (oracle change detection) and the error baseline is re-taken against the new truth,
-    so the event itself is neither rewarded nor penalised.
+    last step; in between the last consistent estimate is kept.  At a payload event the estimator
+    is restarted (oracle change detection) and the error baseline is re-taken against the new
+    truth, so the event itself is neither rewarded nor penalised.
 
     By default the actuators have the seed paper's wrench noise (:func:`adaptive.signals.paper_noise`
     at h = 0.05 s: σ = 4.47e-3 Nm, N per axis, docs/experiments.md#noise-model) and process
@@ -497,14 +510,8 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if est.n_rows > 0 and self._steps % self.solve_every == 0:
             sv = est.information_singular_values(self._eig_scale)  # of R S: S RᵀR S = (R S)ᵀ(R S)
             self._eig_features = np.log10(1.0 + (sv * sv)[::-1]) / 10.0
-        pi = self._estimate_pi
-        f = self._est_features
-        p0 = self._prior_pi
-        f[0] = math.log(pi[9] / p0[9])
-        f[1:4] = (pi[6:9] / pi[9] - p0[6:9] / p0[9]) / 0.1
-        f[4:10] = (pi[:6] - p0[:6]) / self._inertia_norm
-        np.clip(f[:10], -10.0, 10.0, out=f[:10])
-        f[10] = 1.0 if self._estimate_from_data else 0.0
+        pi, prior, scale, out = self._estimate_pi, self._prior_pi, self._inertia_norm, self._est_features
+        estimate_features(pi, prior, scale, self._estimate_from_data, out)
 
     def _task_step(
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray

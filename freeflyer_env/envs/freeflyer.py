@@ -74,7 +74,7 @@ from freeflyer_env.payload import (
     release_twist_B,
     resolve_schedule,
 )
-from freeflyer_env.render import EnvRendering
+from freeflyer_env.render import EnvRendering, check_render_mode, render_fps
 from freeflyer_env.sensors import (
     ActuatorModel,
     ProcessDisturbance,
@@ -86,7 +86,7 @@ from freeflyer_env.sensors import (
     sample_disturbance,
 )
 from freeflyer_env.state import IDX_P, IDX_Q, IDX_TWIST, POSE_FROM_STATE, STATE_DIM
-from freeflyer_env.tasks import HoldWeights, clip_action, hold_reward_terms, sample_start_state
+from freeflyer_env.tasks import HoldWeights, clip_action, hold_reward_terms, sample_start_state, step_info
 from freeflyer_env.validation import coerce_robot, finite_number, unit_pose, unit_state
 
 FloatArray = NDArray[np.float64]
@@ -257,16 +257,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             max_angular_velocity, "max_angular_velocity", positive=True, allow_inf=True
         )
         self.termination_penalty = finite_number(termination_penalty, "termination_penalty")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: expected None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        self.render_mode = render_mode
-        fps = 1.0 / self.control_dt
-        self.metadata = {
-            **type(self).metadata,
-            "render_fps": round(fps) if abs(fps - round(fps)) < 1e-9 else fps,
-        }
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.metadata = {**type(self).metadata, "render_fps": render_fps(self.control_dt)}
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.observation_space = self._make_observation_space()
@@ -281,13 +273,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._sensors_noisy = self.sensor_noise.pose_enabled or self.sensor_noise.twist_enabled
         self._max_pos_sq = self.max_position_error**2
         self._max_omega_sq = self.max_angular_velocity**2
-        self._weights = HoldWeights(
-            self.position_weight,
-            self.attitude_weight,
-            self.velocity_weight,
-            self.action_weight,
-            self.termination_penalty,
-        )
+        weights = (self.position_weight, self.attitude_weight, self.velocity_weight, self.action_weight)
+        self._weights = HoldWeights(*weights, self.termination_penalty)
 
         # Rendering (only touched when render_mode is set).
         self._rendering = EnvRendering.for_robot(
@@ -359,13 +346,10 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             state = unit_state(options["state"], "options['state']")
         else:
             state = self._sample_initial_state(rng)
-        spec = (
-            coerce_payload_spec(options["payloads"], "options['payloads']")
-            if "payloads" in options
-            else self._payload_spec
-        )
-        events = spec.sample(rng, self.robot) if isinstance(spec, RandomPayloads) else spec
-        self._schedule = EventSchedule(resolve_schedule(events, self.robot, self.control_dt, "payloads"))
+        spec = self._payload_spec
+        if "payloads" in options:
+            spec = coerce_payload_spec(options["payloads"], "options['payloads']")
+        self._schedule = EventSchedule.for_episode(spec, rng, self.robot, self.control_dt)
         self._held = []
         self._set_params(self.robot, self._base_model, self._base_pi)
         self._state = state
@@ -479,18 +463,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         wrench_B: FloatArray,
         wrench_cmd_B: FloatArray,
     ) -> dict[str, Any]:
-        s = self._state
-        info = {
-            "pose_I": s[POSE_FROM_STATE],
-            "twist_B": s[IDX_TWIST].copy(),
-            "wrench_B": wrench_B,
-            "params": self._pi.copy(),
-            "event": event,
-            "wrench_commanded_B": wrench_cmd_B,
-            "time": self._steps * self.control_dt,
-        }
-        info.update(terms)
-        return info
+        return step_info(self._state, self._pi, event, terms, wrench_B, wrench_cmd_B, self.time)
 
     # ------------------------------------------------------------------ task (override in subclasses)
     def _make_observation_space(self) -> spaces.Box:
@@ -527,15 +500,9 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
     def _task_step(
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
     ) -> tuple[dict[str, float], bool]:
-        """Reward terms (keys ``reward_*``, summed in insertion order) and termination after a step.
-
-        Args:
-            obs: this step's observation (what the sensors report; e.g. for an estimator).
-            action: the clipped normalised action.
-            wrench_commanded_B: the commanded wrench (what an estimator knows).
-            wrench_B: the true applied wrench.
-        Here: the hold-the-reference reward of the class docstring, from the true state.
-        """
+        """Reward terms (``reward_*``, summed in insertion order) and termination after a step,
+        from this step's observation, the clipped action and the commanded and true wrenches
+        (here: :func:`~freeflyer_env.tasks.hold_reward_terms` of the true state)."""
         return hold_reward_terms(
             self._state,
             self._reference_values,
