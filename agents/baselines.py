@@ -6,11 +6,12 @@ respect the same actuator limits as the learned policy.
 
 * :func:`zero_wrench` — A = 0 (the robot drifts on its small initial twist).
 * :func:`random_multisine` — A_i ~ U(0.2, 1), f_i ~ U(0.05, 1) Hz, φ_i ~ U(0, 2π) from a seed.
-* :func:`paper_sinusoids` — the seed paper's §7 multisine (``adaptive.signals``), frequencies
-  and phases as printed, amplitudes *scaled to the limits*: the torque amplitudes
+* :func:`paper_sinusoids` — the seed paper's multisine (``adaptive.signals``,
+  docs/experiments.md#excitation), frequencies and phases as printed, amplitudes *scaled to the
+  limits*: the torque amplitudes
   (0.8, 1.0, 1.2) Nm multiplied by ``torque_limit / 1.2`` and the force amplitudes
   (1.5, 1.2, 1.0) N by ``force_limit / 1.5`` (the largest one of each group at the limit).
-  ``body_scaled=True`` gives instead §7's body-scaled amplitudes for the nominal robot
+  ``body_scaled=True`` gives instead the paper's body-scaled amplitudes for the nominal robot
   (torques × tr J_B/6.5, forces × m/5), clipped at the limits.
 * :func:`information_optimal_multisine` — amplitudes, frequencies and phases that maximise
   ``log det(S HᵀH S)`` of the Richardson-DQVI rows (``adaptive.regressors.dqvi4_regressor``,
@@ -113,7 +114,7 @@ def paper_sinusoids(
     body_scaled: bool = False,
     nominal: InertialParameters | None = None,
 ) -> Multisine:
-    """The §7 multisine as a normalised action (see the module docstring for the two scalings)."""
+    """The paper's multisine as a normalised action (see the module docstring for the two scalings)."""
     amp = PAPER_AMPLITUDES.copy()
     if body_scaled:
         if nominal is None:
@@ -185,7 +186,7 @@ def information_optimal_multisine(
     **objective_kwargs: Any,
 ) -> tuple[Multisine, dict[str, Any]]:
     """Optimise the multisine for ``nominal`` (L-BFGS-B from ``n_starts`` starts: the paper's
-    frequencies and torque phases at half the §7 body-scaled amplitudes, force phases π/2, then
+    frequencies and torque phases at half the paper's body-scaled amplitudes, force phases π/2, then
     random ones on that scale); returns it and a record of the run."""
     rng = np.random.default_rng(seed)
     bounds = [(0.0, 1.0)] * 6 + [FREQ_BOUNDS_HZ] * 6 + [(0.0, 2 * np.pi)] * 6

@@ -12,8 +12,9 @@ alone), zero wrench, a random multisine (seeded per robot), the
 seed paper's sinusoids scaled to the limits and body-scaled, and the information-optimal
 multisine of the episode's nominal robot (:mod:`agents.baselines`).
 
-Printed: a Markdown table of the median [IQR] over robots of the final §7 group errors
-(``adaptive.inertia.group_errors``: inertia, CoM relative to |r|, mass), of the env's mean
+Printed: a Markdown table of the median [IQR] over robots of the final group errors
+(docs/experiments.md#error-metrics, ``adaptive.inertia.group_errors``: inertia, CoM relative to
+|r|, mass), of the env's mean
 normalised error ``e`` (CoM relative to max(|r|, 0.05 m), the quantity the reward uses), the
 number of episodes with any workspace / speed violation, the median number of steps outside the
 box, and terminations.
@@ -55,7 +56,7 @@ Strategy = Callable[[FreeFlyerExcitationEnv, int], Callable[[np.ndarray, float],
 
 
 def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> dict[str, Any]:
-    """One held-out episode; final errors (§7 and the env's), violations, termination."""
+    """One held-out episode; final errors (the group errors and the env's), violations, termination."""
     obs, info = env.reset(seed=seed)
     act = strategy(env, seed)
     outside = over = 0

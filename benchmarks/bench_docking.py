@@ -21,8 +21,8 @@ and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE
   (what the same filter's velocity output would carry; raw differencing of the poses at h = 0.05 s
   would give ≈ 28 mm/s, 2.8°/s);
 * actuation: white wrench noise of std 1e-3/√h (≈ 4.5 mN, mNm at h = 0.05 s) on every commanded
-  component, and an unmeasured held acceleration disturbance of std 1e-5/√h: the §7 levels of
-  ESTIMATOR_SPEC (as in ``bench_changes.py``).
+  component, and an unmeasured held acceleration disturbance of std 1e-5/√h: the paper's levels,
+  ``adaptive.signals.paper_noise`` (docs/experiments.md#noise-model; as in ``bench_changes.py``).
 
 The estimators keep their defaults (DQVI4: ``smooth="auto"``, which decides on a smoothing window
 after its first 10 s of data and returns the prior until then; FD: the measured, noisy twists).

@@ -4,7 +4,7 @@
 
 Prints the median wall time per env step [µs] for the base env, the excitation env with the SDP
 solved whenever the LS estimate is inconsistent (``solve_every=1``) and with the default
-``solve_every=5``, under the seed paper's §7 excitation of the main robot (randomised around the
+``solve_every=5``, under the seed paper's excitation of the main robot (randomised around the
 ``"paper"`` preset; no termination).
 """
 
@@ -21,7 +21,7 @@ from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 
 
 def per_step_us(env, episodes: int, steps: int = 400) -> float:
-    # the seed paper's §7 multisine of the main robot (|ω| ≤ 1.8 rad/s, as in training episodes)
+    # the seed paper's multisine of the main robot (|ω| ≤ 1.8 rad/s, as in training episodes)
     actions = (paper_excitation(steps, 0.05) / np.array([2.0, 2, 2, 3, 3, 3])).astype(np.float32)
     times = []
     for ep in range(episodes):

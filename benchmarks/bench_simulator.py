@@ -1,7 +1,7 @@
 """Speed and accuracy of the simulator's integrator (freeflyer_env.dynamics).
 
 Prints, in one run:
-  * the median time per ``integrate_interval`` call and steps/s on the §7 excitation of PAPER_MAIN
+  * the median time per ``integrate_interval`` call and steps/s on the paper's excitation of PAPER_MAIN
     (dt = 0.05 s), and the same for a per-step scipy ``solve_ivp`` (DOP853) integration whose
     tolerance is chosen as the loosest of 1e-3 … 1e-12 that keeps its own 30 s error ≤ 1e-9;
   * the 30 s accuracy of both against ``simulate_reference`` (DOP853, rtol = atol = 1e-12), and
@@ -166,7 +166,7 @@ def main() -> None:
     t_ref = time.perf_counter() - t0
     X_fast = simulate(initial_state(), PAPER_MAIN, W, DT)
     print(f"\nreference: solve_ivp DOP853 rtol = atol = 1e-12, 30 s in {t_ref:.2f} s")
-    print(f"accuracy, fast integrator (DOP853 fixed step, max {MAX_SUBSTEP_ANGLE} rad/substep), 30 s §7 run:")
+    print(f"accuracy, fast integrator (DOP853 fixed step, max {MAX_SUBSTEP_ANGLE} rad/substep), 30 s run:")
     print(f"  PAPER_MAIN:            {fmt_err(errors(X_fast, X_ref))}")
     if not args.quick:
         Wa = paper_excitation(N_STEPS, DT, ASTROBEE)
@@ -202,7 +202,7 @@ def main() -> None:
     n_scipy = 60
     t_scipy = median_time(lambda: run_scipy(W[:n_scipy], tol), max(1, repeats // 2)) / n_scipy
     t_tight = median_time(lambda: run_scipy(W[:n_scipy], 1e-12), max(1, repeats // 2)) / n_scipy
-    print("\nspeed per 0.05 s interval (median, PAPER_MAIN §7 run):")
+    print("\nspeed per 0.05 s interval (median, PAPER_MAIN paper run):")
     print(
         f"  integrate_interval:                 {1e6 * t_fast:8.1f} µs  {1 / t_fast:10,.0f} steps/s"
         f"  (best repeat {1e6 * best_fast:.1f} µs)"

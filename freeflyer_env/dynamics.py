@@ -4,7 +4,7 @@ State (13,): ``[q_IB (w, x, y, z), p_I (3), omega_B (3), v_B (3)]`` — attitude
 (scalar first), position of the reference point B in inertial coordinates [m], body angular
 velocity [rad/s] and body velocity of B [m/s].  The body wrench ``[τ_B; F_B]`` (torque about B)
 is held constant over each control interval (zero-order hold).  Continuous Newton–Euler about B
-with a CoM offset (ESTIMATOR_SPEC §2):
+with a CoM offset (docs/dynamics.md#newton-euler-about-b):
 
     M V̇ = W − [ω×L + v×p ; ω×p] + M d,    q̇ = ½ q∘[0, ω],    ṗ_I = R(q) v_B,
 
@@ -166,7 +166,7 @@ def simulate_reference(
 # This is the same ODE as state_derivative (tests check it against integrate_interval_reference).
 #
 # Scheme.  The 12-stage, 8th-order explicit Runge–Kutta method of Dormand & Prince (the
-# "DOP853" propagator; Hairer, Nørsett & Wanner, Solving ODEs I, §II.10), applied with a fixed
+# "DOP853" propagator; Hairer, Nørsett & Wanner, Solving ODEs I, Sec. II.10), applied with a fixed
 # number of equal substeps.  For the (c, u) quadrature the RK result is c1 = c0 + h u0 + h² Σ b̄_j g_j,
 # u1 = u0 + h Σ b_j g_j with b̄_j = Σ_i b_i a_ij = b_j (1 − c_j) (the method's simplifying assumption
 # D(1)), so no stage values of c and u are ever formed.
@@ -257,9 +257,9 @@ INTEGRATOR_ORDER = 8
 #: Substep rule: the interval is split into ``n = ceil(Ω dt / MAX_SUBSTEP_ANGLE)`` equal substeps,
 #: ``Ω = |ω0| + |ω̇0| dt`` a bound on the body's peak angular rate over the interval, so that the
 #: body turns by at most MAX_SUBSTEP_ANGLE [rad] per substep (see :func:`substep_count`).
-#: Chosen by measurement on the §7 run with amplitudes ×3 (|ω| up to 7 rad/s, 30 s): the position
-#: error is 1e-10 m at 0.1 rad (against the same scheme at 0.025 rad) and 3.7e-9 m at 0.4 rad; at the
-#: default settings (PAPER_MAIN, |ω| ≤ 1.9 rad/s, dt = 0.05 s) it gives one substep per interval.
+#: Chosen on the paper's run with amplitudes ×3 (``benchmarks/bench_simulator.py`` prints the
+#: resulting accuracy); at the default settings (PAPER_MAIN, dt = 0.05 s) it gives one substep per
+#: interval (docs/dynamics.md#simulator).
 MAX_SUBSTEP_ANGLE = 0.1
 #: More substeps than this means the state or wrench is unphysical for this dt (ValueError).
 MAX_SUBSTEPS = 100_000

@@ -283,7 +283,7 @@ def test_without_the_fit_gates_forgetting_adopts_a_fit_of_neither_body(gate):
 @pytest.mark.parametrize("max_relative_std", [None, 0.05])
 def test_precision_gate_keeps_noisy_raw_fits_out_of_the_controller(max_relative_std):
     """1 mm / 1 mrad pose noise, no smoothing (``smooth="none"``): raw DQVI4 fits are far off
-    (ESTIMATOR_SPEC §10).
+    (docs/smoothing.md#error-model).
     Without the precision test the controller adopts them; with it (the default) it keeps models
     near the true bodies (here: its prior)."""
     choice = make_estimator(

@@ -1,4 +1,4 @@
-"""Robot log CSV (ARCHITECTURE.md contract 4.1): round trip and every bad-input rule."""
+"""Robot log CSV (docs/contracts.md#robot-logs): round trip and every bad-input rule."""
 
 from __future__ import annotations
 

@@ -49,7 +49,7 @@ def tumbling_body() -> InertialParameters:
 
 @pytest.fixture(scope="module")
 def paper_run() -> tuple[np.ndarray, np.ndarray]:
-    """The §7 excitation on PAPER_MAIN for 30 s and its solve_ivp reference (~5 s, computed once)."""
+    """The paper's excitation on PAPER_MAIN for 30 s and its solve_ivp reference (~5 s, computed once)."""
     W = paper_excitation(600, DT, PAPER_MAIN)
     return W, simulate_reference(initial_state(), PAPER_MAIN, W, DT)
 

@@ -34,7 +34,7 @@ NOISE_FREE = dict(
 
 
 def paper_action(k: int, dt: float = 0.05, scale: float = 1.0) -> np.ndarray:
-    """The §7 multisine of the main robot as a normalised action (limits 2 Nm, 3 N)."""
+    """The paper's multisine of the main robot as a normalised action (limits 2 Nm, 3 N)."""
     w = PAPER_AMPLITUDES * np.sin(2 * np.pi * PAPER_FREQUENCIES_HZ * k * dt + PAPER_PHASES_RAD)
     return (scale * w / np.array([2.0, 2, 2, 3, 3, 3])).astype(np.float32)
 
@@ -220,7 +220,7 @@ def test_estimator_inside_env_converges_without_noise():
         _, _, _, _, info = env.step(paper_action(k))
     truth = InertialParameters.from_pi(info["params"])
     g = group_errors(InertialParameters.from_pi(info["estimate_pi"]), truth)
-    # noise-free DQVI4 on commanded = applied wrenches: bias-limited, ESTIMATOR_SPEC §11 ~ 1e-5
+    # noise-free DQVI4 on commanded = applied wrenches: bias-limited, ~1e-5 (docs/richardson.md#checks)
     assert max(g.values()) < 1e-3
 
 

@@ -1,4 +1,4 @@
-"""freeflyer_env.experiments: the §7 noise of run_paper_experiment, and score_events on hand-made
+"""freeflyer_env.experiments: the paper's noise of run_paper_experiment, and score_events on hand-made
 runs whose scores follow from the definition.
 
 The runs are built by hand (no simulation): h = 0.05 s, samples t_k = k h for k = 0 … 200 (10 s),
@@ -121,7 +121,8 @@ def test_no_events_no_scores():
 
 
 def test_paper_experiment_noise_is_measurement_noise_by_default():
-    """§7: the estimator's wrench = the flown (commanded) wrench + white noise of std 1e-3/√h;
+    """docs/experiments.md#noise-model: the estimator's wrench = the flown (commanded) wrench +
+    white noise of std 1e-3/√h;
     with ``wrench_noise="actuation"`` the noise is applied instead and the returned wrench is the
     commanded one, so the body moves differently."""
     n, h = 400, 0.05

@@ -1,4 +1,4 @@
-"""Cross-check of freeflyer's simulator and of the estimator against MuJoCo (ESTIMATOR_SPEC §8 T5).
+"""Cross-check of freeflyer's simulator and of the estimator against MuJoCo (docs/dynamics.md#checks).
 
 MuJoCo is a second, independent rigid-body simulator: its own model compiler (MJCF inertia at the
 CoM), its own generalized coordinates and its own RK4.  The MJCF body (no gravity, no contacts, no
@@ -23,15 +23,12 @@ damping) is built from :class:`~adaptive.inertia.InertialParameters`:
 Finding: MuJoCo's RK4 is only **second order** for a free (or ball) joint: the stages and the final
 update move the quaternion by ``exp(h Σ a_ij ω_j)`` with body angular velocities of different
 stages, without the ``dexp⁻¹`` correction of a Lie-group Runge–Kutta method, so the local error is
-O(h³).  Measured (30 s, §7 excitation, max over the 0.05 s samples, MuJoCo 3.14.0): main set
-9.40e-6 / 2.35e-6 / 5.87e-7 m and 7.74e-7 / 1.93e-7 / 4.84e-8 rad at dt = 1e-3 / 5e-4 / 2.5e-4, an
-observed order of 2.000.  The difference is MuJoCo's own truncation error: the Richardson
-extrapolation ``(4 X(dt/2) − X(dt)) / 3`` of its runs at 5e-4 and 2.5e-4 agrees with freeflyer to
-5.9e-12 m and 2.4e-13 rad (the spec's T5 reports 7e-12 m and 4e-13 rad).  With the rotation written
-as three hinges (Euler angles Z, X, Y about B, after three world slides) every coordinate is a
-vector-space coordinate and MuJoCo's RK4 is fourth order: 2.3e-10 m at dt = 1e-3, observed
-order 3.9–4.1, down to a round-off floor of about 1e-11 m.  The estimator gives the same estimates
-on MuJoCo's data as on freeflyer's (group errors equal to 4 digits).
+O(h³) (observed order 2 on the paper's 30 s run).  The difference is MuJoCo's own truncation error:
+the Richardson extrapolation ``(4 X(dt/2) − X(dt)) / 3`` of its runs at 5e-4 and 2.5e-4 agrees with
+freeflyer to round-off level (docs/dynamics.md#checks).  With the rotation written as three hinges
+(Euler angles Z, X, Y about B, after three world slides) every coordinate is a vector-space
+coordinate and MuJoCo's RK4 is fourth order.  The estimator gives the same estimates on MuJoCo's
+data as on freeflyer's.
 """
 
 from __future__ import annotations
@@ -58,7 +55,7 @@ from freeflyer_env.dynamics import initial_state, simulate
 mujoco = pytest.importorskip("mujoco")
 
 H = 0.05  # sample period of the logs and of freeflyer's simulate [s]
-DURATION = 30.0  # ESTIMATOR_SPEC §7 [s]
+DURATION = 30.0  # the paper's run (docs/experiments.md#excitation) [s]
 BODIES = {"main": PAPER_MAIN, "astrobee": ASTROBEE}
 #: Rotation coordinates of the MuJoCo body: a free joint, or three hinges in this axis order.
 FREE = "free"
@@ -299,7 +296,7 @@ def test_free_tumbling_from_a_moving_start_matches_freeflyer():
 # ------------------------------------------------------------------------------------------------- T5
 @pytest.mark.parametrize("name", ["main", "astrobee"])
 def test_simulator_matches_mujoco_free_joint(name):
-    """§7 excitation, 30 s, MuJoCo free joint at dt = 1e-3, 5e-4, 2.5e-4 against freeflyer's
+    """The paper's excitation, 30 s, MuJoCo free joint at dt = 1e-3, 5e-4, 2.5e-4 against freeflyer's
     simulate (h = 0.05).  The difference is MuJoCo's O(dt²) RK4 error on SO(3) (module docstring):
     it falls as dt² (observed order 2.00), and the Richardson extrapolation of the two finest runs
     removes it.  Bound of the extrapolation: its O(dt³) remainder, estimated from the coarser pair
@@ -347,7 +344,8 @@ def test_simulator_matches_mujoco_fourth_order_with_hinges(name):
 )
 def test_estimator_on_mujoco_data_matches_spec(method, expected):
     """Noise-free main set, 30 s, poses and body twists logged from MuJoCo (free joint, dt = 2.5e-4):
-    the final estimates match ESTIMATOR_SPEC §8 T7 / §11 within 10 %, as on freeflyer's own data."""
+    the final estimates match docs/dqvi.md#checks and docs/richardson.md#checks within 10 %, as on
+    freeflyer's own data."""
     run = estimate_from_log(_mujoco_log("main"), method)
     final = run.final
     assert final.status is Status.CONVERGED and final.from_data and final.physically_consistent
@@ -361,7 +359,7 @@ def test_dqvi4_on_mujoco_data_astrobee():
     error is 3.6e-5, the same on freeflyer's own data (to 1 %): it is DQVI4's own truncation error
     for this body, not a simulator difference.  Astrobee's small inertia (tr J = 0.46 kg m², body-
     scaled torques ≤ 0.08 Nm) against fast translation (|v| ≤ 1.6 m/s) makes the discretization's
-    rotation–translation coupling (spec §3.5) dominate the torque rows; it falls about
+    rotation–translation coupling (docs/dqvi.md#regressor-rows) dominate the torque rows; it falls about
     quadratically with the force amplitude (× 0.3: 3.9e-6, × 0.1: 1.1e-6 on freeflyer's data)."""
     errors = group_errors(estimate_from_log(_mujoco_log("astrobee"), "dqvi4").final.params, ASTROBEE)
     own_log = log_from_states(_freeflyer("astrobee"), _excitation("astrobee"), H)
