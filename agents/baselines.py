@@ -38,7 +38,8 @@ from adaptive.inertia import InertialParameters
 from adaptive.regressors import dqvi4_regressor
 from adaptive.robots import PRESETS
 from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
-from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
+from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
+from freeflyer_env.state import IDX_OMEGA, IDX_P, STATE_DIM, pose_from_state
 
 FloatArray = NDArray[np.float64]
 
@@ -149,17 +150,17 @@ def information_objective(
     actions = ms.actions(n_steps, dt)
     W = actions * _limits(torque_limit, force_limit)
     model = RigidBodyModel.from_params(nominal)
-    X = np.empty((n_steps + 1, 13))
-    X[0] = 0.0
-    X[0, 0] = 1.0
+    X = np.empty((n_steps + 1, STATE_DIM))
+    X[0] = initial_state()
     for k in range(n_steps):
         X[k + 1] = integrate_interval(X[k], model, W[k], dt)
         s = X[k + 1]
         # the env would terminate here (lost / tumbling): stop (a spinning body is also slow to
         # integrate); the sooner, the worse
-        if s[7:10] @ s[7:10] > LOST_ANGULAR_SPEED**2 or s[4:7] @ s[4:7] > LOST_DISTANCE**2:
+        w, p = s[IDX_OMEGA], s[IDX_P]
+        if w @ w > LOST_ANGULAR_SPEED**2 or p @ p > LOST_DISTANCE**2:
             return 1e4 * (2.0 - k / n_steps)
-    poses = X[:, [4, 5, 6, 0, 1, 2, 3]]
+    poses = pose_from_state(X)
     rows = dqvi4_regressor(poses, W, dt)
     tr = float(np.trace(nominal.inertia_B))
     scale = np.array([tr / 2.0] * 6 + [nominal.mass * 0.1] * 3 + [nominal.mass])

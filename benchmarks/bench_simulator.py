@@ -45,6 +45,7 @@ from freeflyer_env.dynamics import (  # noqa: E402
     simulate_reference,
     state_derivative,
 )
+from freeflyer_env.state import IDX_P, IDX_Q  # noqa: E402
 
 DT = 0.05
 N_STEPS = 600  # 30 s
@@ -68,8 +69,8 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
 def errors(X: np.ndarray, X_ref: np.ndarray) -> tuple[float, float, float]:
     """Max position [m], attitude [rad] and twist errors over a trajectory."""
     return (
-        float(np.abs(X[:, 4:7] - X_ref[:, 4:7]).max()),
-        float(np.max(rotation_angle_between(X[:, :4], X_ref[:, :4]))),
+        float(np.abs(X[:, IDX_P] - X_ref[:, IDX_P]).max()),
+        float(np.max(rotation_angle_between(X[:, IDX_Q], X_ref[:, IDX_Q]))),
         float(np.abs(X[:, 7:] - X_ref[:, 7:]).max()),
     )
 

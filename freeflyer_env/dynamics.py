@@ -2,9 +2,10 @@
 
 State (13,): ``[q_IB (w, x, y, z), p_I (3), omega_B (3), v_B (3)]`` — attitude body→inertial
 (scalar first), position of the reference point B in inertial coordinates [m], body angular
-velocity [rad/s] and body velocity of B [m/s].  The body wrench ``[τ_B; F_B]`` (torque about B)
-is held constant over each control interval (zero-order hold).  Continuous Newton–Euler about B
-with a CoM offset (docs/dynamics.md#newton-euler-about-b):
+velocity [rad/s] and body velocity of B [m/s]; the layout and its conversions to the pose
+``[p_I, q_IB]`` and twist used everywhere else are in :mod:`freeflyer_env.state`.  The body
+wrench ``[τ_B; F_B]`` (torque about B) is held constant over each control interval (zero-order
+hold).  Continuous Newton–Euler about B with a CoM offset (docs/dynamics.md#newton-euler-about-b):
 
     M V̇ = W − [ω×L + v×p ; ω×p] + M d,    q̇ = ½ q∘[0, ω],    ṗ_I = R(q) v_B,
 
@@ -33,16 +34,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from adaptive.dualquat import quat_from_scipy, quat_to_rotation_matrix
+from adaptive.dualquat import QUAT_NORM_TOL, quat_from_scipy, quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters, inertia_to_vector6
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_Q, IDX_TWIST, IDX_V, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 
-STATE_DIM = 13
-IDX_Q = slice(0, 4)
-IDX_P = slice(4, 7)
-IDX_OMEGA = slice(7, 10)
-IDX_V = slice(10, 13)
+_NORM2_TOL = 2.0 * QUAT_NORM_TOL  # |q|² within 1 ± 2 tol ⇔ |q| within 1 ± tol (to first order)
 
 __all__ = [
     "INTEGRATOR_ORDER",
@@ -85,7 +83,7 @@ def state_derivative(
     x = np.asarray(state, dtype=float)
     q, omega, v = x[IDX_Q], x[IDX_OMEGA], x[IDX_V]
     M = params.spatial_inertia()
-    V = x[7:13]
+    V = x[IDX_TWIST]
     L, p = (M @ V)[:3], (M @ V)[3:]
     bias = np.concatenate([np.cross(omega, L) + np.cross(v, p), np.cross(omega, p)])
     V_dot = np.linalg.solve(M, np.asarray(wrench_B, dtype=float) - bias)
@@ -464,10 +462,11 @@ def _advance(
     tx, ty, tz, Fx, Fy, Fz = wrench
     n2 = qw * qw + qx * qx + qy * qy + qz * qz
     if batched:
-        bad = np.abs(n2 - 1.0) > 2e-3
+        bad = np.abs(n2 - 1.0) > _NORM2_TOL
         if np.any(bad):
-            raise ValueError(f"states: quaternion norm off 1 by more than 1e-3 in rows {np.flatnonzero(bad)}")
-    elif abs(n2 - 1.0) > 2e-3:
+            rows = np.flatnonzero(bad)
+            raise ValueError(f"states: quaternion norm off 1 by more than {QUAT_NORM_TOL:g} in rows {rows}")
+    elif abs(n2 - 1.0) > _NORM2_TOL:
         raise ValueError(f"state: q_IB must be a unit quaternion [w, x, y, z], got norm {n2**0.5:.6g}")
     inv = n2**-0.5
     qw, qx, qy, qz = qw * inv, qx * inv, qy * inv, qz * inv
@@ -686,7 +685,7 @@ def simulate(
 def kinetic_energy(state: ArrayLike, params: InertialParameters) -> float:
     """Kinetic energy ``½ Vᵀ M V`` [J] of the body twist ``V = [ω_B; v_B]`` in ``state`` (13,)."""
     x = _as_state(state)
-    V = x[7:13]
+    V = x[IDX_TWIST]
     return float(0.5 * V @ params.spatial_inertia() @ V)
 
 
@@ -699,7 +698,7 @@ def spatial_momentum_I(state: ArrayLike, params: InertialParameters) -> FloatArr
     """
     x = _as_state(state)
     R = quat_to_rotation_matrix(x[IDX_Q] / np.linalg.norm(x[IDX_Q]))
-    h_B = params.spatial_inertia() @ x[7:13]
+    h_B = params.spatial_inertia() @ x[IDX_TWIST]
     P_I = R @ h_B[3:]
     return np.concatenate([R @ h_B[:3] + np.cross(x[IDX_P], P_I), P_I])
 

@@ -28,6 +28,7 @@ from freeflyer_env.dynamics import (
     spatial_momentum_I,
     substep_count,
 )
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_Q, IDX_TWIST, IDX_V
 
 DT = 0.05
 TOL = 1e-9  # m and rad, the accuracy target against the DOP853 (rtol = atol = 1e-12) reference
@@ -35,8 +36,8 @@ TOL = 1e-9  # m and rad, the accuracy target against the DOP853 (rtol = atol = 1
 
 def errors(X: np.ndarray, X_ref: np.ndarray) -> tuple[float, float]:
     """Largest position error [m] and attitude error [rad] over a trajectory."""
-    pos = float(np.abs(X[:, 4:7] - X_ref[:, 4:7]).max())
-    att = float(np.max(rotation_angle_between(X[:, :4], X_ref[:, :4])))
+    pos = float(np.abs(X[:, IDX_P] - X_ref[:, IDX_P]).max())
+    att = float(np.max(rotation_angle_between(X[:, IDX_Q], X_ref[:, IDX_Q])))
     return pos, att
 
 
@@ -60,9 +61,9 @@ def test_paper_run_30s_matches_reference(paper_run):
     X = simulate(initial_state(), PAPER_MAIN, W, DT)
     pos, att = errors(X, X_ref)
     assert pos <= TOL and att <= TOL, (pos, att)
-    np.testing.assert_allclose(X[:, 7:], X_ref[:, 7:], rtol=0, atol=TOL)
+    np.testing.assert_allclose(X[:, IDX_TWIST], X_ref[:, IDX_TWIST], rtol=0, atol=TOL)
     # the run is not trivial: the body moves metres and spins at up to ~2 rad/s
-    assert np.abs(X_ref[:, 4:7]).max() > 5.0 and np.linalg.norm(X_ref[:, 7:10], axis=1).max() > 1.0
+    assert np.abs(X_ref[:, IDX_P]).max() > 5.0 and np.linalg.norm(X_ref[:, IDX_OMEGA], axis=1).max() > 1.0
 
 
 @pytest.mark.parametrize(
@@ -86,7 +87,7 @@ def test_other_runs_10s_match_reference(case, params, scale, with_disturbance):
     pos, att = errors(X, X_ref)
     assert pos <= TOL and att <= TOL, (case, pos, att)
     if scale > 1.0:  # the substep rule did subdivide this faster run
-        turn = np.linalg.norm(X_ref[:, 7:10], axis=1).max() * DT
+        turn = np.linalg.norm(X_ref[:, IDX_OMEGA], axis=1).max() * DT
         assert substep_count(turn / DT, 0.0, DT) >= 3
 
 
@@ -145,9 +146,9 @@ def test_substep_rule_scales_with_the_turn_per_interval():
 def point_masses_state_invariants(state: np.ndarray, points_B: np.ndarray, masses: np.ndarray):
     """Kinetic energy, angular momentum about O and linear momentum of point masses rigidly attached
     at ``points_B`` (relative to B, body axes), computed point by point."""
-    R = quat_to_rotation_matrix(state[:4])
-    omega, v = state[7:10], state[10:13]
-    x_I = state[4:7] + points_B @ R.T
+    R = quat_to_rotation_matrix(state[IDX_Q])
+    omega, v = state[IDX_OMEGA], state[IDX_V]
+    x_I = state[IDX_P] + points_B @ R.T
     xdot_I = (v + np.cross(omega, points_B)) @ R.T
     E = 0.5 * np.sum(masses * np.sum(xdot_I**2, axis=1))
     H = np.sum(masses[:, None] * np.cross(x_I, xdot_I), axis=0)
@@ -184,7 +185,8 @@ def test_torque_free_conserves_energy_and_momentum_60s():
     assert np.abs(H[:, :3] - H[0, :3]).max() <= 1e-10 * np.linalg.norm(H[0, :3])
     assert np.abs(H[:, 3:] - H[0, 3:]).max() <= 1e-10 * np.linalg.norm(H[0, 3:])
     # the motion is a real tumble: ω_B changes direction by a lot
-    assert np.min(X[:, 7:10] @ omega0 / np.linalg.norm(X[:, 7:10], axis=1)) < 0.5 * np.linalg.norm(omega0)
+    w = X[:, IDX_OMEGA]
+    assert np.min(w @ omega0 / np.linalg.norm(w, axis=1)) < 0.5 * np.linalg.norm(omega0)
 
 
 def test_axisymmetric_torque_free_closed_form():
@@ -203,17 +205,17 @@ def test_axisymmetric_torque_free_closed_form():
     omega_exact = np.stack(
         [c * omega0[0] - s * omega0[1], s * omega0[0] + c * omega0[1], np.full_like(t, omega0[2])], 1
     )
-    np.testing.assert_allclose(X[:, 7:10], omega_exact, rtol=0, atol=1e-11)
-    R0 = quat_to_rotation_matrix(x0[:4])
+    np.testing.assert_allclose(X[:, IDX_OMEGA], omega_exact, rtol=0, atol=1e-11)
+    R0 = quat_to_rotation_matrix(x0[IDX_Q])
     H_I = R0 @ (np.diag([J1, J1, J3]) @ omega0)
     rate = np.linalg.norm(H_I) / J1
     q_exact = quat_multiply(
-        quat_multiply(quat_from_rotation_vector(np.outer(rate * t, H_I / np.linalg.norm(H_I))), x0[:4]),
+        quat_multiply(quat_from_rotation_vector(np.outer(rate * t, H_I / np.linalg.norm(H_I))), x0[IDX_Q]),
         quat_from_rotation_vector(np.outer(-lam * t, [0.0, 0.0, 1.0])),
     )
-    assert np.max(rotation_angle_between(X[:, :4], q_exact)) <= 1e-10
-    c_I = X[:, 4:7] + np.einsum("nij,j->ni", quat_to_rotation_matrix(X[:, :4]), r)
-    u0 = R0 @ (x0[10:13] + np.cross(omega0, r))
+    assert np.max(rotation_angle_between(X[:, IDX_Q], q_exact)) <= 1e-10
+    c_I = X[:, IDX_P] + np.einsum("nij,j->ni", quat_to_rotation_matrix(X[:, IDX_Q]), r)
+    u0 = R0 @ (x0[IDX_V] + np.cross(omega0, r))
     np.testing.assert_allclose(c_I, c_I[0] + np.outer(t, u0), rtol=0, atol=1e-11)
 
 
@@ -225,18 +227,18 @@ def test_constant_body_force_without_rotation():
     N = 200
     X = simulate(x0, params, np.tile(np.r_[0.0, 0.0, 0.0, F], (N, 1)), DT)
     t = np.arange(N + 1) * DT
-    R0 = quat_to_rotation_matrix(x0[:4])
-    p_exact = x0[4:7] + (np.outer(t, x0[10:13]) + 0.5 * np.outer(t**2, F / params.mass)) @ R0.T
-    np.testing.assert_allclose(X[:, 4:7], p_exact, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(X[:, 10:13], x0[10:13] + np.outer(t, F / params.mass), rtol=0, atol=1e-13)
-    np.testing.assert_allclose(X[:, :4], np.tile(x0[:4], (N + 1, 1)), atol=1e-15)
-    np.testing.assert_allclose(X[:, 7:10], 0.0, atol=0.0)
+    R0 = quat_to_rotation_matrix(x0[IDX_Q])
+    p_exact = x0[4:7] + (np.outer(t, x0[IDX_V]) + 0.5 * np.outer(t**2, F / params.mass)) @ R0.T
+    np.testing.assert_allclose(X[:, IDX_P], p_exact, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(X[:, IDX_V], x0[IDX_V] + np.outer(t, F / params.mass), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(X[:, IDX_Q], np.tile(x0[IDX_Q], (N + 1, 1)), atol=1e-15)
+    np.testing.assert_allclose(X[:, IDX_OMEGA], 0.0, atol=0.0)
 
 
 def test_quaternion_stays_unit(paper_run, monkeypatch):
     W, _ = paper_run
     X = simulate(initial_state(), PAPER_MAIN, 3.0 * W, DT)
-    assert np.abs(np.linalg.norm(X[:, :4], axis=1) - 1.0).max() <= 4e-16
+    assert np.abs(np.linalg.norm(X[:, IDX_Q], axis=1) - 1.0).max() <= 4e-16
     # renormalised at the end of the interval even when the RK error in |q| is large (few substeps)
     monkeypatch.setattr(dyn, "substep_count", lambda *_args: 2)
     x0 = initial_state(q_IB=(0.8, 0.2, -0.4, 0.3), omega_B=(2.0, -1.5, 3.0))

@@ -47,10 +47,11 @@ from adaptive.dualquat import (
 )
 from adaptive.estimator import Status, estimate_from_log
 from adaptive.inertia import InertialParameters, group_errors
-from adaptive.logs import RobotLog, log_from_states, validate_log_arrays
+from adaptive.logs import RobotLog, validate_log_arrays
 from adaptive.robots import ASTROBEE, PAPER_MAIN
 from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
+from freeflyer_env.state import log_from_states
 
 mujoco = pytest.importorskip("mujoco")
 
