@@ -171,9 +171,9 @@ class ControlTerms(NamedTuple):
 
 
 # ---------------------------------------------------------------------------- scalar kernel
-# The law runs once per control step next to a ~30 µs simulator step, so it is written on Python
-# floats (3-vectors as tuples, rotation matrices as row-major 9-tuples): numpy's per-call overhead
-# on 3-vectors made it ~2.5x slower.  Every formula below is one line of the module docstring.
+# The law runs once per control step next to a simulator step of some tens of µs, so it is written
+# on Python floats (3-vectors as tuples, rotation matrices as row-major 9-tuples): numpy's per-call
+# overhead on 3-vectors would dominate it.  Every formula below is one line of the module docstring.
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]
 

@@ -1,13 +1,12 @@
 """Train an excitation policy on ``FreeFlyerExcitation-v0`` with stable-baselines3 PPO.
 
-Why PPO (and not SAC).  The env is cheap to simulate (≈ 0.3 ms per step including the estimator)
-and the training budget is wall-clock on two shared CPU cores.  PPO spends that budget on
-environment steps: one gradient pass per rollout of ``n_envs × n_steps`` samples, so the run is
-env-bound (measured: ≈ 1,500 steps/s with 8 in-process envs on an idle core, ≈ 800 steps/s on the
-shared, loaded machine: the shipped 1.2 M-step policy took 25 min).  SAC does a gradient step
-per environment step (two critics and an actor, batch 256): on this CPU that is several ms per
-step, i.e. only a few hundred thousand steps in the same time, and its replay buffer buys little
-when samples are this cheap.  PPO is also insensitive to the reward's scale (advantages are
+Why PPO (and not SAC).  The env is cheap to simulate (a fraction of a millisecond per step
+including the estimator) and the training budget is wall-clock on a few CPU cores.  PPO spends
+that budget on environment steps: one gradient pass per rollout of ``n_envs × n_steps`` samples,
+so the run is env-bound (agents/README.md gives the shipped policy's training time).  SAC does a
+gradient step per environment step (two critics and an actor, batch 256): on a CPU that is
+several ms per step, i.e. far fewer environment steps in the same time, and its replay buffer
+buys little when samples are this cheap.  PPO is also insensitive to the reward's scale (advantages are
 normalised), works directly with SB3's vector envs, and its Gaussian policy's learned noise
 turned out to be part of the excitation (see agents/README.md).
 

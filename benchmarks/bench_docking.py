@@ -26,24 +26,10 @@ and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE
 
 The estimators keep their defaults (DQVI4: ``smooth="auto"``, which decides on a smoothing window
 after its first 10 s of data and returns the prior until then; FD: the measured, noisy twists).
-What ``--noise`` shows (50 episodes, 2026-12-13): the inertia never passes the agent's precision
-gate (relative standard errors ≤ 5 %; median 48 % at the end of 8 episodes: the angular
-accelerations are small against 0.1° pose noise differentiated twice), mass and CoM usually do.
-With partial adoption (``AdaptiveTrackingAgent(partial_adoption=...)``: the estimate's mass and
-CoM with the prior's inertia about the CoM; default for DQVI4 with change detection)
-adaptive-dqvi4 halves the nominal post-grasp error (9.8 mm vs 17.5 mm, oracle 2.1 mm; 98 %
-success, one collision on a biased pre-grasp mass the standard errors do not show).  What limits
-it: the change is detected a median 4.2 s after the grasp (3.5–9.4 s; 2 of 50 not at all) and
-the new body's mass/CoM are adopted a median 8.4 s after it, while the transfer runs from 6 to
-16 s after it, so the first part of the transfer flies on the old model.  adaptive-fd flies as
-the nominal (its fits on the noisy measured twists are biased, errors-in-variables, mass ≈ −85 %;
-partial adoption is off for it: with it, 32 % success).  A larger or longer identification
-manoeuvre does not make the inertia pass (8 episodes: ±0.06 rad gives 32 % instead of 48 %,
-post-grasp RMS 9.9 vs 10.2 mm; 8 s instead of 4 s gives 17.8 mm: in seed 0 the change is then
-detected only 2.3 s after the longer manoeuvre, i.e. once the transfer starts), so the plan keeps
-4 s at ±0.02 rad.  With ``--contact-switch`` (the grasp declared to the estimator at the capture,
-no detection delay): post-grasp 7.1 mm, transfer 9.2 mm (median 2.0× the oracle's after the
-grasp instead of 3.5×), same success; noise-free unchanged (detection takes 0.1 s there).
+With noisy poses the inertia is the hard part (its angular accelerations are small against the
+pose noise differentiated twice) while mass and CoM are usually determined: the agent's partial
+adoption (``AdaptiveTrackingAgent(partial_adoption=...)``) takes those; the README reports what
+``--noise`` and ``--contact-switch`` measure.
 
 Columns: success rate; RMS position / attitude tracking error after the grasp (mean over episodes;
 error = measured pose vs the reference at the same step); the same over the transfer phase (from

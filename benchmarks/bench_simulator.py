@@ -10,8 +10,8 @@ Prints, in one run:
   * env steps/s through ``gymnasium.make("FreeFlyer-v0")`` with default settings (if registered).
 
 Times are medians over ``--repeats`` repeats (time.perf_counter), all on one thread (BLAS limited
-to one thread; ``--pin`` also pins the process to one core).  The development machine has 2 noisy
-cores, so compare ratios rather than absolute numbers.
+to one thread; ``--pin`` also pins the process to one core).  On a shared machine compare ratios
+rather than absolute numbers.
 
     .venv/bin/python benchmarks/bench_simulator.py [--repeats 7] [--quick] [--pin]
 """

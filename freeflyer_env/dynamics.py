@@ -15,10 +15,11 @@ This module integrates those equations directly; it never uses the DQVI (which w
 estimator against its own model).
 
 * :func:`state_derivative`, :func:`integrate_interval_reference`, :func:`simulate_reference`: plain
-  numpy + scipy ``solve_ivp`` (DOP853, rtol = atol = 1e-12), the accuracy reference (~8 ms/interval).
+  numpy + scipy ``solve_ivp`` (DOP853, rtol = atol = 1e-12), the accuracy reference (slow).
 * :class:`RigidBodyModel` + :func:`integrate_interval` (and :func:`simulate`): the simulator's hot
   path, fixed-step 8th-order Dormand–Prince with :func:`substep_count` substeps, written in scalar
-  Python arithmetic (~45 µs per 0.05 s interval; 30 s error ~1e-12 m, rad against the reference).
+  Python arithmetic (fast; its speed and its error against the reference are printed by
+  ``benchmarks/bench_simulator.py``).
 * :class:`BatchRigidBodyModel` + :func:`integrate_interval_batch`: the same arithmetic on (n,)
   arrays, for many bodies at once.
 * :func:`kinetic_energy`, :func:`spatial_momentum_I`: the invariants of torque-free motion.
@@ -592,10 +593,10 @@ def integrate_interval(
     ``accel_disturbance_B = [α; a]`` [rad/s², m/s²] (added to V̇) are held over the interval.
 
     Validated (ValueError naming the argument): shapes (13,), (6,), (6,); all entries finite;
-    ``|q_IB|`` within 1e-3 of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
+    ``|q_IB|`` within QUAT_NORM_TOL of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
     need more than MAX_SUBSTEPS substeps; ``model`` not a RigidBodyModel.  Not
-    validated: that ``model`` matches the intended parameters.  ~45 µs per call at the paper's
-    settings (benchmarks/bench_simulator.py).
+    validated: that ``model`` matches the intended parameters.  Its cost is printed by
+    ``benchmarks/bench_simulator.py``.
     """
     s = _as_components(state, STATE_DIM, "state")
     w = _as_components(wrench_B, 6, "wrench_B")
@@ -629,8 +630,8 @@ def integrate_interval_batch(
 
     The same component arithmetic as the scalar path on (n,) arrays; the substep count is the
     largest any row needs, so every row is at least as accurate as alone.  Returns (n, 13).
-    Each call costs ~2 ms of numpy overhead plus ~1.5 µs per body (development machine), so it
-    beats looping over :func:`integrate_interval` from about 50 bodies on.
+    Each call has a fixed numpy overhead plus a small cost per body, so it beats looping over
+    :func:`integrate_interval` from some tens of bodies on (``benchmarks/bench_simulator.py``).
     """
     X = np.asarray(states, dtype=float)
     if X.ndim != 2 or X.shape[1] != STATE_DIM:

@@ -11,9 +11,8 @@ env's momentum-conserving attachment).
 ``wrench_noise="actuation"`` puts the same noise on the *applied* wrench instead (the env's
 actuation noise; the estimator gets the commanded wrench).  That is not the same experiment: the
 noise then moves the body, so the regressor built from the poses is correlated with the residual
-(errors in variables) and least squares shrinks the inertia of small robots (measured with
-benchmarks/bench_generalization.py, DQVI4, 30 s: set (iii) inertia 4.1 % vs 1.7 % at h = 0.05 s,
-20 % vs 1.5 % at h = 0.01 s; main set: the same at h = 0.05 s).
+(errors in variables) and least squares shrinks the inertia of small robots
+(``benchmarks/bench_generalization.py`` measures by how much).
 
 The events are returned for scoring only: :func:`score_events` scores an estimator's change
 detection and recovery against them.
