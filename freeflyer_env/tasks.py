@@ -127,6 +127,7 @@ def hold_reward_terms(
     qw, qx, qy, qz, px, py, pz, wx, wy, wz, vx, vy, vz = state.tolist()
     rx, ry, rz, rw, rqx, rqy, rqz = reference
     a0, a1, a2, a3, a4, a5 = action
+    w_position, w_attitude, w_velocity, w_action, penalty = weights
     dx, dy, dz = px - rx, py - ry, pz - rz
     pos_sq = dx * dx + dy * dy + dz * dz
     omega_sq = wx * wx + wy * wy + wz * wz
@@ -135,11 +136,11 @@ def hold_reward_terms(
     require_finite(pos_sq + vel_sq + abs(dot), state, t)
     terminated = is_lost(pos_sq, omega_sq, max_position_sq, max_omega_sq)
     terms = {
-        "reward_position": -weights.position * math.sqrt(pos_sq),
-        "reward_attitude": -weights.attitude * attitude_angle(dot),
-        "reward_velocity": -weights.velocity * vel_sq,
-        "reward_action": -weights.action * (a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5),
-        "reward_termination": -weights.termination_penalty if terminated else 0.0,
+        "reward_position": -w_position * math.sqrt(pos_sq),
+        "reward_attitude": -w_attitude * attitude_angle(dot),
+        "reward_velocity": -w_velocity * vel_sq,
+        "reward_action": -w_action * (a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5),
+        "reward_termination": -penalty if terminated else 0.0,
     }
     return terms, terminated
 

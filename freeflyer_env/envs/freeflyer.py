@@ -369,7 +369,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         return obs, info
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
-        a, wrench_cmd = self.wrench_from_action(action)
+        a, wrench_cmd = clip_action(action, self._action_scale)
         wrench = actuate(wrench_cmd, self.actuators, self.np_random) if self._actuation_noisy else wrench_cmd
         event = self._advance(wrench)
         obs = self._observe()
