@@ -13,6 +13,7 @@ from adaptive.logs import (
     REQUIRED_COLUMNS,
     TIME_STEP_RTOL,
     TWIST_COLUMNS,
+    log_from_samples,
     log_from_states,
     read_log_csv,
     validate_log_arrays,
@@ -244,3 +245,22 @@ def test_log_from_states_pairs_state_k_with_wrench_k():
     np.testing.assert_array_equal(log.wrenches, W)
     with pytest.raises(ValueError, match="wrenches_B"):
         log_from_states(states, W[:-1], H)
+
+
+def test_log_from_samples_builds_the_uniform_time_axis_and_validates():
+    rng = np.random.default_rng(4)
+    n = 6
+    poses = np.hstack([rng.normal(size=(n, 3)), np.tile([1.0, 0, 0, 0], (n, 1))])
+    W, V = rng.normal(size=(n, 6)), rng.normal(size=(n, 6))
+    log = log_from_samples(poses, W, H, t0=1.5, twists=V)
+    np.testing.assert_array_equal(log.t, 1.5 + H * np.arange(n))
+    np.testing.assert_array_equal(log.poses, poses)
+    np.testing.assert_array_equal(log.wrenches, W)
+    np.testing.assert_array_equal(log.twists, V)
+    assert log.h == pytest.approx(H) and log_from_samples(poses, W, H).twists is None
+    with pytest.raises(ValueError, match="poses"):
+        log_from_samples(poses[:-1], W, H)
+    bad = poses.copy()
+    bad[2, 3] = 2.0
+    with pytest.raises(ValueError, match="quaternion norm"):
+        log_from_samples(bad, W, H)
