@@ -463,7 +463,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         wrench_B: FloatArray,
         wrench_cmd_B: FloatArray,
     ) -> dict[str, Any]:
-        return step_info(self._state, self._pi, event, terms, wrench_B, wrench_cmd_B, self.time)
+        t = self._steps * self.control_dt
+        return step_info(self._state, self._pi, event, terms, wrench_B, wrench_cmd_B, t)
 
     # ------------------------------------------------------------------ task (override in subclasses)
     def _make_observation_space(self) -> spaces.Box:
@@ -510,5 +511,5 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
             self._weights,
             self._max_pos_sq,
             self._max_omega_sq,
-            self.time,
+            self._steps * self.control_dt,
         )
