@@ -479,7 +479,7 @@ class FreeFlyerDockingEnv(FreeFlyerEnv):
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
     ) -> tuple[dict[str, float], bool]:
         s = self._state
-        require_finite(float(s @ s), s, self.time)
+        require_finite(float(s @ s), s, self._steps * self.control_dt)
         just_grasped = self._just_grasped
         self._just_grasped = False
         pos_err, att_err, speed, axial = self._step_errors = self._errors()

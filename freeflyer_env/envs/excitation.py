@@ -529,7 +529,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         s = self._state
         p = s[IDX_P] - self._reference[:3]
         w2 = float(s[IDX_OMEGA] @ s[IDX_OMEGA])
-        require_finite(float(s @ s), s, self.time)
+        require_finite(float(s @ s), s, self._steps * self.control_dt)
         terminated = is_lost(float(p @ p), w2, self._max_pos_sq, self._max_omega_sq)
         last = terminated or self._steps >= self.episode_steps
         truth = self._truth_pi
