@@ -12,8 +12,9 @@ alone), zero wrench, a random multisine (seeded per robot), the
 seed paper's sinusoids scaled to the limits and body-scaled, and the information-optimal
 multisine of the episode's nominal robot (:mod:`agents.baselines`).
 
-Printed: a Markdown table of the median [IQR] over robots of the final §7 group errors
-(``adaptive.inertia.group_errors``: inertia, CoM relative to |r|, mass), of the env's mean
+Printed: a Markdown table of the median [IQR] over robots of the final group errors
+(docs/experiments.md#error-metrics, ``adaptive.inertia.group_errors``: inertia, CoM relative to
+|r|, mass), of the env's mean
 normalised error ``e`` (CoM relative to max(|r|, 0.05 m), the quantity the reward uses), the
 number of episodes with any workspace / speed violation, the median number of steps outside the
 box, and terminations.
@@ -55,7 +56,7 @@ Strategy = Callable[[FreeFlyerExcitationEnv, int], Callable[[np.ndarray, float],
 
 
 def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> dict[str, Any]:
-    """One held-out episode; final errors (§7 and the env's), violations, termination."""
+    """One held-out episode; final errors (the group errors and the env's), violations, termination."""
     obs, info = env.reset(seed=seed)
     act = strategy(env, seed)
     outside = over = 0
@@ -84,7 +85,7 @@ def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> d
         "max_outside_m": max_out,
         "steps_over_speed": over,
         "terminated": bool(terminated),
-        "steps": env._steps,
+        "steps": env.elapsed_steps,
     }
 
 
@@ -118,7 +119,7 @@ def info_optimal_strategy() -> Strategy:
     cache = load_information_optimal()
 
     def signal(env: FreeFlyerExcitationEnv, seed: int) -> Multisine:
-        name = env._nominal_name
+        name = env.nominal_name
         if name not in cache:  # a custom nominal robot: optimise now (≈ 1 min)
             cache[name] = information_optimal_multisine(env.nominal, n_starts=2, maxiter=40)[0]
         return cache[name]
@@ -131,7 +132,7 @@ def default_strategies(policy: str | Path | None) -> dict[str, Strategy]:
     if policy is not None:
         strategies["learned policy (PPO, sampled)"] = learned_strategy(policy)
         strategies["learned policy (PPO, mean action)"] = learned_strategy(policy, deterministic=True)
-    lim = lambda env: (float(env._action_scale[0]), float(env._action_scale[3]))  # noqa: E731
+    lim = lambda env: (float(env.actuators.limits[0]), float(env.actuators.limits[3]))  # noqa: E731
     strategies.update(
         {
             "zero wrench": open_loop(lambda env, s: zero_wrench()),

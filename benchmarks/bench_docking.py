@@ -11,7 +11,7 @@ same episode (same robot, seed, payload) is flown by each controller:
   it, else forgetting + a fit-residual gate; the table's caption says which);
 * ``adaptive-fd``: the same with the FD-forward estimator (measured twists).
 
-All use the same plan (``adaptive.adaptive_control.plan_docking_trajectory``): approach, capture,
+All use the same plan (``freeflyer_env.docking_plan.plan_docking_trajectory``): approach, capture,
 a 4 s identification manoeuvre (±0.02 rad, ±1 cm), transfer, final approach.  Noise-free sensors
 and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE` (env arguments):
 
@@ -21,29 +21,15 @@ and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE
   (what the same filter's velocity output would carry; raw differencing of the poses at h = 0.05 s
   would give ≈ 28 mm/s, 2.8°/s);
 * actuation: white wrench noise of std 1e-3/√h (≈ 4.5 mN, mNm at h = 0.05 s) on every commanded
-  component, and an unmeasured held acceleration disturbance of std 1e-5/√h: the §7 levels of
-  ESTIMATOR_SPEC (as in ``bench_changes.py``).
+  component, and an unmeasured held acceleration disturbance of std 1e-5/√h: the paper's levels,
+  ``adaptive.signals.paper_noise`` (docs/experiments.md#noise-model; as in ``bench_changes.py``).
 
 The estimators keep their defaults (DQVI4: ``smooth="auto"``, which decides on a smoothing window
 after its first 10 s of data and returns the prior until then; FD: the measured, noisy twists).
-What ``--noise`` shows (50 episodes, 2026-12-13): the inertia never passes the agent's precision
-gate (relative standard errors ≤ 5 %; median 48 % at the end of 8 episodes: the angular
-accelerations are small against 0.1° pose noise differentiated twice), mass and CoM usually do.
-With partial adoption (``AdaptiveTrackingAgent(partial_adoption=...)``: the estimate's mass and
-CoM with the prior's inertia about the CoM; default for DQVI4 with change detection)
-adaptive-dqvi4 halves the nominal post-grasp error (9.8 mm vs 17.5 mm, oracle 2.1 mm; 98 %
-success, one collision on a biased pre-grasp mass the standard errors do not show).  What limits
-it: the change is detected a median 4.2 s after the grasp (3.5–9.4 s; 2 of 50 not at all) and
-the new body's mass/CoM are adopted a median 8.4 s after it, while the transfer runs from 6 to
-16 s after it, so the first part of the transfer flies on the old model.  adaptive-fd flies as
-the nominal (its fits on the noisy measured twists are biased, errors-in-variables, mass ≈ −85 %;
-partial adoption is off for it: with it, 32 % success).  A larger or longer identification
-manoeuvre does not make the inertia pass (8 episodes: ±0.06 rad gives 32 % instead of 48 %,
-post-grasp RMS 9.9 vs 10.2 mm; 8 s instead of 4 s gives 17.8 mm: in seed 0 the change is then
-detected only 2.3 s after the longer manoeuvre, i.e. once the transfer starts), so the plan keeps
-4 s at ±0.02 rad.  With ``--contact-switch`` (the grasp declared to the estimator at the capture,
-no detection delay): post-grasp 7.1 mm, transfer 9.2 mm (median 2.0× the oracle's after the
-grasp instead of 3.5×), same success; noise-free unchanged (detection takes 0.1 s there).
+With noisy poses the inertia is the hard part (its angular accelerations are small against the
+pose noise differentiated twice) while mass and CoM are usually determined: the agent's partial
+adoption (``AdaptiveTrackingAgent(partial_adoption=...)``) takes those; the README reports what
+``--noise`` and ``--contact-switch`` measure.
 
 Columns: success rate; RMS position / attitude tracking error after the grasp (mean over episodes;
 error = measured pose vs the reference at the same step); the same over the transfer phase (from
@@ -74,7 +60,8 @@ import numpy as np
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
-from freeflyer_env.envs.docking import DOCKING_CONTROLLERS, FreeFlyerDockingEnv, run_docking_episode
+from freeflyer_env.docking_runs import DOCKING_CONTROLLERS, run_docking_episode
+from freeflyer_env.envs.docking import FreeFlyerDockingEnv
 
 
 def random_robot(rng: np.random.Generator) -> InertialParameters:

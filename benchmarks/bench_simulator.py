@@ -1,7 +1,7 @@
 """Speed and accuracy of the simulator's integrator (freeflyer_env.dynamics).
 
 Prints, in one run:
-  * the median time per ``integrate_interval`` call and steps/s on the §7 excitation of PAPER_MAIN
+  * the median time per ``integrate_interval`` call and steps/s on the paper's excitation of PAPER_MAIN
     (dt = 0.05 s), and the same for a per-step scipy ``solve_ivp`` (DOP853) integration whose
     tolerance is chosen as the loosest of 1e-3 … 1e-12 that keeps its own 30 s error ≤ 1e-9;
   * the 30 s accuracy of both against ``simulate_reference`` (DOP853, rtol = atol = 1e-12), and
@@ -10,8 +10,8 @@ Prints, in one run:
   * env steps/s through ``gymnasium.make("FreeFlyer-v0")`` with default settings (if registered).
 
 Times are medians over ``--repeats`` repeats (time.perf_counter), all on one thread (BLAS limited
-to one thread; ``--pin`` also pins the process to one core).  The development machine has 2 noisy
-cores, so compare ratios rather than absolute numbers.
+to one thread; ``--pin`` also pins the process to one core).  On a shared machine compare ratios
+rather than absolute numbers.
 
     .venv/bin/python benchmarks/bench_simulator.py [--repeats 7] [--quick] [--pin]
 """
@@ -45,6 +45,7 @@ from freeflyer_env.dynamics import (  # noqa: E402
     simulate_reference,
     state_derivative,
 )
+from freeflyer_env.state import IDX_P, IDX_Q  # noqa: E402
 
 DT = 0.05
 N_STEPS = 600  # 30 s
@@ -68,8 +69,8 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
 def errors(X: np.ndarray, X_ref: np.ndarray) -> tuple[float, float, float]:
     """Max position [m], attitude [rad] and twist errors over a trajectory."""
     return (
-        float(np.abs(X[:, 4:7] - X_ref[:, 4:7]).max()),
-        float(np.max(rotation_angle_between(X[:, :4], X_ref[:, :4]))),
+        float(np.abs(X[:, IDX_P] - X_ref[:, IDX_P]).max()),
+        float(np.max(rotation_angle_between(X[:, IDX_Q], X_ref[:, IDX_Q]))),
         float(np.abs(X[:, 7:] - X_ref[:, 7:]).max()),
     )
 
@@ -121,9 +122,9 @@ def bench_env(repeats: int, n_steps: int) -> str:
     try:
         import gymnasium
 
-        import freeflyer_env  # noqa: F401  (registers the envs)
+        from freeflyer_env import FREEFLYER_ID  # (importing freeflyer_env registers the envs)
 
-        env = gymnasium.make("FreeFlyer-v0")
+        env = gymnasium.make(FREEFLYER_ID)
     except Exception as exc:  # the env may not exist yet, or fail to build
         return f"FreeFlyer-v0 not available ({type(exc).__name__}: {exc})"
     rng = np.random.default_rng(0)
@@ -166,7 +167,7 @@ def main() -> None:
     t_ref = time.perf_counter() - t0
     X_fast = simulate(initial_state(), PAPER_MAIN, W, DT)
     print(f"\nreference: solve_ivp DOP853 rtol = atol = 1e-12, 30 s in {t_ref:.2f} s")
-    print(f"accuracy, fast integrator (DOP853 fixed step, max {MAX_SUBSTEP_ANGLE} rad/substep), 30 s §7 run:")
+    print(f"accuracy, fast integrator (DOP853 fixed step, max {MAX_SUBSTEP_ANGLE} rad/substep), 30 s run:")
     print(f"  PAPER_MAIN:            {fmt_err(errors(X_fast, X_ref))}")
     if not args.quick:
         Wa = paper_excitation(N_STEPS, DT, ASTROBEE)
@@ -202,7 +203,7 @@ def main() -> None:
     n_scipy = 60
     t_scipy = median_time(lambda: run_scipy(W[:n_scipy], tol), max(1, repeats // 2)) / n_scipy
     t_tight = median_time(lambda: run_scipy(W[:n_scipy], 1e-12), max(1, repeats // 2)) / n_scipy
-    print("\nspeed per 0.05 s interval (median, PAPER_MAIN §7 run):")
+    print("\nspeed per 0.05 s interval (median, PAPER_MAIN paper run):")
     print(
         f"  integrate_interval:                 {1e6 * t_fast:8.1f} µs  {1 / t_fast:10,.0f} steps/s"
         f"  (best repeat {1e6 * best_fast:.1f} µs)"

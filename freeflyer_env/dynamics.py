@@ -2,9 +2,10 @@
 
 State (13,): ``[q_IB (w, x, y, z), p_I (3), omega_B (3), v_B (3)]`` — attitude body→inertial
 (scalar first), position of the reference point B in inertial coordinates [m], body angular
-velocity [rad/s] and body velocity of B [m/s].  The body wrench ``[τ_B; F_B]`` (torque about B)
-is held constant over each control interval (zero-order hold).  Continuous Newton–Euler about B
-with a CoM offset (ESTIMATOR_SPEC §2):
+velocity [rad/s] and body velocity of B [m/s]; the layout and its conversions to the pose
+``[p_I, q_IB]`` and twist used everywhere else are in :mod:`freeflyer_env.state`.  The body
+wrench ``[τ_B; F_B]`` (torque about B) is held constant over each control interval (zero-order
+hold).  Continuous Newton–Euler about B with a CoM offset (docs/dynamics.md#newton-euler-about-b):
 
     M V̇ = W − [ω×L + v×p ; ω×p] + M d,    q̇ = ½ q∘[0, ω],    ṗ_I = R(q) v_B,
 
@@ -14,10 +15,11 @@ This module integrates those equations directly; it never uses the DQVI (which w
 estimator against its own model).
 
 * :func:`state_derivative`, :func:`integrate_interval_reference`, :func:`simulate_reference`: plain
-  numpy + scipy ``solve_ivp`` (DOP853, rtol = atol = 1e-12), the accuracy reference (~8 ms/interval).
+  numpy + scipy ``solve_ivp`` (DOP853, rtol = atol = 1e-12), the accuracy reference (slow).
 * :class:`RigidBodyModel` + :func:`integrate_interval` (and :func:`simulate`): the simulator's hot
   path, fixed-step 8th-order Dormand–Prince with :func:`substep_count` substeps, written in scalar
-  Python arithmetic (~45 µs per 0.05 s interval; 30 s error ~1e-12 m, rad against the reference).
+  Python arithmetic (fast; its speed and its error against the reference are printed by
+  ``benchmarks/bench_simulator.py``).
 * :class:`BatchRigidBodyModel` + :func:`integrate_interval_batch`: the same arithmetic on (n,)
   arrays, for many bodies at once.
 * :func:`kinetic_energy`, :func:`spatial_momentum_I`: the invariants of torque-free motion.
@@ -33,16 +35,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from adaptive.dualquat import quat_from_scipy, quat_to_rotation_matrix
+from adaptive.dualquat import QUAT_NORM_TOL, quat_from_scipy, quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters, inertia_to_vector6
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_Q, IDX_TWIST, IDX_V, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 
-STATE_DIM = 13
-IDX_Q = slice(0, 4)
-IDX_P = slice(4, 7)
-IDX_OMEGA = slice(7, 10)
-IDX_V = slice(10, 13)
+_NORM2_TOL = 2.0 * QUAT_NORM_TOL  # |q|² within 1 ± 2 tol ⇔ |q| within 1 ± tol (to first order)
 
 __all__ = [
     "INTEGRATOR_ORDER",
@@ -85,7 +84,7 @@ def state_derivative(
     x = np.asarray(state, dtype=float)
     q, omega, v = x[IDX_Q], x[IDX_OMEGA], x[IDX_V]
     M = params.spatial_inertia()
-    V = x[7:13]
+    V = x[IDX_TWIST]
     L, p = (M @ V)[:3], (M @ V)[3:]
     bias = np.concatenate([np.cross(omega, L) + np.cross(v, p), np.cross(omega, p)])
     V_dot = np.linalg.solve(M, np.asarray(wrench_B, dtype=float) - bias)
@@ -166,7 +165,7 @@ def simulate_reference(
 # This is the same ODE as state_derivative (tests check it against integrate_interval_reference).
 #
 # Scheme.  The 12-stage, 8th-order explicit Runge–Kutta method of Dormand & Prince (the
-# "DOP853" propagator; Hairer, Nørsett & Wanner, Solving ODEs I, §II.10), applied with a fixed
+# "DOP853" propagator; Hairer, Nørsett & Wanner, Solving ODEs I, Sec. II.10), applied with a fixed
 # number of equal substeps.  For the (c, u) quadrature the RK result is c1 = c0 + h u0 + h² Σ b̄_j g_j,
 # u1 = u0 + h Σ b_j g_j with b̄_j = Σ_i b_i a_ij = b_j (1 − c_j) (the method's simplifying assumption
 # D(1)), so no stage values of c and u are ever formed.
@@ -257,9 +256,9 @@ INTEGRATOR_ORDER = 8
 #: Substep rule: the interval is split into ``n = ceil(Ω dt / MAX_SUBSTEP_ANGLE)`` equal substeps,
 #: ``Ω = |ω0| + |ω̇0| dt`` a bound on the body's peak angular rate over the interval, so that the
 #: body turns by at most MAX_SUBSTEP_ANGLE [rad] per substep (see :func:`substep_count`).
-#: Chosen by measurement on the §7 run with amplitudes ×3 (|ω| up to 7 rad/s, 30 s): the position
-#: error is 1e-10 m at 0.1 rad (against the same scheme at 0.025 rad) and 3.7e-9 m at 0.4 rad; at the
-#: default settings (PAPER_MAIN, |ω| ≤ 1.9 rad/s, dt = 0.05 s) it gives one substep per interval.
+#: Chosen on the paper's run with amplitudes ×3 (``benchmarks/bench_simulator.py`` prints the
+#: resulting accuracy); at the default settings (PAPER_MAIN, dt = 0.05 s) it gives one substep per
+#: interval (docs/dynamics.md#simulator).
 MAX_SUBSTEP_ANGLE = 0.1
 #: More substeps than this means the state or wrench is unphysical for this dt (ValueError).
 MAX_SUBSTEPS = 100_000
@@ -464,10 +463,11 @@ def _advance(
     tx, ty, tz, Fx, Fy, Fz = wrench
     n2 = qw * qw + qx * qx + qy * qy + qz * qz
     if batched:
-        bad = np.abs(n2 - 1.0) > 2e-3
+        bad = np.abs(n2 - 1.0) > _NORM2_TOL
         if np.any(bad):
-            raise ValueError(f"states: quaternion norm off 1 by more than 1e-3 in rows {np.flatnonzero(bad)}")
-    elif abs(n2 - 1.0) > 2e-3:
+            rows = np.flatnonzero(bad)
+            raise ValueError(f"states: quaternion norm off 1 by more than {QUAT_NORM_TOL:g} in rows {rows}")
+    elif abs(n2 - 1.0) > _NORM2_TOL:
         raise ValueError(f"state: q_IB must be a unit quaternion [w, x, y, z], got norm {n2**0.5:.6g}")
     inv = n2**-0.5
     qw, qx, qy, qz = qw * inv, qx * inv, qy * inv, qz * inv
@@ -593,10 +593,10 @@ def integrate_interval(
     ``accel_disturbance_B = [α; a]`` [rad/s², m/s²] (added to V̇) are held over the interval.
 
     Validated (ValueError naming the argument): shapes (13,), (6,), (6,); all entries finite;
-    ``|q_IB|`` within 1e-3 of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
+    ``|q_IB|`` within QUAT_NORM_TOL of 1 (it is renormalised first); ``dt > 0`` finite; a turn that would
     need more than MAX_SUBSTEPS substeps; ``model`` not a RigidBodyModel.  Not
-    validated: that ``model`` matches the intended parameters.  ~45 µs per call at the paper's
-    settings (benchmarks/bench_simulator.py).
+    validated: that ``model`` matches the intended parameters.  Its cost is printed by
+    ``benchmarks/bench_simulator.py``.
     """
     s = _as_components(state, STATE_DIM, "state")
     w = _as_components(wrench_B, 6, "wrench_B")
@@ -630,8 +630,8 @@ def integrate_interval_batch(
 
     The same component arithmetic as the scalar path on (n,) arrays; the substep count is the
     largest any row needs, so every row is at least as accurate as alone.  Returns (n, 13).
-    Each call costs ~2 ms of numpy overhead plus ~1.5 µs per body (development machine), so it
-    beats looping over :func:`integrate_interval` from about 50 bodies on.
+    Each call has a fixed numpy overhead plus a small cost per body, so it beats looping over
+    :func:`integrate_interval` from some tens of bodies on (``benchmarks/bench_simulator.py``).
     """
     X = np.asarray(states, dtype=float)
     if X.ndim != 2 or X.shape[1] != STATE_DIM:
@@ -686,7 +686,7 @@ def simulate(
 def kinetic_energy(state: ArrayLike, params: InertialParameters) -> float:
     """Kinetic energy ``½ Vᵀ M V`` [J] of the body twist ``V = [ω_B; v_B]`` in ``state`` (13,)."""
     x = _as_state(state)
-    V = x[7:13]
+    V = x[IDX_TWIST]
     return float(0.5 * V @ params.spatial_inertia() @ V)
 
 
@@ -699,7 +699,7 @@ def spatial_momentum_I(state: ArrayLike, params: InertialParameters) -> FloatArr
     """
     x = _as_state(state)
     R = quat_to_rotation_matrix(x[IDX_Q] / np.linalg.norm(x[IDX_Q]))
-    h_B = params.spatial_inertia() @ x[7:13]
+    h_B = params.spatial_inertia() @ x[IDX_TWIST]
     P_I = R @ h_B[3:]
     return np.concatenate([R @ h_B[:3] + np.cross(x[IDX_P], P_I), P_I])
 

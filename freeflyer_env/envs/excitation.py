@@ -4,6 +4,33 @@ The robot's true parameters are randomised around a preset at every reset; the
 :class:`~adaptive.estimator.OnlineEstimator` runs inside the env on the *commanded* wrenches and the
 observed (noisy, if configured) poses, and the reward is the decrease of the estimate's
 normalised error against the truth, minus workspace and speed penalties.
+
+## Arguments
+Those of ``FreeFlyer-v0`` (``control_dt``, limits, noise levels, ``payloads``, initial ranges,
+``reference_pose_I``, render options; its reward weights are unused) with these defaults
+changed as stated above, and:
+
+* ``robots=DEFAULT_PRESETS``: preset names (or ``InertialParameters``) to draw nominal robots
+  from; a single name or parameter set is accepted.
+* ``randomize=True``: draw the true robot around the nominal; False uses the nominal itself.
+* ``mass_scale=(0.8, 1.25)``, ``inertia_scale=(0.8, 1.25)``, ``axes_rotation_rad=0.3``,
+  ``com_offset_m=0.05``: the ranges of :func:`random_robot`.
+* ``duration=20.0`` [s]: episode length.
+* ``estimator_method="dqvi4"``: ``"dqvi4"`` or ``"dqvi"`` (the pose-only methods).
+* ``solve_every=5``: steps between SDP solves when the LS estimate is inconsistent (see above).
+* ``estimate_weight=1.0``, ``error_floor=1e-5``, ``error_ceiling=10.0``, ``com_floor_m=0.05``.
+* ``workspace_half_width=1.0`` [m], ``workspace_margin=0.25`` [m], ``workspace_weight=1.0``.
+* ``max_angular_speed=2.0`` [rad/s], ``max_linear_speed=0.5`` [m/s], ``speed_weight=1.0``.
+
+``reset(options=...)`` also accepts ``"robot"`` (the true robot for this episode; an
+``InertialParameters``, a mapping or a preset name) and ``"nominal"`` (the prior; default
+the true robot's preset when drawn, else the true robot itself).
+
+## Info
+As ``FreeFlyer-v0`` plus, at reset and every step: ``"estimate_pi"`` (π̂, 10),
+``"estimate_status"`` (the :class:`~adaptive.estimator.Status` value), ``"error"`` (e),
+``"error_inertia"``, ``"error_com"``, ``"error_mass"``, ``"outside_workspace"``,
+``"over_speed"`` (bools), ``"nominal"`` (the preset name or ``"custom"``).
 """
 
 from __future__ import annotations
@@ -20,30 +47,30 @@ from numpy.typing import ArrayLike, NDArray
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
-from adaptive.sdp import ConsistentLeastSquares
 from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
-from freeflyer_env.validation import coerce_robot
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
+from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
+from freeflyer_env.validation import coerce_robot, finite_number, finite_range
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "DEFAULT_PRESETS",
-    "ENV_ID",
     "EXCITATION_OBSERVATION_LABELS",
     "EXCITATION_REWARD_TERMS",
     "FreeFlyerExcitationEnv",
+    "estimate_features",
     "normalised_errors",
     "random_robot",
 ]
 
-ENV_ID = "FreeFlyerExcitation-v0"
 #: Presets the randomised robots are drawn around (uniformly), by default.
 DEFAULT_PRESETS: tuple[str, ...] = ("paper", "paper_i", "paper_ii", "paper_iii", "astrobee")
-#: The seed paper's wrench noise, ``1e-3/√h`` at h = 0.05 s (ESTIMATOR_SPEC §7) [Nm, N].
+#: The seed paper's wrench noise at h = 0.05 s (docs/experiments.md#noise-model) [Nm, N].
 PAPER_WRENCH_NOISE_STD = paper_noise(0.05).wrench
-#: The seed paper's process disturbance, ``1e-5/√h`` at h = 0.05 s [rad/s², m/s²].
+#: The seed paper's process disturbance at h = 0.05 s [rad/s², m/s²].
 PAPER_DISTURBANCE_STD = paper_noise(0.05).acceleration
 
 #: Reward terms of ``FreeFlyerExcitation-v0``, in summation order.
@@ -67,6 +94,8 @@ EXCITATION_OBSERVATION_LABELS: tuple[str, ...] = (
     "est.from_data",
 )
 _N_OBS = len(EXCITATION_OBSERVATION_LABELS)  # 35
+#: The measured pose ``[p_I, q_IB]`` in the observation.
+OBS_POSE = slice(0, 7)
 
 
 # ============================================================================ pure functions
@@ -114,11 +143,12 @@ def normalised_errors(
 ) -> tuple[float, float, float]:
     """``(inertia, com, mass)`` errors of an estimate π̂ against the truth π (both (10,)).
 
-    As ESTIMATOR_SPEC §7 (``adaptive.inertia.group_errors``) except that the CoM error is divided
-    by ``max(|r|, com_floor_m)`` instead of ``|r|`` (so that robots with a CoM at or near B do not
-    make the relative error explode): inertia ``‖Ĵ₆ − J₆‖/‖J₆‖``, CoM ``‖r̂ − r‖ / max(‖r‖, floor)``,
-    mass ``|m̂ − m|/m``, with ``r̂ = (m r)^ / m̂``.  A non-positive estimated mass gives an infinite
-    CoM error.  (Scalar arithmetic: this runs every step.)
+    As the group errors of docs/experiments.md#error-metrics (``adaptive.inertia.group_errors``)
+    except that the CoM error is divided by ``max(|r|, com_floor_m)`` instead of ``|r|`` (so that
+    robots with a CoM at or near B do not make the relative error explode): inertia
+    ``‖Ĵ₆ − J₆‖/‖J₆‖``, CoM ``‖r̂ − r‖ / max(‖r‖, floor)``, mass ``|m̂ − m|/m``, with
+    ``r̂ = (m r)^ / m̂``.  A non-positive estimated mass gives an infinite CoM error.  (Scalar
+    arithmetic: this runs every step.)
     """
     e = np.asarray(pi_est, dtype=float).tolist()
     t = np.asarray(pi_true, dtype=float).tolist()
@@ -137,6 +167,19 @@ def normalised_errors(
     return inertia, com, mass
 
 
+def estimate_features(
+    pi: FloatArray, prior_pi: FloatArray, inertia_norm: float, from_data: bool, out: FloatArray
+) -> None:
+    """Write the estimate part of the observation (entries 24–34 of the table) into ``out`` (11,):
+    ``log(m̂/m₀)``, ``(r̂ − r₀)/0.1 m``, ``(Ĵ₆ − J₀,₆)/inertia_norm`` (all clipped to ±10) and the
+    from-data flag."""
+    out[0] = math.log(pi[9] / prior_pi[9])
+    out[1:4] = (pi[6:9] / pi[9] - prior_pi[6:9] / prior_pi[9]) / 0.1
+    out[4:10] = (pi[:6] - prior_pi[:6]) / inertia_norm
+    np.clip(out[:10], -10.0, 10.0, out=out[:10])
+    out[10] = 1.0 if from_data else 0.0
+
+
 # ============================================================================ the env
 class FreeFlyerExcitationEnv(FreeFlyerEnv):
     """Excite a free-flyer so that its online inertial-parameter estimate becomes accurate.
@@ -153,22 +196,19 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     DQVI ``"dqvi4"``, prior = nominal robot) receives, at every step k, the observed pose of
     ``t_k`` and the *commanded* wrench held over ``[t_k, t_{k+1})``: it never sees the truth or the
     actuation noise (the pose of ``t_{k+1}`` enters at the next step, so the estimate lags the
-    physics by one sample).  Its least squares is solved every step; the env's *current estimate*
-    is that LS solution when it is physically consistent (Cholesky test of ``P(π) − εI``), else the
-    pseudo-inertia SDP solution (``adaptive.sdp.ConsistentLeastSquares`` on the estimator's R, z),
-    which is recomputed only every ``solve_every`` steps (default 5) and on the last step; in
-    between the last consistent estimate is kept.  This is the estimator's own consistent answer at
-    those steps at a fraction of the cost (measured, ``benchmarks/bench_excitation.py``, §7 excitation
-    of the paper robot, 2-core machine at load ≈ 2: 0.43 ms per env step with ``solve_every=1``,
-    0.33 ms with the default 5, against 0.065 ms for ``FreeFlyer-v0``).  At a payload event the
-    estimator is restarted (oracle change detection) and the error baseline is re-taken against
-    the new truth, so the event itself is neither rewarded nor penalised.
+    physics by one sample).  The estimator's consistency is lazy: the env's *current estimate* is
+    the LS solution when it passes the Cholesky test of ``P(π) − εI``, else the estimator's
+    :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on its
+    fit, docs/consistency.md#the-sdp), read only every ``solve_every`` steps (default 5) and on the
+    last step; in between the last consistent estimate is kept.  At a payload event the estimator
+    is restarted (oracle change detection) and the error baseline is re-taken against the new
+    truth, so the event itself is neither rewarded nor penalised.
 
-    By default the actuators have the seed paper's wrench noise (σ = 1e-3/√0.05 = 4.47e-3 Nm, N per
-    axis, ESTIMATOR_SPEC §7) and process disturbance (4.47e-5 rad/s², m/s²); pose sensors are
-    exact (set ``position_noise_std``/``attitude_noise_std`` for noisy poses).  The estimate's
-    accuracy is then limited by the information the motion collects, which is what the agent
-    controls.
+    By default the actuators have the seed paper's wrench noise (:func:`adaptive.signals.paper_noise`
+    at h = 0.05 s: σ = 4.47e-3 Nm, N per axis, docs/experiments.md#noise-model) and process
+    disturbance (4.47e-5 rad/s², m/s²); pose sensors are exact (set ``position_noise_std`` /
+    ``attitude_noise_std`` for noisy poses).  The estimate's accuracy is then limited by the
+    information the motion collects, which is what the agent controls.
 
     ## Action Space
     As ``FreeFlyer-v0``: ``Box(-1, 1, (6,), float32)``, the normalised body wrench ``[τ; F]``
@@ -227,38 +267,15 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     Truncated by the env itself after ``duration`` seconds (default 20 s = 400 steps); no
     ``TimeLimit`` is needed.
 
-    ## Arguments
-    Those of ``FreeFlyer-v0`` (``control_dt``, limits, noise levels, ``payloads``, initial ranges,
-    ``reference_pose_I``, render options; its reward weights are unused) with these defaults
-    changed as stated above, and:
-
-    * ``robots=DEFAULT_PRESETS``: preset names (or ``InertialParameters``) to draw nominal robots
-      from; a single name or parameter set is accepted.
-    * ``randomize=True``: draw the true robot around the nominal; False uses the nominal itself.
-    * ``mass_scale=(0.8, 1.25)``, ``inertia_scale=(0.8, 1.25)``, ``axes_rotation_rad=0.3``,
-      ``com_offset_m=0.05``: the ranges of :func:`random_robot`.
-    * ``duration=20.0`` [s]: episode length.
-    * ``estimator_method="dqvi4"``: ``"dqvi4"`` or ``"dqvi"`` (the pose-only methods).
-    * ``solve_every=5``: steps between SDP solves when the LS estimate is inconsistent (see above).
-    * ``estimate_weight=1.0``, ``error_floor=1e-5``, ``error_ceiling=10.0``, ``com_floor_m=0.05``.
-    * ``workspace_half_width=1.0`` [m], ``workspace_margin=0.25`` [m], ``workspace_weight=1.0``.
-    * ``max_angular_speed=2.0`` [rad/s], ``max_linear_speed=0.5`` [m/s], ``speed_weight=1.0``.
-
-    ``reset(options=...)`` also accepts ``"robot"`` (the true robot for this episode; an
-    ``InertialParameters``, a mapping or a preset name) and ``"nominal"`` (the prior; default
-    the true robot's preset when drawn, else the true robot itself).
-
-    ## Info
-    As ``FreeFlyer-v0`` plus, at reset and every step: ``"estimate_pi"`` (π̂, 10),
-    ``"estimate_status"`` (the :class:`~adaptive.estimator.Status` value), ``"error"`` (e),
-    ``"error_inertia"``, ``"error_com"``, ``"error_mass"``, ``"outside_workspace"``,
-    ``"over_speed"`` (bools), ``"nominal"`` (the preset name or ``"custom"``).
+    ## Arguments, Info
+    In the module docstring (the reference of every argument and ``info`` key).
 
     ## Version History
     * v0: initial version.
     """
 
     reward_terms: ClassVar[tuple[str, ...]] = EXCITATION_REWARD_TERMS
+    reset_options: ClassVar[tuple[str, ...]] = (*FreeFlyerEnv.reset_options, "robot", "nominal")
 
     def __init__(
         self,
@@ -324,11 +341,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
             **kwargs,
         )
         self.randomize = bool(randomize)
-        self.mass_scale = _range(mass_scale, "mass_scale")
-        self.inertia_scale = _range(inertia_scale, "inertia_scale")
-        self.axes_rotation_rad = _nonneg(axes_rotation_rad, "axes_rotation_rad")
-        self.com_offset_m = _nonneg(com_offset_m, "com_offset_m")
-        self.duration = _positive(duration, "duration")
+        self.mass_scale = finite_range(mass_scale, "mass_scale", positive=True)
+        self.inertia_scale = finite_range(inertia_scale, "inertia_scale", positive=True)
+        self.axes_rotation_rad = finite_number(axes_rotation_rad, "axes_rotation_rad")
+        self.com_offset_m = finite_number(com_offset_m, "com_offset_m")
+        self.duration = finite_number(duration, "duration", positive=True)
         self.episode_steps = max(1, round(self.duration / self.control_dt))
         if estimator_method not in ("dqvi4", "dqvi"):
             raise ValueError(f"estimator_method: expected 'dqvi4' or 'dqvi', got {estimator_method!r}")
@@ -336,19 +353,18 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if isinstance(solve_every, bool) or not isinstance(solve_every, int | np.integer) or solve_every < 1:
             raise ValueError(f"solve_every: expected an integer >= 1 (steps), got {solve_every!r}")
         self.solve_every = int(solve_every)
-        self._sdp = ConsistentLeastSquares()
-        self.estimate_weight = _nonneg(estimate_weight, "estimate_weight")
-        self.error_floor = _positive(error_floor, "error_floor")
-        self.error_ceiling = _positive(error_ceiling, "error_ceiling")
+        self.estimate_weight = finite_number(estimate_weight, "estimate_weight")
+        self.error_floor = finite_number(error_floor, "error_floor", positive=True)
+        self.error_ceiling = finite_number(error_ceiling, "error_ceiling", positive=True)
         if not self.error_ceiling > self.error_floor:
             raise ValueError("error_ceiling: expected a value > error_floor")
-        self.com_floor_m = _positive(com_floor_m, "com_floor_m")
-        self.workspace_half_width = _positive(workspace_half_width, "workspace_half_width")
-        self.workspace_margin = _positive(workspace_margin, "workspace_margin")
-        self.workspace_weight = _nonneg(workspace_weight, "workspace_weight")
-        self.max_angular_speed = _positive(max_angular_speed, "max_angular_speed")
-        self.max_linear_speed = _positive(max_linear_speed, "max_linear_speed")
-        self.speed_weight = _nonneg(speed_weight, "speed_weight")
+        self.com_floor_m = finite_number(com_floor_m, "com_floor_m", positive=True)
+        self.workspace_half_width = finite_number(workspace_half_width, "workspace_half_width", positive=True)
+        self.workspace_margin = finite_number(workspace_margin, "workspace_margin", positive=True)
+        self.workspace_weight = finite_number(workspace_weight, "workspace_weight")
+        self.max_angular_speed = finite_number(max_angular_speed, "max_angular_speed", positive=True)
+        self.max_linear_speed = finite_number(max_linear_speed, "max_linear_speed", positive=True)
+        self.speed_weight = finite_number(speed_weight, "speed_weight")
         self._log_floor = math.log10(self.error_floor)
         self._log_ceiling = math.log10(self.error_ceiling)
         self._nominal_name = self._nominals[0][0]
@@ -360,6 +376,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def nominal(self) -> InertialParameters:
         """The nominal robot of this episode (the estimator's prior)."""
         return self._nominal
+
+    @property
+    def nominal_name(self) -> str:
+        """The preset name of :attr:`nominal`, or ``"custom"``."""
+        return self._nominal_name
 
     @property
     def estimator(self) -> OnlineEstimator:
@@ -377,10 +398,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[FloatArray, dict[str, Any]]:
-        options = {} if options is None else dict(options)
-        self._robot_option = options.pop("robot", None)
-        self._nominal_option = options.pop("nominal", None)
         obs, info = super().reset(seed=seed, options=options)
+        # the error baseline L_0: the prior's error against the episode's truth (after t = 0 events)
+        self._truth_pi = self._pi
+        self._errors, self._log_error = self._error_of(self._prior_pi, self._pi)
+        self._last_pose = obs[OBS_POSE].copy()
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -402,14 +424,16 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
             if self.randomize
             else nominal
         )
-        if self._robot_option is not None:
-            if isinstance(self._robot_option, str):
-                name = self._robot_option
-            truth = coerce_robot(self._robot_option, "options['robot']")
-            nominal = truth if isinstance(self._robot_option, str) else nominal
-        if self._nominal_option is not None:
-            name = self._nominal_option if isinstance(self._nominal_option, str) else "custom"
-            nominal = coerce_robot(self._nominal_option, "options['nominal']")
+        robot_option = options.get("robot")
+        if robot_option is not None:
+            if isinstance(robot_option, str):
+                name = robot_option
+            truth = coerce_robot(robot_option, "options['robot']")
+            nominal = truth if isinstance(robot_option, str) else nominal
+        nominal_option = options.get("nominal")
+        if nominal_option is not None:
+            name = nominal_option if isinstance(nominal_option, str) else "custom"
+            nominal = coerce_robot(nominal_option, "options['nominal']")
         self._nominal_name, self._nominal = name, nominal
         # the base class starts every episode from self.robot / _base_model / _base_pi
         self.robot = truth
@@ -422,7 +446,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def _init_episode_estimator(self) -> None:
         nom = self._nominal
         self._estimator = OnlineEstimator(
-            self.estimator_method, self.control_dt, prior=nom, consistency=False
+            self.estimator_method, self.control_dt, prior=nom, consistency="lazy"
         )
         self._prior_pi = nom.pi
         self._estimate_pi = self._prior_pi  # the env's current (always consistent) estimate
@@ -434,13 +458,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._inertia_norm = tr / 3.0
         self._last_pose: FloatArray | None = None
         self._restart_estimator = False
-        self._truth_pi = None  # set at the first observation of the episode
+        self._truth_pi = None  # set by reset (the error baseline)
         self._errors = (math.nan,) * 3
         self._log_error = math.nan
         self._outside = self._over_speed = False
-        self._sdp_solves = 0
-        self._robot_option = getattr(self, "_robot_option", None)
-        self._nominal_option = getattr(self, "_nominal_option", None)
 
     def _error_of(self, pi_est: FloatArray, pi_true: FloatArray) -> tuple[tuple[float, float, float], float]:
         errs = normalised_errors(pi_est, pi_true, self.com_floor_m)
@@ -452,10 +473,6 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         sensors = super()._observe()
         obs = np.empty(_N_OBS)
         obs[:13] = sensors[:13]
-        if self._truth_pi is None:  # reset: the prior's error is the baseline L_0
-            self._truth_pi = self._pi
-            self._errors, self._log_error = self._error_of(self._prior_pi, self._pi)
-            self._last_pose = obs[:7].copy()
         self._fill_summary(obs)
         return obs
 
@@ -467,21 +484,21 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def _refresh_estimate(self, result: EstimateResult, force_solve: bool) -> bool:
         """Update the env's consistent estimate from this step's LS result; True if it changed.
 
-        The LS fit (``result.pi``, consistency off in the estimator) is used when it passes the
-        Cholesky test of ``P(π) − εI``; otherwise the pseudo-inertia SDP is solved on the
-        estimator's (R, z), but only every ``solve_every`` steps and on the last step
-        (``force_solve``); in between the last consistent estimate is kept.
+        The LS fit (``result.pi``; the estimator's consistency is lazy) is used when it passes the
+        Cholesky test of ``P(π) − εI`` (``result.ls_consistent``); otherwise the estimator's
+        :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on
+        its fit, pulled towards the env's last estimate) is read, but only every ``solve_every``
+        steps and on the last step (``force_solve``); in between the last consistent estimate is kept.
         """
         if not result.from_data or result.pi is None:
             return False
-        if self._sdp.is_consistent(result.pi):
+        if result.ls_consistent:
             self._estimate_pi = result.pi
         elif force_solve or self._steps % self.solve_every == 0:
-            res = self._sdp.solve_recursive(self._estimator._qr, prior=self._estimate_pi)
-            self._sdp_solves += 1
-            if not res.ok:
+            consistent = self._estimator.consistent_estimate(prior=self._estimate_pi)
+            if not consistent.from_data:
                 return False
-            self._estimate_pi = res.pi
+            self._estimate_pi = consistent.pi
         else:
             return False
         self._estimate_from_data = True
@@ -489,19 +506,12 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
 
     def _update_summary(self) -> None:
         """Refresh the estimator part of the observation (eigenvalues every ``solve_every`` steps)."""
-        qr = self._estimator._qr  # no public accessor of the information matrix's factor yet
-        if qr.n_rows > 0 and self._steps % self.solve_every == 0:
-            R = qr.R * self._eig_scale  # column scaling R S: the Gram matrix is S RᵀR S
-            sv = np.linalg.svd(R, compute_uv=False)
+        est = self._estimator
+        if est.n_rows > 0 and self._steps % self.solve_every == 0:
+            sv = est.information_singular_values(self._eig_scale)  # of R S: S RᵀR S = (R S)ᵀ(R S)
             self._eig_features = np.log10(1.0 + (sv * sv)[::-1]) / 10.0
-        pi = self._estimate_pi
-        f = self._est_features
-        p0 = self._prior_pi
-        f[0] = math.log(pi[9] / p0[9])
-        f[1:4] = (pi[6:9] / pi[9] - p0[6:9] / p0[9]) / 0.1
-        f[4:10] = (pi[:6] - p0[:6]) / self._inertia_norm
-        np.clip(f[:10], -10.0, 10.0, out=f[:10])
-        f[10] = 1.0 if self._estimate_from_data else 0.0
+        pi, prior, scale, out = self._estimate_pi, self._prior_pi, self._inertia_norm, self._est_features
+        estimate_features(pi, prior, scale, self._estimate_from_data, out)
 
     def _task_step(
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
@@ -515,13 +525,12 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RejectedStepWarning)
             result = est.update(t_k, self._last_pose, wrench_commanded_B)
-        self._last_pose = obs[:7].copy()
+        self._last_pose = obs[OBS_POSE].copy()
         s = self._state
-        p = s[4:7] - self._reference[:3]
-        w2 = float(s[7:10] @ s[7:10])
-        if not math.isfinite(float(s @ s)):
-            raise RuntimeError(f"simulation state became non-finite at t = {self.time:g} s: {s}")
-        terminated = float(p @ p) > self._max_pos_sq or w2 > self._max_omega_sq
+        p = s[IDX_P] - self._reference[:3]
+        w2 = float(s[IDX_OMEGA] @ s[IDX_OMEGA])
+        require_finite(float(s @ s), s, self._steps * self.control_dt)
+        terminated = is_lost(float(p @ p), w2, self._max_pos_sq, self._max_omega_sq)
         last = terminated or self._steps >= self.episode_steps
         truth = self._truth_pi
         r_est = 0.0
@@ -537,20 +546,24 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._update_summary()
         self._fill_summary(obs)
 
-        out = np.maximum(np.abs(p) - self.workspace_half_width, 0.0)
-        d_out = float(np.sqrt(out @ out))
-        w = math.sqrt(w2)
-        v = math.sqrt(float(s[10:13] @ s[10:13]))
-        over_w = max(0.0, w - self.max_angular_speed) / self.max_angular_speed
-        over_v = max(0.0, v - self.max_linear_speed) / self.max_linear_speed
-        self._outside = d_out > 0.0
-        self._over_speed = over_w > 0.0 or over_v > 0.0
+        pen = excitation_penalties(
+            p,
+            math.sqrt(w2),
+            math.sqrt(float(s[IDX_V] @ s[IDX_V])),
+            half_width=self.workspace_half_width,
+            margin=self.workspace_margin,
+            workspace_weight=self.workspace_weight,
+            max_angular_speed=self.max_angular_speed,
+            max_linear_speed=self.max_linear_speed,
+            speed_weight=self.speed_weight,
+        )
+        self._outside, self._over_speed = pen.outside, pen.over_speed
         per_step_max = self.workspace_weight + 2.0 * self.speed_weight
         n_left = max(0, self.episode_steps - self._steps)
         terms = {
             "reward_estimate": r_est,
-            "reward_workspace": -self.workspace_weight * min(1.0, d_out / self.workspace_margin),
-            "reward_speed": -self.speed_weight * (min(1.0, over_w) + min(1.0, over_v)),
+            "reward_workspace": pen.workspace,
+            "reward_speed": pen.speed,
             "reward_termination": -(self.termination_penalty + per_step_max * n_left) if terminated else 0.0,
         }
         return terms, terminated
@@ -567,30 +580,3 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         info["over_speed"] = self._over_speed
         info["nominal"] = self._nominal_name
         return info
-
-
-def _range(value: Any, name: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a range (low, high), got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
-        raise ValueError(f"{name}: expected a range (low, high) with 0 < low <= high, got {value!r}")
-    return lo, hi
-
-
-def _nonneg(value: Any, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number >= 0, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return x
-
-
-def _positive(value: Any, name: str) -> float:
-    x = _nonneg(value, name)
-    if x == 0.0:
-        raise ValueError(f"{name}: expected a number > 0, got {value!r}")
-    return x

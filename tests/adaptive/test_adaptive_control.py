@@ -11,10 +11,7 @@ import pytest
 
 from adaptive.adaptive_control import (
     AdaptiveTrackingAgent,
-    ExcitationManoeuvre,
-    SequencedTrajectory,
     make_estimator,
-    plan_docking_trajectory,
 )
 from adaptive.control import SE3TrackingController
 from adaptive.dualquat import (
@@ -27,7 +24,8 @@ from adaptive.dualquat import (
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, attach_payload
 from adaptive.robots import PAPER_MAIN
-from adaptive.trajectory import MinimumJerkTrajectory
+from adaptive.trajectory import ExcitationManoeuvre, MinimumJerkTrajectory, SequencedTrajectory
+from freeflyer_env.docking_plan import plan_docking_trajectory
 from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 from freeflyer_env.payload import Payload, grasp_twist_B
 
@@ -285,7 +283,7 @@ def test_without_the_fit_gates_forgetting_adopts_a_fit_of_neither_body(gate):
 @pytest.mark.parametrize("max_relative_std", [None, 0.05])
 def test_precision_gate_keeps_noisy_raw_fits_out_of_the_controller(max_relative_std):
     """1 mm / 1 mrad pose noise, no smoothing (``smooth="none"``): raw DQVI4 fits are far off
-    (ESTIMATOR_SPEC §10).
+    (docs/smoothing.md#error-model).
     Without the precision test the controller adopts them; with it (the default) it keeps models
     near the true bodies (here: its prior)."""
     choice = make_estimator(
