@@ -1,4 +1,6 @@
-"""Robot parameter sets: the seed paper's bodies (ESTIMATOR_SPEC §7) and an Astrobee-like robot.
+"""Robot parameter sets: the seed paper's bodies and an Astrobee-like robot.
+
+The paper's sets are defined in docs/experiments.md#parameter-sets.
 
 All are :class:`~adaptive.inertia.InertialParameters` about the body reference point B.
 """

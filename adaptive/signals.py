@@ -1,4 +1,7 @@
-"""The seed paper's experiment signals: its multi-sine body wrench and its noise model (ESTIMATOR_SPEC §7)."""
+"""The seed paper's experiment signals: its multi-sine body wrench and its noise model.
+
+Definitions: docs/experiments.md#excitation and docs/experiments.md#noise-model.
+"""
 
 from __future__ import annotations
 
@@ -43,7 +46,8 @@ def sinusoid_wrenches(
 def paper_excitation(
     n_samples: int, h: float, params: InertialParameters | None = None, body_scaled: bool = True
 ) -> FloatArray:
-    """The §7 excitation sampled at ``t_k = k h`` (k < n_samples), held over each interval.
+    """The paper's excitation sampled at ``t_k = k h`` (k < n_samples), held over each interval
+    (docs/experiments.md#excitation).
 
     With ``body_scaled`` and ``params`` given, torque amplitudes are multiplied by
     ``tr(J_B)/6.5`` and force amplitudes by ``m/5`` so that all bodies move like the main set.
@@ -57,9 +61,9 @@ def paper_excitation(
     return sinusoid_wrenches(np.arange(n_samples) * h, amp, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD)
 
 
-#: The seed paper's wrench-noise density [N/√Hz, Nm/√Hz] (ESTIMATOR_SPEC §7).
+#: The seed paper's wrench-noise density [N/√Hz, Nm/√Hz] (docs/experiments.md#noise-model).
 PAPER_WRENCH_NOISE_DENSITY = 1e-3
-#: The seed paper's velocity process-noise density [m/s²/√Hz, rad/s²/√Hz] (ESTIMATOR_SPEC §7).
+#: The seed paper's velocity process-noise density [m/s²/√Hz, rad/s²/√Hz] (docs/experiments.md#noise-model).
 PAPER_DISTURBANCE_DENSITY = 1e-5
 
 
