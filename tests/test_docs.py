@@ -12,6 +12,7 @@ Each file is its own test case, so a failure names the file to fix.
 
 from __future__ import annotations
 
+import importlib
 import re
 import unicodedata
 from functools import cache
@@ -174,6 +175,35 @@ def test_every_page_with_checks_names_a_test() -> None:
             if source is None or not re.search(rf"def {func}\b", source):
                 problems.append(f"{_rel(page)}: {file}::{func} does not exist")
     assert problems == [], problems
+
+
+#: A dotted name of the project's code in backticks, e.g. `adaptive.sdp.SVEC_I4`.
+CODE_NAME = re.compile(r"`((?:adaptive|freeflyer_env|agents)(?:\.[A-Za-z_][A-Za-z0-9_]*)+)")
+
+
+def _resolves(dotted: str) -> bool:
+    """True if ``dotted`` is a module, or an attribute path below the longest importable module."""
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+@pytest.mark.parametrize("page", _pages(), ids=_rel)
+def test_code_names_in_pages_exist(page: Path) -> None:
+    """Every `adaptive.…`, `freeflyer_env.…`, `agents.…` name a page mentions exists (the pages
+    follow the code through refactors)."""
+    names = sorted(set(CODE_NAME.findall(page.read_text(encoding="utf-8"))))
+    missing = [name for name in names if not _resolves(name)]
+    assert missing == [], f"{_rel(page)} names code that does not exist: {missing}"
 
 
 @pytest.mark.parametrize(
