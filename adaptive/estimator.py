@@ -497,8 +497,7 @@ class OnlineEstimator:
         the fallback (default: the last consistent estimate, else the prior), which is returned
         (``from_data`` False) without a fit from data or when the solve fails (SOLVER_FAILURE).
         """
-        pi = None if prior is None else InertialParameters.coerce(prior, "prior").pi
-        return self._solver.consistent_estimate(self._latest, self._changes.fit, pi)
+        return self._solver.consistent_estimate(self._latest, self._changes.fit, _prior_vector(prior))
 
     # ------------------------------------------------------------------ read-only state
     @property
@@ -656,6 +655,17 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
     )
 
 
-# The excitation env (freeflyer_env/envs/excitation.py) reads the fit's QR as ``estimator._qr`` until
-# it uses information_matrix / consistent_estimate; this read-only alias keeps it working meanwhile.
-OnlineEstimator._qr = property(lambda self: self._changes.fit.qr)  # type: ignore[attr-defined]
+def _prior_vector(prior: ArrayLike | None) -> FloatArray | None:
+    """``prior`` of :meth:`OnlineEstimator.consistent_estimate` as a π 10-vector.
+
+    A float π vector is taken as it is (finite entries and a non-zero mass checked): the
+    excitation env passes its last estimate at every solve, and the round trip through
+    :class:`InertialParameters` would cost far more than the check.  Anything else goes through
+    :meth:`InertialParameters.coerce`."""
+    if prior is None:
+        return None
+    if isinstance(prior, np.ndarray) and prior.shape == (10,) and prior.dtype == np.float64:
+        if not (np.isfinite(prior).all() and prior[9] != 0.0):
+            raise ValueError(f"prior: expected a finite pi 10-vector with a non-zero mass, got {prior!r}")
+        return prior
+    return InertialParameters.coerce(prior, "prior").pi

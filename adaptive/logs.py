@@ -41,7 +41,6 @@ __all__ = [
     "WRENCH_COLUMNS",
     "RobotLog",
     "log_from_samples",
-    "log_from_states",
     "read_log_csv",
     "validate_log_arrays",
     "write_log_csv",
@@ -311,24 +310,3 @@ def log_from_samples(
     n = np.shape(wrenches_B)[0] if np.ndim(wrenches_B) >= 1 else 0
     t = t0 + h * np.arange(n)
     return validate_log_arrays(t, poses, wrenches_B, twists)
-
-
-def log_from_states(
-    states: ArrayLike, wrenches_B: ArrayLike, h: float, t0: float = 0.0, with_twist: bool = True
-) -> RobotLog:
-    """Compatibility name of :func:`freeflyer_env.state.log_from_states` (simulator states).
-
-    ``states`` (N+1, 13) are the simulator's, in its layout ``[q_IB, p_I, ω_B, v_B]``
-    (docs/conventions.md#state-layouts); new code should call ``freeflyer_env.state.log_from_states``
-    (this layer does not import ``freeflyer_env``, so the split of the state below is the one copy
-    of that layout outside ``freeflyer_env.state``, kept until the callers have moved).
-    """
-    X = np.asarray(states, dtype=float)
-    W = np.asarray(wrenches_B, dtype=float)
-    if X.ndim != 2 or X.shape[1] != 13:
-        raise ValueError(f"states: expected shape (N+1, 13), got {X.shape}")
-    if W.shape != (X.shape[0] - 1, 6):
-        raise ValueError(f"wrenches_B: expected shape ({X.shape[0] - 1}, 6), got {W.shape}")
-    n = W.shape[0]
-    poses = np.hstack([X[:n, 4:7], X[:n, 0:4]])
-    return log_from_samples(poses, W, h, t0=t0, twists=X[:n, 7:13] if with_twist else None)

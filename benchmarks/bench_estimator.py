@@ -46,10 +46,11 @@ import numpy as np
 
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
-from adaptive.logs import RobotLog, log_from_states
+from adaptive.logs import RobotLog
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
+from freeflyer_env.state import log_from_states
 
 H = 0.05
 SKIP = 50

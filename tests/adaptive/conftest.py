@@ -1,6 +1,7 @@
 """Shared simulated trajectories for the estimator tests (built once per session).
 
-ESTIMATOR_SPEC §7: start at rest at the origin with q = 1, §7 multisine excitation sampled at
+The paper's experiment (docs/experiments.md#excitation): start at rest at the origin with q = 1, the
+multisine excitation sampled at
 ``t_k = k h`` and held, ground truth from :func:`freeflyer_env.dynamics.simulate` (its own
 integrator of the continuous Newton–Euler equations, never the DQVI).
 """
@@ -19,7 +20,7 @@ from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
 
-#: Sample periods of the spec's convergence studies (§8 T6, §11).
+#: Sample periods of the convergence studies (docs/dqvi.md#checks, docs/richardson.md#checks).
 STEP_SIZES = (0.1, 0.05, 0.025, 0.0125)
 
 
@@ -58,7 +59,7 @@ def make_run(params: InertialParameters, h: float, duration: float, body_scaled:
 
 @pytest.fixture(scope="session")
 def main_runs() -> dict[float, Run]:
-    """Main parameter set, §7 excitation, 30 s, for every h in :data:`STEP_SIZES`."""
+    """Main parameter set, the paper's excitation, 30 s, for every h in :data:`STEP_SIZES`."""
     return {h: make_run(PAPER_MAIN, h, 30.0) for h in STEP_SIZES}
 
 

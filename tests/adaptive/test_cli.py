@@ -15,10 +15,11 @@ import pytest
 
 from adaptive.cli import TRACE_COLUMNS, main
 from adaptive.inertia import InertialParameters, group_errors
-from adaptive.logs import log_from_states, write_log_csv
+from adaptive.logs import write_log_csv
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
+from freeflyer_env.state import log_from_states
 
 H = 0.05
 CONTRACT_KEYS = {"method", "n_samples", "h", "estimate", "physically_consistent", "changes", "warnings"}

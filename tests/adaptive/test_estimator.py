@@ -28,12 +28,13 @@ from adaptive.estimator import (
 )
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.information import cramer_rao_bound, predicted_group_errors
-from adaptive.logs import RobotLog, log_from_states
+from adaptive.logs import RobotLog
 from adaptive.regressors import dqvi4_regressor, dqvi_regressor, fd_regressor
 from adaptive.rigid_body import G_matrix
 from adaptive.robots import PAPER_MAIN, PAPER_SET_III
 from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
+from freeflyer_env.state import log_from_states
 
 H = 0.05
 

@@ -10,11 +10,12 @@ import pytest
 
 from adaptive.estimator import OnlineEstimator, Status
 from adaptive.inertia import InertialParameters
-from adaptive.logs import RobotLog, log_from_states
+from adaptive.logs import RobotLog
 from adaptive.robots import PAPER_MAIN
 from adaptive.sdp import ConsistentLeastSquares
 from adaptive.signals import paper_excitation, paper_noise
 from freeflyer_env.dynamics import initial_state, simulate
+from freeflyer_env.state import log_from_states
 
 H = 0.05
 #: inertia about the CoM violating the triangle inequality: the LS fit is inconsistent

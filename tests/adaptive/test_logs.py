@@ -14,11 +14,11 @@ from adaptive.logs import (
     TIME_STEP_RTOL,
     TWIST_COLUMNS,
     log_from_samples,
-    log_from_states,
     read_log_csv,
     validate_log_arrays,
     write_log_csv,
 )
+from freeflyer_env.state import log_from_states
 
 H = 0.05
 

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from adaptive.dualquat import quat_from_rotation_vector, rotation_angle_between
-from adaptive.logs import log_from_states as compat_log_from_states
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation
 from freeflyer_env.dynamics import initial_state, simulate
@@ -57,9 +56,6 @@ def test_log_from_states_pairs_state_k_with_wrench_k_and_matches_the_compat_name
     np.testing.assert_allclose(log.poses[:, 3:], poses[:, 3:], rtol=0, atol=1e-15)  # renormalised
     np.testing.assert_array_equal(log.twists, twist_from_state(X[:40]))
     np.testing.assert_array_equal(log.t, 1.0 + h * np.arange(40))
-    old = compat_log_from_states(X, W, h, t0=1.0)
-    for name in ("t", "poses", "wrenches", "twists"):
-        np.testing.assert_array_equal(getattr(log, name), getattr(old, name))
     assert log_from_states(X, W, h, with_twist=False).twists is None
     with pytest.raises(ValueError, match="states"):
         log_from_states(X[:, :7], W, h)
