@@ -9,6 +9,7 @@ NaN).  The per-axis noise/limit vectors are validated by :func:`freeflyer_env.se
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -17,11 +18,24 @@ from numpy.typing import NDArray
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import InertialParameters
 from adaptive.robots import PRESETS
-from freeflyer_env.state import IDX_Q, STATE_DIM
+from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_Q, IDX_V, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["coerce_robot", "finite_number", "finite_range", "unit_pose", "unit_state"]
+__all__ = [
+    "MAX_STATE_MAGNITUDE",
+    "coerce_robot",
+    "finite_number",
+    "finite_range",
+    "reset_options",
+    "unit_pose",
+    "unit_state",
+]
+
+#: Bound on every component of a start state's position [m], angular velocity [rad/s] and
+#: velocity [m/s]: beyond it the input is an error (far outside any free-flyer's range), not a
+#: state to integrate until it overflows.
+MAX_STATE_MAGNITUDE = 1e6
 
 
 def finite_number(value: Any, name: str, *, positive: bool = False, allow_inf: bool = False) -> float:
@@ -82,8 +96,31 @@ def unit_state(value: Any, name: str) -> FloatArray:
     qn = np.linalg.norm(state[IDX_Q])
     if abs(qn - 1.0) > QUAT_NORM_TOL:
         raise ValueError(f"{name}: quaternion norm {qn:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})")
+    for idx, part, unit in ((IDX_P, "p_I", "m"), (IDX_OMEGA, "omega_B", "rad/s"), (IDX_V, "v_B", "m/s")):
+        largest = float(np.abs(state[idx]).max())
+        if largest > MAX_STATE_MAGNITUDE:
+            raise ValueError(
+                f"{name}: {part} component {largest:.6g} {unit} is beyond the physical range "
+                f"(|x| <= {MAX_STATE_MAGNITUDE:g})"
+            )
     state[IDX_Q] /= qn
     return state
+
+
+def reset_options(options: Any, allowed: Sequence[str]) -> dict[str, Any]:
+    """``reset(options=...)`` as a new dict: None (no options) or a mapping whose keys are among
+    ``allowed``; anything else is a ValueError naming ``options``."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(
+            f"options: expected None or a mapping with keys among {', '.join(allowed)}, "
+            f"got {type(options).__name__} {options!r}"
+        )
+    unknown = set(options) - set(allowed)
+    if unknown:
+        raise ValueError(f"options: unknown keys {sorted(map(str, unknown))}; allowed: {', '.join(allowed)}")
+    return dict(options)
 
 
 def coerce_robot(value: Any, name: str = "robot") -> InertialParameters:

@@ -60,6 +60,7 @@ from typing import Any, ClassVar, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.inertia import InertialParameters
@@ -87,7 +88,7 @@ from freeflyer_env.sensors import (
 )
 from freeflyer_env.state import IDX_P, IDX_Q, IDX_TWIST, POSE_FROM_STATE, STATE_DIM
 from freeflyer_env.tasks import HoldWeights, clip_action, hold_reward_terms, sample_start_state, step_info
-from freeflyer_env.validation import coerce_robot, finite_number, unit_pose, unit_state
+from freeflyer_env.validation import coerce_robot, finite_number, reset_options, unit_pose, unit_state
 
 FloatArray = NDArray[np.float64]
 
@@ -288,6 +289,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._reference = self.reference_pose_I.copy()
         self._reference_values = tuple(self._reference.tolist())
         self._steps = 0
+        self._needs_reset = True  # step() before the first reset() is an error (gymnasium's ResetNeeded)
         self._schedule = EventSchedule()
         self._held: list[Payload] = []
         self._last_wrench = np.zeros(6)
@@ -334,12 +336,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[FloatArray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = {} if options is None else dict(options)
-        unknown = set(options) - set(self.reset_options)
-        if unknown:
-            raise ValueError(
-                f"options: unknown keys {sorted(unknown)}; allowed: {', '.join(self.reset_options)}"
-            )
+        options = reset_options(options, self.reset_options)
         rng = self.np_random
         self._reset_task(options)
         if "state" in options:
@@ -354,6 +351,7 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         self._set_params(self.robot, self._base_model, self._base_pi)
         self._state = state
         self._steps = 0
+        self._needs_reset = False
         self._last_wrench = np.zeros(6)
         event = self._apply_events() if self._schedule.next_step == 0 else None
         self._set_reference(self._reference)
@@ -369,6 +367,8 @@ class FreeFlyerEnv(gym.Env[NDArray[np.float64], NDArray[np.float32]]):
         return obs, info
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise ResetNeeded("step: call reset() before the first step of the env")
         a, wrench_cmd = clip_action(action, self._action_scale)
         wrench = actuate(wrench_cmd, self.actuators, self.np_random) if self._actuation_noisy else wrench_cmd
         event = self._advance(wrench)

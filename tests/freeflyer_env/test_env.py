@@ -9,17 +9,20 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import freeflyer_env  # noqa: F401  (registers the env)
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from adaptive.robots import ASTROBEE, PAPER_MAIN
-from freeflyer_env import FREEFLYER_ID, dynamics
+from freeflyer_env import DOCKING_ID, EXCITATION_ID, FREEFLYER_ID, dynamics
+from freeflyer_env.dynamics import initial_state
 from freeflyer_env.envs.docking import FreeFlyerDockingEnv
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 from freeflyer_env.envs.freeflyer import OBSERVATION_LABELS, REWARD_TERMS, FreeFlyerEnv
 from freeflyer_env.payload import Payload, RandomPayloads, grasp, release
+from freeflyer_env.validation import MAX_STATE_MAGNITUDE
 
 CONTRACT_INFO_KEYS = {"pose_I", "twist_B", "wrench_B", "params", "event"}
 SOON = RandomPayloads(grasp_time_s=(0.1, 0.2), release_probability=1.0, release_delay_s=(0.2, 0.3))
@@ -532,3 +535,34 @@ def test_all_randomness_from_np_random(monkeypatch, make):
     env.reset(seed=0)
     for _ in range(5):
         env.step(np.zeros(6))
+
+
+@pytest.mark.parametrize("env_id", [FREEFLYER_ID, DOCKING_ID, EXCITATION_ID])
+def test_step_before_reset_is_a_named_error(env_id):
+    """Constructed directly (no gym.make order wrapper), the envs refuse a step before reset."""
+    env = gym.make(env_id).unwrapped
+    with pytest.raises(ResetNeeded, match="reset"):
+        env.step(np.zeros(6, dtype=np.float32))
+    env.reset(seed=0)
+    env.step(np.zeros(6, dtype=np.float32))  # fine after reset
+
+
+@pytest.mark.parametrize("env_id", [FREEFLYER_ID, DOCKING_ID, EXCITATION_ID])
+@pytest.mark.parametrize("options", ["abc", 3, ["state"], ("payloads", "none")])
+def test_reset_options_must_be_a_mapping(env_id, options):
+    env = gym.make(env_id).unwrapped
+    with pytest.raises(ValueError, match=r"^options: expected None or a mapping"):
+        env.reset(options=options)
+
+
+@pytest.mark.parametrize("env_id", [FREEFLYER_ID, DOCKING_ID, EXCITATION_ID])
+@pytest.mark.parametrize(("index", "part"), [(4, "p_I"), (8, "omega_B"), (12, "v_B")])
+def test_reset_refuses_a_state_beyond_the_physical_range(env_id, index, part):
+    """A finite but absurd start state (1e300) is an input error at reset, not an overflow later."""
+    env = gym.make(env_id).unwrapped
+    x = initial_state()
+    x[index] = 1e300
+    with pytest.raises(ValueError, match=rf"options\['state'\]: {part} component 1e\+300"):
+        env.reset(options={"state": x})
+    x[index] = 0.5 * MAX_STATE_MAGNITUDE * (1e-6 if part == "omega_B" else 1e-3)  # large but physical
+    env.reset(options={"state": x})
