@@ -93,7 +93,8 @@ def _check_times(t: ArrayLike, name: str, min_len: int) -> FloatArray:
     if np.any(steps <= 0.0):
         bad = int(np.argmax(steps <= 0.0))
         raise ValueError(
-            f"{name}: expected strictly increasing times, got {T[bad + 1]!r} after {T[bad]!r} at index {bad + 1}"
+            f"{name}: expected strictly increasing times, got {T[bad + 1]!r} after {T[bad]!r} "
+            f"at index {bad + 1}"
         )
     return T
 
@@ -219,7 +220,12 @@ def _rows(
 
 
 def variable_step_rows(
-    t: ArrayLike, poses: ArrayLike, moments: WrenchMoments, before: ArrayLike, node: ArrayLike, after: ArrayLike
+    t: ArrayLike,
+    poses: ArrayLike,
+    moments: WrenchMoments,
+    before: ArrayLike,
+    node: ArrayLike,
+    after: ArrayLike,
 ) -> tuple[FloatArray, FloatArray]:
     """The DEL rows (wrench units) at pose ``node`` from the poses ``before`` and ``after`` it
     (index arrays (K,), ``before < node < after``), docs/irregular.md#variable-step-rows.
@@ -245,7 +251,8 @@ def variable_step_rows(
     kb, kn, ka = (np.asarray(x, dtype=np.int64) for x in (before, node, after))
     if not (kb.shape == kn.shape == ka.shape and kb.ndim == 1):
         raise ValueError(
-            f"before, node, after: expected 1-D index arrays of one shape, got {kb.shape}, {kn.shape}, {ka.shape}"
+            "before, node, after: expected 1-D index arrays of one shape, "
+            f"got {kb.shape}, {kn.shape}, {ka.shape}"
         )
     if len(kn) and not (np.all(kb < kn) and np.all(kn < ka) and kb.min() >= 0 and ka.max() < len(T)):
         raise ValueError(f"before, node, after: expected 0 <= before < node < after < {len(T)}")
