@@ -297,7 +297,7 @@ def dqvi_regressor_irregular(
 
 
 # ---------------------------------------------------------------------- fourth order
-def step_ratio_weights(before: ArrayLike, after: ArrayLike, n_conditions: int = 4) -> FloatArray:
+def step_ratio_weights(before: ArrayLike, after: ArrayLike, n_conditions: int = 3) -> FloatArray:
     """Weights ``w`` (K, R) of R rows at one node that cancel the leading error terms
     (docs/irregular.md#fourth-order-on-irregular-grids).
 
@@ -305,8 +305,9 @@ def step_ratio_weights(before: ArrayLike, after: ArrayLike, n_conditions: int = 
     variable-step row is ``2 d₂ (b − a) + 2 d₃ (a² − ab + b²) + 2 d₄ (b − a)(a² + b²) + O(h⁴)`` with
     ``d_n`` functions of the node only, so the conditions are ``Σ w = 1`` and, in turn, ``Σ w (b − a)``,
     ``Σ w (a² − ab + b²)``, ``Σ w (b − a)(a² + b²)`` = 0; ``n_conditions`` (2 … 4) keeps the first
-    ones.  The minimum-norm solution is returned (least-squares where the conditions are
-    dependent, as the first and last are at equal steps).
+    ones.  Returns the minimum-norm solution (least squares where the conditions cannot all be met:
+    on the four stencils of :data:`DQVI4_STENCILS` the fourth depends on the first three, so ask
+    for at most 3 there).
     """
     a = np.asarray(before, dtype=float)
     b = np.asarray(after, dtype=float)
@@ -333,12 +334,12 @@ def dqvi4_regressor_irregular(
     *,
     max_step: float | None = None,
     command_end: float | None = None,
-    n_conditions: int = 3,
 ) -> RegressorRows:
     """Fourth-order rows on irregular grids (docs/irregular.md#fourth-order-on-irregular-grids):
     at each node k = 2 … N−3 with a valid five-pose stencil, the combination
     ``Σ_i w_i [H̄_i | T̄_i]`` of the variable-step rows of the stencils :data:`DQVI4_STENCILS`
-    with the weights of :func:`step_ratio_weights` (``n_conditions`` error terms cancelled).
+    with the weights of :func:`step_ratio_weights` that cancel the first- and second-order terms.
+    At equal steps these are the Richardson rows (:func:`adaptive.regressors.dqvi4_regressor`).
 
     Arguments as :func:`dqvi_regressor_irregular`.  Returns the rows formed and their ``nodes``.
     """
@@ -352,7 +353,7 @@ def dqvi4_regressor_irregular(
     k = k[_stencil_ok(ok, k - 2, k + 2)]
     steps_b = np.stack([T[k] - T[k + ob] for ob, _ in DQVI4_STENCILS], axis=1)
     steps_a = np.stack([T[k + oa] - T[k] for _, oa in DQVI4_STENCILS], axis=1)
-    w = step_ratio_weights(steps_b, steps_a, n_conditions)
+    w = step_ratio_weights(steps_b, steps_a, 3)
     H = np.zeros((len(k), 6, 10))
     Tbar = np.zeros((len(k), 6))
     for i, (ob, oa) in enumerate(DQVI4_STENCILS):

@@ -8,8 +8,10 @@ over ``--seeds`` seeds:
 
 * ``dqvi``: variable-step DQVI (:func:`dqvi_regressor_irregular`);
 * ``fixed-rich``: the uniform grid's Richardson weights (4 row(h₀, h₁) − row(H₀, H₁))/3;
-* ``ratio-3``, ``ratio-4``: the four-stencil rows of :func:`dqvi4_regressor_irregular` with 3 and
-  4 cancelled conditions (docs/irregular.md#fourth-order-on-irregular-grids).
+* ``ratio``: the four-stencil step-ratio rows of :func:`dqvi4_regressor_irregular` (orders 1 and 2
+  cancelled, docs/irregular.md#fourth-order-on-irregular-grids);
+* ``six``: six stencils (those four and ``(k−1, k+3)``, ``(k−3, k+1)``) with the order-3 term
+  cancelled too (:func:`step_ratio_weights` with 4 conditions): the research variant.
 
 ``--orders`` repeats the table at h = 0.1 … 0.0125 and prints the observed orders;
 ``--noise`` adds the paper's wrench noise (adaptive.signals.paper_noise) to every command.  The
@@ -28,9 +30,11 @@ import numpy as np
 
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.irregular import (
+    DQVI4_STENCILS,
     dqvi4_regressor_irregular,
     dqvi_regressor_irregular,
     interval_wrench_moments,
+    step_ratio_weights,
     variable_step_rows,
 )
 from adaptive.regressors import RegressorRows
@@ -53,6 +57,7 @@ CASES: dict[str, tuple[float, float | None, float | None]] = {
     "10 % jitter, poses offset h/2": (0.1, 0.5, None),
     "20 % jitter, poses offset 0.37 h": (0.2, 0.37, None),
     "uniform commands, poses 10 % jitter +h/4": (0.1, 0.25, 0.0),
+    "uniform poses +h/2, commands 10 % jitter": (0.0, 0.5, 0.1),
 }
 
 
@@ -97,11 +102,28 @@ def fixed_richardson(t: np.ndarray, P: np.ndarray, ct: np.ndarray, cw: np.ndarra
     return RegressorRows((4.0 * H1 - H2) / 3.0, (4.0 * T1 - T2) / 3.0, k)
 
 
+SIX_STENCILS = (*DQVI4_STENCILS, (-1, 3), (-3, 1))
+
+
+def six_stencils(t: np.ndarray, P: np.ndarray, ct: np.ndarray, cw: np.ndarray) -> RegressorRows:
+    moments = interval_wrench_moments(t, ct, cw)
+    k = np.arange(3, len(t) - 3)
+    before = np.stack([t[k] - t[k + ob] for ob, _ in SIX_STENCILS], axis=1)
+    after = np.stack([t[k + oa] - t[k] for _, oa in SIX_STENCILS], axis=1)
+    w = step_ratio_weights(before, after, 4)
+    H, T = np.zeros((len(k), 6, 10)), np.zeros((len(k), 6))
+    for i, (ob, oa) in enumerate(SIX_STENCILS):
+        Hi, Ti = variable_step_rows(t, P, moments, k + ob, k, k + oa)
+        H += w[:, i, None, None] * Hi
+        T += w[:, i, None] * Ti
+    return RegressorRows(H, T, k)
+
+
 METHODS: dict[str, Callable[..., RegressorRows]] = {
     "dqvi": dqvi_regressor_irregular,
     "fixed-rich": fixed_richardson,
-    "ratio-3": lambda *a: dqvi4_regressor_irregular(*a, n_conditions=3),
-    "ratio-4": lambda *a: dqvi4_regressor_irregular(*a, n_conditions=4),
+    "ratio": dqvi4_regressor_irregular,
+    "six": six_stencils,
 }
 
 
@@ -158,7 +180,7 @@ def main() -> None:
                 print(f"  {case:42s} {m:10s} {cells}")
     data = make_log(args.h, "10 % jitter, poses offset h/2", 0, False)
     print(f"cost on one log ({len(data[0])} poses, {len(data[2])} commands), thread CPU, median [min–max]:")
-    for m in ("dqvi", "ratio-3"):
+    for m in ("dqvi", "ratio"):
         times = []
         for _ in range(args.repeats):
             t0 = time.thread_time_ns()

@@ -135,7 +135,6 @@ def test_uniform_float_times_match_dqvi_and_dqvi4_rows() -> None:
     for ref, rows in (
         (dqvi_regressor(P, W, h), dqvi_regressor_irregular(t, P, None, W)),
         (dqvi4_regressor(P, W, h), dqvi4_regressor_irregular(t, P, None, W)),
-        (dqvi4_regressor(P, W, h), dqvi4_regressor_irregular(t, P, None, W, n_conditions=4)),
     ):
         np.testing.assert_array_equal(rows.nodes, ref.nodes)
         assert np.max(np.abs(rows.H - ref.H)) <= 1e-12 * np.max(np.abs(ref.H))
@@ -290,19 +289,43 @@ def test_fourth_order_rows_on_jittered_poses() -> None:
     assert np.all(np.asarray(fixed)[-1] >= 20.0 * np.asarray(err)[-1]), (fixed, err)
 
 
+def _conditions(a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+    return [np.ones_like(a), b - a, a * a - a * b + b * b, (b - a) * (a * a + b * b)]
+
+
 def test_step_ratio_weights_satisfy_their_conditions() -> None:
     rng = np.random.default_rng(9)
-    a = rng.uniform(0.7, 1.3, (50, 4)) * np.array([1, 2, 1, 2])
-    b = rng.uniform(0.7, 1.3, (50, 4)) * np.array([1, 2, 2, 1])
+    a = rng.uniform(0.7, 1.3, (50, 4)) * np.array([1, 2, 1, 2]) * 0.05
+    b = rng.uniform(0.7, 1.3, (50, 4)) * np.array([1, 2, 2, 1]) * 0.05
     for n in (2, 3, 4):
-        w = step_ratio_weights(a * 0.05, b * 0.05, n)
-        conditions = [np.ones_like(a), b - a, a * a - a * b + b * b, (b - a) * (a * a + b * b)][:n]
-        np.testing.assert_allclose(np.einsum("kr,kr->k", w, conditions[0]), 1.0, atol=1e-9)
-        for c in conditions[1:]:
-            assert np.max(np.abs(np.einsum("kr,kr->k", w, c))) <= 1e-9
+        w = step_ratio_weights(a, b, n)
+        c = _conditions(a, b)
+        np.testing.assert_allclose(np.einsum("kr,kr->k", w, c[0]), 1.0, atol=1e-9)
+        for ci in c[1:n]:
+            assert np.max(np.abs(np.einsum("kr,kr->k", w, ci))) <= 1e-9 * 0.05 ** 3
     # equal steps: the conditions are dependent, the weights stay finite
     w = step_ratio_weights(np.tile([1.0, 2, 1, 2], (3, 1)), np.tile([1.0, 2, 2, 1], (3, 1)), 4)
     assert np.all(np.isfinite(w)) and np.allclose(w.sum(axis=1), 1.0)
+
+
+def test_the_four_stencils_cannot_cancel_the_third_order_term() -> None:
+    """On the product grid {h₀, H₀} × {h₁, H₁} of DQVI4_STENCILS the fourth condition depends on the
+    first three (docs/irregular.md#fourth-order-on-irregular-grids): its matrix is singular."""
+    rng = np.random.default_rng(4)
+    steps = rng.uniform(0.035, 0.065, (200, 4))  # h_{k−2}, h_{k−1}, h_k, h_{k+1}
+    h0, h1 = steps[:, 1], steps[:, 2]
+    H0, H1 = steps[:, 0] + h0, h1 + steps[:, 3]
+    before = np.stack([h0, H0, h0, H0], axis=1)
+    after = np.stack([h1, H1, H1, h1], axis=1)
+    assert [(-1, 1), (-2, 2), (-1, 2), (-2, 1)] == list(DQVI4_STENCILS)
+    scale = np.mean(before + after, axis=1, keepdims=True)
+    A = np.stack(_conditions(before / scale, after / scale), axis=1)
+    sv = np.linalg.svd(A, compute_uv=False)
+    assert np.all(sv[:, 3] <= 1e-12 * sv[:, 0]) and np.all(sv[:, 2] >= 1e-3 * sv[:, 0])
+    w = step_ratio_weights(before, after, 3)  # the default of dqvi4_regressor_irregular
+    c = _conditions(before, after)
+    assert np.max(np.abs(np.einsum("kr,kr->k", w, c[1]))) <= 1e-15
+    assert np.max(np.abs(np.einsum("kr,kr->k", w, c[2]))) <= 1e-16
 
 
 # ------------------------------------------------------------------ gaps and unknown wrench
@@ -359,7 +382,7 @@ def test_bad_inputs_raise_value_errors_naming_the_argument() -> None:
     with pytest.raises(ValueError, match="t: expected at least 5 times"):
         dqvi4_regressor_irregular(t[:4], P[:4], None, W[:4])
     with pytest.raises(ValueError, match="n_conditions: expected 2, 3 or 4"):
-        dqvi4_regressor_irregular(t, P, None, W, n_conditions=5)
+        step_ratio_weights(np.ones((1, 4)), np.ones((1, 4)), 5)
     with pytest.raises(ValueError, match="before, node, after: expected 0 <= before < node < after"):
         variable_step_rows(t, P, interval_wrench_moments(t, None, W), [1], [1], [2])
     with pytest.raises(ValueError, match="before, after: expected positive finite steps"):
