@@ -25,6 +25,9 @@ unused by the DQVI rows).  Every regressor row is ``H̄ π ≈ T̄`` in **wrench
   :func:`rows_touching_invalid` (which rows' stencils touch a flagged interval).  Nothing is ever
   dropped here: the caller decides and reports.
 
+Logs with irregular or asynchronous time stamps (a step per interval, commands with their own
+stamps, gaps): :mod:`adaptive.irregular` (docs/irregular.md), built on :func:`dqvi_half_blocks`.
+
 All regressors return a :class:`RegressorRows` ``(H (K, 6, 10), T (K, 6), nodes (K,))``;
 ``nodes[i]`` is the sample index ``k`` of row ``i`` (for ``fd_midpoint`` the row stands for the
 interval ``[t_k, t_{k+1}]``).
