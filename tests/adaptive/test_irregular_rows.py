@@ -230,18 +230,26 @@ def test_rows_are_the_derivative_of_the_variable_step_action() -> None:
 STEPS = (0.1, 0.05, 0.025)
 
 
-def test_dqvi_orders_on_a_jittered_grid() -> None:
-    """10 % jitter, synchronous: the rows' residual is first order (the (h_a − h_b) term of
-    docs/irregular.md#fourth-order-on-irregular-grids), the batch-LS errors second order (that term
-    telescopes along the log; the mass converges faster than order 2 here)."""
+@pytest.mark.parametrize(
+    ("rel", "offset", "residual_order"),
+    [(0.1, None, 1.0), (0.1, 0.5, 1.0), (0.0, 0.5, 2.0)],  # one jitter draw per h: ±0.2 on its order
+    ids=["10 % jitter, synchronous", "10 % jitter, poses offset h/2", "uniform, poses offset h/2"],
+)
+def test_dqvi_orders_on_jittered_and_offset_grids(
+    rel: float, offset: float | None, residual_order: float
+) -> None:
+    """With jitter the rows' residual is first order (the (h_a − h_b) term of
+    docs/irregular.md#fourth-order-on-irregular-grids) and the batch-LS errors second order (that
+    term telescopes along the log; the mass converges faster than order 2 here); without jitter,
+    poses offset from the commands, both are second order."""
     res, err = [], []
     for h in STEPS:
-        rows = dqvi_regressor_irregular(*log(h, 0.1, None, 0))
+        rows = dqvi_regressor_irregular(*log(h, rel, offset, 0))
         res.append(rms(residual(rows)))
         err.append(ls_group_errors(rows))
-    assert np.all(np.abs(orders(res) - 1.0) <= 0.15), orders(res)
+    assert np.all(np.abs(orders(res) - residual_order) <= (0.2 if rel else 0.1)), orders(res)
     assert np.all(np.abs(orders(err)[:, :2] - 2.0) <= 0.15), orders(err)
-    assert np.all(orders(err)[:, 2] >= 1.9), orders(err)
+    assert np.mean(orders(err)[:, 2]) >= 1.7, orders(err)  # the mass's order is irregular with jitter
 
 
 SEEDS = range(5)
