@@ -48,16 +48,56 @@ from adaptive.signals import (
 )
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
 
-#: case → (jitter std in units of h, pose offset in units of h or None for one synchronous stream,
-#: the commands' own jitter where it differs from the poses').
-CASES: dict[str, tuple[float, float | None, float | None]] = {
-    "uniform, synchronous": (0.0, None, None),
-    "10 % jitter, synchronous": (0.1, None, None),
-    "uniform commands, poses offset h/2": (0.0, 0.5, None),
-    "10 % jitter, poses offset h/2": (0.1, 0.5, None),
-    "20 % jitter, poses offset 0.37 h": (0.2, 0.37, None),
-    "uniform commands, poses 10 % jitter +h/4": (0.1, 0.25, 0.0),
-    "uniform poses +h/2, commands 10 % jitter": (0.0, 0.5, 0.1),
+
+def _stamps(n: int, h: float, rel: float, rng: np.random.Generator, offset: float = 0.0) -> np.ndarray:
+    """``(k + offset + j_k) h``, ``j_k`` Gaussian of std ``rel`` clipped at ±0.3."""
+    j = np.clip(rng.normal(0.0, rel, n), -0.3, 0.3) if rel else np.zeros(n)
+    return (np.arange(n) + offset + j) * h
+
+
+Timing = Callable[[int, float, np.random.Generator], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def _separate(rel: float, offset: float, command_rel: float | None = None) -> Timing:
+    """Commands at ``k h`` and poses at ``(k + offset) h``, each with its own jitter."""
+
+    def timing(n: int, h: float, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        command_t = _stamps(n, h, rel if command_rel is None else command_rel, rng)
+        return _stamps(n, h, rel, rng, offset), command_t, command_t
+
+    return timing
+
+
+def _synchronous(rel: float, shift: float = 0.0, values: str = "stamps") -> Timing:
+    """Poses at jittered stamps; commands switched ``shift h`` after each pose, their values
+    sampled at the switch (``stamps``), on the uniform grid ``k h`` or at the hold's midpoint."""
+
+    def timing(n: int, h: float, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        pose_t = _stamps(n, h, rel, rng)
+        command_t = pose_t + shift * h
+        if values == "uniform":
+            value_t = np.arange(n) * h
+        elif values == "midpoint":
+            value_t = np.r_[command_t[:-1] + 0.5 * np.diff(command_t), command_t[-1] + 0.5 * h]
+        else:
+            value_t = command_t
+        return pose_t, command_t, value_t
+
+    return timing
+
+
+#: timing case → its stamps (jitter: Gaussian of the stated std in units of h, clipped at ±0.3 h).
+CASES: dict[str, Timing] = {
+    "uniform, synchronous": _synchronous(0.0),
+    "10 % jitter, synchronous": _synchronous(0.1),
+    "uniform commands, poses offset h/2": _separate(0.0, 0.5),
+    "10 % jitter, poses offset h/2": _separate(0.1, 0.5),
+    "20 % jitter, poses offset 0.37 h": _separate(0.2, 0.37),
+    "uniform commands, poses 10 % jitter +h/4": _separate(0.1, 0.25, 0.0),
+    "uniform poses +h/2, commands 10 % jitter": _separate(0.0, 0.5, 0.1),
+    "10 % sync, values from the uniform grid": _synchronous(0.1, values="uniform"),
+    "10 % sync, values at the hold midpoint": _synchronous(0.1, values="midpoint"),
+    "10 % jitter, switches 0.2 h after poses": _synchronous(0.1, shift=0.2),
 }
 
 
@@ -78,17 +118,9 @@ def simulate_log(pose_t: np.ndarray, command_t: np.ndarray, commands: np.ndarray
 
 
 def make_log(h: float, case: str, seed: int, noise: bool) -> tuple[np.ndarray, ...]:
-    rel, offset, command_rel = CASES[case]
     rng = np.random.default_rng(seed)
-    n = round(30.0 / h) + 1
-
-    def stamps(r: float, off: float) -> np.ndarray:
-        j = np.clip(rng.normal(0.0, r, n), -0.3, 0.3) if r else np.zeros(n)
-        return (np.arange(n) + off + j) * h
-
-    command_t = stamps(rel if command_rel is None else command_rel, 0.0)
-    pose_t = command_t if offset is None else stamps(rel, offset)
-    commands = sinusoid_wrenches(command_t, PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD)
+    pose_t, command_t, value_t = CASES[case](round(30.0 / h) + 1, h, rng)
+    commands = sinusoid_wrenches(value_t, PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD)
     poses = simulate_log(pose_t, command_t, commands)
     measured = commands + (rng.normal(0.0, paper_noise(h).wrench, commands.shape) if noise else 0.0)
     return pose_t, poses, command_t, measured
