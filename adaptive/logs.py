@@ -24,6 +24,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +34,8 @@ from adaptive.dualquat import QUAT_NORM_TOL
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "GAP_FACTOR",
+    "OUTAGE_FACTOR",
     "POSE_COLUMNS",
     "QUAT_NORM_TOL",
     "REQUIRED_COLUMNS",
@@ -40,8 +43,10 @@ __all__ = [
     "TWIST_COLUMNS",
     "WRENCH_COLUMNS",
     "RobotLog",
+    "find_gaps",
     "log_from_samples",
     "read_log_csv",
+    "typical_step",
     "validate_log_arrays",
     "write_log_csv",
 ]
@@ -60,13 +65,55 @@ REQUIRED_COLUMNS = ("t", *POSE_COLUMNS, *WRENCH_COLUMNS)
 TIME_STEP_RTOL = 1e-4
 
 
+#: In a synchronous log a step longer than this many median steps is a missing row (a gap).
+GAP_FACTOR = 1.5
+#: In an asynchronous log a pose interval longer than this many median steps is an outage (a gap).
+OUTAGE_FACTOR = 3.0
+
+
+def typical_step(t: ArrayLike, rtol: float = TIME_STEP_RTOL) -> float:
+    """The typical time step [s] of increasing times ``t`` (N >= 2,).
+
+    The median step; when every step lies within ``rtol`` of the mean step
+    ``(t_last − t_first)/(N − 1)`` (a uniform log), that mean, so that uniform logs keep the
+    step they always had to the last bit.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 2:
+        raise ValueError(f"t: expected an increasing array of at least 2 times, got shape {t.shape}")
+    dt = np.diff(t)
+    mean = float((t[-1] - t[0]) / (t.shape[0] - 1))
+    if np.all(np.abs(dt - mean) <= rtol * mean):
+        return mean
+    return float(np.median(dt))
+
+
+def find_gaps(t: ArrayLike, h: float, factor: float) -> tuple[tuple[float, float], ...]:
+    """The intervals ``(t_k, t_{k+1})`` of ``t`` longer than ``factor · h``."""
+    t = np.asarray(t, dtype=float)
+    idx = np.flatnonzero(np.diff(t) > factor * h)
+    return tuple((float(t[i]), float(t[i + 1])) for i in idx)
+
+
 @dataclass(frozen=True, eq=False)
 class RobotLog:
-    """A validated robot log.
+    """A validated robot log (docs/contracts.md#robot-logs).
 
-    Attributes: ``t`` (N,) [s]; ``poses`` (N, 7) ``[p_I, q_IB]`` with unit quaternions;
-    ``wrenches`` (N, 6) commanded ``[τ_B; F_B]`` held over ``[t_k, t_{k+1})``; ``twists`` (N, 6)
-    ``[ω_B; v_B]`` or None; ``h`` the uniform time step [s]; ``source`` a file name or None.
+    * ``t`` (N,) [s] pose sample times, increasing; file readers make them seconds since the first
+      sample (``t[0] == 0``; computed from integer nanoseconds where the source has them), arrays
+      passed to :func:`validate_log_arrays` keep the caller's clock;
+    * ``poses`` (N, 7) ``[p_I, q_IB]`` with unit quaternions (the sign may flip between samples);
+    * ``wrenches`` (N, 6) commanded ``[τ_B; F_B]`` (torque about B).  Synchronous log: held over
+      ``[t_k, t_{k+1})``.  Asynchronous log: the command in effect at ``t_k`` (NaN before the
+      first command), a sampled view for callers that ignore the command stream;
+    * ``twists`` (N, 6) ``[ω_B; v_B]`` or None;
+    * ``h`` the typical step [s] (:func:`typical_step`: the median step, the mean on uniform logs);
+    * ``source`` a file name or None;
+    * ``command_t`` (M,) [s], ``command_wrenches`` (M, 6): an asynchronous command stream on the
+      same clock as ``t``, each command held from its stamp until the next; None for a synchronous
+      log;
+    * ``t0`` [s], ``t0_ns`` [ns]: the first sample's time in the log's clock (0 for arrays);
+    * ``warnings``: what the reader changed or noticed (dropped duplicates, …), one line each.
     """
 
     t: FloatArray
@@ -75,10 +122,33 @@ class RobotLog:
     twists: FloatArray | None
     h: float
     source: str | None = None
+    command_t: FloatArray | None = None
+    command_wrenches: FloatArray | None = None
+    t0: float = 0.0
+    t0_ns: int = 0
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_samples(self) -> int:
         return int(self.t.shape[0])
+
+    @property
+    def synchronous(self) -> bool:
+        """True when pose and command share the rows (no separate command stream)."""
+        return self.command_t is None
+
+    @property
+    def uniform(self) -> bool:
+        """True when every pose step lies within ``TIME_STEP_RTOL`` of ``h``."""
+        dt = np.diff(self.t)
+        return bool(np.all(np.abs(dt - self.h) <= TIME_STEP_RTOL * self.h))
+
+    @cached_property
+    def gaps(self) -> tuple[tuple[float, float], ...]:
+        """Intervals ``(t_start, t_end)`` [s] with no data: in a synchronous log a step longer than
+        ``GAP_FACTOR · h`` (a missing row: the command there is unknown); in an asynchronous log a
+        pose interval longer than ``OUTAGE_FACTOR · h`` (an outage: the commands stay known)."""
+        return find_gaps(self.t, self.h, GAP_FACTOR if self.synchronous else OUTAGE_FACTOR)
 
 
 def _where(source: str | None, lines: Sequence[int] | None, i: int) -> str:
