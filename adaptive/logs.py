@@ -1,20 +1,31 @@
 """Robot log CSV files (docs/contracts.md#robot-logs): reading with validation, and writing.
 
-A log has a header row and one row per sample at a uniform time step:
+A log has a header row and one row per sample, at any increasing time:
 ``t,px,py,pz,qw,qx,qy,qz,wx,wy,wz,vx,vy,vz,tx,ty,tz,fx,fy,fz``
 
-* ``t`` [s]; ``p*`` position of B in I [m]; ``q*`` attitude ``q_IB`` (scalar first, body → inertial);
+* ``t`` [s]; ``p*`` position of B in I [m]; ``q*`` attitude ``q_IB`` (scalar first, body → inertial;
+  the sign may flip between rows);
 * ``w*``, ``v*`` the body twist ``[ω; v]`` [rad/s, m/s] (optional: only the FD method needs them);
-* ``t*``, ``f*`` the commanded body wrench ``[τ; F]`` [Nm, N] (torque about B), held over
-  ``[t_k, t_{k+1})``.
+* ``t*``, ``f*`` the commanded body wrench ``[τ; F]`` [Nm, N] (torque about B), held from its row's
+  ``t`` until the next row's.
+
+A *merged asynchronous* log has the same columns: a row whose pose fields are all empty is a
+command event, a row whose wrench fields are all empty is a pose sample, a row with both is both.
 
 Columns are read by name (order free, extra columns ignored).  :func:`read_log_csv` raises
 ``ValueError`` naming the file line (1-based, the header is line 1) and the column for: a missing
-required column, a duplicated column, a row with the wrong number of fields, an empty / non-numeric /
-non-finite (NaN, inf) entry, a non-increasing ``t``, a non-uniform ``t`` (a step differing from the
-mean step ``h = (t_last − t_first)/(N − 1)`` by more than ``TIME_STEP_RTOL · h``), and a quaternion
-whose norm differs from 1 by more than ``QUAT_NORM_TOL``.  Quaternions within that tolerance are
-renormalised.  Twist columns must be all present or all absent.
+required column, a duplicated column, a row with the wrong number of fields, an empty (in a
+partly filled pose, twist or wrench group) / non-numeric / non-finite (NaN, inf) entry, a time
+going backwards, a quaternion whose norm differs from 1 by more than ``QUAT_NORM_TOL``, and an
+asynchronous log whose command stream starts after the last pose.  Quaternions within that
+tolerance are renormalised.  Twist columns must be all present or all absent.
+
+Times are made relative to the first row (exactly, from the decimal text: a log starting at
+``t = 0`` reads as the floats it holds); ``RobotLog.t0`` / ``t0_ns`` keep the first row's time.
+Exact duplicate rows are dropped and counted in ``RobotLog.warnings``; two different samples at one
+time stamp keep the first (for commands: the last, the one that is held), with a warning.  Steps
+longer than ``GAP_FACTOR · h`` (``OUTAGE_FACTOR · h`` between asynchronous poses) are reported in
+``RobotLog.gaps``; what to do with them is the estimator's decision.
 """
 
 from __future__ import annotations
@@ -22,9 +33,11 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from decimal import ROUND_HALF_EVEN, Decimal, localcontext
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,8 +73,8 @@ WRENCH_COLUMNS = ("tx", "ty", "tz", "fx", "fy", "fz")
 #: Columns every log must have.
 REQUIRED_COLUMNS = ("t", *POSE_COLUMNS, *WRENCH_COLUMNS)
 #: A quaternion whose norm differs from 1 by more than this is an error; below, it is renormalised.
-#: Relative tolerance on each time step against the mean step h.  1e-4 admits timestamps printed
-#: with 6 decimals up to t ≈ 10⁵ s at h = 0.05 s, and rejects any real jitter or dropped sample.
+#: A log is *uniform* when every step lies within this fraction of the mean step (time stamps
+#: printed with 6 decimals at h = 0.05 s up to t ≈ 10⁵ s); its typical step is then the mean.
 TIME_STEP_RTOL = 1e-4
 
 
@@ -158,41 +171,16 @@ def _where(source: str | None, lines: Sequence[int] | None, i: int) -> str:
     return f"{source or 'log'}: line {lines[i]} (data row {i + 1})"
 
 
-def _check_time(t: FloatArray, source: str | None, lines: Sequence[int] | None, rtol: float) -> float:
-    """Return the uniform step h of ``t`` or raise ValueError naming the offending line."""
-
-    if t.shape[0] < 2:
-        raise ValueError(
-            f"{source or 'log'}: expected at least 2 samples to define the time step, got {len(t)}"
-        )
-    dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0.0)
-    if bad.size:
-        i = int(bad[0]) + 1
-        raise ValueError(
-            f"{_where(source, lines, i)}, column 't': time is not increasing "
-            f"(t = {t[i]!r} after {t[i - 1]!r})"
-        )
-    h = float((t[-1] - t[0]) / (t.shape[0] - 1))
-    bad = np.flatnonzero(np.abs(dt - h) > rtol * h)
-    if bad.size:
-        i = int(bad[0]) + 1
-        raise ValueError(
-            f"{_where(source, lines, i)}, column 't': non-uniform time step {dt[i - 1]!r} s "
-            f"(mean step h = {h!r} s, relative tolerance {rtol:g})"
-        )
-    return h
+Where = Callable[[int], str]
 
 
-def _check_quaternions(
-    poses: FloatArray, source: str | None, lines: Sequence[int] | None, tol: float
-) -> FloatArray:
+def _check_quaternions(poses: FloatArray, where: Where, tol: float) -> FloatArray:
     norms = np.linalg.norm(poses[:, 3:7], axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > tol)
     if bad.size:
         i = int(bad[0])
         raise ValueError(
-            f"{_where(source, lines, i)}, columns 'qw,qx,qy,qz': quaternion norm {norms[i]:.6g} "
+            f"{where(i)}, columns 'qw,qx,qy,qz': quaternion norm {norms[i]:.6g} "
             f"differs from 1 by more than {tol:g} (expected a unit quaternion [w, x, y, z])"
         )
     out = poses.copy()
@@ -200,52 +188,220 @@ def _check_quaternions(
     return out
 
 
+def _check_not_backwards(t: FloatArray, where: Where, what: str = "time") -> None:
+    bad = np.flatnonzero(np.diff(t) < 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise ValueError(
+            f"{where(i)}, column 't': {what} goes backwards (t = {float(t[i])!r} s after "
+            f"{float(t[i - 1])!r} s); expected samples in increasing time order"
+        )
+
+
+def _same_sample(a: FloatArray, b: FloatArray, quat: slice | None) -> bool:
+    """Equal values, or equal but for the quaternion's sign (the same attitude)."""
+    if np.array_equal(a, b):
+        return True
+    if quat is None:
+        return False
+    c = b.copy()
+    c[quat] = -c[quat]
+    return bool(np.array_equal(a, c))
+
+
+def _dedupe(
+    t: FloatArray, values: FloatArray, *, keep: str, what: str, where: Where, quat: slice | None
+) -> tuple[NDArray[np.bool_], list[str]]:
+    """Mask of the samples kept at repeated time stamps, and the warnings.
+
+    Exact duplicates (same values; a quaternion may differ in sign) are dropped and counted; of
+    different samples at one stamp the ``keep`` ("first" or "last") one is kept."""
+    mask = np.ones(t.shape[0], dtype=bool)
+    same = np.flatnonzero(np.diff(t) == 0.0) + 1
+    n_dup = n_conflict = 0
+    first_conflict = -1
+    for i in same:
+        if _same_sample(values[i - 1], values[i], quat):
+            # drop the later copy unless its twin was already dropped as a different sample
+            mask[i if mask[i - 1] or keep == "first" else i - 1] = False
+            n_dup += 1
+            continue
+        n_conflict += 1
+        first_conflict = int(i) if first_conflict < 0 else first_conflict
+        if keep == "first":
+            mask[i] = False
+        else:
+            mask[: i][t[: i] == t[i]] = False
+    warnings: list[str] = []
+    if n_dup:
+        warnings.append(f"dropped {n_dup} exact duplicate {what}(s)")
+    if n_conflict:
+        warnings.append(
+            f"{n_conflict} {what}(s) at an already used time stamp with different values "
+            f"(first at {where(first_conflict)}): kept the {keep} of each stamp"
+        )
+    return mask, warnings
+
+
+def sampled_commands(t: ArrayLike, command_t: ArrayLike, command_wrenches: ArrayLike) -> FloatArray:
+    """The command in effect at each time ``t`` (N, 6): the last command stamped at or before it,
+    NaN before the first command."""
+    t = np.asarray(t, dtype=float)
+    cw = np.asarray(command_wrenches, dtype=float)
+    idx = np.searchsorted(np.asarray(command_t, dtype=float), t, side="right") - 1
+    out = cw[np.maximum(idx, 0)].copy()
+    out[idx < 0] = np.nan
+    return out
+
+
+def assemble_log(
+    t: FloatArray,
+    poses: FloatArray,
+    twists: FloatArray | None,
+    wrenches: FloatArray | None,
+    *,
+    command_t: FloatArray | None = None,
+    command_wrenches: FloatArray | None = None,
+    source: str | None = None,
+    t0: float = 0.0,
+    t0_ns: int = 0,
+    where: Where | None = None,
+    command_where: Where | None = None,
+    warnings: Sequence[str] = (),
+) -> RobotLog:
+    """Build a :class:`RobotLog` from raw streams (the readers' common last step).
+
+    Synchronous when ``command_t`` is None (``wrenches`` (N, 6) then pairs with the poses),
+    asynchronous otherwise (``wrenches`` is ignored and replaced by :func:`sampled_commands`).
+    Checks the order of each stream, drops duplicates (:func:`_dedupe`), checks and renormalises the
+    quaternions, checks that the streams overlap, and sets ``h`` to :func:`typical_step`."""
+    if where is None:
+
+        def where(i: int) -> str:
+            return _where(source, None, i)
+
+    name = os.path.basename(source) if source else "log"
+    notes = list(warnings)
+    sync = command_t is None
+    _check_not_backwards(t, where)
+    parts = [poses] + ([] if twists is None else [twists]) + ([wrenches] if sync else [])
+    mask, w = _dedupe(
+        t, np.hstack(parts), keep="first", what="row" if sync else "pose sample", where=where,
+        quat=slice(3, 7),
+    )
+    notes += w
+    t, poses = t[mask], poses[mask]
+    twists = None if twists is None else twists[mask]
+    lines_kept = np.flatnonzero(mask)
+
+    def where_kept(i: int) -> str:
+        return where(int(lines_kept[i]))
+
+    if t.shape[0] < 2:
+        raise ValueError(
+            f"{name}: expected at least 2 samples to define the time step, got {t.shape[0]} pose sample(s)"
+        )
+    poses = _check_quaternions(poses, where_kept, QUAT_NORM_TOL)
+    if sync:
+        assert wrenches is not None
+        wrenches = wrenches[mask]
+    else:
+        assert command_t is not None and command_wrenches is not None
+        cwhere = command_where or where
+        _check_not_backwards(command_t, cwhere, "command time")
+        cmask, w = _dedupe(
+            command_t, command_wrenches, keep="last", what="command", where=cwhere, quat=None
+        )
+        notes += w
+        command_t, command_wrenches = command_t[cmask], command_wrenches[cmask]
+        if command_t.shape[0] == 0 or command_t[0] >= t[-1]:
+            span = "none" if command_t.shape[0] == 0 else f"[{command_t[0]:.6g}, {command_t[-1]:.6g}] s"
+            raise ValueError(
+                f"{name}: the pose and command streams do not overlap in time "
+                f"(poses [{t[0]:.6g}, {t[-1]:.6g}] s, commands {span}); expected a command before "
+                "the last pose"
+            )
+        wrenches = sampled_commands(t, command_t, command_wrenches)
+    return RobotLog(
+        t, poses, wrenches, twists, typical_step(t), source,
+        command_t, command_wrenches, t0, t0_ns, tuple(notes),
+    )
+
+
 def validate_log_arrays(
     t: ArrayLike,
     poses: ArrayLike,
-    wrenches: ArrayLike,
+    wrenches: ArrayLike | None,
     twists: ArrayLike | None = None,
     *,
     source: str | None = None,
     time_rtol: float = TIME_STEP_RTOL,
+    command_t: ArrayLike | None = None,
+    command_wrenches: ArrayLike | None = None,
 ) -> RobotLog:
     """Validate in-memory arrays by the rules of docs/contracts.md#robot-logs and return a :class:`RobotLog`.
 
-    Shapes: ``t`` (N,), ``poses`` (N, 7) ``[p_I, q_IB]``, ``wrenches`` (N, 6), ``twists`` (N, 6) or
-    None.  Errors name the sample index (0-based) and the field.
+    Shapes: ``t`` (N,) strictly increasing [s] (kept in the caller's clock), ``poses`` (N, 7)
+    ``[p_I, q_IB]``, ``wrenches`` (N, 6) (None for an asynchronous log), ``twists`` (N, 6) or None;
+    an asynchronous command stream ``command_t`` (M,) non-decreasing and ``command_wrenches`` (M, 6).
+    ``time_rtol`` is the uniformity tolerance of :func:`typical_step`.  Errors name the sample index
+    (0-based) and the field.
     """
     t = np.array(t, dtype=float)
     if t.ndim != 1:
         raise ValueError(f"t: expected shape (N,), got {t.shape}")
     n = t.shape[0]
-    fields = {"poses": (poses, 7), "wrenches": (wrenches, 6)}
+    if (command_t is None) != (command_wrenches is None):
+        raise ValueError("command_t, command_wrenches: expected both (an asynchronous log) or neither")
+    if command_t is None and wrenches is None:
+        raise ValueError("wrenches: expected an (N, 6) array for a synchronous log, got None")
+    fields: dict[str, tuple[Any, tuple[int, ...]]] = {"poses": (poses, (n, 7))}
+    if command_t is None:
+        fields["wrenches"] = (wrenches, (n, 6))
+    else:
+        m = np.shape(command_t)[0] if np.ndim(command_t) == 1 else -1
+        if m < 0:
+            raise ValueError(f"command_t: expected shape (M,), got {np.shape(command_t)}")
+        fields["command_t"] = (command_t, (m,))
+        fields["command_wrenches"] = (command_wrenches, (m, 6))
     if twists is not None:
-        fields["twists"] = (twists, 6)
+        fields["twists"] = (twists, (n, 6))
     arrays: dict[str, FloatArray] = {}
-    for name, (value, width) in fields.items():
+    for name, (value, shape) in fields.items():
         arr = np.array(value, dtype=float)
-        if arr.shape != (n, width):
-            raise ValueError(f"{name}: expected shape ({n}, {width}), got {arr.shape}")
+        if arr.shape != shape:
+            raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
         arrays[name] = arr
-    for name, arr in [("t", t[:, None]), *arrays.items()]:
-        bad = np.argwhere(~np.isfinite(arr))
+    for name, arr in [("t", t), *arrays.items()]:
+        arr2 = arr.reshape(arr.shape[0], -1)
+        bad = np.argwhere(~np.isfinite(arr2))
         if bad.size:
             i, j = (int(x) for x in bad[0])
-            raise ValueError(f"{source or 'log'}: sample {i}, {name}[{j}]: non-finite value {arr[i, j]!r}")
-    h = _check_time(t, source, None, time_rtol)
-    poses_n = _check_quaternions(arrays["poses"], source, None, QUAT_NORM_TOL)
-    return RobotLog(t, poses_n, arrays["wrenches"], arrays.get("twists"), h, source)
+            raise ValueError(f"{source or 'log'}: sample {i}, {name}[{j}]: non-finite value {arr2[i, j]!r}")
+    if n < 2:
+        raise ValueError(f"{source or 'log'}: expected at least 2 samples to define the time step, got {n}")
+    bad_t = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad_t.size:
+        i = int(bad_t[0]) + 1
+        raise ValueError(
+            f"{_where(source, None, i)}, column 't': time is not increasing (t = {t[i]!r} after {t[i - 1]!r})"
+        )
+    poses_n = _check_quaternions(arrays["poses"], lambda i: _where(source, None, i), QUAT_NORM_TOL)
+    h = typical_step(t, time_rtol)
+    if command_t is None:
+        return RobotLog(t, poses_n, arrays["wrenches"], arrays.get("twists"), h, source)
+    log = assemble_log(
+        t, poses_n, arrays.get("twists"), None, command_t=arrays["command_t"],
+        command_wrenches=arrays["command_wrenches"], source=source,
+    )
+    return RobotLog(
+        log.t, log.poses, log.wrenches, log.twists, h, source, log.command_t, log.command_wrenches,
+        warnings=log.warnings,
+    )
 
 
-def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_RTOL) -> RobotLog:
-    """Read and validate a robot log CSV (docs/contracts.md#robot-logs; rules in the module docstring).
-
-    Errors are ``ValueError`` messages of the form
-    ``"run.csv: line 7 (data row 6), column 'qx': expected a number, got 'abc'"`` where *line*
-    counts file lines from 1 (the header is line 1).  A missing file raises ``FileNotFoundError``.
-    """
-    source = os.fspath(path)
-    name = os.path.basename(source)
+def _read_rows(source: str, name: str) -> tuple[list[str], list[list[str]], list[int]]:
+    """Header, data rows and their file line numbers of a CSV file (blank lines skipped)."""
     with open(source, newline="", encoding="utf-8-sig") as fh:
         reader = csv.reader(fh)
         header: list[str] | None = None
@@ -272,6 +428,10 @@ def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_R
             lines.append(reader.line_num)
     if header is None:
         raise ValueError(f"{name}: empty file, expected a header row {','.join(REQUIRED_COLUMNS)}")
+    return header, rows, lines
+
+
+def _column_indices(header: list[str], name: str) -> tuple[list[str], list[int]]:
     seen: dict[str, int] = {}
     for j, col in enumerate(header):
         if col in seen:
@@ -293,38 +453,115 @@ def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_R
             f"{', '.join(repr(c) for c in absent)}"
         )
     wanted = list(REQUIRED_COLUMNS) + (list(TWIST_COLUMNS) if twist_present else [])
-    idx = [seen[c] for c in wanted]
-    if not rows:
-        raise ValueError(f"{name}: no data rows after the header")
-    data = np.empty((len(rows), len(wanted)))
+    return wanted, [seen[c] for c in wanted]
+
+
+_POSE = slice(1, 8)
+_WRENCH = slice(8, 14)
+_TWIST = slice(14, 20)
+
+
+def _parse_rows(
+    rows: list[list[str]], lines: list[int], header: list[str], wanted: list[str], idx: list[int], name: str
+) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], list[str]]:
+    """Numbers of the wanted columns (NaN in an empty group), which rows have a pose and a wrench,
+    and the time texts."""
+    data = np.full((len(rows), len(wanted)), np.nan)
+    has_pose = np.ones(len(rows), dtype=bool)
+    has_wrench = np.ones(len(rows), dtype=bool)
+    t_text: list[str] = []
     n_fields = len(header)
+    groups = [slice(0, 1), _POSE, _WRENCH] + ([_TWIST] if len(wanted) > 14 else [])
     for i, row in enumerate(rows):
         if len(row) != n_fields:
             raise ValueError(
                 f"{name}: line {lines[i]} (data row {i + 1}): expected {n_fields} fields as in the header, "
                 f"got {len(row)}"
             )
-        for j, (col, k) in enumerate(zip(wanted, idx, strict=True)):
-            text = row[k].strip()
-            try:
-                value = float(text)
-            except ValueError:
-                raise ValueError(
-                    f"{name}: line {lines[i]} (data row {i + 1}), column {col!r}: expected a number, "
-                    f"got {text!r}"
-                ) from None
-            if not math.isfinite(value):
-                raise ValueError(
-                    f"{name}: line {lines[i]} (data row {i + 1}), column {col!r}: expected a finite number, "
-                    f"got {text!r}"
-                )
-            data[i, j] = value
-    t = data[:, 0]
-    h = _check_time(t, name, lines, time_rtol)
-    poses = _check_quaternions(data[:, 1:8], name, lines, QUAT_NORM_TOL)
-    wrenches = data[:, 8:14].copy()
-    twists = data[:, 14:20].copy() if twist_present else None
-    return RobotLog(t.copy(), poses, wrenches, twists, h, source)
+        cells = [row[k].strip() for k in idx]
+        empty = {g.start: all(not c for c in cells[g]) for g in groups}
+        has_pose[i], has_wrench[i] = not empty[_POSE.start], not empty[_WRENCH.start]
+        if not (has_pose[i] or has_wrench[i]):
+            raise ValueError(
+                f"{name}: line {lines[i]} (data row {i + 1}): expected pose fields, wrench fields or both, "
+                "got neither"
+            )
+        for g in groups:
+            if empty[g.start] and g.start != 0 and (g is not _TWIST or not has_pose[i]):
+                continue  # an empty group: a command event, a pose sample, or no twist on a command
+            for j in range(g.start, g.stop):
+                data[i, j] = _number(cells[j], wanted[j], name, lines[i], i)
+        t_text.append(cells[0])
+    return data, has_pose, has_wrench, t_text
+
+
+def _number(text: str, col: str, name: str, line: int, i: int) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(
+            f"{name}: line {line} (data row {i + 1}), column {col!r}: expected a number, got {text!r}"
+        ) from None
+    if not math.isfinite(value):
+        raise ValueError(
+            f"{name}: line {line} (data row {i + 1}), column {col!r}: expected a finite number, got {text!r}"
+        )
+    return value
+
+
+def relative_times(texts: Sequence[str]) -> tuple[FloatArray, float, int]:
+    """Times since the first of the decimal ``texts`` [s], each rounded once from the exact
+    difference (absolute stamps ~1.7e9 s keep their sub-microsecond digits), and the first time
+    as ``(t0 [s], t0_ns [ns])``.  A log starting at 0 gets exactly ``float(text)``."""
+    first = Decimal(texts[0])
+    t0_ns = int((first * 10**9).to_integral_value(ROUND_HALF_EVEN))
+    if first == 0:
+        return np.array([float(x) for x in texts]), 0.0, 0
+    with localcontext() as ctx:
+        ctx.prec = 80
+        rel = np.array([float(Decimal(x) - first) for x in texts])
+    return rel, float(first), t0_ns
+
+
+def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_RTOL) -> RobotLog:
+    """Read and validate a robot log CSV, synchronous or merged asynchronous
+    (docs/contracts.md#robot-logs; rules in the module docstring).
+
+    Errors are ``ValueError`` messages of the form
+    ``"run.csv: line 7 (data row 6), column 'qx': expected a number, got 'abc'"`` where *line*
+    counts file lines from 1 (the header is line 1).  A missing file raises ``FileNotFoundError``.
+    ``time_rtol`` is the uniformity tolerance of :func:`typical_step`.
+    """
+    source = os.fspath(path)
+    name = os.path.basename(source)
+    header, rows, lines = _read_rows(source, name)
+    wanted, idx = _column_indices(header, name)
+    if not rows:
+        raise ValueError(f"{name}: no data rows after the header")
+    data, has_pose, has_wrench, t_text = _parse_rows(rows, lines, header, wanted, idx, name)
+    t, t0, t0_ns = relative_times(t_text)
+
+    def where_rows(rows_idx: NDArray[np.intp]) -> Where:
+        return lambda i: _where(name, lines, int(rows_idx[i]))
+
+    all_rows = np.arange(len(rows))
+    _check_not_backwards(t, where_rows(all_rows))
+    twist = data[:, _TWIST] if len(wanted) > 14 else None
+    if has_pose.all() and has_wrench.all():
+        log = assemble_log(
+            t, data[:, _POSE], twist, data[:, _WRENCH], source=source, t0=t0, t0_ns=t0_ns,
+            where=where_rows(all_rows),
+        )
+    else:
+        p, c = np.flatnonzero(has_pose), np.flatnonzero(has_wrench)
+        log = assemble_log(
+            t[p], data[p, _POSE], None if twist is None else twist[p], None, command_t=t[c],
+            command_wrenches=data[c, _WRENCH], source=source, t0=t0, t0_ns=t0_ns,
+            where=where_rows(p), command_where=where_rows(c),
+        )
+    if time_rtol != TIME_STEP_RTOL:
+        log = replace(log, h=typical_step(log.t, time_rtol))
+    return log
 
 
 def write_log_csv(
@@ -362,6 +599,35 @@ def write_log_csv(
         writer.writerow(header)
         for row in table:
             writer.writerow([repr(float(x)) for x in row])
+
+
+def write_async_log_csv(
+    path: str | os.PathLike[str],
+    t: ArrayLike,
+    poses: ArrayLike,
+    command_t: ArrayLike,
+    command_wrenches: ArrayLike,
+    twists: ArrayLike | None = None,
+) -> None:
+    """Write a merged asynchronous log CSV: pose rows (empty wrench fields) and command rows (empty
+    pose and twist fields) in time order; a pose and a command at one stamp share a row.  Values
+    with ``repr``, so that reading returns the same floats (relative to the first row)."""
+    log = validate_log_arrays(t, poses, None, twists, command_t=command_t, command_wrenches=command_wrenches)
+    header = ["t", *POSE_COLUMNS, *(TWIST_COLUMNS if twists is not None else ()), *WRENCH_COLUMNS]
+    n_pose = 7 + (6 if twists is not None else 0)
+    merged: dict[float, list[str]] = {}
+    for k, tk in enumerate(log.t):
+        vals = [*np.asarray(poses, dtype=float)[k], *([] if twists is None else np.asarray(twists)[k])]
+        merged[float(tk)] = [repr(float(x)) for x in vals] + [""] * 6
+    assert log.command_t is not None and log.command_wrenches is not None
+    for tc, wc in zip(log.command_t, log.command_wrenches, strict=True):
+        row = merged.setdefault(float(tc), [""] * n_pose + [""] * 6)
+        row[n_pose:] = [repr(float(x)) for x in wc]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for tk in sorted(merged):
+            writer.writerow([repr(tk), *merged[tk]])
 
 
 def log_from_samples(

@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import csv
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from adaptive.logs import (
+    POSE_COLUMNS,
     QUAT_NORM_TOL,
     REQUIRED_COLUMNS,
     TIME_STEP_RTOL,
     TWIST_COLUMNS,
+    WRENCH_COLUMNS,
     log_from_samples,
     read_log_csv,
     validate_log_arrays,
+    write_async_log_csv,
     write_log_csv,
 )
 from freeflyer_env.state import log_from_states
@@ -32,6 +36,10 @@ def _arrays(n: int = 8, seed: int = 0):
     wrenches = rng.normal(size=(n, 6))
     twists = rng.normal(size=(n, 6))
     return t, poses, wrenches, twists
+
+
+def _decimal_relative(t: np.ndarray) -> np.ndarray:
+    return np.array([float(Decimal(repr(float(x))) - Decimal(repr(float(t[0])))) for x in t])
 
 
 def _table(n: int = 8, twists: bool = True) -> tuple[list[str], list[list[str]]]:
@@ -60,7 +68,9 @@ def test_round_trip_is_bit_exact(tmp_path):
     path = tmp_path / "log.csv"
     write_log_csv(path, t, poses, wrenches, twists)
     log = read_log_csv(path)
-    np.testing.assert_array_equal(log.t, t)
+    # times relative to the first row (t0 keeps it), from the decimal text: 100.05 - 100 reads 0.05
+    np.testing.assert_array_equal(log.t, _decimal_relative(t))
+    assert log.t0 == t[0] and log.t0_ns == round(t[0] * 1e9)
     np.testing.assert_array_equal(log.wrenches, wrenches)
     np.testing.assert_array_equal(log.twists, twists)
     # unit quaternions come back unchanged up to the renormalisation's rounding
@@ -145,32 +155,189 @@ def test_row_with_wrong_field_count(tmp_path):
         read_log_csv(_write(tmp_path / "a.csv", header, rows))
 
 
-def test_non_increasing_time(tmp_path):
+def test_time_going_backwards_names_the_line(tmp_path):
+    header, rows = _table()
+    rows[5][0] = rows[3][0]
+    with pytest.raises(ValueError, match=r"line 7 \(data row 6\), column 't': time goes backwards"):
+        read_log_csv(_write(tmp_path / "a.csv", header, rows))
+
+
+def test_two_rows_at_one_stamp_keep_the_first_with_a_warning(tmp_path):
+    # formerly test_non_increasing_time (an error): the issue's contract keeps the first row
     header, rows = _table()
     rows[5][0] = rows[4][0]
-    with pytest.raises(ValueError, match=r"line 7 \(data row 6\), column 't': time is not increasing"):
-        read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert log.n_samples == len(rows) - 1
+    assert float(rows[4][header.index("px")]) == log.poses[4, 0]
+    assert any("line 7 (data row 6)" in w and "kept the first" in w for w in log.warnings)
 
 
-def test_non_uniform_time(tmp_path):
+def test_exact_duplicate_rows_are_dropped_and_counted(tmp_path):
+    header, rows = _table()
+    rows = [*rows[:3], rows[2], rows[2], *rows[3:]]
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    ref = read_log_csv(_write(tmp_path / "b.csv", *_table()))
+    np.testing.assert_array_equal(log.t, ref.t)
+    np.testing.assert_array_equal(log.poses, ref.poses)
+    assert log.warnings == ("dropped 2 exact duplicate row(s)",)
+
+
+def test_jittered_time_is_accepted_with_the_median_step(tmp_path):
+    # formerly test_non_uniform_time (an error): any increasing t is a log now
     header, rows = _table()
     rows[2][0] = repr(float(rows[2][0]) + 0.01 * H)  # 1 % jitter: steps 1→2 and 2→3 are off
-    with pytest.raises(ValueError, match=r"line 4 \(data row 3\), column 't': non-uniform time step"):
-        read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert not log.uniform and log.gaps == ()
+    assert log.h == pytest.approx(H, rel=1e-12)  # the median step
+    assert log.h == float(np.median(np.diff(log.t)))
 
 
 def test_time_jitter_within_tolerance_is_accepted(tmp_path):
     header, rows = _table()
     rows[2][0] = repr(float(rows[2][0]) + 0.2 * TIME_STEP_RTOL * H)
     log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert log.uniform
+    assert log.h == (log.t[-1] - log.t[0]) / (log.n_samples - 1)  # uniform: the mean step, as before
     assert log.h == pytest.approx(H, rel=TIME_STEP_RTOL)
 
 
-def test_missing_sample_is_non_uniform(tmp_path):
+def test_missing_sample_is_a_gap(tmp_path):
+    # formerly test_missing_sample_is_non_uniform (an error): now reported, not rejected
     header, rows = _table()
     del rows[4]
-    with pytest.raises(ValueError, match="non-uniform time step"):
-        read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert log.synchronous and log.h == pytest.approx(H, rel=1e-12)
+    assert log.gaps == ((log.t[3], log.t[4]),)
+    assert log.t[4] - log.t[3] == pytest.approx(2 * H)
+
+
+def test_absolute_stamps_keep_their_sub_microsecond_digits(tmp_path):
+    header, rows = _table(4)
+    stamps = ["1700000000.000000001", "1700000000.016000002", "1700000000.032000003", "1700000000.048000004"]
+    for r, s in zip(rows, stamps, strict=True):
+        r[0] = s
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    np.testing.assert_array_equal(log.t, [0.0, 0.016000001, 0.032000002, 0.048000003])
+    assert log.t0_ns == 1700000000000000001 and log.t0 == 1700000000.0
+    # the naive float difference loses them
+    assert float(stamps[1]) - float(stamps[0]) != 0.016000001
+
+
+def test_csv_starting_at_zero_reads_the_floats_it_holds(tmp_path):
+    t, poses, wrenches, twists = _arrays()
+    t = t - t[0] + 0.0
+    t = H * np.arange(len(t))
+    write_log_csv(tmp_path / "a.csv", t, poses, wrenches, twists)
+    log = read_log_csv(tmp_path / "a.csv")
+    np.testing.assert_array_equal(log.t, t)
+    assert (log.t0, log.t0_ns) == (0.0, 0)
+    assert log.h == (t[-1] - t[0]) / (len(t) - 1)
+
+
+def test_sign_flipped_quaternions_are_accepted(tmp_path):
+    header, rows = _table()
+    for c in ("qw", "qx", "qy", "qz"):
+        j = header.index(c)
+        rows[3][j] = repr(-float(rows[3][j]))
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    ref = read_log_csv(_write(tmp_path / "b.csv", *_table()))
+    np.testing.assert_array_equal(log.poses[3, 3:], -ref.poses[3, 3:])
+
+
+def _async_rows(n: int = 8):
+    """A merged asynchronous table: poses at 100 + k H, commands at 100 + (k + 1/2) H, one shared row."""
+    t, poses, wrenches, twists = _arrays(n)
+    header = ["t", *POSE_COLUMNS, *TWIST_COLUMNS, *WRENCH_COLUMNS]
+
+    def r(x) -> list[str]:
+        return [repr(float(v)) for v in x]
+
+    rows = []
+    for k in range(n):
+        rows.append([*r([t[k]]), *r(poses[k]), *r(twists[k]), *[""] * 6])
+        rows.append([*r([t[k] + H / 2]), *[""] * 13, *r(wrenches[k])])
+    rows[0][14:] = r(wrenches[-1])  # the first row is both a pose and a command
+    return header, rows, (t, poses, wrenches, twists)
+
+
+def test_merged_asynchronous_csv(tmp_path):
+    header, rows, (t, poses, wrenches, twists) = _async_rows()
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert not log.synchronous and log.n_samples == len(t)
+    np.testing.assert_array_equal(log.t, _decimal_relative(t))
+    np.testing.assert_array_equal(log.twists, twists)
+    np.testing.assert_allclose(log.poses, poses, atol=1e-15)
+    assert log.command_t is not None and log.command_wrenches is not None
+    np.testing.assert_allclose(log.command_t, np.r_[0.0, H * (np.arange(len(t)) + 0.5)], rtol=1e-12)
+    np.testing.assert_array_equal(log.command_wrenches, np.vstack([wrenches[-1], wrenches]))
+    # the sampled view: the command in effect at each pose time
+    np.testing.assert_array_equal(log.wrenches, np.vstack([wrenches[-1], wrenches[:-1]]))
+    assert log.h == pytest.approx(H, rel=1e-12) and log.t0 == t[0]
+
+
+def test_merged_asynchronous_csv_before_the_first_command_and_outages(tmp_path):
+    header, rows, _ = _async_rows(12)
+    rows[0][14:] = [""] * 6
+    del rows[8:14:2]  # three poses lost in a row: a 4 H outage (> 3 H); the commands stay
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert np.isnan(log.wrenches[0]).all() and np.isfinite(log.wrenches[1:]).all()
+    assert log.gaps == ((log.t[3], log.t[4]),)
+    assert log.t[4] - log.t[3] == pytest.approx(4 * H)
+
+
+def test_merged_asynchronous_csv_bad_input(tmp_path):
+    header, rows, _ = _async_rows()
+    bad = [r.copy() for r in rows]
+    bad[3] = [bad[3][0], *[""] * 19]
+    with pytest.raises(ValueError, match=r"line 5 \(data row 4\): expected pose fields, wrench fields or"):
+        read_log_csv(_write(tmp_path / "a.csv", header, bad))
+    bad = [r.copy() for r in rows]
+    bad[3][16] = ""  # a partly empty wrench group
+    with pytest.raises(ValueError, match=r"line 5 \(data row 4\), column 'tz': expected a number, got ''"):
+        read_log_csv(_write(tmp_path / "b.csv", header, bad))
+    bad = [r.copy() for r in rows]
+    bad[4][0], bad[5][0] = bad[5][0], bad[4][0]  # a command row before an earlier pose row
+    with pytest.raises(ValueError, match=r"line 7 \(data row 6\), column 't': time goes backwards"):
+        read_log_csv(_write(tmp_path / "c.csv", header, bad))
+    late = [r for r in rows if r[1]]  # poses only ...
+    late[0][14:] = [""] * 6
+    late.append([repr(float(late[-1][0]) + H), *[""] * 13, *["1.0"] * 6])  # ... and one late command
+    with pytest.raises(ValueError, match="streams do not overlap in time"):
+        read_log_csv(_write(tmp_path / "d.csv", header, late))
+
+
+def test_asynchronous_duplicates(tmp_path):
+    header, rows, (t, *_r) = _async_rows()
+    # rows: 2 pose 1, 3 command 1, 4 pose 2, 5 command 2
+    other_pose, other_cmd = rows[4].copy(), rows[5].copy()
+    other_pose[1] = "123.0"  # a different pose at the stamp of pose 2: the first is kept
+    other_cmd[14] = "7.5"  # a different command at the stamp of command 2: the later one holds
+    rows = [*rows[:3], rows[2], rows[3], rows[3], rows[4], other_pose, rows[5], other_cmd, *rows[6:]]
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert log.n_samples == len(t)
+    assert 123.0 not in log.poses[:, 0]
+    assert log.command_wrenches is not None and log.command_wrenches[3, 0] == 7.5
+    assert log.command_wrenches.shape == (len(t) + 1, 6)
+    text = " | ".join(log.warnings)
+    assert "dropped 1 exact duplicate pose sample(s)" in text
+    assert "dropped 1 exact duplicate command(s)" in text
+    assert "kept the first" in text and "kept the last" in text
+
+
+def test_write_async_log_csv_round_trip(tmp_path):
+    rng = np.random.default_rng(5)
+    n = 6
+    t = H * np.arange(n)
+    q = rng.normal(size=(n, 4))
+    poses = np.hstack([rng.normal(size=(n, 3)), q / np.linalg.norm(q, axis=1, keepdims=True)])
+    tc, wc = np.r_[0.0, t[1:] + H / 4], rng.normal(size=(n, 6))
+    write_async_log_csv(tmp_path / "a.csv", t, poses, tc, wc)
+    log = read_log_csv(tmp_path / "a.csv")
+    np.testing.assert_array_equal(log.t, t)
+    np.testing.assert_array_equal(log.command_t, tc)
+    np.testing.assert_array_equal(log.command_wrenches, wc)
+    arr = validate_log_arrays(t, poses, None, command_t=tc, command_wrenches=wc)
+    np.testing.assert_array_equal(arr.wrenches, log.wrenches)
 
 
 def test_quaternion_off_by_more_than_tolerance(tmp_path):
