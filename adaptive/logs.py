@@ -231,7 +231,7 @@ def _dedupe(
         if keep == "first":
             mask[i] = False
         else:
-            mask[: i][t[: i] == t[i]] = False
+            mask[:i][t[:i] == t[i]] = False
     warnings: list[str] = []
     if n_dup:
         warnings.append(f"dropped {n_dup} exact duplicate {what}(s)")
@@ -286,7 +286,11 @@ def assemble_log(
     _check_not_backwards(t, where)
     parts = [poses] + ([] if twists is None else [twists]) + ([wrenches] if sync else [])
     mask, w = _dedupe(
-        t, np.hstack(parts), keep="first", what="row" if sync else "pose sample", where=where,
+        t,
+        np.hstack(parts),
+        keep="first",
+        what="row" if sync else "pose sample",
+        where=where,
         quat=slice(3, 7),
     )
     notes += w
@@ -309,9 +313,7 @@ def assemble_log(
         assert command_t is not None and command_wrenches is not None
         cwhere = command_where or where
         _check_not_backwards(command_t, cwhere, "command time")
-        cmask, w = _dedupe(
-            command_t, command_wrenches, keep="last", what="command", where=cwhere, quat=None
-        )
+        cmask, w = _dedupe(command_t, command_wrenches, keep="last", what="command", where=cwhere, quat=None)
         notes += w
         command_t, command_wrenches = command_t[cmask], command_wrenches[cmask]
         if command_t.shape[0] == 0 or command_t[0] >= t[-1]:
@@ -323,8 +325,17 @@ def assemble_log(
             )
         wrenches = sampled_commands(t, command_t, command_wrenches)
     return RobotLog(
-        t, poses, wrenches, twists, typical_step(t), source,
-        command_t, command_wrenches, t0, t0_ns, tuple(notes),
+        t,
+        poses,
+        wrenches,
+        twists,
+        typical_step(t),
+        source,
+        command_t,
+        command_wrenches,
+        t0,
+        t0_ns,
+        tuple(notes),
     )
 
 
@@ -391,11 +402,23 @@ def validate_log_arrays(
     if command_t is None:
         return RobotLog(t, poses_n, arrays["wrenches"], arrays.get("twists"), h, source)
     log = assemble_log(
-        t, poses_n, arrays.get("twists"), None, command_t=arrays["command_t"],
-        command_wrenches=arrays["command_wrenches"], source=source,
+        t,
+        poses_n,
+        arrays.get("twists"),
+        None,
+        command_t=arrays["command_t"],
+        command_wrenches=arrays["command_wrenches"],
+        source=source,
     )
     return RobotLog(
-        log.t, log.poses, log.wrenches, log.twists, h, source, log.command_t, log.command_wrenches,
+        log.t,
+        log.poses,
+        log.wrenches,
+        log.twists,
+        h,
+        source,
+        log.command_t,
+        log.command_wrenches,
         warnings=log.warnings,
     )
 
@@ -549,15 +572,29 @@ def read_log_csv(path: str | os.PathLike[str], *, time_rtol: float = TIME_STEP_R
     twist = data[:, _TWIST] if len(wanted) > 14 else None
     if has_pose.all() and has_wrench.all():
         log = assemble_log(
-            t, data[:, _POSE], twist, data[:, _WRENCH], source=source, t0=t0, t0_ns=t0_ns,
+            t,
+            data[:, _POSE],
+            twist,
+            data[:, _WRENCH],
+            source=source,
+            t0=t0,
+            t0_ns=t0_ns,
             where=where_rows(all_rows),
         )
     else:
         p, c = np.flatnonzero(has_pose), np.flatnonzero(has_wrench)
         log = assemble_log(
-            t[p], data[p, _POSE], None if twist is None else twist[p], None, command_t=t[c],
-            command_wrenches=data[c, _WRENCH], source=source, t0=t0, t0_ns=t0_ns,
-            where=where_rows(p), command_where=where_rows(c),
+            t[p],
+            data[p, _POSE],
+            None if twist is None else twist[p],
+            None,
+            command_t=t[c],
+            command_wrenches=data[c, _WRENCH],
+            source=source,
+            t0=t0,
+            t0_ns=t0_ns,
+            where=where_rows(p),
+            command_where=where_rows(c),
         )
     if time_rtol != TIME_STEP_RTOL:
         log = replace(log, h=typical_step(log.t, time_rtol))
