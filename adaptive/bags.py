@@ -128,7 +128,9 @@ def _open(path: Path, rb: Any) -> tuple[Any, bool]:
         reader = rb.rosbag1.Reader(path) if ros1 else rb.rosbag2.Reader(path)
         reader.open()
     except FileNotFoundError:
-        raise
+        if not path.exists():
+            raise
+        raise BagError(f"{name}: cannot read the bag (a file it needs is missing)") from None
     except Exception as exc:  # rosbags raises its own error types and plain ones on corrupt files
         raise BagError(f"{name}: cannot read the bag ({_one_line(exc)})") from None
     return reader, ros1

@@ -1,17 +1,20 @@
-"""``freeflyer-estimate``: estimate a free-flyer's inertial parameters from a robot log CSV.
+"""``freeflyer-estimate``: estimate a free-flyer's inertial parameters from a robot log (CSV or ROS bag).
 
 Contract: docs/contracts.md#freeflyer-estimate (options, JSON keys, trace columns, exit status);
-the log format is docs/contracts.md#robot-logs (:mod:`adaptive.logs`).  Exit status 0 on success, 2
-on bad input (a missing or unreadable file, a log breaking a rule of the log format, a bad option
-value, ``--method fd`` without twist columns,
-``--method fd`` with ``--smooth N``) with one line on stderr and no traceback.
+the log formats are docs/contracts.md#robot-logs (:mod:`adaptive.logs`, :mod:`adaptive.bags`).
+Exit status 0 on success, 2 on bad input (a missing or unreadable file or bag, a log breaking a
+rule of the log format, a missing or undecodable topic, streams that do not overlap, a bad option
+value, ``--method fd`` without twist columns, ``--method fd`` with ``--smooth N``) with one line on
+stderr and no traceback.
 
 Besides the contract's JSON keys the object has ``"status"`` (the final :class:`Status` value, e.g.
-``"insufficient_excitation"``; ``"estimate"`` is then the prior or null) and ``"n_rows"``.
-``"changes"`` lists the times [s] at which ``--detect-changes`` confirmed a parameter change
-(detection times; the change itself lies up to 0.2 s earlier, plus ``window // 2`` samples with
-pose smoothing).  ``--smooth auto`` (default) smooths only noisy poses (see
-:mod:`adaptive.estimator`); with smoothing the estimates lag the log by ``window // 2`` samples.
+``"insufficient_excitation"``; ``"estimate"`` is then the prior or null), ``"n_rows"``, ``"t0"`` /
+``"t0_ns"`` (the first sample's time in the log's clock) and ``"gaps"`` (``[t_start, t_end]`` of
+every interval without data).  Times are seconds since the first sample.  ``"changes"`` lists the
+times [s] at which ``--detect-changes`` confirmed a parameter change (detection times; the change
+itself lies up to 0.2 s earlier, plus ``window // 2`` samples with pose smoothing).
+``--smooth auto`` (default) smooths only noisy poses (see :mod:`adaptive.estimator`); with
+smoothing the estimates lag the log by ``window // 2`` samples.
 """
 
 from __future__ import annotations
@@ -20,15 +23,19 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any, NoReturn
 
 import numpy as np
 
+from adaptive.bags import TIME_SOURCES, is_bag, read_bag, torque_about_B
 from adaptive.estimator import METHODS, EstimationRun, estimate_from_log
+from adaptive.export import EXPORT_SUFFIXES, export_estimate
 from adaptive.inertia import inertia_to_vector6
-from adaptive.logs import read_log_csv
+from adaptive.logs import RobotLog, read_log_csv
 
 __all__ = ["TRACE_COLUMNS", "main"]
 
@@ -81,16 +88,39 @@ def _instruments(text: str) -> int:
     return value
 
 
+def _torque_about(text: str) -> str | tuple[float, float, float]:
+    t = text.strip()
+    if t in ("B", "configured-com"):
+        return t
+    parts = t.split(",")
+    try:
+        values = tuple(float(x) for x in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(
+            f"expected B, configured-com or a point x,y,z [m] in body axes from B, got {text!r}"
+        )
+    return values  # type: ignore[return-value]
+
+
+def _export(text: str) -> str:
+    if not text.lower().endswith(EXPORT_SUFFIXES):
+        raise argparse.ArgumentTypeError(f"expected a file name ending in .yaml, .yml or .urdf, got {text!r}")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog=PROG,
         description=(
             "Estimate mass, CoM offset and inertia (about the body frame B) of a free-flying robot from a "
-            "log of poses and commanded body wrenches (CSV: t,px,py,pz,qw,qx,qy,qz,[wx,wy,wz,vx,vy,vz,]"
-            "tx,ty,tz,fx,fy,fz; wrench held over [t_k, t_k+1))."
+            "log of poses and commanded body wrenches: a CSV (t,px,py,pz,qw,qx,qy,qz,[wx,wy,wz,vx,vy,vz,]"
+            "tx,ty,tz,fx,fy,fz; each wrench held until the next row; empty pose or wrench fields make a "
+            "merged asynchronous log) or a ROS 1 .bag, ROS 2 bag directory or .mcap file."
         ),
     )
-    parser.add_argument("log", metavar="LOG.csv", help="robot log (docs/contracts.md#robot-logs)")
+    parser.add_argument("log", metavar="LOG", help="robot log: CSV or ROS bag (docs/contracts.md#robot-logs)")
     parser.add_argument(
         "--method",
         choices=METHODS,
@@ -134,7 +164,44 @@ def build_parser() -> argparse.ArgumentParser:
         "logs whose applied wrench is noisier than the commanded one (actuation noise biases least "
         "squares on light robots)",
     )
+    bags = parser.add_argument_group("ROS bags")
+    bags.add_argument(
+        "--pose-topic", metavar="TOPIC", help="pose topic (default: /gnc/ekf, else the only pose topic)"
+    )
+    bags.add_argument(
+        "--wrench-topic",
+        metavar="TOPIC",
+        help="commanded wrench topic (default: /gnc/ctl/command, else the only wrench topic)",
+    )
+    bags.add_argument(
+        "--inertia-topic",
+        metavar="TOPIC",
+        help="configured inertia (geometry_msgs/InertiaStamped) for --torque-about configured-com "
+        "(default /mob/inertia)",
+    )
+    bags.add_argument(
+        "--torque-about",
+        type=_torque_about,
+        default=None,
+        metavar="B|configured-com|x,y,z",
+        help="the point the logged torque is about: B, the configured CoM of the inertia topic (default "
+        "for Astrobee bags), or a point x,y,z [m] in body axes from B (also for CSV logs)",
+    )
+    bags.add_argument(
+        "--time",
+        choices=TIME_SOURCES,
+        default="header",
+        help="stamps from the message header (default) or the record time",
+    )
     parser.add_argument("--trace", metavar="OUT.csv", help="write the per-step estimate to OUT.csv")
+    parser.add_argument(
+        "--export",
+        metavar="OUT.yaml|OUT.urdf",
+        type=_export,
+        action="append",
+        default=[],
+        help="write the estimate as YAML (with standard errors) or as a URDF <inertial> block; repeatable",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     return parser
 
@@ -144,19 +211,33 @@ def _estimate_dict(run: EstimationRun) -> dict[str, Any] | None:
     return None if params is None else params.to_dict()
 
 
-def _result_json(run: EstimationRun, n_samples: int) -> dict[str, Any]:
+def _result_json(run: EstimationRun, log: RobotLog, warnings: list[str]) -> dict[str, Any]:
     final = run.final
     return {
         "method": run.method,
-        "n_samples": n_samples,
+        "n_samples": log.n_samples,
         "h": run.h,
         "estimate": _estimate_dict(run),
         "physically_consistent": bool(final.physically_consistent),
         "changes": [c.t_detected for c in run.changes],
-        "warnings": list(run.warnings),
+        "warnings": warnings,
         "status": final.status.value,
         "n_rows": final.n_rows,
+        "t0": log.t0,
+        "t0_ns": log.t0_ns,
+        "gaps": [[a, b] for a, b in log.gaps],
     }
+
+
+def _log_warnings(log: RobotLog) -> list[str]:
+    """The reader's notes and one line on the gaps (the estimator may add its own)."""
+    out = list(log.warnings)
+    if log.gaps:
+        kind = "missing rows" if log.synchronous else "pose outages"
+        shown = ", ".join(f"{a:.6g}-{b:.6g} s" for a, b in log.gaps[:5])
+        more = f" and {len(log.gaps) - 5} more" if len(log.gaps) > 5 else ""
+        out.append(f"{len(log.gaps)} gap(s) without data ({kind}): {shown}{more}")
+    return out
 
 
 def _write_trace(path: str, run: EstimationRun) -> None:
@@ -186,10 +267,11 @@ def _table(
     smooth: str | int,
     consistency: bool,
     detect_changes: bool,
+    warnings: list[str],
 ) -> str:
     final = run.final
     lines = [
-        f"{source}: {n_samples} samples, h = {run.h:.6g} s, method {run.method}, "
+        f"{source}: {n_samples} samples, h = {run.h:.6g} s (median step), method {run.method}, "
         f"consistency {'on' if consistency else 'off'}, smoothing {smooth}" + _smoothing_note(run, smooth),
         f"status: {final.status.value} ({final.n_rows} rows, rss {final.rss:.3g})",
     ]
@@ -222,7 +304,7 @@ def _table(
         lines.append(
             f"  at t = {t_resume:.6g} s the data matched the fit from before t = {t_old:.6g} s: resumed"
         )
-    for w in run.warnings:
+    for w in warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
 
@@ -235,20 +317,7 @@ def run_cli(argv: Sequence[str] | None) -> int:
             f"--smooth {args.smooth}: --method fd uses the logged twists, not the poses; smoothing applies "
             "to dqvi4 / dqvi"
         )
-    try:
-        log = read_log_csv(args.log)
-    except FileNotFoundError:
-        raise BadInput(f"{args.log}: no such file") from None
-    except IsADirectoryError:
-        raise BadInput(f"{args.log}: is a directory, expected a CSV file") from None
-    except PermissionError:
-        raise BadInput(f"{args.log}: permission denied") from None
-    except UnicodeDecodeError as exc:
-        raise BadInput(f"{args.log}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except ValueError as exc:
-        raise BadInput(str(exc)) from None
-    except OSError as exc:
-        raise BadInput(f"{args.log}: cannot read ({exc.strerror or exc})") from None
+    log = _read_log(args)
     if args.method == "fd" and log.twists is None:
         raise BadInput(
             f"{args.log}: --method fd needs the twist columns wx,wy,wz,vx,vy,vz, which the log does not have"
@@ -270,13 +339,80 @@ def run_cli(argv: Sequence[str] | None) -> int:
             _write_trace(args.trace, run)
         except OSError as exc:
             raise BadInput(f"--trace {args.trace}: cannot write ({exc.strerror or exc})") from None
+    for path in args.export:
+        try:
+            export_estimate(
+                path, run.final, log_name=os.path.basename(os.path.normpath(args.log)), method=run.method
+            )
+        except ValueError as exc:
+            raise BadInput(str(exc)) from None
+        except OSError as exc:
+            raise BadInput(f"--export {path}: cannot write ({exc.strerror or exc})") from None
+    warnings = _log_warnings(log) + list(run.warnings)
     if args.json:
-        out = _result_json(run, log.n_samples)
+        out = _result_json(run, log, warnings)
         _check_finite_json(out)
         print(json.dumps(out, allow_nan=False))
     else:
-        print(_table(run, args.log, log.n_samples, args.smooth, args.consistency, args.detect_changes))
+        print(
+            _table(run, args.log, log.n_samples, args.smooth, args.consistency, args.detect_changes, warnings)
+        )
     return 0
+
+
+def _read_log(args: argparse.Namespace) -> RobotLog:
+    """The log of ``args.log`` (CSV or bag) with the bag options applied; BadInput on any error."""
+    bag = os.path.exists(args.log) and is_bag(args.log)
+    if bag and os.path.isdir(args.log) and not os.path.exists(os.path.join(args.log, "metadata.yaml")):
+        raise BadInput(f"{args.log}: is a directory, expected a CSV file or a ROS 2 bag (with metadata.yaml)")
+    if not bag:
+        for flag, value in (
+            ("--pose-topic", args.pose_topic),
+            ("--wrench-topic", args.wrench_topic),
+            ("--inertia-topic", args.inertia_topic),
+        ):
+            if value is not None:
+                raise BadInput(f"{flag}: only for ROS bags; {args.log} is read as a CSV log")
+        if args.time != "header":
+            raise BadInput(f"--time {args.time}: only for ROS bags; a CSV log has one time column")
+        if args.torque_about == "configured-com":
+            raise BadInput(
+                "--torque-about configured-com: only for ROS bags (the CoM comes from the inertia topic); "
+                "for a CSV log give the point x,y,z"
+            )
+    try:
+        if bag:
+            return read_bag(
+                args.log,
+                pose_topic=args.pose_topic,
+                wrench_topic=args.wrench_topic,
+                inertia_topic=args.inertia_topic,
+                torque_about=args.torque_about,
+                time=args.time,
+            )
+        log = read_log_csv(args.log)
+    except FileNotFoundError:
+        raise BadInput(f"{args.log}: no such file") from None
+    except IsADirectoryError:
+        raise BadInput(f"{args.log}: is a directory, expected a CSV file or a ROS bag") from None
+    except PermissionError:
+        raise BadInput(f"{args.log}: permission denied") from None
+    except UnicodeDecodeError as exc:
+        raise BadInput(f"{args.log}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    except OSError as exc:
+        raise BadInput(f"{args.log}: cannot read ({exc.strerror or exc})") from None
+    if isinstance(args.torque_about, tuple):
+        c0 = np.asarray(args.torque_about)
+        log = replace(
+            log,
+            wrenches=torque_about_B(log.wrenches, c0),
+            command_wrenches=None
+            if log.command_wrenches is None
+            else torque_about_B(log.command_wrenches, c0),
+        )
+    return log
 
 
 def _check_finite_json(obj: Any) -> None:

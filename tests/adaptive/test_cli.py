@@ -56,7 +56,8 @@ def _json(capsys, argv) -> dict:
 def test_json_schema_and_estimate(capsys, logs, method):
     out = _json(capsys, [str(logs["main"]), "--json", "--method", method])
     assert CONTRACT_KEYS <= set(out)
-    assert set(out) - CONTRACT_KEYS <= {"status", "n_rows"}
+    assert set(out) - CONTRACT_KEYS <= {"status", "n_rows", "t0", "t0_ns", "gaps"}
+    assert out["t0"] == 0.0 and out["t0_ns"] == 0 and out["gaps"] == []
     assert out["method"] == method and out["n_samples"] == 200
     assert out["h"] == pytest.approx(H, rel=1e-12)
     assert set(out["estimate"]) == {"mass", "com_B", "inertia_B", "pi"}
@@ -152,7 +153,7 @@ def test_bad_input_exit_2_with_one_line(capsys, logs, tmp_path):
     good = str(logs["main"])
     _bad(capsys, [str(tmp_path / "missing.csv")], "missing.csv: no such file")
     _bad(capsys, [str(tmp_path)], "is a directory")
-    _bad(capsys, [], "LOG.csv")
+    _bad(capsys, [], "LOG")
     _bad(capsys, [good, "--method", "dqvi3"], "--method")
     _bad(capsys, [good, "--forgetting", "0"], "--forgetting")
     _bad(capsys, [good, "--forgetting", "abc"], "--forgetting")
@@ -272,3 +273,127 @@ def test_smooth_auto_and_window_on_noisy_poses(capsys, tmp_path):
     assert abs(raw["estimate"]["mass"] - 5.0) > 0.25
     assert main([str(path)]) == 0
     assert "smoothing auto (chose window" in capsys.readouterr().out
+
+
+# --- ROS bags, the bag flags, export -------------------------------------------------------------
+
+COM0 = np.array([0.02, -0.015, 0.03])
+T0_NS = 1_700_000_000_250_000_000
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory, logs) -> dict[str, Path]:
+    pytest.importorskip("rosbags")
+    from adaptive.bags import write_bag
+    from adaptive.logs import read_log_csv
+
+    d = tmp_path_factory.mktemp("bags")
+    log = read_log_csv(logs["no_twist"])
+    out = {}
+    for storage, name in (("ros1", "astrobee.bag"), ("sqlite3", "astrobee_ros2"), ("mcap", "astrobee_mcap")):
+        write_bag(d / name, log, storage=storage, configured_com=COM0, mass=9.6, t0_ns=T0_NS)
+        out[storage] = d / name
+    write_bag(
+        d / "generic.bag",
+        log,
+        pose_topic="/pose",
+        pose_type="geometry_msgs/msg/PoseStamped",
+        wrench_topic="/wrench",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+        t0_ns=T0_NS,
+    )
+    out["generic"] = d / "generic.bag"
+    return out
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_astrobee_bag_gives_the_csv_estimate(capsys, logs, bags, storage):
+    ref = _json(capsys, [str(logs["no_twist"]), "--json"])
+    out = _json(capsys, [str(bags[storage]), "--json"])  # defaults: Astrobee topics, configured CoM
+    assert out["t0_ns"] == T0_NS and out["t0"] == T0_NS / 1e9 and out["gaps"] == []
+    assert out["n_samples"] == ref["n_samples"] and out["status"] == "converged"
+    assert out["h"] == pytest.approx(ref["h"], rel=1e-12)
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+    # the same bag read as if the torque were about B is a different (biased) fit
+    biased = _json(capsys, [str(bags[storage]), "--json", "--torque-about", "B"])
+    assert max(
+        group_errors(InertialParameters.from_pi(biased["estimate"]["pi"]), PAPER_MAIN).values()
+    ) > 10 * max(group_errors(InertialParameters.from_pi(out["estimate"]["pi"]), PAPER_MAIN).values())
+
+
+def test_generic_bag_and_explicit_topics(capsys, logs, bags):
+    ref = _json(capsys, [str(logs["no_twist"]), "--json"])
+    out = _json(capsys, [str(bags["generic"]), "--json"])
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+    again = _json(
+        capsys,
+        [
+            str(bags["generic"]),
+            "--json",
+            "--pose-topic",
+            "/pose",
+            "--wrench-topic",
+            "/wrench",
+            "--time",
+            "record",
+        ],
+    )
+    np.testing.assert_allclose(again["estimate"]["pi"], out["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+    table = main([str(bags["generic"])]) == 0 and capsys.readouterr().out
+    assert "generic.bag: 200 samples" in table
+
+
+def test_csv_torque_about_a_point(capsys, tmp_path, logs):
+    from adaptive.logs import read_log_csv
+
+    log = read_log_csv(logs["no_twist"])
+    W = log.wrenches.copy()
+    W[:, :3] -= np.cross(COM0, W[:, 3:])  # logged about COM0
+    path = tmp_path / "about_c0.csv"
+    write_log_csv(path, log.t, log.poses, W)
+    ref = _json(capsys, [str(logs["no_twist"]), "--json"])
+    out = _json(capsys, [str(path), "--json", "--torque-about", ",".join(repr(float(x)) for x in COM0)])
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+
+
+def test_export_yaml_and_urdf(capsys, tmp_path, bags):
+    import xml.etree.ElementTree as ET
+
+    yaml = pytest.importorskip("ruamel.yaml")
+    y, u = tmp_path / "params.yaml", tmp_path / "link.urdf"
+    out = _json(capsys, [str(bags["ros1"]), "--json", "--export", str(y), "--export", str(u)])
+    data = yaml.YAML(typ="safe").load(y.read_text())
+    est = InertialParameters.from_pi(out["estimate"]["pi"])
+    assert data["log"] == "astrobee.bag" and data["status"] == "converged" and data["method"] == "dqvi4"
+    assert data["mass"] == pytest.approx(est.mass, rel=1e-12)
+    assert len(data["standard_errors"]["pi"]) == 10 and data["standard_errors"]["mass"] > 0
+    inertial = ET.parse(u).getroot().find("link/inertial")
+    xyz = [float(v) for v in inertial.find("origin").get("xyz").split()]
+    np.testing.assert_allclose(xyz, est.com_B, rtol=1e-12)
+    assert float(inertial.find("inertia").get("ixx")) == pytest.approx(est.inertia_C[0, 0], rel=1e-12)
+
+
+def test_bag_bad_input_exit_2_with_one_line(capsys, logs, bags, tmp_path):
+    good_csv, bag = str(logs["main"]), str(bags["ros1"])
+    _bad(
+        capsys,
+        [bag, "--pose-topic", "/nope"],
+        "--pose-topic /nope: no such topic; the bag has /gnc/ctl/command",
+    )
+    _bad(capsys, [bag, "--wrench-topic", "/gnc/ekf"], "carries no wrench field")
+    _bad(capsys, [str(bags["generic"]), "--torque-about", "configured-com"], "needs an inertia topic")
+    garbage = tmp_path / "garbage.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 40)
+    _bad(capsys, [str(garbage)], "garbage.bag: cannot read the bag")
+    mcap = tmp_path / "garbage.mcap"
+    mcap.write_bytes(b"not an mcap file")
+    _bad(capsys, [str(mcap)], "garbage.mcap: cannot read the bag")
+    _bad(capsys, [str(tmp_path / "missing.bag")], "missing.bag: no such file")
+    _bad(capsys, [good_csv, "--pose-topic", "/gnc/ekf"], "--pose-topic: only for ROS bags")
+    _bad(capsys, [good_csv, "--time", "record"], "--time record: only for ROS bags")
+    _bad(capsys, [good_csv, "--torque-about", "configured-com"], "only for ROS bags")
+    _bad(capsys, [good_csv, "--torque-about", "1,2"], "--torque-about")
+    _bad(capsys, [good_csv, "--time", "wall"], "--time")
+    _bad(capsys, [good_csv, "--export", str(tmp_path / "p.json")], "--export")
+    _bad(capsys, [good_csv, "--export", str(tmp_path / "no" / "dir" / "p.yaml")], "--export")
+    _bad(capsys, [str(bags["ros1"]), "--method", "fd"], "needs the twist columns")
