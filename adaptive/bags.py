@@ -637,6 +637,11 @@ def write_bag(
             )
         )
         types[inertia_topic] = "geometry_msgs/msg/InertiaStamped"
+    if min(r[0] for r in records) < 0:
+        raise ValueError(
+            f"t0_ns: the stamps t0_ns + t must be non-negative nanoseconds, got t0_ns = {base_ns} with "
+            f"t from {float(min(log.t[0], cmd_t[0]))!r} s"
+        )
     records.sort(key=lambda r: (r[0], r[1]))
     _write_records(rb, Path(path), storage, store, types, records, embed_definitions)
 

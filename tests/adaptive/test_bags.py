@@ -374,3 +374,33 @@ def test_missing_extra_is_a_clear_error(tmp_path, sim_log, monkeypatch):
     monkeypatch.setitem(sys.modules, "rosbags", None)
     with pytest.raises(BagError, match=r"pip install 'freeflyer\[ros\]'"):
         read_bag(path)
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_the_same_asynchronous_log_as_csv_and_as_bag(tmp_path, sim_log, storage):
+    from adaptive.logs import read_log_csv, write_async_log_csv
+
+    alog = _async_log(sim_log, seed=3)
+    keep = np.ones(alog.n_samples, dtype=bool)
+    keep[[7, 8, 9, 30]] = False  # lost poses: one 4 h outage and one single loss
+    alog = validate_log_arrays(
+        alog.t[keep], alog.poses[keep], None, command_t=alog.command_t, command_wrenches=alog.command_wrenches
+    )
+    csv_path, bag_path = tmp_path / "a.csv", _bag_path(tmp_path, storage)
+    write_async_log_csv(csv_path, alog.t, alog.poses, alog.command_t, alog.command_wrenches)
+    write_bag(
+        bag_path,
+        alog,
+        storage=storage,
+        pose_topic="/p",
+        pose_type="nav_msgs/msg/Odometry",
+        wrench_topic="/w",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+        t0_ns=T0_NS,
+    )
+    a, b = read_log_csv(csv_path), read_bag(bag_path)
+    np.testing.assert_allclose(b.t, a.t, rtol=0, atol=1e-9)  # the bag's stamps are integer ns
+    np.testing.assert_allclose(b.command_t, a.command_t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.poses, a.poses, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(b.command_wrenches, a.command_wrenches)
+    assert len(a.gaps) == len(b.gaps) == 1 and a.gaps[0] == pytest.approx(b.gaps[0], abs=1e-9)
