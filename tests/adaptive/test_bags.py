@@ -73,6 +73,10 @@ def test_astrobee_bag_round_trip_with_the_torque_about_the_configured_com(tmp_pa
     assert np.abs(raw.command_wrenches[:, :3] - sim_log.wrenches[:, :3]).max() > 1e-3
     np.testing.assert_allclose(torque_about_B(raw.command_wrenches, COM), bag.command_wrenches, atol=1e-15)
     np.testing.assert_allclose(read_bag(path, torque_about=tuple(COM)).command_wrenches, bag.command_wrenches)
+    if storage != "ros1":  # the storage file alone (a bare .mcap / .db3) reads the same
+        (bare,) = path.glob("*.mcap" if storage == "mcap" else "*.db3")
+        assert is_bag(bare)
+        _assert_same_motion(read_bag(bare), sim_log)
 
 
 @pytest.mark.parametrize(
