@@ -225,14 +225,20 @@ def _result_json(run: EstimationRun, log: RobotLog, warnings: list[str]) -> dict
         "n_rows": final.n_rows,
         "t0": log.t0,
         "t0_ns": log.t0_ns,
-        "gaps": [[a, b] for a, b in log.gaps],
+        "gaps": [[float(a), float(b)] for a, b in _gaps(run, log)],
     }
 
 
-def _log_warnings(log: RobotLog) -> list[str]:
-    """The reader's notes and one line on the gaps (the estimator may add its own)."""
+def _gaps(run: EstimationRun, log: RobotLog) -> list[tuple[float, float]]:
+    """The gaps no row crosses: the estimator's when it reports them, else the log's."""
+    gaps = getattr(run, "gaps", None)
+    return list(log.gaps) if gaps is None else list(gaps)
+
+
+def _log_warnings(log: RobotLog, run: EstimationRun) -> list[str]:
+    """The reader's notes, and one line on the gaps unless the estimator's warnings list them."""
     out = list(log.warnings)
-    if log.gaps:
+    if log.gaps and getattr(run, "gaps", None) is None:
         kind = "missing rows" if log.synchronous else "pose outages"
         shown = ", ".join(f"{a:.6g}-{b:.6g} s" for a, b in log.gaps[:5])
         more = f" and {len(log.gaps) - 5} more" if len(log.gaps) > 5 else ""
@@ -348,7 +354,7 @@ def run_cli(argv: Sequence[str] | None) -> int:
             raise BadInput(str(exc)) from None
         except OSError as exc:
             raise BadInput(f"--export {path}: cannot write ({exc.strerror or exc})") from None
-    warnings = _log_warnings(log) + list(run.warnings)
+    warnings = _log_warnings(log, run) + list(run.warnings)
     if args.json:
         out = _result_json(run, log, warnings)
         _check_finite_json(out)
