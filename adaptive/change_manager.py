@@ -13,7 +13,6 @@ builds results: its methods say what the estimator should return (:data:`FIT`, :
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -195,6 +194,12 @@ class ChangeManager:
         self.recent.clear()
         self.pre_excursion = None
 
+    def _row_time(self, t: float) -> float:
+        """Node time [s] of the block the stencil completed at (stream) time t: ``t − lag·h`` while
+        the steps are uniform, the node's recorded time otherwise."""
+        st = self.stencil
+        return t - self.node_lag * self.h if st.irregular_from is None else st.node_time()
+
     def _bankable(self) -> Fit | None:
         return self.fit.copy() if self.recall_fits and self.fit.excited else None
 
@@ -211,13 +216,13 @@ class ChangeManager:
         a, b = self.span
         d = self.delay
         h = self.h
-        t0 = self.stencil.t0
+        st = self.stencil
         t_c = self.declared[0]
-        if not t0 + (node + b + 1 + d) * h > t_c + 1e-9 * h:
+        if not st.time_of(node + b + 1 + d) > t_c + 1e-9 * h:
             return None
         self.declared.popleft()
         # the first node whose stencil (poses from node − a − d on) starts at or after t_c
-        first_clean = math.ceil((t_c - t0) / h - 1e-9) + a + d
+        first_clean = st.first_index_at(t_c) + a + d
         event = ChangeEvent(
             t_detected=t + d * h,
             t_change=t_c,
@@ -242,7 +247,7 @@ class ChangeManager:
         det = self.detector
         assert det is not None
         st = self.stencil
-        node_t = st.t0 + node * self.h
+        node_t = st.time_of(node)
         H, T = st.block_H, st.block_T
         # the rows' signal power (mean square of T̄ per row, with forgetting): the model-error floor
         lam = self.forgetting
@@ -296,8 +301,8 @@ class ChangeManager:
         d = self.delay
         event = ChangeEvent(
             t_detected=t + d * self.h,  # t is the (delayed) time of the smoothed stream
-            t_change=st.t0 + (k_f + b + d) * self.h,
-            t_first_failure=st.t0 + k_f * self.h,
+            t_change=st.time_of(k_f + b + d),
+            t_first_failure=st.time_of(k_f),
             statistics=tuple(det.run),
             n_held_out=len(det.run),
         )
@@ -323,8 +328,8 @@ class ChangeManager:
         d = self.delay
         event = ChangeEvent(
             t_detected=t + d * self.h,
-            t_change=st.t0 + (k_f + b + d) * self.h,
-            t_first_failure=st.t0 + k_f * self.h,
+            t_change=st.time_of(k_f + b + d),
+            t_first_failure=st.time_of(k_f),
             statistics=tuple(det.excursion),
             n_held_out=0,
             test="cusum",
@@ -406,5 +411,5 @@ class ChangeManager:
             f"is resumed ({RECALL_BLOCKS} new blocks, mean normalised innovation {mean:.3g})"
         )
         if self.keep_rows:
-            self.rows.append((t - self.node_lag * self.h, H.copy(), T.copy()))
+            self.rows.append((self._row_time(t), H.copy(), T.copy()))
         return True

@@ -60,14 +60,25 @@ from adaptive.results import (
 )
 from adaptive.smoothing.auto import FirstFit, auto_max_window, auto_smooth_samples
 from adaptive.smoothing_frontend import SmoothingFrontEnd, validate_smooth
-from adaptive.stencil import NODE_LAG, Stencil, row_noise_inflation
+from adaptive.stencil import (
+    GAP_FACTOR_ASYNC,
+    GAP_FACTOR_SYNC,
+    NODE_LAG,
+    TIME_STEP_RTOL,
+    Stencil,
+    row_noise_inflation,
+)
+from adaptive.streams import ASYNC, SYNC, StreamInput
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "CONSISTENCY_MODES",
+    "GAP_FACTOR_ASYNC",
+    "GAP_FACTOR_SYNC",
     "METHODS",
     "SDP_SOLVERS",
+    "TIME_STEP_RTOL",
     "ChangeEvent",
     "DetectorStatistics",
     "EstimateResult",
@@ -86,8 +97,6 @@ __all__ = [
 
 #: Regressor methods: Richardson DQVI4 (default), DQVI, FD forward (needs twists).
 METHODS = ("dqvi4", "dqvi", "fd")
-#: Relative tolerance on each time step ``t_k − t_{k−1}`` against ``h`` (same as the log reader).
-TIME_STEP_RTOL = 1e-4
 _F64 = np.dtype(np.float64)
 
 
@@ -108,13 +117,29 @@ def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
     return values
 
 
+def _pose_list(pose: ArrayLike) -> list[float]:
+    """A validated pose ``[p_I, q_IB]`` (7,) as a list, the quaternion normalised (ValueError if its
+    norm is off by more than ``QUAT_NORM_TOL``)."""
+    p = _sample_list(pose, 7, "pose")
+    qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+    if abs(qn - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(
+            f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
+            f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
+        )
+    if qn != 1.0:
+        p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
+    return p
+
+
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
     """Validated constructor options (ValueError naming the argument and the expected form)."""
     if o["method"] not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {o['method']!r}")
-    h = o["h"] = float(o["h"])
-    if not (math.isfinite(h) and h > 0.0):
-        raise ValueError(f"h: expected a positive sample period in seconds, got {h!r}")
+    if o["h"] is not None:
+        h = o["h"] = float(o["h"])
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"h: expected a positive sample period in seconds or None, got {h!r}")
     lam = o["forgetting"] = float(o["forgetting"])
     if not (0.0 < lam <= 1.0):
         raise ValueError(f"forgetting: expected a factor lambda in (0, 1], got {lam!r}")
@@ -260,7 +285,8 @@ class OnlineEstimator:
         sdp_solver: str = "auto",
     ) -> None:
         o = _check_options(dict(locals()))
-        self.method, self.h, self.forgetting = o["method"], o["h"], o["forgetting"]
+        self.method, self.forgetting = o["method"], o["forgetting"]
+        self.h: float | None = o["h"]
         self.consistency, self.sdp_solver, self.eps = o["consistency"], sdp_solver, o["eps"]
         self.detect_changes, self.smooth, self.instruments = (
             bool(detect_changes),
@@ -275,6 +301,13 @@ class OnlineEstimator:
             self.prior = InertialParameters.coerce(prior, "prior")
             if self.consistency != "none":
                 self.prior.require_consistent("prior")
+        self._options = (change_threshold, change_confirm, change_cusum, change_relative_floor, sdp_solver)
+        self._input = StreamInput()
+        self._build(0.05 if self.h is None else self.h)
+
+    def _build(self, h: float) -> None:
+        """The collaborators for the typical step h [s] (again once ``h=None`` has found it)."""
+        change_threshold, change_confirm, change_cusum, change_relative_floor, sdp_solver = self._options
         prior_pi = None if self.prior is None else self.prior.pi
         detector = (
             ResidualChangeDetector(
@@ -288,13 +321,15 @@ class OnlineEstimator:
         )
         iv_memory = None  # the lag plus twice the largest smoothing delay
         if self.instruments is not None:
-            widest = self.smooth if isinstance(self.smooth, int) else auto_max_window(self.h)
+            widest = self.smooth if isinstance(self.smooth, int) else auto_max_window(h)
             iv_memory = self.instruments + 2 * (widest // 2) + 1
-        self._stencil = Stencil(self.method, self.h, self.max_step_rotation_rad)
+        gap = None if self._input.mode != ASYNC else GAP_FACTOR_ASYNC * h
+        self._stencil = Stencil(self.method, h, self.max_step_rotation_rad, gap)
+        self._tol = TIME_STEP_RTOL * h
         com = None if self.prior is None else float(np.linalg.norm(self.prior.com_B))
-        self._front = SmoothingFrontEnd(self.smooth, self.method, self.h, prior_pi, com)
+        self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com)
         self._changes = ChangeManager(
-            self.method, self.h, self.forgetting, detector, self.recall_fits, self.keep_rows,
+            self.method, h, self.forgetting, detector, self.recall_fits, self.keep_rows,
             self.instruments, iv_memory, self._stencil, self._front,
         )  # fmt: skip
         self._solver = ConsistentSolve(
@@ -303,6 +338,7 @@ class OnlineEstimator:
         )  # fmt: skip
         self._n_raw = 0  # samples received
         self._t_prev: float | None = None
+        self._last_sample: tuple[Any, ...] | None = None
         self._latest = self._solver.fallback(self._changes.fit, None, Status.WARMING_UP, (), 0)
 
     # ------------------------------------------------------------------ state
@@ -318,6 +354,9 @@ class OnlineEstimator:
             self._stencil.clear_records()
         self._stencil.clear()
         self._front.clear()
+        if not replay:
+            self._input.clear()
+            self._last_sample = None
         self._n_raw, self._t_prev = (n_raw, t_prev) if replay else (0, None)
         t = t_prev if replay else self._latest.t
         self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), self._n_raw)
@@ -345,40 +384,166 @@ class OnlineEstimator:
     def update(
         self, t: float, pose: ArrayLike, wrench_B: ArrayLike, twist_B: ArrayLike | None = None
     ) -> EstimateResult:
-        """Add the sample at time ``t`` [s]: ``pose = [p_I, q_IB]`` (7,), the commanded body wrench
-        ``[τ_B; F_B]`` (6,) held over ``[t, t + h)`` and optionally the body twist ``[ω_B; v_B]`` (6,).
+        """Add the synchronous sample at time ``t`` [s]: ``pose = [p_I, q_IB]`` (7,), the commanded
+        body wrench ``[τ_B; F_B]`` (6,) held from t until the next sample, and optionally the body
+        twist ``[ω_B; v_B]`` (6,).  The same rows as ``add_pose(t, pose, twist_B)`` followed by
+        ``add_command(t, wrench_B)``, but a step longer than ``GAP_FACTOR_SYNC`` typical steps is a
+        missing row (its command is unknown: no stencil crosses it; :attr:`gaps`).
 
-        Returns the new :class:`EstimateResult`.  Raises ValueError (state unchanged) for a bad
-        shape, a non-finite value, a quaternion norm off by more than ``QUAT_NORM_TOL``, a missing
-        twist for ``method="fd"``, or a time that does not follow the previous one by ``h``.
+        Any increasing ``t``: steps within ``TIME_STEP_RTOL`` of h use the precomputed uniform rows,
+        others the variable-step rows (docs/irregular.md#variable-step-rows).  A repeated stamp drops
+        the sample (exact duplicates counted in :attr:`n_duplicates`, a different sample ignored with
+        a :class:`~adaptive.results.DuplicateSampleWarning`).  Returns the new
+        :class:`EstimateResult`.  Raises ValueError (state unchanged) for a bad shape, a non-finite
+        value, a quaternion norm off by more than ``QUAT_NORM_TOL``, a missing twist for
+        ``method="fd"``, time going backwards, or a non-uniform step while poses are smoothed.
         """
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
-        if self._t_prev is not None and not abs(t - self._t_prev - self.h) <= TIME_STEP_RTOL * self.h:
-            raise ValueError(
-                f"t: expected {self._t_prev + self.h!r} (previous t + h = {self.h!r} s, relative "
-                f"tolerance {TIME_STEP_RTOL:g}), got {t!r}: samples must be uniform in time"
-            )
-        p = _sample_list(pose, 7, "pose")
-        qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
-        if abs(qn - 1.0) > QUAT_NORM_TOL:
-            raise ValueError(
-                f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
-                f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
-            )
-        if qn != 1.0:
-            p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
+        p = _pose_list(pose)
         wrench = _sample_list(wrench_B, 6, "wrench_B")  # a list: a copy of the caller's values
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
+        if self._input.mode is not SYNC:
+            self._input.set_mode(SYNC)
+        if self.h is None:
+            return self._before_h(t, "update", (t, p, wrench, twist))
+        t_prev = self._t_prev
+        notice = None
+        if t_prev is not None and not abs(t - t_prev - self.h) <= self._tol:
+            if t <= t_prev:
+                return self._repeated(t, t_prev, (p, wrench, twist), self._last_sample, "sample")
+            notice = self._irregular_step(t)
         # ---- accepted
         self._t_prev = t
+        self._last_sample = (p, wrench, twist)
         self._n_raw += 1
         if self._front.state is None:
-            return self._ingest(t, p, wrench, twist, t)
-        return self._front.push(self, t, p, wrench, twist)
+            result = self._ingest(t, p, wrench, twist, t)
+        else:
+            result = self._front.push(self, t, p, wrench, twist)
+        return result if notice is None else self._publish(result, notice)
+
+    def add_command(self, t: float, wrench_B: ArrayLike) -> EstimateResult:
+        """Asynchronous streams: the command ``[τ_B; F_B]`` (6,) stamped ``t`` [s], held until the next
+        command.  Commands and poses come in merged time order (a command and a pose at one stamp in
+        either order).  No row is formed before the first command; a switch inside a pose interval
+        is integrated exactly (docs/irregular.md#node-impulse).  Returns the latest result."""
+        t = float(t)
+        wrench = _sample_list(wrench_B, 6, "wrench_B")
+        inp = self._input
+        inp.check_order(t)
+        inp.set_mode(ASYNC)
+        if self.h is None:
+            return self._before_h(t, "command", (t, wrench))
+        if inp.last_command is not None and t == inp.last_command[0]:
+            inp.repeated(t, wrench, inp.last_command[1], "command")
+            return self._latest
+        inp.accept_command(t, wrench)
+        return self._latest
+
+    def add_pose(self, t: float, pose: ArrayLike, twist_B: ArrayLike | None = None) -> EstimateResult:
+        """Asynchronous streams: the pose ``[p_I, q_IB]`` (7,) sampled at ``t`` [s] (and optionally the
+        body twist ``[ω_B; v_B]``).  Completes the rows of the pose stencils that end here; a pose
+        interval longer than ``GAP_FACTOR_ASYNC`` typical steps is an outage (no row crosses it; the
+        commands around it stay known; :attr:`gaps`).  Poses are taken as given (``smooth="auto"``
+        turns smoothing off; a smoothing window is a ValueError).  Returns the new result."""
+        t = float(t)
+        p = _pose_list(pose)
+        twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
+        if twist is None and self.method == "fd":
+            raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
+        inp = self._input
+        inp.check_order(t)
+        if inp.mode is None and self._front.state == "on":
+            raise ValueError(
+                f"smooth: the asynchronous API takes poses as given; smooth={self.smooth!r} needs "
+                "synchronous uniform samples (use update(), or smooth='none')"
+            )
+        inp.set_mode(ASYNC)
+        if self.h is None:
+            return self._before_h(t, "pose", (t, p, twist))
+        if self._stencil.max_gap != GAP_FACTOR_ASYNC * self.h:
+            self._stencil.max_gap = GAP_FACTOR_ASYNC * self.h
+        if inp.t_pose is not None and t == inp.t_pose:
+            return self._repeated(t, t, (p, twist), inp.last, "pose")
+        notice = None
+        if self._front.state == "pending":
+            notice = self._smoothing_off(t, "asynchronous streams: poses as given")
+        inp.accept_pose(t, (p, twist))
+        self._t_prev = t
+        self._n_raw += 1
+        self._stencil.set_interval(*inp.hold.pose(t))
+        result = self._ingest(t, p, None, twist, t)
+        return result if notice is None else self._publish(result, notice)
+
+    def _repeated(self, t: float, t_prev: float, sample: Any, last: Any, what: str) -> EstimateResult:
+        """A sample at or before the previous stamp: backwards is a ValueError, a repeat is dropped."""
+        if t < t_prev:
+            raise ValueError(
+                f"t: time went backwards ({t!r} s after {t_prev!r} s); samples must come in increasing "
+                "time order"
+            )
+        self._input.repeated(t, sample, last, what)
+        return self._latest
+
+    def _irregular_step(self, t: float) -> str | None:
+        """A synchronous step that is not uniform: smoothing goes off while it is deciding
+        (returns the message) and may not run (ValueError); the stencil forms variable-step rows."""
+        front = self._front
+        if front.state == "on":
+            raise ValueError(
+                f"t: a step of {t - self._t_prev:.6g} s after t = {self._t_prev:.6g} s (h = {self.h:.6g} s): "  # type: ignore[operator]
+                f"pose smoothing (window {front.window}) needs uniform steps; use smooth='none' or "
+                "'auto' (which turns it off on irregular steps)"
+            )
+        if front.state == "pending":
+            return self._smoothing_off(t, "the steps are not uniform: poses as given")
+        return None
+
+    def _smoothing_off(self, t: float, reason: str) -> str:
+        """End a pending ``smooth="auto"`` decision with no smoothing (the fit already holds the
+        samples as given); the message."""
+        front = self._front
+        message = f"smooth='auto' at t = {t:.6g} s: {reason} (smoothing off)"
+        front.buffer = []
+        front.set_window(None)
+        front.messages.append(message)
+        return message
+
+    def _before_h(self, t: float, kind: str, args: tuple[Any, ...]) -> EstimateResult:
+        """``h=None``: buffer the event until the typical step is known, then build and replay."""
+        inp = self._input
+        if kind != "command":
+            t_last = inp.pending_pose_times[-1] if inp.pending_pose_times else None
+            if t_last is not None and t < t_last:
+                raise ValueError(
+                    f"t: time went backwards ({t!r} s after {t_last!r} s); samples must come in "
+                    "increasing time order"
+                )
+        inp.pending.append((kind, args))
+        h = inp.typical_step(t) if kind != "command" else None
+        if h is None:
+            self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), 0)
+            return self._latest
+        events, inp.pending = inp.pending, []
+        mode = inp.mode
+        self.h = h
+        inp.mode = None
+        self._build(h)
+        self._input = StreamInput()
+        result = self._latest
+        for kind_i, a in events:
+            if kind_i == "update":
+                result = self.update(*a)
+            elif kind_i == "pose":
+                result = self.add_pose(*a)
+            else:
+                result = self.add_command(*a)
+        assert self._input.mode in (mode, None)
+        return result
 
     def _ingest(
         self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, t_out: float
@@ -429,7 +594,8 @@ class OnlineEstimator:
             if fit.iv is not None:
                 fit.iv.add(st.block_H, st.block_T, cm.iv_lag)
             if self.keep_rows:
-                cm.rows.append((t - NODE_LAG[self.method] * self.h, st.block_H.copy(), st.block_T.copy()))
+                t_node = t - NODE_LAG[self.method] * self.h if st.irregular_from is None else st.node_time()  # type: ignore[operator]
+                cm.rows.append((t_node, st.block_H.copy(), st.block_T.copy()))
             self._latest = self._solver.solve(  # (not via _solve: one call less in the hot path)
                 fit, t, messages, self._n_raw, st.n, self._latest.excitation_rcond, t_out
             )
@@ -564,6 +730,22 @@ class OnlineEstimator:
     def n_rejected_steps(self) -> int:
         """All rejected steps (also those no longer in :attr:`rejected_steps`)."""
         return self._stencil.n_rejected_steps
+
+    @property
+    def gaps(self) -> list[tuple[float, float]]:
+        """Gaps ``(t_start, t_end)`` [s] that no row crosses: steps longer than ``GAP_FACTOR_SYNC``
+        (``update``) or ``GAP_FACTOR_ASYNC`` (``add_pose``) typical steps (the most recent 10,000)."""
+        return list(self._stencil.gaps)
+
+    @property
+    def n_duplicates(self) -> int:
+        """Exact duplicate samples or commands dropped (a repeated stamp with the same values)."""
+        return self._input.n_duplicates
+
+    @property
+    def n_conflicting(self) -> int:
+        """Samples or commands ignored because they repeated an earlier stamp with other values."""
+        return self._input.n_conflicting
 
     @property
     def smoothing_window(self) -> int | None:

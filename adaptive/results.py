@@ -22,7 +22,9 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "DetectorStatistics",
+    "DuplicateSampleWarning",
     "EstimateResult",
+    "GapWarning",
     "RejectedStep",
     "RejectedStepWarning",
     "SolverStats",
@@ -51,6 +53,14 @@ class Status(str, Enum):
 
 class RejectedStepWarning(UserWarning):
     """A sample step rotated too far to be represented or fitted; its rows were not formed."""
+
+
+class GapWarning(UserWarning):
+    """A gap in the samples (a missing row, a pose outage): no row crosses it, the fit goes on."""
+
+
+class DuplicateSampleWarning(UserWarning):
+    """A sample repeated a time stamp: an exact duplicate was dropped, a different one ignored."""
 
 
 @dataclass(frozen=True)

@@ -37,20 +37,34 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive.irregular_stencil import dqvi4_coefficients, dqvi_coefficients
 from adaptive.regressors import dqvi_half_blocks
-from adaptive.results import RejectedStep, RejectedStepWarning
+from adaptive.results import GapWarning, RejectedStep, RejectedStepWarning
 from adaptive.rigid_body import newton_euler_regressor
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "FIRST_ROW_SAMPLE",
+    "GAP_FACTOR_ASYNC",
+    "GAP_FACTOR_SYNC",
     "MAX_REJECTED_RECORDS",
     "NODE_LAG",
     "STENCIL_SPAN",
+    "TIME_STEP_RTOL",
     "Stencil",
     "row_noise_inflation",
 ]
+
+#: Relative tolerance on a step ``t_{j+1} − t_j`` against ``h`` within which it counts as uniform (the
+#: precomputed uniform rows are used; same tolerance as the log reader).
+TIME_STEP_RTOL = 1e-4
+#: A step longer than this many typical steps is a gap: in synchronous data a missing row (the
+#: command there is unknown), in asynchronous streams a pose outage (docs/irregular.md#variable-step-rows).
+GAP_FACTOR_SYNC = 1.5
+GAP_FACTOR_ASYNC = 3.0
+#: Times kept for :meth:`Stencil.time_of` once the steps are not uniform.
+_HISTORY = 256
 
 #: Rejected-step records kept (memory stays bounded on endless streams; older ones are counted).
 MAX_REJECTED_RECORDS = 10_000
@@ -235,6 +249,10 @@ def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
 
 
 _ZERO8 = [0.0] * 8
+_ZERO6 = [0.0] * 6
+#: ``U(f) = _A_U p(f)``, ``V(f) = _A_V p(f)`` (flattened 6 × 10) for the products p of _DQVI_UV.
+_A_U = np.ascontiguousarray(_DQVI_UV.A[:60])
+_A_V = np.ascontiguousarray(_DQVI_UV.A[60:])
 
 
 def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
@@ -271,19 +289,31 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[flo
 
 
 class Stencil:
-    """The sample history of one stream: rings of the last poses and twists, the validity of the
-    last steps, and the shift register of per-sample products (:data:`_REGISTER`).
+    """The sample history of one stream: rings of the last poses and twists, the validity and length
+    of the last steps, the held wrench of the last intervals, and the shift register of per-sample
+    products (:data:`_REGISTER`).
 
     :meth:`push` takes one validated sample and returns the block ``[H̄ | T̄]`` (6 × 11, a view
     reused at the next push: copy it to keep it) of the node it completes, or None.  After a push,
     :attr:`node` is the node index of the block and :attr:`missed` tells whether a sample that
     should have completed a block did not (a rejected step in its stencil).
+
+    Steps.  A step within ``TIME_STEP_RTOL`` of ``h`` with one wrench held over it is *uniform*; a
+    block whose steps are all uniform is the precomputed product with the matrices cached per
+    (method, h).  Any other block is the variable-step row (:mod:`adaptive.irregular_stencil`,
+    docs/irregular.md#variable-step-rows); FD's difference quotient uses each step's own length.
+    A step longer than ``max_gap`` [s] is a gap (:attr:`gaps`, a :class:`GapWarning` each): no
+    block crosses it, and the blocks after it are formed as usual.
     """
 
-    def __init__(self, method: str, h: float, max_step_rotation_rad: float) -> None:
+    def __init__(
+        self, method: str, h: float, max_step_rotation_rad: float, max_gap: float | None = None
+    ) -> None:
         self.method = method
         self.h = h
         self.max_step_rotation_rad = max_step_rotation_rad
+        self.max_gap = GAP_FACTOR_SYNC * h if max_gap is None else max_gap
+        self._tol = TIME_STEP_RTOL * h
         self._lag = NODE_LAG[method]
         self._first_row = FIRST_ROW_SAMPLE[method]
         n_slots, width = _REGISTER[method]
@@ -296,6 +326,9 @@ class Stencil:
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
         self.n_rejected_steps = 0
+        #: gaps ``(t_start, t_end)`` [s] (at most MAX_REJECTED_RECORDS) and the count of all
+        self.gaps: deque[tuple[float, float]] = deque(maxlen=MAX_REJECTED_RECORDS)
+        self.n_gaps = 0
         self.clear()
 
     def clear(self) -> None:
@@ -307,15 +340,25 @@ class Stencil:
         # rings indexed by sample number modulo their length (plain lists: the hot path)
         self._poses: list[list[float] | None] = [None] * 3
         self._twists: list[list[float] | None] = [None] * 2
-        self._step_ok = [False] * 4  # validity of step k → k+1, stored at k
+        self._step_ok = [0] * 4  # step k → k+1, stored at k: 2 uniform, 1 valid, 0 rejected or gap
+        #: interval k: (length [s], mean wrench, first moment or None when held: W/2), stored at k
+        self._intervals: list[tuple[float, list[float], list[float] | None] | None] = [None] * 4
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
+        self._first_pending: list[float] | None = None
+        self._t_last = 0.0
         self._in_rejected_run = False
+        self._quiet_until = -1  # after a gap: samples that complete no block are not "missed"
+        #: the sample from which the times are not uniform (None: all uniform so far), and their ring
+        self.irregular_from: int | None = None
+        self._history = [0.0] * _HISTORY
         self._register.fill(0.0)
 
     def clear_records(self) -> None:
-        """Forget the rejected-step records."""
+        """Forget the rejected-step and gap records."""
         self.rejected_steps.clear()
         self.n_rejected_steps = 0
+        self.gaps.clear()
+        self.n_gaps = 0
 
     def _make_views(self) -> None:
         """The hot path's views into the register and the block, and the shared block matrices
@@ -337,68 +380,197 @@ class Stencil:
         self.__dict__.update(state)
         self._make_views()
 
+    # ------------------------------------------------------------------ times
+    def time_of(self, i: int) -> float:
+        """Time [s] of sample ``i`` of this stream: ``t0 + i h`` while the steps are uniform, the
+        recorded time for the last samples otherwise (extrapolated by ``h`` beyond them)."""
+        start = self.irregular_from
+        if start is None or i < start:
+            return self.t0 + i * self.h
+        last = self.n - 1
+        if i > last:
+            return self._t_last + (i - last) * self.h
+        if last - i >= _HISTORY:
+            i = last - _HISTORY + 1
+        return self._history[i % _HISTORY]
+
+    def first_index_at(self, t: float) -> int:
+        """Index of the first sample at or after ``t`` [s] (up to 1e-9 h; beyond the newest sample:
+        extrapolated by h)."""
+        if self.irregular_from is None or t < self.time_of(self.irregular_from):
+            return math.ceil((t - self.t0) / self.h - 1e-9)
+        i = max(self.irregular_from, self.n - _HISTORY)
+        while i < self.n and self.time_of(i) < t - 1e-9 * self.h:
+            i += 1
+        if i == self.n:
+            return self.n - 1 + math.ceil((t - self._t_last) / self.h - 1e-9)
+        return i
+
+    def set_interval(self, mean: list[float] | None, first: list[float] | None) -> None:
+        """Asynchronous streams: the wrench of the pose interval that the next :meth:`push` closes,
+        as its mean and first moment (docs/irregular.md#node-impulse; ``first`` None: one wrench
+        held over the whole interval, first = mean/2; ``mean`` None: unknown, before the first
+        command).  Call :meth:`push` with ``wrench=None`` next."""
+        self._w_pending = mean
+        self._first_pending = first
+
+    # ------------------------------------------------------------------ push
     def push(
-        self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, messages: list[str]
+        self,
+        t: float,
+        p: list[float],
+        wrench: list[float] | None,
+        twist: list[float] | None,
+        messages: list[str],
     ) -> FloatArray | None:
-        """Add sample ``(t, pose p, wrench, twist)`` (validated lists); the completed block or None."""
+        """Add sample ``(t, pose p, wrench, twist)`` (validated lists; ``wrench`` held from t on, or
+        None after :meth:`set_interval`); the completed block or None."""
         j = self.n
         self.n = j + 1
         poses, twists, step_ok = self._poses, self._twists, self._step_ok
         poses[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
+        first_prev, self._first_pending = self._first_pending, None
         if j == 0:
-            self.t0 = t
+            self.t0 = self._t_last = t
             self.missed = False
             return None
+        dt = t - self._t_last
+        self._t_last = t
+        uniform = abs(dt - self.h) <= self._tol
+        if not uniform and self.irregular_from is None:
+            self.irregular_from = j - 1
+            self._history[(j - 1) % _HISTORY] = t - dt
+        if self.irregular_from is not None:
+            self._history[j % _HISTORY] = t
         z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
         twist_prev = twists[(j - 1) % 2]
-        if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
-            ok = True  # fast path of _check_step
+        if (
+            angle <= self.max_step_rotation_rad
+            and (twist is None or twist_prev is None)
+            and dt <= self.max_gap
+            and w_prev is not None
+        ):
+            ok = 2 if uniform and first_prev is None else 1  # fast path of _check_step
             self._in_rejected_run = False
         else:
-            ok = self._check_step(t - self.h, t, angle, twist_prev, twist, messages)
+            t_a = t - self.h if uniform else t - dt
+            held, known = first_prev is None, w_prev is not None
+            ok = self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages)
+            if w_prev is None:
+                w_prev = _ZERO6
+                self._quiet_until = j + 4
+        self._intervals[(j - 1) % 4] = (dt, w_prev, first_prev)
         step_ok[(j - 1) % 4] = ok
         method = self.method
+        fast = ok == 2
         if method == "fd":
-            inv_h = 1.0 / self.h
+            inv_h = 1.0 / self.h if uniform else 1.0 / dt
             u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
             complete = ok
+            fast = True  # the FD matrix does not depend on the step
         elif method == "dqvi":
             u = z_f
             # node k = j − 1: steps k−1, k
-            complete = j >= 2 and ok and step_ok[(j - 2) % 4]
+            prev = step_ok[(j - 2) % 4]
+            complete = j >= 2 and ok and prev
+            fast = fast and prev == 2
         else:
             z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
             u = z_f + z_g
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
-            complete = j >= 4 and ok and step_ok[(j - 2) % 4] and step_ok[(j - 3) % 4] and step_ok[j % 4]
+            s2, s3, s4 = step_ok[(j - 2) % 4], step_ok[(j - 3) % 4], step_ok[j % 4]
+            complete = j >= 4 and ok and s2 and s3 and s4
+            fast = fast and s2 == 2 and s3 == 2 and s4 == 2
         # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
         u_arr = self._u
         u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
         np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
         if complete:
-            self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
+            if fast:
+                self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
+            elif method == "dqvi":
+                self._dqvi_block(j)
+            else:
+                self._dqvi4_block(j)
             self.node = j - self._lag
             return self.block
-        self.missed = not ok or j >= self._first_row
+        self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
         return None
+
+    # ------------------------------------------------------------------ variable-step blocks
+    def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
+        """``(h_k, first_k, rest_k)`` of interval k (docs/irregular.md#node-impulse)."""
+        h, mean, first = self._intervals[k % 4]  # type: ignore[misc]
+        if first is None:
+            half = [0.5 * w for w in mean]
+            return h, half, half
+        return h, first, [m - f for m, f in zip(mean, first, strict=True)]
+
+    def node_time(self) -> float:
+        """Time [s] of the node of the block the last push completed."""
+        return self.time_of(self.node)
+
+    def _dqvi_block(self, j: int) -> None:
+        """Variable-step DQVI block at node k = j − 1 into :attr:`block`."""
+        h0, first0, _ = self._moments(j - 2)
+        h1, _, rest1 = self._moments(j - 1)
+        reg = self._register
+        U = _A_U @ reg[j % 2, :_NP_DQVI]  # U(f_k)
+        V = _A_V @ reg[(j - 1) % 2, :_NP_DQVI]  # V(f_{k−1})
+        rho = (h0 - h1) / (h0 + h1)
+        H = (2.0 / (h0 * h1)) * ((U - V) + rho * (U + V))
+        self.block_H[:] = H.reshape(6, 10)
+        _, _, c_first, c_rest = dqvi_coefficients(h0, h1)
+        self.block_T[:] = [c_first * a + c_rest * b for a, b in zip(first0, rest1, strict=True)]
+
+    def _dqvi4_block(self, j: int) -> None:
+        """Step-ratio DQVI4 block at node k = j − 2 into :attr:`block` (irregular_stencil)."""
+        m = [self._moments(i) for i in range(j - 4, j)]
+        af, ag, bf, bg, T = dqvi4_coefficients([x[0] for x in m], [(x[1], x[2]) for x in m])
+        reg, P = self._register, _NP_DQVI
+        s_fk, s_gk, s_b = (j - 1) % 4, j % 4, (j - 2) % 4  # slots of f_k; g_k; f_{k−1} and g_{k−2}
+        U = _A_U @ (af * reg[s_fk, :P] + ag * reg[s_gk, P : 2 * P])
+        V = _A_V @ (bf * reg[s_b, :P] + bg * reg[s_b, P : 2 * P])
+        self.block_H[:] = (U - V).reshape(6, 10)
+        self.block_T[:] = T
 
     def _check_step(
         self,
         t_a: float,
         t_b: float,
+        dt: float,
+        uniform: bool,
+        held: bool,
         angle: float,
         twist_a: list[float] | None,
         twist_b: list[float] | None,
+        known: bool,
         messages: list[str],
-    ) -> bool:
+    ) -> int:
+        """The step's code for the ring (2 uniform, 1 valid, 0 not usable), recording rejections
+        and gaps."""
+        if not known:  # before the first command: no row, nothing to report
+            return 0
+        if dt > self.max_gap:
+            self.gaps.append((t_a, t_b))
+            self.n_gaps += 1
+            self._quiet_until = self.n - 1 + 4
+            msg = (
+                f"gap t = {t_a:.6g} .. {t_b:.6g} s (step {dt:.4g} s > {self.max_gap:.4g} s); "
+                "no row crosses it"
+            )
+            messages.append(msg)
+            warnings.warn(msg, GapWarning, stacklevel=4)
+            return 0
         omega_h = None
         if twist_a is not None and twist_b is not None:
             ax, ay, az = twist_a[:3]
             bx, by, bz = twist_b[:3]
-            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+            step = self.h if uniform else dt
+            omega_h = step * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
         limit = self.max_step_rotation_rad
         reason = None
         if omega_h is not None and omega_h > math.pi:
@@ -409,7 +581,7 @@ class Stencil:
             reason = f"rotation per sample {angle:.3g} rad > max_step_rotation_rad = {limit:g}"
         if reason is None:
             self._in_rejected_run = False
-            return True
+            return 2 if uniform and held else 1
         self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
         self.n_rejected_steps += 1
         msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
@@ -417,4 +589,4 @@ class Stencil:
         if not self._in_rejected_run:
             warnings.warn(msg, RejectedStepWarning, stacklevel=4)
         self._in_rejected_run = True
-        return False
+        return 0

@@ -30,6 +30,7 @@ from adaptive.inertia import InertialParameters, group_errors
 from adaptive.information import cramer_rao_bound, predicted_group_errors
 from adaptive.logs import RobotLog
 from adaptive.regressors import dqvi4_regressor, dqvi_regressor, fd_regressor
+from adaptive.results import DuplicateSampleWarning
 from adaptive.rigid_body import G_matrix
 from adaptive.robots import PAPER_MAIN, PAPER_SET_III
 from adaptive.signals import paper_excitation, paper_noise
@@ -483,8 +484,7 @@ def test_bad_samples_raise_and_leave_the_state_unchanged(main_log):
         ((t_next, log.poses[10], log.wrenches[10][:5]), r"wrench_B: expected shape \(6,\)"),
         ((t_next, log.poses[10], nan_w), "wrench_B: expected finite"),
         ((t_next, bad_q, log.wrenches[10]), "quaternion q_IB = pose"),
-        ((t_next + 0.01, log.poses[10], log.wrenches[10]), "uniform in time"),
-        ((log.t[9], log.poses[10], log.wrenches[10]), "uniform in time"),
+        ((log.t[8], log.poses[10], log.wrenches[10]), "t: time went backwards"),
         ((float("inf"), log.poses[10], log.wrenches[10]), "t: expected a finite time"),
     ]
     for args, match in cases:
@@ -493,6 +493,10 @@ def test_bad_samples_raise_and_leave_the_state_unchanged(main_log):
         assert est.n_samples == 10 and est.estimate is before
     with pytest.raises(ValueError, match=r"twist_B: expected shape \(6,\)"):
         est.update(t_next, log.poses[10], log.wrenches[10], np.zeros(3))
+    # a repeated stamp is not an error: the first sample is kept (docs/contracts.md#robot-logs)
+    with pytest.warns(DuplicateSampleWarning, match="the first is kept"):
+        assert est.update(log.t[9], log.poses[10], log.wrenches[10]) is before
+    assert est.n_samples == 10 and est.n_conflicting == 1
     est.update(t_next, log.poses[10], log.wrenches[10])  # the stream continues
     assert est.n_samples == 11
     fd = OnlineEstimator("fd", H)
