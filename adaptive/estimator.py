@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -45,12 +44,14 @@ from adaptive.changes import (
     ResidualChangeDetector,
 )
 from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, ConsistentSolve, consistency_mode
-from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
+from adaptive.log_estimation import EstimationRun, estimate_from_log
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
     DetectorStatistics,
+    DuplicateSampleWarning,
     EstimateResult,
+    GapWarning,
     RejectedStep,
     RejectedStepWarning,
     SolverStats,
@@ -68,7 +69,7 @@ from adaptive.stencil import (
     Stencil,
     row_noise_inflation,
 )
-from adaptive.streams import ASYNC, SYNC, StreamInput
+from adaptive.streams import SYNC, StreamInput, StreamMethods, _pose_list, _sample_list
 
 FloatArray = NDArray[np.float64]
 
@@ -81,8 +82,10 @@ __all__ = [
     "TIME_STEP_RTOL",
     "ChangeEvent",
     "DetectorStatistics",
+    "DuplicateSampleWarning",
     "EstimateResult",
     "EstimationRun",
+    "GapWarning",
     "OnlineEstimator",
     "RejectedStep",
     "RejectedStepWarning",
@@ -97,39 +100,6 @@ __all__ = [
 
 #: Regressor methods: Richardson DQVI4 (default), DQVI, FD forward (needs twists).
 METHODS = ("dqvi4", "dqvi", "fd")
-_F64 = np.dtype(np.float64)
-
-
-def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
-    """Validate a sample vector of shape (n,) with finite values; return its values as a (new) list."""
-    if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (n,):
-        values = value.tolist()  # the hot path: a float64 ndarray of the right shape
-    else:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name}: expected {n} numbers, got {value!r} ({exc})") from None
-        if arr.shape != (n,):
-            raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
-        values = arr.tolist()
-    if not math.isfinite(sum(values)):  # NaN or ±inf (or values so large that their sum overflows)
-        raise ValueError(f"{name}: expected finite values, got {values}")
-    return values
-
-
-def _pose_list(pose: ArrayLike) -> list[float]:
-    """A validated pose ``[p_I, q_IB]`` (7,) as a list, the quaternion normalised (ValueError if its
-    norm is off by more than ``QUAT_NORM_TOL``)."""
-    p = _sample_list(pose, 7, "pose")
-    qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
-    if abs(qn - 1.0) > QUAT_NORM_TOL:
-        raise ValueError(
-            f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
-            f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
-        )
-    if qn != 1.0:
-        p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
-    return p
 
 
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
@@ -187,6 +157,24 @@ def _scaled(R: FloatArray, scale: ArrayLike | None) -> FloatArray:
     return R * s
 
 
+def _detector(
+    threshold: float, confirm: int, cusum: float | None, relative_floor: float
+) -> ResidualChangeDetector:
+    """The change detector of the estimator's ``change_*`` options."""
+    cusum_threshold = math.inf if cusum is None else cusum
+    return ResidualChangeDetector(
+        threshold, confirm, cusum_threshold=cusum_threshold, relative_floor=relative_floor
+    )
+
+
+def _iv_memory(instruments: int | None, smooth: str | int, h: float) -> int | None:
+    """Blocks the IV sums remember: the lag plus twice the largest smoothing delay (None: no IV)."""
+    if instruments is None:
+        return None
+    widest = smooth if isinstance(smooth, int) else auto_max_window(h)
+    return instruments + 2 * (widest // 2) + 1
+
+
 def _first_fit(buffer: list[Any], method: str, h: float, max_rot: float) -> FirstFit:
     """The auto rule's first fit (:data:`~adaptive.smoothing.auto.FirstFit`): a nested estimator
     over the buffered samples smoothed with the window, with the given changes declared."""
@@ -209,7 +197,7 @@ def _first_fit(buffer: list[Any], method: str, h: float, max_rot: float) -> Firs
     return first_fit
 
 
-class OnlineEstimator:
+class OnlineEstimator(StreamMethods):
     """Streaming inertial-parameter estimator (DQVI4 / DQVI / FD rows, recursive QR, SDP).
 
     Arguments:
@@ -307,24 +295,10 @@ class OnlineEstimator:
 
     def _build(self, h: float) -> None:
         """The collaborators for the typical step h [s] (again once ``h=None`` has found it)."""
-        change_threshold, change_confirm, change_cusum, change_relative_floor, sdp_solver = self._options
         prior_pi = None if self.prior is None else self.prior.pi
-        detector = (
-            ResidualChangeDetector(
-                change_threshold,
-                change_confirm,
-                cusum_threshold=math.inf if change_cusum is None else change_cusum,
-                relative_floor=change_relative_floor,
-            )
-            if self.detect_changes
-            else None
-        )
-        iv_memory = None  # the lag plus twice the largest smoothing delay
-        if self.instruments is not None:
-            widest = self.smooth if isinstance(self.smooth, int) else auto_max_window(h)
-            iv_memory = self.instruments + 2 * (widest // 2) + 1
-        gap = None if self._input.mode != ASYNC else GAP_FACTOR_ASYNC * h
-        self._stencil = Stencil(self.method, h, self.max_step_rotation_rad, gap)
+        detector = _detector(*self._options[:4]) if self.detect_changes else None
+        iv_memory = _iv_memory(self.instruments, self.smooth, h)
+        self._stencil = Stencil(self.method, h, self.max_step_rotation_rad)  # add_pose: the async gap
         self._tol = TIME_STEP_RTOL * h
         com = None if self.prior is None else float(np.linalg.norm(self.prior.com_B))
         self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com)
@@ -334,7 +308,7 @@ class OnlineEstimator:
         )  # fmt: skip
         self._solver = ConsistentSolve(
             self.consistency, self.eps, self.min_rows, self.forgetting, self.excitation_rcond,
-            self.max_relative_std, row_noise_inflation(self.method), sdp_solver, prior_pi,
+            self.max_relative_std, row_noise_inflation(self.method), self._options[4], prior_pi,
         )  # fmt: skip
         self._n_raw = 0  # samples received
         self._t_prev: float | None = None
@@ -425,125 +399,6 @@ class OnlineEstimator:
         else:
             result = self._front.push(self, t, p, wrench, twist)
         return result if notice is None else self._publish(result, notice)
-
-    def add_command(self, t: float, wrench_B: ArrayLike) -> EstimateResult:
-        """Asynchronous streams: the command ``[τ_B; F_B]`` (6,) stamped ``t`` [s], held until the next
-        command.  Commands and poses come in merged time order (a command and a pose at one stamp in
-        either order).  No row is formed before the first command; a switch inside a pose interval
-        is integrated exactly (docs/irregular.md#node-impulse).  Returns the latest result."""
-        t = float(t)
-        wrench = _sample_list(wrench_B, 6, "wrench_B")
-        inp = self._input
-        inp.check_order(t)
-        inp.set_mode(ASYNC)
-        if self.h is None:
-            return self._before_h(t, "command", (t, wrench))
-        if inp.last_command is not None and t == inp.last_command[0]:
-            inp.repeated(t, wrench, inp.last_command[1], "command")
-            return self._latest
-        inp.accept_command(t, wrench)
-        return self._latest
-
-    def add_pose(self, t: float, pose: ArrayLike, twist_B: ArrayLike | None = None) -> EstimateResult:
-        """Asynchronous streams: the pose ``[p_I, q_IB]`` (7,) sampled at ``t`` [s] (and optionally the
-        body twist ``[ω_B; v_B]``).  Completes the rows of the pose stencils that end here; a pose
-        interval longer than ``GAP_FACTOR_ASYNC`` typical steps is an outage (no row crosses it; the
-        commands around it stay known; :attr:`gaps`).  Poses are taken as given (``smooth="auto"``
-        turns smoothing off; a smoothing window is a ValueError).  Returns the new result."""
-        t = float(t)
-        p = _pose_list(pose)
-        twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
-        if twist is None and self.method == "fd":
-            raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
-        inp = self._input
-        inp.check_order(t)
-        if inp.mode is None and self._front.state == "on":
-            raise ValueError(
-                f"smooth: the asynchronous API takes poses as given; smooth={self.smooth!r} needs "
-                "synchronous uniform samples (use update(), or smooth='none')"
-            )
-        inp.set_mode(ASYNC)
-        if self.h is None:
-            return self._before_h(t, "pose", (t, p, twist))
-        if self._stencil.max_gap != GAP_FACTOR_ASYNC * self.h:
-            self._stencil.max_gap = GAP_FACTOR_ASYNC * self.h
-        if inp.t_pose is not None and t == inp.t_pose:
-            return self._repeated(t, t, (p, twist), inp.last, "pose")
-        notice = None
-        if self._front.state == "pending":
-            notice = self._smoothing_off(t, "asynchronous streams: poses as given")
-        inp.accept_pose(t, (p, twist))
-        self._t_prev = t
-        self._n_raw += 1
-        self._stencil.set_interval(*inp.hold.pose(t))
-        result = self._ingest(t, p, None, twist, t)
-        return result if notice is None else self._publish(result, notice)
-
-    def _repeated(self, t: float, t_prev: float, sample: Any, last: Any, what: str) -> EstimateResult:
-        """A sample at or before the previous stamp: backwards is a ValueError, a repeat is dropped."""
-        if t < t_prev:
-            raise ValueError(
-                f"t: time went backwards ({t!r} s after {t_prev!r} s); samples must come in increasing "
-                "time order"
-            )
-        self._input.repeated(t, sample, last, what)
-        return self._latest
-
-    def _irregular_step(self, t: float) -> str | None:
-        """A synchronous step that is not uniform: smoothing goes off while it is deciding
-        (returns the message) and may not run (ValueError); the stencil forms variable-step rows."""
-        front = self._front
-        if front.state == "on":
-            raise ValueError(
-                f"t: a step of {t - self._t_prev:.6g} s after t = {self._t_prev:.6g} s (h = {self.h:.6g} s): "  # type: ignore[operator]
-                f"pose smoothing (window {front.window}) needs uniform steps; use smooth='none' or "
-                "'auto' (which turns it off on irregular steps)"
-            )
-        if front.state == "pending":
-            return self._smoothing_off(t, "the steps are not uniform: poses as given")
-        return None
-
-    def _smoothing_off(self, t: float, reason: str) -> str:
-        """End a pending ``smooth="auto"`` decision with no smoothing (the fit already holds the
-        samples as given); the message."""
-        front = self._front
-        message = f"smooth='auto' at t = {t:.6g} s: {reason} (smoothing off)"
-        front.buffer = []
-        front.set_window(None)
-        front.messages.append(message)
-        return message
-
-    def _before_h(self, t: float, kind: str, args: tuple[Any, ...]) -> EstimateResult:
-        """``h=None``: buffer the event until the typical step is known, then build and replay."""
-        inp = self._input
-        if kind != "command":
-            t_last = inp.pending_pose_times[-1] if inp.pending_pose_times else None
-            if t_last is not None and t < t_last:
-                raise ValueError(
-                    f"t: time went backwards ({t!r} s after {t_last!r} s); samples must come in "
-                    "increasing time order"
-                )
-        inp.pending.append((kind, args))
-        h = inp.typical_step(t) if kind != "command" else None
-        if h is None:
-            self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), 0)
-            return self._latest
-        events, inp.pending = inp.pending, []
-        mode = inp.mode
-        self.h = h
-        inp.mode = None
-        self._build(h)
-        self._input = StreamInput()
-        result = self._latest
-        for kind_i, a in events:
-            if kind_i == "update":
-                result = self.update(*a)
-            elif kind_i == "pose":
-                result = self.add_pose(*a)
-            else:
-                result = self.add_command(*a)
-        assert self._input.mode in (mode, None)
-        return result
 
     def _ingest(
         self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, t_out: float
@@ -722,32 +577,6 @@ class OnlineEstimator:
         return self._front.n_buffered
 
     @property
-    def rejected_steps(self) -> Any:
-        """The most recent rejected steps (a deque of :class:`RejectedStep`, at most 10,000)."""
-        return self._stencil.rejected_steps
-
-    @property
-    def n_rejected_steps(self) -> int:
-        """All rejected steps (also those no longer in :attr:`rejected_steps`)."""
-        return self._stencil.n_rejected_steps
-
-    @property
-    def gaps(self) -> list[tuple[float, float]]:
-        """Gaps ``(t_start, t_end)`` [s] that no row crosses: steps longer than ``GAP_FACTOR_SYNC``
-        (``update``) or ``GAP_FACTOR_ASYNC`` (``add_pose``) typical steps (the most recent 10,000)."""
-        return list(self._stencil.gaps)
-
-    @property
-    def n_duplicates(self) -> int:
-        """Exact duplicate samples or commands dropped (a repeated stamp with the same values)."""
-        return self._input.n_duplicates
-
-    @property
-    def n_conflicting(self) -> int:
-        """Samples or commands ignored because they repeated an earlier stamp with other values."""
-        return self._input.n_conflicting
-
-    @property
     def smoothing_window(self) -> int | None:
         """The smoothing window in use (None: poses as given, or ``smooth="auto"`` still deciding)."""
         return self._front.window
@@ -761,80 +590,6 @@ class OnlineEstimator:
     def smoothing_messages(self) -> list[str]:
         """The ``smooth="auto"`` decision, as a message."""
         return self._front.messages
-
-
-# ============================================================================ batch convenience
-@dataclass(frozen=True, eq=False)
-class EstimationRun:
-    """Result of :func:`estimate_from_log`: the final result, one result per sample (``trace``),
-    the rejected steps, a de-duplicated list of warnings (runs of rejected steps summarised), the
-    detected parameter changes and the resumed earlier fits (``(t, t_change)``, change detection)."""
-
-    final: EstimateResult
-    trace: list[EstimateResult]
-    rejected_steps: list[RejectedStep]
-    warnings: list[str]
-    method: str
-    h: float
-    changes: list[ChangeEvent] = field(default_factory=list)
-    recalls: list[tuple[float, float]] = field(default_factory=list)
-    smoothing_window: int | None = None
-
-
-def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
-    out: list[str] = []
-    run: list[RejectedStep] = []
-
-    def flush() -> None:
-        if run:
-            worst = max(s.angle_rad for s in run)
-            out.append(
-                f"rejected {len(run)} step(s) between t = {run[0].t_start:.6g} and {run[-1].t_end:.6g} s "
-                f"(first: {run[0].reason}; largest pose rotation {worst:.3g} rad per sample); "
-                "rows touching them were not formed"
-            )
-
-    for s in steps:
-        if run and abs(s.t_start - run[-1].t_end) > 0.5 * h:
-            flush()
-            run = []
-        run.append(s)
-    flush()
-    return out
-
-
-def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> EstimationRun:
-    """Stream a :class:`~adaptive.logs.RobotLog` (or anything with ``t``, ``poses``, ``wrenches``,
-    ``twists``, ``h``) through an :class:`OnlineEstimator` built with ``method`` and ``kwargs``.
-
-    Twists are passed when the log has them (FD needs them; DQVI uses them for the aliasing test).
-    Python warnings of rejected steps are suppressed here and summarised in ``warnings``.
-    """
-    est = OnlineEstimator(method, log.h, **kwargs)
-    twists = log.twists
-    if method == "fd" and twists is None:
-        raise ValueError("twists: method 'fd' needs the twist columns wx,wy,wz,vx,vy,vz in the log")
-    trace: list[EstimateResult] = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RejectedStepWarning)
-        for k in range(len(log.t)):
-            trace.append(
-                est.update(log.t[k], log.poses[k], log.wrenches[k], None if twists is None else twists[k])
-            )
-    messages = _summarise_rejections(est.rejected_steps, log.h)
-    if trace and trace[-1].status == Status.SOLVER_FAILURE:
-        messages.append("the SDP failed at the last sample; the last good estimate was kept")
-    return EstimationRun(
-        trace[-1] if trace else est.estimate,
-        trace,
-        list(est.rejected_steps),
-        messages,
-        method,
-        log.h,
-        list(est.changes),
-        list(est.recalls),
-        est.smoothing_window,
-    )
 
 
 def _prior_vector(prior: ArrayLike | None) -> FloatArray | None:

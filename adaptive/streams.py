@@ -21,9 +21,14 @@ import statistics
 import warnings
 from typing import Any
 
-from adaptive.results import DuplicateSampleWarning
+import numpy as np
+from numpy.typing import ArrayLike
 
-__all__ = ["ASYNC", "SYNC", "TYPICAL_STEP_COUNT", "CommandHold", "StreamInput"]
+from adaptive.dualquat import QUAT_NORM_TOL
+from adaptive.results import DuplicateSampleWarning, EstimateResult, Status
+from adaptive.stencil import GAP_FACTOR_ASYNC
+
+__all__ = ["ASYNC", "SYNC", "TYPICAL_STEP_COUNT", "CommandHold", "StreamInput", "StreamMethods"]
 
 SYNC, ASYNC = "synchronous", "asynchronous"
 #: ``h=None``: the typical step is the median of this many first pose steps.
@@ -158,3 +163,209 @@ class StreamInput:
         self.t_event = t
         self.last_command = (t, wrench)
         self.hold.command(t, wrench)
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
+    """Validate a sample vector of shape (n,) with finite values; return its values as a (new) list."""
+    if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (n,):
+        values = value.tolist()  # the hot path: a float64 ndarray of the right shape
+    else:
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: expected {n} numbers, got {value!r} ({exc})") from None
+        if arr.shape != (n,):
+            raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
+        values = arr.tolist()
+    if not math.isfinite(sum(values)):  # NaN or ±inf (or values so large that their sum overflows)
+        raise ValueError(f"{name}: expected finite values, got {values}")
+    return values
+
+
+def _pose_list(pose: ArrayLike) -> list[float]:
+    """A validated pose ``[p_I, q_IB]`` (7,) as a list, the quaternion normalised (ValueError if its
+    norm is off by more than ``QUAT_NORM_TOL``)."""
+    p = _sample_list(pose, 7, "pose")
+    qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+    if abs(qn - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(
+            f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
+            f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
+        )
+    if qn != 1.0:
+        p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
+    return p
+
+
+
+class StreamMethods:
+    """The input side of :class:`adaptive.estimator.OnlineEstimator` on real logs: the asynchronous
+    API (:meth:`add_command`, :meth:`add_pose`), repeated stamps, irregular steps against the
+    smoothing front end, ``h=None``, and what the input side recorded (rejected steps, gaps,
+    duplicates).  A mixin: it works on the estimator's collaborators."""
+
+    _input: StreamInput
+    _t_prev: float | None
+    _n_raw: int
+    _latest: EstimateResult
+    h: float | None
+    method: str
+    smooth: str | int
+    _stencil: Any
+    _front: Any
+    _solver: Any
+    _changes: Any
+
+    def add_command(self, t: float, wrench_B: ArrayLike) -> EstimateResult:
+        """Asynchronous streams: the command ``[τ_B; F_B]`` (6,) stamped ``t`` [s], held until the next
+        command.  Commands and poses come in merged time order (a command and a pose at one stamp in
+        either order).  No row is formed before the first command; a switch inside a pose interval
+        is integrated exactly (docs/irregular.md#node-impulse).  Returns the latest result."""
+        t = float(t)
+        wrench = _sample_list(wrench_B, 6, "wrench_B")
+        inp = self._input
+        inp.check_order(t)
+        inp.set_mode(ASYNC)
+        if self.h is None:
+            return self._before_h(t, "command", (t, wrench))
+        if inp.last_command is not None and t == inp.last_command[0]:
+            inp.repeated(t, wrench, inp.last_command[1], "command")
+            return self._latest
+        inp.accept_command(t, wrench)
+        return self._latest
+
+    def add_pose(self, t: float, pose: ArrayLike, twist_B: ArrayLike | None = None) -> EstimateResult:
+        """Asynchronous streams: the pose ``[p_I, q_IB]`` (7,) sampled at ``t`` [s] (and optionally the
+        body twist ``[ω_B; v_B]``).  Completes the rows of the pose stencils that end here; a pose
+        interval longer than ``GAP_FACTOR_ASYNC`` typical steps is an outage (no row crosses it; the
+        commands around it stay known; :attr:`gaps`).  Poses are taken as given (``smooth="auto"``
+        turns smoothing off; a smoothing window is a ValueError).  Returns the new result."""
+        t = float(t)
+        p = _pose_list(pose)
+        twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
+        if twist is None and self.method == "fd":
+            raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
+        inp = self._input
+        inp.check_order(t)
+        if inp.mode is None and self._front.state == "on":
+            raise ValueError(
+                f"smooth: the asynchronous API takes poses as given; smooth={self.smooth!r} needs "
+                "synchronous uniform samples (use update(), or smooth='none')"
+            )
+        inp.set_mode(ASYNC)
+        if self.h is None:
+            return self._before_h(t, "pose", (t, p, twist))
+        if self._stencil.max_gap != GAP_FACTOR_ASYNC * self.h:
+            self._stencil.max_gap = GAP_FACTOR_ASYNC * self.h
+        if inp.t_pose is not None and t == inp.t_pose:
+            return self._repeated(t, t, (p, twist), inp.last, "pose")
+        notice = None
+        if self._front.state == "pending":
+            notice = self._smoothing_off(t, "asynchronous streams: poses as given")
+        inp.accept_pose(t, (p, twist))
+        self._t_prev = t
+        self._n_raw += 1
+        self._stencil.set_interval(*inp.hold.pose(t))
+        result = self._ingest(t, p, None, twist, t)
+        return result if notice is None else self._publish(result, notice)
+
+    def _repeated(self, t: float, t_prev: float, sample: Any, last: Any, what: str) -> EstimateResult:
+        """A sample at or before the previous stamp: backwards is a ValueError, a repeat is dropped."""
+        if t < t_prev:
+            raise ValueError(
+                f"t: time went backwards ({t!r} s after {t_prev!r} s); samples must come in increasing "
+                "time order"
+            )
+        self._input.repeated(t, sample, last, what)
+        return self._latest
+
+    def _irregular_step(self, t: float) -> str | None:
+        """A synchronous step that is not uniform: smoothing goes off while it is deciding
+        (returns the message) and may not run (ValueError); the stencil forms variable-step rows."""
+        front = self._front
+        if front.state == "on":
+            raise ValueError(
+                f"t: a step of {t - self._t_prev:.6g} s after t = {self._t_prev:.6g} s (h = {self.h:.6g} s): "  # type: ignore[operator]
+                f"pose smoothing (window {front.window}) needs uniform steps; use smooth='none' or "
+                "'auto' (which turns it off on irregular steps)"
+            )
+        if front.state == "pending":
+            return self._smoothing_off(t, "the steps are not uniform: poses as given")
+        return None
+
+    def _smoothing_off(self, t: float, reason: str) -> str:
+        """End a pending ``smooth="auto"`` decision with no smoothing (the fit already holds the
+        samples as given); the message."""
+        front = self._front
+        message = f"smooth='auto' at t = {t:.6g} s: {reason} (smoothing off)"
+        front.buffer = []
+        front.set_window(None)
+        front.messages.append(message)
+        return message
+
+    def _before_h(self, t: float, kind: str, args: tuple[Any, ...]) -> EstimateResult:
+        """``h=None``: buffer the event until the typical step is known, then build and replay."""
+        inp = self._input
+        if kind != "command":
+            t_last = inp.pending_pose_times[-1] if inp.pending_pose_times else None
+            if t_last is not None and t < t_last:
+                raise ValueError(
+                    f"t: time went backwards ({t!r} s after {t_last!r} s); samples must come in "
+                    "increasing time order"
+                )
+        inp.pending.append((kind, args))
+        h = inp.typical_step(t) if kind != "command" else None
+        if h is None:
+            self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), 0)
+            return self._latest
+        events, inp.pending = inp.pending, []
+        mode = inp.mode
+        self.h = h
+        inp.mode = None
+        self._build(h)
+        self._input = StreamInput()
+        result = self._latest
+        for kind_i, a in events:
+            if kind_i == "update":
+                result = self.update(*a)
+            elif kind_i == "pose":
+                result = self.add_pose(*a)
+            else:
+                result = self.add_command(*a)
+        assert self._input.mode in (mode, None)
+        return result
+
+    @property
+    def rejected_steps(self) -> Any:
+        """The most recent rejected steps (a deque of :class:`RejectedStep`, at most 10,000)."""
+        return self._stencil.rejected_steps
+
+    @property
+    def n_rejected_steps(self) -> int:
+        """All rejected steps (also those no longer in :attr:`rejected_steps`)."""
+        return self._stencil.n_rejected_steps
+
+    @property
+    def gaps(self) -> list[tuple[float, float]]:
+        """Gaps ``(t_start, t_end)`` [s] that no row crosses: steps longer than ``GAP_FACTOR_SYNC``
+        (``update``) or ``GAP_FACTOR_ASYNC`` (``add_pose``) typical steps (the most recent 10,000)."""
+        return list(self._stencil.gaps)
+
+    @property
+    def n_gaps(self) -> int:
+        """All gaps (also those no longer in :attr:`gaps`)."""
+        return self._stencil.n_gaps
+
+    @property
+    def n_duplicates(self) -> int:
+        """Exact duplicate samples or commands dropped (a repeated stamp with the same values)."""
+        return self._input.n_duplicates
+
+    @property
+    def n_conflicting(self) -> int:
+        """Samples or commands ignored because they repeated an earlier stamp with other values."""
+        return self._input.n_conflicting
+
