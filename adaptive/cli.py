@@ -125,8 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         choices=METHODS,
         default="dqvi4",
-        help="regressor: dqvi4 (Richardson DQVI, default), dqvi (the paper's), fd (forward differences of "
-        "logged twists)",
+        help="regressor: dqvi4 (default; Richardson DQVI where every step is uniform within 1e-4, the "
+        "step-ratio fourth-order rows elsewhere, measured more accurate than variable-step DQVI in every "
+        "timing), dqvi (the paper's, variable-step on irregular logs), fd (forward differences of logged "
+        "twists, each step's own h)",
     )
     parser.add_argument(
         "--no-consistency",

@@ -397,3 +397,72 @@ def test_bag_bad_input_exit_2_with_one_line(capsys, logs, bags, tmp_path):
     _bad(capsys, [good_csv, "--export", str(tmp_path / "p.json")], "--export")
     _bad(capsys, [good_csv, "--export", str(tmp_path / "no" / "dir" / "p.yaml")], "--export")
     _bad(capsys, [str(bags["ros1"]), "--method", "fd"], "needs the twist columns")
+
+
+# --- irregular and asynchronous logs (the estimator of branch online) -----------------------------
+
+
+def _jittered(log, seed: int = 0, amount: float = 0.1):
+    rng = np.random.default_rng(seed)
+    return log.t + np.clip(rng.normal(0.0, amount, log.n_samples), -0.3, 0.3) * H
+
+
+def test_jittered_and_gapped_csv(capsys, logs, tmp_path):
+    from adaptive.logs import read_log_csv
+
+    log = read_log_csv(logs["no_twist"])
+    ref = _json(capsys, [str(logs["no_twist"]), "--json", "--method", "dqvi"])
+    # 10 % timing jitter on the rows (the motion simulated uniformly: the timing error is the defect)
+    jit = tmp_path / "jitter.csv"
+    write_log_csv(jit, _jittered(log), log.poses, log.wrenches)
+    out = _json(capsys, [str(jit), "--json"])
+    assert out["gaps"] == [] and out["status"] == "converged"
+    assert out["h"] == pytest.approx(float(np.median(np.diff(read_log_csv(jit).t))), rel=1e-12)
+    # missing rows: the rows are dropped, the command there unknown; a gap, reported, and the fit goes on
+    keep = np.ones(log.n_samples, dtype=bool)
+    keep[[50, 51, 120]] = False
+    gap = tmp_path / "gap.csv"
+    write_log_csv(gap, log.t[keep], log.poses[keep], log.wrenches[keep])
+    out = _json(capsys, [str(gap), "--json", "--method", "dqvi"])
+    assert out["gaps"] == [
+        [pytest.approx(log.t[49]), pytest.approx(log.t[52])],
+        [pytest.approx(log.t[119]), pytest.approx(log.t[121])],
+    ]
+    assert any("gap" in w for w in out["warnings"]) and out["status"] == "converged"
+    errs = max(group_errors(InertialParameters.from_pi(out["estimate"]["pi"]), PAPER_MAIN).values())
+    ref_errs = max(group_errors(InertialParameters.from_pi(ref["estimate"]["pi"]), PAPER_MAIN).values())
+    assert errs <= 1.5 * ref_errs
+
+
+def test_online_asynchronous_api_and_the_cli_agree_on_a_bag(capsys, logs, tmp_path):
+    pytest.importorskip("rosbags")
+    from adaptive.bags import read_bag, write_bag
+    from adaptive.estimator import OnlineEstimator
+    from adaptive.logs import read_log_csv, validate_log_arrays
+
+    log = read_log_csv(logs["no_twist"])
+    keep = np.ones(log.n_samples, dtype=bool)
+    keep[[30, 90, 91, 92, 93]] = False  # 2 % lost poses and an outage
+    alog = validate_log_arrays(
+        _jittered(log, 1)[keep], log.poses[keep], None, command_t=log.t + H / 2, command_wrenches=log.wrenches
+    )
+    path = tmp_path / "async.bag"
+    write_bag(path, alog, configured_com=COM0, t0_ns=T0_NS)
+    out = _json(capsys, [str(path), "--json"])
+    bag = read_bag(path)
+    est = OnlineEstimator("dqvi4", bag.h)
+    events = sorted(
+        [(c, 0, i) for i, c in enumerate(bag.command_t)] + [(p, 1, i) for i, p in enumerate(bag.t)]
+    )
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for t, kind, i in events:
+            if kind == 0:
+                est.add_command(t, bag.command_wrenches[i])
+            else:
+                res = est.add_pose(t, bag.poses[i])
+    assert out["status"] == res.status.value == "converged"
+    np.testing.assert_array_equal(out["estimate"]["pi"], res.pi)
+    assert len(out["gaps"]) == 1 and out["t0_ns"] == bag.t0_ns
