@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -45,12 +44,14 @@ from adaptive.changes import (
     ResidualChangeDetector,
 )
 from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, ConsistentSolve, consistency_mode
-from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
+from adaptive.log_estimation import EstimationRun, estimate_from_log
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
     DetectorStatistics,
+    DuplicateSampleWarning,
     EstimateResult,
+    GapWarning,
     RejectedStep,
     RejectedStepWarning,
     SolverStats,
@@ -60,18 +61,31 @@ from adaptive.results import (
 )
 from adaptive.smoothing.auto import FirstFit, auto_max_window, auto_smooth_samples
 from adaptive.smoothing_frontend import SmoothingFrontEnd, validate_smooth
-from adaptive.stencil import NODE_LAG, Stencil, row_noise_inflation
+from adaptive.stencil import (
+    GAP_FACTOR_ASYNC,
+    GAP_FACTOR_SYNC,
+    NODE_LAG,
+    TIME_STEP_RTOL,
+    Stencil,
+    row_noise_inflation,
+)
+from adaptive.streams import SYNC, StreamInput, StreamMethods, _pose_list, _sample_list
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "CONSISTENCY_MODES",
+    "GAP_FACTOR_ASYNC",
+    "GAP_FACTOR_SYNC",
     "METHODS",
     "SDP_SOLVERS",
+    "TIME_STEP_RTOL",
     "ChangeEvent",
     "DetectorStatistics",
+    "DuplicateSampleWarning",
     "EstimateResult",
     "EstimationRun",
+    "GapWarning",
     "OnlineEstimator",
     "RejectedStep",
     "RejectedStepWarning",
@@ -86,35 +100,16 @@ __all__ = [
 
 #: Regressor methods: Richardson DQVI4 (default), DQVI, FD forward (needs twists).
 METHODS = ("dqvi4", "dqvi", "fd")
-#: Relative tolerance on each time step ``t_k − t_{k−1}`` against ``h`` (same as the log reader).
-TIME_STEP_RTOL = 1e-4
-_F64 = np.dtype(np.float64)
-
-
-def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
-    """Validate a sample vector of shape (n,) with finite values; return its values as a (new) list."""
-    if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (n,):
-        values = value.tolist()  # the hot path: a float64 ndarray of the right shape
-    else:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name}: expected {n} numbers, got {value!r} ({exc})") from None
-        if arr.shape != (n,):
-            raise ValueError(f"{name}: expected shape ({n},), got {arr.shape}")
-        values = arr.tolist()
-    if not math.isfinite(sum(values)):  # NaN or ±inf (or values so large that their sum overflows)
-        raise ValueError(f"{name}: expected finite values, got {values}")
-    return values
 
 
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
     """Validated constructor options (ValueError naming the argument and the expected form)."""
     if o["method"] not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {o['method']!r}")
-    h = o["h"] = float(o["h"])
-    if not (math.isfinite(h) and h > 0.0):
-        raise ValueError(f"h: expected a positive sample period in seconds, got {h!r}")
+    if o["h"] is not None:
+        h = o["h"] = float(o["h"])
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"h: expected a positive sample period in seconds or None, got {h!r}")
     lam = o["forgetting"] = float(o["forgetting"])
     if not (0.0 < lam <= 1.0):
         raise ValueError(f"forgetting: expected a factor lambda in (0, 1], got {lam!r}")
@@ -162,6 +157,24 @@ def _scaled(R: FloatArray, scale: ArrayLike | None) -> FloatArray:
     return R * s
 
 
+def _detector(
+    threshold: float, confirm: int, cusum: float | None, relative_floor: float
+) -> ResidualChangeDetector:
+    """The change detector of the estimator's ``change_*`` options."""
+    cusum_threshold = math.inf if cusum is None else cusum
+    return ResidualChangeDetector(
+        threshold, confirm, cusum_threshold=cusum_threshold, relative_floor=relative_floor
+    )
+
+
+def _iv_memory(instruments: int | None, smooth: str | int, h: float) -> int | None:
+    """Blocks the IV sums remember: the lag plus twice the largest smoothing delay (None: no IV)."""
+    if instruments is None:
+        return None
+    widest = smooth if isinstance(smooth, int) else auto_max_window(h)
+    return instruments + 2 * (widest // 2) + 1
+
+
 def _first_fit(buffer: list[Any], method: str, h: float, max_rot: float) -> FirstFit:
     """The auto rule's first fit (:data:`~adaptive.smoothing.auto.FirstFit`): a nested estimator
     over the buffered samples smoothed with the window, with the given changes declared."""
@@ -184,7 +197,7 @@ def _first_fit(buffer: list[Any], method: str, h: float, max_rot: float) -> Firs
     return first_fit
 
 
-class OnlineEstimator:
+class OnlineEstimator(StreamMethods):
     """Streaming inertial-parameter estimator (DQVI4 / DQVI / FD rows, recursive QR, SDP).
 
     Arguments:
@@ -260,7 +273,8 @@ class OnlineEstimator:
         sdp_solver: str = "auto",
     ) -> None:
         o = _check_options(dict(locals()))
-        self.method, self.h, self.forgetting = o["method"], o["h"], o["forgetting"]
+        self.method, self.forgetting = o["method"], o["forgetting"]
+        self.h: float | None = o["h"]
         self.consistency, self.sdp_solver, self.eps = o["consistency"], sdp_solver, o["eps"]
         self.detect_changes, self.smooth, self.instruments = (
             bool(detect_changes),
@@ -275,34 +289,30 @@ class OnlineEstimator:
             self.prior = InertialParameters.coerce(prior, "prior")
             if self.consistency != "none":
                 self.prior.require_consistent("prior")
+        self._options = (change_threshold, change_confirm, change_cusum, change_relative_floor, sdp_solver)
+        self._input = StreamInput()
+        self._build(0.05 if self.h is None else self.h)
+
+    def _build(self, h: float) -> None:
+        """The collaborators for the typical step h [s] (again once ``h=None`` has found it)."""
         prior_pi = None if self.prior is None else self.prior.pi
-        detector = (
-            ResidualChangeDetector(
-                change_threshold,
-                change_confirm,
-                cusum_threshold=math.inf if change_cusum is None else change_cusum,
-                relative_floor=change_relative_floor,
-            )
-            if self.detect_changes
-            else None
-        )
-        iv_memory = None  # the lag plus twice the largest smoothing delay
-        if self.instruments is not None:
-            widest = self.smooth if isinstance(self.smooth, int) else auto_max_window(self.h)
-            iv_memory = self.instruments + 2 * (widest // 2) + 1
-        self._stencil = Stencil(self.method, self.h, self.max_step_rotation_rad)
+        detector = _detector(*self._options[:4]) if self.detect_changes else None
+        iv_memory = _iv_memory(self.instruments, self.smooth, h)
+        self._stencil = Stencil(self.method, h, self.max_step_rotation_rad)  # add_pose: the async gap
+        self._tol = TIME_STEP_RTOL * h
         com = None if self.prior is None else float(np.linalg.norm(self.prior.com_B))
-        self._front = SmoothingFrontEnd(self.smooth, self.method, self.h, prior_pi, com)
+        self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com)
         self._changes = ChangeManager(
-            self.method, self.h, self.forgetting, detector, self.recall_fits, self.keep_rows,
+            self.method, h, self.forgetting, detector, self.recall_fits, self.keep_rows,
             self.instruments, iv_memory, self._stencil, self._front,
         )  # fmt: skip
         self._solver = ConsistentSolve(
             self.consistency, self.eps, self.min_rows, self.forgetting, self.excitation_rcond,
-            self.max_relative_std, row_noise_inflation(self.method), sdp_solver, prior_pi,
+            self.max_relative_std, row_noise_inflation(self.method), self._options[4], prior_pi,
         )  # fmt: skip
         self._n_raw = 0  # samples received
         self._t_prev: float | None = None
+        self._last_sample: tuple[Any, ...] | None = None
         self._latest = self._solver.fallback(self._changes.fit, None, Status.WARMING_UP, (), 0)
 
     # ------------------------------------------------------------------ state
@@ -318,6 +328,9 @@ class OnlineEstimator:
             self._stencil.clear_records()
         self._stencil.clear()
         self._front.clear()
+        if not replay:
+            self._input.clear()
+            self._last_sample = None
         self._n_raw, self._t_prev = (n_raw, t_prev) if replay else (0, None)
         t = t_prev if replay else self._latest.t
         self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), self._n_raw)
@@ -345,40 +358,47 @@ class OnlineEstimator:
     def update(
         self, t: float, pose: ArrayLike, wrench_B: ArrayLike, twist_B: ArrayLike | None = None
     ) -> EstimateResult:
-        """Add the sample at time ``t`` [s]: ``pose = [p_I, q_IB]`` (7,), the commanded body wrench
-        ``[τ_B; F_B]`` (6,) held over ``[t, t + h)`` and optionally the body twist ``[ω_B; v_B]`` (6,).
+        """Add the synchronous sample at time ``t`` [s]: ``pose = [p_I, q_IB]`` (7,), the commanded
+        body wrench ``[τ_B; F_B]`` (6,) held from t until the next sample, and optionally the body
+        twist ``[ω_B; v_B]`` (6,).  The same rows as ``add_pose(t, pose, twist_B)`` followed by
+        ``add_command(t, wrench_B)``, but a step longer than ``GAP_FACTOR_SYNC`` typical steps is a
+        missing row (its command is unknown: no stencil crosses it; :attr:`gaps`).
 
-        Returns the new :class:`EstimateResult`.  Raises ValueError (state unchanged) for a bad
-        shape, a non-finite value, a quaternion norm off by more than ``QUAT_NORM_TOL``, a missing
-        twist for ``method="fd"``, or a time that does not follow the previous one by ``h``.
+        Any increasing ``t``: steps within ``TIME_STEP_RTOL`` of h use the precomputed uniform rows,
+        others the variable-step rows (docs/irregular.md#variable-step-rows).  A repeated stamp drops
+        the sample (exact duplicates counted in :attr:`n_duplicates`, a different sample ignored with
+        a :class:`~adaptive.results.DuplicateSampleWarning`).  Returns the new
+        :class:`EstimateResult`.  Raises ValueError (state unchanged) for a bad shape, a non-finite
+        value, a quaternion norm off by more than ``QUAT_NORM_TOL``, a missing twist for
+        ``method="fd"``, time going backwards, or a non-uniform step while poses are smoothed.
         """
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
-        if self._t_prev is not None and not abs(t - self._t_prev - self.h) <= TIME_STEP_RTOL * self.h:
-            raise ValueError(
-                f"t: expected {self._t_prev + self.h!r} (previous t + h = {self.h!r} s, relative "
-                f"tolerance {TIME_STEP_RTOL:g}), got {t!r}: samples must be uniform in time"
-            )
-        p = _sample_list(pose, 7, "pose")
-        qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
-        if abs(qn - 1.0) > QUAT_NORM_TOL:
-            raise ValueError(
-                f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
-                f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
-            )
-        if qn != 1.0:
-            p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
+        p = _pose_list(pose)
         wrench = _sample_list(wrench_B, 6, "wrench_B")  # a list: a copy of the caller's values
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
+        if self._input.mode is not SYNC:
+            self._input.set_mode(SYNC)
+        if self.h is None:
+            return self._before_h(t, "update", (t, p, wrench, twist))
+        t_prev = self._t_prev
+        notice = None
+        if t_prev is not None and not abs(t - t_prev - self.h) <= self._tol:
+            if t <= t_prev:
+                return self._repeated(t, t_prev, (p, wrench, twist), self._last_sample, "sample")
+            notice = self._irregular_step(t)
         # ---- accepted
         self._t_prev = t
+        self._last_sample = (p, wrench, twist)
         self._n_raw += 1
         if self._front.state is None:
-            return self._ingest(t, p, wrench, twist, t)
-        return self._front.push(self, t, p, wrench, twist)
+            result = self._ingest(t, p, wrench, twist, t)
+        else:
+            result = self._front.push(self, t, p, wrench, twist)
+        return result if notice is None else self._publish(result, notice)
 
     def _ingest(
         self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, t_out: float
@@ -429,7 +449,8 @@ class OnlineEstimator:
             if fit.iv is not None:
                 fit.iv.add(st.block_H, st.block_T, cm.iv_lag)
             if self.keep_rows:
-                cm.rows.append((t - NODE_LAG[self.method] * self.h, st.block_H.copy(), st.block_T.copy()))
+                t_node = t - NODE_LAG[self.method] * self.h if st.irregular_from is None else st.node_time()  # type: ignore[operator]
+                cm.rows.append((t_node, st.block_H.copy(), st.block_T.copy()))
             self._latest = self._solver.solve(  # (not via _solve: one call less in the hot path)
                 fit, t, messages, self._n_raw, st.n, self._latest.excitation_rcond, t_out
             )
@@ -556,16 +577,6 @@ class OnlineEstimator:
         return self._front.n_buffered
 
     @property
-    def rejected_steps(self) -> Any:
-        """The most recent rejected steps (a deque of :class:`RejectedStep`, at most 10,000)."""
-        return self._stencil.rejected_steps
-
-    @property
-    def n_rejected_steps(self) -> int:
-        """All rejected steps (also those no longer in :attr:`rejected_steps`)."""
-        return self._stencil.n_rejected_steps
-
-    @property
     def smoothing_window(self) -> int | None:
         """The smoothing window in use (None: poses as given, or ``smooth="auto"`` still deciding)."""
         return self._front.window
@@ -579,80 +590,6 @@ class OnlineEstimator:
     def smoothing_messages(self) -> list[str]:
         """The ``smooth="auto"`` decision, as a message."""
         return self._front.messages
-
-
-# ============================================================================ batch convenience
-@dataclass(frozen=True, eq=False)
-class EstimationRun:
-    """Result of :func:`estimate_from_log`: the final result, one result per sample (``trace``),
-    the rejected steps, a de-duplicated list of warnings (runs of rejected steps summarised), the
-    detected parameter changes and the resumed earlier fits (``(t, t_change)``, change detection)."""
-
-    final: EstimateResult
-    trace: list[EstimateResult]
-    rejected_steps: list[RejectedStep]
-    warnings: list[str]
-    method: str
-    h: float
-    changes: list[ChangeEvent] = field(default_factory=list)
-    recalls: list[tuple[float, float]] = field(default_factory=list)
-    smoothing_window: int | None = None
-
-
-def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
-    out: list[str] = []
-    run: list[RejectedStep] = []
-
-    def flush() -> None:
-        if run:
-            worst = max(s.angle_rad for s in run)
-            out.append(
-                f"rejected {len(run)} step(s) between t = {run[0].t_start:.6g} and {run[-1].t_end:.6g} s "
-                f"(first: {run[0].reason}; largest pose rotation {worst:.3g} rad per sample); "
-                "rows touching them were not formed"
-            )
-
-    for s in steps:
-        if run and abs(s.t_start - run[-1].t_end) > 0.5 * h:
-            flush()
-            run = []
-        run.append(s)
-    flush()
-    return out
-
-
-def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> EstimationRun:
-    """Stream a :class:`~adaptive.logs.RobotLog` (or anything with ``t``, ``poses``, ``wrenches``,
-    ``twists``, ``h``) through an :class:`OnlineEstimator` built with ``method`` and ``kwargs``.
-
-    Twists are passed when the log has them (FD needs them; DQVI uses them for the aliasing test).
-    Python warnings of rejected steps are suppressed here and summarised in ``warnings``.
-    """
-    est = OnlineEstimator(method, log.h, **kwargs)
-    twists = log.twists
-    if method == "fd" and twists is None:
-        raise ValueError("twists: method 'fd' needs the twist columns wx,wy,wz,vx,vy,vz in the log")
-    trace: list[EstimateResult] = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RejectedStepWarning)
-        for k in range(len(log.t)):
-            trace.append(
-                est.update(log.t[k], log.poses[k], log.wrenches[k], None if twists is None else twists[k])
-            )
-    messages = _summarise_rejections(est.rejected_steps, log.h)
-    if trace and trace[-1].status == Status.SOLVER_FAILURE:
-        messages.append("the SDP failed at the last sample; the last good estimate was kept")
-    return EstimationRun(
-        trace[-1] if trace else est.estimate,
-        trace,
-        list(est.rejected_steps),
-        messages,
-        method,
-        log.h,
-        list(est.changes),
-        list(est.recalls),
-        est.smoothing_window,
-    )
 
 
 def _prior_vector(prior: ArrayLike | None) -> FloatArray | None:
