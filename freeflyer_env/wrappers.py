@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -261,13 +262,14 @@ class RecordRobotLog(gym.Wrapper):
         ep, self._episode = self._episode, None
         if ep is None or ep.n_steps == 0:
             return
-        log = self._build_log(ep)
+        built = self._build_log(ep)
         index = self._n_episodes
         self._n_episodes += 1
-        if log is None:
+        if built is None:
             return
+        log, poses = built
         path = self.path.replace("{episode}", str(index))
-        self._write(path, log)
+        self._write(path, replace(log, poses=poses))  # the poses as measured (readers renormalise)
         self.log = log
         self.written.append(path)
 
@@ -316,7 +318,8 @@ class RecordRobotLog(gym.Wrapper):
             state = state_after(ep.states[j], model, ep.applied[j], tau)
         return _measured(state, ep.errors[node])
 
-    def _build_log(self, ep: _Episode) -> RobotLog | None:
+    def _build_log(self, ep: _Episode) -> tuple[RobotLog, FloatArray] | None:
+        """The episode's validated log and its poses as measured (None below 2 pose samples)."""
         dt = float(self.env.unwrapped.control_dt)
         n = ep.n_steps
         command_t = np.arange(n) * dt
@@ -328,7 +331,7 @@ class RecordRobotLog(gym.Wrapper):
             idx = np.flatnonzero(keep)
             poses = np.array([ep.poses[k] for k in idx])
             twists = np.array([ep.twists[k] for k in idx]) if self.twist else None
-            return validate_log_arrays(command_t[idx], poses, commands[idx], twists)
+            return validate_log_arrays(command_t[idx], poses, commands[idx], twists), poses
         s, nodes = self._sample_times(n + 1, dt)
         keep = self._lose(s) if s.shape[0] else np.zeros(0, dtype=bool)
         s, nodes = s[keep], nodes[keep]
@@ -338,7 +341,8 @@ class RecordRobotLog(gym.Wrapper):
         samples = [self._pose_at(ep, float(sk), int(k), dt, models) for sk, k in zip(s, nodes, strict=True)]
         poses = np.array([p for p, _ in samples])
         twists = np.array([v for _, v in samples]) if self.twist else None
-        return validate_log_arrays(s, poses, None, twists, command_t=command_t, command_wrenches=commands)
+        log = validate_log_arrays(s, poses, None, twists, command_t=command_t, command_wrenches=commands)
+        return log, poses
 
     def _write(self, path: str, log: RobotLog) -> None:
         if self.fmt == "csv":
