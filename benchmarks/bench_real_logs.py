@@ -9,6 +9,8 @@ command held from its stamp until the next).  Timing defects (docs/contracts.md#
 * ``jitter 10%``: a jittered control loop: rows at ``(k + j_k) h``, ``j_k ~ N(0, 0.1²)`` clipped at
   ±0.3, the command switching at the row's stamp;
 * ``async h/2``: commands on the grid, poses half a step later (separate streams);
+* ``async h/2 + jitter``: the pose stream of ``async h/2`` also jittered by 10 % (as
+  freeflyer_env.wrappers.RecordRobotLog's ``jitter`` does);
 * ``lost 2% + outage``: ``async h/2`` with 2 % of the poses lost and no pose for 0.5 s;
 * ``missing rows``: ``uniform`` with 2 % of the rows (pose and command) lost;
 * ``flipped q``: ``uniform`` with the quaternion of a random half of the rows negated;
@@ -22,11 +24,16 @@ adaptive.estimator.estimate_from_log's final estimate, median over ``--seeds`` s
 step-ratio rows elsewhere), and the ratio of each median to the uniform log's DQVI median (worst
 group; the issue's goal is <= 1.5 for DQVI).  ``smooth="none"`` (the poses are exact).
 
-Table 2: per-update latency (thread CPU time per pose sample, the median call of a run; for
+Table 2: fly, log, estimate: one FreeFlyer-v0 episode per seed (random start, the same excitation
+through the env's actuator limits) recorded at once by stacked freeflyer_env.wrappers.RecordRobotLog
+wrappers in each format and timing defect, read back from the files (adaptive.logs.read_log_csv,
+adaptive.bags.read_bag) and estimated as in Table 1, against the episode's uniform CSV.
+
+Table 3: per-update latency (thread CPU time per pose sample, the median call of a run; for
 asynchronous streams the add_pose call plus the add_command calls since the previous pose),
 median [min–max] over ``--repeats`` interleaved runs, uniform next to irregular in the same run.
 
-Table 3: bag read throughput: adaptive.bags.read_bag of a ROS 1 bag and ROS 2 sqlite3 / MCAP bags
+Table 4: bag read throughput: adaptive.bags.read_bag of a ROS 1 bag and ROS 2 sqlite3 / MCAP bags
 (62.5 Hz poses and commands, like Astrobee), messages per second of wall time, median of the
 repeats.
 
@@ -82,10 +89,15 @@ def _sync(x0: np.ndarray, t: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.
     return t, pose_from_state(simulate_at(PAPER_MAIN, x0, t, W, t)), W
 
 
-def _async_log(x0: np.ndarray, n: int, keep: Callable[[np.ndarray], np.ndarray] | None = None) -> RobotLog:
+def _async_log(
+    x0: np.ndarray,
+    n: int,
+    keep: Callable[[np.ndarray], np.ndarray] | None = None,
+    jitter: tuple[float, np.random.Generator] | None = None,
+) -> RobotLog:
     command_t = np.arange(n) * H
     W = paper_excitation(n, H)
-    pose_t = (np.arange(n) + 0.5) * H
+    pose_t = (np.arange(n) + 0.5) * H if jitter is None else _jittered(n, jitter[0], jitter[1], 0.5)
     if keep is not None:
         pose_t = pose_t[keep(pose_t)]
     P = pose_from_state(simulate_at(PAPER_MAIN, x0, command_t, W, pose_t, t_start=0.0))
@@ -106,6 +118,7 @@ def make_logs(seed: int, duration: float, tmp: Path | None) -> dict[str, RobotLo
         *_sync(x0, tj, sinusoid_wrenches(tj, PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD))
     )
     logs["async h/2"] = _async_log(x0, n)
+    logs["async h/2 + jitter"] = _async_log(x0, n, jitter=(0.1, rng))
 
     def lost(pose_t: np.ndarray) -> np.ndarray:
         keep = rng.random(pose_t.shape[0]) >= 0.02
@@ -145,19 +158,83 @@ def accuracy_table(seeds: int, duration: float, bags: bool) -> None:
                 for m in METHODS:
                     errs.setdefault(case, {}).setdefault(m, []).append(_errors(log, m))
     med = {c: {m: np.median(np.array(v), axis=0) for m, v in by.items()} for c, by in errs.items()}
-    ref = med["uniform"]["dqvi"]
     print(
         f"\naccuracy: main set, {duration:g} s, h = {H} s, paper excitation, exact poses; group errors "
-        f"(median of {seeds} seeds); ratio = worst group / uniform DQVI"
+        f"(median of {seeds} seeds)"
     )
-    head = " ".join(f"{g:>9}" for g in GROUPS)
-    print(f"{'case':<20} | {'DQVI ' + head:>35} {'ratio':>6} | {'DQVI4 ' + head:>36} {'ratio':>6}")
+    _print_accuracy(med)
+
+
+def _print_accuracy(med: dict[str, dict[str, np.ndarray]]) -> None:
+    """The table of median group errors with the ratios to the uniform log: ``/u`` the worst group
+    over the uniform log's same method, ``/uD`` over the uniform log's DQVI."""
+    ref = med["uniform"]
+    head = " ".join(f"{g:>8}" for g in GROUPS)
+    print(f"{'case':<22}| {'DQVI ' + head:>31} {'/u':>6} | {'DQVI4 ' + head:>32} {'/u':>6} {'/uD':>6}")
     for case, by in med.items():
-        cells = []
-        for m in METHODS:
-            e = by[m]
-            cells.append(" ".join(f"{x:9.2e}" for x in e) + f" {np.max(e / ref):6.3f}")
-        print(f"{case:<20} |      {cells[0]} |       {cells[1]}")
+        d, d4 = by["dqvi"], by["dqvi4"]
+        print(
+            f"{case:<22}|      {' '.join(f'{x:8.2e}' for x in d)} {np.max(d / ref['dqvi']):6.3f} |       "
+            f"{' '.join(f'{x:8.2e}' for x in d4)} {np.max(d4 / ref['dqvi4']):6.2f} "
+            f"{np.max(d4 / ref['dqvi']):6.3f}"
+        )
+
+
+# ---------------------------------------------------------------------------------- fly, log, estimate
+def fly_logs(seed: int, duration: float, tmp: Path, bags: bool) -> dict[str, RobotLog]:
+    """One episode recorded by stacked RecordRobotLog wrappers, read back from the files."""
+    import gymnasium as gym
+
+    import freeflyer_env  # noqa: F401  (registers the envs)
+    from adaptive.logs import read_log_csv
+    from freeflyer_env.wrappers import RecordRobotLog
+
+    n = round(duration / H)
+    mid = 0.4 * n * H
+    env = gym.make("FreeFlyer-v0", max_position_error=float("inf"), max_episode_steps=n)
+    files: dict[str, tuple[Path, dict]] = {
+        "uniform": (tmp / f"u{seed}.csv", {}),
+        "merged CSV jitter 10%": (tmp / f"j{seed}.csv", {"fmt": "merged-csv", "jitter": 0.1}),
+        "CSV 2% missing rows": (tmp / f"m{seed}.csv", {"drop": 0.02}),
+    }
+    if bags:
+        files["ROS 2 jitter+lost+out"] = (
+            tmp / f"r2_{seed}",
+            {"fmt": "ros2", "jitter": 0.1, "drop": 0.02, "outages": [(mid, mid + 0.5)]},
+        )
+        files["ROS 1 latency h/2, c0"] = (tmp / f"r1_{seed}.bag", {"fmt": "ros1", "latency": 0.5 * H})
+    wrapped: gym.Env = env
+    for path, kw in files.values():
+        wrapped = RecordRobotLog(wrapped, path, seed=seed, **kw)
+    wrapped.reset(seed=seed)
+    W = paper_excitation(n, H)
+    limits = env.unwrapped.actuators.limits
+    for k in range(n):
+        wrapped.step(W[k] / limits)
+    out = {}
+    for case, (path, kw) in files.items():
+        if kw.get("fmt") in ("ros1", "ros2"):
+            from adaptive.bags import read_bag
+
+            out[case] = read_bag(path)
+        else:
+            out[case] = read_log_csv(path)
+    return out
+
+
+def fly_table(seeds: int, duration: float, bags: bool) -> None:
+    errs: dict[str, dict[str, list[np.ndarray]]] = {}
+    with tempfile.TemporaryDirectory() as d:
+        for seed in range(seeds):
+            for case, log in fly_logs(seed, duration, Path(d), bags).items():
+                for m in METHODS:
+                    errs.setdefault(case, {}).setdefault(m, []).append(_errors(log, m))
+    med = {c: {m: np.median(np.array(v), axis=0) for m, v in by.items()} for c, by in errs.items()}
+    print(
+        f"\nfly, log, estimate: FreeFlyer-v0 (main set), {duration:g} s episodes recorded by RecordRobotLog, "
+        f"read back from the files (median of {seeds} seeds)"
+    )
+    _print_accuracy(med)
 
 
 # ---------------------------------------------------------------------------------- latency
@@ -282,6 +359,7 @@ def main() -> None:
         bags = False
         print("rosbags not installed (pip install 'freeflyer[ros]'): no bag cases, no bag throughput")
     accuracy_table(seeds, args.duration, bags)
+    fly_table(seeds, args.duration, bags)
     latency_table(repeats, 10.0 if args.quick else args.duration)
     if bags:
         bag_table(repeats, 20.0 if args.quick else 120.0)

@@ -13,12 +13,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import freeflyer_env  # noqa: F401  (registers the envs)
 from adaptive.cli import main as cli_main
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.logs import read_log_csv
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation
+from freeflyer_env import ENV_IDS
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
 from freeflyer_env.state import pose_from_state, state_from_pose_twist, twist_from_state
 from freeflyer_env.timed import simulate_at, state_after
@@ -190,6 +190,28 @@ def test_latency_offsets_the_pose_stream(tmp_path: Path) -> None:
     np.testing.assert_array_equal(stamps, 25_000_000 + 50_000_000 * np.arange(200))
     truth = simulate_at(PAPER_MAIN, ref["x0"], ref["time"][:-1], ref["applied"], (stamps * 1e-9), t_start=0.0)
     np.testing.assert_allclose(pose_from_state(truth)[:, :3], log.poses[:, :3], rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_every_env_records_its_measured_pose(tmp_path: Path, env_id: str) -> None:
+    """All the package's envs share the observation's first 13 entries (measured pose, twist) and
+    the action mapping, so the wrapper records any of them (here: 20 steps, no defects)."""
+    rec = RecordRobotLog(gym.make(env_id), tmp_path / "a.csv", fmt="merged-csv", twist=True)
+    obs0, _ = rec.reset(seed=0)
+    obs = [obs0]
+    cmds = []
+    for _ in range(20):
+        o, _, term, trunc, info = rec.step(np.full(6, 0.2))
+        obs.append(o)
+        cmds.append(info["wrench_commanded_B"])
+        if term or trunc:
+            break
+    rec.close()
+    log = read_log_csv(tmp_path / "a.csv")
+    O = np.array(obs)
+    np.testing.assert_array_equal(log.poses, unit(O[:, 0:7]))
+    np.testing.assert_array_equal(log.twists, O[:, 7:13])
+    np.testing.assert_array_equal(log.command_wrenches, np.array(cmds))
 
 
 def test_synchronous_drop_is_missing_rows(tmp_path: Path) -> None:
