@@ -12,6 +12,8 @@ command held from its stamp until the next).  Timing defects (docs/contracts.md#
 * ``async h/2 + jitter``: the pose stream of ``async h/2`` also jittered by 10 % (as
   freeflyer_env.wrappers.RecordRobotLog's ``jitter`` does);
 * ``lost 2% + outage``: ``async h/2`` with 2 % of the poses lost and no pose for 0.5 s;
+* ``jitter + lost 2%``: ``async h/2 + jitter`` with 2 % of the poses lost (the two together: a
+  lost pose next to jittered ones gives steps of very different lengths);
 * ``missing rows``: ``uniform`` with 2 % of the rows (pose and command) lost;
 * ``flipped q``: ``uniform`` with the quaternion of a random half of the rows negated;
 * ``torque about c0``: ``uniform`` written as an Astrobee ROS 1 bag with the torque about a
@@ -128,6 +130,13 @@ def make_logs(seed: int, duration: float, tmp: Path | None) -> dict[str, RobotLo
         return keep
 
     logs["lost 2% + outage"] = _async_log(x0, n, lost)
+
+    def lost_only(pose_t: np.ndarray) -> np.ndarray:
+        keep = rng.random(pose_t.shape[0]) >= 0.02
+        keep[0] = keep[-1] = True
+        return keep
+
+    logs["jitter + lost 2%"] = _async_log(x0, n, lost_only, jitter=(0.1, rng))
     rows = np.ones(n, dtype=bool)
     rows[rng.choice(np.arange(5, n - 5), size=n // 50, replace=False)] = False
     logs["missing rows"] = validate_log_arrays(t[rows], P[rows], W[rows])
