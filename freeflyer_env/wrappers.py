@@ -164,6 +164,8 @@ class RecordRobotLog(gym.Wrapper):
       synchronous CSV the whole row is lost (a missing row: its command is unknown too);
     * ``outages``: ``(t_start, t_end)`` windows [s] in which no pose is logged.
 
+    The first and last pose samples are always kept, so that the log spans the episode.
+
     A pose sampled between boundaries is the true state integrated over the sub-interval
     (:func:`freeflyer_env.timed.state_after`, with the step's applied wrench and the parameters in
     effect), so the log stays physically exact.  Its sensor noise is the measurement error of the
