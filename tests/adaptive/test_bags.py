@@ -408,3 +408,34 @@ def test_the_same_asynchronous_log_as_csv_and_as_bag(tmp_path, sim_log, storage)
     np.testing.assert_allclose(b.poses, a.poses, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(b.command_wrenches, a.command_wrenches)
     assert len(a.gaps) == len(b.gaps) == 1 and a.gaps[0] == pytest.approx(b.gaps[0], abs=1e-9)
+
+
+def test_undecodable_messages_and_unknown_types(tmp_path, sim_log):
+    import rosbags.rosbag1 as rosbag1
+    import rosbags.rosbag2 as rosbag2
+
+    path = tmp_path / "run.bag"
+    write_bag(path, sim_log, configured_com=COM)
+    out = tmp_path / "cut.bag"
+    with rosbag1.Reader(path) as reader, rosbag1.Writer(out) as writer:
+        conns = {
+            c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest)
+            for c in reader.connections
+        }
+        for conn, ns, raw in reader.messages():
+            writer.write(conns[conn.id], ns, raw[:20] if conn.topic == ASTROBEE_POSE_TOPIC else raw)
+    with pytest.raises(BagError, match=r"cut\.bag: topic /gnc/ekf: cannot decode message 1"):
+        read_bag(out)
+    # a ROS 2 bag without definitions of a type that is neither standard nor shipped
+    odd = tmp_path / "odd_ros2"
+    with rosbag2.Writer(odd, version=9) as writer:
+        c = writer.add_connection("/pose", "my_msgs/msg/Odd", msgdef="", rihs01="RIHS01_00")
+        writer.write(c, 1, b"\x00\x01\x00\x00")
+        w = writer.add_connection("/w", "my_msgs/msg/Odd", msgdef="", rihs01="RIHS01_00")
+        writer.write(w, 2, b"\x00\x01\x00\x00")
+    with pytest.raises(
+        BagError, match=r"topic /pose \(my_msgs/msg/Odd\): the bag has no definition of this type"
+    ):
+        read_bag(odd, pose_topic="/pose", wrench_topic="/w")
+    with pytest.raises(BagError, match="no pose-carrying topic; the bag has /pose"):
+        read_bag(odd)
