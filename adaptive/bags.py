@@ -20,7 +20,8 @@ message header (or the record time), made relative to the earlier of the two str
 (``t0_ns``).  Defaults: Astrobee's ``/gnc/ekf``, ``/gnc/ctl/command`` and ``/mob/inertia`` with the
 torque about the configured CoM (``τ_B = τ_c0 + c0 × F``); otherwise the bag's only pose topic
 and only wrench topic, torque about B.  Bad input raises :class:`BagError` (a ``ValueError``) with
-one line.  Twists are not read from bags (``--method fd`` needs a CSV with twist columns).
+one line.  Twists ``[ω_B; v_B]`` come with ``nav_msgs/Odometry`` poses (``twist.twist``, body axes
+as ROS's odometry convention has it); other pose types carry none here (``--method fd`` needs them).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ INSTALL_HINT = "reading ROS bags needs the optional extra 'ros': pip install 'fr
 _POSE_T = "geometry_msgs/msg/Pose"
 _WRENCH_T = "geometry_msgs/msg/Wrench"
 _INERTIA_T = "geometry_msgs/msg/Inertia"
+_TWIST_T = "geometry_msgs/msg/Twist"
 
 
 class BagError(ValueError):
@@ -119,6 +121,7 @@ class _Decoder:
     path: tuple[str, ...]
     has_header: bool
     deserialize: Any
+    twist_path: tuple[str, ...] | None = None  # a body twist next to the pose (nav_msgs/Odometry)
 
 
 def _open(path: Path, rb: Any) -> tuple[Any, bool]:
@@ -232,7 +235,12 @@ def _decoder(rb: Any, topic: _Topic, ros1: bool, base: dict[str, Any]) -> _Decod
         ) from None
     has_header = _field_type(store.fielddefs, topic.msgtype, "header") is not None
     deser = store.deserialize_ros1 if ros1 else store.deserialize_cdr
-    return _Decoder(kind[0], kind[1], has_header, deser)
+    twist = None
+    if kind[0] == "pose":
+        tw = _field_type(store.fielddefs, topic.msgtype, "twist")
+        if tw is not None and _field_type(store.fielddefs, tw, "twist") == _TWIST_T:
+            twist = ("twist", "twist")
+    return _Decoder(kind[0], kind[1], has_header, deser, twist)
 
 
 def bag_topics(path: str | os.PathLike[str]) -> list[tuple[str, str, int]]:
@@ -403,6 +411,10 @@ def read_bag(
                 try:
                     msg = dec.deserialize(raw, conn.msgtype)
                     value = _values(_get(msg, dec.path), dec.kind)
+                    if dec.twist_path is not None:
+                        tw = _get(msg, dec.twist_path)
+                        a, v = tw.angular, tw.linear
+                        value += [a.x, a.y, a.z, v.x, v.y, v.z]
                     stamp = _stamp(msg, record_ns, time)
                 except Exception as exc:
                     raise BagError(
@@ -469,11 +481,12 @@ def _build_log(
     def where(topic: str) -> Callable[[int], str]:
         return lambda i: f"{name}: topic {topic}, message {i + 1}"
 
+    pose_values = np.array(streams[pose_topic][1], dtype=float)
     try:
         return assemble_log(
             t,
-            np.array(streams[pose_topic][1], dtype=float),
-            None,
+            pose_values[:, :7],
+            pose_values[:, 7:13] if pose_values.shape[1] == 13 else None,
             None,
             command_t=tc,
             command_wrenches=wrenches,
@@ -488,20 +501,13 @@ def _build_log(
         raise BagError(str(exc)) from None
 
 
-_NUMPY_BASE = {
+_NUMERIC = ("int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "float32", "float64")
+#: ROS primitive → numpy scalar type (arrays of these are numpy arrays in rosbags' messages).
+_NUMPY_BASE: dict[str, Any] = {
+    **{name: np.dtype(name).type for name in _NUMERIC},
     "bool": np.bool_,
-    "int8": np.int8,
-    "uint8": np.uint8,
     "byte": np.uint8,
     "char": np.uint8,
-    "int16": np.int16,
-    "uint16": np.uint16,
-    "int32": np.int32,
-    "uint32": np.uint32,
-    "int64": np.int64,
-    "uint64": np.uint64,
-    "float32": np.float32,
-    "float64": np.float64,
 }
 
 
@@ -574,6 +580,7 @@ def write_bag(
     torque is written about that point, as Astrobee's force allocation does (``τ_c0 = τ_B − c0 × F``),
     and one ``geometry_msgs/InertiaStamped`` (``mass``, the CoM) is written on ``inertia_topic``.
     ``embed_definitions=False`` writes a ROS 2 bag without message definitions (as before Iron).
+    ``log.twists`` are written into ``nav_msgs/Odometry`` poses (``twist.twist``).
     """
     if storage not in STORAGES:
         raise ValueError(f"storage: expected one of {', '.join(STORAGES)}, got {storage!r}")
@@ -608,9 +615,12 @@ def write_bag(
             ),
         )
         ns = base_ns + round(float(tk) * 1e9)
-        records.append(
-            (ns + record_delay_ns, 1, pose_topic, _stamped(store, pose_type, POSE_TYPES[pose_type], ns, pose))
-        )
+        msg = _stamped(store, pose_type, POSE_TYPES[pose_type], ns, pose)
+        if log.twists is not None and pose_type == "nav_msgs/msg/Odometry":
+            msg.twist.twist = T["geometry_msgs/msg/Twist"](
+                linear=vec(log.twists[k, 3:]), angular=vec(log.twists[k, :3])
+            )
+        records.append((ns + record_delay_ns, 1, pose_topic, msg))
     for k, tk in enumerate(cmd_t):
         w = cmd_w[k]
         wrench = T[_WRENCH_T](torque=vec(w[:3]), force=vec(w[3:]))

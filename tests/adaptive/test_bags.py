@@ -439,3 +439,29 @@ def test_undecodable_messages_and_unknown_types(tmp_path, sim_log):
         read_bag(odd, pose_topic="/pose", wrench_topic="/w")
     with pytest.raises(BagError, match="no pose-carrying topic; the bag has /pose"):
         read_bag(odd)
+
+
+def test_odometry_twists_round_trip(tmp_path, sim_log):
+    path = tmp_path / "odom_mcap"
+    write_bag(
+        path,
+        sim_log,
+        storage="mcap",
+        pose_topic="/odom",
+        pose_type="nav_msgs/msg/Odometry",
+        wrench_topic="/w",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+    )
+    bag = read_bag(path)
+    np.testing.assert_array_equal(bag.twists, sim_log.twists)
+    _assert_same_motion(bag, sim_log)
+    path2 = tmp_path / "pose.bag"
+    write_bag(
+        path2,
+        sim_log,
+        pose_topic="/p",
+        pose_type="geometry_msgs/msg/PoseStamped",
+        wrench_topic="/w",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+    )
+    assert read_bag(path2).twists is None

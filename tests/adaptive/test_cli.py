@@ -466,3 +466,23 @@ def test_online_asynchronous_api_and_the_cli_agree_on_a_bag(capsys, logs, tmp_pa
     assert out["status"] == res.status.value == "converged"
     np.testing.assert_array_equal(out["estimate"]["pi"], res.pi)
     assert len(out["gaps"]) == 1 and out["t0_ns"] == bag.t0_ns
+
+
+def test_fd_on_an_odometry_bag(capsys, logs, tmp_path):
+    pytest.importorskip("rosbags")
+    from adaptive.bags import write_bag
+    from adaptive.logs import read_log_csv
+
+    log = read_log_csv(logs["main"])
+    path = tmp_path / "odom.bag"
+    write_bag(
+        path,
+        log,
+        pose_topic="/odom",
+        pose_type="nav_msgs/msg/Odometry",
+        wrench_topic="/w",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+    )
+    ref = _json(capsys, [str(logs["main"]), "--json", "--method", "fd"])
+    out = _json(capsys, [str(path), "--json", "--method", "fd"])
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
