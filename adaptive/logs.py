@@ -501,6 +501,14 @@ def _parse_rows(
                 f"{name}: line {lines[i]} (data row {i + 1}): expected {n_fields} fields as in the header, "
                 f"got {len(row)}"
             )
+        try:  # the common row: every wanted cell a finite number
+            values = [float(row[k]) for k in idx]
+        except ValueError:
+            values = None
+        if values is not None and math.isfinite(sum(values)):
+            data[i] = values
+            t_text.append(row[idx[0]].strip())
+            continue
         cells = [row[k].strip() for k in idx]
         empty = {g.start: all(not c for c in cells[g]) for g in groups}
         has_pose[i], has_wrench[i] = not empty[_POSE.start], not empty[_WRENCH.start]
