@@ -113,8 +113,9 @@ class RobotLog:
     """A validated robot log (docs/contracts.md#robot-logs).
 
     * ``t`` (N,) [s] pose sample times, increasing; file readers make them seconds since the first
-      sample (``t[0] == 0``; computed from integer nanoseconds where the source has them), arrays
-      passed to :func:`validate_log_arrays` keep the caller's clock;
+      sample of either stream (the first CSV row, the earlier of a bag's two first stamps; exact
+      from the decimal text or the integer nanoseconds), arrays passed to
+      :func:`validate_log_arrays` keep the caller's clock;
     * ``poses`` (N, 7) ``[p_I, q_IB]`` with unit quaternions (the sign may flip between samples);
     * ``wrenches`` (N, 6) commanded ``[τ_B; F_B]`` (torque about B).  Synchronous log: held over
       ``[t_k, t_{k+1})``.  Asynchronous log: the command in effect at ``t_k`` (NaN before the
@@ -125,7 +126,7 @@ class RobotLog:
     * ``command_t`` (M,) [s], ``command_wrenches`` (M, 6): an asynchronous command stream on the
       same clock as ``t``, each command held from its stamp until the next; None for a synchronous
       log;
-    * ``t0`` [s], ``t0_ns`` [ns]: the first sample's time in the log's clock (0 for arrays);
+    * ``t0`` [s], ``t0_ns`` [ns]: the time of that first sample in the log's clock (0 for arrays);
     * ``warnings``: what the reader changed or noticed (dropped duplicates, …), one line each.
     """
 
