@@ -402,60 +402,89 @@ def test_bag_bad_input_exit_2_with_one_line(capsys, logs, bags, tmp_path):
 # --- irregular and asynchronous logs (the estimator of branch online) -----------------------------
 
 
-def _jittered(log, seed: int = 0, amount: float = 0.1):
+def _simulate_at(pose_t: np.ndarray, command_t: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Poses (N, 7) of PAPER_MAIN at ``pose_t`` under the commands held from their stamps."""
+    from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
+    from freeflyer_env.state import pose_from_state
+
+    model = RigidBodyModel.from_params(PAPER_MAIN)
+    events = np.union1d(pose_t, command_t)
+    active = np.searchsorted(command_t, events, side="right") - 1
+    x, states = initial_state(), {}
+    states[events[0]] = x
+    for m in range(1, len(events)):
+        i = active[m - 1]
+        x = integrate_interval(x, model, W[i] if i >= 0 else np.zeros(6), events[m] - events[m - 1])
+        states[events[m]] = x
+    return pose_from_state(np.array([states[tp] for tp in pose_t]))
+
+
+def _jitter(n: int, seed: int, offset: float = 0.0) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    return log.t + np.clip(rng.normal(0.0, amount, log.n_samples), -0.3, 0.3) * H
+    return (np.arange(n) + offset + np.clip(rng.normal(0.0, 0.1, n), -0.3, 0.3)) * H
+
+
+def _err(out: dict) -> float:
+    return max(group_errors(InertialParameters.from_pi(out["estimate"]["pi"]), PAPER_MAIN).values())
 
 
 def test_jittered_and_gapped_csv(capsys, logs, tmp_path):
     from adaptive.logs import read_log_csv
 
-    log = read_log_csv(logs["no_twist"])
-    ref = _json(capsys, [str(logs["no_twist"]), "--json", "--method", "dqvi"])
-    # 10 % timing jitter on the rows (the motion simulated uniformly: the timing error is the defect)
+    uniform = _err(_json(capsys, [str(logs["no_twist"]), "--json", "--method", "dqvi"]))
+    n = 200
+    W = paper_excitation(n, H, PAPER_MAIN)
+    # 10 % timing jitter on the rows (each wrench held until the next row)
+    t = _jitter(n, 0)
     jit = tmp_path / "jitter.csv"
-    write_log_csv(jit, _jittered(log), log.poses, log.wrenches)
-    out = _json(capsys, [str(jit), "--json"])
-    assert out["gaps"] == [] and out["status"] == "converged"
-    assert out["h"] == pytest.approx(float(np.median(np.diff(read_log_csv(jit).t))), rel=1e-12)
-    # missing rows: the rows are dropped, the command there unknown; a gap, reported, and the fit goes on
+    write_log_csv(jit, t, _simulate_at(t, t, W), W)
+    dqvi = _json(capsys, [str(jit), "--json", "--method", "dqvi"])
+    default = _json(capsys, [str(jit), "--json"])
+    assert default["gaps"] == [] and default["status"] == "converged" and default["method"] == "dqvi4"
+    assert default["h"] == pytest.approx(float(np.median(np.diff(read_log_csv(jit).t))), rel=1e-12)
+    assert _err(dqvi) <= 1.5 * uniform and _err(default) <= _err(dqvi)
+    # missing rows: the command there is unknown; a gap, reported, and the fit goes on
+    log = read_log_csv(logs["no_twist"])
     keep = np.ones(log.n_samples, dtype=bool)
     keep[[50, 51, 120]] = False
     gap = tmp_path / "gap.csv"
     write_log_csv(gap, log.t[keep], log.poses[keep], log.wrenches[keep])
     out = _json(capsys, [str(gap), "--json", "--method", "dqvi"])
-    assert out["gaps"] == [
-        [pytest.approx(log.t[49]), pytest.approx(log.t[52])],
-        [pytest.approx(log.t[119]), pytest.approx(log.t[121])],
-    ]
-    assert any("gap" in w for w in out["warnings"]) and out["status"] == "converged"
-    errs = max(group_errors(InertialParameters.from_pi(out["estimate"]["pi"]), PAPER_MAIN).values())
-    ref_errs = max(group_errors(InertialParameters.from_pi(ref["estimate"]["pi"]), PAPER_MAIN).values())
-    assert errs <= 1.5 * ref_errs
+    expected = [[log.t[49], log.t[52]], [log.t[119], log.t[121]]]
+    np.testing.assert_allclose(out["gaps"], expected, rtol=0, atol=1e-12)
+    assert sum("gap" in w for w in out["warnings"]) == 2 and out["status"] == "converged"
+    assert _err(out) <= 1.5 * uniform
 
 
 def test_online_asynchronous_api_and_the_cli_agree_on_a_bag(capsys, logs, tmp_path):
     pytest.importorskip("rosbags")
+    import warnings
+
     from adaptive.bags import read_bag, write_bag
     from adaptive.estimator import OnlineEstimator
-    from adaptive.logs import read_log_csv, validate_log_arrays
+    from adaptive.logs import validate_log_arrays
 
-    log = read_log_csv(logs["no_twist"])
-    keep = np.ones(log.n_samples, dtype=bool)
-    keep[[30, 90, 91, 92, 93]] = False  # 2 % lost poses and an outage
+    uniform = _err(_json(capsys, [str(logs["no_twist"]), "--json", "--method", "dqvi"]))
+    n = 200
+    command_t = H * np.arange(n)
+    W = paper_excitation(n, H, PAPER_MAIN)
+    pose_t = _jitter(n, 1, offset=0.5)  # poses half a step after the commands, 10 % jitter
+    keep = np.ones(n, dtype=bool)
+    keep[[30, 90, 91, 92, 93]] = False  # lost poses and an outage
+    pose_t = pose_t[keep]
     alog = validate_log_arrays(
-        _jittered(log, 1)[keep], log.poses[keep], None, command_t=log.t + H / 2, command_wrenches=log.wrenches
+        pose_t, _simulate_at(pose_t, command_t, W), None, command_t=command_t, command_wrenches=W
     )
     path = tmp_path / "async.bag"
     write_bag(path, alog, configured_com=COM0, t0_ns=T0_NS)
-    out = _json(capsys, [str(path), "--json"])
+    out = _json(capsys, [str(path), "--json", "--method", "dqvi"])
+    assert len(out["gaps"]) == 1 and out["t0_ns"] == T0_NS and out["status"] == "converged"
+    assert _err(out) <= 1.5 * uniform
     bag = read_bag(path)
-    est = OnlineEstimator("dqvi4", bag.h)
+    est = OnlineEstimator("dqvi", bag.h)
     events = sorted(
         [(c, 0, i) for i, c in enumerate(bag.command_t)] + [(p, 1, i) for i, p in enumerate(bag.t)]
     )
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for t, kind, i in events:
@@ -463,9 +492,9 @@ def test_online_asynchronous_api_and_the_cli_agree_on_a_bag(capsys, logs, tmp_pa
                 est.add_command(t, bag.command_wrenches[i])
             else:
                 res = est.add_pose(t, bag.poses[i])
-    assert out["status"] == res.status.value == "converged"
-    np.testing.assert_array_equal(out["estimate"]["pi"], res.pi)
-    assert len(out["gaps"]) == 1 and out["t0_ns"] == bag.t0_ns
+    assert res.status.value == "converged"
+    np.testing.assert_array_equal(out["estimate"]["pi"], res.pi)  # the same estimate, bit for bit
+    assert _err(_json(capsys, [str(path), "--json"])) <= _err(out)  # the default, dqvi4, is not worse
 
 
 def test_fd_on_an_odometry_bag(capsys, logs, tmp_path):
