@@ -18,10 +18,11 @@ A bag is always an asynchronous log (:class:`~adaptive.logs.RobotLog` with a com
 each command holds from its stamp until the next.  Stamps are integer nanoseconds from the
 message header (or the record time), made relative to the earlier of the two streams' first stamp
 (``t0_ns``).  Defaults: Astrobee's ``/gnc/ekf``, ``/gnc/ctl/command`` and ``/mob/inertia`` with the
-torque about the configured CoM (``τ_B = τ_c0 + c0 × F``); otherwise the bag's only pose topic
-and only wrench topic, torque about B.  Bad input raises :class:`BagError` (a ``ValueError``) with
-one line.  Twists ``[ω_B; v_B]`` come with ``nav_msgs/Odometry`` poses (``twist.twist``, body axes
-as ROS's odometry convention has it); other pose types carry none here (``--method fd`` needs them).
+torque about the configured CoM (``τ_B = τ_c0 + c0 × F``) whenever the command topic is
+``/gnc/ctl/command``; otherwise the bag's only pose topic and only wrench topic, torque about B.
+Bad input raises :class:`BagError` (a ``ValueError``) with one line.  Twists ``[ω_B; v_B]`` come
+with ``nav_msgs/Odometry`` poses (``twist.twist``, body axes as ROS's odometry convention has it);
+other pose types carry none here (``--method fd`` needs them).
 """
 
 from __future__ import annotations
@@ -298,20 +299,10 @@ def _resolve_topics(
     torque_about: str | Sequence[float] | None,
 ) -> tuple[dict[str, _Decoder], str, str, str | None, str | Sequence[float]]:
     base = _base_types(rb, ros1)
-    astrobee = (
-        pose_topic is None
-        and wrench_topic is None
-        and ASTROBEE_POSE_TOPIC in topics
-        and ASTROBEE_WRENCH_TOPIC in topics
-    )
-    if astrobee:
-        pose_topic, wrench_topic = ASTROBEE_POSE_TOPIC, ASTROBEE_WRENCH_TOPIC
-        if torque_about is None:
-            torque_about = "configured-com"
-    if torque_about is None:
-        torque_about = "B"
-    if inertia_topic is None and torque_about == "configured-com" and ASTROBEE_INERTIA_TOPIC in topics:
-        inertia_topic = ASTROBEE_INERTIA_TOPIC
+    if pose_topic is None and ASTROBEE_POSE_TOPIC in topics:
+        pose_topic = ASTROBEE_POSE_TOPIC
+    if wrench_topic is None and ASTROBEE_WRENCH_TOPIC in topics:
+        wrench_topic = ASTROBEE_WRENCH_TOPIC
     decoders: dict[str, _Decoder | None] = {}
 
     def decode(topic: str, flag: str) -> _Decoder | None:
@@ -332,6 +323,10 @@ def _resolve_topics(
                 decoders[t] = None
         pose_topic = pose_topic or _choose(name, topics, decoders, "pose", "--pose-topic")
         wrench_topic = wrench_topic or _choose(name, topics, decoders, "wrench", "--wrench-topic")
+    if torque_about is None:  # Astrobee's command is about the configured CoM
+        torque_about = "configured-com" if wrench_topic == ASTROBEE_WRENCH_TOPIC else "B"
+    if inertia_topic is None and torque_about == "configured-com" and ASTROBEE_INERTIA_TOPIC in topics:
+        inertia_topic = ASTROBEE_INERTIA_TOPIC
     needed = {pose_topic: ("pose", "--pose-topic"), wrench_topic: ("wrench", "--wrench-topic")}
     if torque_about == "configured-com":
         if inertia_topic is None:

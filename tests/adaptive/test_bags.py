@@ -66,6 +66,8 @@ def test_astrobee_bag_round_trip_with_the_torque_about_the_configured_com(tmp_pa
     )
     bag = read_bag(path)  # defaults: the Astrobee topics, torque about the configured CoM
     _assert_same_motion(bag, sim_log)
+    # the Astrobee command topic alone sets the torque default (here with the pose topic given)
+    _assert_same_motion(read_bag(path, pose_topic=ASTROBEE_POSE_TOPIC), sim_log)
     assert bag.t0_ns == T0_NS and bag.t0 == T0_NS / 1e9
     assert bag.h == pytest.approx(H, rel=1e-12) and bag.uniform and bag.gaps == ()
     # the torque as logged (about c0) is not the torque about B
