@@ -10,8 +10,27 @@ satisfies ``P(π) ≻ 0`` (docs/consistency.md#the-sdp); with ``"lazy"`` the con
 computed when read (:meth:`OnlineEstimator.consistent_estimate`).
 
 Sample convention (docs/conventions.md#state-layouts, docs/contracts.md#robot-logs):
-``pose = [p_I (3), q_IB (4, w first)]``, the commanded body wrench ``[τ_B; F_B]`` (torque about B)
-is held over ``[t, t + h)``, the optional body twist is ``[ω_B; v_B]``.
+``pose = [p_I (3), q_IB (4, w first)]`` (q and −q alike), the commanded body wrench ``[τ_B; F_B]``
+(torque about B) held from its stamp until the next command, the optional body twist ``[ω_B; v_B]``.
+Synchronous samples (pose and command together) go through ``update``; separate pose and command
+streams through ``add_pose`` / ``add_command`` in merged time order (:mod:`adaptive.streams`).
+
+Time stamps (docs/irregular.md).  Any increasing ``t`` [s], best relative to the first sample.
+``h`` is the typical step (``h=None``: the median of the first ``TYPICAL_STEP_COUNT`` pose steps,
+the estimates warming up until then).  Steps within ``TIME_STEP_RTOL`` of h keep the precomputed
+uniform rows; other stencils get the variable-step rows (DQVI; DQVI4 as the step-ratio rows of
+docs/irregular.md#fourth-order-on-irregular-grids; FD's difference quotient over each step's own
+length).  What else uses h, and its rule on irregular steps:
+
+* gaps: a step longer than ``GAP_FACTOR_SYNC`` h (``update``: a missing row) or a pose interval
+  longer than ``GAP_FACTOR_ASYNC`` h (``add_pose``: an outage) forms no row (:attr:`OnlineEstimator.gaps`);
+* smoothing works in samples: ``smooth="auto"`` turns it off at the first irregular step (and for
+  asynchronous streams); a fixed window restarts at a gap and refuses other irregular steps;
+* IV lags, change detection, recall and the dropped blocks after a change count blocks, not
+  seconds; change times are the recorded sample times;
+* the row-noise inflation of the standard errors uses the uniform node-wrench weights of the
+  method (the variable-step weights differ from them at first order in the jitter);
+* rejected steps: ``|ω|`` times the step's own length; runs of rejections are joined within h/2.
 
 The estimator is the public face of collaborators with one job each:
 
@@ -203,7 +222,8 @@ class OnlineEstimator(StreamMethods):
     Arguments:
         method: ``"dqvi4"`` (Richardson DQVI; default), ``"dqvi"`` or ``"fd"`` (FD forward; needs
             ``twist_B`` at every sample).
-        h: sample period [s]; consecutive ``t`` must differ by h within ``TIME_STEP_RTOL``.
+        h: the typical sample step [s], or None to take it from the data (module doc: the rules
+            for irregular steps).
         consistency: ``"always"`` (or True, default): enforce ``P(π) ⪰ εI`` at every update (every
             returned estimate is then physically consistent); ``"lazy"``: :meth:`update` returns the
             least-squares fit (its Cholesky test in ``ls_consistent``) and :meth:`consistent_estimate`

@@ -228,14 +228,52 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     return np.ascontiguousarray(M)
 
 
-@functools.lru_cache(maxsize=16)
-def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
-    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
-    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
-    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
-    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
-    the register or keeping it twice.)"""
-    M = _block_matrix(method, h)
+def _unit_block_matrix(method: str) -> FloatArray:
+    """M (66, n_slots · width) of the variable-step blocks (adaptive.irregular_stencil): the layout
+    of :func:`_block_matrix` with unit coefficients, ``+A_U`` on the products of the relative poses
+    after the node, ``−A_V`` on those before it and the identity on every wrench slot; the row's
+    coefficients scale the register's segments instead (:data:`_SEGMENTS`)."""
+    n_slots, width = _REGISTER[method]
+    M = np.zeros((66, n_slots * width))
+    A_U, A_V, P = _DQVI_UV.A[:60], _DQVI_UV.A[60:], _NP_DQVI
+    placed = (
+        [(0, 0, -A_V), (1, 0, A_U)]
+        if method == "dqvi"  # f_{k−1}, f_k
+        else [(1, 0, -A_V), (2, 0, A_U), (1, P, -A_V), (3, P, A_U)]  # f_{k−1}, f_k, g_{k−2}, g_k
+    )
+    for slot, offset, coef in placed:
+        c0 = slot * width + offset
+        for i in range(6):
+            M[i * 11 : i * 11 + 10, c0 : c0 + coef.shape[1]] += coef[i * 10 : (i + 1) * 10]
+    for slot in range(n_slots):
+        c0 = (slot + 1) * width - 6
+        for i in range(6):
+            M[i * 11 + 10, c0 + i] = 1.0
+    return M
+
+
+def _spread(method: str) -> tuple[NDArray[np.intp], ...]:
+    """Per newest ring row s: the index, for every register entry, of its segment's coefficient in
+    the window-ordered list (oldest sample first; per slot ``[p(f), W]`` or ``[p(f), p(g), W]``)."""
+    n_slots, _ = _REGISTER[method]
+    lengths = [_NP_DQVI, 6] if method == "dqvi" else [_NP_DQVI, _NP_DQVI, 6]
+    per = len(lengths)
+    out = []
+    for s in range(n_slots):
+        index = []
+        for r in range(n_slots):  # ring row r holds window position (r − s − 1) mod n_slots
+            i = (r - s - 1) % n_slots
+            for g, length in enumerate(lengths):
+                index += [i * per + g] * length
+        out.append(np.array(index, dtype=np.intp))
+    return tuple(out)
+
+
+_SPREAD = {"dqvi": _spread("dqvi"), "dqvi4": _spread("dqvi4")}
+
+
+def _rotate(M: FloatArray, method: str) -> tuple[FloatArray, ...]:
+    """``M_s`` for s = 0 … n_slots − 1 (see :func:`_rotated_block_matrices`), read-only."""
     n_slots, width = _REGISTER[method]
     out = []
     for s in range(n_slots):
@@ -248,11 +286,23 @@ def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=4)
+def _rotated_unit_matrices(method: str) -> tuple[FloatArray, ...]:
+    return _rotate(_unit_block_matrix(method), method)
+
+
+@functools.lru_cache(maxsize=16)
+def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
+    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
+    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
+    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
+    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
+    the register or keeping it twice.)"""
+    return _rotate(_block_matrix(method, h), method)
+
+
 _ZERO8 = [0.0] * 8
 _ZERO6 = [0.0] * 6
-#: ``U(f) = _A_U p(f)``, ``V(f) = _A_V p(f)`` (flattened 6 × 10) for the products p of _DQVI_UV.
-_A_U = np.ascontiguousarray(_DQVI_UV.A[:60])
-_A_V = np.ascontiguousarray(_DQVI_UV.A[60:])
 
 
 def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
@@ -322,6 +372,8 @@ class Stencil:
         self._gather = _GATHER[method]
         self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
         self.block = np.empty((6, 11))
+        self._scaled = np.empty(n_slots * width)  # the scaled register of variable-step blocks
+        self._coef = np.empty({"dqvi": 4, "dqvi4": 12}.get(method, 0))
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
@@ -365,11 +417,13 @@ class Stencil:
         (rebuilt after unpickling)."""
         self._register_flat = self._register.reshape(-1)
         self._M_rot = _rotated_block_matrices(self.method, self.h)
+        self._M_unit = _rotated_unit_matrices(self.method) if self.method != "fd" else ()
+        self._spread = _SPREAD.get(self.method, ())
         self.block_flat = self.block.reshape(66)
         self.block_H = self.block[:, :10]
         self.block_T = self.block[:, 10]
 
-    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot")
+    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot", "_M_unit", "_spread")
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
@@ -513,29 +567,45 @@ class Stencil:
         """Time [s] of the node of the block the last push completed."""
         return self.time_of(self.node)
 
+    def _scaled_block(self, j: int, coefficients: list[float]) -> None:
+        """:attr:`block` = ``M_s (c ∘ register)`` with the per-segment coefficients c (window order:
+        oldest sample first, its segments in register order)."""
+        scaled, coef, s = self._scaled, self._coef, j % self._n_slots
+        coef[:] = coefficients
+        np.multiply(self._register_flat, coef[self._spread[s]], out=scaled)
+        self._M_unit[s].dot(scaled, out=self.block_flat)
+
     def _dqvi_block(self, j: int) -> None:
-        """Variable-step DQVI block at node k = j − 1 into :attr:`block`."""
-        h0, first0, _ = self._moments(j - 2)
-        h1, _, rest1 = self._moments(j - 1)
-        reg = self._register
-        U = _A_U @ reg[j % 2, :_NP_DQVI]  # U(f_k)
-        V = _A_V @ reg[(j - 1) % 2, :_NP_DQVI]  # V(f_{k−1})
-        rho = (h0 - h1) / (h0 + h1)
-        H = (2.0 / (h0 * h1)) * ((U - V) + rho * (U + V))
-        self.block_H[:] = H.reshape(6, 10)
-        _, _, c_first, c_rest = dqvi_coefficients(h0, h1)
-        self.block_T[:] = [c_first * a + c_rest * b for a, b in zip(first0, rest1, strict=True)]
+        """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
+        h0, _, first0 = self._intervals[(j - 2) % 4]  # type: ignore[misc]
+        h1, _, first1 = self._intervals[(j - 1) % 4]  # type: ignore[misc]
+        c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
+        held = first0 is None and first1 is None
+        w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
+        # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
+        self._scaled_block(j, [c_v, w_b, c_u, w_a])
+        if not held:
+            _, b_first, _ = self._moments(j - 2)
+            _, _, a_rest = self._moments(j - 1)
+            self.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
 
     def _dqvi4_block(self, j: int) -> None:
-        """Step-ratio DQVI4 block at node k = j − 2 into :attr:`block` (irregular_stencil)."""
-        m = [self._moments(i) for i in range(j - 4, j)]
-        af, ag, bf, bg, T = dqvi4_coefficients([x[0] for x in m], [(x[1], x[2]) for x in m])
-        reg, P = self._register, _NP_DQVI
-        s_fk, s_gk, s_b = (j - 1) % 4, j % 4, (j - 2) % 4  # slots of f_k; g_k; f_{k−1} and g_{k−2}
-        U = _A_U @ (af * reg[s_fk, :P] + ag * reg[s_gk, P : 2 * P])
-        V = _A_V @ (bf * reg[s_b, :P] + bg * reg[s_b, P : 2 * P])
-        self.block_H[:] = (U - V).reshape(6, 10)
-        self.block_T[:] = T
+        """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
+        iv = self._intervals
+        ivs = [iv[(j - 4) % 4], iv[(j - 3) % 4], iv[(j - 2) % 4], iv[(j - 1) % 4]]
+        bf, bg, af, ag, mean, moments = dqvi4_coefficients(ivs[0][0], ivs[1][0], ivs[2][0], ivs[3][0])  # type: ignore[index]
+        held = ivs[0][2] is None and ivs[1][2] is None and ivs[2][2] is None and ivs[3][2] is None  # type: ignore[index]
+        m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
+        # window position i = sample j − 3 + i: [p(f), p(g), W]
+        self._scaled_block(j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
+        if not held:
+            parts = [self._moments(i) for i in range(j - 4, j)]
+            vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
+            T = [0.0] * 6
+            for c, vec in zip(moments, vectors, strict=True):
+                for n in range(6):
+                    T[n] += c * vec[n]
+            self.block_T[:] = T
 
     def _check_step(
         self,

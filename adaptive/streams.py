@@ -283,14 +283,22 @@ class StreamMethods:
         return self._latest
 
     def _irregular_step(self, t: float) -> str | None:
-        """A synchronous step that is not uniform: smoothing goes off while it is deciding
-        (returns the message) and may not run (ValueError); the stencil forms variable-step rows."""
+        """A synchronous step that is not uniform.  While ``smooth="auto"`` is deciding, smoothing
+        goes off (returns the message).  While poses are smoothed (the smoother works in samples,
+        not in time), a gap restarts the smoother: the samples still in its delay line form no
+        rows, and the gap the stencil records spans them; any other irregular step is a ValueError
+        (state unchanged)."""
         front = self._front
+        t_prev = self._t_prev
+        assert t_prev is not None and self.h is not None
         if front.state == "on":
+            if t - t_prev > self._stencil.max_gap:
+                front.clear()
+                return None
             raise ValueError(
-                f"t: a step of {t - self._t_prev:.6g} s after t = {self._t_prev:.6g} s (h = {self.h:.6g} s): "  # type: ignore[operator]
-                f"pose smoothing (window {front.window}) needs uniform steps; use smooth='none' or "
-                "'auto' (which turns it off on irregular steps)"
+                f"t: a step of {t - t_prev:.6g} s after t = {t_prev:.6g} s (h = {self.h:.6g} s): pose "
+                f"smoothing (window {front.window}) needs uniform steps; use smooth='none' or 'auto' "
+                "(which turns it off on irregular steps)"
             )
         if front.state == "pending":
             return self._smoothing_off(t, "the steps are not uniform: poses as given")

@@ -8,6 +8,9 @@ noise):
       control loop does), which costs the next update ≈ 7 µs here; (a) checks after the run;
   (c) as (a) with change detection (block test by a tentative QR update, snapshot/restore);
   (d) as (a) with pose smoothing, window 13 (streaming PoseSmoother, local-chart attitudes);
+  (e) as (a) on a log with 10 % timing jitter (steps ``h (1 + j_{k+1} − j_k)``, ``j`` Gaussian of std
+      0.1 clipped at ±0.3): every block is a variable-step row (docs/irregular.md#variable-step-rows),
+      timed in the same run as (a);
   (b) a body whose inertia about the CoM violates the triangle inequality (J_C = diag(0.5, 0.5, 1.5)):
       the LS fit converges to an inconsistent π, so the constraint is active at (almost) every step;
   (b') as (b) with the SDP forced through clarabel (no active-set Newton shortcut);
@@ -25,7 +28,7 @@ order of each pair alternating too), each importing ``adaptive`` from its own ch
 the same logs (made once, here); per case it prints the median over the runs of each run's median
 thread CPU time per update, for old and new, their ratio and the interquartile range of the runs.
 
-Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [--ref-solves M]
+Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [--ref-solves M] [--only TEXT]
       .venv/bin/python benchmarks/bench_estimator.py --compare /path/to/old/checkout [--steps N] [--repeats R]
 """
 
@@ -49,8 +52,8 @@ from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.logs import RobotLog
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation, paper_noise
-from freeflyer_env.dynamics import initial_state, simulate
-from freeflyer_env.state import log_from_states
+from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
+from freeflyer_env.state import log_from_states, pose_from_state, twist_from_state
 
 H = 0.05
 SKIP = 50
@@ -63,6 +66,23 @@ def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
     D = rng.normal(0.0, paper_noise(H).acceleration, (n, 6))
     X = simulate(initial_state(), params, W, H, D)
     return log_from_states(X, W + rng.normal(0.0, paper_noise(H).wrench, W.shape), H)
+
+
+def make_jittered_log(params: InertialParameters, n: int, seed: int = 0, rel: float = 0.1) -> RobotLog:
+    """As :func:`make_log` on the time stamps ``(k + j_k) h``, ``j_k`` Gaussian of std ``rel``
+    clipped at ±0.3 (each row's wrench and disturbance held until the next stamp)."""
+    rng = np.random.default_rng(seed)
+    t = (np.arange(n) + np.clip(rng.normal(0.0, rel, n), -0.3, 0.3)) * H
+    t -= t[0]
+    W = paper_excitation(n, H, params)
+    D = rng.normal(0.0, paper_noise(H).acceleration, (n, 6))
+    model = RigidBodyModel.from_params(params)
+    X = [initial_state()]
+    for k in range(n - 1):
+        X.append(integrate_interval(X[-1], model, W[k], t[k + 1] - t[k], D[k]))
+    S = np.array(X)
+    noisy_W = W + rng.normal(0.0, paper_noise(H).wrench, W.shape)
+    return RobotLog(t, pose_from_state(S), noisy_W, twist_from_state(S), H)
 
 
 def time_updates(
@@ -87,7 +107,7 @@ def time_updates(
     clock = time.perf_counter_ns
     cpu_clock = time.thread_time_ns
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no rejected steps expected on these data
+        warnings.simplefilter("error")  # no rejected steps or gaps expected on these data
         for k in range(log.n_samples):
             tw = None if twists is None else twists[k]
             c0, t0 = cpu_clock(), clock()
@@ -236,6 +256,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ref-solves", type=int, default=100)
     ap.add_argument("--compare", metavar="PATH", help="checkout of the old commit to compare against")
+    ap.add_argument("--only", metavar="TEXT", help="run only the cases whose name contains TEXT (e.g. dqvi4)")
     ap.add_argument("--worker", metavar="LOGS", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -253,6 +274,7 @@ def main() -> None:
     )
     log_a = make_log(PAPER_MAIN, n)
     log_b = make_log(INCONSISTENT, n)
+    log_e = make_jittered_log(PAPER_MAIN, n)
     print(
         f"OnlineEstimator per-update latency, {args.steps} timed updates per run, best of {args.repeats} runs"
     )
@@ -261,14 +283,19 @@ def main() -> None:
     cases = [
         ("(a) LS consistent, dqvi4 (default)", log_a, "dqvi4", False, {}),
         ("(a') as (a), other work between updates", log_a, "dqvi4", False, {"check_between": True}),
+        ("(e) as (a) dqvi4, 10 % timing jitter", log_e, "dqvi4", False, {}),
         ("(a) LS consistent, dqvi", log_a, "dqvi", False, {}),
+        ("(e) as (a) dqvi, 10 % timing jitter", log_e, "dqvi", False, {}),
         ("(a) LS consistent, fd", log_a, "fd", False, {}),
+        ("(e) as (a) fd, 10 % timing jitter", log_e, "fd", False, {}),
         ("(c) as (a) dqvi4, detect_changes=True", log_a, "dqvi4", False, {"detect_changes": True}),
         ("(d) as (a) dqvi4, smooth=13", log_a, "dqvi4", False, {"smooth": 13}),
         ("(b) constraint active, dqvi4", log_b, "dqvi4", False, {}),
         ("(b) constraint active, dqvi", log_b, "dqvi", False, {}),
         ("(b') constraint active, dqvi4, SDP via clarabel", log_b, "dqvi4", True, {}),
     ]
+    if args.only:
+        cases = [c for c in cases if args.only in c[0]]
     for name, log, method, force, kwargs in cases:
         best = None
         between = kwargs.pop("check_between", False)
@@ -286,6 +313,18 @@ def main() -> None:
             extra += f", mean time in the SDP call {sdp_us[0]:.0f} us, solved by {sdp_us[1]}"
         print(fmt(name, t_us, extra))
         print(fmt_cpu(sdp_us[2]))
+    pairs = [
+        ("(e) as (a) dqvi4, 10 % timing jitter", "(a) LS consistent, dqvi4 (default)"),
+        ("(e) as (a) dqvi, 10 % timing jitter", "(a) LS consistent, dqvi"),
+        ("(e) as (a) fd, 10 % timing jitter", "(a) LS consistent, fd"),
+    ]
+    if any(e in medians and u in medians for e, u in pairs):
+        print("\nirregular against uniform steps (median wall-clock per update, same run):")
+        for e, u in pairs:
+            if e in medians and u in medians:
+                print(f"  {e:42s} / {u:36s} = {medians[e] / medians[u]:6.3f}")
+    if args.only:
+        return
     assert qr_states, "case (b) produced no active-constraint steps"
     for solver in ("CLARABEL", "SCS"):
         try:

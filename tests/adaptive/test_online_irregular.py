@@ -286,6 +286,12 @@ def test_one_api_per_stream_and_smoothing_rules() -> None:
     b.update(0.0, P[0], W[0])
     with pytest.raises(ValueError, match="needs uniform steps"):
         b.update(0.9 * H, P[1], W[1])
+    t2, P2, _, W2 = motion("missing rows", 0)  # a fixed window restarts at each gap
+    d = OnlineEstimator("dqvi4", H, smooth=7)
+    with pytest.warns(GapWarning):
+        feed(d, t2, P2, None, W2)
+    assert d.n_gaps == int(np.sum(np.diff(t2) > GAP_FACTOR_SYNC * H))
+    assert d.estimate.status == Status.CONVERGED
     c = OnlineEstimator("dqvi", H)  # smooth="auto": off at the first irregular step
     results = feed(c, t, P, None, W)
     assert c.smoothing_window is None
