@@ -247,7 +247,7 @@ class ChangeManager:
         det = self.detector
         assert det is not None
         st = self.stencil
-        node_t = st.time_of(node)
+        node_t = st.t0 + node * self.h if st.irregular_from is None else st.time_of(node)
         H, T = st.block_H, st.block_T
         # the rows' signal power (mean square of T̄ per row, with forgetting): the model-error floor
         lam = self.forgetting

@@ -63,6 +63,7 @@ from adaptive.changes import (
     ResidualChangeDetector,
 )
 from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, ConsistentSolve, consistency_mode
+from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
@@ -88,7 +89,7 @@ from adaptive.stencil import (
     Stencil,
     row_noise_inflation,
 )
-from adaptive.streams import SYNC, StreamInput, StreamMethods, _pose_list, _sample_list
+from adaptive.streams import StreamInput, StreamMethods, _sample_list
 
 FloatArray = NDArray[np.float64]
 
@@ -395,30 +396,29 @@ class OnlineEstimator(StreamMethods):
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
-        p = _pose_list(pose)
+        p = _sample_list(pose, 7, "pose")
+        qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+        if abs(qn - 1.0) > QUAT_NORM_TOL:
+            raise ValueError(
+                f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
+                f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
+            )
+        if qn != 1.0:
+            p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
         wrench = _sample_list(wrench_B, 6, "wrench_B")  # a list: a copy of the caller's values
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
-        if self._input.mode is not SYNC:
-            self._input.set_mode(SYNC)
-        if self.h is None:
-            return self._before_h(t, "update", (t, p, wrench, twist))
         t_prev = self._t_prev
-        notice = None
-        if t_prev is not None and not abs(t - t_prev - self.h) <= self._tol:
-            if t <= t_prev:
-                return self._repeated(t, t_prev, (p, wrench, twist), self._last_sample, "sample")
-            notice = self._irregular_step(t)
-        # ---- accepted
+        if t_prev is None or not abs(t - t_prev - self.h) <= self._tol:  # type: ignore[operator]
+            return self._update_general(t, p, wrench, twist)
+        # ---- accepted: a uniform step
         self._t_prev = t
-        self._last_sample = (p, wrench, twist)
         self._n_raw += 1
         if self._front.state is None:
-            result = self._ingest(t, p, wrench, twist, t)
-        else:
-            result = self._front.push(self, t, p, wrench, twist)
-        return result if notice is None else self._publish(result, notice)
+            return self._ingest(t, p, wrench, twist, t)
+        self._last_sample = (p, wrench, twist)
+        return self._front.push(self, t, p, wrench, twist)
 
     def _ingest(
         self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, t_out: float

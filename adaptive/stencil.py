@@ -228,6 +228,10 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     return np.ascontiguousarray(M)
 
 
+#: Step codes in the ring; a block's code is the AND of its steps' codes (uniform only if all are).
+_UNIFORM, _VALID = 3, 1
+
+
 def _unit_block_matrix(method: str) -> FloatArray:
     """M (66, n_slots · width) of the variable-step blocks (adaptive.irregular_stencil): the layout
     of :func:`_block_matrix` with unit coefficients, ``+A_U`` on the products of the relative poses
@@ -363,7 +367,9 @@ class Stencil:
         self.h = h
         self.max_step_rotation_rad = max_step_rotation_rad
         self.max_gap = GAP_FACTOR_SYNC * h if max_gap is None else max_gap
-        self._tol = TIME_STEP_RTOL * h
+        self._uniform_tol = TIME_STEP_RTOL * h
+        self._tol = self._uniform_tol  # the hot path's test (−1 for command streams: never uniform)
+        self.asynchronous = False
         self._lag = NODE_LAG[method]
         self._first_row = FIRST_ROW_SAMPLE[method]
         n_slots, width = _REGISTER[method]
@@ -392,9 +398,13 @@ class Stencil:
         # rings indexed by sample number modulo their length (plain lists: the hot path)
         self._poses: list[list[float] | None] = [None] * 3
         self._twists: list[list[float] | None] = [None] * 2
-        self._step_ok = [0] * 4  # step k → k+1, stored at k: 2 uniform, 1 valid, 0 rejected or gap
-        #: interval k: (length [s], mean wrench, first moment or None when held: W/2), stored at k
-        self._intervals: list[tuple[float, list[float], list[float] | None] | None] = [None] * 4
+        #: step k → k+1, stored at k: _UNIFORM, _VALID (variable-step rows) or 0 (rejected, gap)
+        self._step_ok = [0] * 4
+        #: interval k: its length [s]; with a command stream, its mean wrench and first moment (None:
+        #: one wrench held over it, first = mean/2)
+        self._dts = [0.0] * 4
+        self._means: list[list[float]] = [_ZERO6] * 4
+        self._firsts: list[list[float] | None] = [None] * 4
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
         self._first_pending: list[float] | None = None
         self._t_last = 0.0
@@ -402,7 +412,7 @@ class Stencil:
         self._quiet_until = -1  # after a gap: samples that complete no block are not "missed"
         #: the sample from which the times are not uniform (None: all uniform so far), and their ring
         self.irregular_from: int | None = None
-        self._history = [0.0] * _HISTORY
+        self._history = [0.0] * _HISTORY  # times by sample number modulo _HISTORY
         self._register.fill(0.0)
 
     def clear_records(self) -> None:
@@ -460,6 +470,20 @@ class Stencil:
             return self.n - 1 + math.ceil((t - self._t_last) / self.h - 1e-9)
         return i
 
+    def last_sample(self) -> tuple[list[float] | None, list[float] | None, list[float] | None] | None:
+        """``(pose, wrench, twist)`` of the newest synchronous sample, None before any."""
+        n = self.n
+        if n == 0:
+            return None
+        return self._poses[(n - 1) % 3], self._w_pending, self._twists[(n - 1) % 2]
+
+    def set_asynchronous(self) -> None:
+        """A separate command stream (:meth:`set_interval` before each push): every step takes the
+        general classification, and gaps are pose outages (``GAP_FACTOR_ASYNC`` h)."""
+        self._tol = -1.0
+        self.max_gap = GAP_FACTOR_ASYNC * self.h
+        self.asynchronous = True
+
     def set_interval(self, mean: list[float] | None, first: list[float] | None) -> None:
         """Asynchronous streams: the wrench of the pose interval that the next :meth:`push` closes,
         as its mean and first moment (docs/irregular.md#node-impulse; ``first`` None: one wrench
@@ -485,65 +509,48 @@ class Stencil:
         poses[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
-        first_prev, self._first_pending = self._first_pending, None
+        self._history[j & 255] = t  # (_HISTORY = 256)
         if j == 0:
             self.t0 = self._t_last = t
             self.missed = False
             return None
         dt = t - self._t_last
         self._t_last = t
-        uniform = abs(dt - self.h) <= self._tol
-        if not uniform and self.irregular_from is None:
-            self.irregular_from = j - 1
-            self._history[(j - 1) % _HISTORY] = t - dt
-        if self.irregular_from is not None:
-            self._history[j % _HISTORY] = t
+        self._dts[(j - 1) % 4] = dt
         z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
         twist_prev = twists[(j - 1) % 2]
-        if (
-            angle <= self.max_step_rotation_rad
-            and (twist is None or twist_prev is None)
-            and dt <= self.max_gap
-            and w_prev is not None
-        ):
-            ok = 2 if uniform and first_prev is None else 1  # fast path of _check_step
-            self._in_rejected_run = False
+        if abs(dt - self.h) <= self._tol:  # a uniform step of a synchronous stream
+            if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
+                ok = _UNIFORM  # fast path of _check_step
+                self._in_rejected_run = False
+            else:
+                ok = self._check_step(t - self.h, t, dt, True, True, angle, twist_prev, twist, True, messages)
+            step = self.h
         else:
-            t_a = t - self.h if uniform else t - dt
-            held, known = first_prev is None, w_prev is not None
-            ok = self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages)
-            if w_prev is None:
-                w_prev = _ZERO6
-                self._quiet_until = j + 4
-        self._intervals[(j - 1) % 4] = (dt, w_prev, first_prev)
+            ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
+            step = dt
         step_ok[(j - 1) % 4] = ok
         method = self.method
-        fast = ok == 2
         if method == "fd":
-            inv_h = 1.0 / self.h if uniform else 1.0 / dt
+            inv_h = 1.0 / step
             u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
-            complete = ok
-            fast = True  # the FD matrix does not depend on the step
+            code = _UNIFORM if ok else 0  # the FD matrix does not depend on the step
         elif method == "dqvi":
             u = z_f
             # node k = j − 1: steps k−1, k
-            prev = step_ok[(j - 2) % 4]
-            complete = j >= 2 and ok and prev
-            fast = fast and prev == 2
+            code = ok & step_ok[(j - 2) % 4] if j >= 2 else 0
         else:
             z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
             u = z_f + z_g
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
-            s2, s3, s4 = step_ok[(j - 2) % 4], step_ok[(j - 3) % 4], step_ok[j % 4]
-            complete = j >= 4 and ok and s2 and s3 and s4
-            fast = fast and s2 == 2 and s3 == 2 and s4 == 2
+            code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
         # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
         u_arr = self._u
         u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
         np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
-        if complete:
-            if fast:
+        if code:
+            if code == 3:  # _UNIFORM
                 self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
             elif method == "dqvi":
                 self._dqvi_block(j)
@@ -554,10 +561,41 @@ class Stencil:
         self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
         return None
 
+    def _general_step(
+        self,
+        j: int,
+        t: float,
+        dt: float,
+        angle: float,
+        twist_prev: list[float] | None,
+        twist: list[float] | None,
+        w_prev: list[float] | None,
+        messages: list[str],
+    ) -> tuple[int, list[float]]:
+        """The code of a step that is not a uniform synchronous one (times not uniform, or a command
+        stream), and the wrench for the register (zeros when unknown)."""
+        if self.irregular_from is None:
+            self.irregular_from = j - 1
+        first, self._first_pending = self._first_pending, None
+        known = w_prev is not None
+        w = w_prev if known else _ZERO6
+        self._means[(j - 1) % 4] = w  # type: ignore[assignment]
+        self._firsts[(j - 1) % 4] = first
+        uniform = abs(dt - self.h) <= self._uniform_tol
+        if not known:
+            self._quiet_until = j + 4
+        held = first is None
+        fine = angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None)
+        if fine and dt <= self.max_gap and known:
+            self._in_rejected_run = False
+            return (_UNIFORM if uniform and held else _VALID), w
+        t_a = t - self.h if uniform else t - dt
+        return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
+
     # ------------------------------------------------------------------ variable-step blocks
     def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
-        """``(h_k, first_k, rest_k)`` of interval k (docs/irregular.md#node-impulse)."""
-        h, mean, first = self._intervals[k % 4]  # type: ignore[misc]
+        """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
+        h, mean, first = self._dts[k % 4], self._means[k % 4], self._firsts[k % 4]
         if first is None:
             half = [0.5 * w for w in mean]
             return h, half, half
@@ -577,8 +615,8 @@ class Stencil:
 
     def _dqvi_block(self, j: int) -> None:
         """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
-        h0, _, first0 = self._intervals[(j - 2) % 4]  # type: ignore[misc]
-        h1, _, first1 = self._intervals[(j - 1) % 4]  # type: ignore[misc]
+        h0, h1 = self._dts[(j - 2) % 4], self._dts[(j - 1) % 4]
+        first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
         c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
         held = first0 is None and first1 is None
         w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
@@ -591,10 +629,10 @@ class Stencil:
 
     def _dqvi4_block(self, j: int) -> None:
         """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
-        iv = self._intervals
-        ivs = [iv[(j - 4) % 4], iv[(j - 3) % 4], iv[(j - 2) % 4], iv[(j - 1) % 4]]
-        bf, bg, af, ag, mean, moments = dqvi4_coefficients(ivs[0][0], ivs[1][0], ivs[2][0], ivs[3][0])  # type: ignore[index]
-        held = ivs[0][2] is None and ivs[1][2] is None and ivs[2][2] is None and ivs[3][2] is None  # type: ignore[index]
+        d, f = self._dts, self._firsts
+        steps = (d[j % 4], d[(j - 3) % 4], d[(j - 2) % 4], d[(j - 1) % 4])  # intervals k−2 … k+1
+        bf, bg, af, ag, mean, moments = dqvi4_coefficients(*steps)
+        held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
         m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
         # window position i = sample j − 3 + i: [p(f), p(g), W]
         self._scaled_block(j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
@@ -651,7 +689,7 @@ class Stencil:
             reason = f"rotation per sample {angle:.3g} rad > max_step_rotation_rad = {limit:g}"
         if reason is None:
             self._in_rejected_run = False
-            return 2 if uniform and held else 1
+            return _UNIFORM if uniform and held else _VALID
         self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
         self.n_rejected_steps += 1
         msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"

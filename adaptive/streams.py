@@ -26,7 +26,6 @@ from numpy.typing import ArrayLike
 
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.results import DuplicateSampleWarning, EstimateResult, Status
-from adaptive.stencil import GAP_FACTOR_ASYNC
 
 __all__ = ["ASYNC", "SYNC", "TYPICAL_STEP_COUNT", "CommandHold", "StreamInput", "StreamMethods"]
 
@@ -209,6 +208,8 @@ class StreamMethods:
 
     _input: StreamInput
     _t_prev: float | None
+    _tol: float
+    _last_sample: tuple[Any, ...] | None
     _n_raw: int
     _latest: EstimateResult
     h: float | None
@@ -218,6 +219,36 @@ class StreamMethods:
     _front: Any
     _solver: Any
     _changes: Any
+
+    def _update_general(
+        self, t: float, p: list[float], wrench: list[float], twist: list[float] | None
+    ) -> EstimateResult:
+        """``update`` of a validated sample that is not a uniform step: the first sample, ``h=None``,
+        a repeated or earlier stamp, an irregular step or a gap."""
+        self._input.set_mode(SYNC)
+        if self.h is None:
+            return self._before_h(t, "update", (t, p, wrench, twist))
+        t_prev = self._t_prev
+        notice = None
+        if t_prev is not None:
+            if t <= t_prev:
+                return self._repeated(t, t_prev, (p, wrench, twist), self._previous_sample(), "sample")
+            notice = self._irregular_step(t)
+        self._t_prev = t
+        self._n_raw += 1
+        if self._front.state is None:
+            result = self._ingest(t, p, wrench, twist, t)
+        else:
+            self._last_sample = (p, wrench, twist)
+            result = self._front.push(self, t, p, wrench, twist)
+        return result if notice is None else self._publish(result, notice)
+
+    def _previous_sample(self) -> tuple[Any, ...] | None:
+        """The last accepted synchronous sample ``(pose, wrench, twist)`` (the stencil's newest,
+        or the one kept for the smoothing front end)."""
+        if self._front.state is None:
+            return self._stencil.last_sample()
+        return self._last_sample
 
     def add_command(self, t: float, wrench_B: ArrayLike) -> EstimateResult:
         """Asynchronous streams: the command ``[τ_B; F_B]`` (6,) stamped ``t`` [s], held until the next
@@ -258,8 +289,9 @@ class StreamMethods:
         inp.set_mode(ASYNC)
         if self.h is None:
             return self._before_h(t, "pose", (t, p, twist))
-        if self._stencil.max_gap != GAP_FACTOR_ASYNC * self.h:
-            self._stencil.max_gap = GAP_FACTOR_ASYNC * self.h
+        if not self._stencil.asynchronous:
+            self._stencil.set_asynchronous()
+            self._tol = -1.0  # update() may not take a step of this stream as uniform
         if inp.t_pose is not None and t == inp.t_pose:
             return self._repeated(t, t, (p, twist), inp.last, "pose")
         notice = None

@@ -52,8 +52,6 @@ from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.logs import RobotLog
 from adaptive.robots import PAPER_MAIN
 from adaptive.signals import paper_excitation, paper_noise
-from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
-from freeflyer_env.state import log_from_states, pose_from_state, twist_from_state
 
 H = 0.05
 SKIP = 50
@@ -61,6 +59,10 @@ INCONSISTENT = InertialParameters.from_com_inertia(5.0, np.array([0.05, 0.1, 0.0
 
 
 def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
+    # (imported here: the --compare workers import this file with another checkout's packages)
+    from freeflyer_env.dynamics import initial_state, simulate
+    from freeflyer_env.state import log_from_states
+
     rng = np.random.default_rng(seed)
     W = paper_excitation(n, H, params)
     D = rng.normal(0.0, paper_noise(H).acceleration, (n, 6))
@@ -71,6 +73,9 @@ def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
 def make_jittered_log(params: InertialParameters, n: int, seed: int = 0, rel: float = 0.1) -> RobotLog:
     """As :func:`make_log` on the time stamps ``(k + j_k) h``, ``j_k`` Gaussian of std ``rel``
     clipped at ±0.3 (each row's wrench and disturbance held until the next stamp)."""
+    from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
+    from freeflyer_env.state import pose_from_state, twist_from_state
+
     rng = np.random.default_rng(seed)
     t = (np.arange(n) + np.clip(rng.normal(0.0, rel, n), -0.3, 0.3)) * H
     t -= t[0]
