@@ -10,8 +10,27 @@ satisfies ``P(π) ≻ 0`` (docs/consistency.md#the-sdp); with ``"lazy"`` the con
 computed when read (:meth:`OnlineEstimator.consistent_estimate`).
 
 Sample convention (docs/conventions.md#state-layouts, docs/contracts.md#robot-logs):
-``pose = [p_I (3), q_IB (4, w first)]``, the commanded body wrench ``[τ_B; F_B]`` (torque about B)
-is held over ``[t, t + h)``, the optional body twist is ``[ω_B; v_B]``.
+``pose = [p_I (3), q_IB (4, w first)]`` (q and −q alike), the commanded body wrench ``[τ_B; F_B]``
+(torque about B) held from its stamp until the next command, the optional body twist ``[ω_B; v_B]``.
+Synchronous samples (pose and command together) go through ``update``; separate pose and command
+streams through ``add_pose`` / ``add_command`` in merged time order (:mod:`adaptive.streams`).
+
+Time stamps (docs/irregular.md).  Any increasing ``t`` [s], best relative to the first sample.
+``h`` is the typical step (``h=None``: the median of the first ``TYPICAL_STEP_COUNT`` pose steps,
+the estimates warming up until then).  Steps within ``TIME_STEP_RTOL`` of h keep the precomputed
+uniform rows; other stencils get the variable-step rows (DQVI; DQVI4 as the step-ratio rows of
+docs/irregular.md#fourth-order-on-irregular-grids; FD's difference quotient over each step's own
+length).  What else uses h, and its rule on irregular steps:
+
+* gaps: a step longer than ``GAP_FACTOR_SYNC`` h (``update``: a missing row) or a pose interval
+  longer than ``GAP_FACTOR_ASYNC`` h (``add_pose``: an outage) forms no row (:attr:`OnlineEstimator.gaps`);
+* smoothing works in samples: ``smooth="auto"`` turns it off at the first irregular step (and for
+  asynchronous streams); a fixed window restarts at a gap and refuses other irregular steps;
+* IV lags, change detection, recall and the dropped blocks after a change count blocks, not
+  seconds; change times are the recorded sample times;
+* the row-noise inflation of the standard errors uses the uniform node-wrench weights of the
+  method (the variable-step weights differ from them at first order in the jitter);
+* rejected steps: ``|ω|`` times the step's own length; runs of rejections are joined within h/2.
 
 The estimator is the public face of collaborators with one job each:
 
@@ -44,6 +63,7 @@ from adaptive.changes import (
     ResidualChangeDetector,
 )
 from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, ConsistentSolve, consistency_mode
+from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
@@ -69,7 +89,7 @@ from adaptive.stencil import (
     Stencil,
     row_noise_inflation,
 )
-from adaptive.streams import SYNC, StreamInput, StreamMethods, _pose_list, _sample_list
+from adaptive.streams import StreamInput, StreamMethods, _sample_list
 
 FloatArray = NDArray[np.float64]
 
@@ -203,7 +223,8 @@ class OnlineEstimator(StreamMethods):
     Arguments:
         method: ``"dqvi4"`` (Richardson DQVI; default), ``"dqvi"`` or ``"fd"`` (FD forward; needs
             ``twist_B`` at every sample).
-        h: sample period [s]; consecutive ``t`` must differ by h within ``TIME_STEP_RTOL``.
+        h: the typical sample step [s], or None to take it from the data (module doc: the rules
+            for irregular steps).
         consistency: ``"always"`` (or True, default): enforce ``P(π) ⪰ εI`` at every update (every
             returned estimate is then physically consistent); ``"lazy"``: :meth:`update` returns the
             least-squares fit (its Cholesky test in ``ls_consistent``) and :meth:`consistent_estimate`
@@ -375,30 +396,29 @@ class OnlineEstimator(StreamMethods):
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
-        p = _pose_list(pose)
+        p = _sample_list(pose, 7, "pose")
+        qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+        if abs(qn - 1.0) > QUAT_NORM_TOL:
+            raise ValueError(
+                f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
+                f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
+            )
+        if qn != 1.0:
+            p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
         wrench = _sample_list(wrench_B, 6, "wrench_B")  # a list: a copy of the caller's values
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
-        if self._input.mode is not SYNC:
-            self._input.set_mode(SYNC)
-        if self.h is None:
-            return self._before_h(t, "update", (t, p, wrench, twist))
         t_prev = self._t_prev
-        notice = None
-        if t_prev is not None and not abs(t - t_prev - self.h) <= self._tol:
-            if t <= t_prev:
-                return self._repeated(t, t_prev, (p, wrench, twist), self._last_sample, "sample")
-            notice = self._irregular_step(t)
-        # ---- accepted
+        if t_prev is None or not abs(t - t_prev - self.h) <= self._tol:  # type: ignore[operator]
+            return self._update_general(t, p, wrench, twist)
+        # ---- accepted: a uniform step
         self._t_prev = t
-        self._last_sample = (p, wrench, twist)
         self._n_raw += 1
         if self._front.state is None:
-            result = self._ingest(t, p, wrench, twist, t)
-        else:
-            result = self._front.push(self, t, p, wrench, twist)
-        return result if notice is None else self._publish(result, notice)
+            return self._ingest(t, p, wrench, twist, t)
+        self._last_sample = (p, wrench, twist)
+        return self._front.push(self, t, p, wrench, twist)
 
     def _ingest(
         self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, t_out: float
