@@ -228,14 +228,56 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     return np.ascontiguousarray(M)
 
 
-@functools.lru_cache(maxsize=16)
-def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
-    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
-    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
-    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
-    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
-    the register or keeping it twice.)"""
-    M = _block_matrix(method, h)
+#: Step codes in the ring; a block's code is the AND of its steps' codes (uniform only if all are).
+_UNIFORM, _VALID = 3, 1
+
+
+def _unit_block_matrix(method: str) -> FloatArray:
+    """M (66, n_slots · width) of the variable-step blocks (adaptive.irregular_stencil): the layout
+    of :func:`_block_matrix` with unit coefficients, ``+A_U`` on the products of the relative poses
+    after the node, ``−A_V`` on those before it and the identity on every wrench slot; the row's
+    coefficients scale the register's segments instead (:data:`_SEGMENTS`)."""
+    n_slots, width = _REGISTER[method]
+    M = np.zeros((66, n_slots * width))
+    A_U, A_V, P = _DQVI_UV.A[:60], _DQVI_UV.A[60:], _NP_DQVI
+    placed = (
+        [(0, 0, -A_V), (1, 0, A_U)]
+        if method == "dqvi"  # f_{k−1}, f_k
+        else [(1, 0, -A_V), (2, 0, A_U), (1, P, -A_V), (3, P, A_U)]  # f_{k−1}, f_k, g_{k−2}, g_k
+    )
+    for slot, offset, coef in placed:
+        c0 = slot * width + offset
+        for i in range(6):
+            M[i * 11 : i * 11 + 10, c0 : c0 + coef.shape[1]] += coef[i * 10 : (i + 1) * 10]
+    for slot in range(n_slots):
+        c0 = (slot + 1) * width - 6
+        for i in range(6):
+            M[i * 11 + 10, c0 + i] = 1.0
+    return M
+
+
+def _spread(method: str) -> tuple[NDArray[np.intp], ...]:
+    """Per newest ring row s: the index, for every register entry, of its segment's coefficient in
+    the window-ordered list (oldest sample first; per slot ``[p(f), W]`` or ``[p(f), p(g), W]``)."""
+    n_slots, _ = _REGISTER[method]
+    lengths = [_NP_DQVI, 6] if method == "dqvi" else [_NP_DQVI, _NP_DQVI, 6]
+    per = len(lengths)
+    out = []
+    for s in range(n_slots):
+        index = []
+        for r in range(n_slots):  # ring row r holds window position (r − s − 1) mod n_slots
+            i = (r - s - 1) % n_slots
+            for g, length in enumerate(lengths):
+                index += [i * per + g] * length
+        out.append(np.array(index, dtype=np.intp))
+    return tuple(out)
+
+
+_SPREAD = {"dqvi": _spread("dqvi"), "dqvi4": _spread("dqvi4")}
+
+
+def _rotate(M: FloatArray, method: str) -> tuple[FloatArray, ...]:
+    """``M_s`` for s = 0 … n_slots − 1 (see :func:`_rotated_block_matrices`), read-only."""
     n_slots, width = _REGISTER[method]
     out = []
     for s in range(n_slots):
@@ -248,11 +290,23 @@ def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=4)
+def _rotated_unit_matrices(method: str) -> tuple[FloatArray, ...]:
+    return _rotate(_unit_block_matrix(method), method)
+
+
+@functools.lru_cache(maxsize=16)
+def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
+    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
+    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
+    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
+    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
+    the register or keeping it twice.)"""
+    return _rotate(_block_matrix(method, h), method)
+
+
 _ZERO8 = [0.0] * 8
 _ZERO6 = [0.0] * 6
-#: ``U(f) = _A_U p(f)``, ``V(f) = _A_V p(f)`` (flattened 6 × 10) for the products p of _DQVI_UV.
-_A_U = np.ascontiguousarray(_DQVI_UV.A[:60])
-_A_V = np.ascontiguousarray(_DQVI_UV.A[60:])
 
 
 def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
@@ -313,7 +367,9 @@ class Stencil:
         self.h = h
         self.max_step_rotation_rad = max_step_rotation_rad
         self.max_gap = GAP_FACTOR_SYNC * h if max_gap is None else max_gap
-        self._tol = TIME_STEP_RTOL * h
+        self._uniform_tol = TIME_STEP_RTOL * h
+        self._tol = self._uniform_tol  # the hot path's test (−1 for command streams: never uniform)
+        self.asynchronous = False
         self._lag = NODE_LAG[method]
         self._first_row = FIRST_ROW_SAMPLE[method]
         n_slots, width = _REGISTER[method]
@@ -322,6 +378,8 @@ class Stencil:
         self._gather = _GATHER[method]
         self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
         self.block = np.empty((6, 11))
+        self._scaled = np.empty(n_slots * width)  # the scaled register of variable-step blocks
+        self._coef = np.empty({"dqvi": 4, "dqvi4": 12}.get(method, 0))
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
@@ -340,9 +398,13 @@ class Stencil:
         # rings indexed by sample number modulo their length (plain lists: the hot path)
         self._poses: list[list[float] | None] = [None] * 3
         self._twists: list[list[float] | None] = [None] * 2
-        self._step_ok = [0] * 4  # step k → k+1, stored at k: 2 uniform, 1 valid, 0 rejected or gap
-        #: interval k: (length [s], mean wrench, first moment or None when held: W/2), stored at k
-        self._intervals: list[tuple[float, list[float], list[float] | None] | None] = [None] * 4
+        #: step k → k+1, stored at k: _UNIFORM, _VALID (variable-step rows) or 0 (rejected, gap)
+        self._step_ok = [0] * 4
+        #: interval k: its length [s]; with a command stream, its mean wrench and first moment (None:
+        #: one wrench held over it, first = mean/2)
+        self._dts = [0.0] * 4
+        self._means: list[list[float]] = [_ZERO6] * 4
+        self._firsts: list[list[float] | None] = [None] * 4
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
         self._first_pending: list[float] | None = None
         self._t_last = 0.0
@@ -350,7 +412,7 @@ class Stencil:
         self._quiet_until = -1  # after a gap: samples that complete no block are not "missed"
         #: the sample from which the times are not uniform (None: all uniform so far), and their ring
         self.irregular_from: int | None = None
-        self._history = [0.0] * _HISTORY
+        self._history = [0.0] * _HISTORY  # times by sample number modulo _HISTORY
         self._register.fill(0.0)
 
     def clear_records(self) -> None:
@@ -365,11 +427,13 @@ class Stencil:
         (rebuilt after unpickling)."""
         self._register_flat = self._register.reshape(-1)
         self._M_rot = _rotated_block_matrices(self.method, self.h)
+        self._M_unit = _rotated_unit_matrices(self.method) if self.method != "fd" else ()
+        self._spread = _SPREAD.get(self.method, ())
         self.block_flat = self.block.reshape(66)
         self.block_H = self.block[:, :10]
         self.block_T = self.block[:, 10]
 
-    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot")
+    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot", "_M_unit", "_spread")
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
@@ -406,6 +470,20 @@ class Stencil:
             return self.n - 1 + math.ceil((t - self._t_last) / self.h - 1e-9)
         return i
 
+    def last_sample(self) -> tuple[list[float] | None, list[float] | None, list[float] | None] | None:
+        """``(pose, wrench, twist)`` of the newest synchronous sample, None before any."""
+        n = self.n
+        if n == 0:
+            return None
+        return self._poses[(n - 1) % 3], self._w_pending, self._twists[(n - 1) % 2]
+
+    def set_asynchronous(self) -> None:
+        """A separate command stream (:meth:`set_interval` before each push): every step takes the
+        general classification, and gaps are pose outages (``GAP_FACTOR_ASYNC`` h)."""
+        self._tol = -1.0
+        self.max_gap = GAP_FACTOR_ASYNC * self.h
+        self.asynchronous = True
+
     def set_interval(self, mean: list[float] | None, first: list[float] | None) -> None:
         """Asynchronous streams: the wrench of the pose interval that the next :meth:`push` closes,
         as its mean and first moment (docs/irregular.md#node-impulse; ``first`` None: one wrench
@@ -431,65 +509,48 @@ class Stencil:
         poses[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
-        first_prev, self._first_pending = self._first_pending, None
+        self._history[j & 255] = t  # (_HISTORY = 256)
         if j == 0:
             self.t0 = self._t_last = t
             self.missed = False
             return None
         dt = t - self._t_last
         self._t_last = t
-        uniform = abs(dt - self.h) <= self._tol
-        if not uniform and self.irregular_from is None:
-            self.irregular_from = j - 1
-            self._history[(j - 1) % _HISTORY] = t - dt
-        if self.irregular_from is not None:
-            self._history[j % _HISTORY] = t
+        self._dts[(j - 1) % 4] = dt
         z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
         twist_prev = twists[(j - 1) % 2]
-        if (
-            angle <= self.max_step_rotation_rad
-            and (twist is None or twist_prev is None)
-            and dt <= self.max_gap
-            and w_prev is not None
-        ):
-            ok = 2 if uniform and first_prev is None else 1  # fast path of _check_step
-            self._in_rejected_run = False
+        if abs(dt - self.h) <= self._tol:  # a uniform step of a synchronous stream
+            if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
+                ok = _UNIFORM  # fast path of _check_step
+                self._in_rejected_run = False
+            else:
+                ok = self._check_step(t - self.h, t, dt, True, True, angle, twist_prev, twist, True, messages)
+            step = self.h
         else:
-            t_a = t - self.h if uniform else t - dt
-            held, known = first_prev is None, w_prev is not None
-            ok = self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages)
-            if w_prev is None:
-                w_prev = _ZERO6
-                self._quiet_until = j + 4
-        self._intervals[(j - 1) % 4] = (dt, w_prev, first_prev)
+            ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
+            step = dt
         step_ok[(j - 1) % 4] = ok
         method = self.method
-        fast = ok == 2
         if method == "fd":
-            inv_h = 1.0 / self.h if uniform else 1.0 / dt
+            inv_h = 1.0 / step
             u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
-            complete = ok
-            fast = True  # the FD matrix does not depend on the step
+            code = _UNIFORM if ok else 0  # the FD matrix does not depend on the step
         elif method == "dqvi":
             u = z_f
             # node k = j − 1: steps k−1, k
-            prev = step_ok[(j - 2) % 4]
-            complete = j >= 2 and ok and prev
-            fast = fast and prev == 2
+            code = ok & step_ok[(j - 2) % 4] if j >= 2 else 0
         else:
             z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
             u = z_f + z_g
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
-            s2, s3, s4 = step_ok[(j - 2) % 4], step_ok[(j - 3) % 4], step_ok[j % 4]
-            complete = j >= 4 and ok and s2 and s3 and s4
-            fast = fast and s2 == 2 and s3 == 2 and s4 == 2
+            code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
         # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
         u_arr = self._u
         u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
         np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
-        if complete:
-            if fast:
+        if code:
+            if code == 3:  # _UNIFORM
                 self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
             elif method == "dqvi":
                 self._dqvi_block(j)
@@ -500,10 +561,41 @@ class Stencil:
         self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
         return None
 
+    def _general_step(
+        self,
+        j: int,
+        t: float,
+        dt: float,
+        angle: float,
+        twist_prev: list[float] | None,
+        twist: list[float] | None,
+        w_prev: list[float] | None,
+        messages: list[str],
+    ) -> tuple[int, list[float]]:
+        """The code of a step that is not a uniform synchronous one (times not uniform, or a command
+        stream), and the wrench for the register (zeros when unknown)."""
+        if self.irregular_from is None:
+            self.irregular_from = j - 1
+        first, self._first_pending = self._first_pending, None
+        known = w_prev is not None
+        w = w_prev if known else _ZERO6
+        self._means[(j - 1) % 4] = w  # type: ignore[assignment]
+        self._firsts[(j - 1) % 4] = first
+        uniform = abs(dt - self.h) <= self._uniform_tol
+        if not known:
+            self._quiet_until = j + 4
+        held = first is None
+        fine = angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None)
+        if fine and dt <= self.max_gap and known:
+            self._in_rejected_run = False
+            return (_UNIFORM if uniform and held else _VALID), w
+        t_a = t - self.h if uniform else t - dt
+        return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
+
     # ------------------------------------------------------------------ variable-step blocks
     def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
-        """``(h_k, first_k, rest_k)`` of interval k (docs/irregular.md#node-impulse)."""
-        h, mean, first = self._intervals[k % 4]  # type: ignore[misc]
+        """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
+        h, mean, first = self._dts[k % 4], self._means[k % 4], self._firsts[k % 4]
         if first is None:
             half = [0.5 * w for w in mean]
             return h, half, half
@@ -513,29 +605,45 @@ class Stencil:
         """Time [s] of the node of the block the last push completed."""
         return self.time_of(self.node)
 
+    def _scaled_block(self, j: int, coefficients: list[float]) -> None:
+        """:attr:`block` = ``M_s (c ∘ register)`` with the per-segment coefficients c (window order:
+        oldest sample first, its segments in register order)."""
+        scaled, coef, s = self._scaled, self._coef, j % self._n_slots
+        coef[:] = coefficients
+        np.multiply(self._register_flat, coef[self._spread[s]], out=scaled)
+        self._M_unit[s].dot(scaled, out=self.block_flat)
+
     def _dqvi_block(self, j: int) -> None:
-        """Variable-step DQVI block at node k = j − 1 into :attr:`block`."""
-        h0, first0, _ = self._moments(j - 2)
-        h1, _, rest1 = self._moments(j - 1)
-        reg = self._register
-        U = _A_U @ reg[j % 2, :_NP_DQVI]  # U(f_k)
-        V = _A_V @ reg[(j - 1) % 2, :_NP_DQVI]  # V(f_{k−1})
-        rho = (h0 - h1) / (h0 + h1)
-        H = (2.0 / (h0 * h1)) * ((U - V) + rho * (U + V))
-        self.block_H[:] = H.reshape(6, 10)
-        _, _, c_first, c_rest = dqvi_coefficients(h0, h1)
-        self.block_T[:] = [c_first * a + c_rest * b for a, b in zip(first0, rest1, strict=True)]
+        """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
+        h0, h1 = self._dts[(j - 2) % 4], self._dts[(j - 1) % 4]
+        first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
+        c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
+        held = first0 is None and first1 is None
+        w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
+        # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
+        self._scaled_block(j, [c_v, w_b, c_u, w_a])
+        if not held:
+            _, b_first, _ = self._moments(j - 2)
+            _, _, a_rest = self._moments(j - 1)
+            self.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
 
     def _dqvi4_block(self, j: int) -> None:
-        """Step-ratio DQVI4 block at node k = j − 2 into :attr:`block` (irregular_stencil)."""
-        m = [self._moments(i) for i in range(j - 4, j)]
-        af, ag, bf, bg, T = dqvi4_coefficients([x[0] for x in m], [(x[1], x[2]) for x in m])
-        reg, P = self._register, _NP_DQVI
-        s_fk, s_gk, s_b = (j - 1) % 4, j % 4, (j - 2) % 4  # slots of f_k; g_k; f_{k−1} and g_{k−2}
-        U = _A_U @ (af * reg[s_fk, :P] + ag * reg[s_gk, P : 2 * P])
-        V = _A_V @ (bf * reg[s_b, :P] + bg * reg[s_b, P : 2 * P])
-        self.block_H[:] = (U - V).reshape(6, 10)
-        self.block_T[:] = T
+        """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
+        d, f = self._dts, self._firsts
+        steps = (d[j % 4], d[(j - 3) % 4], d[(j - 2) % 4], d[(j - 1) % 4])  # intervals k−2 … k+1
+        bf, bg, af, ag, mean, moments = dqvi4_coefficients(*steps)
+        held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
+        m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
+        # window position i = sample j − 3 + i: [p(f), p(g), W]
+        self._scaled_block(j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
+        if not held:
+            parts = [self._moments(i) for i in range(j - 4, j)]
+            vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
+            T = [0.0] * 6
+            for c, vec in zip(moments, vectors, strict=True):
+                for n in range(6):
+                    T[n] += c * vec[n]
+            self.block_T[:] = T
 
     def _check_step(
         self,
@@ -581,7 +689,7 @@ class Stencil:
             reason = f"rotation per sample {angle:.3g} rad > max_step_rotation_rad = {limit:g}"
         if reason is None:
             self._in_rejected_run = False
-            return 2 if uniform and held else 1
+            return _UNIFORM if uniform and held else _VALID
         self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
         self.n_rejected_steps += 1
         msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
