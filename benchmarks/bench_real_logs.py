@@ -32,7 +32,8 @@ wrappers in each format and timing defect, read back from the files (adaptive.lo
 adaptive.bags.read_bag) and estimated as in Table 1, against the episode's uniform CSV.
 
 Table 3: per-update latency (thread CPU time per pose sample, the median call of a run; for
-asynchronous streams the add_pose call plus the add_command calls since the previous pose),
+asynchronous streams the add_pose call plus the add_command calls since the previous pose; ``async,
+same stamps`` is the uniform log through that API, the cost of the API without irregular steps),
 median [min–max] over ``--repeats`` interleaved runs, uniform next to irregular in the same run.
 
 Table 4: bag read throughput: adaptive.bags.read_bag of a ROS 1 bag and ROS 2 sqlite3 / MCAP bags
@@ -277,7 +278,11 @@ def _time_stream(log: RobotLog, method: str) -> float:
 
 def latency_table(repeats: int, duration: float) -> None:
     logs = make_logs(0, duration, None)
-    cases = ("uniform", "jitter 10%", "async h/2")
+    u = logs["uniform"]  # the same rows through the asynchronous API (its cost without irregular steps)
+    logs["async, same stamps"] = validate_log_arrays(
+        u.t, u.poses, None, command_t=u.t, command_wrenches=u.wrenches
+    )
+    cases = ("uniform", "jitter 10%", "async, same stamps", "async h/2")
     for case in cases:  # warm-up (imports, caches)
         _time_stream(logs[case], "dqvi")
     runs: dict[tuple[str, str], list[float]] = {}
@@ -295,7 +300,7 @@ def latency_table(repeats: int, duration: float) -> None:
             v = runs[(m, case)]
             med = statistics.median(v)
             print(
-                f"  {m:<6} {case:<12} {med:7.1f} µs [{min(v):6.1f}-{max(v):6.1f}]  "
+                f"  {m:<6} {case:<19} {med:7.1f} µs [{min(v):6.1f}-{max(v):6.1f}]  "
                 f"x{med / base:5.2f} of uniform"
             )
 
