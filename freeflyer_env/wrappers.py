@@ -141,8 +141,8 @@ class RecordRobotLog(gym.Wrapper):
     asynchronous CSV), ``"ros1"`` (a ``.bag`` with Astrobee's ``/gnc/ekf`` ``EkfState`` and
     ``/gnc/ctl/command`` ``FamCommand``, the torque about the configured CoM as Astrobee's force
     allocation gives it, with the env's nominal robot as the ``/mob/inertia`` configuration) or
-    ``"ros2"`` (a bag directory, sqlite3, with
-    ``/pose`` ``PoseStamped`` and ``/wrench`` ``WrenchStamped``).  ``bag_options`` go to
+    ``"ros2"`` (a bag directory, sqlite3, with ``/pose`` ``PoseStamped`` and ``/wrench``
+    ``WrenchStamped``).  ``bag_options`` go to
     :func:`adaptive.bags.write_bag` and override those defaults (``storage="mcap"``, other topics
     or types, ``configured_com`` to log the torque about a configured CoM as Astrobee does,
     ``t0_ns`` for an absolute clock).  ``path`` may contain ``{episode}`` (0-based); without it,
@@ -158,8 +158,9 @@ class RecordRobotLog(gym.Wrapper):
     * ``latency`` [s]: the pose stream lags the command stream by a constant: each sample is taken
       ``latency`` after its control boundary and stamped at the instant it measures (samples past
       the episode end are not taken).  The env switches its command on its control grid and
-      cannot delay its effect, so a latency is modelled as this offset between the streams' instants,
-      never as a wrong stamp: the log stays truthful;
+      cannot delay its effect, so a latency is modelled as this offset between the streams'
+      instants, never as a wrong stamp: the log stays truthful (``latency = control_dt / 2`` is
+      the "poses offset by half a step" case);
     * ``drop``: each pose sample except the first and last is lost with this probability; in a
       synchronous CSV the whole row is lost (a missing row: its command is unknown too);
     * ``outages``: ``(t_start, t_end)`` windows [s] in which no pose is logged.
