@@ -164,6 +164,9 @@ def test_jitter_drop_outage_stamps_and_exact_poses(tmp_path: Path) -> None:
     )
     ref = fly(rec, n)
     log = read_log_csv(tmp_path / "j.csv")
+    assert rec.log is not None  # the stamps and gaps the wrapper injected
+    np.testing.assert_array_equal(log.t, rec.log.t)
+    assert log.gaps == rec.log.gaps
     nominal = np.round(log.t / H)
     dev = log.t / H - nominal
     assert np.all(np.abs(dev) <= MAX_JITTER + 1e-9) and 0.07 < np.std(dev) < 0.13
@@ -176,6 +179,19 @@ def test_jitter_drop_outage_stamps_and_exact_poses(tmp_path: Path) -> None:
     q_err = np.abs(np.abs(np.sum(pose_from_state(truth)[:, 3:] * log.poses[:, 3:], axis=1)) - 1.0)
     assert q_err.max() < 1e-12
     np.testing.assert_array_equal(log.command_wrenches, ref["cmd"])
+
+
+def test_defects_are_reproducible_from_the_seed(tmp_path: Path) -> None:
+    stamps = []
+    for name, seed in (("a", 5), ("b", 5), ("c", 6)):
+        rec = RecordRobotLog(
+            make_env(steps=100), tmp_path / f"{name}.csv", fmt="merged-csv", jitter=0.1, drop=0.1, seed=seed
+        )
+        fly(rec, 100)
+        assert rec.log is not None
+        stamps.append(rec.log.t)
+    np.testing.assert_array_equal(stamps[0], stamps[1])
+    assert stamps[0].shape != stamps[2].shape or not np.array_equal(stamps[0], stamps[2])
 
 
 def test_latency_offsets_the_pose_stream(tmp_path: Path) -> None:
