@@ -26,6 +26,9 @@ adaptive.estimator.estimate_from_log's final estimate, median over ``--seeds`` s
 step-ratio rows elsewhere), and the ratio of each median to the uniform log's DQVI median (worst
 group; the issue's goal is <= 1.5 for DQVI).  ``smooth="none"`` (the poses are exact).
 
+A probe line under it: the ``jitter + lost 2%`` log's variable-step DQVI rows by batch least squares,
+with all rows and without the rows whose two steps differ by more than a factor 1.5.
+
 Table 2: fly, log, estimate: one FreeFlyer-v0 episode per seed (random start, the same excitation
 through the env's actuator limits) recorded at once by stacked freeflyer_env.wrappers.RecordRobotLog
 wrappers in each format and timing defect, read back from the files (adaptive.logs.read_log_csv,
@@ -162,17 +165,55 @@ def _errors(log: RobotLog, method: str) -> np.ndarray:
 
 def accuracy_table(seeds: int, duration: float, bags: bool) -> None:
     errs: dict[str, dict[str, list[np.ndarray]]] = {}
+    probe: list[tuple[np.ndarray, np.ndarray, float]] = []
     with tempfile.TemporaryDirectory() as d:
         for seed in range(seeds):
             for case, log in make_logs(seed, duration, Path(d) if bags else None).items():
                 for m in METHODS:
                     errs.setdefault(case, {}).setdefault(m, []).append(_errors(log, m))
+                if case == PROBE_CASE:
+                    probe.append(_ratio_probe(log))
     med = {c: {m: np.median(np.array(v), axis=0) for m, v in by.items()} for c, by in errs.items()}
     print(
         f"\naccuracy: main set, {duration:g} s, h = {H} s, paper excitation, exact poses; group errors "
         f"(median of {seeds} seeds)"
     )
     _print_accuracy(med)
+    all_rows = np.median(np.array([p[0] for p in probe]), axis=0)
+    kept = np.median(np.array([p[1] for p in probe]), axis=0)
+    share = 100.0 * float(np.median([p[2] for p in probe]))
+    print(
+        f"probe, {PROBE_CASE}, DQVI batch LS (adaptive.irregular): all rows {_fmt(all_rows)}; without the "
+        f"{share:.1f} % of rows whose step ratio h1/h0 is outside [2/3, 3/2]: {_fmt(kept)} "
+        f"({np.max(kept / med['uniform']['dqvi']):.3f} of uniform DQVI)"
+    )
+
+
+#: The case of the step-ratio probe under the accuracy table.
+PROBE_CASE = "jitter + lost 2%"
+
+
+def _fmt(e: np.ndarray) -> str:
+    return " ".join(f"{x:8.2e}" for x in e)
+
+
+def _ratio_probe(log: RobotLog) -> tuple[np.ndarray, np.ndarray, float]:
+    """Group errors of the batch LS of the variable-step DQVI rows, with all rows and without the
+    rows whose two steps differ by more than a factor 1.5 (their first-order term in h1 − h0 is
+    large), and the share of rows left out."""
+    from adaptive.inertia import InertialParameters
+    from adaptive.irregular import dqvi_regressor_irregular
+
+    rows = dqvi_regressor_irregular(log.t, log.poses, log.command_t, log.command_wrenches)
+    dt = np.diff(log.t)
+    k = rows.nodes
+    even = np.abs(np.log(dt[k] / dt[k - 1])) <= np.log(1.5)
+    out = []
+    for mask in (np.ones(k.shape[0], dtype=bool), even):
+        pi = np.linalg.lstsq(rows.H[mask].reshape(-1, 10), rows.T[mask].reshape(-1), rcond=None)[0]
+        e = group_errors(InertialParameters.from_pi(pi), PAPER_MAIN)
+        out.append(np.array([e[g] for g in GROUPS]))
+    return out[0], out[1], float(1.0 - even.mean())
 
 
 def _print_accuracy(med: dict[str, dict[str, np.ndarray]]) -> None:
