@@ -10,6 +10,7 @@ limits, ``wrench_from_action``), stamped when it is issued, at the control bound
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -219,6 +220,10 @@ class RecordRobotLog(gym.Wrapper):
                 "fmt: a synchronous 'csv' pairs each pose with the command issued at the same instant, "
                 "and the env issues commands on its uniform control grid; for jitter or latency of the "
                 "pose stream use 'merged-csv', 'ros1' or 'ros2'"
+            )
+        if fmt in _BAGS and importlib.util.find_spec("rosbags") is None:
+            raise ModuleNotFoundError(
+                f"fmt {fmt!r}: writing ROS bags needs the optional extra 'ros': pip install 'freeflyer[ros]'"
             )
         if fmt in _BAGS and self.twist:
             raise ValueError(

@@ -5,6 +5,7 @@ adaptive.logs / adaptive.bags and estimated by freeflyer-estimate (adaptive.cli.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import json
 from pathlib import Path
@@ -25,6 +26,8 @@ from freeflyer_env.timed import simulate_at, state_after
 from freeflyer_env.wrappers import MAX_JITTER, RecordRobotLog
 
 H = 0.05
+#: Bags need the optional extra 'ros' (rosbags; installed by make test).
+needs_ros = pytest.mark.skipif(importlib.util.find_spec("rosbags") is None, reason="needs the 'ros' extra")
 
 
 def excitation(n: int) -> np.ndarray:
@@ -126,6 +129,7 @@ def test_uniform_csv_equals_the_envs_trajectory(tmp_path: Path) -> None:
     assert log.h == H and log.uniform and log.gaps == ()
 
 
+@needs_ros
 def test_uniform_merged_csv_and_bags_equal_the_envs_trajectory(tmp_path: Path) -> None:
     """Asynchronous formats keep the last pose; bags have integer-ns stamps (1 ns) and the ROS 1
     bag carries Astrobee's torque about the configured CoM, which the reader turns back into τ_B."""
@@ -194,6 +198,7 @@ def test_defects_are_reproducible_from_the_seed(tmp_path: Path) -> None:
     assert stamps[0].shape != stamps[2].shape or not np.array_equal(stamps[0], stamps[2])
 
 
+@needs_ros
 def test_latency_offsets_the_pose_stream(tmp_path: Path) -> None:
     """latency: each pose is taken that long after its control boundary and stamped there, so the
     pose stream is the uniform grid shifted by the latency (poses exact at those instants)."""
@@ -262,6 +267,7 @@ def test_sensor_noise_is_carried_to_jittered_samples(tmp_path: Path) -> None:
     assert np.std(log.twists[:, :3] - twist_from_state(truth)[:, :3]) > 5e-4
 
 
+@needs_ros
 def test_episodes_and_files(tmp_path: Path) -> None:
     """'{episode}' numbers the files; a reset mid-episode writes the unfinished one; close() writes
     the last; an existing bag is not overwritten."""
@@ -323,6 +329,7 @@ def estimate_errors(path: Path, *extra: str) -> tuple[np.ndarray, dict]:
     return np.array([g["inertia"], g["com"], g["mass"]]), out
 
 
+@needs_ros
 def test_round_trip_fly_log_estimate(tmp_path: Path) -> None:
     """One 30 s episode of the paper's excitation, recorded at once as a uniform CSV, a jittered
     ROS 2 bag with lost poses and an outage, and a ROS 1 bag with the poses half a step late and
