@@ -368,7 +368,8 @@ class Stencil:
         self.max_step_rotation_rad = max_step_rotation_rad
         self.max_gap = GAP_FACTOR_SYNC * h if max_gap is None else max_gap
         self._uniform_tol = TIME_STEP_RTOL * h
-        self._tol = self._uniform_tol  # the hot path's test (−1 for command streams: never uniform)
+        #: the hot path's uniform-step bounds (empty for command streams: never uniform)
+        self._dt_lo, self._dt_hi = h - self._uniform_tol, h + self._uniform_tol
         self.asynchronous = False
         self._lag = NODE_LAG[method]
         self._first_row = FIRST_ROW_SAMPLE[method]
@@ -400,14 +401,12 @@ class Stencil:
         self._twists: list[list[float] | None] = [None] * 2
         #: step k → k+1, stored at k: _UNIFORM, _VALID (variable-step rows) or 0 (rejected, gap)
         self._step_ok = [0] * 4
-        #: interval k: its length [s]; with a command stream, its mean wrench and first moment (None:
-        #: one wrench held over it, first = mean/2)
-        self._dts = [0.0] * 4
+        #: interval k (its length from the times ring); with a command stream, its mean wrench and
+        #: first moment (None: one wrench held over it, first = mean/2)
         self._means: list[list[float]] = [_ZERO6] * 4
         self._firsts: list[list[float] | None] = [None] * 4
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
         self._first_pending: list[float] | None = None
-        self._t_last = 0.0
         self._in_rejected_run = False
         self._quiet_until = -1  # after a gap: samples that complete no block are not "missed"
         #: the sample from which the times are not uniform (None: all uniform so far), and their ring
@@ -453,7 +452,7 @@ class Stencil:
             return self.t0 + i * self.h
         last = self.n - 1
         if i > last:
-            return self._t_last + (i - last) * self.h
+            return self._history[last % _HISTORY] + (i - last) * self.h
         if last - i >= _HISTORY:
             i = last - _HISTORY + 1
         return self._history[i % _HISTORY]
@@ -467,7 +466,7 @@ class Stencil:
         while i < self.n and self.time_of(i) < t - 1e-9 * self.h:
             i += 1
         if i == self.n:
-            return self.n - 1 + math.ceil((t - self._t_last) / self.h - 1e-9)
+            return self.n - 1 + math.ceil((t - self._history[(self.n - 1) % _HISTORY]) / self.h - 1e-9)
         return i
 
     def last_sample(self) -> tuple[list[float] | None, list[float] | None, list[float] | None] | None:
@@ -480,7 +479,7 @@ class Stencil:
     def set_asynchronous(self) -> None:
         """A separate command stream (:meth:`set_interval` before each push): every step takes the
         general classification, and gaps are pose outages (``GAP_FACTOR_ASYNC`` h)."""
-        self._tol = -1.0
+        self._dt_lo, self._dt_hi = 1.0, -1.0
         self.max_gap = GAP_FACTOR_ASYNC * self.h
         self.asynchronous = True
 
@@ -509,30 +508,27 @@ class Stencil:
         poses[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
-        self._history[j & 255] = t  # (_HISTORY = 256)
+        history = self._history
+        history[j & 255] = t  # (_HISTORY = 256)
         if j == 0:
-            self.t0 = self._t_last = t
+            self.t0 = t
             self.missed = False
             return None
-        dt = t - self._t_last
-        self._t_last = t
-        self._dts[(j - 1) % 4] = dt
+        dt = t - history[(j - 1) & 255]
         z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
         twist_prev = twists[(j - 1) % 2]
-        if abs(dt - self.h) <= self._tol:  # a uniform step of a synchronous stream
+        if self._dt_lo <= dt <= self._dt_hi:  # a uniform step of a synchronous stream
             if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
-                ok = _UNIFORM  # fast path of _check_step
+                ok = 3  # _UNIFORM (fast path of _check_step)
                 self._in_rejected_run = False
             else:
                 ok = self._check_step(t - self.h, t, dt, True, True, angle, twist_prev, twist, True, messages)
-            step = self.h
         else:
             ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
-            step = dt
         step_ok[(j - 1) % 4] = ok
         method = self.method
         if method == "fd":
-            inv_h = 1.0 / step
+            inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
             u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
             code = _UNIFORM if ok else 0  # the FD matrix does not depend on the step
         elif method == "dqvi":
@@ -593,9 +589,14 @@ class Stencil:
         return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
 
     # ------------------------------------------------------------------ variable-step blocks
+    def _dt(self, k: int) -> float:
+        """Length [s] of interval k (``t_{k+1} − t_k``, as the push computed it)."""
+        history = self._history
+        return history[(k + 1) % _HISTORY] - history[k % _HISTORY]
+
     def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
         """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
-        h, mean, first = self._dts[k % 4], self._means[k % 4], self._firsts[k % 4]
+        h, mean, first = self._dt(k), self._means[k % 4], self._firsts[k % 4]
         if first is None:
             half = [0.5 * w for w in mean]
             return h, half, half
@@ -615,7 +616,7 @@ class Stencil:
 
     def _dqvi_block(self, j: int) -> None:
         """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
-        h0, h1 = self._dts[(j - 2) % 4], self._dts[(j - 1) % 4]
+        h0, h1 = self._dt(j - 2), self._dt(j - 1)
         first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
         c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
         held = first0 is None and first1 is None
@@ -629,9 +630,10 @@ class Stencil:
 
     def _dqvi4_block(self, j: int) -> None:
         """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
-        d, f = self._dts, self._firsts
-        steps = (d[j % 4], d[(j - 3) % 4], d[(j - 2) % 4], d[(j - 1) % 4])  # intervals k−2 … k+1
-        bf, bg, af, ag, mean, moments = dqvi4_coefficients(*steps)
+        f = self._firsts
+        bf, bg, af, ag, mean, moments = dqvi4_coefficients(
+            self._dt(j - 4), self._dt(j - 3), self._dt(j - 2), self._dt(j - 1)  # intervals k−2 … k+1
+        )
         held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
         m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
         # window position i = sample j − 3 + i: [p(f), p(g), W]
