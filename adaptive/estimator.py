@@ -333,7 +333,6 @@ class OnlineEstimator(StreamMethods):
         )  # fmt: skip
         self._n_raw = 0  # samples received
         self._t_prev: float | None = None
-        self._last_sample: tuple[Any, ...] | None = None
         self._latest = self._solver.fallback(self._changes.fit, None, Status.WARMING_UP, (), 0)
 
     # ------------------------------------------------------------------ state
@@ -351,7 +350,6 @@ class OnlineEstimator(StreamMethods):
         self._front.clear()
         if not replay:
             self._input.clear()
-            self._last_sample = None
         self._n_raw, self._t_prev = (n_raw, t_prev) if replay else (0, None)
         t = t_prev if replay else self._latest.t
         self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), self._n_raw)
@@ -417,7 +415,6 @@ class OnlineEstimator(StreamMethods):
         self._n_raw += 1
         if self._front.state is None:
             return self._ingest(t, p, wrench, twist, t)
-        self._last_sample = (p, wrench, twist)
         return self._front.push(self, t, p, wrench, twist)
 
     def _ingest(

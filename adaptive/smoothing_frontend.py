@@ -70,7 +70,8 @@ class SmoothingFrontEnd:
         self.messages: list[str] = []
         self.smoother: PoseSmoother | None = None
         self.state: str | None = None
-        self.delayed: deque[tuple[float, list[float], list[float] | None]] = deque(maxlen=1)
+        #: ``(t, wrench, twist, raw pose)`` of the samples in the smoother (the pose: duplicate checks)
+        self.delayed: deque[tuple[float, list[float], list[float] | None, list[float]]] = deque(maxlen=1)
         self.buffer: list[Sample] = []
         if isinstance(smooth, int):
             self.set_window(smooth)
@@ -83,6 +84,16 @@ class SmoothingFrontEnd:
             self.smoother.reset()
         self.delayed = deque(maxlen=self.delay + 1)
         self.buffer = []
+
+    def last_sample(self) -> tuple[list[float], list[float], list[float] | None] | None:
+        """``(pose, wrench, twist)`` of the newest sample pushed while smoothing (None: none)."""
+        if self.state == "pending" and self.buffer:
+            _, p, wrench, twist = self.buffer[-1]
+            return p, wrench, twist
+        if self.state == "on" and self.delayed:
+            _, wrench, twist, p = self.delayed[-1]
+            return p, wrench, twist
+        return None
 
     @property
     def n_buffered(self) -> int:
@@ -169,9 +180,9 @@ class SmoothingFrontEnd:
         result at time ``t_out`` (the newest input time)."""
         smoother = self.smoother
         assert smoother is not None
-        self.delayed.append((t, wrench, twist))  # maxlen delay + 1: samples k − delay … k
+        self.delayed.append((t, wrench, twist, p))  # maxlen delay + 1: samples k − delay … k
         out = smoother.push(p)
         if out is None:
             return owner._restamp(t_out, None, ())
-        t_s, w_s, tw_s = self.delayed.popleft()
+        t_s, w_s, tw_s, _ = self.delayed.popleft()
         return owner._ingest(t_s, out.tolist(), w_s, tw_s, t_out)

@@ -209,7 +209,6 @@ class StreamMethods:
     _input: StreamInput
     _t_prev: float | None
     _tol: float
-    _last_sample: tuple[Any, ...] | None
     _n_raw: int
     _latest: EstimateResult
     h: float | None
@@ -239,16 +238,15 @@ class StreamMethods:
         if self._front.state is None:
             result = self._ingest(t, p, wrench, twist, t)
         else:
-            self._last_sample = (p, wrench, twist)
             result = self._front.push(self, t, p, wrench, twist)
         return result if notice is None else self._publish(result, notice)
 
     def _previous_sample(self) -> tuple[Any, ...] | None:
-        """The last accepted synchronous sample ``(pose, wrench, twist)`` (the stencil's newest,
-        or the one kept for the smoothing front end)."""
+        """The last accepted synchronous sample ``(pose, wrench, twist)``: the stencil's newest, or
+        the smoothing front end's."""
         if self._front.state is None:
             return self._stencil.last_sample()
-        return self._last_sample
+        return self._front.last_sample()
 
     def add_command(self, t: float, wrench_B: ArrayLike) -> EstimateResult:
         """Asynchronous streams: the command ``[τ_B; F_B]`` (6,) stamped ``t`` [s], held until the next

@@ -258,6 +258,14 @@ def test_duplicates_and_backwards_time() -> None:
                 np.testing.assert_array_equal(r.pi, expected.pi)
     assert est.n_duplicates == 100 and est.n_conflicting == 1
     assert len(record) == 2
+    u, Pu, _, Wu = motion("uniform", 0)
+    for smooth in (7, "auto"):  # the smoothing front end keeps the newest sample for the check
+        sm = OnlineEstimator("dqvi4", H, smooth=smooth)
+        with pytest.warns(DuplicateSampleWarning):
+            for k in range(20):
+                sm.update(u[k], Pu[k], Wu[k])
+                sm.update(u[k], Pu[k], Wu[k])
+        assert sm.n_duplicates == 20 and sm.n_conflicting == 0
     before = est.estimate
     with pytest.raises(ValueError, match="t: time went backwards"):
         est.update(t[90], P[100], W[100])
