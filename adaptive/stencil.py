@@ -616,7 +616,9 @@ class Stencil:
 
     def _dqvi_block(self, j: int) -> None:
         """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
-        h0, h1 = self._dt(j - 2), self._dt(j - 1)
+        hist = self._history
+        t1 = hist[(j - 1) & 255]
+        h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
         first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
         c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
         held = first0 is None and first1 is None
@@ -631,9 +633,10 @@ class Stencil:
     def _dqvi4_block(self, j: int) -> None:
         """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
         f = self._firsts
-        bf, bg, af, ag, mean, moments = dqvi4_coefficients(
-            self._dt(j - 4), self._dt(j - 3), self._dt(j - 2), self._dt(j - 1)  # intervals k−2 … k+1
-        )
+        hist = self._history  # times of samples j − 4 … j (_HISTORY = 256)
+        t4, t3, t2 = hist[(j - 4) & 255], hist[(j - 3) & 255], hist[(j - 2) & 255]
+        t1, t0 = hist[(j - 1) & 255], hist[j & 255]
+        bf, bg, af, ag, mean, moments = dqvi4_coefficients(t3 - t4, t2 - t3, t1 - t2, t0 - t1)  # k−2 … k+1
         held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
         m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
         # window position i = sample j − 3 + i: [p(f), p(g), W]

@@ -224,15 +224,19 @@ class StreamMethods:
     ) -> EstimateResult:
         """``update`` of a validated sample that is not a uniform step: the first sample, ``h=None``,
         a repeated or earlier stamp, an irregular step or a gap."""
-        self._input.set_mode(SYNC)
-        if self.h is None:
-            return self._before_h(t, "update", (t, p, wrench, twist))
         t_prev = self._t_prev
         notice = None
-        if t_prev is not None:
+        if t_prev is None:
+            self._input.set_mode(SYNC)
+            if self.h is None:
+                return self._before_h(t, "update", (t, p, wrench, twist))
+        else:
+            if self._tol < 0.0:  # (set by add_pose)
+                self._input.set_mode(SYNC)  # raises: the other API
             if t <= t_prev:
                 return self._repeated(t, t_prev, (p, wrench, twist), self._previous_sample(), "sample")
-            notice = self._irregular_step(t)
+            if self._front.state is not None:
+                notice = self._irregular_step(t)
         self._t_prev = t
         self._n_raw += 1
         if self._front.state is None:

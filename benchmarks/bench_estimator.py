@@ -261,7 +261,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ref-solves", type=int, default=100)
     ap.add_argument("--compare", metavar="PATH", help="checkout of the old commit to compare against")
-    ap.add_argument("--only", metavar="TEXT", help="run only the cases whose name contains TEXT (e.g. dqvi4)")
+    ap.add_argument("--only", metavar="TEXT", help="cases whose name contains one of these (comma-separated)")
     ap.add_argument("--worker", metavar="LOGS", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -300,7 +300,7 @@ def main() -> None:
         ("(b') constraint active, dqvi4, SDP via clarabel", log_b, "dqvi4", True, {}),
     ]
     if args.only:
-        cases = [c for c in cases if args.only in c[0]]
+        cases = [c for c in cases if any(part in c[0] for part in args.only.split(","))]
     for name, log, method, force, kwargs in cases:
         best = None
         between = kwargs.pop("check_between", False)
