@@ -472,9 +472,7 @@ class Stencil:
     def last_sample(self) -> tuple[list[float] | None, list[float] | None, list[float] | None] | None:
         """``(pose, wrench, twist)`` of the newest synchronous sample, None before any."""
         n = self.n
-        if n == 0:
-            return None
-        return self._poses[(n - 1) % 3], self._w_pending, self._twists[(n - 1) % 2]
+        return (self._poses[(n - 1) % 3], self._w_pending, self._twists[(n - 1) % 2]) if n else None
 
     def set_asynchronous(self) -> None:
         """A separate command stream (:meth:`set_interval` before each push): every step takes the
@@ -589,14 +587,10 @@ class Stencil:
         return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
 
     # ------------------------------------------------------------------ variable-step blocks
-    def _dt(self, k: int) -> float:
-        """Length [s] of interval k (``t_{k+1} − t_k``, as the push computed it)."""
-        history = self._history
-        return history[(k + 1) % _HISTORY] - history[k % _HISTORY]
-
     def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
         """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
-        h, mean, first = self._dt(k), self._means[k % 4], self._firsts[k % 4]
+        hist = self._history
+        h, mean, first = hist[(k + 1) & 255] - hist[k & 255], self._means[k % 4], self._firsts[k % 4]
         if first is None:
             half = [0.5 * w for w in mean]
             return h, half, half
