@@ -209,7 +209,6 @@ class StreamMethods:
     _input: StreamInput
     _t_prev: float | None
     _tol: float
-    _last_sample: tuple[Any, ...] | None
     _n_raw: int
     _latest: EstimateResult
     h: float | None
@@ -225,30 +224,33 @@ class StreamMethods:
     ) -> EstimateResult:
         """``update`` of a validated sample that is not a uniform step: the first sample, ``h=None``,
         a repeated or earlier stamp, an irregular step or a gap."""
-        self._input.set_mode(SYNC)
-        if self.h is None:
-            return self._before_h(t, "update", (t, p, wrench, twist))
         t_prev = self._t_prev
         notice = None
-        if t_prev is not None:
+        if t_prev is None:
+            self._input.set_mode(SYNC)
+            if self.h is None:
+                return self._before_h(t, "update", (t, p, wrench, twist))
+        else:
+            if self._tol < 0.0:  # (set by add_pose)
+                self._input.set_mode(SYNC)  # raises: the other API
             if t <= t_prev:
                 return self._repeated(t, t_prev, (p, wrench, twist), self._previous_sample(), "sample")
-            notice = self._irregular_step(t)
+            if self._front.state is not None:
+                notice = self._irregular_step(t)
         self._t_prev = t
         self._n_raw += 1
         if self._front.state is None:
             result = self._ingest(t, p, wrench, twist, t)
         else:
-            self._last_sample = (p, wrench, twist)
             result = self._front.push(self, t, p, wrench, twist)
         return result if notice is None else self._publish(result, notice)
 
     def _previous_sample(self) -> tuple[Any, ...] | None:
-        """The last accepted synchronous sample ``(pose, wrench, twist)`` (the stencil's newest,
-        or the one kept for the smoothing front end)."""
+        """The last accepted synchronous sample ``(pose, wrench, twist)``: the stencil's newest, or
+        the smoothing front end's."""
         if self._front.state is None:
             return self._stencil.last_sample()
-        return self._last_sample
+        return self._front.last_sample()
 
     def add_command(self, t: float, wrench_B: ArrayLike) -> EstimateResult:
         """Asynchronous streams: the command ``[τ_B; F_B]`` (6,) stamped ``t`` [s], held until the next
