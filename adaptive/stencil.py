@@ -37,20 +37,34 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive.irregular_stencil import dqvi4_coefficients, dqvi_coefficients
 from adaptive.regressors import dqvi_half_blocks
-from adaptive.results import RejectedStep, RejectedStepWarning
+from adaptive.results import GapWarning, RejectedStep, RejectedStepWarning
 from adaptive.rigid_body import newton_euler_regressor
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "FIRST_ROW_SAMPLE",
+    "GAP_FACTOR_ASYNC",
+    "GAP_FACTOR_SYNC",
     "MAX_REJECTED_RECORDS",
     "NODE_LAG",
     "STENCIL_SPAN",
+    "TIME_STEP_RTOL",
     "Stencil",
     "row_noise_inflation",
 ]
+
+#: Relative tolerance on a step ``t_{j+1} − t_j`` against ``h`` within which it counts as uniform (the
+#: precomputed uniform rows are used; same tolerance as the log reader).
+TIME_STEP_RTOL = 1e-4
+#: A step longer than this many typical steps is a gap: in synchronous data a missing row (the
+#: command there is unknown), in asynchronous streams a pose outage (docs/irregular.md#variable-step-rows).
+GAP_FACTOR_SYNC = 1.5
+GAP_FACTOR_ASYNC = 3.0
+#: Times kept for :meth:`Stencil.time_of` once the steps are not uniform.
+_HISTORY = 256
 
 #: Rejected-step records kept (memory stays bounded on endless streams; older ones are counted).
 MAX_REJECTED_RECORDS = 10_000
@@ -214,14 +228,56 @@ def _block_matrix(method: str, h: float) -> FloatArray:
     return np.ascontiguousarray(M)
 
 
-@functools.lru_cache(maxsize=16)
-def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
-    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
-    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
-    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
-    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
-    the register or keeping it twice.)"""
-    M = _block_matrix(method, h)
+#: Step codes in the ring; a block's code is the AND of its steps' codes (uniform only if all are).
+_UNIFORM, _VALID = 3, 1
+
+
+def _unit_block_matrix(method: str) -> FloatArray:
+    """M (66, n_slots · width) of the variable-step blocks (adaptive.irregular_stencil): the layout
+    of :func:`_block_matrix` with unit coefficients, ``+A_U`` on the products of the relative poses
+    after the node, ``−A_V`` on those before it and the identity on every wrench slot; the row's
+    coefficients scale the register's segments instead (:data:`_SEGMENTS`)."""
+    n_slots, width = _REGISTER[method]
+    M = np.zeros((66, n_slots * width))
+    A_U, A_V, P = _DQVI_UV.A[:60], _DQVI_UV.A[60:], _NP_DQVI
+    placed = (
+        [(0, 0, -A_V), (1, 0, A_U)]
+        if method == "dqvi"  # f_{k−1}, f_k
+        else [(1, 0, -A_V), (2, 0, A_U), (1, P, -A_V), (3, P, A_U)]  # f_{k−1}, f_k, g_{k−2}, g_k
+    )
+    for slot, offset, coef in placed:
+        c0 = slot * width + offset
+        for i in range(6):
+            M[i * 11 : i * 11 + 10, c0 : c0 + coef.shape[1]] += coef[i * 10 : (i + 1) * 10]
+    for slot in range(n_slots):
+        c0 = (slot + 1) * width - 6
+        for i in range(6):
+            M[i * 11 + 10, c0 + i] = 1.0
+    return M
+
+
+def _spread(method: str) -> tuple[NDArray[np.intp], ...]:
+    """Per newest ring row s: the index, for every register entry, of its segment's coefficient in
+    the window-ordered list (oldest sample first; per slot ``[p(f), W]`` or ``[p(f), p(g), W]``)."""
+    n_slots, _ = _REGISTER[method]
+    lengths = [_NP_DQVI, 6] if method == "dqvi" else [_NP_DQVI, _NP_DQVI, 6]
+    per = len(lengths)
+    out = []
+    for s in range(n_slots):
+        index = []
+        for r in range(n_slots):  # ring row r holds window position (r − s − 1) mod n_slots
+            i = (r - s - 1) % n_slots
+            for g, length in enumerate(lengths):
+                index += [i * per + g] * length
+        out.append(np.array(index, dtype=np.intp))
+    return tuple(out)
+
+
+_SPREAD = {"dqvi": _spread("dqvi"), "dqvi4": _spread("dqvi4")}
+
+
+def _rotate(M: FloatArray, method: str) -> tuple[FloatArray, ...]:
+    """``M_s`` for s = 0 … n_slots − 1 (see :func:`_rotated_block_matrices`), read-only."""
     n_slots, width = _REGISTER[method]
     out = []
     for s in range(n_slots):
@@ -234,7 +290,23 @@ def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=4)
+def _rotated_unit_matrices(method: str) -> tuple[FloatArray, ...]:
+    return _rotate(_unit_block_matrix(method), method)
+
+
+@functools.lru_cache(maxsize=16)
+def _rotated_block_matrices(method: str, h: float) -> tuple[FloatArray, ...]:
+    """``M_s`` (s = 0 … n_slots − 1, read-only, shared by all estimators of this method and h) with
+    ``M_s @ ring.ravel() = M @ window`` (M of :func:`_block_matrix`) when the register is a ring whose
+    newest slot is row s (sample j writes row ``j mod n_slots``): window position i (oldest first) is
+    ring row ``(s + 1 + i) mod n_slots``, so M's column blocks are rotated.  (Cheaper than shifting
+    the register or keeping it twice.)"""
+    return _rotate(_block_matrix(method, h), method)
+
+
 _ZERO8 = [0.0] * 8
+_ZERO6 = [0.0] * 6
 
 
 def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
@@ -271,19 +343,34 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[flo
 
 
 class Stencil:
-    """The sample history of one stream: rings of the last poses and twists, the validity of the
-    last steps, and the shift register of per-sample products (:data:`_REGISTER`).
+    """The sample history of one stream: rings of the last poses and twists, the validity and length
+    of the last steps, the held wrench of the last intervals, and the shift register of per-sample
+    products (:data:`_REGISTER`).
 
     :meth:`push` takes one validated sample and returns the block ``[H̄ | T̄]`` (6 × 11, a view
     reused at the next push: copy it to keep it) of the node it completes, or None.  After a push,
     :attr:`node` is the node index of the block and :attr:`missed` tells whether a sample that
     should have completed a block did not (a rejected step in its stencil).
+
+    Steps.  A step within ``TIME_STEP_RTOL`` of ``h`` with one wrench held over it is *uniform*; a
+    block whose steps are all uniform is the precomputed product with the matrices cached per
+    (method, h).  Any other block is the variable-step row (:mod:`adaptive.irregular_stencil`,
+    docs/irregular.md#variable-step-rows); FD's difference quotient uses each step's own length.
+    A step longer than ``max_gap`` [s] is a gap (:attr:`gaps`, a :class:`GapWarning` each): no
+    block crosses it, and the blocks after it are formed as usual.
     """
 
-    def __init__(self, method: str, h: float, max_step_rotation_rad: float) -> None:
+    def __init__(
+        self, method: str, h: float, max_step_rotation_rad: float, max_gap: float | None = None
+    ) -> None:
         self.method = method
         self.h = h
         self.max_step_rotation_rad = max_step_rotation_rad
+        self.max_gap = GAP_FACTOR_SYNC * h if max_gap is None else max_gap
+        self._uniform_tol = TIME_STEP_RTOL * h
+        #: the hot path's uniform-step bounds (empty for command streams: never uniform)
+        self._dt_lo, self._dt_hi = h - self._uniform_tol, h + self._uniform_tol
+        self.asynchronous = False
         self._lag = NODE_LAG[method]
         self._first_row = FIRST_ROW_SAMPLE[method]
         n_slots, width = _REGISTER[method]
@@ -292,10 +379,15 @@ class Stencil:
         self._gather = _GATHER[method]
         self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
         self.block = np.empty((6, 11))
+        self._scaled = np.empty(n_slots * width)  # the scaled register of variable-step blocks
+        self._coef = np.empty({"dqvi": 4, "dqvi4": 12}.get(method, 0))
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
         self.n_rejected_steps = 0
+        #: gaps ``(t_start, t_end)`` [s] (at most MAX_REJECTED_RECORDS) and the count of all
+        self.gaps: deque[tuple[float, float]] = deque(maxlen=MAX_REJECTED_RECORDS)
+        self.n_gaps = 0
         self.clear()
 
     def clear(self) -> None:
@@ -307,26 +399,40 @@ class Stencil:
         # rings indexed by sample number modulo their length (plain lists: the hot path)
         self._poses: list[list[float] | None] = [None] * 3
         self._twists: list[list[float] | None] = [None] * 2
-        self._step_ok = [False] * 4  # validity of step k → k+1, stored at k
+        #: step k → k+1, stored at k: _UNIFORM, _VALID (variable-step rows) or 0 (rejected, gap)
+        self._step_ok = [0] * 4
+        #: interval k (its length from the times ring); with a command stream, its mean wrench and
+        #: first moment (None: one wrench held over it, first = mean/2)
+        self._means: list[list[float]] = [_ZERO6] * 4
+        self._firsts: list[list[float] | None] = [None] * 4
         self._w_pending: list[float] | None = None  # the newest wrench, not yet in any stencil
+        self._first_pending: list[float] | None = None
         self._in_rejected_run = False
+        self._quiet_until = -1  # after a gap: samples that complete no block are not "missed"
+        #: the sample from which the times are not uniform (None: all uniform so far), and their ring
+        self.irregular_from: int | None = None
+        self._history = [0.0] * _HISTORY  # times by sample number modulo _HISTORY
         self._register.fill(0.0)
 
     def clear_records(self) -> None:
-        """Forget the rejected-step records."""
+        """Forget the rejected-step and gap records."""
         self.rejected_steps.clear()
         self.n_rejected_steps = 0
+        self.gaps.clear()
+        self.n_gaps = 0
 
     def _make_views(self) -> None:
         """The hot path's views into the register and the block, and the shared block matrices
         (rebuilt after unpickling)."""
         self._register_flat = self._register.reshape(-1)
         self._M_rot = _rotated_block_matrices(self.method, self.h)
+        self._M_unit = _rotated_unit_matrices(self.method) if self.method != "fd" else ()
+        self._spread = _SPREAD.get(self.method, ())
         self.block_flat = self.block.reshape(66)
         self.block_H = self.block[:, :10]
         self.block_T = self.block[:, 10]
 
-    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot")
+    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot", "_M_unit", "_spread")
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
@@ -337,68 +443,241 @@ class Stencil:
         self.__dict__.update(state)
         self._make_views()
 
+    # ------------------------------------------------------------------ times
+    def time_of(self, i: int) -> float:
+        """Time [s] of sample ``i`` of this stream: ``t0 + i h`` while the steps are uniform, the
+        recorded time for the last samples otherwise (extrapolated by ``h`` beyond them)."""
+        start = self.irregular_from
+        if start is None or i < start:
+            return self.t0 + i * self.h
+        last = self.n - 1
+        if i > last:
+            return self._history[last % _HISTORY] + (i - last) * self.h
+        if last - i >= _HISTORY:
+            i = last - _HISTORY + 1
+        return self._history[i % _HISTORY]
+
+    def first_index_at(self, t: float) -> int:
+        """Index of the first sample at or after ``t`` [s] (up to 1e-9 h; beyond the newest sample:
+        extrapolated by h)."""
+        if self.irregular_from is None or t < self.time_of(self.irregular_from):
+            return math.ceil((t - self.t0) / self.h - 1e-9)
+        i = max(self.irregular_from, self.n - _HISTORY)
+        while i < self.n and self.time_of(i) < t - 1e-9 * self.h:
+            i += 1
+        if i == self.n:
+            return self.n - 1 + math.ceil((t - self._history[(self.n - 1) % _HISTORY]) / self.h - 1e-9)
+        return i
+
+    def last_sample(self) -> tuple[list[float] | None, list[float] | None, list[float] | None] | None:
+        """``(pose, wrench, twist)`` of the newest synchronous sample, None before any."""
+        n = self.n
+        return (self._poses[(n - 1) % 3], self._w_pending, self._twists[(n - 1) % 2]) if n else None
+
+    def set_asynchronous(self) -> None:
+        """A separate command stream (:meth:`set_interval` before each push): every step takes the
+        general classification, and gaps are pose outages (``GAP_FACTOR_ASYNC`` h)."""
+        self._dt_lo, self._dt_hi = 1.0, -1.0
+        self.max_gap = GAP_FACTOR_ASYNC * self.h
+        self.asynchronous = True
+
+    def set_interval(self, mean: list[float] | None, first: list[float] | None) -> None:
+        """Asynchronous streams: the wrench of the pose interval that the next :meth:`push` closes,
+        as its mean and first moment (docs/irregular.md#node-impulse; ``first`` None: one wrench
+        held over the whole interval, first = mean/2; ``mean`` None: unknown, before the first
+        command).  Call :meth:`push` with ``wrench=None`` next."""
+        self._w_pending = mean
+        self._first_pending = first
+
+    # ------------------------------------------------------------------ push
     def push(
-        self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, messages: list[str]
+        self,
+        t: float,
+        p: list[float],
+        wrench: list[float] | None,
+        twist: list[float] | None,
+        messages: list[str],
     ) -> FloatArray | None:
-        """Add sample ``(t, pose p, wrench, twist)`` (validated lists); the completed block or None."""
+        """Add sample ``(t, pose p, wrench, twist)`` (validated lists; ``wrench`` held from t on, or
+        None after :meth:`set_interval`); the completed block or None."""
         j = self.n
         self.n = j + 1
         poses, twists, step_ok = self._poses, self._twists, self._step_ok
         poses[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
+        history = self._history
+        history[j & 255] = t  # (_HISTORY = 256)
         if j == 0:
             self.t0 = t
             self.missed = False
             return None
+        dt = t - history[(j - 1) & 255]
         z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
         twist_prev = twists[(j - 1) % 2]
-        if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
-            ok = True  # fast path of _check_step
-            self._in_rejected_run = False
+        if self._dt_lo <= dt <= self._dt_hi:  # a uniform step of a synchronous stream
+            if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
+                ok = 3  # _UNIFORM (fast path of _check_step)
+                self._in_rejected_run = False
+            else:
+                ok = self._check_step(t - self.h, t, dt, True, True, angle, twist_prev, twist, True, messages)
         else:
-            ok = self._check_step(t - self.h, t, angle, twist_prev, twist, messages)
+            ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
         step_ok[(j - 1) % 4] = ok
         method = self.method
         if method == "fd":
-            inv_h = 1.0 / self.h
+            inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
             u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
-            complete = ok
+            code = _UNIFORM if ok else 0  # the FD matrix does not depend on the step
         elif method == "dqvi":
             u = z_f
             # node k = j − 1: steps k−1, k
-            complete = j >= 2 and ok and step_ok[(j - 2) % 4]
+            code = ok & step_ok[(j - 2) % 4] if j >= 2 else 0
         else:
             z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
             u = z_f + z_g
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
-            complete = j >= 4 and ok and step_ok[(j - 2) % 4] and step_ok[(j - 3) % 4] and step_ok[j % 4]
+            code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
         # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
         u_arr = self._u
         u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
         np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
-        if complete:
-            self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
+        if code:
+            if code == 3:  # _UNIFORM
+                self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
+            elif method == "dqvi":
+                self._dqvi_block(j)
+            else:
+                self._dqvi4_block(j)
             self.node = j - self._lag
             return self.block
-        self.missed = not ok or j >= self._first_row
+        self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
         return None
+
+    def _general_step(
+        self,
+        j: int,
+        t: float,
+        dt: float,
+        angle: float,
+        twist_prev: list[float] | None,
+        twist: list[float] | None,
+        w_prev: list[float] | None,
+        messages: list[str],
+    ) -> tuple[int, list[float]]:
+        """The code of a step that is not a uniform synchronous one (times not uniform, or a command
+        stream), and the wrench for the register (zeros when unknown)."""
+        if self.irregular_from is None:
+            self.irregular_from = j - 1
+        first, self._first_pending = self._first_pending, None
+        known = w_prev is not None
+        w = w_prev if known else _ZERO6
+        self._means[(j - 1) % 4] = w  # type: ignore[assignment]
+        self._firsts[(j - 1) % 4] = first
+        uniform = abs(dt - self.h) <= self._uniform_tol
+        if not known:
+            self._quiet_until = j + 4
+        held = first is None
+        fine = angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None)
+        if fine and dt <= self.max_gap and known:
+            self._in_rejected_run = False
+            return (_UNIFORM if uniform and held else _VALID), w
+        t_a = t - self.h if uniform else t - dt
+        return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
+
+    # ------------------------------------------------------------------ variable-step blocks
+    def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
+        """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
+        hist = self._history
+        h, mean, first = hist[(k + 1) & 255] - hist[k & 255], self._means[k % 4], self._firsts[k % 4]
+        if first is None:
+            half = [0.5 * w for w in mean]
+            return h, half, half
+        return h, first, [m - f for m, f in zip(mean, first, strict=True)]
+
+    def node_time(self) -> float:
+        """Time [s] of the node of the block the last push completed."""
+        return self.time_of(self.node)
+
+    def _scaled_block(self, j: int, coefficients: list[float]) -> None:
+        """:attr:`block` = ``M_s (c ∘ register)`` with the per-segment coefficients c (window order:
+        oldest sample first, its segments in register order)."""
+        scaled, coef, s = self._scaled, self._coef, j % self._n_slots
+        coef[:] = coefficients
+        np.multiply(self._register_flat, coef[self._spread[s]], out=scaled)
+        self._M_unit[s].dot(scaled, out=self.block_flat)
+
+    def _dqvi_block(self, j: int) -> None:
+        """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
+        hist = self._history
+        t1 = hist[(j - 1) & 255]
+        h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
+        first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
+        c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
+        held = first0 is None and first1 is None
+        w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
+        # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
+        self._scaled_block(j, [c_v, w_b, c_u, w_a])
+        if not held:
+            _, b_first, _ = self._moments(j - 2)
+            _, _, a_rest = self._moments(j - 1)
+            self.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
+
+    def _dqvi4_block(self, j: int) -> None:
+        """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
+        f = self._firsts
+        hist = self._history  # times of samples j − 4 … j (_HISTORY = 256)
+        t4, t3, t2 = hist[(j - 4) & 255], hist[(j - 3) & 255], hist[(j - 2) & 255]
+        t1, t0 = hist[(j - 1) & 255], hist[j & 255]
+        bf, bg, af, ag, mean, moments = dqvi4_coefficients(t3 - t4, t2 - t3, t1 - t2, t0 - t1)  # k−2 … k+1
+        held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
+        m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
+        # window position i = sample j − 3 + i: [p(f), p(g), W]
+        self._scaled_block(j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
+        if not held:
+            parts = [self._moments(i) for i in range(j - 4, j)]
+            vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
+            T = [0.0] * 6
+            for c, vec in zip(moments, vectors, strict=True):
+                for n in range(6):
+                    T[n] += c * vec[n]
+            self.block_T[:] = T
 
     def _check_step(
         self,
         t_a: float,
         t_b: float,
+        dt: float,
+        uniform: bool,
+        held: bool,
         angle: float,
         twist_a: list[float] | None,
         twist_b: list[float] | None,
+        known: bool,
         messages: list[str],
-    ) -> bool:
+    ) -> int:
+        """The step's code for the ring (2 uniform, 1 valid, 0 not usable), recording rejections
+        and gaps."""
+        if not known:  # before the first command: no row, nothing to report
+            return 0
+        if dt > self.max_gap:
+            self.gaps.append((t_a, t_b))
+            self.n_gaps += 1
+            self._quiet_until = self.n - 1 + 4
+            msg = (
+                f"gap t = {t_a:.6g} .. {t_b:.6g} s (step {dt:.4g} s > {self.max_gap:.4g} s); "
+                "no row crosses it"
+            )
+            messages.append(msg)
+            warnings.warn(msg, GapWarning, stacklevel=4)
+            return 0
         omega_h = None
         if twist_a is not None and twist_b is not None:
             ax, ay, az = twist_a[:3]
             bx, by, bz = twist_b[:3]
-            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+            step = self.h if uniform else dt
+            omega_h = step * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
         limit = self.max_step_rotation_rad
         reason = None
         if omega_h is not None and omega_h > math.pi:
@@ -409,7 +688,7 @@ class Stencil:
             reason = f"rotation per sample {angle:.3g} rad > max_step_rotation_rad = {limit:g}"
         if reason is None:
             self._in_rejected_run = False
-            return True
+            return _UNIFORM if uniform and held else _VALID
         self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
         self.n_rejected_steps += 1
         msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
@@ -417,4 +696,4 @@ class Stencil:
         if not self._in_rejected_run:
             warnings.warn(msg, RejectedStepWarning, stacklevel=4)
         self._in_rejected_run = True
-        return False
+        return 0

@@ -56,7 +56,8 @@ def _json(capsys, argv) -> dict:
 def test_json_schema_and_estimate(capsys, logs, method):
     out = _json(capsys, [str(logs["main"]), "--json", "--method", method])
     assert CONTRACT_KEYS <= set(out)
-    assert set(out) - CONTRACT_KEYS <= {"status", "n_rows"}
+    assert set(out) - CONTRACT_KEYS <= {"status", "n_rows", "t0", "t0_ns", "gaps"}
+    assert out["t0"] == 0.0 and out["t0_ns"] == 0 and out["gaps"] == []
     assert out["method"] == method and out["n_samples"] == 200
     assert out["h"] == pytest.approx(H, rel=1e-12)
     assert set(out["estimate"]) == {"mass", "com_B", "inertia_B", "pi"}
@@ -152,7 +153,7 @@ def test_bad_input_exit_2_with_one_line(capsys, logs, tmp_path):
     good = str(logs["main"])
     _bad(capsys, [str(tmp_path / "missing.csv")], "missing.csv: no such file")
     _bad(capsys, [str(tmp_path)], "is a directory")
-    _bad(capsys, [], "LOG.csv")
+    _bad(capsys, [], "LOG")
     _bad(capsys, [good, "--method", "dqvi3"], "--method")
     _bad(capsys, [good, "--forgetting", "0"], "--forgetting")
     _bad(capsys, [good, "--forgetting", "abc"], "--forgetting")
@@ -272,3 +273,245 @@ def test_smooth_auto_and_window_on_noisy_poses(capsys, tmp_path):
     assert abs(raw["estimate"]["mass"] - 5.0) > 0.25
     assert main([str(path)]) == 0
     assert "smoothing auto (chose window" in capsys.readouterr().out
+
+
+# --- ROS bags, the bag flags, export -------------------------------------------------------------
+
+COM0 = np.array([0.02, -0.015, 0.03])
+T0_NS = 1_700_000_000_250_000_000
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory, logs) -> dict[str, Path]:
+    pytest.importorskip("rosbags")
+    from adaptive.bags import write_bag
+    from adaptive.logs import read_log_csv
+
+    d = tmp_path_factory.mktemp("bags")
+    log = read_log_csv(logs["no_twist"])
+    out = {}
+    for storage, name in (("ros1", "astrobee.bag"), ("sqlite3", "astrobee_ros2"), ("mcap", "astrobee_mcap")):
+        write_bag(d / name, log, storage=storage, configured_com=COM0, mass=9.6, t0_ns=T0_NS)
+        out[storage] = d / name
+    write_bag(
+        d / "generic.bag",
+        log,
+        pose_topic="/pose",
+        pose_type="geometry_msgs/msg/PoseStamped",
+        wrench_topic="/wrench",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+        t0_ns=T0_NS,
+    )
+    out["generic"] = d / "generic.bag"
+    return out
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3", "mcap"])
+def test_astrobee_bag_gives_the_csv_estimate(capsys, logs, bags, storage):
+    ref = _json(capsys, [str(logs["no_twist"]), "--json"])
+    out = _json(capsys, [str(bags[storage]), "--json"])  # defaults: Astrobee topics, configured CoM
+    assert out["t0_ns"] == T0_NS and out["t0"] == T0_NS / 1e9 and out["gaps"] == []
+    assert out["n_samples"] == ref["n_samples"] and out["status"] == "converged"
+    assert out["h"] == pytest.approx(ref["h"], rel=1e-12)
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+    # the same bag read as if the torque were about B is a different (biased) fit
+    biased = _json(capsys, [str(bags[storage]), "--json", "--torque-about", "B"])
+    assert max(
+        group_errors(InertialParameters.from_pi(biased["estimate"]["pi"]), PAPER_MAIN).values()
+    ) > 10 * max(group_errors(InertialParameters.from_pi(out["estimate"]["pi"]), PAPER_MAIN).values())
+
+
+def test_generic_bag_and_explicit_topics(capsys, logs, bags):
+    ref = _json(capsys, [str(logs["no_twist"]), "--json"])
+    out = _json(capsys, [str(bags["generic"]), "--json"])
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+    again = _json(
+        capsys,
+        [
+            str(bags["generic"]),
+            "--json",
+            "--pose-topic",
+            "/pose",
+            "--wrench-topic",
+            "/wrench",
+            "--time",
+            "record",
+        ],
+    )
+    np.testing.assert_allclose(again["estimate"]["pi"], out["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+    table = main([str(bags["generic"])]) == 0 and capsys.readouterr().out
+    assert "generic.bag: 200 samples" in table
+
+
+def test_csv_torque_about_a_point(capsys, tmp_path, logs):
+    from adaptive.logs import read_log_csv
+
+    log = read_log_csv(logs["no_twist"])
+    W = log.wrenches.copy()
+    W[:, :3] -= np.cross(COM0, W[:, 3:])  # logged about COM0
+    path = tmp_path / "about_c0.csv"
+    write_log_csv(path, log.t, log.poses, W)
+    ref = _json(capsys, [str(logs["no_twist"]), "--json"])
+    out = _json(capsys, [str(path), "--json", "--torque-about", ",".join(repr(float(x)) for x in COM0)])
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+
+
+def test_export_yaml_and_urdf(capsys, tmp_path, bags):
+    import xml.etree.ElementTree as ET
+
+    yaml = pytest.importorskip("ruamel.yaml")
+    y, u = tmp_path / "params.yaml", tmp_path / "link.urdf"
+    out = _json(capsys, [str(bags["ros1"]), "--json", "--export", str(y), "--export", str(u)])
+    data = yaml.YAML(typ="safe").load(y.read_text())
+    est = InertialParameters.from_pi(out["estimate"]["pi"])
+    assert data["log"] == "astrobee.bag" and data["status"] == "converged" and data["method"] == "dqvi4"
+    assert data["mass"] == pytest.approx(est.mass, rel=1e-12)
+    assert len(data["standard_errors"]["pi"]) == 10 and data["standard_errors"]["mass"] > 0
+    inertial = ET.parse(u).getroot().find("link/inertial")
+    xyz = [float(v) for v in inertial.find("origin").get("xyz").split()]
+    np.testing.assert_allclose(xyz, est.com_B, rtol=1e-12)
+    assert float(inertial.find("inertia").get("ixx")) == pytest.approx(est.inertia_C[0, 0], rel=1e-12)
+
+
+def test_bag_bad_input_exit_2_with_one_line(capsys, logs, bags, tmp_path):
+    good_csv, bag = str(logs["main"]), str(bags["ros1"])
+    _bad(
+        capsys,
+        [bag, "--pose-topic", "/nope"],
+        "--pose-topic /nope: no such topic; the bag has /gnc/ctl/command",
+    )
+    _bad(capsys, [bag, "--wrench-topic", "/gnc/ekf"], "carries no wrench field")
+    _bad(capsys, [str(bags["generic"]), "--torque-about", "configured-com"], "needs an inertia topic")
+    garbage = tmp_path / "garbage.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 40)
+    _bad(capsys, [str(garbage)], "garbage.bag: cannot read the bag")
+    mcap = tmp_path / "garbage.mcap"
+    mcap.write_bytes(b"not an mcap file")
+    _bad(capsys, [str(mcap)], "garbage.mcap: cannot read the bag")
+    _bad(capsys, [str(tmp_path / "missing.bag")], "missing.bag: no such file")
+    _bad(capsys, [good_csv, "--pose-topic", "/gnc/ekf"], "--pose-topic: only for ROS bags")
+    _bad(capsys, [good_csv, "--time", "record"], "--time record: only for ROS bags")
+    _bad(capsys, [good_csv, "--torque-about", "configured-com"], "only for ROS bags")
+    _bad(capsys, [good_csv, "--torque-about", "1,2"], "--torque-about")
+    _bad(capsys, [good_csv, "--time", "wall"], "--time")
+    _bad(capsys, [good_csv, "--export", str(tmp_path / "p.json")], "--export")
+    _bad(capsys, [good_csv, "--export", str(tmp_path / "no" / "dir" / "p.yaml")], "--export")
+    _bad(capsys, [str(bags["ros1"]), "--method", "fd"], "needs the twist columns")
+
+
+# --- irregular and asynchronous logs (the estimator of branch online) -----------------------------
+
+
+def _simulate_at(pose_t: np.ndarray, command_t: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Poses (N, 7) of PAPER_MAIN at ``pose_t`` under the commands held from their stamps."""
+    from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
+    from freeflyer_env.state import pose_from_state
+
+    model = RigidBodyModel.from_params(PAPER_MAIN)
+    events = np.union1d(pose_t, command_t)
+    active = np.searchsorted(command_t, events, side="right") - 1
+    x, states = initial_state(), {}
+    states[events[0]] = x
+    for m in range(1, len(events)):
+        i = active[m - 1]
+        x = integrate_interval(x, model, W[i] if i >= 0 else np.zeros(6), events[m] - events[m - 1])
+        states[events[m]] = x
+    return pose_from_state(np.array([states[tp] for tp in pose_t]))
+
+
+def _jitter(n: int, seed: int, offset: float = 0.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return (np.arange(n) + offset + np.clip(rng.normal(0.0, 0.1, n), -0.3, 0.3)) * H
+
+
+def _err(out: dict) -> float:
+    return max(group_errors(InertialParameters.from_pi(out["estimate"]["pi"]), PAPER_MAIN).values())
+
+
+def test_jittered_and_gapped_csv(capsys, logs, tmp_path):
+    from adaptive.logs import read_log_csv
+
+    uniform = _err(_json(capsys, [str(logs["no_twist"]), "--json", "--method", "dqvi"]))
+    n = 200
+    W = paper_excitation(n, H, PAPER_MAIN)
+    # 10 % timing jitter on the rows (each wrench held until the next row)
+    t = _jitter(n, 0)
+    jit = tmp_path / "jitter.csv"
+    write_log_csv(jit, t, _simulate_at(t, t, W), W)
+    dqvi = _json(capsys, [str(jit), "--json", "--method", "dqvi"])
+    default = _json(capsys, [str(jit), "--json"])
+    assert default["gaps"] == [] and default["status"] == "converged" and default["method"] == "dqvi4"
+    assert default["h"] == pytest.approx(float(np.median(np.diff(read_log_csv(jit).t))), rel=1e-12)
+    assert _err(dqvi) <= 1.5 * uniform and _err(default) <= _err(dqvi)
+    # missing rows: the command there is unknown; a gap, reported, and the fit goes on
+    log = read_log_csv(logs["no_twist"])
+    keep = np.ones(log.n_samples, dtype=bool)
+    keep[[50, 51, 120]] = False
+    gap = tmp_path / "gap.csv"
+    write_log_csv(gap, log.t[keep], log.poses[keep], log.wrenches[keep])
+    out = _json(capsys, [str(gap), "--json", "--method", "dqvi"])
+    expected = [[log.t[49], log.t[52]], [log.t[119], log.t[121]]]
+    np.testing.assert_allclose(out["gaps"], expected, rtol=0, atol=1e-12)
+    assert sum("gap" in w for w in out["warnings"]) == 2 and out["status"] == "converged"
+    assert _err(out) <= 1.5 * uniform
+
+
+def test_online_asynchronous_api_and_the_cli_agree_on_a_bag(capsys, logs, tmp_path):
+    pytest.importorskip("rosbags")
+    import warnings
+
+    from adaptive.bags import read_bag, write_bag
+    from adaptive.estimator import OnlineEstimator
+    from adaptive.logs import validate_log_arrays
+
+    uniform = _err(_json(capsys, [str(logs["no_twist"]), "--json", "--method", "dqvi"]))
+    n = 200
+    command_t = H * np.arange(n)
+    W = paper_excitation(n, H, PAPER_MAIN)
+    pose_t = _jitter(n, 1, offset=0.5)  # poses half a step after the commands, 10 % jitter
+    keep = np.ones(n, dtype=bool)
+    keep[[30, 90, 91, 92, 93]] = False  # lost poses and an outage
+    pose_t = pose_t[keep]
+    alog = validate_log_arrays(
+        pose_t, _simulate_at(pose_t, command_t, W), None, command_t=command_t, command_wrenches=W
+    )
+    path = tmp_path / "async.bag"
+    write_bag(path, alog, configured_com=COM0, t0_ns=T0_NS)
+    out = _json(capsys, [str(path), "--json", "--method", "dqvi"])
+    assert len(out["gaps"]) == 1 and out["t0_ns"] == T0_NS and out["status"] == "converged"
+    assert _err(out) <= 1.5 * uniform
+    bag = read_bag(path)
+    est = OnlineEstimator("dqvi", bag.h)
+    events = sorted(
+        [(c, 0, i) for i, c in enumerate(bag.command_t)] + [(p, 1, i) for i, p in enumerate(bag.t)]
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for t, kind, i in events:
+            if kind == 0:
+                est.add_command(t, bag.command_wrenches[i])
+            else:
+                res = est.add_pose(t, bag.poses[i])
+    assert res.status.value == "converged"
+    np.testing.assert_array_equal(out["estimate"]["pi"], res.pi)  # the same estimate, bit for bit
+    assert _err(_json(capsys, [str(path), "--json"])) <= _err(out)  # the default, dqvi4, is not worse
+
+
+def test_fd_on_an_odometry_bag(capsys, logs, tmp_path):
+    pytest.importorskip("rosbags")
+    from adaptive.bags import write_bag
+    from adaptive.logs import read_log_csv
+
+    log = read_log_csv(logs["main"])
+    path = tmp_path / "odom.bag"
+    write_bag(
+        path,
+        log,
+        pose_topic="/odom",
+        pose_type="nav_msgs/msg/Odometry",
+        wrench_topic="/w",
+        wrench_type="geometry_msgs/msg/WrenchStamped",
+    )
+    ref = _json(capsys, [str(logs["main"]), "--json", "--method", "fd"])
+    out = _json(capsys, [str(path), "--json", "--method", "fd"])
+    np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
