@@ -409,8 +409,10 @@ class OnlineEstimator(StreamMethods):
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")
         t_prev = self._t_prev
         if t_prev is None or not abs(t - t_prev - self.h) <= self._tol:  # type: ignore[operator]
-            return self._update_general(t, p, wrench, twist)
-        # ---- accepted: a uniform step
+            if t_prev is None or t <= t_prev or self._tol < 0.0 or self._front.state is not None:
+                return self._update_general(t, p, wrench, twist)
+            # (an irregular step, smoothing off: the stencil forms variable-step rows or a gap)
+        # ---- accepted
         self._t_prev = t
         self._n_raw += 1
         if self._front.state is None:
