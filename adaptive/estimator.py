@@ -89,7 +89,7 @@ from adaptive.stencil import (
     Stencil,
     row_noise_inflation,
 )
-from adaptive.streams import StreamInput, StreamMethods, _sample_list
+from adaptive.streams import _F64, StreamInput, StreamMethods, _pose_list, _sample_list
 
 FloatArray = NDArray[np.float64]
 
@@ -120,6 +120,8 @@ __all__ = [
 
 #: Regressor methods: Richardson DQVI4 (default), DQVI, FD forward (needs twists).
 METHODS = ("dqvi4", "dqvi", "fd")
+_NDARRAY = np.ndarray
+_POSE_SHAPE, _WRENCH_SHAPE = (7,), (6,)
 
 
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
@@ -394,16 +396,28 @@ class OnlineEstimator(StreamMethods):
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
-        p = _sample_list(pose, 7, "pose")
-        qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
-        if abs(qn - 1.0) > QUAT_NORM_TOL:
-            raise ValueError(
-                f"pose: quaternion q_IB = pose[3:7] has norm {qn:.6g}, expected a unit quaternion "
-                f"[w, x, y, z] (tolerance {QUAT_NORM_TOL:g})"
-            )
-        if qn != 1.0:
-            p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]
-        wrench = _sample_list(wrench_B, 6, "wrench_B")  # a list: a copy of the caller's values
+        # the hot path: float64 arrays of the right shapes with finite values, a unit quaternion
+        # (anything else: _pose_list and _sample_list validate, raising in the documented order)
+        if (
+            type(pose) is _NDARRAY
+            and type(wrench_B) is _NDARRAY
+            and pose.dtype is _F64
+            and wrench_B.dtype is _F64
+            and pose.shape == _POSE_SHAPE
+            and wrench_B.shape == _WRENCH_SHAPE
+        ):
+            p, wrench = pose.tolist(), wrench_B.tolist()  # lists: copies of the caller's values
+            fast = math.isfinite(sum(p)) and math.isfinite(sum(wrench))
+        else:
+            fast = False
+        if fast:
+            qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+            if abs(qn - 1.0) > QUAT_NORM_TOL:
+                _pose_list(pose)  # raises the ValueError on the quaternion's norm
+            if qn != 1.0:
+                p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]  # (as _pose_list)
+        else:
+            p, wrench = _pose_list(pose), _sample_list(wrench_B, 6, "wrench_B")
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")

@@ -29,6 +29,7 @@ from __future__ import annotations
 import functools
 import math
 import operator
+import struct
 import warnings
 from collections import deque
 from collections.abc import Callable
@@ -155,7 +156,9 @@ def _slot_gather(method: str) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 
 
 _GATHER = {method: _slot_gather(method) for method in _REGISTER}
-_ONE = [1.0]
+#: Writes ``u = [z…, W (6), 1.0]`` of :func:`_slot_gather` straight into the float64 buffer (one C
+#: call, no intermediate list: faster than ``u[:] = list``; the same doubles).
+_PACK_U = {method: struct.Struct(f"{int(g[0][-1]) + 2}d").pack_into for method, g in _GATHER.items()}
 #: Weights of the wrench samples in a row's node wrench (``T̄_k = Σ w_i W_{k−a+i}``, _block_matrix).
 _NODE_WRENCH_WEIGHTS = {
     "dqvi": (0.5, 0.5),
@@ -425,6 +428,8 @@ class Stencil:
         """The hot path's views into the register and the block, and the shared block matrices
         (rebuilt after unpickling)."""
         self._register_flat = self._register.reshape(-1)
+        self._register_rows = tuple(self._register)  # one view per slot
+        self._pack_u = _PACK_U[self.method]
         self._M_rot = _rotated_block_matrices(self.method, self.h)
         self._M_unit = _rotated_unit_matrices(self.method) if self.method != "fd" else ()
         self._spread = _SPREAD.get(self.method, ())
@@ -432,7 +437,10 @@ class Stencil:
         self.block_H = self.block[:, :10]
         self.block_T = self.block[:, 10]
 
-    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot", "_M_unit", "_spread")
+    _VIEWS = (
+        "_register_flat", "_register_rows", "_pack_u", "block_flat", "block_H", "block_T", "_M_rot",
+        "_M_unit", "_spread",
+    )  # fmt: skip
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
@@ -541,8 +549,9 @@ class Stencil:
         # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
         u_arr = self._u
-        u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
-        np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
+        self._pack_u(u_arr, 0, *u, *w_prev, 1.0)  # type: ignore[misc]
+        gather = self._gather
+        np.multiply(u_arr[gather[0]], u_arr[gather[1]], self._register_rows[slot])
         if code:
             if code == 3:  # _UNIFORM
                 self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
