@@ -528,7 +528,7 @@ class Stencil:
                 ok = 3  # _UNIFORM (fast path of _check_step)
                 self._in_rejected_run = False
             else:
-                ok = self._check_step(t - self.h, t, dt, True, True, angle, twist_prev, twist, True, messages)
+                ok = self._uniform_step_code(t, dt, angle, twist_prev, twist, messages)
         else:
             ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
         step_ok[(j - 1) % 4] = ok
@@ -652,6 +652,27 @@ class Stencil:
                 for n in range(6):
                     T[n] += c * vec[n]
             self.block_T[:] = T
+
+    def _uniform_step_code(
+        self,
+        t: float,
+        dt: float,
+        angle: float,
+        twist_a: list[float] | None,
+        twist_b: list[float] | None,
+        messages: list[str],
+    ) -> int:
+        """:meth:`_check_step` of a uniform synchronous step, its common outcome first (twists at
+        both ends, ``|ω| h`` and the angle within the limits: FD's every step)."""
+        if twist_a is not None and twist_b is not None:
+            ax, ay, az = twist_a[:3]
+            bx, by, bz = twist_b[:3]
+            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+            limit = self.max_step_rotation_rad
+            if omega_h <= math.pi and omega_h <= limit and angle <= limit:
+                self._in_rejected_run = False
+                return _UNIFORM
+        return self._check_step(t - self.h, t, dt, True, True, angle, twist_a, twist_b, True, messages)
 
     def _check_step(
         self,
