@@ -532,24 +532,29 @@ class Stencil:
         else:
             ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
         step_ok[(j - 1) % 4] = ok
+        # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
+        # from u = [z…, W_{j−1}, 1.0], packed straight into its buffer
+        u_arr, pack = self._u, self._pack_u
         method = self.method
-        if method == "fd":
+        if method == "fd":  # z = [1, V_{j−1}, (V_j − V_{j−1})/h]
             inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
-            u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
+            a0, a1, a2, a3, a4, a5 = twist_prev  # type: ignore[misc]
+            b0, b1, b2, b3, b4, b5 = twist  # type: ignore[misc]
+            pack(
+                u_arr, 0, 1.0, a0, a1, a2, a3, a4, a5, (b0 - a0) * inv_h, (b1 - a1) * inv_h,
+                (b2 - a2) * inv_h, (b3 - a3) * inv_h, (b4 - a4) * inv_h, (b5 - a5) * inv_h, *w_prev, 1.0,
+            )  # fmt: skip
             code = _UNIFORM if ok else 0  # the FD matrix does not depend on the step
         elif method == "dqvi":
-            u = z_f
+            pack(u_arr, 0, *z_f, *w_prev, 1.0)  # type: ignore[misc]
             # node k = j − 1: steps k−1, k
             code = ok & step_ok[(j - 2) % 4] if j >= 2 else 0
         else:
             z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
-            u = z_f + z_g
+            pack(u_arr, 0, *z_f, *z_g, *w_prev, 1.0)  # type: ignore[misc]
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
             code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
-        # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
-        u_arr = self._u
-        self._pack_u(u_arr, 0, *u, *w_prev, 1.0)  # type: ignore[misc]
         gather = self._gather
         np.multiply(u_arr[gather[0]], u_arr[gather[1]], self._register_rows[slot])
         if code:
