@@ -312,9 +312,10 @@ _ZERO8 = [0.0] * 8
 _ZERO6 = [0.0] * 6
 
 
-def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
-    """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``) and its rotation angle [rad];
-    poses as lists ``[p_I, q_IB]`` with unit quaternions.
+def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> list[float]:
+    """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``); poses as lists
+    ``[p_I, q_IB]`` with unit quaternions.  The rotation angle of f is ``2 atan2(|Φ|, c)`` (the
+    step guard computes it in :meth:`Stencil.push`, for the one-step poses only).
 
     ``f_a = q_a*∘q_b``, ``t = R_aᵀ(l_b − l_a)``, ``Ψ = ½ (c t − Φ×t)``, ``s = −½ Φ·t``
     (docs/dqvi.md#relative-pose).
@@ -341,8 +342,7 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[flo
     psy = 0.5 * (c * ty - (fz * tx - fx * tz))
     psz = 0.5 * (c * tz - (fx * ty - fy * tx))
     s = -0.5 * (fx * tx + fy * ty + fz * tz)
-    angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)
-    return [c, s, fx, fy, fz, psx, psy, psz], angle
+    return [c, s, fx, fy, fz, psx, psy, psz]
 
 
 class Stencil:
@@ -521,7 +521,9 @@ class Stencil:
             self.missed = False
             return None
         dt = t - history[(j - 1) & 255]
-        z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
+        z_f = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
+        c, _, fx, fy, fz = z_f[:5]
+        angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)  # of the step, [rad]
         twist_prev = twists[(j - 1) % 2]
         if self._dt_lo <= dt <= self._dt_hi:  # a uniform step of a synchronous stream
             if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
@@ -550,7 +552,7 @@ class Stencil:
             # node k = j − 1: steps k−1, k
             code = ok & step_ok[(j - 2) % 4] if j >= 2 else 0
         else:
-            z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
+            z_g = _relative_pose_z(poses[(j - 2) % 3], p) if j >= 2 else _ZERO8  # type: ignore[arg-type]
             pack(u_arr, 0, *z_f, *z_g, *w_prev, 1.0)  # type: ignore[misc]
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
             code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
