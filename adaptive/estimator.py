@@ -429,9 +429,13 @@ class OnlineEstimator(StreamMethods):
         # ---- accepted
         self._t_prev = t
         self._n_raw += 1
-        if self._front.state is None:
+        front = self._front
+        state = front.state
+        if state is None:
             return self._ingest(t, p, wrench, twist, t)
-        return self._front.push(self, t, p, wrench, twist)
+        if state == "on":  # (the smoothing window is set: one call less than front.push)
+            return front.push_smoothed(self, t, p, wrench, twist, t)
+        return front.push(self, t, p, wrench, twist)
 
     def _ingest(
         self, t: float, p: list[float], wrench: list[float], twist: list[float] | None, t_out: float

@@ -150,7 +150,7 @@ class SmoothingFrontEnd:
                     self.set_window(window)  # type: ignore[arg-type]
                     result = core
                     for sample in buf:  # replay through the smoother (once, at the decision)
-                        result = self._push_smoothed(owner, *sample, t)
+                        result = self.push_smoothed(owner, *sample, t)
                     return owner._publish(result, message)
             # undecided: the provisional fit is not returned (it may rest on noisy poses)
             return EstimateResult(
@@ -165,9 +165,9 @@ class SmoothingFrontEnd:
                 False,
                 core.warnings,
             )
-        return self._push_smoothed(owner, t, p, wrench, twist, t)
+        return self.push_smoothed(owner, t, p, wrench, twist, t)
 
-    def _push_smoothed(
+    def push_smoothed(
         self,
         owner: OnlineEstimator,
         t: float,
