@@ -124,6 +124,28 @@ _NDARRAY = np.ndarray
 _POSE_SHAPE, _WRENCH_SHAPE = (7,), (6,)
 
 
+def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float], list[float]]:
+    """``update``'s pose (quaternion normalised) and wrench as lists (copies of the caller's values).
+    One call: float64 arrays of the right shapes, finite values and a unit quaternion are checked
+    here; anything else goes to ``_pose_list`` and ``_sample_list``, which raise in that order."""
+    if (
+        type(pose) is _NDARRAY
+        and type(wrench_B) is _NDARRAY
+        and pose.dtype is _F64
+        and wrench_B.dtype is _F64
+        and pose.shape == _POSE_SHAPE
+        and wrench_B.shape == _WRENCH_SHAPE
+    ):
+        p, wrench = pose.tolist(), wrench_B.tolist()
+        if math.isfinite(sum(p)) and math.isfinite(sum(wrench)):
+            qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
+            if abs(qn - 1.0) <= QUAT_NORM_TOL:
+                if qn != 1.0:
+                    p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]  # (as _pose_list)
+                return p, wrench
+    return _pose_list(pose), _sample_list(wrench_B, 6, "wrench_B")
+
+
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
     """Validated constructor options (ValueError naming the argument and the expected form)."""
     if o["method"] not in METHODS:
@@ -396,28 +418,7 @@ class OnlineEstimator(StreamMethods):
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
-        # the hot path: float64 arrays of the right shapes with finite values, a unit quaternion
-        # (anything else: _pose_list and _sample_list validate, raising in the documented order)
-        if (
-            type(pose) is _NDARRAY
-            and type(wrench_B) is _NDARRAY
-            and pose.dtype is _F64
-            and wrench_B.dtype is _F64
-            and pose.shape == _POSE_SHAPE
-            and wrench_B.shape == _WRENCH_SHAPE
-        ):
-            p, wrench = pose.tolist(), wrench_B.tolist()  # lists: copies of the caller's values
-            fast = math.isfinite(sum(p)) and math.isfinite(sum(wrench))
-        else:
-            fast = False
-        if fast:
-            qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
-            if abs(qn - 1.0) > QUAT_NORM_TOL:
-                _pose_list(pose)  # raises the ValueError on the quaternion's norm
-            if qn != 1.0:
-                p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]  # (as _pose_list)
-        else:
-            p, wrench = _pose_list(pose), _sample_list(wrench_B, 6, "wrench_B")
+        p, wrench = _pose_wrench_lists(pose, wrench_B)
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
             raise ValueError("twist_B: method 'fd' needs the body twist [omega_B; v_B] (6,) at every sample")

@@ -29,12 +29,14 @@ there, bit for bit as before); the tests compare them with :mod:`adaptive.irregu
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["dqvi4_coefficients", "dqvi_coefficients"]
+__all__ = ["dqvi4_block", "dqvi4_coefficients", "dqvi_block", "dqvi_coefficients"]
 
 
 def dqvi_coefficients(h0: float, h1: float) -> tuple[float, float, float, float]:
@@ -110,3 +112,65 @@ def dqvi4_coefficients(
         0.5 * moments[5],
     )
     return bf, bg, af, ag, mean, moments
+
+
+# ---------------------------------------------------------------------- the stencil's variable-step blocks
+# (functions of a :class:`adaptive.stencil.Stencil` ``st``: its times ring, wrench moments, register
+# and unit matrices; they write ``st.block``)
+
+
+def _moments(st: Any, k: int) -> tuple[float, list[float], list[float]]:
+    """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
+    hist = st._history
+    h, mean, first = hist[(k + 1) & 255] - hist[k & 255], st._means[k % 4], st._firsts[k % 4]
+    if first is None:
+        half = [0.5 * w for w in mean]
+        return h, half, half
+    return h, first, [m - f for m, f in zip(mean, first, strict=True)]
+
+
+def _scaled_block(st: Any, j: int, coefficients: list[float]) -> None:
+    """The stencil's block = ``M_s (c ∘ register)`` with the per-segment coefficients c (window order:
+    oldest sample first, its segments in register order)."""
+    scaled, coef, s = st._scaled, st._coef, j % st._n_slots
+    coef[:] = coefficients
+    np.multiply(st._register_flat, coef[st._spread[s]], out=scaled)
+    st._M_unit[s].dot(scaled, out=st.block_flat)
+
+
+def dqvi_block(st: Any, j: int) -> None:
+    """Variable-step DQVI block at node k = j − 1 (:func:`dqvi_coefficients`)."""
+    hist = st._history
+    t1 = hist[(j - 1) & 255]
+    h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
+    first0, first1 = st._firsts[(j - 2) % 4], st._firsts[(j - 1) % 4]
+    c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
+    held = first0 is None and first1 is None
+    w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
+    # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
+    _scaled_block(st, j, [c_v, w_b, c_u, w_a])
+    if not held:
+        _, b_first, _ = _moments(st, j - 2)
+        _, _, a_rest = _moments(st, j - 1)
+        st.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
+
+
+def dqvi4_block(st: Any, j: int) -> None:
+    """Step-ratio DQVI4 block at node k = j − 2 (:func:`dqvi4_coefficients`)."""
+    f = st._firsts
+    hist = st._history  # times of samples j − 4 … j (_HISTORY = 256)
+    t4, t3, t2 = hist[(j - 4) & 255], hist[(j - 3) & 255], hist[(j - 2) & 255]
+    t1, t0 = hist[(j - 1) & 255], hist[j & 255]
+    bf, bg, af, ag, mean, moments = dqvi4_coefficients(t3 - t4, t2 - t3, t1 - t2, t0 - t1)  # k−2 … k+1
+    held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
+    m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
+    # window position i = sample j − 3 + i: [p(f), p(g), W]
+    _scaled_block(st, j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
+    if not held:
+        parts = [_moments(st, i) for i in range(j - 4, j)]
+        vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
+        T = [0.0] * 6
+        for c, vec in zip(moments, vectors, strict=True):
+            for n in range(6):
+                T[n] += c * vec[n]
+        st.block_T[:] = T

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from adaptive.irregular_stencil import dqvi4_coefficients, dqvi_coefficients
+from adaptive.irregular_stencil import dqvi4_block, dqvi_block
 from adaptive.regressors import dqvi_half_blocks
 from adaptive.results import GapWarning, RejectedStep, RejectedStepWarning
 from adaptive.rigid_body import newton_euler_regressor
@@ -563,9 +563,9 @@ class Stencil:
             if code == 3:  # _UNIFORM
                 self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
             elif method == "dqvi":
-                self._dqvi_block(j)
+                dqvi_block(self, j)
             else:
-                self._dqvi4_block(j)
+                dqvi4_block(self, j)
             self.node = j - self._lag
             return self.block
         self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
@@ -602,63 +602,9 @@ class Stencil:
         t_a = t - self.h if uniform else t - dt
         return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
 
-    # ------------------------------------------------------------------ variable-step blocks
-    def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
-        """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
-        hist = self._history
-        h, mean, first = hist[(k + 1) & 255] - hist[k & 255], self._means[k % 4], self._firsts[k % 4]
-        if first is None:
-            half = [0.5 * w for w in mean]
-            return h, half, half
-        return h, first, [m - f for m, f in zip(mean, first, strict=True)]
-
     def node_time(self) -> float:
         """Time [s] of the node of the block the last push completed."""
         return self.time_of(self.node)
-
-    def _scaled_block(self, j: int, coefficients: list[float]) -> None:
-        """:attr:`block` = ``M_s (c ∘ register)`` with the per-segment coefficients c (window order:
-        oldest sample first, its segments in register order)."""
-        scaled, coef, s = self._scaled, self._coef, j % self._n_slots
-        coef[:] = coefficients
-        np.multiply(self._register_flat, coef[self._spread[s]], out=scaled)
-        self._M_unit[s].dot(scaled, out=self.block_flat)
-
-    def _dqvi_block(self, j: int) -> None:
-        """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
-        hist = self._history
-        t1 = hist[(j - 1) & 255]
-        h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
-        first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
-        c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
-        held = first0 is None and first1 is None
-        w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
-        # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
-        self._scaled_block(j, [c_v, w_b, c_u, w_a])
-        if not held:
-            _, b_first, _ = self._moments(j - 2)
-            _, _, a_rest = self._moments(j - 1)
-            self.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
-
-    def _dqvi4_block(self, j: int) -> None:
-        """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
-        f = self._firsts
-        hist = self._history  # times of samples j − 4 … j (_HISTORY = 256)
-        t4, t3, t2 = hist[(j - 4) & 255], hist[(j - 3) & 255], hist[(j - 2) & 255]
-        t1, t0 = hist[(j - 1) & 255], hist[j & 255]
-        bf, bg, af, ag, mean, moments = dqvi4_coefficients(t3 - t4, t2 - t3, t1 - t2, t0 - t1)  # k−2 … k+1
-        held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
-        m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
-        # window position i = sample j − 3 + i: [p(f), p(g), W]
-        self._scaled_block(j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
-        if not held:
-            parts = [self._moments(i) for i in range(j - 4, j)]
-            vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
-            T = [0.0] * 6
-            for c, vec in zip(moments, vectors, strict=True):
-                for n in range(6):
-                    T[n] += c * vec[n]
-            self.block_T[:] = T
 
     def _uniform_step_code(
         self,
