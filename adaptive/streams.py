@@ -199,7 +199,6 @@ def _pose_list(pose: ArrayLike) -> list[float]:
     return p
 
 
-
 class StreamMethods:
     """The input side of :class:`adaptive.estimator.OnlineEstimator` on real logs: the asynchronous
     API (:meth:`add_command`, :meth:`add_pose`), repeated stamps, irregular steps against the
@@ -410,4 +409,3 @@ class StreamMethods:
     def n_conflicting(self) -> int:
         """Samples or commands ignored because they repeated an earlier stamp with other values."""
         return self._input.n_conflicting
-
