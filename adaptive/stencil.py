@@ -29,6 +29,7 @@ from __future__ import annotations
 import functools
 import math
 import operator
+import struct
 import warnings
 from collections import deque
 from collections.abc import Callable
@@ -37,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from adaptive.irregular_stencil import dqvi4_coefficients, dqvi_coefficients
+from adaptive.irregular_stencil import dqvi4_block, dqvi_block
 from adaptive.regressors import dqvi_half_blocks
 from adaptive.results import GapWarning, RejectedStep, RejectedStepWarning
 from adaptive.rigid_body import newton_euler_regressor
@@ -155,7 +156,9 @@ def _slot_gather(method: str) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 
 
 _GATHER = {method: _slot_gather(method) for method in _REGISTER}
-_ONE = [1.0]
+#: Writes ``u = [z…, W (6), 1.0]`` of :func:`_slot_gather` straight into the float64 buffer (one C
+#: call, no intermediate list: faster than ``u[:] = list``; the same doubles).
+_PACK_U = {method: struct.Struct(f"{int(g[0][-1]) + 2}d").pack_into for method, g in _GATHER.items()}
 #: Weights of the wrench samples in a row's node wrench (``T̄_k = Σ w_i W_{k−a+i}``, _block_matrix).
 _NODE_WRENCH_WEIGHTS = {
     "dqvi": (0.5, 0.5),
@@ -309,9 +312,10 @@ _ZERO8 = [0.0] * 8
 _ZERO6 = [0.0] * 6
 
 
-def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[float], float]:
-    """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``) and its rotation angle [rad];
-    poses as lists ``[p_I, q_IB]`` with unit quaternions.
+def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> list[float]:
+    """``z = [c, s, Φ, Ψ]`` of ``f = p_a* ⊗ p_b`` (sign with ``c ≥ 0``); poses as lists
+    ``[p_I, q_IB]`` with unit quaternions.  The rotation angle of f is ``2 atan2(|Φ|, c)`` (the
+    step guard computes it in :meth:`Stencil.push`, for the one-step poses only).
 
     ``f_a = q_a*∘q_b``, ``t = R_aᵀ(l_b − l_a)``, ``Ψ = ½ (c t − Φ×t)``, ``s = −½ Φ·t``
     (docs/dqvi.md#relative-pose).
@@ -338,8 +342,7 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> tuple[list[flo
     psy = 0.5 * (c * ty - (fz * tx - fx * tz))
     psz = 0.5 * (c * tz - (fx * ty - fy * tx))
     s = -0.5 * (fx * tx + fy * ty + fz * tz)
-    angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)
-    return [c, s, fx, fy, fz, psx, psy, psz], angle
+    return [c, s, fx, fy, fz, psx, psy, psz]
 
 
 class Stencil:
@@ -425,6 +428,8 @@ class Stencil:
         """The hot path's views into the register and the block, and the shared block matrices
         (rebuilt after unpickling)."""
         self._register_flat = self._register.reshape(-1)
+        self._register_rows = tuple(self._register)  # one view per slot
+        self._pack_u = _PACK_U[self.method]
         self._M_rot = _rotated_block_matrices(self.method, self.h)
         self._M_unit = _rotated_unit_matrices(self.method) if self.method != "fd" else ()
         self._spread = _SPREAD.get(self.method, ())
@@ -432,7 +437,10 @@ class Stencil:
         self.block_H = self.block[:, :10]
         self.block_T = self.block[:, 10]
 
-    _VIEWS = ("_register_flat", "block_flat", "block_H", "block_T", "_M_rot", "_M_unit", "_spread")
+    _VIEWS = (
+        "_register_flat", "_register_rows", "_pack_u", "block_flat", "block_H", "block_T", "_M_rot",
+        "_M_unit", "_spread",
+    )  # fmt: skip
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
@@ -513,43 +521,51 @@ class Stencil:
             self.missed = False
             return None
         dt = t - history[(j - 1) & 255]
-        z_f, angle = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
+        z_f = _relative_pose_z(poses[(j - 1) % 3], p)  # type: ignore[arg-type]
+        c, _, fx, fy, fz = z_f[:5]
+        angle = 2.0 * math.atan2(math.sqrt(fx * fx + fy * fy + fz * fz), c)  # of the step, [rad]
         twist_prev = twists[(j - 1) % 2]
         if self._dt_lo <= dt <= self._dt_hi:  # a uniform step of a synchronous stream
             if angle <= self.max_step_rotation_rad and (twist is None or twist_prev is None):
                 ok = 3  # _UNIFORM (fast path of _check_step)
                 self._in_rejected_run = False
             else:
-                ok = self._check_step(t - self.h, t, dt, True, True, angle, twist_prev, twist, True, messages)
+                ok = self._uniform_step_code(t, dt, angle, twist_prev, twist, messages)
         else:
             ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
         step_ok[(j - 1) % 4] = ok
+        # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
+        # from u = [z…, W_{j−1}, 1.0], packed straight into its buffer
+        u_arr, pack = self._u, self._pack_u
         method = self.method
-        if method == "fd":
+        if method == "fd":  # z = [1, V_{j−1}, (V_j − V_{j−1})/h]
             inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
-            u = [1.0, *twist_prev, *[(b - a) * inv_h for a, b in zip(twist_prev, twist, strict=True)]]  # type: ignore[arg-type,misc]
+            a0, a1, a2, a3, a4, a5 = twist_prev  # type: ignore[misc]
+            b0, b1, b2, b3, b4, b5 = twist  # type: ignore[misc]
+            pack(
+                u_arr, 0, 1.0, a0, a1, a2, a3, a4, a5, (b0 - a0) * inv_h, (b1 - a1) * inv_h,
+                (b2 - a2) * inv_h, (b3 - a3) * inv_h, (b4 - a4) * inv_h, (b5 - a5) * inv_h, *w_prev, 1.0,
+            )  # fmt: skip
             code = _UNIFORM if ok else 0  # the FD matrix does not depend on the step
         elif method == "dqvi":
-            u = z_f
+            pack(u_arr, 0, *z_f, *w_prev, 1.0)  # type: ignore[misc]
             # node k = j − 1: steps k−1, k
             code = ok & step_ok[(j - 2) % 4] if j >= 2 else 0
         else:
-            z_g = _relative_pose_z(poses[(j - 2) % 3], p)[0] if j >= 2 else _ZERO8  # type: ignore[arg-type]
-            u = z_f + z_g
+            z_g = _relative_pose_z(poses[(j - 2) % 3], p) if j >= 2 else _ZERO8  # type: ignore[arg-type]
+            pack(u_arr, 0, *z_f, *z_g, *w_prev, 1.0)  # type: ignore[misc]
             # node k = j − 2: steps k−2 … k+1 (step_ok[j % 4] holds step j − 4)
             code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
-        # this sample's slot of the register (_REGISTER: the products p(z) and the wrench W_{j−1})
         slot = j % self._n_slots
-        u_arr = self._u
-        u_arr[:] = u + w_prev + _ONE  # type: ignore[operator]  # (a preallocated buffer: faster than np.array)
-        np.multiply(u_arr[self._gather[0]], u_arr[self._gather[1]], out=self._register[slot])
+        gather = self._gather
+        np.multiply(u_arr[gather[0]], u_arr[gather[1]], self._register_rows[slot])
         if code:
             if code == 3:  # _UNIFORM
                 self._M_rot[slot].dot(self._register_flat, out=self.block_flat)
             elif method == "dqvi":
-                self._dqvi_block(j)
+                dqvi_block(self, j)
             else:
-                self._dqvi4_block(j)
+                dqvi4_block(self, j)
             self.node = j - self._lag
             return self.block
         self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
@@ -586,63 +602,30 @@ class Stencil:
         t_a = t - self.h if uniform else t - dt
         return self._check_step(t_a, t, dt, uniform, held, angle, twist_prev, twist, known, messages), w
 
-    # ------------------------------------------------------------------ variable-step blocks
-    def _moments(self, k: int) -> tuple[float, list[float], list[float]]:
-        """``(h_k, first_k, rest_k)`` of interval k of a command stream (docs/irregular.md#node-impulse)."""
-        hist = self._history
-        h, mean, first = hist[(k + 1) & 255] - hist[k & 255], self._means[k % 4], self._firsts[k % 4]
-        if first is None:
-            half = [0.5 * w for w in mean]
-            return h, half, half
-        return h, first, [m - f for m, f in zip(mean, first, strict=True)]
-
     def node_time(self) -> float:
         """Time [s] of the node of the block the last push completed."""
         return self.time_of(self.node)
 
-    def _scaled_block(self, j: int, coefficients: list[float]) -> None:
-        """:attr:`block` = ``M_s (c ∘ register)`` with the per-segment coefficients c (window order:
-        oldest sample first, its segments in register order)."""
-        scaled, coef, s = self._scaled, self._coef, j % self._n_slots
-        coef[:] = coefficients
-        np.multiply(self._register_flat, coef[self._spread[s]], out=scaled)
-        self._M_unit[s].dot(scaled, out=self.block_flat)
-
-    def _dqvi_block(self, j: int) -> None:
-        """Variable-step DQVI block at node k = j − 1 (irregular_stencil.dqvi_coefficients)."""
-        hist = self._history
-        t1 = hist[(j - 1) & 255]
-        h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
-        first0, first1 = self._firsts[(j - 2) % 4], self._firsts[(j - 1) % 4]
-        c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
-        held = first0 is None and first1 is None
-        w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
-        # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
-        self._scaled_block(j, [c_v, w_b, c_u, w_a])
-        if not held:
-            _, b_first, _ = self._moments(j - 2)
-            _, _, a_rest = self._moments(j - 1)
-            self.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
-
-    def _dqvi4_block(self, j: int) -> None:
-        """Step-ratio DQVI4 block at node k = j − 2 (irregular_stencil.dqvi4_coefficients)."""
-        f = self._firsts
-        hist = self._history  # times of samples j − 4 … j (_HISTORY = 256)
-        t4, t3, t2 = hist[(j - 4) & 255], hist[(j - 3) & 255], hist[(j - 2) & 255]
-        t1, t0 = hist[(j - 1) & 255], hist[j & 255]
-        bf, bg, af, ag, mean, moments = dqvi4_coefficients(t3 - t4, t2 - t3, t1 - t2, t0 - t1)  # k−2 … k+1
-        held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
-        m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
-        # window position i = sample j − 3 + i: [p(f), p(g), W]
-        self._scaled_block(j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
-        if not held:
-            parts = [self._moments(i) for i in range(j - 4, j)]
-            vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
-            T = [0.0] * 6
-            for c, vec in zip(moments, vectors, strict=True):
-                for n in range(6):
-                    T[n] += c * vec[n]
-            self.block_T[:] = T
+    def _uniform_step_code(
+        self,
+        t: float,
+        dt: float,
+        angle: float,
+        twist_a: list[float] | None,
+        twist_b: list[float] | None,
+        messages: list[str],
+    ) -> int:
+        """:meth:`_check_step` of a uniform synchronous step, its common outcome first (twists at
+        both ends, ``|ω| h`` and the angle within the limits: FD's every step)."""
+        if twist_a is not None and twist_b is not None:
+            ax, ay, az = twist_a[:3]
+            bx, by, bz = twist_b[:3]
+            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+            limit = self.max_step_rotation_rad
+            if omega_h <= math.pi and omega_h <= limit and angle <= limit:
+                self._in_rejected_run = False
+                return _UNIFORM
+        return self._check_step(t - self.h, t, dt, True, True, angle, twist_a, twist_b, True, messages)
 
     def _check_step(
         self,
