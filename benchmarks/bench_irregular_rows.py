@@ -46,7 +46,9 @@ from adaptive.signals import (
     paper_noise,
     sinusoid_wrenches,
 )
-from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
+from freeflyer_env.dynamics import initial_state
+from freeflyer_env.state import pose_from_state
+from freeflyer_env.timed import simulate_at
 
 
 def _stamps(n: int, h: float, rel: float, rng: np.random.Generator, offset: float = 0.0) -> np.ndarray:
@@ -104,17 +106,8 @@ CASES: dict[str, Timing] = {
 def simulate_log(pose_t: np.ndarray, command_t: np.ndarray, commands: np.ndarray) -> np.ndarray:
     """Poses (N, 7) ``[p_I, q_IB]`` at ``pose_t`` of the main-set body, at rest at the origin at the
     first stamp, under commands held from their stamps (zero wrench before the first)."""
-    model = RigidBodyModel.from_params(PAPER_MAIN)
-    events = np.union1d(pose_t, command_t)
-    active = np.searchsorted(command_t, events, side="right") - 1
-    x = initial_state()
-    states = {events[0]: x}
-    for m in range(1, len(events)):
-        i = active[m - 1]
-        x = integrate_interval(x, model, commands[i] if i >= 0 else np.zeros(6), events[m] - events[m - 1])
-        states[events[m]] = x
-    S = np.array([states[tp] for tp in pose_t])
-    return np.concatenate([S[:, 4:7], S[:, 0:4]], axis=1)
+    return pose_from_state(simulate_at(PAPER_MAIN, initial_state(), command_t, commands, pose_t))
+
 
 
 def make_log(h: float, case: str, seed: int, noise: bool) -> tuple[np.ndarray, ...]:

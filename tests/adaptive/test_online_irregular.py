@@ -33,6 +33,7 @@ from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASE
 from adaptive.streams import TYPICAL_STEP_COUNT
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
 from freeflyer_env.state import pose_from_state, twist_from_state
+from freeflyer_env.timed import simulate_at
 
 H = 0.05
 DURATION = 30.0
@@ -46,16 +47,8 @@ def excitation(t: np.ndarray) -> np.ndarray:
 
 def simulate(pose_t: np.ndarray, command_t: np.ndarray, commands: np.ndarray) -> np.ndarray:
     """Poses (N, 7) at ``pose_t`` under the commands held from their stamps (zero before the first)."""
-    model = RigidBodyModel.from_params(PAPER_MAIN)
-    events = np.union1d(pose_t, command_t)
-    active = np.searchsorted(command_t, events, side="right") - 1
-    x = initial_state()
-    states = {events[0]: x}
-    for m in range(1, len(events)):
-        i = active[m - 1]
-        x = integrate_interval(x, model, commands[i] if i >= 0 else np.zeros(6), events[m] - events[m - 1])
-        states[events[m]] = x
-    return pose_from_state(np.array([states[tp] for tp in pose_t]))
+    return pose_from_state(simulate_at(PAPER_MAIN, initial_state(), command_t, commands, pose_t))
+
 
 
 def jittered(n: int, rel: float, rng: np.random.Generator, offset: float = 0.0) -> np.ndarray:
