@@ -265,6 +265,27 @@ def _stencil_ok(ok: BoolArray, lo: IntArray, hi: IntArray) -> BoolArray:
     return bad[hi] - bad[lo] == 0
 
 
+def _valid_nodes(
+    t: ArrayLike,
+    poses: ArrayLike,
+    command_t: ArrayLike | None,
+    command_wrenches: ArrayLike,
+    command_end: float | None,
+    max_step: float | None,
+    reach: int,
+) -> tuple[FloatArray, FloatArray, WrenchMoments, IntArray]:
+    """The checked log of the batch regressors and the pose nodes ``k`` whose stencil
+    ``[t_{k−reach}, t_{k+reach}]`` has a known wrench and no gap."""
+    T = _check_times(t, "t", 2 * reach + 1)
+    P = _check_poses(poses, 2 * reach + 1)
+    if len(P) != len(T):
+        raise ValueError(f"poses: expected {len(T)} rows to match t, got {len(P)}")
+    moments = interval_wrench_moments(T, command_t, command_wrenches, command_end)
+    ok = valid_intervals(T, moments, max_step)
+    k = np.arange(reach, len(T) - reach)
+    return T, P, moments, k[_stencil_ok(ok, k - reach, k + reach)]
+
+
 def dqvi_regressor_irregular(
     t: ArrayLike,
     poses: ArrayLike,
@@ -284,14 +305,7 @@ def dqvi_regressor_irregular(
     gaps and no row touches them (None: no limit).  At equal steps the rows equal
     :func:`adaptive.regressors.dqvi_regressor`'s.  Returns the rows formed and their ``nodes``.
     """
-    T = _check_times(t, "t", 3)
-    P = _check_poses(poses, 3)
-    if len(P) != len(T):
-        raise ValueError(f"poses: expected {len(T)} rows to match t, got {len(P)}")
-    moments = interval_wrench_moments(T, command_t, command_wrenches, command_end)
-    ok = valid_intervals(T, moments, max_step)
-    k = np.arange(1, len(T) - 1)
-    k = k[_stencil_ok(ok, k - 1, k + 1)]
+    T, P, moments, k = _valid_nodes(t, poses, command_t, command_wrenches, command_end, max_step, 1)
     H, Tbar = _rows(T, P, moments, k - 1, k, k + 1)
     return RegressorRows(H, Tbar, k)
 
@@ -343,14 +357,7 @@ def dqvi4_regressor_irregular(
 
     Arguments as :func:`dqvi_regressor_irregular`.  Returns the rows formed and their ``nodes``.
     """
-    T = _check_times(t, "t", 5)
-    P = _check_poses(poses, 5)
-    if len(P) != len(T):
-        raise ValueError(f"poses: expected {len(T)} rows to match t, got {len(P)}")
-    moments = interval_wrench_moments(T, command_t, command_wrenches, command_end)
-    ok = valid_intervals(T, moments, max_step)
-    k = np.arange(2, len(T) - 2)
-    k = k[_stencil_ok(ok, k - 2, k + 2)]
+    T, P, moments, k = _valid_nodes(t, poses, command_t, command_wrenches, command_end, max_step, 2)
     steps_b = np.stack([T[k] - T[k + ob] for ob, _ in DQVI4_STENCILS], axis=1)
     steps_a = np.stack([T[k + oa] - T[k] for _, oa in DQVI4_STENCILS], axis=1)
     w = step_ratio_weights(steps_b, steps_a, 3)
