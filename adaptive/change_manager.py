@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from adaptive.changes import ChangeEvent, ResidualChangeDetector, Verdict
 from adaptive.fit import Fit
+from adaptive.outliers import BlockHoldOut
 from adaptive.results import DetectorStatistics
 from adaptive.stencil import NODE_LAG, STENCIL_SPAN, Stencil
 
@@ -105,6 +106,9 @@ class ChangeManager:
         self.rows: list[tuple[float, FloatArray, FloatArray]] = []
         self.n_held_out = 0
         self.n_dropped = 0
+        self.n_outlier_blocks = 0
+        #: blocks not fitted (after a change, around an outlier sample): the one hold-out mechanism
+        self.hold = BlockHoldOut()
         self.bank: list[BankedFit] = []
         self.candidates: list[RecallCandidate] = []
         #: declared changes not yet applied in the stream (sorted), and all of them (for a replay)
@@ -115,7 +119,7 @@ class ChangeManager:
     # ------------------------------------------------------------------ state
     def clear_stream(self) -> None:
         """Forget the per-stream state (a new sample stream starts; the fit is not touched)."""
-        self.drop_until_node = -1  # blocks of nodes <= this are dropped
+        self.hold.clear()  # blocks of nodes <= hold.until are dropped, outlier ranges held out
         self.signal_sum = 0.0  # Σ λ^j ‖T̄‖² of the blocks seen (the detector's model-error floor)
         self.signal_rows = 0.0
         self.run_start_node = -1  # node of the first block of the current run of failures
@@ -132,7 +136,7 @@ class ChangeManager:
         self.bank, self.candidates = [], []
         if replay:
             self.changes, self.recalls, self.rows = [], [], []
-            self.n_held_out = self.n_dropped = 0
+            self.n_held_out = self.n_dropped = self.n_outlier_blocks = 0
             det = self.detector
             if det is not None:
                 self.detector = ResidualChangeDetector(
@@ -147,6 +151,11 @@ class ChangeManager:
         else:
             self.declared, self.declared_all = deque(), []
         self.clear_stream()
+
+    @property
+    def drop_until_node(self) -> int:
+        """Blocks of nodes up to this are dropped (their stencils may straddle a change)."""
+        return self.hold.until
 
     @property
     def delay(self) -> int:
@@ -180,7 +189,7 @@ class ChangeManager:
         before the change, None: nothing to bank), drop the blocks up to ``drop_until_node`` (they
         may straddle the change) and start a new fit."""
         self.changes.append(event)
-        self.drop_until_node = max(self.drop_until_node, drop_until_node)
+        self.hold.drop_until(drop_until_node)
         if self.detector is not None:
             self.detector.clear()
         if banked is not None:
@@ -253,7 +262,7 @@ class ChangeManager:
         lam = self.forgetting
         self.signal_sum = lam * self.signal_sum + float(T.dot(T))
         self.signal_rows = lam * self.signal_rows + 6.0
-        if node <= self.drop_until_node:  # may straddle the change just detected
+        if node <= self.hold.until:  # may straddle the change just detected
             self.n_dropped += 1
             return SKIP, None
         if self.candidates and self._test_candidates(t, messages):

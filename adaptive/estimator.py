@@ -66,6 +66,7 @@ from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, Consistent
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
+from adaptive.outliers import OUTLIER_MODES, OutlierScreen, ScreenMethods
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
     DetectorStatistics,
@@ -89,7 +90,7 @@ from adaptive.stencil import (
     Stencil,
     row_noise_inflation,
 )
-from adaptive.streams import _F64, StreamInput, StreamMethods, _pose_list, _sample_list
+from adaptive.streams import _F64, MIN_STEP, StreamInput, StreamMethods, _pose_list, _sample_list, _time
 
 FloatArray = NDArray[np.float64]
 
@@ -151,9 +152,15 @@ def _check_options(o: dict[str, Any]) -> dict[str, Any]:
     if o["method"] not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {o['method']!r}")
     if o["h"] is not None:
-        h = o["h"] = float(o["h"])
-        if not (math.isfinite(h) and h > 0.0):
-            raise ValueError(f"h: expected a positive sample period in seconds or None, got {h!r}")
+        bad = f"h: expected a positive sample period in seconds (>= {MIN_STEP:g}) or None, got {o['h']!r}"
+        try:
+            h = o["h"] = float(o["h"])
+        except (TypeError, ValueError):
+            raise ValueError(bad) from None
+        if not (math.isfinite(h) and h >= MIN_STEP):
+            raise ValueError(bad)
+    if o["outliers"] not in OUTLIER_MODES:
+        raise ValueError(f"outliers: expected one of {', '.join(OUTLIER_MODES)}, got {o['outliers']!r}")
     lam = o["forgetting"] = float(o["forgetting"])
     if not (0.0 < lam <= 1.0):
         raise ValueError(f"forgetting: expected a factor lambda in (0, 1], got {lam!r}")
@@ -241,7 +248,7 @@ def _first_fit(buffer: list[Any], method: str, h: float, max_rot: float) -> Firs
     return first_fit
 
 
-class OnlineEstimator(StreamMethods):
+class OnlineEstimator(StreamMethods, ScreenMethods):
     """Streaming inertial-parameter estimator (DQVI4 / DQVI / FD rows, recursive QR, SDP).
 
     Arguments:
@@ -291,6 +298,9 @@ class OnlineEstimator(StreamMethods):
             the least-squares fit; the IV sums belong to the fit (banked and resumed with it).
         sdp_solver: ``"auto"`` (the certified active-set Newton, clarabel as its fallback) or
             ``"clarabel"`` (every constrained solve by clarabel); counts: :attr:`solver_stats`.
+        outliers: ``"hold_out"`` (default): screen the raw samples for isolated pose glitches and
+            wrench spikes and hold out the rows that touch them (:attr:`outliers`, the result's
+            ``outliers``; docs/outliers.md); ``"off"``: every sample is fitted.
     """
 
     def __init__(
@@ -316,8 +326,10 @@ class OnlineEstimator(StreamMethods):
         change_relative_floor: float = DEFAULT_RELATIVE_FLOOR,
         instruments: int | None = None,
         sdp_solver: str = "auto",
+        outliers: str = "hold_out",
     ) -> None:
         o = _check_options(dict(locals()))
+        self.outlier_mode = outliers
         self.method, self.forgetting = o["method"], o["forgetting"]
         self.h: float | None = o["h"]
         self.consistency, self.sdp_solver, self.eps = o["consistency"], sdp_solver, o["eps"]
@@ -355,6 +367,9 @@ class OnlineEstimator(StreamMethods):
             self.consistency, self.eps, self.min_rows, self.forgetting, self.excitation_rcond,
             self.max_relative_std, row_noise_inflation(self.method), self._options[4], prior_pi,
         )  # fmt: skip
+        self._screen = OutlierScreen(h, TIME_STEP_RTOL) if self.outlier_mode == "hold_out" else None
+        self._held = None  # a suspicious sample held back one sample by the screen
+        self._outliers: list[tuple[float, str]] = []
         self._n_raw = 0  # samples received
         self._t_prev: float | None = None
         self._latest = self._solver.fallback(self._changes.fit, None, Status.WARMING_UP, (), 0)
@@ -372,8 +387,13 @@ class OnlineEstimator(StreamMethods):
             self._stencil.clear_records()
         self._stencil.clear()
         self._front.clear()
-        if not replay:
+        if replay:  # the replayed samples are the screened ones: hold out the outliers' rows again
+            self._changes.hold.pending.extend(t for t, _ in self._outliers)
+        else:
             self._input.clear()
+            if self._screen is not None:
+                self._screen.clear()
+            self._held = None
         self._n_raw, self._t_prev = (n_raw, t_prev) if replay else (0, None)
         t = t_prev if replay else self._latest.t
         self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), self._n_raw)
@@ -415,9 +435,7 @@ class OnlineEstimator(StreamMethods):
         value, a quaternion norm off by more than ``QUAT_NORM_TOL``, a missing twist for
         ``method="fd"``, time going backwards, or a non-uniform step while poses are smoothed.
         """
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError(f"t: expected a finite time in seconds, got {t!r}")
+        t = _time(t)
         p, wrench = _pose_wrench_lists(pose, wrench_B)
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
@@ -430,6 +448,8 @@ class OnlineEstimator(StreamMethods):
         # ---- accepted
         self._t_prev = t
         self._n_raw += 1
+        if self._screen is not None:
+            return self._screened(t, p, wrench, twist, None)
         front = self._front
         state = front.state
         if state is None:
@@ -445,6 +465,10 @@ class OnlineEstimator(StreamMethods):
         ``t_out``, which the result carries) to the stencil and the fit."""
         messages: list[str] = []
         st = self._stencil
+        cm = self._changes
+        hold = cm.hold
+        if hold.pending:  # an outlier sample reaches the stencil (after any smoothing delay)
+            hold.index_pending(t, st.n, cm.span)
         block = st.push(t, p, wrench, twist, messages)
         if block is None:
             if st.n == 1:
@@ -455,7 +479,10 @@ class OnlineEstimator(StreamMethods):
                 self._latest = self._restamp(t_out, Status.REJECTED_STEP if st.missed else None, messages)
             return self._latest
         node = st.node
-        cm = self._changes
+        if hold.ranges and hold.is_held(node):  # its stencil touches an outlier sample
+            cm.n_outlier_blocks += 1
+            self._latest = self._restamp(t_out, None, messages)
+            return self._latest
         if cm.declared:
             event = cm.apply_declared(t, node, messages)
             if event is not None:
@@ -478,7 +505,7 @@ class OnlineEstimator(StreamMethods):
                 self._latest = self._restamp(t_out, None, messages)
             return self._latest
         fit = cm.fit
-        if node <= cm.drop_until_node:  # may straddle a declared change
+        if node <= hold.until:  # may straddle a declared change
             cm.n_dropped += 1
             self._latest = self._restamp(t_out, None, messages)
         elif not fit.add_block(block, st.block_flat, t, messages):

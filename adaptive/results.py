@@ -101,6 +101,9 @@ class EstimateResult:
             detection), else None.
         ls_consistent: for a fit from data with ``consistency`` "always" or "lazy": whether the
             least-squares π passed the Cholesky test of ``P(π) − εI`` (None when not tested).
+        outliers: times [s] of the samples found to be outliers at this update (a pose glitch or a
+            wrench spike, docs/outliers.md; their rows are held out); all of them:
+            :attr:`OnlineEstimator.outliers <adaptive.estimator.OnlineEstimator.outliers>`.
 
     CONVERGED means "the data determine π and the answer is consistent", not "accurate": right
     after the excitation starts the fit rests on few rows.  :attr:`relative_std` quantifies it.
@@ -120,6 +123,7 @@ class EstimateResult:
     change: ChangeEvent | None = None
     noise_inflation: float = 1.0
     ls_consistent: bool | None = None
+    outliers: tuple[float, ...] = ()
 
     @cached_property
     def standard_errors(self) -> FloatArray | None:
@@ -190,6 +194,7 @@ class EstimateResult:
             "relative_std": self.relative_std,
             "warnings": list(self.warnings),
             "change": None if self.change is None else self.change.to_dict(),
+            "outliers": list(self.outliers),
         }
 
 
@@ -221,8 +226,9 @@ def with_fields(
     t: float | None = None,
     warnings: tuple[str, ...] | None = None,
     change: ChangeEvent | None = None,
+    outliers: tuple[float, ...] | None = None,
 ) -> EstimateResult:
-    """A copy of ``r`` with a new time, warnings or change (positional: cheaper than
+    """A copy of ``r`` with a new time, warnings, change or outliers (positional: cheaper than
     :func:`dataclasses.replace`, which the smoothing path would pay at every sample)."""
     return EstimateResult(
         r.t if t is None else t,
@@ -239,6 +245,7 @@ def with_fields(
         r.change if change is None else change,
         r.noise_inflation,
         r.ls_consistent,
+        r.outliers if outliers is None else outliers,
     )
 
 

@@ -27,9 +27,13 @@ from numpy.typing import ArrayLike
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.results import DuplicateSampleWarning, EstimateResult, Status
 
-__all__ = ["ASYNC", "SYNC", "TYPICAL_STEP_COUNT", "CommandHold", "StreamInput", "StreamMethods"]
+__all__ = ["ASYNC", "MIN_STEP", "SYNC", "TYPICAL_STEP_COUNT", "CommandHold", "StreamInput", "StreamMethods"]
 
 SYNC, ASYNC = "synchronous", "asynchronous"
+#: The shortest sample step [s] accepted for ``h``: a nanosecond, the resolution of the integer
+#: nanosecond stamps of robot logs (ROS bags); below it the steps are not represented, and the
+#: rows, which scale as 1/h², lose their meaning.
+MIN_STEP = 1e-9
 #: ``h=None``: the typical step is the median of this many first pose steps.
 TYPICAL_STEP_COUNT = 8
 
@@ -167,6 +171,17 @@ class StreamInput:
 _F64 = np.dtype(np.float64)
 
 
+def _time(value: Any, name: str = "t") -> float:
+    """``value`` as a finite time in seconds (a ValueError naming ``name`` for None, text, NaN, ±inf)."""
+    try:
+        t = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a finite time in seconds, got {value!r}") from None
+    if not math.isfinite(t):
+        raise ValueError(f"{name}: expected a finite time in seconds, got {value!r}")
+    return t
+
+
 def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
     """Validate a sample vector of shape (n,) with finite values; return its values as a (new) list."""
     if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (n,):
@@ -214,6 +229,8 @@ class StreamMethods:
     method: str
     smooth: str | int
     _stencil: Any
+    _screen: Any
+    _held: Any
     _front: Any
     _solver: Any
     _changes: Any
@@ -238,7 +255,9 @@ class StreamMethods:
                 notice = self._irregular_step(t)
         self._t_prev = t
         self._n_raw += 1
-        if self._front.state is None:
+        if self._screen is not None:
+            result = self._screened(t, p, wrench, twist, None)
+        elif self._front.state is None:
             result = self._ingest(t, p, wrench, twist, t)
         else:
             result = self._front.push(self, t, p, wrench, twist)
@@ -246,7 +265,9 @@ class StreamMethods:
 
     def _previous_sample(self) -> tuple[Any, ...] | None:
         """The last accepted synchronous sample ``(pose, wrench, twist)``: the stencil's newest, or
-        the smoothing front end's."""
+        the smoothing front end's (or the one the outlier screen holds back)."""
+        if self._held is not None:
+            return self._held[1], self._held[2], self._held[3]
         if self._front.state is None:
             return self._stencil.last_sample()
         return self._front.last_sample()
@@ -256,7 +277,7 @@ class StreamMethods:
         command.  Commands and poses come in merged time order (a command and a pose at one stamp in
         either order).  No row is formed before the first command; a switch inside a pose interval
         is integrated exactly (docs/irregular.md#node-impulse).  Returns the latest result."""
-        t = float(t)
+        t = _time(t)
         wrench = _sample_list(wrench_B, 6, "wrench_B")
         inp = self._input
         inp.check_order(t)
@@ -275,7 +296,7 @@ class StreamMethods:
         interval longer than ``GAP_FACTOR_ASYNC`` typical steps is an outage (no row crosses it; the
         commands around it stay known; :attr:`gaps`).  Poses are taken as given (``smooth="auto"``
         turns smoothing off; a smoothing window is a ValueError).  Returns the new result."""
-        t = float(t)
+        t = _time(t)
         p = _pose_list(pose)
         twist = None if twist_B is None else _sample_list(twist_B, 6, "twist_B")
         if twist is None and self.method == "fd":
@@ -301,8 +322,12 @@ class StreamMethods:
         inp.accept_pose(t, (p, twist))
         self._t_prev = t
         self._n_raw += 1
-        self._stencil.set_interval(*inp.hold.pose(t))
-        result = self._ingest(t, p, None, twist, t)
+        interval = inp.hold.pose(t)
+        if self._screen is not None:
+            result = self._screened(t, p, None, twist, interval)
+        else:
+            self._stencil.set_interval(*interval)
+            result = self._ingest(t, p, None, twist, t)
         return result if notice is None else self._publish(result, notice)
 
     def _repeated(self, t: float, t_prev: float, sample: Any, last: Any, what: str) -> EstimateResult:

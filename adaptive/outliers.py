@@ -1,0 +1,448 @@
+"""Outlier screen of the streaming estimator: isolated pose glitches and wrench spikes found on the
+raw samples, with one sample of lag (docs/outliers.md).
+
+* :class:`BlockHoldOut`: the one hold-out mechanism of the estimator.  Blocks (by node index of the
+  stencil) that are not fitted: every node up to ``until`` (after a change, set by
+  :class:`~adaptive.change_manager.ChangeManager`: their stencils may straddle it) and the node
+  ranges of the outlier samples (every block whose stencil touches the sample).
+* :class:`OutlierScreen`: per raw sample, a cheap *suspicion* test (the sample is far from the
+  extrapolation of the samples before it); a suspicious sample is held back one sample, and the
+  next sample *decides*: a pose glitch when the next sample is back on the curve of the samples
+  before the suspect, a wrench spike when the next wrench is back near the one before and the
+  motion showed no response.  Anything else (a grasp's velocity jump, a command step) is released
+  unchanged.
+
+Thresholds (docs/outliers.md#threshold-rule): the scale of each channel is a running mean square
+of its test statistic over the samples that were not outliers (a suspicious sample enters it
+clipped at the threshold), the suspicion level a chi-square quantile of that scale at the rate
+:data:`SUSPECT_RATE`, with a floor :data:`RELATIVE_FLOOR` relative to the motion per sample (the
+model-accuracy floor of docs/changes.md#residual-test) and one at the rounding of the inputs.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import deque
+from typing import Any
+
+from scipy.stats import chi2
+
+__all__ = [
+    "OUTLIER_MODES",
+    "RELATIVE_FLOOR",
+    "SPIKE_FACTOR",
+    "SUSPECT_RATE",
+    "BlockHoldOut",
+    "OutlierScreen",
+    "cubic_extrapolation_weights",
+    "lagrange_weights",
+]
+
+#: ``outliers=`` of :class:`~adaptive.estimator.OnlineEstimator`.
+OUTLIER_MODES = ("hold_out", "off")
+#: Probability that a clean sample with Gaussian test statistics is suspected (held one sample).
+SUSPECT_RATE = 1e-4
+#: Suspicion thresholds: chi-square quantiles (position: 3 components; quaternion: 4) at SUSPECT_RATE.
+_Q_POS = float(chi2.isf(SUSPECT_RATE, 3))
+_Q_ATT = float(chi2.isf(SUSPECT_RATE, 4))
+_Q_WRENCH = float(chi2.isf(SUSPECT_RATE, 6))
+#: Deviations below this fraction of the motion per sample are model error, never an outlier
+#: (the change detector's model-accuracy floor δ, docs/changes.md#residual-test).
+RELATIVE_FLOOR = 1e-3
+#: A wrench sample is a spike candidate when it is this many times the command's rms away from
+#: both neighbours (beyond what a command within its range does in one sample; docs/outliers.md).
+SPIKE_FACTOR = 10.0
+#: Running scales: memory [samples] of the mean squares, and samples to start them (their median).
+SCALE_MEMORY = 16
+WARMUP = 9
+_ALPHA = 1.0 / SCALE_MEMORY
+#: A glitch: the next sample's deviation from the curve before the suspect is at most this
+#: fraction of the suspect's own (a velocity jump gives at least 2, docs/outliers.md#pose-glitches).
+RETURN_RATIO = 0.5
+_EPS = 2.220446049250313e-16
+
+
+def lagrange_weights(nodes: list[float], x: float) -> list[float]:
+    """Weights ``L_i(x)`` of the interpolating polynomial through ``nodes`` (distinct times)."""
+    out = []
+    for i, xi in enumerate(nodes):
+        w = 1.0
+        for j, xj in enumerate(nodes):
+            if j != i:
+                w *= (x - xj) / (xi - xj)
+        out.append(w)
+    return out
+
+
+def cubic_extrapolation_weights(times: list[float]) -> list[float]:
+    """Weights of ``p_k − P(t_k)`` with P the quadratic through the three samples before k
+    (``times = [t_{k−3}, t_{k−2}, t_{k−1}, t_k]``): the third difference ``(−1, 3, −3, 1)`` on a
+    uniform grid; the suspicion statistic."""
+    L = lagrange_weights(times[:3], times[3])
+    return [-L[0], -L[1], -L[2], 1.0]
+
+
+def _combine(weights: list[float], values: list[list[float]], lo: int, hi: int) -> list[float]:
+    return [math.fsum(w * v[i] for w, v in zip(weights, values, strict=True)) for i in range(lo, hi)]
+
+
+def _norm2(v: list[float]) -> float:
+    return math.fsum(x * x for x in v)
+
+
+class BlockHoldOut:
+    """Blocks not fitted, by node index of the stencil: nodes ``<= until`` (dropped after a change)
+    and the ranges ``[lo, hi]`` of outlier samples; ``pending`` holds outlier sample times not yet
+    given an index (the stencil lags the raw samples by the smoothing delay)."""
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.until = -1
+        self.ranges: deque[tuple[int, int]] = deque()
+        self.pending: deque[float] = deque()
+
+    def drop_until(self, node: int) -> None:
+        """Nodes up to ``node`` are dropped (a change: their stencils may straddle it)."""
+        if node > self.until:
+            self.until = node
+
+    def hold_sample(self, index: int, span: tuple[int, int]) -> None:
+        """Hold out every block whose stencil touches sample ``index`` (``span = (a, b)``: the block
+        of node k uses the samples ``k − a … k + b + 1``)."""
+        a, b = span
+        self.ranges.append((index - b - 1, index + a))
+
+    def index_pending(self, t: float, index: int, span: tuple[int, int]) -> None:
+        """The stencil takes the sample at time ``t`` as sample ``index``: hold out the blocks that
+        touch it if it is a pending outlier."""
+        pending = self.pending
+        while pending and pending[0] <= t:
+            pending.popleft()
+            self.hold_sample(index, span)
+
+    def is_held(self, node: int) -> bool:
+        """True if the block of ``node`` is held out by an outlier range (ranges passed are pruned)."""
+        ranges = self.ranges
+        while ranges and ranges[0][1] < node:
+            ranges.popleft()
+        return any(lo <= node <= hi for lo, hi in ranges)
+
+
+class _Channel:
+    """One test statistic's running scale: the median of the first :data:`WARMUP` values, then a
+    mean square with memory :data:`SCALE_MEMORY` (values above ``q × scale`` enter clipped)."""
+
+    __slots__ = ("q", "s2", "warm")
+
+    def __init__(self, q: float) -> None:
+        self.q = q
+        self.s2 = 0.0
+        self.warm: list[float] | None = []
+
+    def threshold(self) -> float | None:
+        """``q × s2``, None while warming up."""
+        return None if self.warm is not None else self.q * self.s2
+
+    def add(self, e2: float) -> None:
+        warm = self.warm
+        if warm is not None:
+            warm.append(e2)
+            if len(warm) >= WARMUP:
+                self.s2 = statistics.median(warm)
+                self.warm = None
+            return
+        lim = self.q * self.s2
+        self.s2 += _ALPHA * ((e2 if e2 < lim else lim) - self.s2)
+
+
+class OutlierScreen:
+    """The suspicion and decision tests on raw samples (module doc).
+
+    :meth:`observe` takes every sample in time order (wrench None for pose-only streams) and says
+    whether it is suspicious; the estimator then holds it back and calls :meth:`decide` with the
+    next sample, before observing that one.  The ring keeps the last 6 samples as the screen sees
+    them (an outlier pose replaced by its prediction, a spike wrench by the previous one).
+
+    Arguments:
+        h: the typical step [s] (steps within ``rtol`` of it use the uniform third difference).
+    """
+
+    def __init__(self, h: float, rtol: float = 1e-4) -> None:
+        self.h = h
+        self.tol = rtol * h
+        self.pos = _Channel(_Q_POS)
+        self.att = _Channel(_Q_ATT)
+        self.wr = _Channel(_Q_WRENCH)
+        self.clear()
+
+    def clear(self) -> None:
+        """A new stream (the scales stay)."""
+        self.times: deque[float] = deque(maxlen=6)
+        self.poses: deque[list[float]] = deque(maxlen=6)
+        self.wrenches: deque[list[float] | None] = deque(maxlen=6)
+        self.n_uniform = 0  # consecutive uniform steps up to the newest sample
+        self.pose_suspect = False
+        self.wrench_suspect = False
+        self.pending_e2: tuple[float, float] = (0.0, 0.0)
+        self.skip_next = False  # the previous suspect was a real motion change
+
+    # ------------------------------------------------------------------ suspicion
+    def observe(self, t: float, p: list[float], wrench: list[float] | None) -> bool:
+        """Add sample ``(t, p, wrench)``; True if it is suspicious (hold it, :meth:`decide` next)."""
+        if self.times and t - self.times[-1] > 3.0 * self.h:  # a gap: the curve before says nothing
+            self.clear()
+        poses = self.poses
+        times = self.times
+        if poses:
+            last = poses[-1]
+            if p[3] * last[3] + p[4] * last[4] + p[5] * last[5] + p[6] * last[6] < 0.0:
+                p = [p[0], p[1], p[2], -p[3], -p[4], -p[5], -p[6]]  # the previous quaternion's sign
+            self.n_uniform = self.n_uniform + 1 if abs(t - times[-1] - self.h) <= self.tol else 0
+        times.append(t)
+        poses.append(p)
+        self.wrenches.append(wrench)
+        suspect = self.pose_suspect = len(poses) >= 4 and self._pose_suspect()
+        if wrench is not None and len(poses) >= 2:
+            self.wrench_suspect = self._wrench_suspect(wrench)
+            return suspect or self.wrench_suspect
+        self.wrench_suspect = False
+        return suspect
+
+    def _pose_suspect(self) -> bool:
+        poses = self.poses
+        a, b, c, d = poses[-4], poses[-3], poses[-2], poses[-1]
+        if self.n_uniform >= 3:
+            e = [d[i] - 3.0 * c[i] + 3.0 * b[i] - a[i] for i in range(7)]
+        else:
+            w = cubic_extrapolation_weights(list(self.times)[-4:])
+            e = [w[0] * a[i] + w[1] * b[i] + w[2] * c[i] + w[3] * d[i] for i in range(7)]
+        e_pos = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        e_att = e[3] * e[3] + e[4] * e[4] + e[5] * e[5] + e[6] * e[6]
+        skip, self.skip_next = self.skip_next, False
+        if not skip and (
+            _exceeds(self.pos, e_pos, c, b, 0, 3) or _exceeds(self.att, e_att, c, b, 3, 7)
+        ):
+            self.pending_e2 = (e_pos, e_att)  # enters the scales once decided (not if a glitch)
+            return True
+        self.pos.add(e_pos)
+        self.att.add(e_att)
+        return False
+
+    def _wrench_suspect(self, w: list[float]) -> bool:
+        prev = self.wrenches[-2]
+        ch = self.wr
+        lim = ch.threshold()
+        if lim is not None and prev is not None:
+            d2 = _dist2(w, prev)
+            tiny = (64.0 * _EPS * (1.0 + max(map(abs, w)))) ** 2
+            if d2 > SPIKE_FACTOR * SPIKE_FACTOR * ch.s2 and d2 > tiny:
+                return True
+        ch.add(w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3] + w[4] * w[4] + w[5] * w[5])
+        return False
+
+    # ------------------------------------------------------------------ decision
+    def decide(
+        self, t: float, p: list[float], wrench: list[float] | None
+    ) -> tuple[str | None, list[float] | None, list[float] | None]:
+        """The held suspect (the newest observed sample), given the next sample ``(t, p, wrench)``
+        (not yet observed): ``(kind, pose, wrench)`` with kind ``"pose"`` (a glitch; ``pose`` its
+        prediction), ``"wrench"`` (a spike; ``wrench`` the previous one), ``"pose+wrench"``, or None
+        (a real change: the sample stands, pose and wrench None).  The ring keeps the cleaned values."""
+        poses = self.poses
+        p = self._aligned(p)
+        glitch = changed = False
+        predicted = None
+        if self.pose_suspect:
+            if len(poses) >= 5:
+                glitch, changed, predicted = self._pose_glitch(t, p)
+            else:
+                changed = True
+            if not glitch:
+                e_pos, e_att = self.pending_e2
+                self.pos.add(e_pos)
+                self.att.add(e_att)
+        if glitch:
+            poses[-1] = predicted  # type: ignore[assignment]
+        spike = False
+        w_k = self.wrenches[-1]
+        if self.wrench_suspect and wrench is not None and w_k is not None:
+            prev = self.wrenches[-2]
+            assert prev is not None
+            d_prev, d_next, d_back = _dist2(w_k, prev), _dist2(w_k, wrench), _dist2(wrench, prev)
+            far = SPIKE_FACTOR * SPIKE_FACTOR * self.wr.s2
+            spike = d_next > far and d_back < RETURN_RATIO**2 * min(d_prev, d_next)
+            # a real pulse moves the robot: the next pose leaves the curve of the ones before
+            spike = spike and not changed and not self._moved(t, p)
+            if not spike:
+                self.wr.add(_norm2(w_k))
+        new_wrench = None
+        if spike:
+            new_wrench = list(self.wrenches[-2])  # type: ignore[arg-type]
+            self.wrenches[-1] = new_wrench
+        self.skip_next = changed
+        kind = "pose+wrench" if glitch and spike else "pose" if glitch else "wrench" if spike else None
+        return kind, predicted if glitch else None, new_wrench
+
+    def _pose_glitch(self, t: float, p: list[float]) -> tuple[bool, bool, list[float]]:
+        """``(glitch, motion changed, prediction)`` for the suspect k (the newest sample) given
+        sample k+1 ``(t, p)``: r = p_k − (the quartic through k−4 … k−1 and k+1 at t_k) and
+        c = p_{k+1} − (the cubic through k−4 … k−1 at t_{k+1}).  A glitch: r significant and
+        ``|c| ≤ RETURN_RATIO |r|`` (k+1 is back on the curve); a velocity jump at or before k gives
+        ``|c| ≥ 2 |r|``."""
+        poses, times = self.poses, self.times
+        before = [poses[-5], poses[-4], poses[-3], poses[-2]]
+        t_before = [times[-5], times[-4], times[-3], times[-2]]
+        L = lagrange_weights([*t_before, t], times[-1])
+        pts = [*before, p]
+        pred = [math.fsum(L[j] * v[i] for j, v in enumerate(pts)) for i in range(7)]
+        r = [poses[-1][i] - pred[i] for i in range(7)]
+        E = lagrange_weights(t_before, t)
+        c = [p[i] - math.fsum(E[j] * before[j][i] for j in range(4)) for i in range(7)]
+        glitch = changed = False
+        for lo, hi, ch in ((0, 3, self.pos), (3, 7, self.att)):
+            r2, c2 = _norm2(r[lo:hi]), _norm2(c[lo:hi])
+            lim = ch.threshold() or 0.0
+            step2 = _dist2(poses[-2][lo:hi], poses[-3][lo:hi])
+            # r's noise gain is below the third difference's (docs/outliers.md): half its level
+            significant = r2 > 0.5 * lim and r2 > RELATIVE_FLOOR * RELATIVE_FLOOR * step2
+            if significant and c2 <= RETURN_RATIO * RETURN_RATIO * r2:
+                glitch = True
+            elif significant or c2 > lim:
+                changed = True
+        qn = math.sqrt(_norm2(pred[3:]))
+        return glitch and not changed, changed, pred[:3] + [x / qn for x in pred[3:]]
+
+    def _aligned(self, p: list[float]) -> list[float]:
+        last = self.poses[-1] if self.poses else None
+        if last is not None and p[3] * last[3] + p[4] * last[4] + p[5] * last[5] + p[6] * last[6] < 0.0:
+            return [p[0], p[1], p[2], -p[3], -p[4], -p[5], -p[6]]
+        return p
+
+    def _moved(self, t: float, p: list[float]) -> bool:
+        """The next pose ``(t, p)`` is off the quadratic through the three samples before it."""
+        if len(self.poses) < 3:
+            return False
+        w = cubic_extrapolation_weights([self.times[-3], self.times[-2], self.times[-1], t])
+        a, b, c = self.poses[-3], self.poses[-2], self.poses[-1]
+        e = [w[0] * a[i] + w[1] * b[i] + w[2] * c[i] + w[3] * p[i] for i in range(7)]
+        for lo, hi, ch in ((0, 3, self.pos), (3, 7, self.att)):
+            lim = ch.threshold()
+            if lim is not None and _norm2(e[lo:hi]) > lim:
+                return True
+        return False
+
+
+def _dist2(a: list[float], b: list[float]) -> float:
+    return math.fsum((x - y) * (x - y) for x, y in zip(a, b, strict=True))
+
+
+def _exceeds(ch: _Channel, e2: float, c: list[float], b: list[float], lo: int, hi: int) -> bool:
+    """``e2`` above the channel's threshold and above the floors: relative to the previous step's
+    motion ``c − b`` and to the rounding of values of the size of ``c``."""
+    lim = ch.threshold()
+    if lim is None or not e2 > lim:
+        return False
+    step2 = math.fsum((c[i] - b[i]) ** 2 for i in range(lo, hi))
+    size = max(abs(c[i]) for i in range(lo, hi)) + 1.0
+    return e2 > max(RELATIVE_FLOOR * RELATIVE_FLOOR * step2, (64.0 * _EPS * size) ** 2)
+
+
+class ScreenMethods:
+    """The screen in front of :class:`adaptive.estimator.OnlineEstimator`'s pipeline (a mixin on
+    its collaborators): a suspicious sample is held back one sample and released, cleaned and
+    marked when it is an outlier, before the next one (docs/outliers.md#hold-out)."""
+
+    _screen: OutlierScreen | None
+    _held: tuple[Any, ...] | None
+    _outliers: list[tuple[float, str]]
+    _n_raw: int
+    _latest: Any
+    _front: Any
+    _stencil: Any
+    _changes: Any
+    method: str
+
+    def _screened(
+        self, t: float, p: list[float], wrench: list[float] | None, twist: list[float] | None, interval: Any
+    ) -> Any:
+        """Sample ``(t, p, wrench, twist)`` through the screen into the pipeline (``interval``: for
+        ``add_pose``, the command moments of the pose interval it closes, else None)."""
+        scr = self._screen
+        assert scr is not None
+        found: tuple[float, ...] = ()
+        messages: list[str] = []
+        held, self._held = self._held, None
+        if held is not None:
+            t_k, p_k, w_k, tw_k, interval_k = held
+            kind, pose, w_new = scr.decide(t, p, wrench)
+            if kind is not None:
+                found = (t_k,)
+                self._outliers.append((t_k, kind))
+                self._changes.hold.pending.append(t_k)
+                what = _KINDS[kind]
+                messages.append(f"outlier at t = {t_k:.6g} s ({what}): its rows are held out")
+                p_k = p_k if pose is None else pose
+                w_k = w_k if w_new is None else w_new
+            first = self._pipeline(t_k, p_k, w_k, tw_k, interval_k)
+            messages[:0] = first.warnings
+        if self._changes.declared:  # a declared change explains a jump of the motion after it
+            scr.skip_next = True
+        if scr.observe(t, p, wrench):
+            self._held = (t, p, wrench, twist, interval)
+            result = self._restamp_held(t, messages)
+        else:
+            result = self._pipeline(t, p, wrench, twist, interval)
+        if held is not None:  # the released sample's change and messages go out with this result
+            was_latest = result is self._latest
+            result = _merged(result, first, found, messages)
+            if was_latest:
+                self._latest = result
+        return result
+
+    def _restamp_held(self, t: float, messages: list[str]) -> Any:
+        from adaptive.results import restamp
+
+        self._latest = restamp(self._latest, t, None, self._n_raw, messages)
+        return self._latest
+
+    def _pipeline(
+        self, t: float, p: list[float], wrench: list[float] | None, twist: Any, interval: Any
+    ) -> Any:
+        """A screened sample into the front end (smoothing) or straight into the stencil."""
+        if interval is not None:  # add_pose: the command interval this pose closes
+            self._stencil.set_interval(*interval)
+            return self._ingest(t, p, None, twist, t)  # type: ignore[attr-defined]
+        front = self._front
+        if front.state is None:
+            return self._ingest(t, p, wrench, twist, t)  # type: ignore[attr-defined]
+        if front.state == "on":
+            return front.push_smoothed(self, t, p, wrench, twist, t)
+        return front.push(self, t, p, wrench, twist)
+
+    @property
+    def outliers(self) -> list[tuple[float, str]]:
+        """``(t, kind)`` of every sample found to be an outlier (kind ``"pose"``, ``"wrench"`` or
+        ``"pose+wrench"``), oldest first; their rows are held out (docs/outliers.md)."""
+        return list(self._outliers)
+
+    @property
+    def n_outlier_blocks(self) -> int:
+        """Blocks held out because their stencils touch an outlier sample."""
+        return int(self._changes.n_outlier_blocks)
+
+
+_KINDS = {"pose": "pose glitch", "wrench": "wrench spike", "pose+wrench": "pose glitch and wrench spike"}
+
+
+def _merged(result: Any, first: Any, found: tuple[float, ...], messages: list[str]) -> Any:
+    """``result`` with the messages, the change and the outliers of the sample released before it."""
+    from adaptive.results import with_fields
+
+    if not (messages or found or first.change is not None) or result is first:
+        return result
+    warnings = tuple(messages) if result.warnings == tuple(messages) else (*messages, *result.warnings)
+    change = first.change if result.change is None else None
+    return with_fields(result, warnings=warnings, change=change, outliers=found or None)
