@@ -448,8 +448,12 @@ class OnlineEstimator(StreamMethods, ScreenMethods):
         # ---- accepted
         self._t_prev = t
         self._n_raw += 1
-        if self._screen is not None:
-            return self._screened(t, p, wrench, twist, None)
+        screen = self._screen
+        if screen is not None:
+            if self._held is not None or self._changes.declared:
+                return self._screened(t, p, wrench, twist, None)
+            if screen.observe(t, p, wrench):
+                return self._hold(t, p, wrench, twist, None)
         front = self._front
         state = front.state
         if state is None:

@@ -43,9 +43,10 @@ __all__ = [
 OUTLIER_MODES = ("hold_out", "off")
 #: Probability that a clean sample with Gaussian test statistics is suspected (held one sample).
 SUSPECT_RATE = 1e-4
-#: Suspicion thresholds: chi-square quantiles (position: 3 components; quaternion: 4) at SUSPECT_RATE.
+#: Suspicion thresholds: chi-square quantiles at SUSPECT_RATE (3 components: the position, and the
+#: quaternion's vector part, whose scalar part moves at second order only).
 _Q_POS = float(chi2.isf(SUSPECT_RATE, 3))
-_Q_ATT = float(chi2.isf(SUSPECT_RATE, 4))
+_Q_ATT = float(chi2.isf(SUSPECT_RATE, 3))
 _Q_WRENCH = float(chi2.isf(SUSPECT_RATE, 6))
 #: Deviations below this fraction of the motion per sample are model error, never an outlier
 #: (the change detector's model-accuracy floor δ, docs/changes.md#residual-test).
@@ -57,6 +58,7 @@ SPIKE_FACTOR = 10.0
 SCALE_MEMORY = 16
 WARMUP = 9
 _ALPHA = 1.0 / SCALE_MEMORY
+_SPIKE2 = SPIKE_FACTOR * SPIKE_FACTOR
 #: A glitch: the next sample's deviation from the curve before the suspect is at most this
 #: fraction of the suspect's own (a velocity jump gives at least 2, docs/outliers.md#pose-glitches).
 RETURN_RATIO = 0.5
@@ -184,6 +186,7 @@ class OutlierScreen:
         self.poses: deque[list[float]] = deque(maxlen=6)
         self.wrenches: deque[list[float] | None] = deque(maxlen=6)
         self.n_uniform = 0  # consecutive uniform steps up to the newest sample
+        self._ready = False
         self.pose_suspect = False
         self.wrench_suspect = False
         self.pending_e2: tuple[float, float] = (0.0, 0.0)
@@ -192,6 +195,49 @@ class OutlierScreen:
     # ------------------------------------------------------------------ suspicion
     def observe(self, t: float, p: list[float], wrench: list[float] | None) -> bool:
         """Add sample ``(t, p, wrench)``; True if it is suspicious (hold it, :meth:`decide` next)."""
+        times = self.times
+        # the common case, inline: a uniform step of a synchronous stream, the scales started
+        ready = self._ready and not self.skip_next and wrench is not None
+        if ready and abs(t - times[-1] - self.h) <= self.tol:
+            poses = self.poses
+            _, _, _, _, a4, a5, a6 = a = poses[-3]
+            _, _, _, _, b4, b5, b6 = b = poses[-2]
+            _, _, _, c3, c4, c5, c6 = c = poses[-1]
+            p0, p1, p2, p3, p4, p5, p6 = p
+            if p3 * c3 + p4 * c4 + p5 * c5 + p6 * c6 >= 0.0:
+                # the quaternion's vector part only: its scalar part moves at second order
+                e0 = p0 - a[0] + 3.0 * (b[0] - c[0])
+                e1 = p1 - a[1] + 3.0 * (b[1] - c[1])
+                e2 = p2 - a[2] + 3.0 * (b[2] - c[2])
+                e4 = p4 - a4 + 3.0 * (b4 - c4)
+                e5 = p5 - a5 + 3.0 * (b5 - c5)
+                e6 = p6 - a6 + 3.0 * (b6 - c6)
+                e_pos = e0 * e0 + e1 * e1 + e2 * e2
+                e_att = e4 * e4 + e5 * e5 + e6 * e6
+                pos, att, wr = self.pos, self.att, self.wr
+                w0, w1, w2, w3, w4, w5 = wrench
+                v0, v1, v2, v3, v4, v5 = self.wrenches[-1]  # type: ignore[misc]
+                d0, d1, d2, d3, d4, d5 = w0 - v0, w1 - v1, w2 - v2, w3 - v3, w4 - v4, w5 - v5
+                s2p, s2a, s2w = pos.s2, att.s2, wr.s2
+                if (
+                    e_pos <= _Q_POS * s2p
+                    and e_att <= _Q_ATT * s2a
+                    and d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5 <= _SPIKE2 * s2w
+                ):
+                    pos.s2 = s2p + _ALPHA * (e_pos - s2p)
+                    att.s2 = s2a + _ALPHA * (e_att - s2a)
+                    wr.s2 = s2w + _ALPHA * (w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4 + w5 * w5 - s2w)
+                    self.n_uniform += 1
+                    times.append(t)
+                    poses.append(p)
+                    self.wrenches.append(wrench)
+                    self.pose_suspect = self.wrench_suspect = False
+                    return False
+        return self._observe(t, p, wrench)
+
+    def _observe(self, t: float, p: list[float], wrench: list[float] | None) -> bool:
+        """:meth:`observe` in general (the first samples, irregular steps, pose-only streams, and
+        every sample the inline test finds above a threshold)."""
         if self.times and t - self.times[-1] > 3.0 * self.h:  # a gap: the curve before says nothing
             self.clear()
         poses = self.poses
@@ -204,6 +250,7 @@ class OutlierScreen:
         times.append(t)
         poses.append(p)
         self.wrenches.append(wrench)
+        self._ready = self.n_uniform >= 2 and self.wr.warm is None and self.pos.warm is None
         suspect = self.pose_suspect = len(poses) >= 4 and self._pose_suspect()
         if wrench is not None and len(poses) >= 2:
             self.wrench_suspect = self._wrench_suspect(wrench)
@@ -220,7 +267,7 @@ class OutlierScreen:
             w = cubic_extrapolation_weights(list(self.times)[-4:])
             e = [w[0] * a[i] + w[1] * b[i] + w[2] * c[i] + w[3] * d[i] for i in range(7)]
         e_pos = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-        e_att = e[3] * e[3] + e[4] * e[4] + e[5] * e[5] + e[6] * e[6]
+        e_att = e[4] * e[4] + e[5] * e[5] + e[6] * e[6]
         skip, self.skip_next = self.skip_next, False
         if not skip and (
             _exceeds(self.pos, e_pos, c, b, 0, 3) or _exceeds(self.att, e_att, c, b, 3, 7)
@@ -302,7 +349,7 @@ class OutlierScreen:
         E = lagrange_weights(t_before, t)
         c = [p[i] - math.fsum(E[j] * before[j][i] for j in range(4)) for i in range(7)]
         glitch = changed = False
-        for lo, hi, ch in ((0, 3, self.pos), (3, 7, self.att)):
+        for lo, hi, ch in ((0, 3, self.pos), (4, 7, self.att)):
             r2, c2 = _norm2(r[lo:hi]), _norm2(c[lo:hi])
             lim = ch.threshold() or 0.0
             step2 = _dist2(poses[-2][lo:hi], poses[-3][lo:hi])
@@ -328,7 +375,7 @@ class OutlierScreen:
         w = cubic_extrapolation_weights([self.times[-3], self.times[-2], self.times[-1], t])
         a, b, c = self.poses[-3], self.poses[-2], self.poses[-1]
         e = [w[0] * a[i] + w[1] * b[i] + w[2] * c[i] + w[3] * p[i] for i in range(7)]
-        for lo, hi, ch in ((0, 3, self.pos), (3, 7, self.att)):
+        for lo, hi, ch in ((0, 3, self.pos), (4, 7, self.att)):
             lim = ch.threshold()
             if lim is not None and _norm2(e[lo:hi]) > lim:
                 return True
@@ -391,8 +438,7 @@ class ScreenMethods:
         if self._changes.declared:  # a declared change explains a jump of the motion after it
             scr.skip_next = True
         if scr.observe(t, p, wrench):
-            self._held = (t, p, wrench, twist, interval)
-            result = self._restamp_held(t, messages)
+            result = self._hold(t, p, wrench, twist, interval, messages)
         else:
             result = self._pipeline(t, p, wrench, twist, interval)
         if held is not None:  # the released sample's change and messages go out with this result
@@ -402,9 +448,13 @@ class ScreenMethods:
                 self._latest = result
         return result
 
-    def _restamp_held(self, t: float, messages: list[str]) -> Any:
+    def _hold(
+        self, t: float, p: list[float], wrench: Any, twist: Any, interval: Any, messages: Any = ()
+    ) -> Any:
+        """Hold back the suspicious sample just observed; the previous result, re-stamped."""
         from adaptive.results import restamp
 
+        self._held = (t, p, wrench, twist, interval)
         self._latest = restamp(self._latest, t, None, self._n_raw, messages)
         return self._latest
 
