@@ -222,6 +222,7 @@ def _result_json(run: EstimationRun, log: RobotLog, warnings: list[str]) -> dict
         "estimate": _estimate_dict(run),
         "physically_consistent": bool(final.physically_consistent),
         "changes": [c.t_detected for c in run.changes],
+        "outliers": [float(t) for t, _ in getattr(run, "outliers", [])],
         "warnings": warnings,
         "status": final.status.value,
         "n_rows": final.n_rows,

@@ -66,7 +66,7 @@ from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, Consistent
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
-from adaptive.outliers import OUTLIER_MODES, OutlierScreen, ScreenMethods
+from adaptive.outliers import OUTLIER_MODES, CommandScreen, OutlierScreen, ScreenMethods
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
     DetectorStatistics,
@@ -369,6 +369,8 @@ class OnlineEstimator(StreamMethods, ScreenMethods):
         )  # fmt: skip
         self._screen = OutlierScreen(h, TIME_STEP_RTOL) if self.outlier_mode == "hold_out" else None
         self._held = None  # a suspicious sample held back one sample by the screen
+        self._held_command = None  # a suspicious command (and the poses after it) until the next one
+        self._command_screen = CommandScreen()
         self._outliers: list[tuple[float, str]] = []
         self._n_raw = 0  # samples received
         self._t_prev: float | None = None
@@ -393,7 +395,7 @@ class OnlineEstimator(StreamMethods, ScreenMethods):
             self._input.clear()
             if self._screen is not None:
                 self._screen.clear()
-            self._held = None
+            self._held = self._held_command = None
         self._n_raw, self._t_prev = (n_raw, t_prev) if replay else (0, None)
         t = t_prev if replay else self._latest.t
         self._latest = self._solver.fallback(self._changes.fit, t, Status.WARMING_UP, (), self._n_raw)

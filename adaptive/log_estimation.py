@@ -32,7 +32,8 @@ class EstimationRun:
     (``trace``), the rejected steps, a de-duplicated list of warnings (runs of rejected steps
     summarised, gaps, dropped duplicates), the detected parameter changes, the resumed earlier fits
     (``(t, t_change)``, change detection), the smoothing window, the gaps ``(t_start, t_end)`` [s]
-    no row crosses, and ``h`` the typical step [s] the estimator used."""
+    no row crosses, ``h`` the typical step [s] the estimator used, and the outlier samples
+    ``(t, kind)`` whose rows were held out (docs/outliers.md)."""
 
     final: EstimateResult
     trace: list[EstimateResult]
@@ -44,6 +45,7 @@ class EstimationRun:
     recalls: list[tuple[float, float]] = field(default_factory=list)
     smoothing_window: int | None = None
     gaps: list[tuple[float, float]] = field(default_factory=list)
+    outliers: list[tuple[float, str]] = field(default_factory=list)
 
 
 def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
@@ -79,6 +81,25 @@ def _summarise_gaps(gaps: list[tuple[float, float]], n_gaps: int) -> list[str]:
     out = [f"gap t = {a:.6g} .. {b:.6g} s ({b - a:.4g} s): no row crosses it" for a, b in listed]
     if n_gaps > MAX_GAP_LINES:
         out.append(f"{n_gaps - MAX_GAP_LINES} more gap(s) not listed ({n_gaps} in all)")
+    return out
+
+
+_OUTLIER_KINDS = {
+    "pose": "pose glitch",
+    "wrench": "wrench spike",
+    "pose+wrench": "pose glitch and wrench spike",
+    "command": "command spike",
+}
+
+
+def _summarise_outliers(outliers: list[tuple[float, str]]) -> list[str]:
+    """One line per outlier sample (the first :data:`MAX_GAP_LINES`; more are counted in one line)."""
+    out = [
+        f"outlier at t = {t:.6g} s ({_OUTLIER_KINDS.get(kind, kind)}): its rows were held out"
+        for t, kind in outliers[:MAX_GAP_LINES]
+    ]
+    if len(outliers) > MAX_GAP_LINES:
+        out.append(f"{len(outliers) - MAX_GAP_LINES} more outlier(s) not listed ({len(outliers)} in all)")
     return out
 
 
@@ -130,6 +151,7 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
     h = est.h if est.h is not None else log.h
     messages = _summarise_rejections(est.rejected_steps, h)
     messages += _summarise_gaps(est.gaps, est.n_gaps)
+    messages += _summarise_outliers(est.outliers)
     if est.n_duplicates:
         messages.append(f"dropped {est.n_duplicates} exact duplicate sample(s) or command(s)")
     if est.n_conflicting:
@@ -147,4 +169,5 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
         list(est.recalls),
         est.smoothing_window,
         est.gaps,
+        est.outliers,
     )

@@ -26,6 +26,7 @@ import statistics
 from collections import deque
 from typing import Any
 
+import numpy as np
 from scipy.stats import chi2
 
 __all__ = [
@@ -34,8 +35,10 @@ __all__ = [
     "SPIKE_FACTOR",
     "SUSPECT_RATE",
     "BlockHoldOut",
+    "CommandScreen",
     "OutlierScreen",
     "cubic_extrapolation_weights",
+    "is_spike",
     "lagrange_weights",
 ]
 
@@ -63,6 +66,10 @@ _SPIKE2 = SPIKE_FACTOR * SPIKE_FACTOR
 #: fraction of the suspect's own (a velocity jump gives at least 2, docs/outliers.md#pose-glitches).
 RETURN_RATIO = 0.5
 _EPS = 2.220446049250313e-16
+#: The decision's local model: a cubic fitted by least squares to up to this many samples before
+#: the suspect (more samples than the cubic's 4 parameters average the pose noise down).
+FIT_SAMPLES = 8
+_RING = FIT_SAMPLES + 1
 
 
 def lagrange_weights(nodes: list[float], x: float) -> list[float]:
@@ -182,9 +189,9 @@ class OutlierScreen:
 
     def clear(self) -> None:
         """A new stream (the scales stay)."""
-        self.times: deque[float] = deque(maxlen=6)
-        self.poses: deque[list[float]] = deque(maxlen=6)
-        self.wrenches: deque[list[float] | None] = deque(maxlen=6)
+        self.times: deque[float] = deque(maxlen=_RING)
+        self.poses: deque[list[float]] = deque(maxlen=_RING)
+        self.wrenches: deque[list[float] | None] = deque(maxlen=_RING)
         self.n_uniform = 0  # consecutive uniform steps up to the newest sample
         self._ready = False
         self.pose_suspect = False
@@ -303,7 +310,7 @@ class OutlierScreen:
         glitch = changed = False
         predicted = None
         if self.pose_suspect:
-            if len(poses) >= 5:
+            if len(poses) >= 4:
                 glitch, changed, predicted = self._pose_glitch(t, p)
             else:
                 changed = True
@@ -318,9 +325,7 @@ class OutlierScreen:
         if self.wrench_suspect and wrench is not None and w_k is not None:
             prev = self.wrenches[-2]
             assert prev is not None
-            d_prev, d_next, d_back = _dist2(w_k, prev), _dist2(w_k, wrench), _dist2(wrench, prev)
-            far = SPIKE_FACTOR * SPIKE_FACTOR * self.wr.s2
-            spike = d_next > far and d_back < RETURN_RATIO**2 * min(d_prev, d_next)
+            spike = is_spike(prev, w_k, wrench, self.wr.s2)
             # a real pulse moves the robot: the next pose leaves the curve of the ones before
             spike = spike and not changed and not self._moved(t, p)
             if not spike:
@@ -335,25 +340,30 @@ class OutlierScreen:
 
     def _pose_glitch(self, t: float, p: list[float]) -> tuple[bool, bool, list[float]]:
         """``(glitch, motion changed, prediction)`` for the suspect k (the newest sample) given
-        sample k+1 ``(t, p)``: r = p_k − (the quartic through k−4 … k−1 and k+1 at t_k) and
-        c = p_{k+1} − (the cubic through k−4 … k−1 at t_{k+1}).  A glitch: r significant and
-        ``|c| ≤ RETURN_RATIO |r|`` (k+1 is back on the curve); a velocity jump at or before k gives
-        ``|c| ≥ 2 |r|``."""
+        sample k+1 ``(t, p)``.  A cubic fitted by least squares to the samples before k (up to
+        :data:`FIT_SAMPLES`) predicts both: ``e_k`` and ``e_{k+1}`` are their deviations from it.
+        A glitch: ``e_k`` significant and ``|e_{k+1}| ≤ RETURN_RATIO |e_k|`` (k+1 is back on the
+        curve); a velocity jump at or before k gives ``|e_{k+1}| ≥ 2 |e_k|``
+        (docs/outliers.md#pose-glitches).  The prediction (the same fit with k+1 added, at t_k)
+        replaces the glitch."""
         poses, times = self.poses, self.times
-        before = [poses[-5], poses[-4], poses[-3], poses[-2]]
-        t_before = [times[-5], times[-4], times[-3], times[-2]]
-        L = lagrange_weights([*t_before, t], times[-1])
-        pts = [*before, p]
-        pred = [math.fsum(L[j] * v[i] for j, v in enumerate(pts)) for i in range(7)]
-        r = [poses[-1][i] - pred[i] for i in range(7)]
-        E = lagrange_weights(t_before, t)
-        c = [p[i] - math.fsum(E[j] * before[j][i] for j in range(4)) for i in range(7)]
+        n_past = len(poses) - 1
+        t_k = times[-1]
+        x = (np.array([times[i] for i in range(n_past)]) - t_k) / self.h
+        past = np.array([poses[i] for i in range(n_past)])
+        degree = min(3, n_past - 1)
+        x_next = (t - t_k) / self.h
+        coef = np.linalg.lstsq(np.vander(x, degree + 1), past, rcond=None)[0]
+        e_k = np.asarray(poses[-1]) - coef[-1]
+        e_next = np.asarray(p) - np.vander([x_next], degree + 1)[0] @ coef
+        both = np.vander(np.append(x, x_next), degree + 1)
+        pred = (np.linalg.lstsq(both, np.vstack([past, p]), rcond=None)[0][-1]).tolist()
         glitch = changed = False
         for lo, hi, ch in ((0, 3, self.pos), (4, 7, self.att)):
-            r2, c2 = _norm2(r[lo:hi]), _norm2(c[lo:hi])
+            r2, c2 = float(e_k[lo:hi] @ e_k[lo:hi]), float(e_next[lo:hi] @ e_next[lo:hi])
             lim = ch.threshold() or 0.0
             step2 = _dist2(poses[-2][lo:hi], poses[-3][lo:hi])
-            # r's noise gain is below the third difference's (docs/outliers.md): half its level
+            # the fit's prediction is less noisy than the third difference (docs/outliers.md)
             significant = r2 > 0.5 * lim and r2 > RELATIVE_FLOOR * RELATIVE_FLOOR * step2
             if significant and c2 <= RETURN_RATIO * RETURN_RATIO * r2:
                 glitch = True
@@ -382,6 +392,43 @@ class OutlierScreen:
         return False
 
 
+def is_spike(prev: list[float], w: list[float], nxt: list[float], s2: float) -> bool:
+    """``w`` is a spike between ``prev`` and ``nxt``: farther than :data:`SPIKE_FACTOR` times the rms
+    ``√s2`` of the commands from both, while ``nxt`` is back near ``prev`` (within
+    :data:`RETURN_RATIO` of the jump); a step stays, so it is none."""
+    d_prev, d_next, d_back = _dist2(w, prev), _dist2(w, nxt), _dist2(nxt, prev)
+    far = _SPIKE2 * s2
+    return d_prev > far and d_next > far and d_back < RETURN_RATIO * RETURN_RATIO * min(d_prev, d_next)
+
+
+class CommandScreen:
+    """The spike test on an asynchronous command stream (``add_command``): a command far from the
+    previous one is held until the next command decides (:func:`is_spike`; no motion check, the
+    poses have their own stamps)."""
+
+    def __init__(self) -> None:
+        self.scale = _Channel(_Q_WRENCH)
+        self.prev: list[float] | None = None
+
+    def suspect(self, w: list[float]) -> bool:
+        """Command ``w`` arrives (after the previous one was decided); True: hold it."""
+        prev, ch = self.prev, self.scale
+        if prev is not None and ch.warm is None and _dist2(w, prev) > _SPIKE2 * ch.s2:
+            return True
+        ch.add(_norm2(w))
+        self.prev = w
+        return False
+
+    def decide(self, w: list[float], nxt: list[float]) -> bool:
+        """The held command ``w`` given the next one: True if a spike (then unknown over its interval)."""
+        assert self.prev is not None
+        spike = is_spike(self.prev, w, nxt, self.scale.s2)
+        if not spike:
+            self.scale.add(_norm2(w))
+            self.prev = w
+        return spike
+
+
 def _dist2(a: list[float], b: list[float]) -> float:
     return math.fsum((x - y) * (x - y) for x, y in zip(a, b, strict=True))
 
@@ -404,6 +451,8 @@ class ScreenMethods:
 
     _screen: OutlierScreen | None
     _held: tuple[Any, ...] | None
+    _held_command: tuple[float, list[float], list[Any]] | None
+    _command_screen: CommandScreen
     _outliers: list[tuple[float, str]]
     _n_raw: int
     _latest: Any
@@ -472,10 +521,40 @@ class ScreenMethods:
             return front.push_smoothed(self, t, p, wrench, twist, t)
         return front.push(self, t, p, wrench, twist)
 
+    def _command_screened(self, t: float, wrench: list[float]) -> Any:
+        """``add_command`` through the command screen: a suspicious command is held, with the poses
+        after it, until the next command decides; a spike's interval then has no known command
+        (no row crosses it, as a missing row)."""
+        inp = self._input  # type: ignore[attr-defined]
+        held = self._held_command
+        result = self._latest
+        if held is not None:
+            t_c, w_c, queued = held
+            self._held_command = None
+            spike = self._command_screen.decide(w_c, wrench)
+            inp.accept_command(t_c, w_c)
+            if spike:
+                inp.hold.wrench = None  # the command over [t_c, t) is unknown
+                self._outliers.append((t_c, "command"))
+            for t_p, p, twist in queued:
+                result = self._add_pose_accepted(t_p, p, twist)  # type: ignore[attr-defined]
+            if spike:
+                msg = f"outlier at t = {t_c:.6g} s (command spike): no row crosses its interval"
+                was_latest = result is self._latest
+                result = _merged(result, result, (t_c,), [msg])
+                if was_latest:
+                    self._latest = result
+        if self._command_screen.suspect(wrench):
+            self._held_command = (t, wrench, [])
+        else:
+            inp.accept_command(t, wrench)
+        return result
+
     @property
     def outliers(self) -> list[tuple[float, str]]:
-        """``(t, kind)`` of every sample found to be an outlier (kind ``"pose"``, ``"wrench"`` or
-        ``"pose+wrench"``), oldest first; their rows are held out (docs/outliers.md)."""
+        """``(t, kind)`` of every sample found to be an outlier, oldest first (kind ``"pose"``,
+        ``"wrench"``, ``"pose+wrench"``, or ``"command"``: a spike of an asynchronous command
+        stream); their rows are held out (docs/outliers.md)."""
         return list(self._outliers)
 
     @property

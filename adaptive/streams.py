@@ -231,6 +231,7 @@ class StreamMethods:
     _stencil: Any
     _screen: Any
     _held: Any
+    _held_command: Any
     _front: Any
     _solver: Any
     _changes: Any
@@ -287,6 +288,8 @@ class StreamMethods:
         if inp.last_command is not None and t == inp.last_command[0]:
             inp.repeated(t, wrench, inp.last_command[1], "command")
             return self._latest
+        if self._screen is not None:
+            return self._command_screened(t, wrench)
         inp.accept_command(t, wrench)
         return self._latest
 
@@ -319,6 +322,17 @@ class StreamMethods:
         notice = None
         if self._front.state == "pending":
             notice = self._smoothing_off(t, "asynchronous streams: poses as given")
+        if self._held_command is not None:  # a suspicious command: the poses after it wait for it
+            inp.t_pose = inp.t_event = t
+            self._held_command[2].append((t, p, twist))
+            result = self._latest
+        else:
+            result = self._add_pose_accepted(t, p, twist)
+        return result if notice is None else self._publish(result, notice)
+
+    def _add_pose_accepted(self, t: float, p: list[float], twist: list[float] | None) -> EstimateResult:
+        """A checked pose of an asynchronous stream into the screen or the stencil."""
+        inp = self._input
         inp.accept_pose(t, (p, twist))
         self._t_prev = t
         self._n_raw += 1
@@ -328,7 +342,7 @@ class StreamMethods:
         else:
             self._stencil.set_interval(*interval)
             result = self._ingest(t, p, None, twist, t)
-        return result if notice is None else self._publish(result, notice)
+        return result
 
     def _repeated(self, t: float, t_prev: float, sample: Any, last: Any, what: str) -> EstimateResult:
         """A sample at or before the previous stamp: backwards is a ValueError, a repeat is dropped."""
