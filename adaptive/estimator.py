@@ -66,7 +66,7 @@ from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, Consistent
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
-from adaptive.outliers import OUTLIER_MODES, CommandScreen, OutlierScreen, ScreenMethods
+from adaptive.outliers import OUTLIER_MODES, CommandScreen, OutlierScreen, ScreenMethods, hold_offsets
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
     DetectorStatistics,
@@ -390,7 +390,11 @@ class OnlineEstimator(StreamMethods, ScreenMethods):
         self._stencil.clear()
         self._front.clear()
         if replay:  # the replayed samples are the screened ones: hold out the outliers' rows again
-            self._changes.hold.pending.extend(t for t, _ in self._outliers)
+            pending = self._changes.hold.pending
+            for t_o, kind in self._outliers:
+                offsets = hold_offsets(self.method, kind)
+                if offsets is not None and kind != "command":
+                    pending.append((t_o, offsets))
         else:
             self._input.clear()
             if self._screen is not None:
@@ -474,7 +478,7 @@ class OnlineEstimator(StreamMethods, ScreenMethods):
         cm = self._changes
         hold = cm.hold
         if hold.pending:  # an outlier sample reaches the stencil (after any smoothing delay)
-            hold.index_pending(t, st.n, cm.span)
+            hold.index_pending(t, st.n)
         block = st.push(t, p, wrench, twist, messages)
         if block is None:
             if st.n == 1:

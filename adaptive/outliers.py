@@ -30,6 +30,7 @@ import numpy as np
 from scipy.stats import chi2
 
 __all__ = [
+    "HOLD_OFFSETS",
     "OUTLIER_MODES",
     "RELATIVE_FLOOR",
     "SPIKE_FACTOR",
@@ -38,6 +39,7 @@ __all__ = [
     "CommandScreen",
     "OutlierScreen",
     "cubic_extrapolation_weights",
+    "hold_offsets",
     "is_spike",
     "lagrange_weights",
 ]
@@ -100,10 +102,33 @@ def _norm2(v: list[float]) -> float:
     return math.fsum(x * x for x in v)
 
 
+#: Nodes whose blocks use sample k, as offsets ``(lo, hi)`` from k, per method and what is wrong
+#: with the sample: its pose enters the blocks whose pose stencil holds it (DQVI4 poses
+#: k−2 … k+2 of node k, DQVI k−1 … k+1; FD's rows use the twists, not the poses), its wrench the
+#: blocks whose node wrench weighs it (DQVI4 W_{k−2} … W_{k+1}, DQVI W_{k−1}, W_k, FD W_k;
+#: docs/richardson.md#richardson-rows, docs/dqvi.md#regressor-rows, docs/fd.md#fd-schemes).
+HOLD_OFFSETS: dict[str, dict[str, tuple[int, int] | None]] = {
+    "dqvi4": {"pose": (-2, 2), "wrench": (-1, 2)},
+    "dqvi": {"pose": (-1, 1), "wrench": (0, 1)},
+    "fd": {"pose": None, "wrench": (0, 0)},
+}
+
+
+def hold_offsets(method: str, kind: str) -> tuple[int, int] | None:
+    """The node offsets of :data:`HOLD_OFFSETS` for an outlier ``kind`` ("pose", "wrench" or
+    "pose+wrench": the union); None: no block uses the sample."""
+    spans = [HOLD_OFFSETS[method][k] for k in kind.split("+")]
+    spans = [s for s in spans if s is not None]
+    if not spans:
+        return None
+    return min(s[0] for s in spans), max(s[1] for s in spans)
+
+
 class BlockHoldOut:
     """Blocks not fitted, by node index of the stencil: nodes ``<= until`` (dropped after a change)
-    and the ranges ``[lo, hi]`` of outlier samples; ``pending`` holds outlier sample times not yet
-    given an index (the stencil lags the raw samples by the smoothing delay)."""
+    and the ranges ``[lo, hi]`` of outlier samples; ``pending`` holds outlier samples
+    ``(t, offsets)`` not yet given an index (the stencil lags the raw samples by the smoothing
+    delay)."""
 
     def __init__(self) -> None:
         self.clear()
@@ -111,26 +136,23 @@ class BlockHoldOut:
     def clear(self) -> None:
         self.until = -1
         self.ranges: deque[tuple[int, int]] = deque()
-        self.pending: deque[float] = deque()
+        self.pending: deque[tuple[float, tuple[int, int]]] = deque()
 
     def drop_until(self, node: int) -> None:
         """Nodes up to ``node`` are dropped (a change: their stencils may straddle it)."""
         if node > self.until:
             self.until = node
 
-    def hold_sample(self, index: int, span: tuple[int, int]) -> None:
-        """Hold out every block whose stencil touches sample ``index`` (``span = (a, b)``: the block
-        of node k uses the samples ``k − a … k + b + 1``)."""
-        a, b = span
-        self.ranges.append((index - b - 1, index + a))
+    def hold_sample(self, index: int, offsets: tuple[int, int]) -> None:
+        """Hold out the blocks of nodes ``index + lo … index + hi`` (those that use sample ``index``)."""
+        self.ranges.append((index + offsets[0], index + offsets[1]))
 
-    def index_pending(self, t: float, index: int, span: tuple[int, int]) -> None:
+    def index_pending(self, t: float, index: int) -> None:
         """The stencil takes the sample at time ``t`` as sample ``index``: hold out the blocks that
-        touch it if it is a pending outlier."""
+        use it if it is a pending outlier."""
         pending = self.pending
-        while pending and pending[0] <= t:
-            pending.popleft()
-            self.hold_sample(index, span)
+        while pending and pending[0][0] <= t:
+            self.hold_sample(index, pending.popleft()[1])
 
     def is_held(self, node: int) -> bool:
         """True if the block of ``node`` is held out by an outlier range (ranges passed are pruned)."""
@@ -276,9 +298,7 @@ class OutlierScreen:
         e_pos = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
         e_att = e[4] * e[4] + e[5] * e[5] + e[6] * e[6]
         skip, self.skip_next = self.skip_next, False
-        if not skip and (
-            _exceeds(self.pos, e_pos, c, b, 0, 3) or _exceeds(self.att, e_att, c, b, 3, 7)
-        ):
+        if not skip and (_exceeds(self.pos, e_pos, c, b, 0, 3) or _exceeds(self.att, e_att, c, b, 3, 7)):
             self.pending_e2 = (e_pos, e_att)  # enters the scales once decided (not if a glitch)
             return True
         self.pos.add(e_pos)
@@ -477,7 +497,9 @@ class ScreenMethods:
             if kind is not None:
                 found = (t_k,)
                 self._outliers.append((t_k, kind))
-                self._changes.hold.pending.append(t_k)
+                offsets = hold_offsets(self.method, kind)
+                if offsets is not None:
+                    self._changes.hold.pending.append((t_k, offsets))
                 what = _KINDS[kind]
                 messages.append(f"outlier at t = {t_k:.6g} s ({what}): its rows are held out")
                 p_k = p_k if pose is None else pose
