@@ -222,7 +222,6 @@ def _result_json(run: EstimationRun, log: RobotLog, warnings: list[str]) -> dict
         "estimate": _estimate_dict(run),
         "physically_consistent": bool(final.physically_consistent),
         "changes": [c.t_detected for c in run.changes],
-        "outliers": [float(t) for t, _ in getattr(run, "outliers", [])],
         "warnings": warnings,
         "status": final.status.value,
         "n_rows": final.n_rows,
@@ -230,6 +229,14 @@ def _result_json(run: EstimationRun, log: RobotLog, warnings: list[str]) -> dict
         "t0_ns": log.t0_ns,
         "gaps": [[float(a), float(b)] for a, b in _gaps(run, log)],
     }
+
+
+def _with_outliers(out: dict[str, Any], run: EstimationRun) -> dict[str, Any]:
+    """The additive key ``outliers`` (times [s] of the outlier samples), when there are any."""
+    outliers = getattr(run, "outliers", [])
+    if outliers:
+        out["outliers"] = [float(t) for t, _ in outliers]
+    return out
 
 
 def _gaps(run: EstimationRun, log: RobotLog) -> list[tuple[float, float]]:
@@ -359,7 +366,7 @@ def run_cli(argv: Sequence[str] | None) -> int:
             raise BadInput(f"--export {path}: cannot write ({exc.strerror or exc})") from None
     warnings = _log_warnings(log, run) + list(run.warnings)
     if args.json:
-        out = _result_json(run, log, warnings)
+        out = _with_outliers(_result_json(run, log, warnings), run)
         _check_finite_json(out)
         print(json.dumps(out, allow_nan=False))
     else:

@@ -296,7 +296,7 @@ def test_cli_json_outliers_key_and_warning_line(clean, tmp_path, capsys):
     path = tmp_path / "clean.csv"
     write_log_csv(path, t[:-1], P[:-1], W, None)
     assert main([str(path), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["outliers"] == []
+    assert "outliers" not in json.loads(capsys.readouterr().out)  # additive: only when there are any
 
 
 # ------------------------------------------------------------------------------ bad arguments
