@@ -256,11 +256,9 @@ class OutlierScreen:
                     pos.s2 = s2p + _ALPHA * (e_pos - s2p)
                     att.s2 = s2a + _ALPHA * (e_att - s2a)
                     wr.s2 = s2w + _ALPHA * (w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4 + w5 * w5 - s2w)
-                    self.n_uniform += 1
-                    times.append(t)
+                    times.append(t)  # (n_uniform stays >= 2: enough for the general path's test)
                     poses.append(p)
                     self.wrenches.append(wrench)
-                    self.pose_suspect = self.wrench_suspect = False
                     return False
         return self._observe(t, p, wrench)
 
@@ -355,6 +353,7 @@ class OutlierScreen:
             new_wrench = list(self.wrenches[-2])  # type: ignore[arg-type]
             self.wrenches[-1] = new_wrench
         self.skip_next = changed
+        self.pose_suspect = self.wrench_suspect = False
         kind = "pose+wrench" if glitch and spike else "pose" if glitch else "wrench" if spike else None
         return kind, predicted if glitch else None, new_wrench
 
