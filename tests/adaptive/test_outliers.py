@@ -135,8 +135,9 @@ def test_clean_logs_are_bit_identical_with_and_without_the_screen(clean):
 
 
 # ------------------------------------------------------------------------------ noisy logs
+@pytest.mark.parametrize("k", [100, 300])  # inside the auto rule's buffer (replayed), after it
 @pytest.mark.parametrize("kind", KINDS)
-def test_noisy_poses_through_smoothing(kind):
+def test_noisy_poses_through_smoothing(kind, k):
     """Paper noise plus 0.1 mm / 0.01 deg pose noise, smoothed (smooth="auto" picks a window): the
     glitch is found on the raw samples, no change is reported, and the estimate moves by at most
     what holding out its blocks can do: m held-out blocks of N move a least-squares estimate by
@@ -145,12 +146,12 @@ def test_noisy_poses_through_smoothing(kind):
     run = experiment(2, 30.0, position_noise_std=1e-4, attitude_noise_std=np.deg2rad(0.01))
     truth = InertialParameters.from_pi(run["params"][-1])
     t, P, W = run["t"], run["poses"], run["wrenches"]
-    k = 300
     _, ref = feed(t, P, W)
     P2, W2 = with_outlier(P, W, kind, k)
     est, _ = feed(t, P2, W2, detect_changes=True)
     assert est.smoothing_window is not None
     assert [o[0] for o in est.outliers] == [t[k]] and est.changes == []
+    assert est.n_outlier_blocks == (4 if kind == "force" else 5)  # once, also when replayed
     _, res_nd = feed(t, P2, W2)
     rel = ref[-1].relative_std
     se = np.array([rel["inertia"], rel["com_m"] / np.linalg.norm(truth.com_B), rel["mass"]])
