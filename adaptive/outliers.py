@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from adaptive.results import restamp, with_fields
+
 __all__ = [
     "HOLD_OFFSETS",
     "OUTLIER_MODES",
@@ -522,8 +524,6 @@ class ScreenMethods:
         self, t: float, p: list[float], wrench: Any, twist: Any, interval: Any, messages: Any = ()
     ) -> Any:
         """Hold back the suspicious sample just observed; the previous result, re-stamped."""
-        from adaptive.results import restamp
-
         self._held = (t, p, wrench, twist, interval)
         self._latest = restamp(self._latest, t, None, self._n_raw, messages)
         return self._latest
@@ -589,8 +589,6 @@ _KINDS = {"pose": "pose glitch", "wrench": "wrench spike", "pose+wrench": "pose 
 
 def _merged(result: Any, first: Any, found: tuple[float, ...], messages: list[str]) -> Any:
     """``result`` with the messages, the change and the outliers of the sample released before it."""
-    from adaptive.results import with_fields
-
     if not (messages or found or first.change is not None) or result is first:
         return result
     warnings = tuple(messages) if result.warnings == tuple(messages) else (*messages, *result.warnings)
