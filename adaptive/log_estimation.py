@@ -148,6 +148,8 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
                     est.add_command(t, commands[i])
                 else:
                     trace.append(est.add_pose(t, log.poses[i], None if twists is None else twists[i]))
+        if trace:  # a last sample the outlier screen still holds: released as it is
+            trace[-1] = est.flush()
     h = est.h if est.h is not None else log.h
     messages = _summarise_rejections(est.rejected_steps, h)
     messages += _summarise_gaps(est.gaps, est.n_gaps)

@@ -571,6 +571,17 @@ class ScreenMethods:
             inp.accept_command(t, wrench)
         return result
 
+    def flush(self) -> Any:
+        """End of a stream: release a sample the screen still holds back, as it is (no next sample
+        can decide it), and return the latest result."""
+        held, self._held = self._held, None
+        if held is not None:
+            t_k, p_k, w_k, tw_k, interval_k = held
+            if self._screen is not None:
+                self._screen.pose_suspect = self._screen.wrench_suspect = False
+            self._pipeline(t_k, p_k, w_k, tw_k, interval_k)
+        return self._latest
+
     @property
     def outliers(self) -> list[tuple[float, str]]:
         """``(t, kind)`` of every sample found to be an outlier, oldest first (kind ``"pose"``,

@@ -265,6 +265,19 @@ def test_command_steps_and_pulses_are_not_spikes():
         assert est.outliers == []
 
 
+def test_a_suspicious_last_sample_is_released_by_flush(clean):
+    """The last sample has no next one to decide it: ``flush`` (called by estimate_from_log)
+    releases it as it is, so the final estimate is the screen-off one."""
+    t, P, W = clean["t"], clean["poses"], clean["wrenches"]
+    P2, W2 = with_outlier(P, W, "position", len(W) - 1)
+    est, res = feed(t, P2, W2)
+    assert est.n_samples == len(W) and res[-1].n_rows < feed(t, P2, W2, outliers="off")[1][-1].n_rows
+    final = est.flush()
+    _, off = feed(t, P2, W2, outliers="off")
+    assert final.n_rows == off[-1].n_rows and np.array_equal(final.pi, off[-1].pi)
+    assert est.outliers == [] and est.flush() is final
+
+
 # ------------------------------------------------------------------------------ pieces and the CLI
 def test_screen_decisions_and_hold_out_ranges():
     """The pieces: Lagrange weights, the spike rule, and the hold-out ranges by stencil span."""
