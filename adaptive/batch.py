@@ -1,0 +1,392 @@
+"""The streaming estimate of many robots at once: DQVI4 rows, recursive QR and the LS solution for
+B robots in one set of numpy calls (docs/vector_env.md#batched-estimator).
+
+:class:`BatchEstimator` is what B :class:`~adaptive.estimator.OnlineEstimator` instances with
+``method="dqvi4"``, ``consistency="lazy"``, ``smooth="none"``, no change detection, no forgetting
+and uniformly stamped synchronous samples (``t_k = k h``) compute, with the same rules:
+
+* rows: the Richardson DQVI4 block ``[H̄ | T̄]`` (6 × 11) of node ``k = j − 2`` completed by sample j
+  (docs/richardson.md#richardson-rows), built from :func:`adaptive.regressors.dqvi_half_blocks`,
+  the one definition of the rows; a step whose rotation exceeds ``max_step_rotation_rad`` is
+  rejected and no block whose stencil touches it is formed (docs/dqvi.md#step-rejection);
+* fit: the recursive QR of the augmented factor ``[[R, z], [0, ρ]]`` (docs/estimation.md#recursive-qr),
+  one Householder QR of ``[R_aug; H̄ T̄]`` per robot with a new block, all in one stacked call;
+* estimate: after ``min_rows`` rows and the excitation test (rcond of the column-equilibrated R,
+  docs/estimation.md#excitation-test, sticky once passed), ``π = R⁻¹ z`` and the Cholesky test of
+  ``P(π) − εI``; before that the prior (or the last estimate from data);
+* consistency on read: :meth:`consistent_estimate` runs the same
+  :class:`~adaptive.sdp.ConsistentLeastSquares` path as ``OnlineEstimator.consistent_estimate``
+  (one solver per robot, so its warm starts follow the same history).
+
+Every robot has its own sample count: robots are restarted individually (:meth:`reset`), as the
+sub-environments of a vector env are.  Samples are given for all robots at every call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
+
+from adaptive.inertia import CONSISTENCY_EPS
+from adaptive.recursive import QRState, RecursiveQR
+from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
+from adaptive.results import Status
+from adaptive.sdp import ConsistentLeastSquares
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+__all__ = ["STATUS_CODES", "BatchEstimator", "batch_is_pd_pseudo_inertia", "batch_relative_pose_z"]
+
+#: Status of each robot's latest estimate, by code: ``STATUS_CODES[code]``.
+STATUS_CODES: tuple[Status, ...] = (
+    Status.WARMING_UP,
+    Status.INSUFFICIENT_EXCITATION,
+    Status.CONVERGED,
+    Status.REJECTED_STEP,
+)
+_WARMING_UP, _INSUFFICIENT, _CONVERGED, _REJECTED = range(4)
+#: Node-wrench weights of the DQVI4 rule on the wrenches ``W_{k−2} … W_{k+1}``.
+_DQVI4_WRENCH_WEIGHTS = np.array([-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 24.0])
+_dtrcon = lapack.dtrcon
+
+
+def batch_relative_pose_z(pose_a: FloatArray, pose_b: FloatArray) -> FloatArray:
+    """``z = [c, s, Φ, Ψ]`` (n, 8) of ``f = p_a* ⊗ p_b`` for poses (n, 7) ``[p_I, q_IB]`` with unit
+    quaternions (sign with ``c ≥ 0``; docs/dqvi.md#relative-pose): the stencil's scalar formulas on
+    columns."""
+    lax, lay, laz, aw, ax, ay, az = pose_a.T
+    lbx, lby, lbz, bw, bx, by, bz = pose_b.T
+    c = aw * bw + ax * bx + ay * by + az * bz
+    fx = aw * bx - ax * bw - ay * bz + az * by
+    fy = aw * by + ax * bz - ay * bw - az * bx
+    fz = aw * bz - ax * by + ay * bx - az * bw
+    sign = np.where(c < 0.0, -1.0, 1.0)
+    c, fx, fy, fz = c * sign, fx * sign, fy * sign, fz * sign
+    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
+    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
+    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
+    tx = dx - 2.0 * aw * cx + 2.0 * ccx
+    ty = dy - 2.0 * aw * cy + 2.0 * ccy
+    tz = dz - 2.0 * aw * cz + 2.0 * ccz
+    out = np.empty((len(c), 8))
+    out[:, 0] = c
+    out[:, 1] = -0.5 * (fx * tx + fy * ty + fz * tz)
+    out[:, 2] = fx
+    out[:, 3] = fy
+    out[:, 4] = fz
+    out[:, 5] = 0.5 * (c * tx - (fy * tz - fz * ty))
+    out[:, 6] = 0.5 * (c * ty - (fz * tx - fx * tz))
+    out[:, 7] = 0.5 * (c * tz - (fx * ty - fy * tx))
+    return out
+
+
+def batch_is_pd_pseudo_inertia(pi: FloatArray, eps: float = 0.0) -> BoolArray:
+    """:func:`adaptive.inertia.is_pd_pseudo_inertia` for the rows of ``pi`` (n, 10): the same 4×4
+    Cholesky written out on columns (NaN gives False)."""
+    jxx, jyy, jzz, jxy, jxz, jyz, hx, hy, hz, m = pi.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half_trace = 0.5 * (jxx + jyy + jzz)
+        d0 = half_trace - jxx - eps
+        ok = d0 > 0.0
+        l00 = np.sqrt(np.where(ok, d0, 1.0))
+        l10, l20, l30 = -jxy / l00, -jxz / l00, hx / l00
+        d1 = half_trace - jyy - eps - l10 * l10
+        ok &= d1 > 0.0
+        l11 = np.sqrt(np.where(ok, d1, 1.0))
+        l21 = (-jyz - l20 * l10) / l11
+        l31 = (hy - l30 * l10) / l11
+        d2 = half_trace - jzz - eps - l20 * l20 - l21 * l21
+        ok &= d2 > 0.0
+        l32 = (hz - l30 * l20 - l31 * l21) / np.sqrt(np.where(ok, d2, 1.0))
+        ok &= m - eps - l30 * l30 - l31 * l31 - l32 * l32 > 0.0
+    return ok
+
+
+def _solve_equilibrated(R: FloatArray, z: FloatArray, d: FloatArray) -> FloatArray:
+    """``π = D⁻¹ (R D⁻¹)⁻¹ z`` per robot (R (k, 10, 10) upper triangular, d its column norms);
+    NaN rows where R D⁻¹ is singular."""
+    Rs = R / d[:, None, :]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        try:
+            return np.linalg.solve(Rs, z[:, :, None])[:, :, 0] / d
+        except np.linalg.LinAlgError:  # some factor is exactly singular: robot by robot
+            out = np.full(z.shape, np.nan)
+            for i in range(len(z)):
+                y, info = lapack.dtrtrs(Rs[i], z[i], 0, 0)
+                if info == 0:
+                    out[i] = y / d[i]
+            return out
+
+
+class BatchEstimator:
+    """DQVI4 rows, recursive QR and lazy-consistency LS estimates of ``n`` robots at once.
+
+    Arguments:
+        n: number of robots B.
+        h: the sample step [s] (every sample is one step after the previous one of its robot).
+        min_rows, excitation_rcond, eps, max_step_rotation_rad: as
+            :class:`~adaptive.estimator.OnlineEstimator` (defaults 30, 1e-6, 1e-6, 0.35 rad).
+
+    Per robot (arrays over robots): :attr:`pi` (n, 10) the latest estimate (the prior or the last
+    estimate from data while the data do not determine π), :attr:`from_data`, :attr:`ls_consistent`
+    (the Cholesky test of ``P(π) − εI``), :attr:`status` (codes of :data:`STATUS_CODES`),
+    :attr:`n_samples`, :attr:`n_rows`.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        h: float,
+        *,
+        min_rows: int = 30,
+        excitation_rcond: float = 1e-6,
+        eps: float = CONSISTENCY_EPS,
+        max_step_rotation_rad: float = DEFAULT_MAX_STEP_ANGLE,
+    ) -> None:
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"n: expected a positive number of robots, got {n!r}")
+        h = float(h)
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"h: expected a positive sample period in seconds, got {h!r}")
+        if isinstance(min_rows, bool) or not isinstance(min_rows, int | np.integer) or min_rows < 10:
+            raise ValueError(f"min_rows: expected an integer >= 10, got {min_rows!r}")
+        rc = float(excitation_rcond)
+        if not 0.0 <= rc < 1.0:
+            raise ValueError(f"excitation_rcond: expected a value in [0, 1), got {rc!r}")
+        eps = float(eps)
+        if not (eps >= 0.0 and math.isfinite(eps)):
+            raise ValueError(f"eps: expected a non-negative margin, got {eps!r}")
+        rot = float(max_step_rotation_rad)
+        if not 0.0 < rot <= math.pi / 2:
+            raise ValueError(f"max_step_rotation_rad: expected a value in (0, pi/2], got {rot!r}")
+        self.n, self.h = int(n), h
+        self.min_rows, self.excitation_rcond, self.eps, self.max_step_rotation_rad = (
+            int(min_rows),
+            rc,
+            eps,
+            rot,
+        )
+        self._a = 8.0 / (3.0 * h * h)  # weight of the h rows
+        self._b = 1.0 / (6.0 * h * h)  # weight of the 2h rows
+        B = self.n
+        self.pi = np.zeros((B, 10))
+        self.prior_pi = np.zeros((B, 10))
+        self.last_good = np.zeros((B, 10))
+        self.has_last_good = np.zeros(B, dtype=bool)
+        self.from_data = np.zeros(B, dtype=bool)
+        self.ls_consistent = np.zeros(B, dtype=bool)
+        self.status = np.zeros(B, dtype=np.int8)
+        self.n_samples = np.zeros(B, dtype=np.int64)
+        self.n_rows = np.zeros(B, dtype=np.int64)
+        self.excited = np.zeros(B, dtype=bool)
+        self.r_aug = np.zeros((B, 11, 11))
+        # the last three poses (oldest first), the last wrench, the last four step flags (oldest
+        # first), and per sample j the halves U, V of f_{j−1} and g_{j−2} of the last four samples
+        self._poses = np.zeros((B, 3, 7))
+        self._w_prev = np.zeros((B, 6))
+        self._wrenches = np.zeros((B, 4, 6))
+        self._step_ok = np.zeros((B, 4), dtype=bool)
+        self._U_f = np.zeros((B, 4, 6, 10))
+        self._V_f = np.zeros((B, 4, 6, 10))
+        self._U_g = np.zeros((B, 4, 6, 10))
+        self._V_g = np.zeros((B, 4, 6, 10))
+        self._solvers: list[ConsistentLeastSquares | None] = [None] * B
+        self._lazy: list[tuple[int, FloatArray | None] | None] = [None] * B
+
+    # ------------------------------------------------------------------ state
+    def reset(self, index: ArrayLike, prior_pi: ArrayLike) -> None:
+        """Restart the robots ``index`` (indices or a bool mask) with the priors ``prior_pi``
+        (k, 10) or (10,) (physically consistent π vectors): a new stream, no rows, the prior."""
+        idx = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index, dtype=np.intp)
+        prior = np.broadcast_to(np.asarray(prior_pi, dtype=float), (len(idx), 10))
+        if not np.all(np.isfinite(prior)) or not np.all(batch_is_pd_pseudo_inertia(prior, self.eps)):
+            raise ValueError("prior_pi: expected physically consistent, finite pi 10-vectors")
+        self.prior_pi[idx] = prior
+        self.pi[idx] = prior
+        self.has_last_good[idx] = False
+        self.from_data[idx] = False
+        self.ls_consistent[idx] = False
+        self.status[idx] = _WARMING_UP
+        self.n_samples[idx] = 0
+        self.n_rows[idx] = 0
+        self.excited[idx] = False
+        self.r_aug[idx] = 0.0
+        self._step_ok[idx] = False
+        for i in idx.tolist():
+            self._solvers[i] = None
+            self._lazy[i] = None
+
+    # ------------------------------------------------------------------ update
+    def update(self, poses: ArrayLike, wrenches: ArrayLike) -> BoolArray:
+        """Add one synchronous sample per robot: ``poses`` (n, 7) ``[p_I, q_IB]`` and the commanded
+        wrenches ``[τ_B; F_B]`` (n, 6) held until the next sample.  Returns the robots whose
+        estimate is a new fit from data (CONVERGED this sample).  ValueError (state unchanged) for a
+        bad shape, a non-finite value or a quaternion norm off 1 by more than 1e-6."""
+        P = np.array(poses, dtype=float)
+        W = np.asarray(wrenches, dtype=float)
+        B = self.n
+        if P.shape != (B, 7) or W.shape != (B, 6):
+            raise ValueError(
+                f"poses, wrenches: expected shapes ({B}, 7) and ({B}, 6), got {P.shape}, {W.shape}"
+            )
+        if not (np.isfinite(P).all() and np.isfinite(W).all()):
+            raise ValueError("poses, wrenches: expected finite values")
+        qn = np.sqrt(np.einsum("ij,ij->i", P[:, 3:], P[:, 3:]))
+        if np.any(np.abs(qn - 1.0) > 1e-6):
+            raise ValueError(
+                f"poses: quaternion norm off 1 in rows {np.flatnonzero(np.abs(qn - 1.0) > 1e-6)}"
+            )
+        P[:, 3:] /= qn[:, None]
+        j = self.n_samples.copy()  # this sample's index per robot
+        self.n_samples += 1
+        # shift the histories by one sample (oldest dropped)
+        self._poses[:, :2] = self._poses[:, 1:]
+        self._poses[:, 2] = P
+        self._wrenches[:, :3] = self._wrenches[:, 1:]
+        self._wrenches[:, 3] = self._w_prev  # W_{j−1}
+        self._w_prev = W.copy()
+        for arr in (self._U_f, self._V_f, self._U_g, self._V_g):
+            arr[:, :3] = arr[:, 1:]
+        self._step_ok[:, :3] = self._step_ok[:, 1:]
+        # relative poses f_{j−1} (one step) and g_{j−2} (two steps) of every robot in one call
+        z = batch_relative_pose_z(
+            np.concatenate([self._poses[:, 1], self._poses[:, 0]]), np.concatenate([P, P])
+        )
+        Uz, Vz = dqvi_half_blocks(z[:, 2:5], z[:, 5:8], z[:, 0], z[:, 1])
+        self._U_f[:, 3], self._V_f[:, 3] = Uz[:B], Vz[:B]
+        self._U_g[:, 3], self._V_g[:, 3] = Uz[B:], Vz[B:]
+        zf = z[:B]
+        angle = 2.0 * np.arctan2(np.sqrt(zf[:, 2] ** 2 + zf[:, 3] ** 2 + zf[:, 4] ** 2), zf[:, 0])
+        ok = (angle <= self.max_step_rotation_rad) & (j >= 1)
+        self._step_ok[:, 3] = ok
+        first = j == 0
+        has_block = (j >= 4) & self._step_ok.all(axis=1)
+        no_block = ~has_block & ~first
+        # no block: the previous estimate (REJECTED_STEP when a stencil was broken by a rejection)
+        missed = no_block & (~ok | (j >= 4))
+        self.status[missed] = _REJECTED
+        self.status[first] = _WARMING_UP
+        new = np.zeros(B, dtype=bool)
+        if has_block.any():
+            new = self._fit(np.flatnonzero(has_block), j)
+        return new
+
+    def _blocks(self, idx: NDArray[np.intp]) -> FloatArray:
+        """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx``."""
+        a, b = self._a, self._b
+        H = a * (self._U_f[idx, 2] - self._V_f[idx, 1]) - b * (self._U_g[idx, 3] - self._V_g[idx, 1])
+        T = np.einsum("s,ksi->ki", _DQVI4_WRENCH_WEIGHTS, self._wrenches[idx])
+        out = np.empty((len(idx), 6, 11))
+        out[:, :, :10] = H
+        out[:, :, 10] = T
+        return out
+
+    def _fit(self, idx: NDArray[np.intp], j: NDArray[np.int64]) -> BoolArray:
+        blocks = self._blocks(idx)
+        stack = np.concatenate([self.r_aug[idx], blocks], axis=1)  # (k, 17, 11)
+        if not np.isfinite(np.einsum("kij,kij->k", blocks, blocks)).all():
+            raise ValueError("poses, wrenches: regressor blocks overflowed (check the units)")
+        R_new = np.linalg.qr(stack, mode="r")
+        self.r_aug[idx] = np.triu(R_new)
+        self.n_rows[idx] += 6
+        B = self.n
+        new = np.zeros(B, dtype=bool)
+        ready = idx[self.n_rows[idx] >= self.min_rows]
+        warming = idx[self.n_rows[idx] < self.min_rows]
+        self._fallback(warming, _WARMING_UP)
+        if len(ready) == 0:
+            return new
+        R = self.r_aug[ready, :10, :10]
+        zvec = self.r_aug[ready, :10, 10]
+        d = np.sqrt(np.einsum("kij,kij->kj", R, R))  # column norms
+        sticky = self.excited[ready]
+        # the excitation test until it first passes (sticky without forgetting): column-equilibrated
+        # R (units-independent), LAPACK's rcond estimate, as ConsistentSolve.solve
+        good = sticky | (d.min(axis=1) > 1e-150 * d.max(axis=1))
+        unexcited = np.zeros(len(ready), dtype=bool)
+        for pos in np.flatnonzero(~sticky & good).tolist():
+            Rs = R[pos] / d[pos]  # C order: Rs.T is the Fortran-ordered lower factor
+            rcond, info = _dtrcon(Rs.T, "I", "L", "N")
+            rcond = float(rcond) if info == 0 else 0.0
+            if rcond < self.excitation_rcond or rcond == 0.0:
+                unexcited[pos] = True
+        good &= ~unexcited
+        pi = np.full((len(ready), 10), np.nan)
+        sel = np.flatnonzero(good)
+        if len(sel):
+            pi[sel] = _solve_equilibrated(R[sel], zvec[sel], d[sel])
+        good &= np.isfinite(pi).all(axis=1)
+        self.excited[ready[unexcited]] = False
+        self._fallback(ready[~good], _INSUFFICIENT)
+        ok_idx = ready[good]
+        pi = pi[good]
+        self.excited[ok_idx] = True
+        self.pi[ok_idx] = pi
+        self.from_data[ok_idx] = True
+        self.ls_consistent[ok_idx] = batch_is_pd_pseudo_inertia(pi, self.eps)
+        self.status[ok_idx] = _CONVERGED
+        nz = pi[:, 9] != 0.0
+        self.last_good[ok_idx[nz]] = pi[nz]
+        self.has_last_good[ok_idx[nz]] = True
+        new[ok_idx] = True
+        return new
+
+    def _fallback(self, idx: NDArray[np.intp], code: int) -> None:
+        """The robots ``idx`` report the last estimate from data (else the prior), not from data."""
+        if len(idx) == 0:
+            return
+        self.pi[idx] = np.where(self.has_last_good[idx, None], self.last_good[idx], self.prior_pi[idx])
+        self.from_data[idx] = False
+        self.ls_consistent[idx] = False
+        self.status[idx] = code
+
+    # ------------------------------------------------------------------ reading
+    def factors(self, i: int) -> tuple[FloatArray, FloatArray]:
+        """Copies of robot i's ``(R, z)``: its fit's cost is ``‖Rπ − z‖² + rss``."""
+        return self.r_aug[i, :10, :10].copy(), self.r_aug[i, :10, 10].copy()
+
+    def information_singular_values(
+        self, scale: ArrayLike | None = None, index: ArrayLike | None = None
+    ) -> FloatArray:
+        """Singular values (k, 10), descending, of ``R S`` per robot (``S = diag(scale)``, scale
+        (10,) or (k, 10)) for the robots ``index`` (default all): their squares are the
+        eigenvalues of the scaled information matrix ``S RᵀR S`` (docs/information.md#fisher-information)."""
+        idx = np.arange(self.n) if index is None else np.asarray(index)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        R = self.r_aug[idx, :10, :10]
+        if scale is not None:
+            s = np.asarray(scale, dtype=float)
+            if s.shape not in ((10,), (len(idx), 10)) or not np.all(np.isfinite(s)):
+                raise ValueError(f"scale: expected 10 finite column scales per robot, got shape {s.shape}")
+            R = R * (s[:, None, :] if s.ndim == 2 else s)
+        return np.linalg.svd(R, compute_uv=False)
+
+    def consistent_estimate(self, i: int, prior: ArrayLike) -> FloatArray | None:
+        """Robot i's physically consistent estimate of the current fit: the latest estimate if it
+        passes the Cholesky test, else the pseudo-inertia SDP on its (R, z)
+        (docs/consistency.md#the-sdp) with ``prior`` as the pull in unexcited directions; None
+        without an estimate from data or when the solve fails (the caller keeps its last one).
+        Cached until the robot's next fit."""
+        if not self.from_data[i]:
+            return None
+        if self.ls_consistent[i]:
+            return self.pi[i]
+        version = int(self.n_samples[i])  # (a new sample: a new latest result, as the estimator's cache)
+        cached = self._lazy[i]
+        if cached is not None and cached[0] == version:
+            return cached[1]
+        solver = self._solvers[i]
+        if solver is None:
+            solver = self._solvers[i] = ConsistentLeastSquares(self.eps)
+        qr = RecursiveQR(10)
+        r_aug = np.asfortranarray(self.r_aug[i])
+        qr.restore(QRState(r_aug, int(self.n_rows[i]), float(self.n_rows[i])))
+        res = solver.solve_recursive(qr, prior=np.asarray(prior, dtype=float))
+        out = res.pi if res.ok else None
+        self._lazy[i] = (version, out)
+        return out
