@@ -31,4 +31,9 @@ if DOCKING_ID not in registry:
 
 if EXCITATION_ID not in registry:
     # No max_episode_steps: the env truncates itself after its ``duration`` (default 20 s).
-    register(id=EXCITATION_ID, entry_point="freeflyer_env.envs.excitation:FreeFlyerExcitationEnv")
+    # ``gymnasium.make_vec`` gives the native vector env (batched simulation and estimation).
+    register(
+        id=EXCITATION_ID,
+        entry_point="freeflyer_env.envs.excitation:FreeFlyerExcitationEnv",
+        vector_entry_point="freeflyer_env.envs.excitation_vector:FreeFlyerExcitationVectorEnv",
+    )

@@ -445,8 +445,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
 
     def _init_episode_estimator(self) -> None:
         nom = self._nominal
+        # Exact pose sensors: the poses are used as given (smoothing exact poses only adds bias, and
+        # the auto rule can mistake process disturbance for pose noise); else the auto rule decides.
+        smooth = "auto" if self.sensor_noise.pose_enabled else "none"
         self._estimator = OnlineEstimator(
-            self.estimator_method, self.control_dt, prior=nom, consistency="lazy"
+            self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
         )
         self._prior_pi = nom.pi
         self._estimate_pi = self._prior_pi  # the env's current (always consistent) estimate

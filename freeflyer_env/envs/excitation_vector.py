@@ -1,0 +1,411 @@
+"""The native vectorized ``FreeFlyerExcitation-v0``: B robots simulated and estimated together.
+
+``gymnasium.make_vec("FreeFlyerExcitation-v0", num_envs=B, **kwargs)`` (the env's
+``vector_entry_point``) or :class:`FreeFlyerExcitationVectorEnv` directly gives a Gymnasium
+:class:`~gymnasium.vector.VectorEnv` whose sub-env i runs the episodes that
+``FreeFlyerExcitation-v0`` with the same kwargs runs for the same seed and actions
+(docs/vector_env.md#equivalence): the same robot draws, start states and noise (each sub-env keeps
+the single env's random generator and draw order), the simulator's batched integrator
+(:func:`freeflyer_env.dynamics.integrate_interval_batch`) and the batched estimator
+(:class:`adaptive.batch.BatchEstimator`: the same DQVI4 rows and recursive QR as the single env's
+:class:`~adaptive.estimator.OnlineEstimator`).
+
+Autoreset is Gymnasium's same-step mode (``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``):
+when a sub-env's episode ends, the step returns the first observation of its next episode, and
+``infos["final_obs"]`` / ``infos["final_info"]`` (with their ``_final_obs`` / ``_final_info``
+masks) hold the last observation and info of the episode that ended.  ``infos`` holds, for every
+sub-env, the reward terms, ``"error"`` (e), ``"error_inertia"``, ``"error_com"``, ``"error_mass"``,
+``"estimate_pi"`` (B, 10), ``"outside_workspace"``, ``"over_speed"``, ``"time"`` and
+``"elapsed_steps"`` (each with its all-true ``_key`` mask, Gymnasium's convention).
+
+Supported configuration (else ValueError naming the argument): exact pose sensors (the default;
+with pose noise the single env's estimator smooths, which the batched one does not), no payload
+events, ``estimator_method="dqvi4"``, no rendering.  Everything else is the single env's
+(validated by it).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike, NDArray
+
+from adaptive.batch import BatchEstimator
+from freeflyer_env.dynamics import BatchRigidBodyModel, integrate_interval_batch
+from freeflyer_env.envs.excitation import EXCITATION_REWARD_TERMS, OBS_POSE, FreeFlyerExcitationEnv
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+__all__ = [
+    "FreeFlyerExcitationVectorEnv",
+    "batch_estimate_features",
+    "batch_excitation_penalties",
+    "batch_log_errors",
+    "batch_normalised_errors",
+]
+
+_OBS_TWIST = slice(7, 13)
+
+
+# ============================================================================ pure batched functions
+def batch_normalised_errors(pi_est: FloatArray, pi_true: FloatArray, com_floor_m: float = 0.05) -> FloatArray:
+    """:func:`~freeflyer_env.envs.excitation.normalised_errors` of the rows of ``pi_est`` against
+    ``pi_true`` (both (n, 10)): (n, 3) ``[inertia, com, mass]``; a non-positive estimated mass
+    gives an infinite CoM error."""
+    de = pi_est[:, :6] - pi_true[:, :6]
+    inertia = np.sqrt(np.einsum("ij,ij->i", de, de) / np.einsum("ij,ij->i", pi_true[:, :6], pi_true[:, :6]))
+    m_est, m_true = pi_est[:, 9], pi_true[:, 9]
+    mass = np.abs(m_est - m_true) / np.abs(m_true)
+    rt = pi_true[:, 6:9] / m_true[:, None]
+    positive = m_est > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        re = pi_est[:, 6:9] / np.where(positive, m_est, 1.0)[:, None]
+    dr = re - rt
+    com = np.sqrt(np.einsum("ij,ij->i", dr, dr)) / np.maximum(
+        np.sqrt(np.einsum("ij,ij->i", rt, rt)), com_floor_m
+    )
+    com = np.where(positive, com, np.inf)
+    return np.stack([inertia, com, mass], axis=1)
+
+
+def batch_log_errors(errors: FloatArray, floor: float, ceiling: float) -> FloatArray:
+    """``log10(clip(e, floor, ceiling))`` of the mean ``e`` of each row of ``errors`` (n, 3); a NaN
+    mean counts as the ceiling (the single env's rule)."""
+    e = (errors[:, 0] + errors[:, 1] + errors[:, 2]) / 3.0
+    return np.where(np.isnan(e), math.log10(ceiling), np.log10(np.clip(e, floor, ceiling)))
+
+
+def batch_estimate_features(
+    pi: FloatArray, prior_pi: FloatArray, inertia_norm: FloatArray, from_data: BoolArray
+) -> FloatArray:
+    """:func:`~freeflyer_env.envs.excitation.estimate_features` of the rows (n, 11)."""
+    out = np.empty((len(pi), 11))
+    out[:, 0] = np.log(pi[:, 9] / prior_pi[:, 9])
+    out[:, 1:4] = (pi[:, 6:9] / pi[:, 9:10] - prior_pi[:, 6:9] / prior_pi[:, 9:10]) / 0.1
+    out[:, 4:10] = (pi[:, :6] - prior_pi[:, :6]) / inertia_norm[:, None]
+    np.clip(out[:, :10], -10.0, 10.0, out=out[:, :10])
+    out[:, 10] = from_data
+    return out
+
+
+def batch_excitation_penalties(
+    offset_I: FloatArray,
+    omega_norm: FloatArray,
+    speed: FloatArray,
+    *,
+    half_width: float,
+    margin: float,
+    workspace_weight: float,
+    max_angular_speed: float,
+    max_linear_speed: float,
+    speed_weight: float,
+) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray]:
+    """:func:`freeflyer_env.tasks.excitation_penalties` for n robots: ``(workspace (n,), speed (n,),
+    outside (n,), over_speed (n,))``."""
+    out = np.maximum(np.abs(offset_I) - half_width, 0.0)
+    d_out = np.sqrt(np.einsum("ij,ij->i", out, out))
+    over_w = np.maximum(0.0, omega_norm - max_angular_speed) / max_angular_speed
+    over_v = np.maximum(0.0, speed - max_linear_speed) / max_linear_speed
+    workspace = -workspace_weight * np.minimum(1.0, d_out / margin)
+    speed_pen = -speed_weight * (np.minimum(1.0, over_w) + np.minimum(1.0, over_v))
+    return workspace, speed_pen, d_out > 0.0, (over_w > 0.0) | (over_v > 0.0)
+
+
+# ============================================================================ the vector env
+class FreeFlyerExcitationVectorEnv(VectorEnv):
+    """``num_envs`` copies of ``FreeFlyerExcitation-v0`` stepped together (see the module docstring).
+
+    Arguments: ``num_envs`` (B ≥ 1) and the keyword arguments of ``FreeFlyerExcitation-v0``.
+    ``reset(seed=s)`` seeds sub-env i with ``s + i`` (a list gives one seed per sub-env), as
+    Gymnasium's ``SyncVectorEnv``; ``reset(options=...)`` passes the options to every sub-env.
+    The sub-envs (:attr:`envs`) are the single envs that draw each episode's robot, start state and
+    noise; the vector env never steps them.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 16, **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
+        kwargs.pop("max_episode_steps", None)  # (make_vec passes the spec's; the env truncates itself)
+        if kwargs.get("render_mode") is not None:
+            raise ValueError(
+                "render_mode: the native vector env does not render; use vectorization_mode='sync'"
+            )
+        for name in ("position_noise_std", "attitude_noise_std"):
+            if float(kwargs.get(name, 0.0)) != 0.0:
+                raise ValueError(
+                    f"{name}: the native vector env needs exact pose sensors (its estimator does not "
+                    "smooth); use gymnasium.make_vec(..., vectorization_mode='sync') for noisy poses"
+                )
+        if kwargs.get("payloads") is not None:
+            raise ValueError(
+                "payloads: the native vector env has no payload events; use vectorization_mode='sync'"
+            )
+        if kwargs.get("estimator_method", "dqvi4") != "dqvi4":
+            raise ValueError("estimator_method: the native vector env supports 'dqvi4' only")
+        self.num_envs = int(num_envs)
+        self.envs = [FreeFlyerExcitationEnv(**kwargs) for _ in range(self.num_envs)]
+        env0 = self.envs[0]
+        self.single_observation_space = env0.observation_space
+        self.single_action_space = env0.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.metadata = {**type(self).metadata, "render_fps": env0.metadata["render_fps"]}
+        self.render_mode = None
+        self.closed = False
+        B = self.num_envs
+        self.dt = env0.control_dt
+        self.episode_steps = env0.episode_steps
+        self._action_scale = env0._action_scale
+        self._limits = env0.actuators.limits
+        self._noise_std = env0.actuators.noise_std
+        self._dist_std = env0.disturbance.std
+        self._actuation_noisy = env0._actuation_noisy
+        self._disturbed = env0._disturbed
+        self._twist_noisy = env0.sensor_noise.twist_enabled
+        self._estimator = BatchEstimator(B, self.dt)
+        self._states = np.zeros((B, 13))
+        self._models: list[Any] = [None] * B
+        self._batch_model: BatchRigidBodyModel | None = None
+        self._steps = np.zeros(B, dtype=np.int64)
+        self._reference = np.zeros((B, 7))
+        self._obs = np.zeros((B, env0.observation_space.shape[0]))
+        self._last_pose = np.zeros((B, 7))
+        self._truth = np.zeros((B, 10))
+        self._prior = np.zeros((B, 10))
+        self._estimate = np.zeros((B, 10))
+        self._from_data = np.zeros(B, dtype=bool)
+        self._errors = np.zeros((B, 3))
+        self._log_error = np.zeros(B)
+        self._eig_scale = np.zeros((B, 10))
+        self._inertia_norm = np.ones(B)
+        self._eig = np.zeros((B, 10))
+        self._est = np.zeros((B, 11))
+        self._outside = np.zeros(B, dtype=bool)
+        self._over_speed = np.zeros(B, dtype=bool)
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[FloatArray, dict[str, Any]]:
+        B = self.num_envs
+        if seed is None or isinstance(seed, int | np.integer):
+            seeds = [None if seed is None else int(seed) + i for i in range(B)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != B:
+                raise ValueError(f"seed: expected an int, None or {B} seeds, got {len(seeds)}")
+        infos: dict[str, Any] = {}
+        for i in range(B):
+            info_i = self._reset_one(i, seeds[i], options)
+            infos = self._add_info(infos, info_i, i)
+        self._rebuild_models()
+        self._needs_reset = False
+        return self._obs.copy(), infos
+
+    def _reset_one(self, i: int, seed: int | None, options: dict[str, Any] | None) -> dict[str, Any]:
+        """Reset sub-env i through the single env (its draws), and copy its episode into the batch."""
+        env = self.envs[i]
+        if options is not None and options.get("payloads") is not None:
+            raise ValueError("options['payloads']: the native vector env has no payload events")
+        obs, info = env.reset(seed=seed, options=options)
+        self._states[i] = env._state
+        self._models[i] = env._model
+        self._steps[i] = 0
+        self._reference[i] = env._reference
+        self._obs[i] = obs
+        self._last_pose[i] = obs[OBS_POSE]
+        self._truth[i] = env._truth_pi
+        self._prior[i] = env._prior_pi
+        self._estimate[i] = env._prior_pi
+        self._from_data[i] = False
+        self._errors[i] = env._errors
+        self._log_error[i] = env._log_error
+        self._eig_scale[i] = env._eig_scale
+        self._inertia_norm[i] = env._inertia_norm
+        self._eig[i] = 0.0
+        self._est[i] = 0.0
+        self._outside[i] = self._over_speed[i] = False
+        self._estimator.reset([i], env._prior_pi)
+        return info
+
+    def _rebuild_models(self) -> None:
+        self._batch_model = BatchRigidBodyModel(self._models)
+
+    def step(self, actions: ArrayLike) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError("step: call reset() before the first step of the vector env")
+        B = self.num_envs
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (B, 6):
+            raise ValueError(
+                f"actions: expected shape ({B}, 6) (normalised wrenches [tau; F]), got {a.shape}"
+            )
+        if not np.isfinite(a).all():
+            raise ValueError(f"actions: non-finite values in rows {np.flatnonzero(~np.isfinite(a).all(1))}")
+        a = np.clip(a, -1.0, 1.0)
+        wrench_cmd = a * self._action_scale
+        wrench, dist = self._actuate(wrench_cmd)
+        self._states = integrate_interval_batch(self._states, self._batch_model, wrench, self.dt, dist)
+        self._steps += 1
+        steps = self._steps
+        s = self._states
+        obs = self._obs
+        obs[:, 0:3] = s[:, 4:7]
+        obs[:, 3:7] = s[:, 0:4]
+        obs[:, 7:13] = s[:, 7:13]
+        if self._twist_noisy:
+            self._measure_twists(obs)
+        est = self._estimator
+        est.update(self._last_pose, wrench_cmd)
+        self._last_pose[:] = obs[:, OBS_POSE]
+        env0 = self.envs[0]
+        p = s[:, 4:7] - self._reference[:, :3]
+        w2 = np.einsum("ij,ij->i", s[:, 7:10], s[:, 7:10])
+        terminated = (np.einsum("ij,ij->i", p, p) > env0._max_pos_sq) | (w2 > env0._max_omega_sq)
+        last = terminated | (steps >= self.episode_steps)
+        r_est = self._refresh_estimates(last)
+        self._update_summary()
+        obs[:, 13] = np.maximum(0.0, 1.0 - steps / self.episode_steps)
+        obs[:, 14:24] = self._eig
+        obs[:, 24:35] = self._est
+        ws, sp, self._outside, self._over_speed = batch_excitation_penalties(
+            p,
+            np.sqrt(w2),
+            np.sqrt(np.einsum("ij,ij->i", s[:, 10:13], s[:, 10:13])),
+            half_width=env0.workspace_half_width,
+            margin=env0.workspace_margin,
+            workspace_weight=env0.workspace_weight,
+            max_angular_speed=env0.max_angular_speed,
+            max_linear_speed=env0.max_linear_speed,
+            speed_weight=env0.speed_weight,
+        )
+        per_step_max = env0.workspace_weight + 2.0 * env0.speed_weight
+        n_left = np.maximum(0, self.episode_steps - steps)
+        r_term = np.where(terminated, -(env0.termination_penalty + per_step_max * n_left), 0.0)
+        rewards = ((r_est + ws) + sp) + r_term
+        truncated = (steps >= self.episode_steps) & ~terminated
+        infos = self._infos((r_est, ws, sp, r_term))
+        done = terminated | truncated
+        if done.any():
+            infos = self._autoreset(np.flatnonzero(done), infos)
+        return obs.copy(), rewards, terminated, truncated, infos
+
+    # ------------------------------------------------------------------ step parts
+    def _actuate(self, wrench_cmd: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        """The applied wrenches (commanded + actuation noise, saturated) and the disturbances, with
+        each sub-env's generator in the single env's draw order (actuation, then disturbance)."""
+        act, dist = self._actuation_noisy, self._disturbed
+        n_draw = 6 * (act + dist)
+        if n_draw == 0:
+            return wrench_cmd, None
+        draws = np.stack([env.np_random.standard_normal(n_draw) for env in self.envs])
+        wrench = wrench_cmd
+        if act:
+            wrench = wrench_cmd + self._noise_std * draws[:, :6]
+            wrench = np.minimum(np.maximum(wrench, -self._limits), self._limits)
+        D = self._dist_std * draws[:, n_draw - 6 :] if dist else None
+        return wrench, D
+
+    def _measure_twists(self, obs: FloatArray) -> None:  # pragma: no cover - not a default setting
+        from freeflyer_env.sensors import measure_twist
+
+        for i, env in enumerate(self.envs):
+            obs[i, _OBS_TWIST] = measure_twist(obs[i, _OBS_TWIST], env.sensor_noise, env.np_random)
+
+    def _refresh_estimates(self, last: BoolArray) -> FloatArray:
+        """The single env's ``_refresh_estimate`` for every sub-env; returns ``reward_estimate``."""
+        est = self._estimator
+        env0 = self.envs[0]
+        take = est.from_data & est.ls_consistent
+        self._estimate[take] = est.pi[take]
+        changed = take.copy()
+        solve = est.from_data & ~est.ls_consistent & (last | (self._steps % env0.solve_every == 0))
+        for i in np.flatnonzero(solve).tolist():
+            pi = est.consistent_estimate(i, self._estimate[i])
+            if pi is not None:
+                self._estimate[i] = pi
+                changed[i] = True
+        self._from_data |= changed
+        r_est = np.zeros(self.num_envs)
+        if changed.any():
+            idx = np.flatnonzero(changed)
+            errs = batch_normalised_errors(self._estimate[idx], self._truth[idx], env0.com_floor_m)
+            log_e = batch_log_errors(errs, env0.error_floor, env0.error_ceiling)
+            self._errors[idx] = errs
+            r_est[idx] = env0.estimate_weight * (self._log_error[idx] - log_e)
+            self._log_error[idx] = log_e
+        return r_est
+
+    def _update_summary(self) -> None:
+        est = self._estimator
+        due = (est.n_rows > 0) & (self._steps % self.envs[0].solve_every == 0)
+        if due.any():
+            idx = np.flatnonzero(due)
+            sv = est.information_singular_values(self._eig_scale[idx], idx)
+            self._eig[idx] = np.log10(1.0 + (sv * sv)[:, ::-1]) / 10.0
+        self._est = batch_estimate_features(self._estimate, self._prior, self._inertia_norm, self._from_data)
+
+    def _infos(self, terms: tuple[FloatArray, ...]) -> dict[str, Any]:
+        B = self.num_envs
+        e = self._errors
+        infos: dict[str, Any] = {}
+        values: dict[str, Any] = dict(zip(EXCITATION_REWARD_TERMS, terms, strict=True))
+        values.update(
+            {
+                "error": (e[:, 0] + e[:, 1] + e[:, 2]) / 3.0,
+                "error_inertia": e[:, 0].copy(),
+                "error_com": e[:, 1].copy(),
+                "error_mass": e[:, 2].copy(),
+                "estimate_pi": self._estimate.copy(),
+                "outside_workspace": self._outside,
+                "over_speed": self._over_speed,
+                "time": self._steps * self.dt,
+                "elapsed_steps": self._steps.copy(),
+            }
+        )
+        mask = np.ones(B, dtype=bool)
+        for key, value in values.items():
+            infos[key] = value
+            infos[f"_{key}"] = mask
+        return infos
+
+    def _autoreset(self, idx: NDArray[np.intp], infos: dict[str, Any]) -> dict[str, Any]:
+        """Same-step autoreset of the sub-envs ``idx``: their final observation and info go to
+        ``final_obs`` / ``final_info``; their entries of the step's arrays become the reset's."""
+        B = self.num_envs
+        final_obs = np.full(B, None, dtype=object)
+        final_info: dict[str, Any] = {}
+        mask = np.zeros(B, dtype=bool)
+        mask[idx] = True
+        for key in list(infos):
+            if key.startswith("_"):
+                continue
+            value = infos[key]
+            final_info[key] = value.copy()
+            final_info[f"_{key}"] = mask.copy()
+        for i in idx.tolist():
+            final_obs[i] = self._obs[i].copy()
+            reset_info = self._reset_one(i, None, None)
+            for key in ("error", "error_inertia", "error_com", "error_mass", "estimate_pi"):
+                infos[key][i] = reset_info[key]
+            for key in EXCITATION_REWARD_TERMS:
+                infos[key][i] = 0.0
+            infos["outside_workspace"][i] = infos["over_speed"][i] = False
+            infos["time"][i] = 0.0
+            infos["elapsed_steps"][i] = 0
+        self._rebuild_models()
+        infos["final_obs"], infos["_final_obs"] = final_obs, mask
+        infos["final_info"], infos["_final_info"] = final_info, mask.copy()
+        return infos
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
