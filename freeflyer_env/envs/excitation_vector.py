@@ -5,8 +5,8 @@
 :class:`~gymnasium.vector.VectorEnv` whose sub-env i runs the episodes that
 ``FreeFlyerExcitation-v0`` with the same kwargs runs for the same seed and actions
 (docs/vector_env.md#equivalence): the same robot draws, start states and noise (each sub-env keeps
-the single env's random generator and draw order), the simulator's batched integrator
-(:func:`freeflyer_env.dynamics.integrate_interval_batch`) and the batched estimator
+the single env's random generator and draw order), the simulator's integrator stacked over
+robots (:func:`freeflyer_env.envs.vector_physics.integrate_intervals`) and the batched estimator
 (:class:`adaptive.batch.BatchEstimator`: the same DQVI4 rows and recursive QR as the single env's
 :class:`~adaptive.estimator.OnlineEstimator`).
 
@@ -35,8 +35,8 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.batch import BatchEstimator
-from freeflyer_env.dynamics import BatchRigidBodyModel, integrate_interval_batch
 from freeflyer_env.envs.excitation import EXCITATION_REWARD_TERMS, OBS_POSE, FreeFlyerExcitationEnv
+from freeflyer_env.envs.vector_physics import StackedModels, integrate_intervals
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -171,8 +171,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         self._twist_noisy = env0.sensor_noise.twist_enabled
         self._estimator = BatchEstimator(B, self.dt)
         self._states = np.zeros((B, 13))
-        self._models: list[Any] = [None] * B
-        self._batch_model: BatchRigidBodyModel | None = None
+        self._models = StackedModels([env._model for env in self.envs])
         self._steps = np.zeros(B, dtype=np.int64)
         self._reference = np.zeros((B, 7))
         self._obs = np.zeros((B, env0.observation_space.shape[0]))
@@ -206,7 +205,6 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         for i in range(B):
             info_i = self._reset_one(i, seeds[i], options)
             infos = self._add_info(infos, info_i, i)
-        self._rebuild_models()
         self._needs_reset = False
         return self._obs.copy(), infos
 
@@ -217,7 +215,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
             raise ValueError("options['payloads']: the native vector env has no payload events")
         obs, info = env.reset(seed=seed, options=options)
         self._states[i] = env._state
-        self._models[i] = env._model
+        self._models.set(i, env._model)
         self._steps[i] = 0
         self._reference[i] = env._reference
         self._obs[i] = obs
@@ -236,9 +234,6 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         self._estimator.reset([i], env._prior_pi)
         return info
 
-    def _rebuild_models(self) -> None:
-        self._batch_model = BatchRigidBodyModel(self._models)
-
     def step(self, actions: ArrayLike) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, dict[str, Any]]:
         if self._needs_reset:
             raise RuntimeError("step: call reset() before the first step of the vector env")
@@ -253,7 +248,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         a = np.clip(a, -1.0, 1.0)
         wrench_cmd = a * self._action_scale
         wrench, dist = self._actuate(wrench_cmd)
-        self._states = integrate_interval_batch(self._states, self._batch_model, wrench, self.dt, dist)
+        self._states = integrate_intervals(self._states, self._models, wrench, self.dt, dist)
         self._steps += 1
         steps = self._steps
         s = self._states
@@ -401,7 +396,6 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
             infos["outside_workspace"][i] = infos["over_speed"][i] = False
             infos["time"][i] = 0.0
             infos["elapsed_steps"][i] = 0
-        self._rebuild_models()
         infos["final_obs"], infos["_final_obs"] = final_obs, mask
         infos["final_info"], infos["_final_info"] = final_info, mask.copy()
         return infos

@@ -1,0 +1,306 @@
+"""The simulator's fixed-step DOP853 interval for many bodies, stacked for numpy (the native vector
+env's physics; docs/vector_env.md#batched-simulation).
+
+Same formulation, tableau and substep rule as :func:`freeflyer_env.dynamics.integrate_interval`
+(attitude about the CoM in principal axes, the CoM's quadrature, B recovered at the end), but:
+
+* every row gets the substep count the scalar path would give it (rows are grouped by count),
+  where :func:`~freeflyer_env.dynamics.integrate_interval_batch` gives every row the largest count
+  of the batch (one spinning robot then makes the whole batch take its substeps);
+* the stage derivatives are written as constant tensors applied to the products of the state
+  components: the attitude ODE is quadratic in ``y = [ω_P, q_IP]`` (``ω̇_i = a_i + c_i ω_j ω_k``,
+  ``q̇ = ½ q ∘ [0, ω]``) and the CoM's acceleration ``g = R(q) f`` is quadratic in q and linear in
+  f, so each stage is a handful of array operations on (n, 7) instead of ~60 on (n,) columns.
+
+The polynomials are the scalar kernel's (``g = f + q_w t + q_v × t``, ``t = 2 q_v × f``, which
+equals ``R(q) f`` only for a unit q: the stages' q are not), so the two paths agree to rounding
+(the tests compare them to 1e-12).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from freeflyer_env.dynamics import (
+    _DOP853_A,
+    _DOP853_B,
+    _DOP853_C,
+    MAX_SUBSTEP_ANGLE,
+    MAX_SUBSTEPS,
+    RigidBodyModel,
+)
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["StackedModels", "integrate_intervals"]
+
+_N_STAGES = len(_DOP853_A)
+#: a_ij as a dense (12, 12) lower-triangular table, and the weights b (12,) and b̄ = b (1 − c).
+_A = np.zeros((_N_STAGES, _N_STAGES))
+for _i, _row in enumerate(_DOP853_A):
+    for _j, _a in _row:
+        _A[_i, _j] = _a
+_B = np.zeros(_N_STAGES)
+for _j, _b in _DOP853_B:
+    _B[_j] = _b
+_BBAR = np.array([_B[j] * (1.0 - _DOP853_C[j]) if _DOP853_C[j] != 1.0 else 0.0 for j in range(_N_STAGES)])
+_G_STAGES = [j for j, _ in _DOP853_B]  # the stages whose g enters the result
+_B_G, _BBAR_G = _B[_G_STAGES], _BBAR[_G_STAGES]
+
+
+def _attitude_tensor() -> FloatArray:
+    """T (49, 7): ``(y yᵀ).ravel() @ T`` gives ``[ω_y ω_z, ω_z ω_x, ω_x ω_y, Ω(ω) q]`` for
+    ``y = [ω (3), q (4)]`` with ``Ω(ω) q = q ∘ [0, ω]`` (rows of q̇ without the ½)."""
+    T = np.zeros((7, 7, 7))
+    T[1, 2, 0] = T[2, 0, 1] = T[0, 1, 2] = 1.0
+    w = {"x": 0, "y": 1, "z": 2}
+    q = {"w": 3, "x": 4, "y": 5, "z": 6}
+    terms = {  # q̇ components (w, x, y, z) as sums of ± q_a ω_b (the scalar kernel's)
+        3: [(-1, "x", "x"), (-1, "y", "y"), (-1, "z", "z")],
+        4: [(1, "w", "x"), (1, "y", "z"), (-1, "z", "y")],
+        5: [(1, "w", "y"), (-1, "x", "z"), (1, "z", "x")],
+        6: [(1, "w", "z"), (1, "x", "y"), (-1, "y", "x")],
+    }
+    for out, row in terms.items():
+        for sign, qa, wb in row:
+            T[q[qa], w[wb], out] = sign
+    return T.reshape(49, 7)
+
+
+def _thrust_tensor() -> FloatArray:
+    """G (48, 3): ``((q qᵀ).ravel() ⊗ f) @ G = q_w t + q_v × t`` with ``t = 2 q_v × f`` (so that
+    ``g = f + that``), the scalar kernel's polynomial in q (4) and f (3)."""
+    G = np.zeros((4, 4, 3, 3))
+    eye = np.eye(3)
+
+    def cross_matrix(i: int) -> FloatArray:  # e_i × (·) as a matrix (column k: e_i × e_k)
+        return np.array([np.cross(eye[i], eye[k]) for k in range(3)]).T
+
+    # t = 2 q_v × f = 2 Σ_a q_a (e_a × f);  q_w t = 2 Σ_a q_w q_a (e_a × f);
+    # q_v × t = 2 Σ_{b,a} q_b q_a e_b × (e_a × f)
+    for a in range(3):
+        Ca = cross_matrix(a)  # (3, 3): Ca @ f = e_a × f
+        G[0, 1 + a] += 2.0 * Ca.T
+        for b in range(3):
+            Cb = cross_matrix(b)
+            G[1 + b, 1 + a] += 2.0 * (Cb @ Ca).T
+    return G.reshape(48, 3)
+
+
+_T_ATT = _attitude_tensor()
+_T_G = _thrust_tensor()
+#: Columns of RigidBodyModel constants (see RigidBodyModel._consts), and those of J_B (3×3).
+_N_CONSTS = 30
+_JB_COLUMNS = [4, 7, 8, 7, 5, 9, 8, 9, 6]
+
+
+class StackedModels:
+    """The constants of n rigid-body models as one (n, 30) table (columns as
+    :class:`~freeflyer_env.dynamics.RigidBodyModel`'s), with rows replaceable one at a time."""
+
+    __slots__ = ("table",)
+
+    def __init__(self, models: Sequence[RigidBodyModel]) -> None:
+        if len(models) == 0:
+            raise ValueError("models: expected at least one RigidBodyModel")
+        self.table = np.array([_consts_of(m) for m in models], dtype=float)
+
+    def set(self, i: int, model: RigidBodyModel) -> None:
+        """Replace row i by ``model``'s constants."""
+        self.table[i] = _consts_of(model)
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+
+def _consts_of(model: RigidBodyModel) -> tuple[float, ...]:
+    try:
+        consts = model._consts
+    except AttributeError:
+        raise ValueError(f"models: expected RigidBodyModel instances, got {type(model).__name__}") from None
+    if len(consts) != _N_CONSTS:  # pragma: no cover - guards a change of the model's layout
+        raise ValueError("models: unexpected RigidBodyModel constant layout")
+    return consts
+
+
+def _bilinear_tensors() -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Constant tensors of the bilinear maps used per row, applied to ``(a ⊗ b).ravel()``:
+    cross product (9, 3), Hamilton product (16, 4), rotation matrix of a unit quaternion (16, 9)
+    (``R(q)`` in the homogeneous form ``q_w² + q_x² − q_y² − q_z²`` … of a unit q)."""
+    eye = np.eye(3)
+    X = np.array([[np.cross(eye[i], eye[j]) for j in range(3)] for i in range(3)]).reshape(9, 3)
+    M = np.zeros((4, 4, 4))
+    for i in range(4):
+        for j in range(4):
+            a, b = np.eye(4)[i], np.eye(4)[j]
+            M[i, j] = [
+                a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+            ]
+    Rt = np.zeros((4, 4, 3, 3))
+    w, x, y, z = range(4)
+    for (i, j), val in {(w, w): 1, (x, x): 1, (y, y): -1, (z, z): -1}.items():
+        Rt[i, j, 0, 0] += val
+    for (i, j), val in {(w, w): 1, (x, x): -1, (y, y): 1, (z, z): -1}.items():
+        Rt[i, j, 1, 1] += val
+    for (i, j), val in {(w, w): 1, (x, x): -1, (y, y): -1, (z, z): 1}.items():
+        Rt[i, j, 2, 2] += val
+    for (r, c_), terms in {
+        (0, 1): [(x, y, 2), (w, z, -2)],
+        (0, 2): [(x, z, 2), (w, y, 2)],
+        (1, 0): [(x, y, 2), (w, z, 2)],
+        (1, 2): [(y, z, 2), (w, x, -2)],
+        (2, 0): [(x, z, 2), (w, y, -2)],
+        (2, 1): [(y, z, 2), (w, x, 2)],
+    }.items():
+        for i, j, val in terms:
+            Rt[i, j, r, c_] += val
+    return X, M.reshape(16, 4), Rt.reshape(16, 9)
+
+
+_T_CROSS, _T_QMUL, _T_ROT = _bilinear_tensors()
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise ``a × b`` of (n, 3) arrays."""
+    return (a[:, :, None] * b[:, None, :]).reshape(len(a), 9) @ _T_CROSS
+
+
+def _rotation(q: FloatArray) -> FloatArray:
+    """R(q) (n, 3, 3) of unit quaternions (n, 4) ``[w, x, y, z]``."""
+    return ((q[:, :, None] * q[:, None, :]).reshape(len(q), 16) @ _T_ROT).reshape(len(q), 3, 3)
+
+
+def _quat_mul(p: FloatArray, q: FloatArray) -> FloatArray:
+    """Row-wise Hamilton products ``p ∘ q`` of (n, 4) arrays."""
+    return (p[:, :, None] * q[:, None, :]).reshape(len(p), 16) @ _T_QMUL
+
+
+def _apply(M: FloatArray, x: FloatArray) -> FloatArray:
+    """Row-wise ``M_n x_n`` for M (n, 3, 3), x (n, 3)."""
+    return (M @ x[:, :, None])[:, :, 0]
+
+
+def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
+    """Row-wise ``M_nᵀ x_n``."""
+    return (x[:, None, :] @ M)[:, 0, :]
+
+
+def _substeps(y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, h: float, n: int) -> tuple:
+    """``n`` DOP853 substeps of length ``h`` of the principal-axes problem for k rows:
+    ``y = [ω_P, q_IP]`` (k, 7), ``a = τ_P / J`` (k, 3), gyroscopic ratios ``c`` (k, 3), ``f = F_P / m``
+    (k, 3).  Returns ``(y, Δu, Δc)`` as the scalar kernel.
+
+    Each stage is ``k_i = T_b · (s̃ s̃ᵀ)`` with ``s̃ = [s, 1]`` and a per-row tensor ``T_b`` (k, 64, 7)
+    holding the step, the gyroscopic ratios and the constant ``h a`` (the products with the 1): one
+    stacked matrix product.  The CoM's ``g = R(q) f`` of the weighted stages is formed after the
+    stages, from their stored q, in one product."""
+    k = len(y)
+    T = np.zeros((k, 8, 8, 7))
+    T[:, :7, :7, :] = _T_ATT.reshape(7, 7, 7)
+    T[:, :7, :7, :3] *= (h * c)[:, None, None, :]
+    T[:, :7, :7, 3:] *= 0.5 * h
+    T[:, 7, 7, :3] = h * a
+    T = T.reshape(k, 64, 7)
+    K = np.empty((_N_STAGES, k, 7))
+    K2 = K.reshape(_N_STAGES, k * 7)
+    S = np.empty((_N_STAGES, k, 8))
+    S[:, :, 7] = 1.0
+    du = np.zeros((k, 3))
+    dc = np.zeros((k, 3))
+    for _ in range(n):
+        yf = y.reshape(k * 7)
+        for i in range(_N_STAGES):
+            s = S[i]
+            if i == 0:
+                s[:, :7] = y
+            else:
+                s[:, :7] = (yf + _A[i, :i] @ K2[:i]).reshape(k, 7)
+            np.matmul((s[:, :, None] * s[:, None, :]).reshape(k, 1, 64), T, out=K[i].reshape(k, 1, 7))
+        y = y + (_B @ K2).reshape(k, 7)
+        q = S[_G_STAGES, :, 3:7]  # (8, k, 4)
+        qq = (q[:, :, :, None] * q[:, :, None, :]).reshape(len(_G_STAGES), k, 16, 1)
+        g = f + ((qq * f[None, :, None, :]).reshape(len(_G_STAGES), k, 48) @ _T_G)
+        g2 = g.reshape(len(_G_STAGES), k * 3)
+        dc = dc + h * du + (h * h) * (_BBAR_G @ g2).reshape(k, 3)
+        du = du + h * (_B_G @ g2).reshape(k, 3)
+    return y, du, dc
+
+
+def integrate_intervals(
+    states: FloatArray,
+    models: StackedModels,
+    wrenches_B: FloatArray,
+    dt: float,
+    accel_disturbances_B: FloatArray | None = None,
+) -> FloatArray:
+    """Advance n states (n, 13) over one held-wrench interval ``dt`` [s] each: wrenches (n, 6)
+    ``[τ_B; F_B]``, optional disturbance accelerations (n, 6) ``[α; a]``, the models of
+    :class:`StackedModels`.  The substep count of every row is the scalar path's
+    (:func:`~freeflyer_env.dynamics.substep_count`).  The caller validates the inputs (finite,
+    unit quaternions); a turn needing more than MAX_SUBSTEPS substeps raises ValueError."""
+    C = models.table
+    m = C[:, 0]
+    r = C[:, 1:4]
+    Q = C[:, 10:19].reshape(-1, 3, 3)  # Q_BP (rows: body axes; columns: principal axes)
+    q_BP = C[:, 19:23]
+    iJ = C[:, 23:26]
+    c = C[:, 26:29]
+    kappa = C[:, 29]
+    q = states[:, 0:4]
+    q = q * (np.einsum("ij,ij->i", q, q) ** -0.5)[:, None]
+    p = states[:, 4:7]
+    w = states[:, 7:10]
+    v = states[:, 10:13]
+    tau = wrenches_B[:, :3]
+    F = wrenches_B[:, 3:]
+    if accel_disturbances_B is not None:  # the wrench M d = [J_B α + m r×a ; m (a + α×r)]
+        al, ac = accel_disturbances_B[:, :3], accel_disturbances_B[:, 3:]
+        JB = C[:, _JB_COLUMNS].reshape(-1, 3, 3)
+        tau = tau + _apply(JB, al) + m[:, None] * _cross(r, ac)
+        F = F + m[:, None] * (ac + _cross(al, r))
+    R = _rotation(q)
+    u = _apply(R, v + _cross(w, r))
+    cI = p + _apply(R, r)
+    tau_C = tau - _cross(r, F)
+    a = _apply_t(Q, tau_C) * iJ
+    f = _apply_t(Q, F) / m[:, None]
+    o = _apply_t(Q, w)
+    y = np.empty((len(q), 7))
+    y[:, :3] = o
+    y[:, 3:] = _quat_mul(q, q_BP)
+    do = a + c * (o[:, [1, 2, 0]] * o[:, [2, 0, 1]])
+    omega_norm = kappa * np.sqrt(np.einsum("ij,ij->i", o, o))
+    omega_dot_norm = np.sqrt(np.einsum("ij,ij->i", do, do))
+    turn = (omega_norm + omega_dot_norm * dt) * dt
+    n_sub = np.ceil(turn / MAX_SUBSTEP_ANGLE)
+    if np.any(n_sub > MAX_SUBSTEPS):
+        rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
+        raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
+    n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
+    du = np.empty((len(q), 3))
+    dc = np.empty((len(q), 3))
+    for n in np.unique(n_sub).tolist():
+        rows = np.flatnonzero(n_sub == n) if len(n_sub) > 1 else slice(None)
+        y[rows], du[rows], dc[rows] = _substeps(y[rows], a[rows], c[rows], f[rows], dt / n, int(n))
+    qp = y[:, 3:]
+    qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
+    conj = q_BP * np.array([1.0, -1.0, -1.0, -1.0])
+    q_new = _quat_mul(qp, conj)
+    w_new = _apply(Q, y[:, :3])
+    cI = cI + dt * u + dc
+    u = u + du
+    R = _rotation(q_new)
+    out = np.empty_like(states)
+    out[:, 0:4] = q_new
+    out[:, 4:7] = cI - _apply(R, r)
+    out[:, 7:10] = w_new
+    out[:, 10:13] = _apply_t(R, u) - _cross(w_new, r)
+    if not np.isfinite(out).all():
+        raise ValueError("states/wrenches_B: integration overflowed (non-finite result)")
+    return out
