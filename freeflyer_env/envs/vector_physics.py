@@ -191,21 +191,27 @@ def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
     return (x[:, None, :] @ M)[:, 0, :]
 
 
-def _substeps(y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, h: float, n: int) -> tuple:
-    """``n`` DOP853 substeps of length ``h`` of the principal-axes problem for k rows:
+def _substeps(
+    y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, dt: float, n: NDArray[np.int64]
+) -> tuple:
+    """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows:
     ``y = [ω_P, q_IP]`` (k, 7), ``a = τ_P / J`` (k, 3), gyroscopic ratios ``c`` (k, 3), ``f = F_P / m``
     (k, 3).  Returns ``(y, Δu, Δc)`` as the scalar kernel.
 
     Each stage is ``k_i = T_b · (s̃ s̃ᵀ)`` with ``s̃ = [s, 1]`` and a per-row tensor ``T_b`` (k, 64, 7)
     holding the step, the gyroscopic ratios and the constant ``h a`` (the products with the 1): one
     stacked matrix product.  The CoM's ``g = R(q) f`` of the weighted stages is formed after the
-    stages, from their stored q, in one product."""
+    stages, from their stored q, in one product.  Rows that have done their substeps keep their
+    values while the others go on (every row's arithmetic is its own)."""
     k = len(y)
+    n_max = int(n.max())
+    h = dt / n
+    hcol = h[:, None]
     T = np.zeros((k, 8, 8, 7))
     T[:, :7, :7, :] = _T_ATT.reshape(7, 7, 7)
-    T[:, :7, :7, :3] *= (h * c)[:, None, None, :]
-    T[:, :7, :7, 3:] *= 0.5 * h
-    T[:, 7, 7, :3] = h * a
+    T[:, :7, :7, :3] *= (hcol * c)[:, None, None, :]
+    T[:, :7, :7, 3:] *= 0.5 * h[:, None, None, None]
+    T[:, 7, 7, :3] = hcol * a
     T = T.reshape(k, 64, 7)
     K = np.empty((_N_STAGES, k, 7))
     K2 = K.reshape(_N_STAGES, k * 7)
@@ -213,7 +219,7 @@ def _substeps(y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, h: flo
     S[:, :, 7] = 1.0
     du = np.zeros((k, 3))
     dc = np.zeros((k, 3))
-    for _ in range(n):
+    for it in range(n_max):
         yf = y.reshape(k * 7)
         for i in range(_N_STAGES):
             s = S[i]
@@ -222,13 +228,20 @@ def _substeps(y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, h: flo
             else:
                 s[:, :7] = (yf + _A[i, :i] @ K2[:i]).reshape(k, 7)
             np.matmul((s[:, :, None] * s[:, None, :]).reshape(k, 1, 64), T, out=K[i].reshape(k, 1, 7))
-        y = y + (_B @ K2).reshape(k, 7)
         q = S[_G_STAGES, :, 3:7]  # (8, k, 4)
         qq = (q[:, :, :, None] * q[:, :, None, :]).reshape(len(_G_STAGES), k, 16, 1)
         g = f + ((qq * f[None, :, None, :]).reshape(len(_G_STAGES), k, 48) @ _T_G)
         g2 = g.reshape(len(_G_STAGES), k * 3)
-        dc = dc + h * du + (h * h) * (_BBAR_G @ g2).reshape(k, 3)
-        du = du + h * (_B_G @ g2).reshape(k, 3)
+        y_new = y + (_B @ K2).reshape(k, 7)
+        dc_new = dc + hcol * du + (hcol * hcol) * (_BBAR_G @ g2).reshape(k, 3)
+        du_new = du + hcol * (_B_G @ g2).reshape(k, 3)
+        if it == 0 or it < int(n.min()):
+            y, dc, du = y_new, dc_new, du_new
+        else:
+            going = (it < n)[:, None]
+            y = np.where(going, y_new, y)
+            dc = np.where(going, dc_new, dc)
+            du = np.where(going, du_new, du)
     return y, du, dc
 
 
@@ -283,11 +296,7 @@ def integrate_intervals(
         rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
         raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
     n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
-    du = np.empty((len(q), 3))
-    dc = np.empty((len(q), 3))
-    for n in np.unique(n_sub).tolist():
-        rows = np.flatnonzero(n_sub == n) if len(n_sub) > 1 else slice(None)
-        y[rows], du[rows], dc[rows] = _substeps(y[rows], a[rows], c[rows], f[rows], dt / n, int(n))
+    y, du, dc = _substeps(y, a, c, f, dt, n_sub)
     qp = y[:, 3:]
     qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
     conj = q_BP * np.array([1.0, -1.0, -1.0, -1.0])
