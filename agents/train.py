@@ -60,9 +60,26 @@ DEFAULT_LOG_STD_INIT = -1.0
 DEFAULT_ENV_KWARGS: dict[str, Any] = {}
 
 
-def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], vec: str = "dummy"):
-    """An SB3 vector env of ``FreeFlyerExcitation-v0`` (each wrapped in ``Monitor``), env i seeded
-    with ``seed + i`` at its first reset."""
+#: Vector env choices of :func:`make_vec_env` (``native``: the batched vector env through
+#: :class:`agents.vec_adapter.SB3VecEnvAdapter`; ``dummy``/``subproc``: SB3's, one env each).
+VEC_CHOICES = ("native", "dummy", "subproc")
+
+
+def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], vec: str = "native"):
+    """An SB3 vector env of ``FreeFlyerExcitation-v0`` with env i seeded with ``seed + i`` at its
+    first reset: ``"native"`` the batched
+    :class:`~freeflyer_env.envs.excitation_vector.FreeFlyerExcitationVectorEnv`
+    (the same episodes, docs/vector_env.md#equivalence) through the SB3 adapter, ``"dummy"`` /
+    ``"subproc"`` SB3's vector envs of ``Monitor``-wrapped single envs."""
+    if vec not in VEC_CHOICES:
+        raise ValueError(f"vec: expected one of {', '.join(VEC_CHOICES)}, got {vec!r}")
+    if vec == "native":
+        from agents.vec_adapter import SB3VecEnvAdapter
+        from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv
+
+        venv = SB3VecEnvAdapter(FreeFlyerExcitationVectorEnv(n_envs, **env_kwargs), info_keywords=("error",))
+        venv.seed(seed)
+        return venv
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -178,7 +195,7 @@ def train(
     timesteps: int = 1_200_000,
     seed: int = 0,
     n_envs: int = 8,
-    vec: str = "dummy",
+    vec: str = "native",
     env_kwargs: dict[str, Any] | None = None,
     ppo_kwargs: dict[str, Any] | None = None,
     net_arch: list[int] | None = None,
@@ -201,8 +218,8 @@ def train(
         raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
     if n_envs < 1:
         raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
-    if vec not in ("dummy", "subproc"):
-        raise ValueError(f"vec: expected 'dummy' or 'subproc', got {vec!r}")
+    if vec not in VEC_CHOICES:
+        raise ValueError(f"vec: expected one of {', '.join(VEC_CHOICES)}, got {vec!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(torch_threads)
@@ -273,9 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=8, help="parallel envs (default 8)")
     p.add_argument(
         "--vec",
-        choices=("dummy", "subproc"),
-        default="dummy",
-        help="vector env: in-process (default) or one process per env",
+        choices=VEC_CHOICES,
+        default="native",
+        help="vector env: the batched native env (default), SB3's in-process or one process per env",
     )
     p.add_argument(
         "--env-kwargs", default="{}", help="JSON object of FreeFlyerExcitation-v0 keyword arguments"
