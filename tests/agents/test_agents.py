@@ -135,3 +135,39 @@ def test_markdown_table():
     table = evaluate.markdown_table({"x": rows})
     line = table.splitlines()[2]
     assert line.startswith("| x | 2.50e-01 [1.75e-01, 3.25e-01]") and "| 4/4 |" in line
+
+
+def test_ppo_learns_on_the_native_vector_env_adapter():
+    """SB3 PPO runs a few hundred steps on the SB3 adapter of the native vector env: the episodes
+    arrive as Monitor-style records (return, length, final error), terminal observations are the
+    episodes' last ones, and the policy's parameters move."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.vec_adapter import SB3VecEnvAdapter
+    from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv
+
+    venv = SB3VecEnvAdapter(FreeFlyerExcitationVectorEnv(4, duration=2.0))
+    venv.seed(5)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=128, n_epochs=2, seed=0, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(total_timesteps=512)
+    assert model.num_timesteps >= 512
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
+    episodes = list(model.ep_info_buffer)
+    assert len(episodes) >= 4 and all(1 <= ep["l"] <= 40 for ep in episodes)
+    assert all(np.isfinite(ep["r"]) for ep in episodes)
+    obs = venv.reset()
+    for _ in range(39):
+        obs, _, dones, infos = venv.step(np.zeros((4, 6), dtype=np.float32))
+    assert not dones.any()
+    obs, _, dones, infos = venv.step(np.zeros((4, 6), dtype=np.float32))
+    assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
+    assert all(info["terminal_observation"][13] == 0.0 for info in infos)  # no time left
+    assert np.all(obs[:, 13] == 1.0) and all(np.isfinite(info["error"]) for info in infos)
+    venv.close()
+
+
+def test_train_rejects_unknown_vec():
+    with pytest.raises(ValueError, match="vec"):
+        train.make_vec_env(2, 0, {}, vec="ray")
