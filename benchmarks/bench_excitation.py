@@ -1,27 +1,39 @@
-"""Per-step cost of FreeFlyerExcitation-v0 against FreeFlyer-v0 (median of repeated episodes).
+"""Throughput of FreeFlyerExcitation-v0: single env old vs new, the native vector env, PPO on it.
 
-    .venv/bin/python benchmarks/bench_excitation.py [--episodes 5]
+    .venv/bin/python benchmarks/bench_excitation.py [--old-root /path/to/old/checkout]
+        [--episodes 3] [--repeats 3] [--vector-steps 200] [--ppo-steps 16384] [--skip-ppo]
 
-Prints the median wall time per env step [µs] for the base env, the excitation env with the SDP
-solved whenever the LS estimate is inconsistent (``solve_every=1``) and with the default
-``solve_every=5``, under the seed paper's excitation of the main robot (randomised around the
-``"paper"`` preset; no termination).
+Prints, from ONE run (the machine's load changes between runs, so ratios are only meaningful
+within one):
+
+* single env at its default settings (all five presets, randomised robots) under the seed paper's
+  multisine of the main robot (|ω| ≤ 1.8 rad/s, no termination): median µs/step and steps/s of
+  this tree and, with ``--old-root``, of another checkout measured in a subprocess with that
+  checkout first on PYTHONPATH; old and new are interleaved (``--repeats`` rounds, medians);
+* the native vector env's env-steps/s at 1, 4, 16 and 64 robots (noisy multisine actions);
+* PPO's training steps/s on the SB3 adapter of the native vector env (the config is printed).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from adaptive.signals import paper_excitation
-from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
-from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 
+def single_env_us(episodes: int, steps: int = 400) -> float:
+    """Median wall time per step [µs] of ``FreeFlyerExcitationEnv()`` (defaults) over episodes."""
+    from adaptive.signals import paper_excitation
+    from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 
-def per_step_us(env, episodes: int, steps: int = 400) -> float:
-    # the seed paper's multisine of the main robot (|ω| ≤ 1.8 rad/s, as in training episodes)
+    env = FreeFlyerExcitationEnv(max_position_error=float("inf"), max_angular_velocity=float("inf"))
     actions = (paper_excitation(steps, 0.05) / np.array([2.0, 2, 2, 3, 3, 3])).astype(np.float32)
     times = []
     for ep in range(episodes):
@@ -33,17 +45,101 @@ def per_step_us(env, episodes: int, steps: int = 400) -> float:
     return 1e6 * float(np.median(times))
 
 
+def old_single_env_us(root: str, episodes: int) -> float:
+    """:func:`single_env_us` in a subprocess that imports the package from ``root``."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    here = str(Path(__file__).resolve().parent)
+    code = (
+        f"import sys, json; sys.path.insert(0, {here!r}); "
+        f"from bench_excitation import single_env_us; print(json.dumps(single_env_us({episodes})))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def vector_env_steps_per_s(n_envs: int, n_steps: int) -> float:
+    """Env-steps/s of the native vector env with ``n_envs`` robots (defaults) over ``n_steps``
+    vector steps of noisy multisine actions (after a warm-up of 10 steps)."""
+    from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv
+
+    venv = FreeFlyerExcitationVectorEnv(n_envs)
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    k = np.arange(n_steps + 10)[:, None, None]
+    f = np.arange(1, 7)[None, None, :] * (1.0 + 0.05 * np.arange(n_envs)[None, :, None])
+    actions = np.clip(0.3 * np.sin(0.2 * k * f) + 0.05 * rng.standard_normal((len(k), n_envs, 6)), -1, 1)
+    for a in actions[:10]:
+        venv.step(a)
+    t0 = time.perf_counter()
+    for a in actions[10:]:
+        venv.step(a)
+    return n_envs * n_steps / (time.perf_counter() - t0)
+
+
+#: PPO configuration of the throughput measurement (the training defaults' network and learning
+#: rate; larger rollouts and mini-batches than the single-env defaults, for the vector env).
+PPO_BENCH = {"n_envs": 64, "n_steps": 64, "batch_size": 1024, "n_epochs": 5, "net_arch": [64, 64]}
+
+
+def ppo_steps_per_s(total: int, config: dict) -> float:
+    """Training steps/s of SB3 PPO on the adapter of the native vector env (one torch thread)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.train import DEFAULT_LOG_STD_INIT, DEFAULT_PPO, make_vec_env
+
+    torch.set_num_threads(1)
+    venv = make_vec_env(config["n_envs"], 0, {}, vec="native")
+    ppo = {**DEFAULT_PPO, "n_steps": config["n_steps"], "batch_size": config["batch_size"]}
+    ppo["n_epochs"] = config["n_epochs"]
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        seed=0,
+        device="cpu",
+        policy_kwargs={
+            "net_arch": config["net_arch"],
+            "activation_fn": torch.nn.Tanh,
+            "log_std_init": DEFAULT_LOG_STD_INIT,
+        },
+        **ppo,
+    )
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=total)
+    rate = model.num_timesteps / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--old-root", default=None, help="another checkout to time the single env of (subprocess)")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--vector-steps", type=int, default=200)
+    p.add_argument("--ppo-steps", type=int, default=16384)
+    p.add_argument("--skip-ppo", action="store_true")
     args = p.parse_args()
-    kw = {"max_position_error": float("inf"), "max_angular_velocity": float("inf")}
-    base = per_step_us(FreeFlyerEnv(**kw), args.episodes)
-    every1 = per_step_us(FreeFlyerExcitationEnv(robots="paper", solve_every=1, **kw), args.episodes)
-    every5 = per_step_us(FreeFlyerExcitationEnv(robots="paper", **kw), args.episodes)
-    print(f"FreeFlyer-v0                         {base:7.0f} us/step")
-    print(f"FreeFlyerExcitation-v0 solve_every=1 {every1:7.0f} us/step  ({every1 / base:.1f}x base)")
-    print(f"FreeFlyerExcitation-v0 solve_every=5 {every5:7.0f} us/step  ({every5 / base:.1f}x base)")
+    new, old = [], []
+    for _ in range(args.repeats):
+        if args.old_root:
+            old.append(old_single_env_us(args.old_root, args.episodes))
+        new.append(single_env_us(args.episodes))
+    new_us = statistics.median(new)
+    print("FreeFlyerExcitation-v0, default settings, paper multisine (median of interleaved repeats)")
+    print(f"  this tree   {new_us:7.0f} us/step  {1e6 / new_us:8.0f} steps/s", [round(x) for x in new])
+    if old:
+        old_us = statistics.median(old)
+        print(f"  old root    {old_us:7.0f} us/step  {1e6 / old_us:8.0f} steps/s", [round(x) for x in old])
+        print(f"  speed-up    {old_us / new_us:7.2f}x  ({args.old_root})")
+    print("Native vector env (gymnasium.make_vec), env-steps/s")
+    for n in (1, 4, 16, 64):
+        rate = vector_env_steps_per_s(n, args.vector_steps)
+        print(f"  {n:3d} robots  {rate:9.0f} env-steps/s  ({1e6 * n / rate:6.0f} us per vector step)")
+    if not args.skip_ppo:
+        rate = ppo_steps_per_s(args.ppo_steps, PPO_BENCH)
+        print(f"PPO on the native vector env (SB3 adapter), {PPO_BENCH}, 1 torch thread")
+        print(f"  {rate:9.0f} training steps/s over {args.ppo_steps} steps")
 
 
 if __name__ == "__main__":
