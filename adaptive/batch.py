@@ -54,6 +54,58 @@ _DQVI4_WRENCH_WEIGHTS = np.array([-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 
 _dtrcon = lapack.dtrcon
 
 
+def _quadratic_pairs() -> tuple[FloatArray, list[tuple[int, int]]]:
+    """``A`` (120, P) and the index pairs (i ≤ j) with ``[U.ravel(), V.ravel()] = A p(z)``,
+    ``p(z) = [z_i z_j]`` for ``z = [c, s, Φ, Ψ]``: :func:`adaptive.regressors.dqvi_half_blocks` is
+    a homogeneous quadratic in z, so A is exact by polarisation (``F(e_i)`` and
+    ``F(e_i + e_j) − F(e_i) − F(e_j)``); only the products that occur are kept."""
+
+    def uv(z: FloatArray) -> FloatArray:
+        U, V = dqvi_half_blocks(z[2:5], z[5:8], z[0], z[1])
+        return np.concatenate([U.ravel(), V.ravel()])
+
+    eye = np.eye(8)
+    diag = [uv(eye[i]) for i in range(8)]
+    cols, pairs = [], []
+    for i in range(8):
+        for j in range(i, 8):
+            col = diag[i] if i == j else uv(eye[i] + eye[j]) - diag[i] - diag[j]
+            if np.any(col != 0.0):
+                cols.append(col)
+                pairs.append((i, j))
+    A = np.array(cols).T
+    z = np.linspace(-0.7, 0.9, 8)
+    if not np.allclose(A @ np.array([z[i] * z[j] for i, j in pairs]), uv(z), rtol=1e-12, atol=1e-14):
+        raise AssertionError("dqvi_half_blocks is not a homogeneous quadratic in z")  # pragma: no cover
+    return A, pairs
+
+
+def _dqvi4_block_matrix(h: float) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.intp]]:
+    """``M`` (66, 4 · (2P + 6)) with ``[H̄ | T̄].ravel() = M @ window`` for the window of the last
+    four samples (oldest first), sample j contributing ``[p(f_{j−1}), p(g_{j−2}), W_{j−1}]``, and
+    the index pairs ``(I1, I2)`` with that slot ``= u[I1] * u[I2]`` for ``u = [z_f, z_g, W, 1]``.
+
+    Node k = j − 2 (docs/richardson.md#richardson-rows): ``a (U(f_k) − V(f_{k−1})) − b (U(g_k) −
+    V(g_{k−2}))`` with ``a = 8/(3h²)``, ``b = 1/(6h²)``, and the node wrench of the n = 2 rule."""
+    A, pairs = _quadratic_pairs()
+    P = len(pairs)
+    A_U, A_V = A[:60], A[60:]
+    width = 2 * P + 6
+    M = np.zeros((66, 4 * width))
+    a, b = 8.0 / (3.0 * h * h), 1.0 / (6.0 * h * h)
+    for slot, offset, coef in ((1, 0, -a * A_V), (2, 0, a * A_U), (1, P, b * A_V), (3, P, -b * A_U)):
+        c0 = slot * width + offset
+        for i in range(6):
+            M[i * 11 : i * 11 + 10, c0 : c0 + P] += coef[i * 10 : (i + 1) * 10]
+    for slot, weight in enumerate(_DQVI4_WRENCH_WEIGHTS):
+        c0 = (slot + 1) * width - 6
+        for i in range(6):
+            M[i * 11 + 10, c0 + i] += weight
+    first = [i for i, _ in pairs] + [i + 8 for i, _ in pairs] + list(range(16, 22))
+    second = [j for _, j in pairs] + [j + 8 for _, j in pairs] + [22] * 6
+    return np.ascontiguousarray(M.T), np.array(first, dtype=np.intp), np.array(second, dtype=np.intp)
+
+
 def batch_relative_pose_z(pose_a: FloatArray, pose_b: FloatArray) -> FloatArray:
     """``z = [c, s, Φ, Ψ]`` (n, 8) of ``f = p_a* ⊗ p_b`` for poses (n, 7) ``[p_I, q_IB]`` with unit
     quaternions (sign with ``c ≥ 0``; docs/dqvi.md#relative-pose): the stencil's scalar formulas on
@@ -185,15 +237,14 @@ class BatchEstimator:
         self.excited = np.zeros(B, dtype=bool)
         self.r_aug = np.zeros((B, 11, 11))
         # the last three poses (oldest first), the last wrench, the last four step flags (oldest
-        # first), and per sample j the halves U, V of f_{j−1} and g_{j−2} of the last four samples
+        # first), and the products and wrench of the last four samples (the rows' register)
         self._poses = np.zeros((B, 3, 7))
         self._w_prev = np.zeros((B, 6))
-        self._wrenches = np.zeros((B, 4, 6))
         self._step_ok = np.zeros((B, 4), dtype=bool)
-        self._U_f = np.zeros((B, 4, 6, 10))
-        self._V_f = np.zeros((B, 4, 6, 10))
-        self._U_g = np.zeros((B, 4, 6, 10))
-        self._V_g = np.zeros((B, 4, 6, 10))
+        self._MT, self._I1, self._I2 = _dqvi4_block_matrix(h)
+        self._width = len(self._I1)
+        self._register = np.zeros((B, 4 * self._width))  # the window of the last four slots
+        self._u = np.ones((B, 23))  # [z_f, z_g, W_{j−1}, 1]
         self._solvers: list[ConsistentLeastSquares | None] = [None] * B
         self._lazy: list[tuple[int, FloatArray | None] | None] = [None] * B
 
@@ -216,6 +267,8 @@ class BatchEstimator:
         self.excited[idx] = False
         self.r_aug[idx] = 0.0
         self._step_ok[idx] = False
+        self._register[idx] = 0.0
+        self._poses[idx] = 0.0
         for i in idx.tolist():
             self._solvers[i] = None
             self._lazy[i] = None
@@ -246,19 +299,20 @@ class BatchEstimator:
         # shift the histories by one sample (oldest dropped)
         self._poses[:, :2] = self._poses[:, 1:]
         self._poses[:, 2] = P
-        self._wrenches[:, :3] = self._wrenches[:, 1:]
-        self._wrenches[:, 3] = self._w_prev  # W_{j−1}
-        self._w_prev = W.copy()
-        for arr in (self._U_f, self._V_f, self._U_g, self._V_g):
-            arr[:, :3] = arr[:, 1:]
         self._step_ok[:, :3] = self._step_ok[:, 1:]
         # relative poses f_{j−1} (one step) and g_{j−2} (two steps) of every robot in one call
         z = batch_relative_pose_z(
             np.concatenate([self._poses[:, 1], self._poses[:, 0]]), np.concatenate([P, P])
         )
-        Uz, Vz = dqvi_half_blocks(z[:, 2:5], z[:, 5:8], z[:, 0], z[:, 1])
-        self._U_f[:, 3], self._V_f[:, 3] = Uz[:B], Vz[:B]
-        self._U_g[:, 3], self._V_g[:, 3] = Uz[B:], Vz[B:]
+        u = self._u
+        u[:, :8] = z[:B]
+        u[:, 8:16] = z[B:]
+        u[:, 16:22] = self._w_prev  # W_{j−1}
+        self._w_prev = W.copy()
+        width = self._width
+        reg = self._register
+        reg[:, :-width] = reg[:, width:]
+        reg[:, -width:] = u[:, self._I1] * u[:, self._I2]
         zf = z[:B]
         angle = 2.0 * np.arctan2(np.sqrt(zf[:, 2] ** 2 + zf[:, 3] ** 2 + zf[:, 4] ** 2), zf[:, 0])
         ok = (angle <= self.max_step_rotation_rad) & (j >= 1)
@@ -277,21 +331,14 @@ class BatchEstimator:
 
     def _blocks(self, idx: NDArray[np.intp]) -> FloatArray:
         """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx``."""
-        a, b = self._a, self._b
-        H = a * (self._U_f[idx, 2] - self._V_f[idx, 1]) - b * (self._U_g[idx, 3] - self._V_g[idx, 1])
-        T = np.einsum("s,ksi->ki", _DQVI4_WRENCH_WEIGHTS, self._wrenches[idx])
-        out = np.empty((len(idx), 6, 11))
-        out[:, :, :10] = H
-        out[:, :, 10] = T
-        return out
+        return (self._register[idx] @ self._MT).reshape(len(idx), 6, 11)
 
     def _fit(self, idx: NDArray[np.intp], j: NDArray[np.int64]) -> BoolArray:
         blocks = self._blocks(idx)
         stack = np.concatenate([self.r_aug[idx], blocks], axis=1)  # (k, 17, 11)
         if not np.isfinite(np.einsum("kij,kij->k", blocks, blocks)).all():
             raise ValueError("poses, wrenches: regressor blocks overflowed (check the units)")
-        R_new = np.linalg.qr(stack, mode="r")
-        self.r_aug[idx] = np.triu(R_new)
+        self.r_aug[idx] = np.linalg.qr(stack, mode="r")  # (upper triangular: numpy zeroes the rest)
         self.n_rows[idx] += 6
         B = self.n
         new = np.zeros(B, dtype=bool)
