@@ -191,54 +191,64 @@ def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
     return (x[:, None, :] @ M)[:, 0, :]
 
 
+#: The products ``y_a y_b`` the attitude stages need (``y = [ω (3), q (4)]``): ``ω_y ω_z``,
+#: ``ω_z ω_x``, ``ω_x ω_y``, then ``q_a ω_b`` for every (a, b); and their (7, 15) coefficients.
+_P1 = np.array([1, 2, 0] + [3 + a for a in range(4) for _ in range(3)], dtype=np.intp)
+_P2 = np.array([2, 0, 1] + [b for _ in range(4) for b in range(3)], dtype=np.intp)
+_T_STAGE = np.ascontiguousarray(
+    np.array([[_T_ATT[7 * i + j, out] for i, j in zip(_P1, _P2, strict=True)] for out in range(7)])
+)
+_T_G_T = np.ascontiguousarray(_T_G.T)  # (3, 48)
+
+
 def _substeps(
     y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, dt: float, n: NDArray[np.int64]
 ) -> tuple:
-    """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows:
-    ``y = [ω_P, q_IP]`` (k, 7), ``a = τ_P / J`` (k, 3), gyroscopic ratios ``c`` (k, 3), ``f = F_P / m``
-    (k, 3).  Returns ``(y, Δu, Δc)`` as the scalar kernel.
+    """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows,
+    components by rows (robots along the last axis): ``y = [ω_P, q_IP]`` (7, k), ``a = τ_P / J``
+    (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k).  Returns ``(y, Δu, Δc)`` as the
+    scalar kernel.
 
-    Each stage is ``k_i = T_b · (s̃ s̃ᵀ)`` with ``s̃ = [s, 1]`` and a per-row tensor ``T_b`` (k, 64, 7)
-    holding the step, the gyroscopic ratios and the constant ``h a`` (the products with the 1): one
-    stacked matrix product.  The CoM's ``g = R(q) f`` of the weighted stages is formed after the
+    Each stage is ``k_i = (T p(s)) ⊙ coef + const``: the 15 products ``p(s)`` the ODE needs (of the
+    stage value s), a constant (7, 15) pattern, the per-robot step and gyroscopic ratios ``coef``
+    and the constant ``h a``.  The CoM's ``g = R(q) f`` of the weighted stages is formed after the
     stages, from their stored q, in one product.  Rows that have done their substeps keep their
     values while the others go on (every row's arithmetic is its own)."""
-    k = len(y)
+    k = y.shape[1]
     n_max = int(n.max())
     h = dt / n
-    hcol = h[:, None]
-    T = np.zeros((k, 8, 8, 7))
-    T[:, :7, :7, :] = _T_ATT.reshape(7, 7, 7)
-    T[:, :7, :7, :3] *= (hcol * c)[:, None, None, :]
-    T[:, :7, :7, 3:] *= 0.5 * h[:, None, None, None]
-    T[:, 7, 7, :3] = hcol * a
-    T = T.reshape(k, 64, 7)
-    K = np.empty((_N_STAGES, k, 7))
-    K2 = K.reshape(_N_STAGES, k * 7)
-    S = np.empty((_N_STAGES, k, 8))
-    S[:, :, 7] = 1.0
-    du = np.zeros((k, 3))
-    dc = np.zeros((k, 3))
+    coef = np.empty((7, k))
+    coef[:3] = h * c
+    coef[3:] = 0.5 * h
+    const = np.zeros((7, k))
+    const[:3] = h * a
+    K = np.empty((_N_STAGES, 7, k))
+    K2 = K.reshape(_N_STAGES, 7 * k)
+    S = np.empty((_N_STAGES, 7, k))
+    n_g = len(_G_STAGES)
+    du = np.zeros((3, k))
+    dc = np.zeros((3, k))
     for it in range(n_max):
-        yf = y.reshape(k * 7)
+        yf = y.reshape(7 * k)
         for i in range(_N_STAGES):
             s = S[i]
             if i == 0:
-                s[:, :7] = y
+                s[...] = y
             else:
-                s[:, :7] = (yf + _A[i, :i] @ K2[:i]).reshape(k, 7)
-            np.matmul((s[:, :, None] * s[:, None, :]).reshape(k, 1, 64), T, out=K[i].reshape(k, 1, 7))
-        q = S[_G_STAGES, :, 3:7]  # (8, k, 4)
-        qq = (q[:, :, :, None] * q[:, :, None, :]).reshape(len(_G_STAGES), k, 16, 1)
-        g = f + ((qq * f[None, :, None, :]).reshape(len(_G_STAGES), k, 48) @ _T_G)
-        g2 = g.reshape(len(_G_STAGES), k * 3)
-        y_new = y + (_B @ K2).reshape(k, 7)
-        dc_new = dc + hcol * du + (hcol * hcol) * (_BBAR_G @ g2).reshape(k, 3)
-        du_new = du + hcol * (_B_G @ g2).reshape(k, 3)
-        if it == 0 or it < int(n.min()):
+                np.add(yf, _A[i, :i] @ K2[:i], out=s.reshape(7 * k))
+            np.multiply(_T_STAGE @ (s[_P1] * s[_P2]), coef, out=K[i])
+            K[i] += const
+        q = S[_G_STAGES, 3:7]  # (8, 4, k)
+        qq = (q[:, :, None, :] * q[:, None, :, :]).reshape(n_g, 16, 1, k)
+        g = f + _T_G_T @ (qq * f[None, None, :, :]).reshape(n_g, 48, k)
+        g2 = g.reshape(n_g, 3 * k)
+        y_new = y + (_B @ K2).reshape(7, k)
+        dc_new = dc + h * du + (h * h) * (_BBAR_G @ g2).reshape(3, k)
+        du_new = du + h * (_B_G @ g2).reshape(3, k)
+        if it < int(n.min()):
             y, dc, du = y_new, dc_new, du_new
         else:
-            going = (it < n)[:, None]
+            going = it < n
             y = np.where(going, y_new, y)
             dc = np.where(going, dc_new, dc)
             du = np.where(going, du_new, du)
@@ -296,7 +306,15 @@ def integrate_intervals(
         rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
         raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
     n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
-    y, du, dc = _substeps(y, a, c, f, dt, n_sub)
+    yT, duT, dcT = _substeps(
+        np.ascontiguousarray(y.T),
+        np.ascontiguousarray(a.T),
+        np.ascontiguousarray(c.T),
+        np.ascontiguousarray(f.T),
+        dt,
+        n_sub,
+    )
+    y, du, dc = yT.T, duT.T, dcT.T
     qp = y[:, 3:]
     qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
     conj = q_BP * np.array([1.0, -1.0, -1.0, -1.0])
