@@ -42,16 +42,17 @@ from typing import Any, ClassVar, SupportsFloat
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
-from freeflyer_env.dynamics import RigidBodyModel
+from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
-from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
+from freeflyer_env.tasks import clip_action, excitation_penalties, is_lost, require_finite
 from freeflyer_env.validation import coerce_robot, finite_number, finite_range
 
 FloatArray = NDArray[np.float64]
@@ -165,6 +166,32 @@ def normalised_errors(
     d = math.dist(re, rt)
     com = d / max(math.hypot(*rt), com_floor_m)
     return inertia, com, mass
+
+
+class _Truth:
+    """The truth's part of :func:`normalised_errors`, computed once per truth (the same arithmetic:
+    :meth:`errors` returns exactly what ``normalised_errors(pi_est, pi, com_floor_m)`` returns)."""
+
+    __slots__ = ("com_den", "den", "rt", "t", "t9")
+
+    def __init__(self, pi_true: FloatArray, com_floor_m: float) -> None:
+        t = pi_true.tolist()
+        self.t = t
+        self.den = math.fsum(b * b for b in t[:6])
+        self.t9 = t[9]
+        self.rt = [t[6] / t[9], t[7] / t[9], t[8] / t[9]]
+        self.com_den = max(math.hypot(*self.rt), com_floor_m)
+
+    def errors(self, pi_est: FloatArray) -> tuple[float, float, float]:
+        e = pi_est.tolist()
+        t = self.t
+        num = math.fsum((a - b) * (a - b) for a, b in zip(e[:6], t[:6], strict=True))
+        inertia = math.sqrt(num / self.den)
+        mass = abs(e[9] - self.t9) / abs(self.t9)
+        if not e[9] > 0.0:
+            return inertia, math.inf, mass
+        re = [e[6] / e[9], e[7] / e[9], e[8] / e[9]]
+        return inertia, math.dist(re, self.rt) / self.com_den, mass
 
 
 def estimate_features(
@@ -406,9 +433,41 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, _, info = super().step(action)
+        """``FreeFlyer-v0``'s step (the same draws, physics, observation and info) with the
+        actuation noise and the disturbance drawn in one call of the generator (the same numbers
+        as its two draws of 6) and no rendering work when ``render_mode`` is None."""
+        if self.render_mode is not None:
+            obs, reward, terminated, _, info = super().step(action)
+        else:
+            if self._needs_reset:
+                raise ResetNeeded("step: call reset() before the first step of the env")
+            a, wrench_cmd = clip_action(action, self._action_scale)
+            wrench, dist = self._noisy_wrench(wrench_cmd)
+            self._state = integrate_interval(self._state, self._model, wrench, self.control_dt, dist)
+            self._steps += 1
+            self._last_wrench = wrench
+            event = self._apply_events() if self._steps == self._schedule.next_step else None
+            obs = self._observe()
+            terms, terminated = self._task_step(obs, a, wrench_cmd, wrench)
+            reward = sum(terms.values())
+            info = self._info(event, terms, wrench, wrench_cmd.copy() if wrench is wrench_cmd else wrench_cmd)
         truncated = self._steps >= self.episode_steps and not terminated
         return obs, reward, terminated, truncated, self._add_info(info)
+
+    def _noisy_wrench(self, wrench_cmd: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        """The applied wrench (``actuate``: commanded + noise, saturated) and the disturbance
+        (``sample_disturbance``), drawn in that order from ``np_random``."""
+        act, dist = self._actuation_noisy, self._disturbed
+        if not (act or dist):
+            return wrench_cmd, None
+        draws = self.np_random.standard_normal(6 * (act + dist))
+        wrench = wrench_cmd
+        if act:
+            limits = self.actuators.limits
+            wrench = np.minimum(
+                np.maximum(wrench_cmd + self.actuators.noise_std * draws[:6], -limits), limits
+            )
+        return wrench, (self.disturbance.std * draws[-6:] if dist else None)
 
     # ------------------------------------------------------------------ task
     def _reset_task(self, options: dict[str, Any]) -> None:
@@ -459,15 +518,27 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._est_features = np.zeros(11)
         self._eig_features = np.zeros(10)
         self._inertia_norm = tr / 3.0
+        prior = self._prior_pi.tolist()
+        self._prior_values = (
+            prior[9],
+            [prior[6] / prior[9], prior[7] / prior[9], prior[8] / prior[9]],
+            prior[:6],
+        )
         self._last_pose: FloatArray | None = None
         self._restart_estimator = False
         self._truth_pi = None  # set by reset (the error baseline)
+        self._truth_errors: tuple[FloatArray, _Truth] | None = None
         self._errors = (math.nan,) * 3
         self._log_error = math.nan
         self._outside = self._over_speed = False
 
     def _error_of(self, pi_est: FloatArray, pi_true: FloatArray) -> tuple[tuple[float, float, float], float]:
-        errs = normalised_errors(pi_est, pi_true, self.com_floor_m)
+        """The errors of ``pi_est`` against ``pi_true`` and the clipped log10 of their mean
+        (:func:`normalised_errors`, with the truth's part cached while the truth is the same)."""
+        truth = self._truth_errors
+        if truth is None or truth[0] is not pi_true:
+            truth = self._truth_errors = (pi_true, _Truth(pi_true, self.com_floor_m))
+        errs = truth[1].errors(pi_est)
         e = (errs[0] + errs[1] + errs[2]) / 3.0
         log_e = math.log10(min(max(e, self.error_floor), self.error_ceiling)) if e == e else self._log_ceiling
         return errs, log_e
@@ -513,8 +584,21 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if est.n_rows > 0 and self._steps % self.solve_every == 0:
             sv = est.information_singular_values(self._eig_scale)  # of R S: S RᵀR S = (R S)ᵀ(R S)
             self._eig_features = np.log10(1.0 + (sv * sv)[::-1]) / 10.0
-        pi, prior, scale, out = self._estimate_pi, self._prior_pi, self._inertia_norm, self._est_features
-        estimate_features(pi, prior, scale, self._estimate_from_data, out)
+        # estimate_features in Python floats (the same arithmetic, element by element)
+        m0, r0, j0 = self._prior_values
+        p = self._estimate_pi.tolist()
+        m = p[9]
+        norm = self._inertia_norm
+        values = [
+            math.log(m / m0),
+            (p[6] / m - r0[0]) / 0.1,
+            (p[7] / m - r0[1]) / 0.1,
+            (p[8] / m - r0[2]) / 0.1,
+            *[(a - b) / norm for a, b in zip(p[:6], j0, strict=True)],
+        ]
+        values = [min(max(v, -10.0), 10.0) for v in values]
+        values.append(1.0 if self._estimate_from_data else 0.0)
+        self._est_features[:] = values
 
     def _task_step(
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
