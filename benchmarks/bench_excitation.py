@@ -6,10 +6,12 @@
 Prints, from ONE run (the machine's load changes between runs, so ratios are only meaningful
 within one):
 
-* single env at its default settings (all five presets, randomised robots) under the seed paper's
-  multisine of the main robot (|ω| ≤ 1.8 rad/s, no termination): median µs/step and steps/s of
-  this tree and, with ``--old-root``, of another checkout measured in a subprocess with that
-  checkout first on PYTHONPATH; old and new are interleaved (``--repeats`` rounds, medians);
+* single env under two conditions (:data:`CONDITIONS`: the old bench's, robots around "paper"
+  under the seed paper's multisine; and the default settings under the shipped policy's
+  stochastic actions, as in training), no termination: median µs/step and steps/s of this tree
+  and, with ``--old-root``, of another checkout measured in a subprocess with that checkout first
+  on PYTHONPATH, replaying the same recorded actions; old and new are interleaved (``--repeats``
+  rounds, medians);
 * the native vector env's env-steps/s at 1, 4, 16 and 64 robots (noisy multisine actions);
 * PPO's training steps/s on the SB3 adapter of the native vector env (the config is printed).
 """
@@ -27,31 +29,61 @@ from pathlib import Path
 
 import numpy as np
 
+#: The single-env conditions: the old bench's (the seed paper's multisine of the main robot on
+#: robots drawn around "paper", no termination) and the training one (defaults: all five presets,
+#: the shipped policy's stochastic actions, recorded once and replayed open loop).
+CONDITIONS = ("paper multisine, robots='paper'", "shipped policy (stochastic), defaults")
 
-def single_env_us(episodes: int, steps: int = 400) -> float:
-    """Median wall time per step [µs] of ``FreeFlyerExcitationEnv()`` (defaults) over episodes."""
+
+def _actions(condition: int, episodes: int, steps: int = 400) -> np.ndarray:
     from adaptive.signals import paper_excitation
+
+    if condition == 0:
+        a = (paper_excitation(steps, 0.05) / np.array([2.0, 2, 2, 3, 3, 3])).astype(np.float32)
+        return np.broadcast_to(a, (episodes, steps, 6))
+    import torch
+    from stable_baselines3 import PPO
+
     from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 
+    torch.set_num_threads(1)
+    policy = Path(__file__).resolve().parents[1] / "agents" / "policies" / "ppo_excitation.zip"
+    model = PPO.load(str(policy), device="cpu")
     env = FreeFlyerExcitationEnv(max_position_error=float("inf"), max_angular_velocity=float("inf"))
-    actions = (paper_excitation(steps, 0.05) / np.array([2.0, 2, 2, 3, 3, 3])).astype(np.float32)
-    times = []
+    out = np.zeros((episodes, steps, 6), dtype=np.float32)
     for ep in range(episodes):
+        obs, _ = env.reset(seed=ep)
+        for k in range(steps):
+            out[ep, k] = model.predict(obs, deterministic=False)[0]
+            obs, *_ = env.step(out[ep, k])
+    return out
+
+
+def single_env_us(condition: int, actions_file: str) -> float:
+    """Median wall time per step [µs] of ``FreeFlyerExcitationEnv`` replaying the actions
+    (episodes, steps, 6) of ``actions_file`` (episode e with seed e)."""
+    from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
+
+    kw = {"max_position_error": float("inf"), "max_angular_velocity": float("inf")}
+    env = FreeFlyerExcitationEnv(robots="paper", **kw) if condition == 0 else FreeFlyerExcitationEnv(**kw)
+    actions = np.load(actions_file)
+    times = []
+    for ep, episode in enumerate(actions):
         env.reset(seed=ep)
         t0 = time.perf_counter()
-        for a in actions:
+        for a in episode:
             env.step(a)
-        times.append((time.perf_counter() - t0) / steps)
+        times.append((time.perf_counter() - t0) / len(episode))
     return 1e6 * float(np.median(times))
 
 
-def old_single_env_us(root: str, episodes: int) -> float:
+def old_single_env_us(root: str, condition: int, actions_file: str) -> float:
     """:func:`single_env_us` in a subprocess that imports the package from ``root``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     here = str(Path(__file__).resolve().parent)
     code = (
-        f"import sys, json; sys.path.insert(0, {here!r}); "
-        f"from bench_excitation import single_env_us; print(json.dumps(single_env_us({episodes})))"
+        f"import sys, json; sys.path.insert(0, {here!r}); from bench_excitation import single_env_us; "
+        f"print(json.dumps(single_env_us({condition}, {actions_file!r})))"
     )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return float(json.loads(out.stdout.strip().splitlines()[-1]))
@@ -120,18 +152,29 @@ def main() -> None:
     p.add_argument("--ppo-steps", type=int, default=16384)
     p.add_argument("--skip-ppo", action="store_true")
     args = p.parse_args()
-    new, old = [], []
-    for _ in range(args.repeats):
-        if args.old_root:
-            old.append(old_single_env_us(args.old_root, args.episodes))
-        new.append(single_env_us(args.episodes))
-    new_us = statistics.median(new)
-    print("FreeFlyerExcitation-v0, default settings, paper multisine (median of interleaved repeats)")
-    print(f"  this tree   {new_us:7.0f} us/step  {1e6 / new_us:8.0f} steps/s", [round(x) for x in new])
-    if old:
-        old_us = statistics.median(old)
-        print(f"  old root    {old_us:7.0f} us/step  {1e6 / old_us:8.0f} steps/s", [round(x) for x in old])
-        print(f"  speed-up    {old_us / new_us:7.2f}x  ({args.old_root})")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for c, name in enumerate(CONDITIONS):
+            path = str(Path(tmp) / f"actions{c}.npy")
+            np.save(path, _actions(c, args.episodes))
+            new, old = [], []
+            for _ in range(args.repeats):
+                if args.old_root:
+                    old.append(old_single_env_us(args.old_root, c, path))
+                new.append(single_env_us(c, path))
+            new_us = statistics.median(new)
+            print(f"FreeFlyerExcitation-v0, {name} (median of interleaved repeats)")
+            print(
+                f"  this tree   {new_us:7.0f} us/step  {1e6 / new_us:8.0f} steps/s", [round(x) for x in new]
+            )
+            if old:
+                old_us = statistics.median(old)
+                print(
+                    f"  old root    {old_us:7.0f} us/step  {1e6 / old_us:8.0f} steps/s",
+                    [round(x) for x in old],
+                )
+                print(f"  speed-up    {old_us / new_us:7.2f}x  ({args.old_root})")
     print("Native vector env (gymnasium.make_vec), env-steps/s")
     for n in (1, 4, 16, 64):
         rate = vector_env_steps_per_s(n, args.vector_steps)
