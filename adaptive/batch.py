@@ -49,6 +49,9 @@ STATUS_CODES: tuple[Status, ...] = (
     Status.REJECTED_STEP,
 )
 _WARMING_UP, _INSUFFICIENT, _CONVERGED, _REJECTED = range(4)
+#: Robots per block product: a BLAS may start threads for larger products, which costs far more
+#: than it saves at these sizes (and much more on a loaded machine).
+_GEMM_ROWS = 32
 #: Node-wrench weights of the DQVI4 rule on the wrenches ``W_{k−2} … W_{k+1}``.
 _DQVI4_WRENCH_WEIGHTS = np.array([-1.0 / 24.0, 13.0 / 24.0, 13.0 / 24.0, -1.0 / 24.0])
 _dtrcon = lapack.dtrcon
@@ -331,7 +334,11 @@ class BatchEstimator:
 
     def _blocks(self, idx: NDArray[np.intp]) -> FloatArray:
         """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx``."""
-        return (self._register[idx] @ self._MT).reshape(len(idx), 6, 11)
+        out = np.empty((len(idx), 66))
+        for start in range(0, len(idx), _GEMM_ROWS):  # (small products: BLAS stays single-threaded)
+            rows = idx[start : start + _GEMM_ROWS]
+            np.matmul(self._register[rows], self._MT, out=out[start : start + _GEMM_ROWS])
+        return out.reshape(len(idx), 6, 11)
 
     def _fit(self, idx: NDArray[np.intp], j: NDArray[np.int64]) -> BoolArray:
         blocks = self._blocks(idx)
