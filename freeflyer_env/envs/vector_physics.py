@@ -191,13 +191,10 @@ def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
     return (x[:, None, :] @ M)[:, 0, :]
 
 
-#: The products ``y_a y_b`` the attitude stages need (``y = [ω (3), q (4)]``): ``ω_y ω_z``,
-#: ``ω_z ω_x``, ``ω_x ω_y``, then ``q_a ω_b`` for every (a, b); and their (7, 15) coefficients.
-_P1 = np.array([1, 2, 0] + [3 + a for a in range(4) for _ in range(3)], dtype=np.intp)
-_P2 = np.array([2, 0, 1] + [b for _ in range(4) for b in range(3)], dtype=np.intp)
-_T_STAGE = np.ascontiguousarray(
-    np.array([[_T_ATT[7 * i + j, out] for i, j in zip(_P1, _P2, strict=True)] for out in range(7)])
-)
+#: The attitude stages need products ``y_a ω_b`` only (``y = [ω (3), q (4)]``, b = x, y, z): all 21
+#: of them are one broadcast product, ``(y[:, None] * y[None, :3]).reshape(21, k)``; their (7, 21)
+#: coefficients (from the 49 of :func:`_attitude_tensor`).
+_T_STAGE = np.ascontiguousarray(_T_ATT.reshape(7, 7, 7)[:, :3, :].reshape(21, 7).T)
 _T_G_T = np.ascontiguousarray(_T_G.T)  # (3, 48)
 
 
@@ -209,11 +206,11 @@ def _substeps(
     (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k).  Returns ``(y, Δu, Δc)`` as the
     scalar kernel.
 
-    Each stage is ``k_i = (T p(s)) ⊙ coef + const``: the 15 products ``p(s)`` the ODE needs (of the
-    stage value s), a constant (7, 15) pattern, the per-robot step and gyroscopic ratios ``coef``
-    and the constant ``h a``.  The CoM's ``g = R(q) f`` of the weighted stages is formed after the
-    stages, from their stored q, in one product.  Rows that have done their substeps keep their
-    values while the others go on (every row's arithmetic is its own)."""
+    Each stage is ``k_i = (T p(s)) ⊙ coef + const``: the 21 products ``s_a ω_b`` of the stage value
+    s (the ODE needs 15 of them), a constant (7, 21) pattern, the per-robot step and gyroscopic
+    ratios ``coef`` and the constant ``h a``.  The CoM's ``g = R(q) f`` of the weighted stages is
+    formed after the stages, from their stored q, in one product.  Rows that have done their
+    substeps keep their values while the others go on (every row's arithmetic is its own)."""
     k = y.shape[1]
     n_max = int(n.max())
     h = dt / n
@@ -236,7 +233,7 @@ def _substeps(
                 s[...] = y
             else:
                 np.add(yf, _A[i, :i] @ K2[:i], out=s.reshape(7 * k))
-            np.multiply(_T_STAGE @ (s[_P1] * s[_P2]), coef, out=K[i])
+            np.multiply(_T_STAGE @ (s[:, None, :] * s[None, :3, :]).reshape(21, k), coef, out=K[i])
             K[i] += const
         q = S[_G_STAGES, 3:7]  # (8, 4, k)
         qq = (q[:, :, None, :] * q[:, None, :, :]).reshape(n_g, 16, 1, k)
