@@ -15,6 +15,13 @@ Usage (console script ``freeflyer-train-excitation`` once registered, meanwhile
 
     python -m agents.train --timesteps 1200000 --seed 0 --out runs/ppo_excitation
 
+trains on the native vector env (``--vec native``, the default: the batched
+:class:`~freeflyer_env.envs.excitation_vector.FreeFlyerExcitationVectorEnv` through
+:class:`agents.vec_adapter.SB3VecEnvAdapter`, docs/vector_env.md; ``--vec dummy`` / ``subproc``:
+SB3's vector envs of single envs, which also support pose noise and payloads).  The vector env
+costs little more per step for 64 robots than for 8, so use many envs with it, e.g.
+``--n-envs 64 --ppo-kwargs '{"n_steps": 64, "batch_size": 1024, "n_epochs": 5}'``
+(``benchmarks/bench_excitation.py`` prints PPO's steps/s with that config).  It
 writes ``DIR/policy.zip`` (the SB3 PPO model), ``DIR/config.json`` (every setting, the env
 kwargs, the SB3 and torch versions, the command line, the wall time), ``DIR/progress.csv``
 (timesteps, wall time, mean episode return and final error of the last episodes) and

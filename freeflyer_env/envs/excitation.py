@@ -223,8 +223,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     DQVI ``"dqvi4"``, prior = nominal robot) receives, at every step k, the observed pose of
     ``t_k`` and the *commanded* wrench held over ``[t_k, t_{k+1})``: it never sees the truth or the
     actuation noise (the pose of ``t_{k+1}`` enters at the next step, so the estimate lags the
-    physics by one sample).  The estimator's consistency is lazy: the env's *current estimate* is
-    the LS solution when it passes the Cholesky test of ``P(π) − εI``, else the estimator's
+    physics by one sample).  With exact pose sensors (the default) it uses the poses as given
+    (``smooth="none"``); with pose noise its auto rule decides (docs/smoothing.md#auto-rule: the
+    estimate is then withheld, the prior, for the first 10 s).  The estimator's consistency is
+    lazy: the env's *current estimate* is the LS solution when it passes the Cholesky test of
+    ``P(π) − εI``, else the estimator's
     :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on its
     fit, docs/consistency.md#the-sdp), read only every ``solve_every`` steps (default 5) and on the
     last step; in between the last consistent estimate is kept.  At a payload event the estimator
