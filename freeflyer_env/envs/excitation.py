@@ -42,17 +42,16 @@ from typing import Any, ClassVar, SupportsFloat
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
-from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
+from freeflyer_env.dynamics import RigidBodyModel
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
-from freeflyer_env.tasks import clip_action, excitation_penalties, is_lost, require_finite
+from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
 from freeflyer_env.validation import coerce_robot, finite_number, finite_range
 
 FloatArray = NDArray[np.float64]
@@ -131,6 +130,53 @@ def random_robot(
     J_C = R @ np.diag(d) @ R.T
     com = nominal.com_B + _uniform_ball(rng, com_offset_m)
     return InertialParameters.from_com_inertia(m, com, 0.5 * (J_C + J_C.T))
+
+
+def episode_robot(
+    rng: np.random.Generator,
+    nominals: Sequence[tuple[str, InertialParameters]],
+    randomize: bool,
+    ranges: tuple[Any, Any, float, float],
+    options: dict[str, Any],
+) -> tuple[str, InertialParameters, InertialParameters]:
+    """``(nominal name, nominal, truth)`` of an episode: a nominal drawn uniformly from
+    ``nominals``, the truth drawn around it (:func:`random_robot` with ``ranges``, if
+    ``randomize``), then the ``"robot"`` / ``"nominal"`` reset options.  The draws happen even when
+    the options override them, so that the start state and the noise depend on the seed only."""
+    i = int(rng.integers(len(nominals)))
+    name, nominal = nominals[i]
+    truth = random_robot(rng, nominal, *ranges) if randomize else nominal
+    robot_option = options.get("robot")
+    if robot_option is not None:
+        if isinstance(robot_option, str):
+            name = robot_option
+        truth = coerce_robot(robot_option, "options['robot']")
+        nominal = truth if isinstance(robot_option, str) else nominal
+    nominal_option = options.get("nominal")
+    if nominal_option is not None:
+        name = nominal_option if isinstance(nominal_option, str) else "custom"
+        nominal = coerce_robot(nominal_option, "options['nominal']")
+    return name, nominal, truth
+
+
+def estimate_feature_values(
+    pi: FloatArray, prior_values: tuple[float, list[float], list[float]], inertia_norm: float, from_data: bool
+) -> list[float]:
+    """:func:`estimate_features` in Python floats (the same arithmetic, element by element), with
+    the prior's part ``(m₀, r₀, J₀,₆)`` computed once."""
+    m0, r0, j0 = prior_values
+    p = pi.tolist()
+    m = p[9]
+    values = [
+        math.log(m / m0),
+        (p[6] / m - r0[0]) / 0.1,
+        (p[7] / m - r0[1]) / 0.1,
+        (p[8] / m - r0[2]) / 0.1,
+        *[(a - b) / inertia_norm for a, b in zip(p[:6], j0, strict=True)],
+    ]
+    values = [min(max(v, -10.0), 10.0) for v in values]
+    values.append(1.0 if from_data else 0.0)
+    return values
 
 
 def _uniform_ball(rng: np.random.Generator, radius: float) -> FloatArray:
@@ -436,66 +482,15 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
-        """``FreeFlyer-v0``'s step (the same draws, physics, observation and info) with the
-        actuation noise and the disturbance drawn in one call of the generator (the same numbers
-        as its two draws of 6) and no rendering work when ``render_mode`` is None."""
-        if self.render_mode is not None:
-            obs, reward, terminated, _, info = super().step(action)
-        else:
-            if self._needs_reset:
-                raise ResetNeeded("step: call reset() before the first step of the env")
-            a, wrench_cmd = clip_action(action, self._action_scale)
-            wrench, dist = self._noisy_wrench(wrench_cmd)
-            self._state = integrate_interval(self._state, self._model, wrench, self.control_dt, dist)
-            self._steps += 1
-            self._last_wrench = wrench
-            event = self._apply_events() if self._steps == self._schedule.next_step else None
-            obs = self._observe()
-            terms, terminated = self._task_step(obs, a, wrench_cmd, wrench)
-            reward = sum(terms.values())
-            info = self._info(event, terms, wrench, wrench_cmd.copy() if wrench is wrench_cmd else wrench_cmd)
+        obs, reward, terminated, _, info = super().step(action)
         truncated = self._steps >= self.episode_steps and not terminated
         return obs, reward, terminated, truncated, self._add_info(info)
-
-    def _noisy_wrench(self, wrench_cmd: FloatArray) -> tuple[FloatArray, FloatArray | None]:
-        """The applied wrench (``actuate``: commanded + noise, saturated) and the disturbance
-        (``sample_disturbance``), drawn in that order from ``np_random``."""
-        act, dist = self._actuation_noisy, self._disturbed
-        if not (act or dist):
-            return wrench_cmd, None
-        draws = self.np_random.standard_normal(6 * (act + dist))
-        wrench = wrench_cmd
-        if act:
-            limits = self.actuators.limits
-            wrench = np.minimum(
-                np.maximum(wrench_cmd + self.actuators.noise_std * draws[:6], -limits), limits
-            )
-        return wrench, (self.disturbance.std * draws[-6:] if dist else None)
 
     # ------------------------------------------------------------------ task
     def _reset_task(self, options: dict[str, Any]) -> None:
         super()._reset_task(options)
-        rng = self.np_random
-        # The draws happen even when overridden, so the start state and noise depend on the seed only.
-        i = int(rng.integers(len(self._nominals)))
-        name, nominal = self._nominals[i]
-        truth = (
-            random_robot(
-                rng, nominal, self.mass_scale, self.inertia_scale, self.axes_rotation_rad, self.com_offset_m
-            )
-            if self.randomize
-            else nominal
-        )
-        robot_option = options.get("robot")
-        if robot_option is not None:
-            if isinstance(robot_option, str):
-                name = robot_option
-            truth = coerce_robot(robot_option, "options['robot']")
-            nominal = truth if isinstance(robot_option, str) else nominal
-        nominal_option = options.get("nominal")
-        if nominal_option is not None:
-            name = nominal_option if isinstance(nominal_option, str) else "custom"
-            nominal = coerce_robot(nominal_option, "options['nominal']")
+        ranges = (self.mass_scale, self.inertia_scale, self.axes_rotation_rad, self.com_offset_m)
+        name, nominal, truth = episode_robot(self.np_random, self._nominals, self.randomize, ranges, options)
         self._nominal_name, self._nominal = name, nominal
         # the base class starts every episode from self.robot / _base_model / _base_pi
         self.robot = truth
@@ -507,8 +502,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
 
     def _init_episode_estimator(self) -> None:
         nom = self._nominal
-        # Exact pose sensors: the poses are used as given (smoothing exact poses only adds bias, and
-        # the auto rule can mistake process disturbance for pose noise); else the auto rule decides.
+        # exact pose sensors: poses as given (the auto rule can take disturbance for pose noise)
         smooth = "auto" if self.sensor_noise.pose_enabled else "none"
         self._estimator = OnlineEstimator(
             self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
@@ -536,8 +530,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._outside = self._over_speed = False
 
     def _error_of(self, pi_est: FloatArray, pi_true: FloatArray) -> tuple[tuple[float, float, float], float]:
-        """The errors of ``pi_est`` against ``pi_true`` and the clipped log10 of their mean
-        (:func:`normalised_errors`, with the truth's part cached while the truth is the same)."""
+        """:func:`normalised_errors` (the truth's part cached) and the clipped log10 of their mean."""
         truth = self._truth_errors
         if truth is None or truth[0] is not pi_true:
             truth = self._truth_errors = (pi_true, _Truth(pi_true, self.com_floor_m))
@@ -587,20 +580,9 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if est.n_rows > 0 and self._steps % self.solve_every == 0:
             sv = est.information_singular_values(self._eig_scale)  # of R S: S RᵀR S = (R S)ᵀ(R S)
             self._eig_features = np.log10(1.0 + (sv * sv)[::-1]) / 10.0
-        # estimate_features in Python floats (the same arithmetic, element by element)
-        m0, r0, j0 = self._prior_values
-        p = self._estimate_pi.tolist()
-        m = p[9]
-        norm = self._inertia_norm
-        values = [
-            math.log(m / m0),
-            (p[6] / m - r0[0]) / 0.1,
-            (p[7] / m - r0[1]) / 0.1,
-            (p[8] / m - r0[2]) / 0.1,
-            *[(a - b) / norm for a, b in zip(p[:6], j0, strict=True)],
-        ]
-        values = [min(max(v, -10.0), 10.0) for v in values]
-        values.append(1.0 if self._estimate_from_data else 0.0)
+        values = estimate_feature_values(
+            self._estimate_pi, self._prior_values, self._inertia_norm, self._estimate_from_data
+        )
         self._est_features[:] = values
 
     def _task_step(
