@@ -132,6 +132,53 @@ def random_robot(
     return InertialParameters.from_com_inertia(m, com, 0.5 * (J_C + J_C.T))
 
 
+def episode_robot(
+    rng: np.random.Generator,
+    nominals: Sequence[tuple[str, InertialParameters]],
+    randomize: bool,
+    ranges: tuple[Any, Any, float, float],
+    options: dict[str, Any],
+) -> tuple[str, InertialParameters, InertialParameters]:
+    """``(nominal name, nominal, truth)`` of an episode: a nominal drawn uniformly from
+    ``nominals``, the truth drawn around it (:func:`random_robot` with ``ranges``, if
+    ``randomize``), then the ``"robot"`` / ``"nominal"`` reset options.  The draws happen even when
+    the options override them, so that the start state and the noise depend on the seed only."""
+    i = int(rng.integers(len(nominals)))
+    name, nominal = nominals[i]
+    truth = random_robot(rng, nominal, *ranges) if randomize else nominal
+    robot_option = options.get("robot")
+    if robot_option is not None:
+        if isinstance(robot_option, str):
+            name = robot_option
+        truth = coerce_robot(robot_option, "options['robot']")
+        nominal = truth if isinstance(robot_option, str) else nominal
+    nominal_option = options.get("nominal")
+    if nominal_option is not None:
+        name = nominal_option if isinstance(nominal_option, str) else "custom"
+        nominal = coerce_robot(nominal_option, "options['nominal']")
+    return name, nominal, truth
+
+
+def estimate_feature_values(
+    pi: FloatArray, prior_values: tuple[float, list[float], list[float]], inertia_norm: float, from_data: bool
+) -> list[float]:
+    """:func:`estimate_features` in Python floats (the same arithmetic, element by element), with
+    the prior's part ``(m₀, r₀, J₀,₆)`` computed once."""
+    m0, r0, j0 = prior_values
+    p = pi.tolist()
+    m = p[9]
+    values = [
+        math.log(m / m0),
+        (p[6] / m - r0[0]) / 0.1,
+        (p[7] / m - r0[1]) / 0.1,
+        (p[8] / m - r0[2]) / 0.1,
+        *[(a - b) / inertia_norm for a, b in zip(p[:6], j0, strict=True)],
+    ]
+    values = [min(max(v, -10.0), 10.0) for v in values]
+    values.append(1.0 if from_data else 0.0)
+    return values
+
+
 def _uniform_ball(rng: np.random.Generator, radius: float) -> FloatArray:
     direction = rng.standard_normal(3)
     direction /= np.linalg.norm(direction)
@@ -167,6 +214,32 @@ def normalised_errors(
     return inertia, com, mass
 
 
+class _Truth:
+    """The truth's part of :func:`normalised_errors`, computed once per truth (the same arithmetic:
+    :meth:`errors` returns exactly what ``normalised_errors(pi_est, pi, com_floor_m)`` returns)."""
+
+    __slots__ = ("com_den", "den", "rt", "t", "t9")
+
+    def __init__(self, pi_true: FloatArray, com_floor_m: float) -> None:
+        t = pi_true.tolist()
+        self.t = t
+        self.den = math.fsum(b * b for b in t[:6])
+        self.t9 = t[9]
+        self.rt = [t[6] / t[9], t[7] / t[9], t[8] / t[9]]
+        self.com_den = max(math.hypot(*self.rt), com_floor_m)
+
+    def errors(self, pi_est: FloatArray) -> tuple[float, float, float]:
+        e = pi_est.tolist()
+        t = self.t
+        num = math.fsum((a - b) * (a - b) for a, b in zip(e[:6], t[:6], strict=True))
+        inertia = math.sqrt(num / self.den)
+        mass = abs(e[9] - self.t9) / abs(self.t9)
+        if not e[9] > 0.0:
+            return inertia, math.inf, mass
+        re = [e[6] / e[9], e[7] / e[9], e[8] / e[9]]
+        return inertia, math.dist(re, self.rt) / self.com_den, mass
+
+
 def estimate_features(
     pi: FloatArray, prior_pi: FloatArray, inertia_norm: float, from_data: bool, out: FloatArray
 ) -> None:
@@ -196,8 +269,11 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     DQVI ``"dqvi4"``, prior = nominal robot) receives, at every step k, the observed pose of
     ``t_k`` and the *commanded* wrench held over ``[t_k, t_{k+1})``: it never sees the truth or the
     actuation noise (the pose of ``t_{k+1}`` enters at the next step, so the estimate lags the
-    physics by one sample).  The estimator's consistency is lazy: the env's *current estimate* is
-    the LS solution when it passes the Cholesky test of ``P(π) − εI``, else the estimator's
+    physics by one sample).  With exact pose sensors (the default) it uses the poses as given
+    (``smooth="none"``); with pose noise its auto rule decides (docs/smoothing.md#auto-rule: the
+    estimate is then withheld, the prior, for the first 10 s).  The estimator's consistency is
+    lazy: the env's *current estimate* is the LS solution when it passes the Cholesky test of
+    ``P(π) − εI``, else the estimator's
     :meth:`~adaptive.estimator.OnlineEstimator.consistent_estimate` (the pseudo-inertia SDP on its
     fit, docs/consistency.md#the-sdp), read only every ``solve_every`` steps (default 5) and on the
     last step; in between the last consistent estimate is kept.  At a payload event the estimator
@@ -413,27 +489,8 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     # ------------------------------------------------------------------ task
     def _reset_task(self, options: dict[str, Any]) -> None:
         super()._reset_task(options)
-        rng = self.np_random
-        # The draws happen even when overridden, so the start state and noise depend on the seed only.
-        i = int(rng.integers(len(self._nominals)))
-        name, nominal = self._nominals[i]
-        truth = (
-            random_robot(
-                rng, nominal, self.mass_scale, self.inertia_scale, self.axes_rotation_rad, self.com_offset_m
-            )
-            if self.randomize
-            else nominal
-        )
-        robot_option = options.get("robot")
-        if robot_option is not None:
-            if isinstance(robot_option, str):
-                name = robot_option
-            truth = coerce_robot(robot_option, "options['robot']")
-            nominal = truth if isinstance(robot_option, str) else nominal
-        nominal_option = options.get("nominal")
-        if nominal_option is not None:
-            name = nominal_option if isinstance(nominal_option, str) else "custom"
-            nominal = coerce_robot(nominal_option, "options['nominal']")
+        ranges = (self.mass_scale, self.inertia_scale, self.axes_rotation_rad, self.com_offset_m)
+        name, nominal, truth = episode_robot(self.np_random, self._nominals, self.randomize, ranges, options)
         self._nominal_name, self._nominal = name, nominal
         # the base class starts every episode from self.robot / _base_model / _base_pi
         self.robot = truth
@@ -445,8 +502,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
 
     def _init_episode_estimator(self) -> None:
         nom = self._nominal
+        # exact pose sensors: poses as given (the auto rule can take disturbance for pose noise)
+        smooth = "auto" if self.sensor_noise.pose_enabled else "none"
         self._estimator = OnlineEstimator(
-            self.estimator_method, self.control_dt, prior=nom, consistency="lazy"
+            self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
         )
         self._prior_pi = nom.pi
         self._estimate_pi = self._prior_pi  # the env's current (always consistent) estimate
@@ -456,15 +515,26 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._est_features = np.zeros(11)
         self._eig_features = np.zeros(10)
         self._inertia_norm = tr / 3.0
+        prior = self._prior_pi.tolist()
+        self._prior_values = (
+            prior[9],
+            [prior[6] / prior[9], prior[7] / prior[9], prior[8] / prior[9]],
+            prior[:6],
+        )
         self._last_pose: FloatArray | None = None
         self._restart_estimator = False
         self._truth_pi = None  # set by reset (the error baseline)
+        self._truth_errors: tuple[FloatArray, _Truth] | None = None
         self._errors = (math.nan,) * 3
         self._log_error = math.nan
         self._outside = self._over_speed = False
 
     def _error_of(self, pi_est: FloatArray, pi_true: FloatArray) -> tuple[tuple[float, float, float], float]:
-        errs = normalised_errors(pi_est, pi_true, self.com_floor_m)
+        """:func:`normalised_errors` (the truth's part cached) and the clipped log10 of their mean."""
+        truth = self._truth_errors
+        if truth is None or truth[0] is not pi_true:
+            truth = self._truth_errors = (pi_true, _Truth(pi_true, self.com_floor_m))
+        errs = truth[1].errors(pi_est)
         e = (errs[0] + errs[1] + errs[2]) / 3.0
         log_e = math.log10(min(max(e, self.error_floor), self.error_ceiling)) if e == e else self._log_ceiling
         return errs, log_e
@@ -510,8 +580,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         if est.n_rows > 0 and self._steps % self.solve_every == 0:
             sv = est.information_singular_values(self._eig_scale)  # of R S: S RᵀR S = (R S)ᵀ(R S)
             self._eig_features = np.log10(1.0 + (sv * sv)[::-1]) / 10.0
-        pi, prior, scale, out = self._estimate_pi, self._prior_pi, self._inertia_norm, self._est_features
-        estimate_features(pi, prior, scale, self._estimate_from_data, out)
+        values = estimate_feature_values(
+            self._estimate_pi, self._prior_values, self._inertia_norm, self._estimate_from_data
+        )
+        self._est_features[:] = values
 
     def _task_step(
         self, obs: FloatArray, action: FloatArray, wrench_commanded_B: FloatArray, wrench_B: FloatArray
