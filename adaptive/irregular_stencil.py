@@ -29,10 +29,13 @@ there, bit for bit as before); the tests compare them with :mod:`adaptive.irregu
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from adaptive.row_weights import EQUAL_STEPS_DELTA
 
 FloatArray = NDArray[np.float64]
 
@@ -145,14 +148,21 @@ def dqvi_block(st: Any, j: int) -> None:
     h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
     first0, first1 = st._firsts[(j - 2) % 4], st._firsts[(j - 1) % 4]
     c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
+    # the residual-variance weight (docs/irregular.md#row-weights): exactly 1 at h0 == h1
+    model = st.row_variance
+    d = (h1 - h0) / st.h
+    d2 = d * d if not -EQUAL_STEPS_DELTA <= d <= EQUAL_STEPS_DELTA else 0.0  # (step_difference)
+    w = math.sqrt(model.mean_variance / (1.0 + model.lam * d2))
     held = first0 is None and first1 is None
-    w_b, w_a = (m_b, m_a) if held else (0.0, 0.0)
+    w_b, w_a = (w * m_b, w * m_a) if held else (0.0, 0.0)
     # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
-    _scaled_block(st, j, [c_v, w_b, c_u, w_a])
+    _scaled_block(st, j, [w * c_v, w_b, w * c_u, w_a])
     if not held:
         _, b_first, _ = _moments(st, j - 2)
         _, _, a_rest = _moments(st, j - 1)
-        st.block_T[:] = [2.0 * (m_b * x + m_a * y) for x, y in zip(b_first, a_rest, strict=True)]
+        m_b, m_a = 2.0 * w * m_b, 2.0 * w * m_a
+        st.block_T[:] = [m_b * x + m_a * y for x, y in zip(b_first, a_rest, strict=True)]
+    model.observe(st.block, w, d2)
 
 
 def dqvi4_block(st: Any, j: int) -> None:

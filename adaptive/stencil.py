@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from adaptive.irregular_stencil import dqvi4_block, dqvi_block
 from adaptive.results import GapWarning, RejectedStep, RejectedStepWarning
+from adaptive.row_weights import RowVarianceModel
 from adaptive.stencil_tables import (
     _GATHER,
     _PACK_U,
@@ -41,6 +42,7 @@ from adaptive.stencil_tables import (
     FIRST_ROW_SAMPLE,
     NODE_LAG,
     STENCIL_SPAN,
+    TIME_STEP_RTOL,
     _relative_pose_z,
     _rotated_block_matrices,
     _rotated_unit_matrices,
@@ -61,9 +63,6 @@ __all__ = [
     "row_noise_inflation",
 ]
 
-#: Relative tolerance on a step ``t_{j+1} − t_j`` against ``h`` within which it counts as uniform (the
-#: precomputed uniform rows are used; same tolerance as the log reader).
-TIME_STEP_RTOL = 1e-4
 #: A step longer than this many typical steps is a gap: in synchronous data a missing row (the
 #: command there is unknown), in asynchronous streams a pose outage (docs/irregular.md#variable-step-rows).
 GAP_FACTOR_SYNC = 1.5
@@ -114,6 +113,8 @@ class Stencil:
         self.block = np.empty((6, 11))
         self._scaled = np.empty(n_slots * width)  # the scaled register of variable-step blocks
         self._coef = np.empty({"dqvi": 4, "dqvi4": 12}.get(method, 0))
+        #: the variable-step DQVI rows' residual-variance model (docs/irregular.md#row-weights)
+        self.row_variance = RowVarianceModel() if method == "dqvi" else None
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
@@ -146,6 +147,8 @@ class Stencil:
         self.irregular_from: int | None = None
         self._history = [0.0] * _HISTORY  # times by sample number modulo _HISTORY
         self._register.fill(0.0)
+        if self.row_variance is not None:
+            self.row_variance.clear()
 
     def clear_records(self) -> None:
         """Forget the rejected-step and gap records."""

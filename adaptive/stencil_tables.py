@@ -30,7 +30,11 @@ from adaptive.rigid_body import newton_euler_regressor
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FIRST_ROW_SAMPLE", "NODE_LAG", "STENCIL_SPAN", "row_noise_inflation"]
+__all__ = ["FIRST_ROW_SAMPLE", "NODE_LAG", "STENCIL_SPAN", "TIME_STEP_RTOL", "row_noise_inflation"]
+
+#: Relative tolerance on a step ``t_{j+1} − t_j`` against ``h`` within which it counts as uniform (the
+#: precomputed uniform rows are used; same tolerance as the log reader).
+TIME_STEP_RTOL = 1e-4
 
 
 class _QuadraticMap:

@@ -89,20 +89,24 @@ def motion(case: str, seed: int) -> tuple:
     return pose_t, P, command_t, W
 
 
-def feed(est: OnlineEstimator, pose_t, P, command_t, W, twists=None) -> list:
-    """Synchronous: update per row; asynchronous: add_command / add_pose in merged time order."""
-    out = []
+def feed_iter(est: OnlineEstimator, pose_t, P, command_t, W, twists=None):
+    """Synchronous: update per row; asynchronous: add_command / add_pose in merged time order.
+    Yields the result of each pose sample."""
     if command_t is None:
         for k in range(len(pose_t)):
-            out.append(est.update(pose_t[k], P[k], W[k], None if twists is None else twists[k]))
-        return out
+            yield est.update(pose_t[k], P[k], W[k], None if twists is None else twists[k])
+        return
     events = sorted([(c, 0, i) for i, c in enumerate(command_t)] + [(t, 1, i) for i, t in enumerate(pose_t)])
     for t, kind, i in events:
         if kind == 0:
             est.add_command(t, W[i])
         else:
-            out.append(est.add_pose(t, P[i], None if twists is None else twists[i]))
-    return out
+            yield est.add_pose(t, P[i], None if twists is None else twists[i])
+
+
+def feed(est: OnlineEstimator, pose_t, P, command_t, W, twists=None) -> list:
+    """The results of :func:`feed_iter`."""
+    return list(feed_iter(est, pose_t, P, command_t, W, twists))
 
 
 def online_rows(method: str, data: tuple, **kw) -> tuple[np.ndarray, np.ndarray, np.ndarray, OnlineEstimator]:
@@ -140,8 +144,33 @@ def test_online_rows_equal_the_batch_irregular_rows(method: str, case: str) -> N
         ref = batch(pose_t, P, command_t, W, max_step=factor * H)
         t_node, Hs, Ts, _ = online_rows(method, data)
     np.testing.assert_allclose(t_node, pose_t[ref.nodes], rtol=0.0, atol=1e-12)  # uniform: t − lag·h
-    assert np.max(np.abs(Hs - ref.H)) <= 1e-12 * np.max(np.abs(ref.H))
-    assert np.max(np.abs(Ts - ref.T)) <= 1e-12 * np.max(np.abs(ref.T))
+    scale = np.ones(len(ref.nodes))
+    if method == "dqvi":  # each row times its residual-variance weight (docs/irregular.md#row-weights)
+        rows = np.concatenate([Hs.reshape(len(Hs), -1), Ts], axis=1)
+        rows_ref = np.concatenate([ref.H.reshape(len(Hs), -1), ref.T], axis=1)
+        scale = np.einsum("ij,ij->i", rows, rows_ref) / np.einsum("ij,ij->i", rows_ref, rows_ref)
+        assert np.all(scale > 0.0)
+        first = est_first_weighted(method, data)
+        # (the online rows equal the batch rows up to rounding, so the ratio is 1 within 1e-12)
+        assert np.all(np.abs(scale[:first] - 1.0) <= 1e-12)  # before the first fit of the variance model
+        if case in ("jitter", "async jitter", "lost poses"):  # steps of different lengths
+            assert np.ptp(scale[first:]) > 0.1
+        else:  # equal steps (up to rounding): weight 1
+            assert np.all(np.abs(scale - 1.0) <= 1e-12)
+    assert np.max(np.abs(Hs - scale[:, None, None] * ref.H)) <= 1e-12 * np.max(np.abs(ref.H))
+    assert np.max(np.abs(Ts - scale[:, None] * ref.T)) <= 1e-12 * np.max(np.abs(ref.T))
+
+
+def est_first_weighted(method: str, data: tuple) -> int:
+    """The number of rows before the residual-variance model's first fit (their weight is 1)."""
+    est = OnlineEstimator(method, H, smooth="none", consistency="none", keep_rows=True)
+    model = est._stencil.row_variance
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GapWarning)
+        for _ in feed_iter(est, *data):
+            if model.lam > 0.0:
+                return len(est.rows) - 1
+    return len(est.rows)
 
 
 def test_asynchronous_api_on_synchronous_data_is_update_bit_for_bit() -> None:
