@@ -117,6 +117,37 @@ def dqvi4_coefficients(
     return bf, bg, af, ag, mean, moments
 
 
+def dqvi4_weights_fast(
+    hm2: float, hm1: float, hp0: float, hp1: float
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """:func:`dqvi4_coefficients` with fewer operations, for the stencil's hot path:
+    ``(β_f, β_g, α_f, α_g, s₀₂, s₁₃, s₀₃, s₁₂)`` with ``s_ij = q_i + q_j`` (from which the node
+    wrench's weights follow, see :func:`dqvi4_block`).  The same minimum-norm weights in the raw
+    steps instead of step ratios (the conditions are homogeneous, so the solution is the same), with
+    ``v = u² + ab`` for ``a² − ab + b²`` and ``Σu = 2 (u₀ + u₁)`` on the product grid; equal to
+    :func:`dqvi4_coefficients` up to rounding (the tests compare them)."""
+    A2, B2 = hm2 + hm1, hp0 + hp1
+    u0, u1, u2, u3 = hp0 - hm1, B2 - A2, B2 - hm1, hp0 - A2
+    w0, w1, w2, w3 = u0 * u0, u1 * u1, u2 * u2, u3 * u3
+    v0, v1, v2, v3 = w0 + hm1 * hp0, w1 + A2 * B2, w2 + hm1 * B2, w3 + A2 * hp0
+    g01 = 2.0 * (u0 + u1)
+    g02 = v0 + v1 + v2 + v3
+    g11 = w0 + w1 + w2 + w3
+    g12 = u0 * v0 + u1 * v1 + u2 * v2 + u3 * v3
+    g22 = v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3
+    c0 = g11 * g22 - g12 * g12  # first column of (A Aᵀ)⁻¹ by cofactors, times det
+    c1 = g02 * g12 - g01 * g22
+    c2 = g01 * g12 - g02 * g11
+    d = 1.0 / (4.0 * c0 + g01 * c1 + g02 * c2)
+    z0, z1, z2 = c0 * d, c1 * d, c2 * d
+    q0 = (z0 + z1 * u0 + z2 * v0) / (hm1 + hp0)
+    q1 = (z0 + z1 * u1 + z2 * v1) / (A2 + B2)
+    q2 = (z0 + z1 * u2 + z2 * v2) / (hm1 + B2)
+    q3 = (z0 + z1 * u3 + z2 * v3) / (A2 + hp0)
+    s02, s13, s03, s12 = q0 + q2, q1 + q3, q0 + q3, q1 + q2
+    return 4.0 * s02 / hm1, 4.0 * s13 / A2, 4.0 * s03 / hp0, 4.0 * s12 / B2, s02, s13, s03, s12
+
+
 # ---------------------------------------------------------------------- the stencil's variable-step blocks
 # (functions of a :class:`adaptive.stencil.Stencil` ``st``: its times ring, wrench moments, register
 # and unit matrices; they write ``st.block``)
@@ -142,41 +173,74 @@ def _scaled_block(st: Any, j: int, coefficients: list[float]) -> None:
 
 
 def dqvi_block(st: Any, j: int) -> None:
-    """Variable-step DQVI block at node k = j − 1 (:func:`dqvi_coefficients`)."""
+    """Variable-step DQVI block at node k = j − 1 (:func:`dqvi_coefficients`, inlined), multiplied by
+    its residual-variance weight (docs/irregular.md#row-weights; exactly 1 at equal steps)."""
     hist = st._history
     t1 = hist[(j - 1) & 255]
     h0, h1 = t1 - hist[(j - 2) & 255], hist[j & 255] - t1
-    first0, first1 = st._firsts[(j - 2) % 4], st._firsts[(j - 1) % 4]
-    c_v, c_u, m_b, m_a = dqvi_coefficients(h0, h1)
-    # the residual-variance weight (docs/irregular.md#row-weights): exactly 1 at h0 == h1
     model = st.row_variance
     d = (h1 - h0) / st.h
     d2 = d * d if not -EQUAL_STEPS_DELTA <= d <= EQUAL_STEPS_DELTA else 0.0  # (step_difference)
     w = math.sqrt(model.mean_variance / (1.0 + model.lam * d2))
-    held = first0 is None and first1 is None
-    w_b, w_a = (w * m_b, w * m_a) if held else (0.0, 0.0)
+    ws = w / (h0 + h1)
+    m_b, m_a = h0 * ws, h1 * ws  # w (h₀, h₁)/(h₀ + h₁)
+    coef = st._coef
+    firsts = st._firsts
+    held = firsts[(j - 2) & 3] is None and firsts[(j - 1) & 3] is None
     # window: sample j − 1 holds [f_{k−1}, W_{k−1}], sample j holds [f_k, W_k]
-    _scaled_block(st, j, [w * c_v, w_b, w * c_u, w_a])
+    if held:
+        coef[:] = [4.0 * ws / h0, m_b, 4.0 * ws / h1, m_a]
+    else:
+        coef[:] = [4.0 * ws / h0, 0.0, 4.0 * ws / h1, 0.0]
+    s = j & 1
+    np.multiply(st._register_flat, coef[st._spread[s]], out=st._scaled)
+    st._M_unit[s].dot(st._scaled, out=st.block_flat)
     if not held:
         _, b_first, _ = _moments(st, j - 2)
         _, _, a_rest = _moments(st, j - 1)
-        m_b, m_a = 2.0 * w * m_b, 2.0 * w * m_a
+        m_b, m_a = 2.0 * m_b, 2.0 * m_a
         st.block_T[:] = [m_b * x + m_a * y for x, y in zip(b_first, a_rest, strict=True)]
-    model.observe(st.block, w, d2)
+    seen = model.n_seen  # (RowVarianceModel.observe, inlined)
+    model.n_seen = seen + 1
+    if not seen % model.stride:
+        model.keep(st.block, w, d2)
 
 
 def dqvi4_block(st: Any, j: int) -> None:
-    """Step-ratio DQVI4 block at node k = j − 2 (:func:`dqvi4_coefficients`)."""
+    """Step-ratio DQVI4 block at node k = j − 2 (:func:`dqvi4_coefficients`, evaluated as
+    :func:`dqvi4_weights_fast`)."""
     f = st._firsts
     hist = st._history  # times of samples j − 4 … j (_HISTORY = 256)
-    t4, t3, t2 = hist[(j - 4) & 255], hist[(j - 3) & 255], hist[(j - 2) & 255]
-    t1, t0 = hist[(j - 1) & 255], hist[j & 255]
-    bf, bg, af, ag, mean, moments = dqvi4_coefficients(t3 - t4, t2 - t3, t1 - t2, t0 - t1)  # k−2 … k+1
+    t2, t1 = hist[(j - 2) & 255], hist[(j - 1) & 255]
+    hm2, hm1 = hist[(j - 3) & 255] - hist[(j - 4) & 255], t2 - hist[(j - 3) & 255]  # steps k−2, k−1
+    hp0, hp1 = t1 - t2, hist[j & 255] - t1  # steps k, k+1
+    bf, bg, af, ag, s02, s13, s03, s12 = dqvi4_weights_fast(hm2, hm1, hp0, hp1)
+    A2, B2 = hm2 + hm1, hp0 + hp1
+    # the node wrench: 2 q_i (a_i A_b + b_i A_a) summed over the stencils, per interval
+    # (docs/irregular.md#node-impulse; A_b, A_a the hat averages of the sides)
+    r13, r12 = s13 / A2, s12 / B2
     held = f[0] is None and f[1] is None and f[2] is None and f[3] is None
-    m0, m1, m2, m3 = mean if held else (0.0, 0.0, 0.0, 0.0)
+    if held:  # one wrench per interval: T̄ = Σ mean_j W_j
+        m0 = r13 * hm2 * hm2
+        m1 = hm1 * (s02 + r13 * (A2 + hm2))
+        m2 = hp0 * (s03 + r12 * (B2 + hp1))
+        m3 = r12 * hp1 * hp1
+    else:
+        m0 = m1 = m2 = m3 = 0.0
     # window position i = sample j − 3 + i: [p(f), p(g), W]
-    _scaled_block(st, j, [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3])
+    coef, s = st._coef, j & 3
+    coef[:] = [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3]
+    np.multiply(st._register_flat, coef[st._spread[s]], out=st._scaled)
+    st._M_unit[s].dot(st._scaled, out=st.block_flat)
     if not held:
+        moments = (
+            2.0 * r13 * hm2 * hm2,  # first_{k−2}
+            2.0 * hm1 * (s02 + s13),  # first_{k−1}
+            2.0 * r13 * hm1 * hm2,  # rest_{k−1}
+            2.0 * r12 * hp0 * hp1,  # first_k
+            2.0 * hp0 * (s03 + s12),  # rest_k
+            2.0 * r12 * hp1 * hp1,  # rest_{k+1}
+        )
         parts = [_moments(st, i) for i in range(j - 4, j)]
         vectors = (parts[0][1], parts[1][1], parts[1][2], parts[2][1], parts[2][2], parts[3][2])
         T = [0.0] * 6

@@ -33,7 +33,15 @@ FloatArray = NDArray[np.float64]
 #: difference is rounding of the time stamps, not a longer or shorter step.
 EQUAL_STEPS_DELTA = 2.0 * TIME_STEP_RTOL
 
-__all__ = ["EQUAL_STEPS_DELTA", "RowVarianceModel", "fit_row_variance", "row_weight", "step_difference"]
+__all__ = [
+    "EQUAL_STEPS_DELTA",
+    "RowVarianceModel",
+    "batch_row_weights",
+    "fit_row_variance",
+    "row_weight",
+    "step_difference",
+]
+
 
 def step_difference(h0: float, h1: float, h: float) -> float:
     """``δ = (h₁ − h₀)/h``: the difference of the steps after and before a node [s] in typical
@@ -127,7 +135,7 @@ class RowVarianceModel:
     does not determine π (no excitation yet) leaves λ unchanged.
     """
 
-    def __init__(self, stride: int = 2, capacity: int = 256, min_blocks: int = 32) -> None:
+    def __init__(self, stride: int = 4, capacity: int = 128, min_blocks: int = 32) -> None:
         if not (stride >= 1 and capacity >= min_blocks >= 4):
             raise ValueError(
                 f"stride, capacity, min_blocks: expected stride >= 1 and capacity >= min_blocks >= 4, "
@@ -148,11 +156,15 @@ class RowVarianceModel:
         self._next_fit = self.min_blocks
 
     def observe(self, block: FloatArray, weight: float, delta2: float) -> None:
-        """Offer a fitted block (6, 11) with its weight and ``δ²``; every ``stride``-th is kept."""
+        """Offer a fitted block (6, 11) with its weight and ``δ²``; every ``stride``-th is kept
+        (:meth:`keep`; the stencil inlines this test)."""
         seen = self.n_seen
         self.n_seen = seen + 1
-        if seen % self.stride:
-            return
+        if not seen % self.stride:
+            self.keep(block, weight, delta2)
+
+    def keep(self, block: FloatArray, weight: float, delta2: float) -> None:
+        """Store a block in the ring (and refit when due)."""
         i = self.n_kept % self.capacity
         self._blocks[i] = block
         self._weights[i] = weight
@@ -176,3 +188,28 @@ class RowVarianceModel:
         r2 = np.einsum("ij,ij->i", r, r) / self._weights[:n] ** 2  # the unweighted rows' residuals
         _, self.lam = fit_row_variance(self._delta2[:n], r2)
         self.mean_variance = 1.0 + self.lam * float(np.mean(self._delta2[:n]))
+
+
+def batch_row_weights(H: ArrayLike, T: ArrayLike, delta: ArrayLike) -> tuple[FloatArray, float]:
+    """The weights of :class:`RowVarianceModel` for a whole log at once: ``(w (K,), λ)`` for rows
+    ``H`` (K, 6, 10), ``T`` (K, 6) with step differences ``delta`` (K,) (:func:`step_difference`).
+
+    Feasible generalised least squares in one pass: the unweighted least-squares π, the rows'
+    squared residual norms, λ by :func:`fit_row_variance`, and ``w = sqrt((1 + λ mean δ²)/(1 + λ δ²))``
+    (the online normalisation, so that the mean row keeps its scale).  Multiply each row of H and T
+    by its weight before the least squares.
+    """
+    Hs = np.asarray(H, dtype=float)
+    Ts = np.asarray(T, dtype=float)
+    d = np.asarray(delta, dtype=float)
+    if Hs.ndim != 3 or Hs.shape[1:] != (6, 10) or Ts.shape != (len(Hs), 6) or d.shape != (len(Hs),):
+        raise ValueError(
+            f"H, T, delta: expected shapes (K, 6, 10), (K, 6), (K,), got {Hs.shape}, {Ts.shape}, {d.shape}"
+        )
+    if not np.all(np.isfinite(d)):
+        raise ValueError("delta: expected finite step differences")
+    d2 = np.where(np.abs(d) <= EQUAL_STEPS_DELTA, 0.0, d * d)
+    pi = np.linalg.lstsq(Hs.reshape(-1, 10), Ts.reshape(-1), rcond=None)[0]
+    r = Hs @ pi - Ts
+    _, lam = fit_row_variance(d2, np.einsum("ij,ij->i", r, r))
+    return np.sqrt((1.0 + lam * float(np.mean(d2))) / (1.0 + lam * d2)), lam

@@ -264,6 +264,18 @@ class Stencil:
                 self._in_rejected_run = False
             else:
                 ok = self._uniform_step_code(t, dt, angle, twist_prev, twist, messages)
+        elif (
+            w_prev is not None
+            and self._first_pending is None
+            and dt <= self.max_gap
+            and angle <= self.max_step_rotation_rad
+            and (twist is None or twist_prev is None)
+            and self.irregular_from is not None
+        ):  # a valid step of one held wrench, not uniform (the common case of _general_step)
+            self._means[(j - 1) & 3] = w_prev
+            self._firsts[(j - 1) & 3] = None
+            ok = 3 if -self._uniform_tol <= dt - self.h <= self._uniform_tol else 1  # _UNIFORM, _VALID
+            self._in_rejected_run = False
         else:
             ok, w_prev = self._general_step(j, t, dt, angle, twist_prev, twist, w_prev, messages)
         step_ok[(j - 1) % 4] = ok
