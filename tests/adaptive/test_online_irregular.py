@@ -79,11 +79,12 @@ def motion(case: str, seed: int) -> tuple:
         return t, simulate(t, t, W), None, W
     command_t = np.arange(n) * H
     W = excitation(command_t)
-    pose_t = jittered(n, 0.1 if case == "async jitter" else 0.0, rng, 0.5)
+    pose_t = jittered(n, 0.1 if case in ("async jitter", "jitter lost") else 0.0, rng, 0.5)
     P = simulate(pose_t, command_t, W)
-    if case == "lost poses":  # 2 % lost poses and a 0.5 s outage
+    if case in ("lost poses", "jitter lost"):  # 2 % lost poses (and a 0.5 s outage)
         keep = rng.random(n) >= 0.02
-        keep &= ~((pose_t > 12.0) & (pose_t < 12.5))
+        if case == "lost poses":
+            keep &= ~((pose_t > 12.0) & (pose_t < 12.5))
         keep[0] = keep[-1] = True
         pose_t, P = pose_t[keep], P[keep]
     return pose_t, P, command_t, W
@@ -131,7 +132,10 @@ def final_errors(method: str, data: tuple) -> np.ndarray:
 
 
 # ------------------------------------------------------------ rows against the batch rows
-@pytest.mark.parametrize("case", ["jitter", "async", "async jitter", "lost poses", "missing rows"])
+CASES = ["jitter", "async", "async jitter", "lost poses", "jitter lost", "missing rows"]
+
+
+@pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("method", ["dqvi", "dqvi4"])
 def test_online_rows_equal_the_batch_irregular_rows(method: str, case: str) -> None:
     """keep_rows gives the rows of adaptive.irregular at the same nodes (1e-12 relative), with the
@@ -153,7 +157,7 @@ def test_online_rows_equal_the_batch_irregular_rows(method: str, case: str) -> N
         first = est_first_weighted(method, data)
         # (the online rows equal the batch rows up to rounding, so the ratio is 1 within 1e-12)
         assert np.all(np.abs(scale[:first] - 1.0) <= 1e-12)  # before the first fit of the variance model
-        if case in ("jitter", "async jitter", "lost poses"):  # steps of different lengths
+        if case in ("jitter", "async jitter", "lost poses", "jitter lost"):  # steps of different lengths
             assert np.ptp(scale[first:]) > 0.1
         else:  # equal steps (up to rounding): weight 1
             assert np.all(np.abs(scale - 1.0) <= 1e-12)
@@ -201,11 +205,12 @@ def test_sign_flipped_quaternions_give_the_same_rows() -> None:
 
 
 # ----------------------------------------------------------------------- accuracy per defect
-@pytest.mark.parametrize("case", ["jitter", "async", "async jitter", "lost poses", "missing rows"])
+@pytest.mark.parametrize("case", CASES)
 def test_timing_defects_keep_the_uniform_accuracy(case: str) -> None:
     """Final group errors (inertia, CoM, mass; docs/experiments.md#error-metrics) of variable-step
     DQVI within 1.5× of the uniform log's DQVI, median over 5 seeds; the step-ratio DQVI4 rows are
-    never worse than variable-step DQVI."""
+    never worse than variable-step DQVI.  "jitter lost" (jittered poses with 2 % lost) needs the
+    residual-variance weights (docs/irregular.md#row-weights): unweighted rows miss the goal there."""
     uniform = final_errors("dqvi", motion("uniform", 0))
     dqvi = np.median([final_errors("dqvi", motion(case, s)) for s in SEEDS], axis=0)
     dqvi4 = np.median([final_errors("dqvi4", motion(case, s)) for s in SEEDS], axis=0)
