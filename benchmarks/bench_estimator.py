@@ -19,6 +19,9 @@ noise):
       ``problem.solve``).
 
 Statistics are over the updates after the first 50 samples (those only fill the stencil / warm up).
+The ``--repeats`` runs of every case are interleaved (one run of each case per round); each case
+prints its median run, and the irregular/uniform ratios are the medians over the rounds of the
+ratio of the two cases' thread CPU medians in that round.
 Each case prints wall-clock latency and, for the same run, the thread's CPU time: on a shared
 2-core machine the wall-clock tail (p99) is dominated by preemption (≈ 4 ms scheduler ticks when
 other processes compete for the cores); the CPU time is what the code itself costs.
@@ -281,7 +284,8 @@ def main() -> None:
     log_b = make_log(INCONSISTENT, n)
     log_e = make_jittered_log(PAPER_MAIN, n)
     print(
-        f"OnlineEstimator per-update latency, {args.steps} timed updates per run, best of {args.repeats} runs"
+        f"OnlineEstimator per-update latency, {args.steps} timed updates per run, the median of "
+        f"{args.repeats} interleaved runs"
     )
     medians: dict[str, float] = {}
     qr_states = None
@@ -301,18 +305,27 @@ def main() -> None:
     ]
     if args.only:
         cases = [c for c in cases if any(part in c[0] for part in args.only.split(","))]
-    for name, log, method, force, kwargs in cases:
-        best = None
-        between = kwargs.pop("check_between", False)
-        for r in range(args.repeats):
+    # Interleaved repeats: every case once per round, so that the load of the shared machine falls
+    # on all cases alike; per case the run with the median per-run median is printed, and the
+    # irregular/uniform ratios are medians of the per-round ratios of thread CPU medians.
+    kw_of = {name: dict(kwargs) for name, _, _, _, kwargs in cases}
+    between = {name: kw_of[name].pop("check_between", False) for name in kw_of}
+    runs: dict[str, list] = {name: [] for name, *_ in cases}
+    for r in range(args.repeats):
+        for name, log, method, force, _ in cases:
             keep = qr_states is None and r == 0 and name.startswith("(b)")
-            t_us, active, res, states, sdp_us = time_updates(log, method, force, keep, between, **kwargs)
+            t_us, active, res, states, sdp_us = time_updates(
+                log, method, force, keep, between[name], **kw_of[name]
+            )
             if states:
                 qr_states = states
-            if best is None or np.median(t_us) < np.median(best[0]):
-                best = (t_us, active, res, sdp_us)
-        t_us, active, res, sdp_us = best
+            runs[name].append((t_us, active, res, sdp_us))
+    cpu_medians: dict[str, list[float]] = {}
+    for name, *_ in cases:
+        order = sorted(runs[name], key=lambda run: float(np.median(run[0])))
+        t_us, active, res, sdp_us = order[len(order) // 2]
         medians[name] = float(np.median(t_us))
+        cpu_medians[name] = [float(np.median(run[3][2])) for run in runs[name]]
         extra = f"constraint active {active}/{n}"
         if active:
             extra += f", mean time in the SDP call {sdp_us[0]:.0f} us, solved by {sdp_us[1]}"
@@ -324,10 +337,18 @@ def main() -> None:
         ("(e) as (a) fd, 10 % timing jitter", "(a) LS consistent, fd"),
     ]
     if any(e in medians and u in medians for e, u in pairs):
-        print("\nirregular against uniform steps (median wall-clock per update, same run):")
+        print(
+            f"\nirregular against uniform steps (thread CPU time per update; median over {args.repeats} "
+            "interleaved rounds of the ratio of the two runs' medians in each round):"
+        )
         for e, u in pairs:
             if e in medians and u in medians:
-                print(f"  {e:42s} / {u:36s} = {medians[e] / medians[u]:6.3f}")
+                ratios = [a / b for a, b in zip(cpu_medians[e], cpu_medians[u], strict=True)]
+                print(
+                    f"  {e:42s} / {u:36s} = {float(np.median(ratios)):6.3f}  "
+                    f"(uniform {float(np.median(cpu_medians[u])):5.1f} us, irregular "
+                    f"{float(np.median(cpu_medians[e])):5.1f} us; rounds {min(ratios):.3f}-{max(ratios):.3f})"
+                )
     if args.only:
         return
     assert qr_states, "case (b) produced no active-constraint steps"

@@ -27,7 +27,9 @@ step-ratio rows elsewhere), and the ratio of each median to the uniform log's DQ
 group; the issue's goal is <= 1.5 for DQVI).  ``smooth="none"`` (the poses are exact).
 
 A probe line under it: the ``jitter + lost 2%`` log's variable-step DQVI rows by batch least squares,
-with all rows and without the rows whose two steps differ by more than a factor 1.5.
+with all rows unweighted, with the residual-variance weights (adaptive.row_weights.batch_row_weights,
+docs/irregular.md#row-weights; the online estimator weights its rows the same way) and, for
+comparison, unweighted without the rows whose two steps differ by more than a factor 1.5.
 
 Table 2: fly, log, estimate: one FreeFlyer-v0 episode per seed (random start, the same excitation
 through the env's actuator limits) recorded at once by stacked freeflyer_env.wrappers.RecordRobotLog
@@ -165,7 +167,7 @@ def _errors(log: RobotLog, method: str) -> np.ndarray:
 
 def accuracy_table(seeds: int, duration: float, bags: bool) -> None:
     errs: dict[str, dict[str, list[np.ndarray]]] = {}
-    probe: list[tuple[np.ndarray, np.ndarray, float]] = []
+    probe: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
     with tempfile.TemporaryDirectory() as d:
         for seed in range(seeds):
             for case, log in make_logs(seed, duration, Path(d) if bags else None).items():
@@ -179,13 +181,14 @@ def accuracy_table(seeds: int, duration: float, bags: bool) -> None:
         f"(median of {seeds} seeds)"
     )
     _print_accuracy(med)
-    all_rows = np.median(np.array([p[0] for p in probe]), axis=0)
-    kept = np.median(np.array([p[1] for p in probe]), axis=0)
-    share = 100.0 * float(np.median([p[2] for p in probe]))
+    all_rows, weighted, kept = (np.median(np.array([p[i] for p in probe]), axis=0) for i in range(3))
+    share = 100.0 * float(np.median([p[3] for p in probe]))
+    ref = med["uniform"]["dqvi"]
     print(
-        f"probe, {PROBE_CASE}, DQVI batch LS (adaptive.irregular): all rows {_fmt(all_rows)}; without the "
-        f"{share:.1f} % of rows whose step ratio h1/h0 is outside [2/3, 3/2]: {_fmt(kept)} "
-        f"({np.max(kept / med['uniform']['dqvi']):.3f} of uniform DQVI)"
+        f"probe, {PROBE_CASE}, DQVI batch LS (adaptive.irregular): all rows {_fmt(all_rows)} "
+        f"({np.max(all_rows / ref):.3f} of uniform DQVI); weighted rows {_fmt(weighted)} "
+        f"({np.max(weighted / ref):.3f}); without the {share:.1f} % of rows whose step ratio h1/h0 is "
+        f"outside [2/3, 3/2]: {_fmt(kept)} ({np.max(kept / ref):.3f})"
     )
 
 
@@ -197,23 +200,27 @@ def _fmt(e: np.ndarray) -> str:
     return " ".join(f"{x:8.2e}" for x in e)
 
 
-def _ratio_probe(log: RobotLog) -> tuple[np.ndarray, np.ndarray, float]:
-    """Group errors of the batch LS of the variable-step DQVI rows, with all rows and without the
-    rows whose two steps differ by more than a factor 1.5 (their first-order term in h1 − h0 is
-    large), and the share of rows left out."""
+def _ratio_probe(log: RobotLog) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Group errors of the batch LS of the variable-step DQVI rows: all rows unweighted, all rows
+    with the residual-variance weights, and unweighted without the rows whose two steps differ by
+    more than a factor 1.5 (their first-order term in h1 − h0 is large); and the share of rows
+    left out."""
     from adaptive.inertia import InertialParameters
     from adaptive.irregular import dqvi_regressor_irregular
+    from adaptive.row_weights import batch_row_weights
 
     rows = dqvi_regressor_irregular(log.t, log.poses, log.command_t, log.command_wrenches)
     dt = np.diff(log.t)
     k = rows.nodes
     even = np.abs(np.log(dt[k] / dt[k - 1])) <= np.log(1.5)
+    w, _ = batch_row_weights(rows.H, rows.T, (dt[k] - dt[k - 1]) / log.h)
     out = []
-    for mask in (np.ones(k.shape[0], dtype=bool), even):
-        pi = np.linalg.lstsq(rows.H[mask].reshape(-1, 10), rows.T[mask].reshape(-1), rcond=None)[0]
-        e = group_errors(InertialParameters.from_pi(pi), PAPER_MAIN)
+    for mask, wk in ((slice(None), np.ones(len(k))), (slice(None), w), (even, np.ones(int(even.sum())))):
+        A = (rows.H[mask] * wk[:, None, None]).reshape(-1, 10)
+        b = (rows.T[mask] * wk[:, None]).reshape(-1)
+        e = group_errors(InertialParameters.from_pi(np.linalg.lstsq(A, b, rcond=None)[0]), PAPER_MAIN)
         out.append(np.array([e[g] for g in GROUPS]))
-    return out[0], out[1], float(1.0 - even.mean())
+    return out[0], out[1], out[2], float(1.0 - even.mean())
 
 
 def _print_accuracy(med: dict[str, dict[str, np.ndarray]]) -> None:
