@@ -36,8 +36,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.row_weights import EQUAL_STEPS_DELTA
+from adaptive.stencil_tables import _compact_dqvi4
 
 FloatArray = NDArray[np.float64]
+
+_COMPACT_DQVI4 = _compact_dqvi4()
 
 __all__ = ["dqvi4_block", "dqvi4_coefficients", "dqvi_block", "dqvi_coefficients"]
 
@@ -227,11 +230,13 @@ def dqvi4_block(st: Any, j: int) -> None:
         m3 = r12 * hp1 * hp1
     else:
         m0 = m1 = m2 = m3 = 0.0
-    # window position i = sample j − 3 + i: [p(f), p(g), W]
+    # the used segments of the window (stencil_tables._DQVI4_USED): V(f_{k−1}), V(g_{k−2}), U(f_k),
+    # U(g_k) and the wrenches W_{k−2} … W_{k+1}
     coef, s = st._coef, j & 3
-    coef[:] = [0.0, 0.0, m0, bf, bg, m1, af, 0.0, m2, 0.0, ag, m3]
-    np.multiply(st._register_flat, coef[st._spread[s]], out=st._scaled)
-    st._M_unit[s].dot(st._scaled, out=st.block_flat)
+    coef[:] = [bf, bg, af, ag, m0, m1, m2, m3]
+    gather, expand, mats = _COMPACT_DQVI4
+    np.multiply(st._register_flat.take(gather[s]), coef[expand], out=st._scaled)
+    mats[s].dot(st._scaled, out=st.block_flat)
     if not held:
         moments = (
             2.0 * r13 * hm2 * hm2,  # first_{k−2}

@@ -111,8 +111,9 @@ class Stencil:
         self._gather = _GATHER[method]
         self._u = np.empty(int(self._gather[0][-1]) + 2)  # u = [z…, W (6), 1.0] of _slot_gather
         self.block = np.empty((6, 11))
-        self._scaled = np.empty(n_slots * width)  # the scaled register of variable-step blocks
-        self._coef = np.empty({"dqvi": 4, "dqvi4": 12}.get(method, 0))
+        # the scaled register of variable-step blocks (DQVI4: its used segments only) and the coefficients
+        self._scaled = np.empty(120 if method == "dqvi4" else n_slots * width)
+        self._coef = np.empty({"dqvi": 4, "dqvi4": 8}.get(method, 0))
         #: the variable-step DQVI rows' residual-variance model (docs/irregular.md#row-weights)
         self.row_variance = RowVarianceModel() if method == "dqvi" else None
         self._make_views()

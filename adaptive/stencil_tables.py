@@ -309,3 +309,29 @@ def _relative_pose_z(pose_a: list[float], pose_b: list[float]) -> list[float]:
     psz = 0.5 * (c * tz - (fx * ty - fy * tx))
     s = -0.5 * (fx * tx + fy * ty + fz * tz)
     return [c, s, fx, fy, fz, psx, psy, psz]
+
+
+#: The segments of the window that a variable-step DQVI4 block uses, as indices into the
+#: coefficient list of :func:`_spread` (window position i, segment g → 3 i + g): ``p(f_{k−1})``,
+#: ``p(g_{k−2})`` (the V parts), ``p(f_k)``, ``p(g_k)`` (the U parts) and the four held wrenches.
+_DQVI4_USED = (3, 4, 6, 10, 2, 5, 8, 11)
+
+
+@functools.lru_cache(maxsize=1)
+def _compact_dqvi4() -> tuple[tuple[NDArray[np.intp], ...], NDArray[np.intp], tuple[FloatArray, ...]]:
+    """``(gather_s, expand, M_s)`` for the variable-step DQVI4 block without the register's unused
+    segments (96 of its 216 entries): ``block = M_s (register[gather_s] ∘ c[expand])`` with the
+    eight coefficients c in the order of :data:`_DQVI4_USED`; ``M_s`` are the columns ``gather_s``
+    of the rotated unit matrices, so the block is the same sum without its zero terms."""
+    gathers, mats = [], []
+    expand = None
+    for spread, M in zip(_SPREAD["dqvi4"], _rotated_unit_matrices("dqvi4"), strict=True):
+        parts = [np.flatnonzero(spread == c) for c in _DQVI4_USED]
+        gather = np.concatenate(parts)
+        expand = np.repeat(np.arange(len(parts)), [len(p) for p in parts])
+        gathers.append(gather)
+        Ms = np.ascontiguousarray(M[:, gather])
+        Ms.flags.writeable = False
+        mats.append(Ms)
+    assert expand is not None
+    return tuple(gathers), expand, tuple(mats)
