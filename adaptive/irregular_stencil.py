@@ -19,7 +19,10 @@ a wrench held over the whole interval has ``first = rest = W/2``).
 Every block is then ``M_s (c ∘ register)``: one constant matrix per method (unit coefficients on
 the half blocks, identity on the held wrenches; rotated with the register ring like the uniform
 matrices) times the register scaled segment by segment with the coefficients above, so the
-variable-step block costs the uniform block's product plus the scalar coefficients.  Where a
+variable-step block costs the uniform block's product plus the scalar coefficients (DQVI4: only
+the 120 register entries its block uses, :func:`adaptive.stencil_tables._compact_dqvi4`).  DQVI
+rows are multiplied by their residual-variance weight (docs/irregular.md#row-weights,
+:mod:`adaptive.row_weights`), folded into the coefficients; it is exactly 1 at equal steps.  Where a
 command switches inside an interval (asynchronous streams) the wrench segments are scaled by 0 and
 ``T̄`` is formed from the moments instead.
 
