@@ -20,7 +20,7 @@ Every block is then ``M_s (c ∘ register)``: one constant matrix per method (un
 the half blocks, identity on the held wrenches; rotated with the register ring like the uniform
 matrices) times the register scaled segment by segment with the coefficients above, so the
 variable-step block costs the uniform block's product plus the scalar coefficients (DQVI4: only
-the 120 register entries its block uses, :func:`adaptive.stencil_tables._compact_dqvi4`).  DQVI
+the 120 register entries its block uses, :func:`adaptive.stencil_tables._compact_dqvi4`).  The
 rows are multiplied by their residual-variance weight (docs/irregular.md#row-weights,
 :mod:`adaptive.row_weights`), folded into the coefficients; it is exactly 1 at equal steps.  Where a
 command switches inside an interval (asynchronous streams) the wrench segments are scaled by 0 and
@@ -214,7 +214,8 @@ def dqvi_block(st: Any, j: int) -> None:
 
 def dqvi4_block(st: Any, j: int) -> None:
     """Step-ratio DQVI4 block at node k = j − 2 (:func:`dqvi4_coefficients`, evaluated as
-    :func:`dqvi4_weights_fast`)."""
+    :func:`dqvi4_weights_fast`), multiplied by its residual-variance weight (δ of the steps next
+    to the node; docs/irregular.md#row-weights)."""
     f = st._firsts
     hist = st._history  # times of samples j − 4 … j (_HISTORY = 256)
     t2, t1 = hist[(j - 2) & 255], hist[(j - 1) & 255]
@@ -236,7 +237,11 @@ def dqvi4_block(st: Any, j: int) -> None:
     # the used segments of the window (stencil_tables._DQVI4_USED): V(f_{k−1}), V(g_{k−2}), U(f_k),
     # U(g_k) and the wrenches W_{k−2} … W_{k+1}
     coef, s = st._coef, j & 3
-    coef[:] = [bf, bg, af, ag, m0, m1, m2, m3]
+    model = st.row_variance
+    d = (hp0 - hm1) / st.h
+    d2 = d * d if not -EQUAL_STEPS_DELTA <= d <= EQUAL_STEPS_DELTA else 0.0
+    w = math.sqrt(model.mean_variance / (1.0 + model.lam * d2))
+    coef[:] = [w * bf, w * bg, w * af, w * ag, w * m0, w * m1, w * m2, w * m3]
     gather, expand, mats = _COMPACT_DQVI4
     np.multiply(st._register_flat.take(gather[s]), coef[expand], out=st._scaled)
     mats[s].dot(st._scaled, out=st.block_flat)
@@ -255,4 +260,8 @@ def dqvi4_block(st: Any, j: int) -> None:
         for c, vec in zip(moments, vectors, strict=True):
             for n in range(6):
                 T[n] += c * vec[n]
-        st.block_T[:] = T
+        st.block_T[:] = [w * x for x in T]
+    seen = model.n_seen
+    model.n_seen = seen + 1
+    if not seen % model.stride:
+        model.keep(st.block, w, d2)

@@ -1,4 +1,4 @@
-"""Residual-variance weights of the variable-step DQVI rows (docs/irregular.md#row-weights).
+"""Residual-variance weights of the variable-step DQVI and DQVI4 rows (docs/irregular.md#row-weights).
 
 The residual of a variable-step row at a node with steps ``h₀`` before and ``h₁`` after is
 ``R̄ = 2 d₂ (h₁ − h₀) + 2 d₃ (h₀² − h₀h₁ + h₁²) + …`` plus the pose and wrench noise filtered into
@@ -14,7 +14,8 @@ estimated from the data: :class:`RowVarianceModel` refits it from the recent row
 (feasible generalised least squares, λ by maximum likelihood).  Each row enters the least
 squares multiplied by
 :func:`row_weight` ``= 1/sqrt(1 + λ δ²)``, which is exactly 1 at equal steps, so a uniform log's
-rows are unchanged.
+rows are unchanged.  The step-ratio DQVI4 rows take the same model with their own λ (measured:
+what they leave of the truncation also grows with the step differences).
 """
 
 from __future__ import annotations

@@ -114,8 +114,8 @@ class Stencil:
         # the scaled register of variable-step blocks (DQVI4: its used segments only) and the coefficients
         self._scaled = np.empty(120 if method == "dqvi4" else n_slots * width)
         self._coef = np.empty({"dqvi": 4, "dqvi4": 8}.get(method, 0))
-        #: the variable-step DQVI rows' residual-variance model (docs/irregular.md#row-weights)
-        self.row_variance = RowVarianceModel() if method == "dqvi" else None
+        #: the variable-step rows' residual-variance model (docs/irregular.md#row-weights)
+        self.row_variance = RowVarianceModel() if method in ("dqvi", "dqvi4") else None
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)

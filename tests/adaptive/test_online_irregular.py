@@ -138,8 +138,9 @@ CASES = ["jitter", "async", "async jitter", "lost poses", "jitter lost", "missin
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("method", ["dqvi", "dqvi4"])
 def test_online_rows_equal_the_batch_irregular_rows(method: str, case: str) -> None:
-    """keep_rows gives the rows of adaptive.irregular at the same nodes (1e-12 relative), with the
-    gap rules of the estimator (1.5 h synchronous, 3 h asynchronous) as ``max_step``."""
+    """keep_rows gives the rows of adaptive.irregular at the same nodes (1e-12 relative) times their
+    residual-variance weights, with the gap rules of the estimator (1.5 h synchronous, 3 h
+    asynchronous) as ``max_step``."""
     pose_t, P, command_t, W = data = motion(case, 0)
     factor = GAP_FACTOR_SYNC if command_t is None else GAP_FACTOR_ASYNC
     batch = dqvi_regressor_irregular if method == "dqvi" else dqvi4_regressor_irregular
@@ -148,19 +149,18 @@ def test_online_rows_equal_the_batch_irregular_rows(method: str, case: str) -> N
         ref = batch(pose_t, P, command_t, W, max_step=factor * H)
         t_node, Hs, Ts, _ = online_rows(method, data)
     np.testing.assert_allclose(t_node, pose_t[ref.nodes], rtol=0.0, atol=1e-12)  # uniform: t − lag·h
-    scale = np.ones(len(ref.nodes))
-    if method == "dqvi":  # each row times its residual-variance weight (docs/irregular.md#row-weights)
-        rows = np.concatenate([Hs.reshape(len(Hs), -1), Ts], axis=1)
-        rows_ref = np.concatenate([ref.H.reshape(len(Hs), -1), ref.T], axis=1)
-        scale = np.einsum("ij,ij->i", rows, rows_ref) / np.einsum("ij,ij->i", rows_ref, rows_ref)
-        assert np.all(scale > 0.0)
-        first = est_first_weighted(method, data)
-        # (the online rows equal the batch rows up to rounding, so the ratio is 1 within 1e-12)
-        assert np.all(np.abs(scale[:first] - 1.0) <= 1e-12)  # before the first fit of the variance model
-        if case in ("jitter", "async jitter", "lost poses", "jitter lost"):  # steps of different lengths
-            assert np.ptp(scale[first:]) > 0.1
-        else:  # equal steps (up to rounding): weight 1
-            assert np.all(np.abs(scale - 1.0) <= 1e-12)
+    # each row is the batch row times its residual-variance weight (docs/irregular.md#row-weights)
+    rows = np.concatenate([Hs.reshape(len(Hs), -1), Ts], axis=1)
+    rows_ref = np.concatenate([ref.H.reshape(len(Hs), -1), ref.T], axis=1)
+    scale = np.einsum("ij,ij->i", rows, rows_ref) / np.einsum("ij,ij->i", rows_ref, rows_ref)
+    assert np.all(scale > 0.0)
+    first = est_first_weighted(method, data)
+    # (the online rows equal the batch rows up to rounding, so the ratio is 1 within 1e-12)
+    assert np.all(np.abs(scale[:first] - 1.0) <= 1e-12)  # before the first fit of the variance model
+    if case in ("jitter", "async jitter", "lost poses", "jitter lost"):  # steps of different lengths
+        assert np.ptp(scale[first:]) > 0.1
+    else:  # equal steps (up to rounding): weight 1
+        assert np.all(np.abs(scale - 1.0) <= 1e-12)
     assert np.max(np.abs(Hs - scale[:, None, None] * ref.H)) <= 1e-12 * np.max(np.abs(ref.H))
     assert np.max(np.abs(Ts - scale[:, None] * ref.T)) <= 1e-12 * np.max(np.abs(ref.T))
 
