@@ -237,11 +237,14 @@ def dqvi4_block(st: Any, j: int) -> None:
     # the used segments of the window (stencil_tables._DQVI4_USED): V(f_{k−1}), V(g_{k−2}), U(f_k),
     # U(g_k) and the wrenches W_{k−2} … W_{k+1}
     coef, s = st._coef, j & 3
-    model = st.row_variance
-    d = (hp0 - hm1) / st.h
-    d2 = d * d if not -EQUAL_STEPS_DELTA <= d <= EQUAL_STEPS_DELTA else 0.0
-    w = math.sqrt(model.mean_variance / (1.0 + model.lam * d2))
-    coef[:] = [w * bf, w * bg, w * af, w * ag, w * m0, w * m1, w * m2, w * m3]
+    model = st.row_variance  # (None: unweighted, stencil.WEIGHTED_METHODS)
+    w = d2 = 1.0
+    if model is not None:
+        d = (hp0 - hm1) / st.h
+        d2 = d * d if not -EQUAL_STEPS_DELTA <= d <= EQUAL_STEPS_DELTA else 0.0
+        w = math.sqrt(model.mean_variance / (1.0 + model.lam * d2))
+        bf, bg, af, ag, m0, m1, m2, m3 = w * bf, w * bg, w * af, w * ag, w * m0, w * m1, w * m2, w * m3
+    coef[:] = [bf, bg, af, ag, m0, m1, m2, m3]
     gather, expand, mats = _COMPACT_DQVI4
     np.multiply(st._register_flat.take(gather[s]), coef[expand], out=st._scaled)
     mats[s].dot(st._scaled, out=st.block_flat)
@@ -261,7 +264,8 @@ def dqvi4_block(st: Any, j: int) -> None:
             for n in range(6):
                 T[n] += c * vec[n]
         st.block_T[:] = [w * x for x in T]
-    seen = model.n_seen
-    model.n_seen = seen + 1
-    if not seen % model.stride:
-        model.keep(st.block, w, d2)
+    if model is not None:
+        seen = model.n_seen
+        model.n_seen = seen + 1
+        if not seen % model.stride:
+            model.keep(st.block, w, d2)

@@ -59,6 +59,7 @@ __all__ = [
     "NODE_LAG",
     "STENCIL_SPAN",
     "TIME_STEP_RTOL",
+    "WEIGHTED_METHODS",
     "Stencil",
     "row_noise_inflation",
 ]
@@ -67,6 +68,9 @@ __all__ = [
 #: command there is unknown), in asynchronous streams a pose outage (docs/irregular.md#variable-step-rows).
 GAP_FACTOR_SYNC = 1.5
 GAP_FACTOR_ASYNC = 3.0
+#: The methods whose variable-step rows take residual-variance weights (docs/irregular.md#row-weights;
+#: DQVI always, the step-ratio DQVI4 rows by measurement).
+WEIGHTED_METHODS = ("dqvi", "dqvi4")
 #: Times kept for :meth:`Stencil.time_of` once the steps are not uniform.
 _HISTORY = 256
 
@@ -115,7 +119,7 @@ class Stencil:
         self._scaled = np.empty(120 if method == "dqvi4" else n_slots * width)
         self._coef = np.empty({"dqvi": 4, "dqvi4": 8}.get(method, 0))
         #: the variable-step rows' residual-variance model (docs/irregular.md#row-weights)
-        self.row_variance = RowVarianceModel() if method in ("dqvi", "dqvi4") else None
+        self.row_variance = RowVarianceModel() if method in WEIGHTED_METHODS else None
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
