@@ -1,36 +1,51 @@
 """Compare excitation strategies on held-out robots of ``FreeFlyerExcitation-v0``.
 
-Every strategy runs on the same held-out episodes: ``env.reset(seed=s)`` with
-``s = HELD_OUT_SEED_BASE + i`` (i < ``--robots``, default 24), far from the training seeds
-(``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose later episodes continue those
-streams), so the robot, start state and all noise draws are identical across strategies; same
-actuator limits, workspace, speed limits and duration (the env's defaults unless ``--env-kwargs``).
+Every strategy runs on the same held-out episodes, so the robot, start state and all noise draws
+are identical across strategies; same actuator limits, workspace, speed limits and duration (the
+env's defaults unless ``--env-kwargs``).  The episodes (docs/sweeps.md#held-out-robots):
+
+* ``--robots N`` (default 24): ``env.reset(seed=s)``, ``s = seed_base + i`` (i < N), each robot
+  drawn around a preset the env picks from its ``robots`` (all five by default);
+* ``--robots-per-preset N``: N robots drawn around *each* preset, on an env restricted to that
+  preset, with seeds ``seed_base + j · PRESET_SEED_STRIDE + i`` for the j-th preset.
+
+``--seed-base`` (default :data:`HELD_OUT_SEED_BASE`) chooses the held-out seeds; it is far from the
+training seeds (``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose later episodes continue
+those streams).
 
 Strategies: the learned policy (``--policy``, default the shipped
 ``agents/policies/ppo_excitation.zip``; sampled actions as trained, seeded, and its mean action
-alone), zero wrench, a random multisine (seeded per robot), the
-seed paper's sinusoids scaled to the limits and body-scaled, and the information-optimal
-multisine of the episode's nominal robot (:mod:`agents.baselines`).
+alone; a residual policy of :mod:`agents.residual` is recognised from its ``config.json``), zero
+wrench, a random multisine (seeded per robot), the seed paper's sinusoids scaled to the limits and
+body-scaled, and the information-optimal multisine of the episode's nominal robot
+(:mod:`agents.baselines`).  Learned strategies' names start with ``learned``.
 
 Printed: a Markdown table of the median [IQR] over robots of the final group errors
 (docs/experiments.md#error-metrics, ``adaptive.inertia.group_errors``: inertia, CoM relative to
-|r|, mass), of the env's mean
-normalised error ``e`` (CoM relative to max(|r|, 0.05 m), the quantity the reward uses), the
-number of episodes with any workspace / speed violation, the median number of steps outside the
-box, and terminations.
+|r|, mass), of the env's mean normalised error ``e`` (CoM relative to max(|r|, 0.05 m), the
+quantity the reward uses), the number of episodes with any workspace / speed violation, the
+median number of steps outside the box, and terminations; then the per-preset table
+(docs/sweeps.md#the-per-preset-table): the median e of every strategy with a bootstrap
+confidence interval, the best non-learned strategy and each learned strategy's ratio to it.
 
-Usage (console script ``freeflyer-evaluate-excitation`` once registered)::
+``--ray`` fans the episodes out over Ray (the ``sweep`` extra): locally by default, a cluster with
+``--address`` or ``RAY_ADDRESS``.
 
-    python -m agents.evaluate [--policy agents/policies/ppo_excitation.zip] [--robots 24] [--json OUT]
+Usage (console script ``freeflyer-evaluate-excitation``)::
+
+    python -m agents.evaluate [--policy P.zip] [--robots 24 | --robots-per-preset 30]
+        [--seed-base 1000000] [--json OUT] [--ray]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,20 +54,33 @@ import numpy as np
 from adaptive.inertia import InertialParameters, group_errors
 from agents.baselines import (
     Multisine,
-    information_optimal_multisine,
-    load_information_optimal,
     paper_sinusoids,
     random_multisine,
     zero_wrench,
 )
-from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
+from agents.residual import (
+    InformationOptimalDesigns,
+    check_residual_scale,
+    residual_action,
+    residual_observation,
+)
+from freeflyer_env.envs.excitation import DEFAULT_PRESETS, FreeFlyerExcitationEnv
 
-#: Held-out reset seeds are HELD_OUT_SEED_BASE + i.
+#: Held-out reset seeds are HELD_OUT_SEED_BASE + i (``--seed-base`` changes the base).
 HELD_OUT_SEED_BASE = 1_000_000
+#: With ``--robots-per-preset``, the j-th preset's seeds start at ``seed_base + j · PRESET_SEED_STRIDE``.
+PRESET_SEED_STRIDE = 100_000
 SHIPPED_POLICY = Path(__file__).parent / "policies" / "ppo_excitation.zip"
+#: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_CONFIDENCE = 0.95
+BOOTSTRAP_SEED = 0
 
 #: A strategy: given the env (after reset) and the seed, returns ``act(obs, t) -> action``.
 Strategy = Callable[[FreeFlyerExcitationEnv, int], Callable[[np.ndarray, float], np.ndarray]]
+#: A held-out episode: the preset the env is restricted to (None: the env's own ``robots``) and the
+#: reset seed.
+Episode = tuple[str | None, int]
 
 
 def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> dict[str, Any]:
@@ -89,22 +117,61 @@ def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> d
     }
 
 
+# ---------------------------------------------------------------------------- strategies
+def policy_config(policy_path: str | Path) -> dict[str, Any]:
+    """The training configuration saved beside a policy: ``DIR/config.json`` for ``DIR/policy.zip``
+    (what :mod:`agents.train` and :mod:`agents.residual` write), else ``STEM.config.json`` (the
+    shipped policy's); ``{}`` if there is none."""
+    p = Path(policy_path)
+    for candidate in (p.parent / f"{p.stem}.config.json", p.parent / "config.json"):
+        if candidate.is_file() and (candidate.name != "config.json" or p.name == "policy.zip"):
+            return json.loads(candidate.read_text())
+    return {}
+
+
+def is_residual_policy(policy_path: str | Path) -> bool:
+    return "residual" in policy_config(policy_path)
+
+
 def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> Strategy:
     """The PPO policy.  By default its actions are *sampled* (the Gaussian policy as trained, with
     torch's generator seeded by the episode's seed, so evaluations are reproducible):
     the trained policy's mean action keeps the robot in the box and its learned noise (std ≈
     0.13–0.34 of the limits) is a large part of the excitation (see agents/README.md), so the
-    mean action alone (``deterministic=True``) excites much less."""
+    mean action alone (``deterministic=True``) excites much less.
+
+    A residual policy (its config has a ``"residual"`` entry, :mod:`agents.residual`) acts as
+    ``residual_action(design(t), policy(observation), residual_scale)`` on the episode's
+    information-optimal design, exactly as :class:`agents.residual.ResidualExcitationWrapper`."""
     import torch
     from stable_baselines3 import PPO
 
     model = PPO.load(str(policy_path), device="cpu")
+    residual = policy_config(policy_path).get("residual")
+    if residual is None:
 
-    def make(env: FreeFlyerExcitationEnv, seed: int):
+        def make(env: FreeFlyerExcitationEnv, seed: int):
+            torch.manual_seed(seed)
+            return lambda obs, t: model.predict(obs, deterministic=deterministic)[0]
+
+        return make
+
+    scale = check_residual_scale(residual["residual_scale"])
+    observe = bool(residual.get("observe_design", True))
+    designs = InformationOptimalDesigns()
+
+    def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
-        return lambda obs, t: model.predict(obs, deterministic=deterministic)[0]
+        design, nominal = designs.for_env(env), env.nominal
 
-    return make
+        def act(obs: np.ndarray, t: float) -> np.ndarray:
+            base = design.action(t)
+            o = residual_observation(obs, base, nominal) if observe else obs
+            return residual_action(base, model.predict(o, deterministic=deterministic)[0], scale)
+
+        return act
+
+    return make_residual
 
 
 def open_loop(make_signal: Callable[[FreeFlyerExcitationEnv, int], Multisine]) -> Strategy:
@@ -116,35 +183,95 @@ def open_loop(make_signal: Callable[[FreeFlyerExcitationEnv, int], Multisine]) -
 
 
 def info_optimal_strategy() -> Strategy:
-    cache = load_information_optimal()
-
-    def signal(env: FreeFlyerExcitationEnv, seed: int) -> Multisine:
-        name = env.nominal_name
-        if name not in cache:  # a custom nominal robot: optimise now (≈ 1 min)
-            cache[name] = information_optimal_multisine(env.nominal, n_starts=2, maxiter=40)[0]
-        return cache[name]
-
-    return open_loop(signal)
+    """The information-optimal multisine of the episode's nominal robot (the shipped cache; a
+    custom nominal robot is optimised on first use, ≈ 1 min)."""
+    designs = InformationOptimalDesigns()
+    return open_loop(lambda env, seed: designs.for_env(env))
 
 
-def default_strategies(policy: str | Path | None) -> dict[str, Strategy]:
+def baseline_strategies() -> dict[str, Strategy]:
+    """The non-learned strategies, by name."""
+    lim = lambda env: (float(env.actuators.limits[0]), float(env.actuators.limits[3]))  # noqa: E731
+    return {
+        "zero wrench": open_loop(lambda env, s: zero_wrench()),
+        "random multisine": open_loop(lambda env, s: random_multisine(s)),
+        "paper sinusoids, scaled to limits": open_loop(lambda env, s: paper_sinusoids(*lim(env))),
+        "paper sinusoids, body-scaled": open_loop(
+            lambda env, s: paper_sinusoids(*lim(env), body_scaled=True, nominal=env.nominal)
+        ),
+        "information-optimal multisine": info_optimal_strategy(),
+    }
+
+
+def learned_strategies(policy: str | Path) -> dict[str, Strategy]:
+    """The policy as trained (sampled) and its mean action; names start with ``learned``."""
+    kind = "learned residual policy" if is_residual_policy(policy) else "learned policy"
+    return {
+        f"{kind} (PPO, sampled)": learned_strategy(policy),
+        f"{kind} (PPO, mean action)": learned_strategy(policy, deterministic=True),
+    }
+
+
+def default_strategies(policy: str | Path | None, baselines: bool = True) -> dict[str, Strategy]:
+    """The learned strategies of ``policy`` (if any), then the baselines (if ``baselines``)."""
     strategies: dict[str, Strategy] = {}
     if policy is not None:
-        strategies["learned policy (PPO, sampled)"] = learned_strategy(policy)
-        strategies["learned policy (PPO, mean action)"] = learned_strategy(policy, deterministic=True)
-    lim = lambda env: (float(env.actuators.limits[0]), float(env.actuators.limits[3]))  # noqa: E731
-    strategies.update(
-        {
-            "zero wrench": open_loop(lambda env, s: zero_wrench()),
-            "random multisine": open_loop(lambda env, s: random_multisine(s)),
-            "paper sinusoids, scaled to limits": open_loop(lambda env, s: paper_sinusoids(*lim(env))),
-            "paper sinusoids, body-scaled": open_loop(
-                lambda env, s: paper_sinusoids(*lim(env), body_scaled=True, nominal=env.nominal)
-            ),
-            "information-optimal multisine": info_optimal_strategy(),
-        }
-    )
+        strategies.update(learned_strategies(policy))
+    if baselines:
+        strategies.update(baseline_strategies())
     return strategies
+
+
+def is_learned(name: str) -> bool:
+    return name.startswith("learned")
+
+
+# ---------------------------------------------------------------------------- episodes
+def held_out_episodes(
+    n_robots: int | None = 24,
+    robots_per_preset: int | None = None,
+    seed_base: int = HELD_OUT_SEED_BASE,
+    presets: Sequence[str] = DEFAULT_PRESETS,
+) -> list[Episode]:
+    """The held-out episodes: ``n_robots`` seeds on the env's own presets, or ``robots_per_preset``
+    seeds for each of ``presets`` (see the module docstring)."""
+    if isinstance(seed_base, bool) or not isinstance(seed_base, int | np.integer) or seed_base < 0:
+        raise ValueError(f"seed_base: expected a non-negative integer, got {seed_base!r}")
+    if robots_per_preset is not None:
+        if not 1 <= robots_per_preset <= PRESET_SEED_STRIDE:
+            raise ValueError(
+                f"robots_per_preset: expected an integer in [1, {PRESET_SEED_STRIDE}], "
+                f"got {robots_per_preset!r}"
+            )
+        names = list(presets)
+        if not names or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"robots: --robots-per-preset needs preset names, got {names!r}")
+        return [
+            (name, seed_base + j * PRESET_SEED_STRIDE + i)
+            for j, name in enumerate(names)
+            for i in range(robots_per_preset)
+        ]
+    if n_robots is None or n_robots < 1:
+        raise ValueError(f"n_robots: expected a positive integer, got {n_robots!r}")
+    return [(None, seed_base + i) for i in range(n_robots)]
+
+
+def run_episodes(
+    strategies: dict[str, Strategy], episodes: Sequence[Episode], env_kwargs: dict[str, Any] | None = None
+) -> dict[str, list[dict[str, Any]]]:
+    """Every strategy on every episode (one env per preset restriction, reused)."""
+    kwargs = dict(env_kwargs or {})
+    envs: dict[str | None, FreeFlyerExcitationEnv] = {}
+
+    def env_for(preset: str | None) -> FreeFlyerExcitationEnv:
+        if preset not in envs:
+            own = kwargs if preset is None else {**kwargs, "robots": preset}
+            envs[preset] = FreeFlyerExcitationEnv(**own)
+        return envs[preset]
+
+    return {
+        name: [run_episode(env_for(p), s, strat) for p, s in episodes] for name, strat in strategies.items()
+    }
 
 
 def evaluate(
@@ -152,12 +279,75 @@ def evaluate(
     n_robots: int = 24,
     env_kwargs: dict[str, Any] | None = None,
     seed_base: int = HELD_OUT_SEED_BASE,
+    robots_per_preset: int | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
-    env = FreeFlyerExcitationEnv(**(env_kwargs or {}))
-    seeds = [seed_base + i for i in range(n_robots)]
-    return {name: [run_episode(env, s, strat) for s in seeds] for name, strat in strategies.items()}
+    """Run ``strategies`` on the held-out episodes (:func:`held_out_episodes`) in this process."""
+    presets = (env_kwargs or {}).get("robots", DEFAULT_PRESETS)
+    presets = (presets,) if isinstance(presets, str) else presets
+    episodes = held_out_episodes(n_robots, robots_per_preset, seed_base, presets)
+    return run_episodes(strategies, episodes, env_kwargs)
 
 
+# ---------------------------------------------------------------------------- over Ray
+def policy_blob(policy: str | Path | None) -> tuple[bytes, dict[str, Any]] | None:
+    """A policy's file and its config, to ship to workers that do not share this file system."""
+    if policy is None:
+        return None
+    return Path(policy).read_bytes(), policy_config(policy)
+
+
+def run_chunk(
+    blob: tuple[bytes, dict[str, Any]] | None,
+    baselines: bool,
+    env_kwargs: dict[str, Any],
+    episodes: Sequence[Episode],
+) -> dict[str, list[dict[str, Any]]]:
+    """One Ray task: build the strategies here (the policy from ``blob``) and run the episodes."""
+    with tempfile.TemporaryDirectory() as tmp:
+        policy = None
+        if blob is not None:
+            policy = Path(tmp) / "policy.zip"
+            policy.write_bytes(blob[0])
+            (Path(tmp) / "config.json").write_text(json.dumps(blob[1]))
+        strategies = default_strategies(policy, baselines)
+    return run_episodes(strategies, episodes, env_kwargs)
+
+
+def merge_results(parts: Sequence[dict[str, list[dict[str, Any]]]]) -> dict[str, list[dict[str, Any]]]:
+    """Concatenate per-chunk results strategy by strategy, in chunk order."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for part in parts:
+        for name, rows in part.items():
+            out.setdefault(name, []).extend(rows)
+    return out
+
+
+def evaluate_on_ray(
+    policy: str | Path | None,
+    episodes: Sequence[Episode],
+    env_kwargs: dict[str, Any] | None = None,
+    baselines: bool = True,
+    n_chunks: int | None = None,
+) -> dict[str, list[dict[str, Any]]]:
+    """:func:`run_episodes` of :func:`default_strategies` fanned out over Ray tasks (one CPU each,
+    ``n_chunks`` contiguous chunks of episodes, default twice the cluster's CPUs); ``ray.init`` must
+    have been called.  The results are those of one process, in the same order."""
+    import ray
+
+    if n_chunks is None:
+        n_chunks = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+    n_chunks = max(1, min(int(n_chunks), len(episodes)))
+    bounds = np.linspace(0, len(episodes), n_chunks + 1).round().astype(int)
+    task = ray.remote(num_cpus=1)(run_chunk)
+    blob = ray.put(policy_blob(policy))
+    kwargs = dict(env_kwargs or {})
+    futures = [
+        task.remote(blob, baselines, kwargs, list(episodes[a:b])) for a, b in itertools.pairwise(bounds)
+    ]
+    return merge_results(ray.get(futures))
+
+
+# ---------------------------------------------------------------------------- tables
 def _med_iqr(x: list[float]) -> str:
     q1, med, q3 = np.percentile(np.asarray(x, dtype=float), [25, 50, 75])
     return f"{med:.2e} [{q1:.2e}, {q3:.2e}]"
@@ -182,7 +372,109 @@ def markdown_table(results: dict[str, list[dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
+def bootstrap_medians(errors: np.ndarray, n_boot: int, seed: int) -> np.ndarray:
+    """Medians of ``n_boot`` paired resamples of the columns (robots) of ``errors`` (strategies ×
+    robots) → (strategies, n_boot): every strategy is resampled on the same robots, as the
+    episodes are paired."""
+    n = errors.shape[1]
+    idx = np.random.default_rng(seed).integers(0, n, size=(n_boot, n))
+    return np.median(errors[:, idx], axis=2)
+
+
+def _ratio(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.asarray(b) > 0, np.asarray(a) / np.where(np.asarray(b) > 0, b, 1.0), np.inf)
+
+
+def per_preset_summary(
+    results: dict[str, list[dict[str, Any]]],
+    n_boot: int = BOOTSTRAP_RESAMPLES,
+    confidence: float = BOOTSTRAP_CONFIDENCE,
+    seed: int = BOOTSTRAP_SEED,
+) -> dict[str, dict[str, Any]]:
+    """Per preset (the episodes' ``nominal``): the median e of every strategy with a percentile
+    bootstrap interval, the best non-learned strategy (lowest median) and each learned strategy's
+    ratio ``median_learned / min over non-learned medians`` with its interval (the minimum taken
+    again in every resample, so the interval includes the choice of the best baseline).  See
+    docs/sweeps.md#the-per-preset-table."""
+    if not results:
+        raise ValueError("results: expected at least one strategy")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence: expected a number in (0, 1), got {confidence!r}")
+    if n_boot < 1:
+        raise ValueError(f"n_boot: expected a positive integer, got {n_boot!r}")
+    names = list(results)
+    first = results[names[0]]
+    for name in names[1:]:
+        if [r["seed"] for r in results[name]] != [r["seed"] for r in first]:
+            raise ValueError(f"results: strategy {name!r} was not run on the same episodes as {names[0]!r}")
+    q = [50.0 * (1.0 - confidence), 50.0 * (1.0 + confidence)]
+    learned = [n for n in names if is_learned(n)]
+    base = [n for n in names if not is_learned(n)]
+    presets = list(dict.fromkeys(r["nominal"] for r in first))
+    out: dict[str, dict[str, Any]] = {}
+    for k, preset in enumerate(presets):
+        cols = [i for i, r in enumerate(first) if r["nominal"] == preset]
+        E = np.array([[results[n][i]["error"] for i in cols] for n in names], dtype=float)
+        med = np.median(E, axis=1)
+        boot = bootstrap_medians(E, n_boot, seed + k)
+        ci = np.percentile(boot, q, axis=1).T
+        entry: dict[str, Any] = {
+            "robots": len(cols),
+            "median": {n: float(med[i]) for i, n in enumerate(names)},
+            "ci": {n: [float(ci[i, 0]), float(ci[i, 1])] for i, n in enumerate(names)},
+            "best_non_learned": None,
+            "ratio": {},
+            "ratio_ci": {},
+        }
+        if base:
+            ib = [names.index(n) for n in base]
+            entry["best_non_learned"] = base[int(np.argmin(med[ib]))]
+            best, best_boot = med[ib].min(), boot[ib].min(axis=0)
+            for n in learned:
+                i = names.index(n)
+                lo, hi = np.percentile(_ratio(boot[i], best_boot), q)
+                entry["ratio"][n] = float(_ratio(med[i], best))
+                entry["ratio_ci"][n] = [float(lo), float(hi)]
+        out[preset] = entry
+    return out
+
+
+def worst_ratio(summary: dict[str, dict[str, Any]], strategy: str) -> float:
+    """The largest per-preset ratio of a learned strategy (≤ 1: at least as accurate as the best
+    non-learned strategy on every preset)."""
+    return max(entry["ratio"][strategy] for entry in summary.values())
+
+
+def per_preset_table(summary: dict[str, dict[str, Any]], confidence: float = BOOTSTRAP_CONFIDENCE) -> str:
+    """Markdown: one row per preset, median e [bootstrap CI] of every strategy, the best
+    non-learned strategy and the learned ÷ best ratios [CI]; a last line per learned strategy
+    with its worst ratio."""
+    entries = list(summary.values())
+    names = list(entries[0]["median"])
+    learned = list(entries[0]["ratio"])
+    cols = ["preset", "robots", *names, "best non-learned", *(f"{n} ÷ best" for n in learned)]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for preset, e in summary.items():
+        cells = [preset, str(e["robots"])]
+        cells += [f"{e['median'][n]:.2e} [{e['ci'][n][0]:.2e}, {e['ci'][n][1]:.2e}]" for n in names]
+        cells.append(str(e["best_non_learned"]))
+        for n in learned:
+            lo, hi = e["ratio_ci"][n]
+            cells.append(f"{e['ratio'][n]:.2f} [{lo:.2f}, {hi:.2f}]")
+        lines.append("| " + " | ".join(cells) + " |")
+    level = f"{100 * confidence:g} %"
+    lines.append("")
+    lines.append(f"median e per preset [{level} paired percentile bootstrap interval of the median]")
+    for n in learned:
+        w = worst_ratio(summary, n)
+        verdict = "at least as accurate on every preset" if w <= 1.0 else "less accurate on some preset"
+        lines.append(f"{n}: worst ratio to the best non-learned strategy {w:.2f} ({verdict})")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- command line
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="freeflyer-evaluate-excitation",
         description="Compare the learned excitation policy with non-learned baselines on held-out robots.",
@@ -190,34 +482,95 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", default=str(SHIPPED_POLICY), help="SB3 PPO .zip (default: the shipped policy)")
     p.add_argument("--no-policy", action="store_true", help="evaluate the baselines only")
     p.add_argument(
-        "--robots", type=int, default=24, help="held-out robots (default 24, at least 20 recommended)"
+        "--robots", type=int, default=None, help="held-out robots across presets (default 24, at least 20)"
+    )
+    p.add_argument(
+        "--robots-per-preset",
+        type=int,
+        default=None,
+        help="instead of --robots: N held-out robots drawn around each preset (30 for the per-preset claim)",
+    )
+    p.add_argument(
+        "--seed-base",
+        type=int,
+        default=HELD_OUT_SEED_BASE,
+        help=f"first held-out reset seed (default {HELD_OUT_SEED_BASE})",
     )
     p.add_argument("--env-kwargs", default="{}", help="JSON object of env keyword arguments (default: none)")
     p.add_argument("--json", default=None, help="also write every episode's numbers to this JSON file")
-    args = p.parse_args(argv)
+    p.add_argument("--summary-json", default=None, help="also write the per-preset summary to this JSON file")
+    p.add_argument(
+        "--bootstrap",
+        type=int,
+        default=BOOTSTRAP_RESAMPLES,
+        help=f"bootstrap resamples of the per-preset intervals (default {BOOTSTRAP_RESAMPLES}, seeded)",
+    )
+    p.add_argument("--ray", action="store_true", help="fan the episodes out over Ray (the 'sweep' extra)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local)")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance (default: all)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    prog = "freeflyer-evaluate-excitation"
     try:
         env_kwargs = json.loads(args.env_kwargs)
         if not isinstance(env_kwargs, dict):
             raise ValueError("--env-kwargs must be a JSON object")
-        if args.robots < 1:
+        if args.robots is not None and args.robots_per_preset is not None:
+            raise ValueError("--robots and --robots-per-preset: give one of them")
+        if args.robots is not None and args.robots < 1:
             raise ValueError("--robots must be >= 1")
+        if args.robots_per_preset is not None and args.robots_per_preset < 1:
+            raise ValueError("--robots-per-preset must be >= 1")
+        if args.seed_base < 0:
+            raise ValueError("--seed-base must be >= 0")
+        if args.bootstrap < 1:
+            raise ValueError("--bootstrap must be >= 1")
+        presets = env_kwargs.get("robots", DEFAULT_PRESETS)
+        presets = (presets,) if isinstance(presets, str) else presets
+        n_robots = 24 if args.robots is None and args.robots_per_preset is None else args.robots
+        episodes = held_out_episodes(n_robots, args.robots_per_preset, args.seed_base, presets)
     except (json.JSONDecodeError, ValueError) as exc:
-        print(f"freeflyer-evaluate-excitation: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     policy = None if args.no_policy else args.policy
     if policy is not None and not Path(policy).exists():
-        print(f"freeflyer-evaluate-excitation: policy file not found: {policy}", file=sys.stderr)
+        print(f"{prog}: policy file not found: {policy}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    results = evaluate(default_strategies(policy), args.robots, env_kwargs)
+    if args.ray:
+        from agents.sweep import RayMissing, connect_ray
+
+        try:
+            ray = connect_ray(args.address, args.num_cpus)
+        except RayMissing as exc:
+            print(f"{prog}: {exc}", file=sys.stderr)
+            return 2
+        try:
+            results = evaluate_on_ray(policy, episodes, env_kwargs)
+        finally:
+            ray.shutdown()
+    else:
+        results = run_episodes(default_strategies(policy), episodes, env_kwargs)
+    summary = per_preset_summary(results, n_boot=args.bootstrap)
     print(markdown_table(results))
-    print(
-        f"\n{args.robots} held-out robots (reset seeds {HELD_OUT_SEED_BASE} … "
-        f"{HELD_OUT_SEED_BASE + args.robots - 1}),"
-        f" {time.perf_counter() - t0:.0f} s"
+    print()
+    print(per_preset_table(summary))
+    seeds = [s for _, s in episodes]
+    how = (
+        f"{args.robots_per_preset} held-out robots per preset ({', '.join(map(str, presets))}; reset seeds "
+        f"{args.seed_base} + j·{PRESET_SEED_STRIDE} + i)"
+        if args.robots_per_preset is not None
+        else f"{len(episodes)} held-out robots (reset seeds {seeds[0]} … {seeds[-1]})"
     )
+    where = " on Ray" if args.ray else ""
+    print(f"\n{how},{where} {time.perf_counter() - t0:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
+    if args.summary_json:
+        Path(args.summary_json).write_text(json.dumps(summary, indent=1))
     return 0
 
 

@@ -1,0 +1,357 @@
+"""Residual excitation: the information-optimal multisine of the episode's nominal robot plus a
+learned, bounded correction (see docs/sweeps.md#residual-excitation).
+
+The open-loop information-optimal multisine (:func:`agents.baselines.information_optimal_multisine`,
+cached per preset) is the most accurate designed excitation on the heavy presets but, designed on
+the nominal body, it lets some randomised robots drift out of the box or spin up.  A residual policy
+starts from that design and only learns the correction:
+
+    a_k = clip(b(t_k) + s · clip(r_k, −1, 1), −1, 1)
+
+with ``b`` the episode's design (normalised action), ``r_k`` the policy's action in ``[−1, 1]^6``
+and ``s`` the residual scale (:data:`DEFAULT_RESIDUAL_SCALE`).  A zero residual is the design
+itself, bit for bit, so an untrained residual policy (SB3 initialises the action mean near 0)
+starts at the designed excitation and PPO only has to learn to keep the robot in the box and to
+excite what the design missed.
+
+The policy observes the env's 35 entries plus :data:`RESIDUAL_EXTRA_LABELS`: the design's current
+action ``b(t_k)`` (the phase of the excitation) and the nominal robot's scale (``log10 m₀``,
+``log10 tr J₀``), which tells the policy which design is running.
+
+* :class:`ResidualExcitationWrapper` — the gymnasium wrapper (on ``FreeFlyerExcitation-v0``,
+  through its public properties ``nominal``, ``nominal_name`` and ``time`` only);
+* :func:`residual_action`, :func:`residual_observation` — the two pure maps it applies (also
+  used by :func:`agents.evaluate.learned_strategy` to run a trained residual policy);
+* :func:`train_residual` and ``python -m agents.residual`` — PPO on the wrapped env, with the
+  options of :mod:`agents.train` plus ``--residual-scale``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from adaptive.inertia import InertialParameters
+from agents.baselines import Multisine, information_optimal_multisine, load_information_optimal
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "DEFAULT_RESIDUAL_SCALE",
+    "RESIDUAL_EXTRA_LABELS",
+    "InformationOptimalDesigns",
+    "ResidualExcitationWrapper",
+    "residual_action",
+    "residual_observation",
+    "train_residual",
+]
+
+#: Default residual scale s: the correction can move each normalised axis by up to a quarter of its
+#: limit (enough to cancel the slow drift of a mis-sized design; a full-scale residual would let
+#: PPO's exploration noise dominate the design again).
+DEFAULT_RESIDUAL_SCALE = 0.25
+#: Entries appended to the env's observation (in this order).
+RESIDUAL_EXTRA_LABELS: tuple[str, ...] = (
+    *(f"design.{a}" for a in ("tau_x", "tau_y", "tau_z", "F_x", "F_y", "F_z")),
+    "nominal.log10_mass",
+    "nominal.log10_trace_inertia",
+)
+
+
+# ---------------------------------------------------------------------------- pure maps
+def residual_action(base: ArrayLike, residual: ArrayLike, scale: float) -> FloatArray:
+    """``clip(base + scale · clip(residual, −1, 1), −1, 1)`` (normalised actions, (6,)).
+
+    ``base`` is the design's action, ``residual`` the policy's.  A zero residual returns ``base``
+    unchanged (the sum with 0.0 and the clip of values already in [−1, 1] are exact)."""
+    b = np.asarray(base, dtype=np.float64)
+    r = np.asarray(residual, dtype=np.float64)
+    if b.shape != (6,) or r.shape != (6,):
+        raise ValueError(f"base, residual: expected shape (6,) each, got {b.shape} and {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"residual: contains non-finite values {r.tolist()}")
+    return np.clip(b + scale * np.clip(r, -1.0, 1.0), -1.0, 1.0)
+
+
+def nominal_scale_features(nominal: InertialParameters) -> tuple[float, float]:
+    """``(log10 m₀, log10 tr J₀)`` of the nominal robot (kg, kg m² about B)."""
+    return math.log10(nominal.mass), math.log10(float(np.trace(nominal.inertia_B)))
+
+
+def residual_observation(obs: ArrayLike, base: ArrayLike, nominal: InertialParameters) -> FloatArray:
+    """The residual policy's observation: the env's ``obs``, the design's action ``base`` and the
+    nominal scale (:func:`nominal_scale_features`)."""
+    o = np.asarray(obs, dtype=np.float64)
+    b = np.asarray(base, dtype=np.float64)
+    return np.concatenate([o, b, nominal_scale_features(nominal)])
+
+
+def check_residual_scale(scale: float) -> float:
+    """``scale`` as a float in [0, 1]; ``ValueError`` naming ``residual_scale`` otherwise."""
+    try:
+        s = float(scale)
+    except (TypeError, ValueError):
+        raise ValueError(f"residual_scale: expected a number in [0, 1], got {scale!r}") from None
+    if not (0.0 <= s <= 1.0):
+        raise ValueError(f"residual_scale: expected a number in [0, 1], got {scale!r}")
+    return s
+
+
+# ---------------------------------------------------------------------------- the design
+class InformationOptimalDesigns:
+    """The information-optimal multisine of a nominal robot, by preset name (the shipped cache,
+    ``agents/policies/information_optimal.json``); a custom nominal is optimised on first use
+    (2 starts, 40 iterations: about a minute) and kept."""
+
+    def __init__(self, cache: dict[str, Multisine] | None = None) -> None:
+        self._cache = dict(load_information_optimal() if cache is None else cache)
+
+    def __call__(self, name: str, nominal: InertialParameters) -> Multisine:
+        if name not in self._cache:
+            self._cache[name] = information_optimal_multisine(nominal, n_starts=2, maxiter=40)[0]
+        return self._cache[name]
+
+    def for_env(self, env: Any) -> Multisine:
+        """The design of the episode's nominal robot of a reset ``FreeFlyerExcitation-v0``."""
+        return self(env.nominal_name, env.nominal)
+
+
+def _excitation_env(env: gym.Env) -> Any:
+    base = env.unwrapped
+    if not all(hasattr(base, a) for a in ("nominal", "nominal_name", "time")):
+        raise ValueError(
+            f"env: expected a FreeFlyerExcitation-v0 env (with nominal, nominal_name, time), got {base!r}"
+        )
+    return base
+
+
+class ResidualExcitationWrapper(gym.ActionWrapper):
+    """``FreeFlyerExcitation-v0`` driven by ``residual_action(design(t), action, residual_scale)``.
+
+    The design is the information-optimal multisine of the episode's nominal robot, chosen at every
+    reset; the action space is ``Box(−1, 1, (6,), float32)`` (the residual); with
+    ``observe_design=True`` (default) the observation gains :data:`RESIDUAL_EXTRA_LABELS`.
+    ``info["design_action"]`` is the design's action of the step and ``info["residual_action"]``
+    the residual actually added (after the clips)."""
+
+    def __init__(
+        self,
+        env: gym.Env,
+        residual_scale: float = DEFAULT_RESIDUAL_SCALE,
+        observe_design: bool = True,
+        designs: InformationOptimalDesigns | None = None,
+    ) -> None:
+        super().__init__(env)
+        self._base_env = _excitation_env(env)
+        self.residual_scale = check_residual_scale(residual_scale)
+        self.observe_design = bool(observe_design)
+        self.designs = designs if designs is not None else InformationOptimalDesigns()
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        if self.observe_design:
+            n = env.observation_space.shape[0] + len(RESIDUAL_EXTRA_LABELS)
+            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
+        self._design: Multisine | None = None
+        self._base_action = np.zeros(6, dtype=np.float32)
+
+    @property
+    def design(self) -> Multisine | None:
+        """The episode's design (None before the first reset)."""
+        return self._design
+
+    def _observation(self, obs: FloatArray) -> FloatArray:
+        if not self.observe_design:
+            return obs
+        return residual_observation(obs, self._base_action, self._base_env.nominal)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._design = self.designs.for_env(self._base_env)
+        self._base_action = self._design.action(self._base_env.time)
+        return self._observation(obs), info
+
+    def action(self, action: ArrayLike) -> FloatArray:
+        if self._design is None:
+            raise gym.error.ResetNeeded("step: call reset() before the first step of the env")
+        return residual_action(self._base_action, action, self.residual_scale)
+
+    def step(self, action: ArrayLike):
+        a = self.action(action)
+        base = self._base_action
+        obs, reward, terminated, truncated, info = self.env.step(a)
+        info["design_action"] = base
+        info["residual_action"] = a - base
+        self._base_action = self._design.action(self._base_env.time)
+        return self._observation(obs), reward, terminated, truncated, info
+
+
+# ---------------------------------------------------------------------------- training
+def make_residual_vec_env(
+    n_envs: int,
+    seed: int,
+    env_kwargs: dict[str, Any],
+    residual_scale: float = DEFAULT_RESIDUAL_SCALE,
+    vec: str = "dummy",
+):
+    """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
+    :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
+
+    if vec not in ("dummy", "subproc"):
+        raise ValueError(f"vec: expected 'dummy' or 'subproc' for a residual policy, got {vec!r}")
+    return sb3_make_vec_env(
+        FreeFlyerExcitationEnv,
+        n_envs=n_envs,
+        seed=seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=SubprocVecEnv if vec == "subproc" else DummyVecEnv,
+        monitor_kwargs={"info_keywords": ("error",)},
+        wrapper_class=ResidualExcitationWrapper,
+        wrapper_kwargs={"residual_scale": residual_scale},
+    )
+
+
+def train_residual(
+    out_dir: str | Path,
+    timesteps: int = 1_200_000,
+    seed: int = 0,
+    n_envs: int = 8,
+    vec: str = "dummy",
+    env_kwargs: dict[str, Any] | None = None,
+    ppo_kwargs: dict[str, Any] | None = None,
+    net_arch: list[int] | None = None,
+    residual_scale: float = DEFAULT_RESIDUAL_SCALE,
+    progress_every: int = 10_000,
+    torch_threads: int = 1,
+    log_std_init: float | None = None,
+    argv: list[str] | None = None,
+):
+    """PPO on :class:`ResidualExcitationWrapper`; writes what :func:`agents.train.train` writes
+    (``policy.zip``, ``config.json`` with a ``"residual"`` entry, ``progress.csv``, the curve).
+
+    The PPO defaults are :data:`agents.train.DEFAULT_PPO` / ``DEFAULT_NET_ARCH`` /
+    ``DEFAULT_LOG_STD_INIT``.  Returns the model."""
+    import stable_baselines3
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents import train as base
+
+    if timesteps < 1:
+        raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
+    if n_envs < 1:
+        raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
+    scale = check_residual_scale(residual_scale)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(torch_threads)
+    env_kwargs = dict(base.DEFAULT_ENV_KWARGS if env_kwargs is None else env_kwargs)
+    ppo = {**base.DEFAULT_PPO, **(ppo_kwargs or {})}
+    arch = list(base.DEFAULT_NET_ARCH if net_arch is None else net_arch)
+    log_std = base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init)
+    venv = make_residual_vec_env(n_envs, seed, env_kwargs, scale, vec)
+    config: dict[str, Any] = {
+        "algorithm": "PPO",
+        "env_id": "FreeFlyerExcitation-v0",
+        "env_kwargs": env_kwargs,
+        "residual": {
+            "design": "information-optimal multisine (agents/policies/information_optimal.json)",
+            "residual_scale": scale,
+            "observe_design": True,
+            "extra_observation": list(RESIDUAL_EXTRA_LABELS),
+        },
+        "timesteps": int(timesteps),
+        "seed": int(seed),
+        "n_envs": int(n_envs),
+        "vec": vec,
+        "ppo": ppo,
+        "policy": "MlpPolicy",
+        "net_arch": arch,
+        "activation": "tanh",
+        "log_std_init": log_std,
+        "torch_threads": torch_threads,
+        "versions": {
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+        },
+        "command": " ".join(["python -m agents.residual", *(argv if argv is not None else [])]),
+    }
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        policy_kwargs={"net_arch": arch, "activation_fn": torch.nn.Tanh, "log_std_init": log_std},
+        device="cpu",
+        **ppo,
+    )
+    callback = base._progress_callback(int(timesteps), out, progress_every)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=int(timesteps), callback=callback)
+    wall = time.perf_counter() - t0
+    venv.close()
+    model.save(out / "policy.zip")
+    config["wall_time_s"] = round(wall, 1)
+    config["steps_per_s"] = round(model.num_timesteps / wall, 1)
+    (out / "config.json").write_text(json.dumps(config, indent=2))
+    if (out / "progress.csv").exists():
+        base.plot_learning_curve(out / "progress.csv", out / "learning_curve.png")
+    return model
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.residual``: the options of ``freeflyer-train-excitation`` plus
+    ``--residual-scale``."""
+    from agents import train as base
+
+    args_list = sys.argv[1:] if argv is None else list(argv)
+    p = base.build_parser()
+    p.prog = "python -m agents.residual"
+    p.description = "Train a residual PPO policy on top of the information-optimal multisine."
+    p.add_argument(
+        "--residual-scale",
+        type=float,
+        default=DEFAULT_RESIDUAL_SCALE,
+        help=f"largest correction per normalised axis, in [0, 1] (default {DEFAULT_RESIDUAL_SCALE})",
+    )
+    args = p.parse_args(args_list)
+    try:
+        env_kwargs = json.loads(args.env_kwargs)
+        ppo_kwargs = json.loads(args.ppo_kwargs)
+        net_arch = [int(x) for x in args.net_arch.split(",") if x.strip()]
+        if not isinstance(env_kwargs, dict) or not isinstance(ppo_kwargs, dict):
+            raise ValueError("--env-kwargs/--ppo-kwargs must be JSON objects")
+        train_residual(
+            args.out,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            n_envs=args.n_envs,
+            vec=args.vec,
+            env_kwargs=env_kwargs,
+            ppo_kwargs=ppo_kwargs,
+            net_arch=net_arch,
+            residual_scale=args.residual_scale,
+            progress_every=args.progress_every,
+            argv=args_list,
+        )
+    except (json.JSONDecodeError, ValueError) as exc:
+        print(f"agents.residual: {exc}", file=sys.stderr)
+        return 2
+    print(f"saved {Path(args.out) / 'policy.zip'} and config.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
