@@ -528,6 +528,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--seed-base must be >= 0")
         if args.bootstrap < 1:
             raise ValueError("--bootstrap must be >= 1")
+        if args.num_cpus is not None and args.num_cpus < 1:
+            raise ValueError("--num-cpus must be >= 1")
         presets = env_kwargs.get("robots", DEFAULT_PRESETS)
         presets = (presets,) if isinstance(presets, str) else presets
         n_robots = 24 if args.robots is None and args.robots_per_preset is None else args.robots
@@ -541,17 +543,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     if args.ray:
-        from agents.sweep import RayMissing, connect_ray
+        from agents.sweep import RayMissing, connect_ray, import_ray
 
         try:
-            ray = connect_ray(args.address, args.num_cpus)
+            ray, _ = import_ray()
         except RayMissing as exc:
             print(f"{prog}: {exc}", file=sys.stderr)
             return 2
+        started = not ray.is_initialized()
+        connect_ray(args.address, args.num_cpus)
         try:
             results = evaluate_on_ray(policy, episodes, env_kwargs)
         finally:
-            ray.shutdown()
+            if started:
+                ray.shutdown()
     else:
         results = run_episodes(default_strategies(policy), episodes, env_kwargs)
     summary = per_preset_summary(results, n_boot=args.bootstrap)

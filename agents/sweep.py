@@ -75,8 +75,11 @@ def import_ray():
 
 def connect_ray(address: str | None = None, num_cpus: int | None = None, runtime_env: dict | None = None):
     """Start or join Ray: ``address`` (or ``RAY_ADDRESS``) joins that cluster; otherwise a local
-    instance with ``num_cpus`` CPUs (default all cores), without the dashboard.  Returns ``ray``."""
+    instance with ``num_cpus`` CPUs (default all cores), without the dashboard; an instance this
+    process already started is reused.  Returns ``ray``."""
     ray, _ = import_ray()
+    if ray.is_initialized():  # already connected (e.g. by the caller): use that instance
+        return ray
     if num_cpus is not None and num_cpus < 1:
         raise ValueError(f"num_cpus: expected a positive integer, got {num_cpus!r}")
     common: dict[str, Any] = {"logging_level": logging.WARNING, "runtime_env": runtime_env}
@@ -466,10 +469,16 @@ def main(argv: list[str] | None = None) -> int:
         runtime_env = json.loads(args.runtime_env) if args.runtime_env else None
         if args.cpus_per_trial <= 0 or args.gpus_per_trial < 0:
             raise ValueError("--cpus-per-trial must be > 0 and --gpus-per-trial >= 0")
+        if args.num_cpus is not None and args.num_cpus < 1:
+            raise ValueError("--num-cpus must be >= 1")
+        if args.max_concurrent < 0:
+            raise ValueError("--max-concurrent must be >= 0")
     except (OSError, json.JSONDecodeError, ValueError, TypeError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
-    ray = connect_ray(args.address, args.num_cpus, runtime_env)
+    ray, _ = import_ray()
+    started = not ray.is_initialized()
+    connect_ray(args.address, args.num_cpus, runtime_env)
     try:
         print(f"{spec.n_trials()} trials on {ray.cluster_resources().get('CPU')} CPUs", flush=True)
         record = run_sweep(
@@ -483,7 +492,8 @@ def main(argv: list[str] | None = None) -> int:
             verbose=0 if args.quiet else 1,
         )
     finally:
-        ray.shutdown()
+        if started:
+            ray.shutdown()
     print(results_markdown(record))
     print(f"wrote {Path(args.out) / 'sweep_results.md'} and sweep_results.json")
     return 0 if all(t["status"] == "ok" for t in record["trials"]) else 1
