@@ -4,11 +4,15 @@ Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerEx
 (:mod:`freeflyer_env.envs.excitation`):
 
 * :mod:`agents.train` — PPO training (``python -m agents.train`` / ``freeflyer-train-excitation``);
-* :mod:`agents.evaluate` — comparison with non-learned baselines on held-out robots
-  (``python -m agents.evaluate``);
+* :mod:`agents.evaluate` — comparison with non-learned baselines on held-out robots, per preset
+  with bootstrap intervals (``freeflyer-evaluate-excitation``, docs/sweeps.md#the-per-preset-table);
+* :mod:`agents.residual` — the residual policy on top of the information-optimal multisine
+  (``python -m agents.residual``, docs/sweeps.md#residual-excitation);
+* :mod:`agents.sweep` — Ray Tune sweeps of seeds × hyper-parameters × reward variants
+  (``freeflyer-sweep-excitation``, the ``sweep`` extra, docs/sweeps.md#sweeps);
 * :mod:`agents.baselines` — zero wrench, random multisine, the seed paper's sinusoids and the
   information-optimal (D-optimal) multisine;
 * ``agents/policies/ppo_excitation.zip`` — the shipped policy (see ``agents/README.md``).
 
-Importing :mod:`agents` itself imports neither torch nor stable-baselines3.
+Importing :mod:`agents` itself imports neither torch, stable-baselines3 nor ray.
 """
