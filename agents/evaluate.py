@@ -61,6 +61,7 @@ from agents.baselines import (
 from agents.residual import (
     InformationOptimalDesigns,
     check_residual_scale,
+    nominal_scale_features,
     residual_action,
     residual_observation,
 )
@@ -162,11 +163,11 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
-        design, nominal = designs.for_env(env), env.nominal
+        design, features = designs.for_env(env), nominal_scale_features(env.nominal)
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
-            o = residual_observation(obs, base, nominal) if observe else obs
+            o = residual_observation(obs, base, features) if observe else obs
             return residual_action(base, model.predict(o, deterministic=deterministic)[0], scale)
 
         return act

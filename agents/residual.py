@@ -77,22 +77,24 @@ def residual_action(base: ArrayLike, residual: ArrayLike, scale: float) -> Float
     r = np.asarray(residual, dtype=np.float64)
     if b.shape != (6,) or r.shape != (6,):
         raise ValueError(f"base, residual: expected shape (6,) each, got {b.shape} and {r.shape}")
-    if not np.all(np.isfinite(r)):
-        raise ValueError(f"residual: contains non-finite values {r.tolist()}")
-    return np.clip(b + scale * np.clip(r, -1.0, 1.0), -1.0, 1.0)
+    rs = r.tolist()  # scalar arithmetic on Python floats: this runs every step
+    if not all(map(math.isfinite, rs)):
+        raise ValueError(f"residual: contains non-finite values {rs}")
+    s = float(scale)
+    return np.array(
+        [min(1.0, max(-1.0, bi + s * min(1.0, max(-1.0, ri)))) for bi, ri in zip(b.tolist(), rs, strict=True)]
+    )
 
 
-def nominal_scale_features(nominal: InertialParameters) -> tuple[float, float]:
-    """``(log10 m₀, log10 tr J₀)`` of the nominal robot (kg, kg m² about B)."""
-    return math.log10(nominal.mass), math.log10(float(np.trace(nominal.inertia_B)))
+def nominal_scale_features(nominal: InertialParameters) -> FloatArray:
+    """``[log10 m₀, log10 tr J₀]`` of the nominal robot (kg, kg m² about B), (2,)."""
+    return np.array([math.log10(nominal.mass), math.log10(float(np.trace(nominal.inertia_B)))])
 
 
-def residual_observation(obs: ArrayLike, base: ArrayLike, nominal: InertialParameters) -> FloatArray:
+def residual_observation(obs: ArrayLike, base: ArrayLike, nominal_features: ArrayLike) -> FloatArray:
     """The residual policy's observation: the env's ``obs``, the design's action ``base`` and the
-    nominal scale (:func:`nominal_scale_features`)."""
-    o = np.asarray(obs, dtype=np.float64)
-    b = np.asarray(base, dtype=np.float64)
-    return np.concatenate([o, b, nominal_scale_features(nominal)])
+    nominal scale ``nominal_features`` (:func:`nominal_scale_features`, computed once an episode)."""
+    return np.concatenate([obs, base, nominal_features], dtype=np.float64)
 
 
 def check_residual_scale(scale: float) -> float:
@@ -161,6 +163,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
             self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self._design: Multisine | None = None
         self._base_action = np.zeros(6, dtype=np.float32)
+        self._nominal_features = np.zeros(2)
 
     @property
     def design(self) -> Multisine | None:
@@ -170,11 +173,12 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     def _observation(self, obs: FloatArray) -> FloatArray:
         if not self.observe_design:
             return obs
-        return residual_observation(obs, self._base_action, self._base_env.nominal)
+        return residual_observation(obs, self._base_action, self._nominal_features)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._design = self.designs.for_env(self._base_env)
+        self._nominal_features = nominal_scale_features(self._base_env.nominal)
         self._base_action = self._design.action(self._base_env.time)
         return self._observation(obs), info
 
