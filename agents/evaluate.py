@@ -59,7 +59,9 @@ from agents.baselines import (
     zero_wrench,
 )
 from agents.residual import (
+    HoldTerm,
     InformationOptimalDesigns,
+    check_hold_frequency,
     check_residual_scale,
     nominal_scale_features,
     residual_action,
@@ -158,17 +160,22 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         return make
 
     scale = check_residual_scale(residual["residual_scale"])
+    hold_wn = check_hold_frequency(residual.get("hold_natural_frequency", 0.0))
     observe = bool(residual.get("observe_design", True))
     designs = InformationOptimalDesigns()
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
+        hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
             o = residual_observation(obs, base, features) if observe else obs
-            return residual_action(base, model.predict(o, deterministic=deterministic)[0], scale)
+            r = model.predict(o, deterministic=deterministic)[0]
+            if hold is not None:
+                r = np.asarray(r, dtype=np.float64) + hold(obs)
+            return residual_action(base, r, scale)
 
         return act
 

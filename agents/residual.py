@@ -40,6 +40,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from agents.baselines import Multisine, information_optimal_multisine, load_information_optimal
 
@@ -108,6 +109,63 @@ def check_residual_scale(scale: float) -> float:
     return s
 
 
+def check_hold_frequency(wn: float) -> float:
+    """``wn`` as a float ≥ 0 [rad/s] (0: no hold); ``ValueError`` naming ``hold_natural_frequency``."""
+    try:
+        w = float(wn)
+    except (TypeError, ValueError):
+        raise ValueError(f"hold_natural_frequency: expected a number >= 0 [rad/s], got {wn!r}") from None
+    if not (math.isfinite(w) and w >= 0.0):
+        raise ValueError(f"hold_natural_frequency: expected a number >= 0 [rad/s], got {wn!r}")
+    return w
+
+
+def hold_wrench(
+    obs: ArrayLike,
+    reference_p_I: ArrayLike,
+    mass: float,
+    inertia: float,
+    natural_frequency: float,
+    angular_speed_threshold: float,
+) -> FloatArray:
+    """A fixed closed-loop hold ``[τ; F]`` (body frame) from the measured pose and twist of ``obs``.
+
+    * ``F_B = −m₀ (ω_n² R_IBᵀ (p_I − p_ref) + 2 ω_n v_B)``: a critically damped position hold at
+      the natural frequency ``ω_n`` (from rest a drift of speed v₀ peaks at ``v₀ / (e ω_n)``);
+    * ``τ_B = −J₀ · (|ω| − ω₀)/1 s · ω/|ω|`` for ``|ω| > ω₀`` (``angular_speed_threshold``), else 0:
+      damping of the spin above ω₀ with a 1 s time constant, ``J₀ = tr J₀/3``.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    p = o[0:3] - np.asarray(reference_p_I, dtype=np.float64)
+    R = quat_to_rotation_matrix(o[3:7])
+    w, v = o[7:10], o[10:13]
+    force = -mass * (natural_frequency * natural_frequency * (R.T @ p) + 2.0 * natural_frequency * v)
+    speed = float(np.linalg.norm(w))
+    excess = speed - angular_speed_threshold
+    torque = -inertia * excess * w / speed if excess > 0.0 else np.zeros(3)
+    return np.concatenate([torque, force])
+
+
+class HoldTerm:
+    """The hold of one episode in residual units: ``hold_wrench(...) / (s · limits)`` (see
+    :func:`hold_wrench`); built at reset from the env's public properties."""
+
+    def __init__(self, env: Any, natural_frequency: float, residual_scale: float) -> None:
+        nom = env.nominal
+        self.reference_p_I = env.reference[:3]
+        self.mass = float(nom.mass)
+        self.inertia = float(np.trace(nom.inertia_B)) / 3.0
+        self.natural_frequency = natural_frequency
+        self.threshold = 0.5 * float(env.max_angular_speed)
+        self.unit = residual_scale * np.asarray(env.actuators.limits, dtype=np.float64)
+
+    def __call__(self, obs: ArrayLike) -> FloatArray:
+        w = hold_wrench(
+            obs, self.reference_p_I, self.mass, self.inertia, self.natural_frequency, self.threshold
+        )
+        return w / self.unit
+
+
 # ---------------------------------------------------------------------------- the design
 class InformationOptimalDesigns:
     """The information-optimal multisine of a nominal robot, by preset name (the shipped cache,
@@ -151,10 +209,16 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         residual_scale: float = DEFAULT_RESIDUAL_SCALE,
         observe_design: bool = True,
         designs: InformationOptimalDesigns | None = None,
+        hold_natural_frequency: float = 0.0,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
         self.residual_scale = check_residual_scale(residual_scale)
+        self.hold_natural_frequency = check_hold_frequency(hold_natural_frequency)
+        if self.hold_natural_frequency > 0.0 and self.residual_scale == 0.0:
+            raise ValueError("hold_natural_frequency: a hold needs residual_scale > 0")
+        self._hold: HoldTerm | None = None
+        self._last_obs: FloatArray | None = None
         self.observe_design = bool(observe_design)
         self.designs = designs if designs is not None else InformationOptimalDesigns()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
@@ -177,6 +241,9 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
+        self._last_obs = obs
+        if self.hold_natural_frequency > 0.0:
+            self._hold = HoldTerm(self._base_env, self.hold_natural_frequency, self.residual_scale)
         self._design = self.designs.for_env(self._base_env)
         self._nominal_features = nominal_scale_features(self._base_env.nominal)
         self._base_action = self._design.action(self._base_env.time)
@@ -185,12 +252,15 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     def action(self, action: ArrayLike) -> FloatArray:
         if self._design is None:
             raise gym.error.ResetNeeded("step: call reset() before the first step of the env")
+        if self._hold is not None:
+            action = np.asarray(action, dtype=np.float64) + self._hold(self._last_obs)
         return residual_action(self._base_action, action, self.residual_scale)
 
     def step(self, action: ArrayLike):
         a = self.action(action)
         base = self._base_action
         obs, reward, terminated, truncated, info = self.env.step(a)
+        self._last_obs = obs
         info["design_action"] = base
         info["residual_action"] = a - base
         self._base_action = self._design.action(self._base_env.time)
@@ -204,6 +274,7 @@ def make_residual_vec_env(
     env_kwargs: dict[str, Any],
     residual_scale: float = DEFAULT_RESIDUAL_SCALE,
     vec: str = "dummy",
+    hold_natural_frequency: float = 0.0,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -222,7 +293,7 @@ def make_residual_vec_env(
         vec_env_cls=SubprocVecEnv if vec == "subproc" else DummyVecEnv,
         monitor_kwargs={"info_keywords": ("error",)},
         wrapper_class=ResidualExcitationWrapper,
-        wrapper_kwargs={"residual_scale": residual_scale},
+        wrapper_kwargs={"residual_scale": residual_scale, "hold_natural_frequency": hold_natural_frequency},
     )
 
 
@@ -236,6 +307,7 @@ def train_residual(
     ppo_kwargs: dict[str, Any] | None = None,
     net_arch: list[int] | None = None,
     residual_scale: float = DEFAULT_RESIDUAL_SCALE,
+    hold_natural_frequency: float = 0.0,
     progress_every: int = 10_000,
     torch_threads: int = 1,
     log_std_init: float | None = None,
@@ -257,6 +329,7 @@ def train_residual(
     if n_envs < 1:
         raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
     scale = check_residual_scale(residual_scale)
+    hold = check_hold_frequency(hold_natural_frequency)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(torch_threads)
@@ -264,7 +337,7 @@ def train_residual(
     ppo = {**base.DEFAULT_PPO, **(ppo_kwargs or {})}
     arch = list(base.DEFAULT_NET_ARCH if net_arch is None else net_arch)
     log_std = base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init)
-    venv = make_residual_vec_env(n_envs, seed, env_kwargs, scale, vec)
+    venv = make_residual_vec_env(n_envs, seed, env_kwargs, scale, vec, hold)
     config: dict[str, Any] = {
         "algorithm": "PPO",
         "env_id": "FreeFlyerExcitation-v0",
@@ -272,6 +345,7 @@ def train_residual(
         "residual": {
             "design": "information-optimal multisine (agents/policies/information_optimal.json)",
             "residual_scale": scale,
+            "hold_natural_frequency": hold,
             "observe_design": True,
             "extra_observation": list(RESIDUAL_EXTRA_LABELS),
         },
@@ -330,6 +404,12 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_RESIDUAL_SCALE,
         help=f"largest correction per normalised axis, in [0, 1] (default {DEFAULT_RESIDUAL_SCALE})",
     )
+    p.add_argument(
+        "--hold-natural-frequency",
+        type=float,
+        default=0.0,
+        help="natural frequency [rad/s] of a fixed position hold added to the residual (default 0: none)",
+    )
     args = p.parse_args(args_list)
     try:
         env_kwargs = json.loads(args.env_kwargs)
@@ -347,6 +427,7 @@ def main(argv: list[str] | None = None) -> int:
             ppo_kwargs=ppo_kwargs,
             net_arch=net_arch,
             residual_scale=args.residual_scale,
+            hold_natural_frequency=args.hold_natural_frequency,
             progress_every=args.progress_every,
             argv=args_list,
         )

@@ -54,7 +54,7 @@ from freeflyer_env.envs.excitation import DEFAULT_PRESETS
 #: The one line printed when Ray Tune is missing.
 RAY_MISSING = "Ray Tune is not installed: install the 'sweep' extra (pip install 'freeflyer[sweep]')"
 #: Hyper-parameters that are arguments of the training function, not PPO keyword arguments.
-TRAIN_ARGUMENTS = ("net_arch", "log_std_init", "n_envs", "residual_scale")
+TRAIN_ARGUMENTS = ("net_arch", "log_std_init", "n_envs", "residual_scale", "hold_natural_frequency")
 #: The metric Tune ranks trials by (lower is better; ≤ 1 meets the per-preset goal).
 METRIC = "worst_ratio"
 
@@ -200,11 +200,14 @@ def train_trial(out: Path, spec: SweepSpec, config: dict[str, Any]) -> dict[str,
         kwargs["log_std_init"] = float(train_args["log_std_init"])
     scale = train_args.get("residual_scale")
     t0 = time.perf_counter()
+    hold = float(train_args.get("hold_natural_frequency", 0.0))
     if scale:  # None or 0: the plain policy
-        residual.train_residual(out, residual_scale=float(scale), **kwargs)
+        residual.train_residual(out, residual_scale=float(scale), hold_natural_frequency=hold, **kwargs)
+    elif hold:
+        raise ValueError("hold_natural_frequency: a hold needs a residual policy (residual_scale > 0)")
     else:
         train.train(out, **kwargs)
-    return {"wall_s": time.perf_counter() - t0, "residual_scale": scale or 0.0}
+    return {"wall_s": time.perf_counter() - t0, "residual_scale": scale or 0.0, "hold": hold}
 
 
 def trial_metrics(summary: dict[str, dict[str, Any]], records: dict[str, list[dict[str, Any]]]) -> dict:

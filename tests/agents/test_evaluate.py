@@ -237,17 +237,25 @@ def test_residual_wrapper_spaces_actions_and_bad_input():
         residual.ResidualExcitationWrapper(FreeFlyerEnv())
 
 
-def test_residual_policy_is_evaluated_as_it_was_trained(tmp_path):
+@pytest.mark.parametrize("hold", [0.0, 0.3])
+def test_residual_policy_is_evaluated_as_it_was_trained(tmp_path, hold):
     """A (tiny) residual policy: agents.evaluate recognises it from its config and runs it exactly as
     the wrapper does (same final error with the mean action), with the learned names."""
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "res"
     ppo = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
     model = residual.train_residual(
-        out, timesteps=128, n_envs=2, env_kwargs={"duration": 2.0}, ppo_kwargs=ppo, residual_scale=0.2
+        out,
+        timesteps=128,
+        n_envs=2,
+        env_kwargs={"duration": 2.0},
+        ppo_kwargs=ppo,
+        residual_scale=0.2,
+        hold_natural_frequency=hold,
     )
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["residual"]["residual_scale"] == 0.2 and cfg["timesteps"] == 128
+    assert cfg["residual"]["hold_natural_frequency"] == hold
     names = list(evaluate.learned_strategies(out / "policy.zip"))
     assert names == ["learned residual policy (PPO, sampled)", "learned residual policy (PPO, mean action)"]
     seed = evaluate.HELD_OUT_SEED_BASE + 9
@@ -256,6 +264,38 @@ def test_residual_policy_is_evaluated_as_it_was_trained(tmp_path):
         seed,
         evaluate.learned_strategy(out / "policy.zip", deterministic=True),
     )
-    wrapped = residual.ResidualExcitationWrapper(FreeFlyerExcitationEnv(duration=2.0), residual_scale=0.2)
+    wrapped = residual.ResidualExcitationWrapper(
+        FreeFlyerExcitationEnv(duration=2.0), residual_scale=0.2, hold_natural_frequency=hold
+    )
     info = _wrapped_episode(wrapped, seed, lambda obs: model.predict(obs, deterministic=True)[0])
     assert rec["error"] == info["error"]
+
+
+def test_hold_wrench_is_a_critically_damped_position_hold_and_a_spin_damper():
+    m, J, wn, w0 = 5.0, 2.0, 0.3, 1.0
+    obs = np.zeros(13)
+    obs[3] = 1.0  # identity attitude
+    obs[0:3] = [0.5, 0.0, -0.2]
+    w = residual.hold_wrench(obs, np.zeros(3), m, J, wn, w0)
+    np.testing.assert_allclose(w, [0, 0, 0, -m * wn**2 * 0.5, 0, m * wn**2 * 0.2])
+    obs[0:3] = 0.0
+    obs[10:13] = [0.0, 0.1, 0.0]  # v_B
+    obs[7:10] = [0.0, 0.0, 0.9]  # below the threshold: no torque
+    np.testing.assert_allclose(
+        residual.hold_wrench(obs, np.zeros(3), m, J, wn, w0), [0, 0, 0, 0, -2 * m * wn * 0.1, 0]
+    )
+    obs[7:10] = [0.0, 0.0, 1.5]
+    np.testing.assert_allclose(residual.hold_wrench(obs, np.zeros(3), m, J, wn, w0)[:3], [0, 0, -J * 0.5])
+    # the position error is taken in the body frame: a quarter turn about z maps x_I to -y_B
+    obs[:] = 0.0
+    obs[3:7] = [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]
+    obs[0] = 0.5
+    np.testing.assert_allclose(
+        residual.hold_wrench(obs, np.zeros(3), m, J, wn, w0), [0, 0, 0, 0, m * wn**2 * 0.5, 0], atol=1e-12
+    )
+    with pytest.raises(ValueError, match="hold_natural_frequency"):
+        residual.ResidualExcitationWrapper(FreeFlyerExcitationEnv(), hold_natural_frequency=-1.0)
+    with pytest.raises(ValueError, match="residual_scale > 0"):
+        residual.ResidualExcitationWrapper(
+            FreeFlyerExcitationEnv(), residual_scale=0.0, hold_natural_frequency=0.3
+        )
