@@ -397,6 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     args_list = sys.argv[1:] if argv is None else list(argv)
     p = base.build_parser()
     p.prog = "python -m agents.residual"
+    # the residual wrapper runs on single envs (SB3's vector envs), not on a batched vector env
+    p.set_defaults(vec="dummy")
     p.description = "Train a residual PPO policy on top of the information-optimal multisine."
     p.add_argument(
         "--residual-scale",
