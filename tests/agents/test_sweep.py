@@ -13,8 +13,8 @@ import pytest
 from agents import evaluate, sweep
 
 TINY_PPO = {"n_steps": [128], "batch_size": [64], "n_epochs": [1]}
-#: Two presets, 5 s episodes, one robot per preset: the smallest sweep that still has a table.
-TINY_ENV = {"robots": ["paper", "astrobee"], "duration": 5.0}
+#: Two presets, 2 s episodes, one robot per preset: the smallest sweep that still has a table.
+TINY_ENV = {"robots": ["paper", "astrobee"], "duration": 2.0}
 
 
 @pytest.fixture(scope="module")
@@ -101,6 +101,28 @@ def test_spec_from_config_file_and_flags(tmp_path):
         {"learning_rate": 1e-3, "residual_scale": 0.25, "n_epochs": 5}, list(spec.hyper)
     )
     assert train_args == {"residual_scale": 0.25} and ppo == {"learning_rate": 1e-3, "n_epochs": 5}
+
+
+def test_a_trial_with_a_residual_scale_trains_a_residual_policy(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    spec = sweep.SweepSpec(
+        timesteps=128,
+        n_envs=2,
+        hyper={"n_steps": [64], "batch_size": [64], "residual_scale": [0.3], "hold_natural_frequency": [0.2]},
+        reward_variants={"w2": {"workspace_weight": 2.0}},
+        env_kwargs={"duration": 2.0},
+    ).validate()
+    config = {"seed": 4, "reward": "w2", "n_steps": 64, "batch_size": 64, "residual_scale": 0.3}
+    config["hold_natural_frequency"] = 0.2
+    record = sweep.train_trial(tmp_path, spec, config)
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["residual"]["residual_scale"] == 0.3 and cfg["residual"]["hold_natural_frequency"] == 0.2
+    assert cfg["env_kwargs"] == {"duration": 2.0, "workspace_weight": 2.0} and cfg["seed"] == 4
+    assert cfg["ppo"]["n_steps"] == 64 and "residual_scale" not in cfg["ppo"]
+    assert record["residual_scale"] == 0.3 and record["wall_s"] > 0
+    assert evaluate.is_residual_policy(tmp_path / "policy.zip")
+    with pytest.raises(ValueError, match="hold_natural_frequency"):
+        sweep.train_trial(tmp_path / "x", spec, {**config, "residual_scale": 0.0})
 
 
 @pytest.mark.parametrize(
