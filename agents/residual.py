@@ -28,6 +28,7 @@ action ``b(t_k)`` (the phase of the excitation) and the nominal robot's scale (`
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -412,6 +413,15 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="natural frequency [rad/s] of a fixed position hold added to the residual (default 0: none)",
     )
+    try:  # agents.train's parser may gain the same option: then it is already there
+        p.add_argument(
+            "--log-std-init",
+            type=float,
+            default=None,
+            help="initial log std of the Gaussian residual (default: agents.train's)",
+        )
+    except argparse.ArgumentError:
+        pass
     args = p.parse_args(args_list)
     try:
         env_kwargs = json.loads(args.env_kwargs)
@@ -431,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
             residual_scale=args.residual_scale,
             hold_natural_frequency=args.hold_natural_frequency,
             progress_every=args.progress_every,
+            log_std_init=args.log_std_init,
             argv=args_list,
         )
     except (json.JSONDecodeError, ValueError) as exc:

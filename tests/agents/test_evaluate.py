@@ -299,3 +299,14 @@ def test_hold_wrench_is_a_critically_damped_position_hold_and_a_spin_damper():
         residual.ResidualExcitationWrapper(
             FreeFlyerExcitationEnv(), residual_scale=0.0, hold_natural_frequency=0.3
         )
+
+
+def test_residual_cli_writes_the_residual_config(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "cli"
+    argv = ["--out", str(out), "--timesteps", "64", "--n-envs", "1", "--residual-scale", "0.4"]
+    argv += ["--log-std-init", "-2", "--ppo-kwargs", '{"n_steps": 64, "batch_size": 64, "n_epochs": 1}']
+    assert residual.main([*argv, "--env-kwargs", '{"duration": 1.0}']) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["residual"]["residual_scale"] == 0.4 and cfg["log_std_init"] == -2.0 and cfg["vec"] == "dummy"
+    assert residual.main([*argv, "--residual-scale", "2"]) == 2
