@@ -149,7 +149,8 @@ def hold_wrench(
 
 class HoldTerm:
     """The hold of one episode in residual units: ``hold_wrench(...) / (s · limits)`` (see
-    :func:`hold_wrench`); built at reset from the env's public properties."""
+    :func:`hold_wrench`, spin threshold ω₀ = the env's ``max_angular_speed``); built at reset from
+    the env's public properties."""
 
     def __init__(self, env: Any, natural_frequency: float, residual_scale: float) -> None:
         nom = env.nominal
@@ -157,7 +158,9 @@ class HoldTerm:
         self.mass = float(nom.mass)
         self.inertia = float(np.trace(nom.inertia_B)) / 3.0
         self.natural_frequency = natural_frequency
-        self.threshold = 0.5 * float(env.max_angular_speed)
+        # the env penalises the spin above max_angular_speed only: damping below it would remove
+        # rotational excitation (inertia information) without reducing any penalty
+        self.threshold = float(env.max_angular_speed)
         self.unit = residual_scale * np.asarray(env.actuators.limits, dtype=np.float64)
 
     def __call__(self, obs: ArrayLike) -> FloatArray:
