@@ -32,10 +32,12 @@ from typing import Any, NoReturn
 import numpy as np
 
 from adaptive.bags import TIME_SOURCES, is_bag, read_bag, torque_about_B
+from adaptive.consistent_solve import wrench_unexcited
 from adaptive.estimator import METHODS, EstimationRun, estimate_from_log
 from adaptive.export import EXPORT_SUFFIXES, export_estimate
 from adaptive.inertia import inertia_to_vector6
 from adaptive.logs import RobotLog, read_log_csv
+from adaptive.results import EstimateResult, Status
 
 __all__ = ["TRACE_COLUMNS", "main"]
 
@@ -209,8 +211,52 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _estimate_dict(run: EstimationRun) -> dict[str, Any] | None:
-    params = run.final.params
+    params = run.final.params if _usable(run.final.pi) else None
     return None if params is None else params.to_dict()
+
+
+def _usable(pi: Any) -> bool:
+    """An estimate that can be printed: finite entries and a positive mass (what every consistent
+    or data-determined estimate has; anything else is written as "no estimate", never as NaN)."""
+    return pi is not None and bool(np.isfinite(pi).all()) and float(pi[9]) > 0.0
+
+
+def _without_estimate(res: EstimateResult) -> EstimateResult:
+    """``res`` with no parameters; a converged / solver-failure status becomes insufficient_excitation."""
+    status = res.status
+    if status in (Status.CONVERGED, Status.SOLVER_FAILURE):
+        status = Status.INSUFFICIENT_EXCITATION
+    return replace(res, pi=None, status=status, from_data=False, R=None, constraint_active=False)
+
+
+def _unexcited_run(run: EstimationRun, log: RobotLog) -> tuple[EstimationRun, list[str]]:
+    """The run without estimates when the log's commanded wrench cannot excite the fit
+    (:func:`~adaptive.consistent_solve.wrench_unexcited`, docs/estimation.md#identifiability-from-the-data),
+    and the warning; else the run unchanged and no warning."""
+    commands = log.wrenches if log.synchronous else log.command_wrenches
+    reason = wrench_unexcited(commands)
+    if reason is None:
+        return run, []
+    warning = (
+        f"no estimate: the commanded wrench columns are {reason} over the whole log, which cannot "
+        "determine the inertial parameters (were the commands logged?); status insufficient_excitation"
+    )
+    trace = [_without_estimate(r) if r.pi is not None else r for r in run.trace]
+    final = _without_estimate(run.final) if run.final.pi is not None else run.final
+    return replace(run, final=final, trace=trace), [warning]
+
+
+def _final_warnings(run: EstimationRun) -> list[str]:
+    """A line on a final fit that is not usable (so that the status is never left unexplained)."""
+    final = run.final
+    if final.status is not Status.INSUFFICIENT_EXCITATION:
+        return []
+    kept = "the last good estimate is shown" if _usable(final.pi) else "there is no estimate"
+    return [
+        "the data do not determine the parameters at the end of the log (insufficient excitation: "
+        "rank-deficient motion, or a least-squares mass within its standard error of zero; see "
+        f"docs/estimation.md#identifiability-from-the-data): {kept}"
+    ]
 
 
 def _result_json(run: EstimationRun, log: RobotLog, warnings: list[str]) -> dict[str, Any]:
@@ -253,7 +299,7 @@ def _write_trace(path: str, run: EstimationRun) -> None:
         writer = csv.writer(fh)
         writer.writerow(TRACE_COLUMNS)
         for res in run.trace:
-            if res.pi is None:
+            if not _usable(res.pi):
                 cells = [""] * 10
             else:
                 pi = res.pi
@@ -278,12 +324,12 @@ def _table(
     warnings: list[str],
 ) -> str:
     final = run.final
+    params = final.params if _usable(final.pi) else None
     lines = [
         f"{source}: {n_samples} samples, h = {run.h:.6g} s (median step), method {run.method}, "
         f"consistency {'on' if consistency else 'off'}, smoothing {smooth}" + _smoothing_note(run, smooth),
         f"status: {final.status.value} ({final.n_rows} rows, rss {final.rss:.3g})",
     ]
-    params = final.params
     if params is None:
         lines.append("estimate: none (the data never determined the parameters and there is no prior)")
     else:
@@ -342,6 +388,7 @@ def run_cli(argv: Sequence[str] | None) -> int:
         )
     except ValueError as exc:
         raise BadInput(str(exc)) from None
+    run, unexcited = _unexcited_run(run, log)
     if args.trace:
         try:
             _write_trace(args.trace, run)
@@ -356,7 +403,9 @@ def run_cli(argv: Sequence[str] | None) -> int:
             raise BadInput(str(exc)) from None
         except OSError as exc:
             raise BadInput(f"--export {path}: cannot write ({exc.strerror or exc})") from None
-    warnings = _log_warnings(log, run) + list(run.warnings)
+    warnings = _log_warnings(log, run) + _run_warnings(run) + unexcited
+    if not unexcited:
+        warnings += _final_warnings(run)
     if args.json:
         out = _result_json(run, log, warnings)
         _check_finite_json(out)
@@ -366,6 +415,14 @@ def run_cli(argv: Sequence[str] | None) -> int:
             _table(run, args.log, log.n_samples, args.smooth, args.consistency, args.detect_changes, warnings)
         )
     return 0
+
+
+def _run_warnings(run: EstimationRun) -> list[str]:
+    """The estimator's summary lines; "the last good estimate was kept" only when there was one."""
+    if _usable(run.final.pi):
+        return list(run.warnings)
+    kept = "the last good estimate was kept"
+    return [w.replace(kept, "there was no earlier good estimate") for w in run.warnings]
 
 
 def _read_log(args: argparse.Namespace) -> RobotLog:

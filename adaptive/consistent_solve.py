@@ -6,6 +6,10 @@ when the data do not determine π.
 Excitation (docs/estimation.md#excitation-test).  The fit is used once ``min_rows`` rows exist and
 the column-equilibrated R is well conditioned (``excitation_rcond``).  That detects rank deficiency
 (at rest, translation without rotation, rotation about one axis), not a fit dominated by noise.
+Identifiability from the data (docs/estimation.md#identifiability-from-the-data): a fit whose
+least-squares mass is not above the margin ε by more than its standard error
+(:func:`mass_undetermined`) has data that do not fix the scale of π (e.g. all-zero wrench columns):
+INSUFFICIENT_EXCITATION, whatever the consistency mode.
 """
 
 from __future__ import annotations
@@ -29,7 +33,16 @@ FloatArray = NDArray[np.float64]
 _dtrtrs = lapack.dtrtrs
 _dtrcon = lapack.dtrcon
 
-__all__ = ["CONSISTENCY_MODES", "SDP_SOLVERS", "ConsistentSolve", "SdpSolver", "consistency_mode"]
+__all__ = [
+    "CONSISTENCY_MODES",
+    "SDP_SOLVERS",
+    "ConsistentSolve",
+    "SdpSolver",
+    "consistency_mode",
+    "mass_standard_error",
+    "mass_undetermined",
+    "wrench_unexcited",
+]
 
 #: ``consistency`` modes: enforce at every update, on read (``consistent_estimate``) or never.
 #: True and False mean "always" and "none".
@@ -50,6 +63,41 @@ def consistency_mode(value: Any) -> str:
         return value
     modes = ", ".join(CONSISTENCY_MODES)
     raise ValueError(f"consistency: expected True, False or one of {modes}, got {value!r}")
+
+
+def mass_standard_error(rss: float, n_rows: int, r_mass: float, noise_inflation: float = 1.0) -> float:
+    """The standard error [kg] of the least-squares mass π₉ (docs/estimation.md#standard-errors):
+    ``c σ̂ ‖row₉(R⁻¹)‖ = c σ̂ / |R₉₉|``, since the last row of the inverse of the upper-triangular R
+    is ``e₉ᵀ / R₉₉`` (``σ̂² = rss / (n_rows − 10)``, at least one degree of freedom); inf when
+    ``R₉₉ = 0``."""
+    if r_mass == 0.0:
+        return math.inf
+    return noise_inflation * math.sqrt(rss / max(n_rows - 10, 1)) / abs(r_mass)
+
+
+def mass_undetermined(mass_ls: float, se_mass: float, eps: float) -> bool:
+    """True when the data do not determine the mass (docs/estimation.md#identifiability-from-the-data):
+    the least-squares mass ``mass_ls`` [kg] does not exceed the consistency margin ``eps`` (the
+    smallest mass ``P(π) ⪰ εI`` allows) by more than its standard error ``se_mass`` [kg], i.e. its
+    relative std is at least 1 about the margin.  Scale-free (a ratio of two masses); exact zero
+    data (all-zero wrench columns: ``mass_ls = se_mass = 0``) and a negative LS mass are
+    undetermined."""
+    return not mass_ls - eps > se_mass
+
+
+def wrench_unexcited(wrenches: Any) -> str | None:
+    """Why a log's commanded wrench (M, 6) ``[τ; F]`` cannot excite the fit, or None
+    (docs/estimation.md#identifiability-from-the-data): ``"all zero"`` when every entry is 0 (the
+    data then fix no scale of π), ``"constant"`` when every command equals the first (a command
+    that never changes is indistinguishable from a constant wrench bias or a logger repeating the
+    held value).  Exact tests, so scale-free; NaN rows (no command yet) are ignored."""
+    w = np.asarray(wrenches, dtype=float).reshape(-1, 6)
+    w = w[~np.isnan(w).any(axis=1)]
+    if w.shape[0] == 0 or not w.any():
+        return "all zero"
+    if bool((w == w[0]).all()):
+        return "constant"
+    return None
 
 
 class SdpSolver:
@@ -138,6 +186,7 @@ class ConsistentSolve:
         self.prior_pi = prior_pi
         self.last_good: FloatArray | None = None
         self.last_consistent: FloatArray | None = None
+        self._undetermined_noted = False  # the undetermined-mass message was issued (once per run)
         self._lazy: tuple[EstimateResult, EstimateResult] | None = None  # (latest, its consistent estimate)
 
     def forget(self) -> None:
@@ -215,6 +264,17 @@ class ConsistentSolve:
             return self.fallback(fit, t_out, Status.INSUFFICIENT_EXCITATION, messages, n_samples, rcond)
         fit.excited = True
         rss = qr.rss
+        m_ls = pi_list[9]
+        se_m = mass_standard_error(rss, n_rows, float(R_view[9, 9]), self.noise_inflation)
+        if mass_undetermined(m_ls, se_m, self.eps):
+            if not self._undetermined_noted:
+                self._undetermined_noted = True
+                messages.append(
+                    f"t = {t:.6g} s: the data do not determine the mass (least-squares mass {m_ls:.6g} kg, "
+                    f"standard error {se_m:.3g} kg): insufficient excitation of the wrench"
+                )
+            return self.fallback(fit, t_out, Status.INSUFFICIENT_EXCITATION, messages, n_samples, rcond)
+        self._undetermined_noted = False
         if fit.iv is not None:  # instrumental variables: the same tests, the IV factors from here on
             iv = fit.iv.factors()
             if iv is None:

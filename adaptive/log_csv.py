@@ -285,5 +285,3 @@ def write_async_log_csv(
         writer.writerow(header)
         for tk in sorted(merged):
             writer.writerow([repr(tk), *merged[tk]])
-
-

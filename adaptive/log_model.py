@@ -22,6 +22,7 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "GAP_FACTOR",
     "OUTAGE_FACTOR",
+    "PHYSICAL_RANGE",
     "POSE_COLUMNS",
     "QUAT_NORM_TOL",
     "REQUIRED_COLUMNS",
@@ -49,6 +50,14 @@ REQUIRED_COLUMNS = ("t", *POSE_COLUMNS, *WRENCH_COLUMNS)
 #: A log is *uniform* when every step lies within this fraction of the mean step (time stamps
 #: printed with 6 decimals at h = 0.05 s up to t ≈ 10⁵ s); its typical step is then the mean.
 TIME_STEP_RTOL = 1e-4
+
+
+#: Bound on the magnitude of every logged position [m], wrench component [N, N m] and twist
+#: component [rad/s, m/s]: a value beyond it is a logging error (far outside any free-flyer's
+#: workspace or actuators), rejected with its row and column, not data to fit until the rows
+#: overflow.  A spike well inside it (say 1e4 N) is an outlier for the estimator, not bad input.
+#: Times are not bounded (bag stamps of ~1.7e9 s are valid).
+PHYSICAL_RANGE = 1e6
 
 
 #: In a synchronous log a step longer than this many median steps is a missing row (a gap).
@@ -162,6 +171,25 @@ def _check_quaternions(poses: FloatArray, where: Where, tol: float) -> FloatArra
     return out
 
 
+def check_physical_range(values: FloatArray, columns: Sequence[str], where: Where) -> None:
+    """ValueError naming the first sample (``where(i)``) and column of ``values`` (N, len(columns))
+    whose magnitude exceeds :data:`PHYSICAL_RANGE` (NaN entries, empty groups, are skipped).
+    ``columns`` are the labels as printed (``"column 'px'"``, ``"poses[0] (px)"``)."""
+    if values.size == 0:
+        return
+    over = np.abs(values) > PHYSICAL_RANGE
+    if over.any():
+        i, j = (int(x) for x in np.argwhere(over)[0])
+        raise ValueError(
+            f"{where(i)}, {columns[j]}: value {float(values[i, j]):.6g} is beyond the physical "
+            f"range (|x| <= {PHYSICAL_RANGE:g} m, N, N m, rad/s or m/s)"
+        )
+
+
+def _labels(columns: Sequence[str]) -> list[str]:
+    return [f"column {c!r}" for c in columns]
+
+
 def _check_not_backwards(t: FloatArray, where: Where, what: str = "time") -> None:
     bad = np.flatnonzero(np.diff(t) < 0.0)
     if bad.size:
@@ -257,6 +285,14 @@ def assemble_log(
     name = os.path.basename(source) if source else "log"
     notes = list(warnings)
     sync = command_t is None
+    check_physical_range(poses[:, :3], _labels(POSE_COLUMNS[:3]), where)
+    if twists is not None:
+        check_physical_range(twists, _labels(TWIST_COLUMNS), where)
+    if sync:
+        assert wrenches is not None
+        check_physical_range(wrenches, _labels(WRENCH_COLUMNS), where)
+    elif command_wrenches is not None:
+        check_physical_range(command_wrenches, _labels(WRENCH_COLUMNS), command_where or where)
     _check_not_backwards(t, where)
     parts = [poses] + ([] if twists is None else [twists]) + ([wrenches] if sync else [])
     mask, w = _dedupe(
@@ -362,16 +398,32 @@ def validate_log_arrays(
         bad = np.argwhere(~np.isfinite(arr2))
         if bad.size:
             i, j = (int(x) for x in bad[0])
-            raise ValueError(f"{source or 'log'}: sample {i}, {name}[{j}]: non-finite value {arr2[i, j]!r}")
+            raise ValueError(
+                f"{source or 'log'}: sample {i}, {name}[{j}]: non-finite value {float(arr2[i, j])!r}"
+            )
     if n < 2:
         raise ValueError(f"{source or 'log'}: expected at least 2 samples to define the time step, got {n}")
     bad_t = np.flatnonzero(np.diff(t) <= 0.0)
     if bad_t.size:
         i = int(bad_t[0]) + 1
         raise ValueError(
-            f"{_where(source, None, i)}, column 't': time is not increasing (t = {t[i]!r} after {t[i - 1]!r})"
+            f"{_where(source, None, i)}, column 't': time is not increasing "
+            f"(t = {float(t[i])!r} after {float(t[i - 1])!r})"
         )
-    poses_n = _check_quaternions(arrays["poses"], lambda i: _where(source, None, i), QUAT_NORM_TOL)
+
+    def where_sample(i: int) -> str:
+        return _where(source, None, i)
+
+    for field, columns in (
+        ("poses", POSE_COLUMNS[:3]),
+        ("wrenches", WRENCH_COLUMNS),
+        ("twists", TWIST_COLUMNS),
+        ("command_wrenches", WRENCH_COLUMNS),
+    ):
+        if field in arrays:
+            named = [f"{field}[{j}] ({c})" for j, c in enumerate(columns)]
+            check_physical_range(arrays[field][:, : len(columns)], named, where_sample)
+    poses_n = _check_quaternions(arrays["poses"], where_sample, QUAT_NORM_TOL)
     h = typical_step(t, time_rtol)
     if command_t is None:
         return RobotLog(t, poses_n, arrays["wrenches"], arrays.get("twists"), h, source)
@@ -395,7 +447,6 @@ def validate_log_arrays(
         log.command_wrenches,
         warnings=log.warnings,
     )
-
 
 
 def log_from_samples(
