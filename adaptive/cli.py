@@ -38,6 +38,7 @@ from adaptive.export import EXPORT_SUFFIXES, export_estimate
 from adaptive.inertia import inertia_to_vector6
 from adaptive.logs import RobotLog, read_log_csv
 from adaptive.results import EstimateResult, Status
+from adaptive.smoothing import MAX_WINDOW
 
 __all__ = ["TRACE_COLUMNS", "main"]
 
@@ -77,6 +78,11 @@ def _smooth(text: str) -> str | int:
         ) from None
     if n < 5 or n % 2 == 0:
         raise argparse.ArgumentTypeError(f"expected an odd window length N >= 5, got {text!r}")
+    if n > MAX_WINDOW:
+        raise argparse.ArgumentTypeError(
+            f"expected an odd window length N of at most {MAX_WINDOW} samples (the smoothing bound, "
+            f"docs/smoothing.md#window-bound), got {text!r}"
+        )
     return n
 
 
@@ -372,6 +378,11 @@ def run_cli(argv: Sequence[str] | None) -> int:
             "to dqvi4 / dqvi"
         )
     log = _read_log(args)
+    if isinstance(args.smooth, int) and args.smooth > log.n_samples:
+        raise BadInput(
+            f"--smooth {args.smooth}: the window is longer than the log ({log.n_samples} pose samples); "
+            "expected an odd N of at most the number of samples"
+        )
     if args.method == "fd" and log.twists is None:
         raise BadInput(
             f"{args.log}: --method fd needs the twist columns wx,wy,wz,vx,vy,vz, which the log does not have"

@@ -35,6 +35,7 @@ _dtrcon = lapack.dtrcon
 
 __all__ = [
     "CONSISTENCY_MODES",
+    "MASS_SIGNIFICANCE",
     "SDP_SOLVERS",
     "ConsistentSolve",
     "SdpSolver",
@@ -65,6 +66,14 @@ def consistency_mode(value: Any) -> str:
     raise ValueError(f"consistency: expected True, False or one of {modes}, got {value!r}")
 
 
+#: One-sided significance [standard errors] the least-squares mass must have above the margin ε
+#: (docs/estimation.md#identifiability-from-the-data): the test runs at every update, and the
+#: statistic of an undetermined mass wanders like a normalised random walk whose excursions over
+#: a whole stream stay of a few σ (√(2 ln ln n) ≈ 2.3 at n = 10⁶ updates); 4 (one-sided tail
+#: 3e-5 per test) leaves margin and costs a well-excited fit nothing once its mass is known to 25 %.
+MASS_SIGNIFICANCE = 4.0
+
+
 def mass_standard_error(rss: float, n_rows: int, r_mass: float, noise_inflation: float = 1.0) -> float:
     """The standard error [kg] of the least-squares mass π₉ (docs/estimation.md#standard-errors):
     ``c σ̂ ‖row₉(R⁻¹)‖ = c σ̂ / |R₉₉|``, since the last row of the inverse of the upper-triangular R
@@ -75,14 +84,13 @@ def mass_standard_error(rss: float, n_rows: int, r_mass: float, noise_inflation:
     return noise_inflation * math.sqrt(rss / max(n_rows - 10, 1)) / abs(r_mass)
 
 
-def mass_undetermined(mass_ls: float, se_mass: float, eps: float) -> bool:
+def mass_undetermined(mass_ls: float, se_mass: float, eps: float, z: float = MASS_SIGNIFICANCE) -> bool:
     """True when the data do not determine the mass (docs/estimation.md#identifiability-from-the-data):
     the least-squares mass ``mass_ls`` [kg] does not exceed the consistency margin ``eps`` (the
-    smallest mass ``P(π) ⪰ εI`` allows) by more than its standard error ``se_mass`` [kg], i.e. its
-    relative std is at least 1 about the margin.  Scale-free (a ratio of two masses); exact zero
-    data (all-zero wrench columns: ``mass_ls = se_mass = 0``) and a negative LS mass are
-    undetermined."""
-    return not mass_ls - eps > se_mass
+    smallest mass ``P(π) ⪰ εI`` allows) by more than ``z`` standard errors ``se_mass`` [kg].
+    Scale-free (a ratio of two masses); exact zero data (all-zero wrench columns:
+    ``mass_ls = se_mass = 0``), a negative LS mass and NaN are undetermined."""
+    return not mass_ls - eps > z * se_mass
 
 
 def wrench_unexcited(wrenches: Any) -> str | None:

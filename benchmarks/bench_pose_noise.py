@@ -15,6 +15,13 @@ Rows:
   the one-sided edge samples dropped).
 
 Run:  .venv/bin/python benchmarks/bench_pose_noise.py [--seeds 10]
+
+``--memory [W ...]``: instead, the smoothers' resources per window W (default 101 1001 10001, the
+largest allowed, :data:`adaptive.smoothing.MAX_WINDOW`): the tracemalloc peak of a
+:class:`~adaptive.smoothing.PoseSmoother` over ``W + 500`` pushes and its median time per push,
+and the time and peak of :func:`~adaptive.smoothing.smooth_poses` on ``W + 2000`` samples
+(times measured without tracemalloc)
+(docs/smoothing.md#window-bound).
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from bench_changes import H, simulate_env
 
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters, group_errors
-from adaptive.smoothing import edge_width, twists_from_poses
+from adaptive.smoothing import PoseSmoother, edge_width, smooth_poses, twists_from_poses
 
 LEVELS = {"1 mm / 0.1 deg": (1e-3, math.radians(0.1)), "0.1 mm / 0.01 deg": (1e-4, math.radians(0.01))}
 
@@ -45,10 +52,58 @@ def final_errors(est: OnlineEstimator, samples, pi_true) -> np.ndarray:
     return np.array([e["inertia"], e["com"], e["mass"]])
 
 
+def _random_poses(n: int, seed: int = 0) -> np.ndarray:
+    """A random-walk pose sequence (n, 7): positions and small-step rotations."""
+    rng = np.random.default_rng(seed)
+    p = np.cumsum(rng.normal(scale=1e-2, size=(n, 3)), axis=0)
+    half = np.cumsum(rng.normal(scale=1e-2, size=(n, 3)), axis=0)
+    a = np.linalg.norm(half, axis=1, keepdims=True)
+    q = np.hstack([np.cos(a), np.sinc(a / np.pi) * half])
+    return np.hstack([p, q])
+
+
+def memory_table(windows: list[int]) -> None:
+    """The ``--memory`` table (module docstring)."""
+    import tracemalloc
+
+    print("| window | PoseSmoother peak [MB] | push [us] (median) | smooth_poses N | peak [MB] | time [s] |")
+    print("|---|---|---|---|---|---|")
+    for w in windows:
+        poses = _random_poses(w + 2000)
+        tracemalloc.start()
+        sm = PoseSmoother(w)
+        for k in range(w + 500):
+            sm.push(poses[k])
+        _, peak_stream = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        sm = PoseSmoother(w)  # timed without tracemalloc (which slows every allocation)
+        times = []
+        for k in range(w + 500):
+            t0 = time.perf_counter()
+            sm.push(poses[k])
+            times.append(time.perf_counter() - t0)
+        push_us = float(np.median(times[w:])) * 1e6
+        t0 = time.perf_counter()
+        smooth_poses(poses, w)
+        t_batch = time.perf_counter() - t0
+        tracemalloc.start()
+        smooth_poses(poses, w)
+        _, peak_batch = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        print(
+            f"| {w} | {peak_stream / 1e6:.2f} | {push_us:.1f} | {len(poses)} | {peak_batch / 1e6:.1f} | "
+            f"{t_batch:.2f} |"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--memory", type=int, nargs="*", default=None, metavar="W")
     args = parser.parse_args()
+    if args.memory is not None:
+        memory_table(args.memory or [101, 1001, 10001])
+        return
     print(f"{args.seeds} seeds, 30 s, h = {H} s; group errors [%] inertia / CoM / mass: median (max)")
     print("| pose noise | estimator | window | inertia | CoM | mass |")
     print("|---|---|---|---|---|---|")

@@ -27,7 +27,7 @@ Jacobian) live in :mod:`adaptive.dualquat`.  Every public name is importable fro
 from __future__ import annotations
 
 from adaptive.dualquat import make_sign_continuous
-from adaptive.smoothing._checks import DEFAULT_KERNEL, KERNELS
+from adaptive.smoothing._checks import DEFAULT_KERNEL, KERNELS, MAX_WINDOW
 from adaptive.smoothing.auto import (
     ACCELERATION_STENCILS,
     SmoothingErrorModel,
@@ -39,6 +39,8 @@ from adaptive.smoothing.auto import (
 from adaptive.smoothing.filters import (
     ATTITUDE_METHODS,
     PoseSmoother,
+    edge_coefficients,
+    edge_polynomial_basis,
     edge_width,
     savgol_centre_coefficients,
     smooth_poses,
@@ -77,6 +79,7 @@ __all__ = [
     "JUMP_MISFIT_RATIO",
     "JUMP_POLYORDER",
     "KERNELS",
+    "MAX_WINDOW",
     "NOISE_DIFFERENCE_ORDER",
     "MotionScale",
     "PoseNoise",
@@ -87,6 +90,8 @@ __all__ = [
     "choose_smoothing",
     "com_bias_weight",
     "detect_velocity_jumps",
+    "edge_coefficients",
+    "edge_polynomial_basis",
     "edge_width",
     "estimate_motion_scale",
     "estimate_pose_noise",

@@ -15,6 +15,12 @@ IntArray = NDArray[np.int_]
 #: Weightings of the local polynomial fit (:func:`adaptive.smoothing.savgol_centre_coefficients`).
 KERNELS = ("uniform", "biweight")
 DEFAULT_KERNEL = "biweight"
+#: Largest smoothing window [samples] (docs/smoothing.md#window-bound).  A local polynomial of
+#: degree ≤ 3 follows the motion only over a fraction of its time scale; the auto rule never
+#: picks more than 3.05 s (61 samples at 20 Hz), and 10,001 samples are 10 s even at 1 kHz, 100 s
+#: at 100 Hz.  The bound keeps a stream's memory (O(window)) and per-sample work (O(window))
+#: bounded whatever the caller passes.
+MAX_WINDOW = 10_001
 
 
 def check_poses(poses: ArrayLike, min_len: int = 1, name: str = "poses") -> FloatArray:
@@ -46,19 +52,29 @@ def check_h(h: float) -> float:
     return h
 
 
-def check_window(window: int | None, polyorder: int) -> int:
-    """0 for 'no smoothing' (None, 0 or 1), else the validated odd window (> polyorder)."""
+def check_window(window: int | None, polyorder: int, name: str = "window") -> int:
+    """0 for 'no smoothing' (None, 0 or 1), else the validated odd window (> polyorder, at most
+    :data:`MAX_WINDOW`); errors name ``name``."""
     if window is None:
         return 0
-    if isinstance(window, bool) or int(window) != window:
-        raise ValueError(f"window: expected an odd integer (or None/0 for no smoothing), got {window!r}")
+    try:
+        integral = not isinstance(window, bool) and int(window) == window
+    except (TypeError, ValueError, OverflowError):
+        integral = False
+    if not integral:
+        raise ValueError(f"{name}: expected an odd integer (or None/0 for no smoothing), got {window!r}")
     window = int(window)
     if window in (0, 1):
         return 0
     if int(polyorder) != polyorder or polyorder < 0:
         raise ValueError(f"polyorder: expected a non-negative integer, got {polyorder!r}")
     if window < 0 or window % 2 == 0 or window <= polyorder:
-        raise ValueError(f"window: expected an odd integer > polyorder ({polyorder}), got {window}")
+        raise ValueError(f"{name}: expected an odd integer > polyorder ({polyorder}), got {window}")
+    if window > MAX_WINDOW:
+        raise ValueError(
+            f"{name}: expected a window of at most {MAX_WINDOW} samples (the smoothing bound, "
+            f"docs/smoothing.md#window-bound), got {window}"
+        )
     return window
 
 

@@ -25,7 +25,8 @@ holds the filters of the pose-only remedy:
 
 Edges: the first and last ``window // 2`` samples of :func:`smooth_poses` use the unweighted
 polynomial fitted to the first / last ``window`` samples evaluated at the sample (scipy's
-``savgol_filter(mode="interp")``).  They are one-sided fits with a larger noise gain and more
+``savgol_filter(mode="interp")``; weights from a well-conditioned basis,
+:func:`edge_coefficients`).  They are one-sided fits with a larger noise gain and more
 bias: treat them as untrusted (:func:`edge_width`).  :class:`PoseSmoother` only ever emits
 centred (interior) samples, with a delay of ``window // 2`` samples.
 
@@ -66,6 +67,8 @@ __all__ = [
     "DEFAULT_KERNEL",
     "KERNELS",
     "PoseSmoother",
+    "edge_coefficients",
+    "edge_polynomial_basis",
     "edge_width",
     "savgol_centre_coefficients",
     "smooth_poses",
@@ -116,60 +119,110 @@ def savgol_centre_coefficients(
 # ----------------------------------------------------------------------------------------------
 # batch smoothing
 # ----------------------------------------------------------------------------------------------
-def _stencil_coefficients(
-    n: int, window: int, polyorder: int, kernel: str, deriv: int = 0
-) -> tuple[IntArray, FloatArray]:
-    """Per output sample: the first stencil index (n,) and the weights (n, window).
+#: Stencil entries (rows × window) a batch chunk holds at once: memory stays O(window), whatever N.
+_CHUNK_ENTRIES = 4096 * 64
+#: Rows per chunk for short windows (the chunk of the original all-rows layout).
+_CHUNK_ROWS = 4096
 
-    Interior: the centred weights of :func:`savgol_centre_coefficients`; the first / last
-    window//2 samples: the unweighted polynomial through the first / last ``window`` samples
-    evaluated at the sample (scipy's ``savgol_filter(mode="interp")``), whatever the kernel.
+
+def edge_polynomial_basis(window: int, polyorder: int) -> tuple[FloatArray, FloatArray]:
+    """``(Q, R)``: the reduced QR of the Vandermonde matrix of the window's samples
+    ``j = 0 … window − 1`` in the scaled coordinate ``x = (j − c)/c``, ``c = (window − 1)/2``
+    (so that its columns ``x^i``, i ≤ polyorder, are of order 1 and the QR is well conditioned).
+
+    ``Q`` (window, polyorder + 1) is an orthonormal basis of the polynomials on the window, so
+    ``Q Qᵀ`` is the unweighted least-squares projection the edge samples use."""
+    j = np.arange(window, dtype=float)
+    c = (window - 1) / 2.0
+    V = np.vander((j - c) / c, polyorder + 1, increasing=True)
+    Q, R = np.linalg.qr(V)
+    return Q, R
+
+
+def edge_coefficients(Q: FloatArray, R: FloatArray, pos: int, deriv: int = 0) -> FloatArray:
+    """Weights (window,) of the ``deriv``-th derivative (per unit sample spacing) at sample ``pos``
+    of the unweighted polynomial fitted to the window's samples (``Q, R`` of
+    :func:`edge_polynomial_basis`): ``Q R⁻ᵀ ∂ᵈv(pos)``, ``v = [x^i]``.  O(window · polyorder)
+    work and memory: what :func:`scipy.signal.savgol_coeffs` with ``pos`` computes, but from a
+    well-conditioned basis (scipy's unscaled Vandermonde loses digits as the window grows:
+    relative differences up to 1e-10 at window 101, 1e-7 at 1001, and wrong weights at 10001)."""
+    window, m = Q.shape
+    c = (window - 1) / 2.0
+    x = (pos - c) / c
+    v = np.zeros(m)
+    for i in range(deriv, m):
+        v[i] = math.perm(i, deriv) * x ** (i - deriv) / c**deriv
+    return Q @ np.linalg.solve(R.T, v)
+
+
+class _Stencil:
+    """The batch filter's stencils, built per chunk of output samples (O(rows · window) memory).
+
+    Output sample k uses the samples ``start(k) … start(k) + window − 1``.  Interior: the centred
+    weights of :func:`savgol_centre_coefficients` (one vector); the first / last window//2
+    samples: the unweighted polynomial through the first / last ``window`` samples evaluated at the
+    sample (scipy's ``savgol_filter(mode="interp")``), whatever the kernel
+    (:func:`edge_coefficients`: O(window · polyorder) per edge sample, computed when its chunk is).
     """
-    half = window // 2
-    start = np.clip(np.arange(n) - half, 0, n - window)
-    weights = np.empty((n, window))
-    weights[:] = savgol_centre_coefficients(window, polyorder, kernel, deriv)
-    for k in range(half):
-        weights[k] = savgol_coeffs(window, polyorder, deriv=deriv, pos=k, use="dot")
-        weights[n - 1 - k] = savgol_coeffs(window, polyorder, deriv=deriv, pos=window - 1 - k, use="dot")
-    return start, weights
+
+    def __init__(self, n: int, window: int, polyorder: int, kernel: str, deriv: int = 0) -> None:
+        self.n, self.window, self.deriv = n, window, deriv
+        self.half = window // 2
+        self.centre = savgol_centre_coefficients(window, polyorder, kernel, deriv)
+        self.basis = edge_polynomial_basis(window, polyorder)
+        self.rows = max(1, min(_CHUNK_ROWS, _CHUNK_ENTRIES // window))
+
+    def chunks(self) -> range:
+        """First output index of each chunk."""
+        return range(0, self.n, self.rows)
+
+    def chunk(self, lo: int) -> tuple[int, IntArray, FloatArray]:
+        """``(hi, start (B,), weights (B, window))`` of the output samples ``lo … hi − 1``."""
+        n, window, half, deriv = self.n, self.window, self.half, self.deriv
+        Q, R = self.basis
+        hi = min(n, lo + self.rows)
+        start = np.clip(np.arange(lo, hi) - half, 0, n - window)
+        weights = np.empty((hi - lo, window))
+        weights[:] = self.centre
+        for k in range(lo, min(hi, half)):
+            weights[k - lo] = edge_coefficients(Q, R, k, deriv)
+        for k in range(max(lo, n - half), hi):
+            weights[k - lo] = edge_coefficients(Q, R, window - (n - k), deriv)
+        return hi, start, weights
 
 
-def _smooth_positions(p: FloatArray, start: IntArray, weights: FloatArray, chunk: int = 4096) -> FloatArray:
+def _smooth_positions(p: FloatArray, stencil: _Stencil) -> FloatArray:
     out = np.empty_like(p)
-    offsets = np.arange(weights.shape[1])
-    for lo in range(0, len(p), chunk):
-        hi = min(len(p), lo + chunk)
-        out[lo:hi] = np.einsum("bw,bwi->bi", weights[lo:hi], p[start[lo:hi, None] + offsets])
+    offsets = np.arange(stencil.window)
+    for lo in stencil.chunks():
+        hi, start, weights = stencil.chunk(lo)
+        out[lo:hi] = np.einsum("bw,bwi->bi", weights, p[start[:, None] + offsets])
     return out
 
 
 def _smooth_attitudes(
-    q: FloatArray,
-    start: IntArray,
-    weights: FloatArray,
-    deriv_weights: FloatArray | None = None,
-    chunk: int = 4096,
+    q: FloatArray, stencil: _Stencil, deriv_stencil: _Stencil | None = None
 ) -> tuple[FloatArray, FloatArray | None]:
     """Local-chart smoothing of a sign-continuous quaternion sequence (N, 4).
 
-    Returns the smoothed quaternions and, with ``deriv_weights``, the derivative (per sample) of
+    Returns the smoothed quaternions and, with ``deriv_stencil``, the derivative (per sample) of
     the fitted chart curve ``φ(j) = 2 u(j)`` (rotation vector) at each output sample, (N, 3).
     """
-    n, window = weights.shape
+    n = stencil.n
     out = np.empty_like(q)
-    phi_dot = None if deriv_weights is None else np.empty((n, 3))
-    offsets = np.arange(window)
-    for lo in range(0, n, chunk):
-        hi = min(n, lo + chunk)
+    phi_dot = None if deriv_stencil is None else np.empty((n, 3))
+    offsets = np.arange(stencil.window)
+    for lo in stencil.chunks():
+        hi, start, weights = stencil.chunk(lo)
         base = q[lo:hi]  # (B, 4): each output sample is its own chart base
-        stencil = q[start[lo:hi, None] + offsets]  # (B, W, 4)
-        rel = np.einsum("bij,bwj->bwi", quat_left_matrix(quat_conjugate(base)), stencil)
+        st = q[start[:, None] + offsets]  # (B, W, 4)
+        rel = np.einsum("bij,bwj->bwi", quat_left_matrix(quat_conjugate(base)), st)
         logs = quat_log_continuous(rel)
-        u = np.einsum("bw,bwi->bi", weights[lo:hi], logs)
+        u = np.einsum("bw,bwi->bi", weights, logs)
         out[lo:hi] = np.einsum("bij,bj->bi", quat_left_matrix(base), quat_exp_fast(u))
-        if phi_dot is not None:
-            phi_dot[lo:hi] = 2.0 * np.einsum("bw,bwi->bi", deriv_weights[lo:hi], logs)
+        if phi_dot is not None and deriv_stencil is not None:
+            _, _, d_weights = deriv_stencil.chunk(lo)
+            phi_dot[lo:hi] = 2.0 * np.einsum("bw,bwi->bi", d_weights, logs)
             # body rate of the fitted curve q_k ∘ exp(φ/2) at φ = 2û: ω = J_r(φ) φ̇
             phi_dot[lo:hi] = so3_right_jacobian_times(2.0 * u, phi_dot[lo:hi])
     return out / np.linalg.norm(out, axis=1, keepdims=True), phi_dot
@@ -214,14 +267,14 @@ def smooth_poses(
         return np.array(poses, dtype=float)  # untouched (not even renormalised)
     if window > len(arr):
         raise ValueError(f"window: expected at most the number of samples ({len(arr)}), got {window}")
-    start, weights = _stencil_coefficients(len(arr), window, polyorder, kernel)
+    stencil = _Stencil(len(arr), window, polyorder, kernel)
     out = np.empty_like(arr)
-    out[:, :3] = _smooth_positions(arr[:, :3], start, weights)
+    out[:, :3] = _smooth_positions(arr[:, :3], stencil)
     q = make_sign_continuous(arr[:, 3:])
     if attitude == "chart":
-        out[:, 3:] = _smooth_attitudes(q, start, weights)[0]
+        out[:, 3:] = _smooth_attitudes(q, stencil)[0]
     else:
-        qs = _smooth_positions(q, start, weights)
+        qs = _smooth_positions(q, stencil)
         out[:, 3:] = qs / np.linalg.norm(qs, axis=1, keepdims=True)
     return out
 
@@ -247,11 +300,11 @@ def twists_from_poses(
         raise ValueError("window: differentiating poses needs a window (odd integer > polyorder)")
     if window > len(arr):
         raise ValueError(f"window: expected at most the number of samples ({len(arr)}), got {window}")
-    start, weights = _stencil_coefficients(len(arr), window, polyorder, kernel)
-    _, d_weights = _stencil_coefficients(len(arr), window, polyorder, kernel, deriv=1)
+    stencil = _Stencil(len(arr), window, polyorder, kernel)
+    d_stencil = _Stencil(len(arr), window, polyorder, kernel, deriv=1)
     q = make_sign_continuous(arr[:, 3:])
-    q_hat, phi_dot = _smooth_attitudes(q, start, weights, d_weights)
-    p_dot_I = _smooth_positions(arr[:, :3], start, d_weights) / h
+    q_hat, phi_dot = _smooth_attitudes(q, stencil, d_stencil)
+    p_dot_I = _smooth_positions(arr[:, :3], d_stencil) / h
     R = quat_to_rotation_matrix(q_hat)
     out = np.empty((len(arr), 6))
     out[:, :3] = phi_dot / h
@@ -288,9 +341,10 @@ class PoseSmoother:
         self.delay = edge_width(self.window)
         if self.window:
             c = savgol_centre_coefficients(self.window, self.polyorder, kernel)
-            # ring slot of the j-th oldest sample after n pushes is (n + j) % W: weights for offset s
-            # are c rolled by s.
-            self._coef_by_offset = np.stack([np.roll(c, s) for s in range(self.window)])
+            # ring slot of the j-th oldest sample after n pushes is (n + j) % W: the weights for
+            # offset s are c rolled by s, which is the view c2[W − s : 2W − s] of c2 = [c, c]
+            # (O(window) memory, not a W × W table of the rolls).
+            self._c2 = np.concatenate([c, c])
         self.reset()
 
     def reset(self) -> None:
@@ -322,7 +376,8 @@ class PoseSmoother:
         self.n_pushed += 1
         if self.n_pushed < w:
             return None
-        c = self._coef_by_offset[self.n_pushed % w]
+        s = self.n_pushed % w
+        c = self._c2[w - s : 2 * w - s]
         if self.attitude == "quaternion":
             out = np.empty(7)
             out[:3] = c.dot(self._buf_p)

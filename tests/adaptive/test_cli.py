@@ -515,3 +515,19 @@ def test_fd_on_an_odometry_bag(capsys, logs, tmp_path):
     ref = _json(capsys, [str(logs["main"]), "--json", "--method", "fd"])
     out = _json(capsys, [str(path), "--json", "--method", "fd"])
     np.testing.assert_allclose(out["estimate"]["pi"], ref["estimate"]["pi"], rtol=1e-8, atol=1e-12)
+
+
+def test_smooth_window_capped_by_the_log_and_the_bound(capsys, logs):
+    """docs/smoothing.md#window-bound: --smooth N is at most the log's samples and MAX_WINDOW."""
+    from adaptive.smoothing import MAX_WINDOW
+
+    n = 200  # the 10 s main log at h = 0.05 s
+    _bad(
+        capsys,
+        [str(logs["main"]), "--smooth", str(n + 1)],
+        f"--smooth {n + 1}: the window is longer than the log",
+    )
+    _bad(capsys, [str(logs["main"]), "--smooth", str(MAX_WINDOW + 2)], f"at most {MAX_WINDOW} samples")
+    _bad(capsys, [str(logs["main"]), "--smooth", "100001"], "argument --smooth")
+    out = _json(capsys, [str(logs["main"]), "--json", "--smooth", str(n - 1)])  # the largest odd N that fits
+    assert out["estimate"] is None or np.isfinite(out["estimate"]["mass"])

@@ -480,3 +480,127 @@ def test_quaternion_norm_tolerance_is_the_project_one(exact_poses: np.ndarray, s
     outside = 1.0 - 1.002 * QUAT_NORM_TOL, 1.0 + 1.001 * QUAT_NORM_TOL
     assert all(accepts(n) for n in inside)
     assert not any(accepts(n) for n in outside)
+
+
+# ----------------------------------------------------------------------------------------------
+# window bound (docs/smoothing.md#window-bound)
+# ----------------------------------------------------------------------------------------------
+class _FullTable:
+    """Reference stencil: every output sample's weights in one (n, window) table, in chunks of 4096
+    rows (the layout the chunked stencils replaced), duck-typed for the filters' private loops."""
+
+    def __init__(self, n: int, window: int, deriv: int = 0) -> None:
+        from adaptive.smoothing.filters import DEFAULT_KERNEL, edge_coefficients, edge_polynomial_basis
+
+        self.n, self.window = n, window
+        half = window // 2
+        Q, R = edge_polynomial_basis(window, 3)
+        self.start = np.clip(np.arange(n) - half, 0, n - window)
+        self.weights = np.empty((n, window))
+        self.weights[:] = savgol_centre_coefficients(window, 3, DEFAULT_KERNEL, deriv)
+        for k in range(half):
+            self.weights[k] = edge_coefficients(Q, R, k, deriv)
+            self.weights[n - 1 - k] = edge_coefficients(Q, R, window - 1 - k, deriv)
+
+    def chunks(self) -> range:
+        return range(0, self.n, 4096)
+
+    def chunk(self, lo: int):
+        hi = min(self.n, lo + 4096)
+        return hi, self.start[lo:hi], self.weights[lo:hi]
+
+
+def test_chunked_stencils_equal_the_full_table_bit_for_bit(exact_poses) -> None:
+    from adaptive.smoothing.filters import _smooth_attitudes, _smooth_positions
+
+    rng = np.random.default_rng(7)
+    poses = add_pose_noise(np.vstack([exact_poses, exact_poses[::-1]]), 1e-3, 0.1 * DEG, rng)
+    n = len(poses)
+    q = make_sign_continuous(poses[:, 3:] / np.linalg.norm(poses[:, 3:], axis=1, keepdims=True))
+    for window in (5, 61, 301, 1201):  # 1201: 218-row chunks
+        full, d_full = _FullTable(n, window), _FullTable(n, window, deriv=1)
+        ref = np.empty_like(poses)
+        ref[:, :3] = _smooth_positions(poses[:, :3], full)
+        ref[:, 3:] = _smooth_attitudes(q, full)[0]
+        np.testing.assert_array_equal(smooth_poses(poses, window), ref)
+        q_hat, phi_dot = _smooth_attitudes(q, full, d_full)
+        tw = twists_from_poses(poses, H, window)
+        np.testing.assert_array_equal(tw[:, :3], phi_dot / H)
+        p_dot = _smooth_positions(poses[:, :3], d_full) / H
+        np.testing.assert_array_equal(
+            tw[:, 3:], np.einsum("nji,nj->ni", quat_to_rotation_matrix(q_hat), p_dot)
+        )
+    # the streaming smoother's ring weights are views of [c, c]: the rolls of c
+    sm = PoseSmoother(7)
+    c = savgol_centre_coefficients(7, 3, "biweight")
+    for s in range(7):
+        np.testing.assert_array_equal(sm._c2[7 - s : 14 - s], np.roll(c, s))
+
+
+def test_edge_coefficients_are_exact() -> None:
+    """The one-sided edge weights equal the exact rational least-squares weights (to 1e-14 of
+    their size), where scipy's savgol_coeffs loses digits as the window grows."""
+    from fractions import Fraction
+
+    from adaptive.smoothing import edge_coefficients, edge_polynomial_basis
+
+    def exact(window: int, pos: int, deriv: int) -> np.ndarray:
+        V = [[Fraction(j) ** i for i in range(4)] for j in range(window)]
+        G = [[sum(V[j][a] * V[j][b] for j in range(window)) for b in range(4)] for a in range(4)]
+        v = [
+            Fraction(0) if i < deriv else Fraction(i) ** deriv * Fraction(pos) ** (i - deriv)
+            for i in range(4)
+        ]
+        A = [[*G[i], v[i]] for i in range(4)]
+        for col in range(4):  # Gauss-Jordan on the SPD Gram matrix (no pivoting needed)
+            for r in range(4):
+                if r != col:
+                    f = A[r][col] / A[col][col]
+                    A[r] = [x - f * y for x, y in zip(A[r], A[col], strict=True)]
+        y = [A[i][4] / A[i][i] for i in range(4)]
+        return np.array([float(sum(V[j][i] * y[i] for i in range(4))) for j in range(window)])
+
+    for window in (21, 101):
+        Q, R = edge_polynomial_basis(window, 3)
+        for pos in (0, window // 4, window // 2 - 1):
+            for deriv in (0, 1):
+                ref = exact(window, pos, deriv)
+                got = edge_coefficients(Q, R, pos, deriv)
+                assert np.abs(got - ref).max() <= 1e-14 * np.abs(ref).max() * window
+                if deriv == 0:
+                    np.testing.assert_allclose(got, savgol_coeffs(window, 3, pos=pos, use="dot"), atol=1e-9)
+
+
+def test_window_beyond_the_bound_is_an_error(exact_poses) -> None:
+    from adaptive.smoothing import MAX_WINDOW
+
+    with pytest.raises(ValueError, match=rf"^window: expected a window of at most {MAX_WINDOW} samples"):
+        PoseSmoother(MAX_WINDOW + 2)
+    with pytest.raises(ValueError, match=r"^window: expected at most the number of samples"):
+        smooth_poses(exact_poses, len(exact_poses) + 2)
+    with pytest.raises(ValueError, match=r"^window: expected at most the number of samples"):
+        twists_from_poses(exact_poses, H, len(exact_poses) + 2)
+    for bad in (10**30, 2.5, "7"):
+        with pytest.raises(ValueError, match=r"^window: "):
+            PoseSmoother(bad)  # type: ignore[arg-type]
+    assert PoseSmoother(MAX_WINDOW).delay == MAX_WINDOW // 2
+
+
+def test_largest_streaming_window_memory_is_linear() -> None:
+    """PoseSmoother(MAX_WINDOW) through a full window and a few centred outputs allocates O(window)
+    (a few MB), not the W × W table of rolled weights (800 MB at W = 10001)."""
+    import tracemalloc
+
+    from adaptive.smoothing import MAX_WINDOW
+
+    pose = np.array([0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0])
+    tracemalloc.start()
+    try:
+        sm = PoseSmoother(MAX_WINDOW)
+        out = [sm.push(pose) for _ in range(MAX_WINDOW + 3)]
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert out[MAX_WINDOW - 2] is None and out[-1] is not None
+    np.testing.assert_allclose(out[-1], pose, atol=1e-12)  # a constant pose is reproduced
+    assert peak < 100 * 8 * MAX_WINDOW  # 8 MB; linear in the window
