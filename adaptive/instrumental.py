@@ -32,6 +32,12 @@ from scipy.linalg import lapack
 
 FloatArray = NDArray[np.float64]
 
+
+def _plain(value: object) -> str:
+    """A numpy scalar as the Python number it holds (messages never print ``np.int64(3)``)."""
+    return repr(value.item() if isinstance(value, np.generic) else value)
+
+
 __all__ = ["LaggedInstruments"]
 
 
@@ -46,12 +52,12 @@ class LaggedInstruments:
 
     def __init__(self, n_params: int = 10, forgetting: float = 1.0, max_lag: int = 128) -> None:
         if not isinstance(n_params, (int, np.integer)) or n_params < 1:
-            raise ValueError(f"n_params: expected a positive integer, got {n_params!r}")
+            raise ValueError(f"n_params: expected a positive integer, got {_plain(n_params)}")
         forgetting = float(forgetting)
         if not 0.0 < forgetting <= 1.0:
             raise ValueError(f"forgetting: expected a factor in (0, 1], got {forgetting!r}")
         if not isinstance(max_lag, (int, np.integer)) or max_lag < 1:
-            raise ValueError(f"max_lag: expected a positive integer, got {max_lag!r}")
+            raise ValueError(f"max_lag: expected a positive integer, got {_plain(max_lag)}")
         self._n = int(n_params)
         self._lam = forgetting
         self._past: deque[FloatArray] = deque(maxlen=int(max_lag))
@@ -79,7 +85,7 @@ class LaggedInstruments:
         """Add the block ``(H (k, n), T (k,))`` with the block ``lag`` blocks before it as its
         instrument (a block without one, near the start, only enters the memory)."""
         if not 1 <= lag <= self._past.maxlen:
-            raise ValueError(f"lag: expected 1 … {self._past.maxlen} blocks, got {lag!r}")
+            raise ValueError(f"lag: expected 1 … {self._past.maxlen} blocks, got {_plain(lag)}")
         past = self._past
         if len(past) >= lag:
             Z = past[-lag]

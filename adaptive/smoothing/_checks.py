@@ -23,6 +23,14 @@ DEFAULT_KERNEL = "biweight"
 MAX_WINDOW = 10_001
 
 
+def plain(value: object) -> str:
+    """``value`` as an error message prints it: a numpy scalar as the Python number it holds
+    (``7``, ``0.5``, never ``np.int64(7)`` / ``np.float64(0.5)``), anything else by ``repr``."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    return repr(value)
+
+
 def check_poses(poses: ArrayLike, min_len: int = 1, name: str = "poses") -> FloatArray:
     """Validated copy (N, 7) ``[p_I, q_IB]`` of ``poses`` with the quaternions renormalised.
 
@@ -62,12 +70,12 @@ def check_window(window: int | None, polyorder: int, name: str = "window") -> in
     except (TypeError, ValueError, OverflowError):
         integral = False
     if not integral:
-        raise ValueError(f"{name}: expected an odd integer (or None/0 for no smoothing), got {window!r}")
+        raise ValueError(f"{name}: expected an odd integer (or None/0 for no smoothing), got {plain(window)}")
     window = int(window)
     if window in (0, 1):
         return 0
     if int(polyorder) != polyorder or polyorder < 0:
-        raise ValueError(f"polyorder: expected a non-negative integer, got {polyorder!r}")
+        raise ValueError(f"polyorder: expected a non-negative integer, got {plain(polyorder)}")
     if window < 0 or window % 2 == 0 or window <= polyorder:
         raise ValueError(f"{name}: expected an odd integer > polyorder ({polyorder}), got {window}")
     if window > MAX_WINDOW:

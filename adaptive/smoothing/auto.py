@@ -24,6 +24,7 @@ from adaptive.smoothing._checks import (
     check_poses,
     check_sigmas,
     check_window,
+    plain,
 )
 from adaptive.smoothing.filters import savgol_centre_coefficients
 from adaptive.smoothing.jumps import detect_velocity_jumps, longest_segment
@@ -89,11 +90,11 @@ def smoothing_error_model(
     h = check_h(h)
     window = check_window(window, polyorder)
     if int(subsample) != subsample or subsample < 1:
-        raise ValueError(f"subsample: expected an integer >= 1, got {subsample!r}")
+        raise ValueError(f"subsample: expected an integer >= 1, got {plain(subsample)}")
     if stencil not in ACCELERATION_STENCILS:
         raise ValueError(f"stencil: expected one of {sorted(ACCELERATION_STENCILS)}, got {stencil!r}")
     if not np.isfinite(bias_weight) or bias_weight <= 0.0:
-        raise ValueError(f"bias_weight: expected a positive number, got {bias_weight!r}")
+        raise ValueError(f"bias_weight: expected a positive number, got {plain(bias_weight)}")
     c = savgol_centre_coefficients(window, polyorder, kernel)
     half = len(c) // 2
     n = int(subsample)

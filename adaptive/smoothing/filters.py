@@ -60,6 +60,7 @@ from adaptive.smoothing._checks import (
     check_poses,
     check_window,
     checked_continuous_pose,
+    plain,
 )
 
 __all__ = [
@@ -101,7 +102,7 @@ def savgol_centre_coefficients(
     window = check_window(window, polyorder)
     check_kernel(kernel)
     if int(deriv) != deriv or not 0 <= deriv <= polyorder:
-        raise ValueError(f"deriv: expected an integer in [0, polyorder], got {deriv!r}")
+        raise ValueError(f"deriv: expected an integer in [0, polyorder], got {plain(deriv)}")
     if window == 0:
         if deriv:
             raise ValueError("window: a derivative needs a window (odd integer > polyorder)")

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from scipy.special import chdtri
 
 from adaptive.dualquat import make_sign_continuous, quat_conjugate, quat_left_matrix, quat_log_continuous
-from adaptive.smoothing._checks import FloatArray, IntArray, check_h, check_poses, check_sigmas
+from adaptive.smoothing._checks import FloatArray, IntArray, check_h, check_poses, check_sigmas, plain
 from adaptive.smoothing.noise import EXACT_POSE_THRESHOLD
 
 __all__ = [
@@ -130,7 +130,7 @@ def detect_velocity_jumps(
     (L = :func:`jump_half_window`).
     """
     if not 0.0 < false_alarm < 1.0:
-        raise ValueError(f"false_alarm: expected a probability in (0, 1), got {false_alarm!r}")
+        raise ValueError(f"false_alarm: expected a probability in (0, 1), got {plain(false_alarm)}")
     check_sigmas(sigma_position_m, sigma_attitude_rad)
     dof = 3 * sum(int(s >= EXACT_POSE_THRESHOLD) for s in (sigma_position_m, sigma_attitude_rad))
     if dof == 0:

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 from scipy.special import comb
 
 from adaptive.dualquat import make_sign_continuous, quat_conjugate, quat_left_matrix
-from adaptive.smoothing._checks import FloatArray, check_h, check_poses, checked_continuous_pose
+from adaptive.smoothing._checks import FloatArray, check_h, check_poses, checked_continuous_pose, plain
 
 __all__ = [
     "EXACT_POSE_THRESHOLD",
@@ -44,7 +44,7 @@ class PoseNoise(NamedTuple):
 
 def _difference_weights(order: int) -> FloatArray:
     if int(order) != order or order < 2 or order % 2:
-        raise ValueError(f"order: expected an even integer >= 2, got {order!r}")
+        raise ValueError(f"order: expected an even integer >= 2, got {plain(order)}")
     return np.array([(-1.0) ** (order - i) * comb(order, i, exact=True) for i in range(order + 1)])
 
 
