@@ -158,7 +158,8 @@ Where = Callable[[int], str]
 
 
 def _check_quaternions(poses: FloatArray, where: Where, tol: float) -> FloatArray:
-    norms = np.linalg.norm(poses[:, 3:7], axis=1)
+    with np.errstate(over="ignore"):  # an absurd entry gives an inf norm, reported below
+        norms = np.linalg.norm(poses[:, 3:7], axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > tol)
     if bad.size:
         i = int(bad[0])

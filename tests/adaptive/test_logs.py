@@ -431,3 +431,69 @@ def test_log_from_samples_builds_the_uniform_time_axis_and_validates():
     bad[2, 3] = 2.0
     with pytest.raises(ValueError, match="quaternion norm"):
         log_from_samples(bad, W, H)
+
+
+@pytest.mark.parametrize(
+    ("col", "text"), [("px", "2e6"), ("pz", "-1e300"), ("fx", "1e300"), ("tz", "-3e6"), ("wy", "1e7")]
+)
+def test_values_beyond_the_physical_range_name_the_row_and_column(tmp_path, col, text):
+    from adaptive.logs import PHYSICAL_RANGE
+
+    header, rows = _table()
+    rows[5][header.index(col)] = text
+    with pytest.raises(ValueError) as info:
+        read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    msg = str(info.value)
+    assert msg.startswith(f"a.csv: line 7 (data row 6), column {col!r}: value {float(text):.6g} is beyond")
+    assert f"|x| <= {PHYSICAL_RANGE:g}" in msg
+
+
+def test_values_within_the_range_are_data(tmp_path):
+    """A 1e4 N spike is an outlier for the estimator, not bad input; bag stamps of ~1.7e9 s are times;
+    an asynchronous command beyond the range names its line."""
+    header, rows = _table()
+    rows[3][header.index("fy")] = "1e4"
+    for r in rows:
+        r[0] = repr(1.7e9 + float(r[0]))
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert log.wrenches[3, 4] == 1e4 and log.t0 == pytest.approx(1.7e9)
+    header, rows = _table(6, twists=False)
+    async_rows = [r[:8] + [""] * 6 for r in rows] + [[rows[2][0], *[""] * 7, "0", "0", "0", "5e6", "0", "0"]]
+    async_rows.sort(key=lambda r: float(r[0]))
+    with pytest.raises(ValueError, match=r"line 5 \(data row 4\), column 'fx': value 5e\+06 is beyond"):
+        read_log_csv(_write(tmp_path / "b.csv", header, async_rows))
+
+
+def test_arrays_beyond_the_physical_range_name_the_sample_and_field():
+    t, poses, wrenches, twists = _arrays()
+    poses[4, 1] = 1e300
+    with pytest.raises(ValueError, match=r"^log: sample 4, poses\[1\] \(py\): value 1e\+300 is beyond"):
+        validate_log_arrays(t, poses, wrenches)
+    t, poses, wrenches, twists = _arrays()
+    twists[2, 5] = -2e6
+    with pytest.raises(ValueError, match=r"^log: sample 2, twists\[5\] \(vz\): value -2e\+06"):
+        validate_log_arrays(t, poses, wrenches, twists)
+
+
+def test_messages_print_plain_numbers():
+    """Numbers in the messages are plain floats, never numpy reprs (np.float64(...))."""
+    t, poses, wrenches, _ = _arrays()
+    wrenches[3, 2] = np.nan
+    with pytest.raises(ValueError) as info:
+        validate_log_arrays(t, poses, wrenches)
+    assert str(info.value) == "log: sample 3, wrenches[2]: non-finite value nan"
+    t, poses, wrenches, _ = _arrays()
+    t[5] = t[4]
+    with pytest.raises(ValueError) as info:
+        validate_log_arrays(t, poses, wrenches)
+    assert "np." not in str(info.value) and f"(t = {float(t[5])!r} after {float(t[4])!r})" in str(info.value)
+
+
+def test_a_dropped_row_in_a_short_log_is_a_gap_at_its_place(tmp_path):
+    """Far below 1e4 rows, one missing row moves the mean step by more than TIME_STEP_RTOL: the
+    median step is the reference, and the one gap is the missing row's (not the first step)."""
+    header, rows = _table(30)
+    del rows[17]
+    log = read_log_csv(_write(tmp_path / "a.csv", header, rows))
+    assert log.h == pytest.approx(H, rel=1e-12)
+    assert log.gaps == ((log.t[16], log.t[17]),)
