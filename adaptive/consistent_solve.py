@@ -108,6 +108,14 @@ def wrench_unexcited(wrenches: Any) -> str | None:
     return None
 
 
+def _mass_determined(excess: float, r_mass: float, n_rows: int, rss: float, z2c2: float) -> bool:
+    """``not mass_undetermined(m̂, se(m), ε)`` with ``excess = m̂ − ε`` and ``z2c2 = (z c)²``,
+    without a square root or a division (the hot path): ``excess > z c σ̂ / |R₉₉|`` ⇔
+    ``excess > 0`` and ``excess² R₉₉² (n_rows − 10) > (z c)² rss``.  NaN, ``rss = inf`` and
+    ``R₉₉ = 0`` are undetermined, as in :func:`mass_undetermined`."""
+    return excess > 0.0 and excess * excess * r_mass * r_mass * max(n_rows - 10, 1) > z2c2 * rss
+
+
 class SdpSolver:
     """:class:`adaptive.sdp.ConsistentLeastSquares` (built at the first solve) with the solver
     choice ``method`` ("auto" | "clarabel") and counters of the solves (:meth:`stats`)."""
@@ -190,6 +198,7 @@ class ConsistentSolve:
         self.excitation_rcond = excitation_rcond
         self.max_relative_std = max_relative_std
         self.noise_inflation = noise_inflation
+        self._mass_z2 = (MASS_SIGNIFICANCE * noise_inflation) ** 2  # (z c)² of the mass rule
         self.sdp = SdpSolver(eps, sdp_solver)
         self.prior_pi = prior_pi
         self.last_good: FloatArray | None = None
@@ -273,10 +282,11 @@ class ConsistentSolve:
         fit.excited = True
         rss = qr.rss
         m_ls = pi_list[9]
-        se_m = mass_standard_error(rss, n_rows, float(R_view[9, 9]), self.noise_inflation)
-        if mass_undetermined(m_ls, se_m, self.eps):
+        r_mass = R.item(99)  # R₉₉
+        if not _mass_determined(m_ls - self.eps, r_mass, n_rows, rss, self._mass_z2):
             if not self._undetermined_noted:
                 self._undetermined_noted = True
+                se_m = mass_standard_error(rss, n_rows, r_mass, self.noise_inflation)
                 messages.append(
                     f"t = {t:.6g} s: the data do not determine the mass (least-squares mass {m_ls:.6g} kg, "
                     f"standard error {se_m:.3g} kg): insufficient excitation of the wrench"

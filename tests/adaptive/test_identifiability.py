@@ -157,3 +157,29 @@ def test_cli_unexcited_logs_have_no_estimate_and_no_nan(capsys, tmp_path, overri
     assert main([str(path), *consistency]) == 0
     text = capsys.readouterr().out
     assert "estimate: none" in text and "nan" not in text.lower()
+
+
+def test_the_hot_path_form_of_the_rule_equals_the_reference():
+    """ConsistentSolve tests the rule without a square root or a division; the decisions equal
+    mass_undetermined's on random, boundary and non-finite values."""
+    from adaptive.consistent_solve import MASS_SIGNIFICANCE, _mass_determined
+
+    rng = np.random.default_rng(0)
+    eps, c = 1e-6, 1.3
+    cases = [(0.0, 0.0, 1.0, 40), (5.0, 0.0, 1.0, 40), (5.0, 1e-3, 0.0, 40), (-1.0, 1.0, 2.0, 40)]
+    cases += [
+        (math.nan, 1.0, 1.0, 40),
+        (5.0, math.inf, 1.0, 40),
+        (5.0, 1.0, math.nan, 40),
+        (1.0, 1.0, 1.0, 5),
+    ]
+    for _ in range(2000):
+        cases.append(
+            (rng.normal(0, 2), abs(rng.normal(0, 1)) ** 3, rng.normal(0, 10), int(rng.integers(11, 500)))
+        )
+    for m, rss, r99, n_rows in cases:
+        se = mass_standard_error(rss, n_rows, r99, c)
+        fast = _mass_determined(m - eps, r99, n_rows, rss, (MASS_SIGNIFICANCE * c) ** 2)
+        ref = not mass_undetermined(m, se, eps)
+        if abs((m - eps) - MASS_SIGNIFICANCE * se) > 1e-9 * max(abs(m), 1e-300):  # (off the boundary)
+            assert fast == ref, (m, rss, r99, n_rows)
