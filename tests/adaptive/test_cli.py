@@ -531,3 +531,22 @@ def test_smooth_window_capped_by_the_log_and_the_bound(capsys, logs):
     _bad(capsys, [str(logs["main"]), "--smooth", "100001"], "argument --smooth")
     out = _json(capsys, [str(logs["main"]), "--json", "--smooth", str(n - 1)])  # the largest odd N that fits
     assert out["estimate"] is None or np.isfinite(out["estimate"]["mass"])
+
+
+def test_no_contradictory_messages_without_an_estimate():
+    """ "estimate: none" never comes with "the last good estimate was kept"; a final
+    insufficient_excitation is explained in one warning."""
+    from adaptive.cli import _final_warnings, _run_warnings
+    from adaptive.estimator import EstimationRun
+    from adaptive.results import EstimateResult, Status
+
+    kept = "the SDP failed at the last sample; the last good estimate was kept"
+    for status in (Status.SOLVER_FAILURE, Status.INSUFFICIENT_EXCITATION):
+        final = EstimateResult(1.0, None, status, 10, 60, 0.0, 0.0, False, False)
+        run = EstimationRun(final, [final], [], [kept], "dqvi4", H)
+        assert _run_warnings(run) == ["the SDP failed at the last sample; there was no earlier good estimate"]
+        explained = _final_warnings(run)
+        assert len(explained) == (status is Status.INSUFFICIENT_EXCITATION)
+        assert all("there is no estimate" in w for w in explained)
+    with_pi = EstimateResult(1.0, PAPER_MAIN.pi, Status.SOLVER_FAILURE, 10, 60, 0.0, 0.0, False, False)
+    assert _run_warnings(EstimationRun(with_pi, [with_pi], [], [kept], "dqvi4", H)) == [kept]
