@@ -128,7 +128,9 @@ def test_online_weights_follow_the_model() -> None:
     """Online: after the model's first fit each variable-step DQVI row is the unweighted row times
     sqrt((1 + λ mean δ²)/(1 + λ δ²)) with the λ of that moment; before it, times 1."""
     pose_t, P, command_t, W = _jittered_lossy_log(0)
-    est = OnlineEstimator("dqvi", H, smooth="none", consistency="none", keep_rows=True)
+    # the outlier screen may hold a suspect pose back one sample, which would shift the rows against
+    # the pose that completes them; it never changes a row (tests/adaptive/test_outliers.py)
+    est = OnlineEstimator("dqvi", H, smooth="none", consistency="none", keep_rows=True, outliers="off")
     model = est._stencil.row_variance
     assert isinstance(model, RowVarianceModel)
     expected = []  # (weight model of each new row)
