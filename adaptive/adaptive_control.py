@@ -36,6 +36,7 @@ The docking task's reference (``plan_docking_trajectory``) lives with the task, 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -43,7 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
-from adaptive.inertia import InertialParameters
+from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -54,8 +55,53 @@ __all__ = [
     "EstimatorChoice",
     "ExcitationManoeuvre",
     "SequencedTrajectory",
+    "added_body_pi",
     "make_estimator",
+    "point_mass_inertia6",
+    "shifted_inertia_pi",
 ]
+
+
+# ============================================================================ partial adoption
+def point_mass_inertia6(first_moment: Sequence[float], mass: float) -> tuple[float, ...]:
+    """``[Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]`` about B of a point mass ``mass`` [kg] with first moment
+    ``c = m r`` [kg m]: ``m (|r|² I − r rᵀ) = (|c|² I − c cᵀ)/m`` (the parallel-axis term)."""
+    cx, cy, cz = first_moment
+    k = 1.0 / mass
+    return (
+        k * (cy * cy + cz * cz),
+        k * (cx * cx + cz * cz),
+        k * (cx * cx + cy * cy),
+        -k * cx * cy,
+        -k * cx * cz,
+        -k * cy * cz,
+    )
+
+
+def shifted_inertia_pi(model_pi: ArrayLike, mass: float, first_moment: Sequence[float]) -> FloatArray:
+    """π with the given mass and first moment and the inertia about the CoM of ``model_pi``:
+    ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``, ``J_C = J_B,model − m (|r|² I − r rᵀ)`` (parallel axes).
+    Physically consistent whenever ``model_pi`` is and ``mass > 0``."""
+    model = np.asarray(model_pi, dtype=float).tolist()
+    old = point_mass_inertia6(model[6:9], model[9])
+    new = point_mass_inertia6(first_moment, mass)
+    J = [j - a + b for j, a, b in zip(model[:6], old, new, strict=True)]
+    return np.array([*J, *first_moment, mass])
+
+
+def added_body_pi(base_pi: ArrayLike, mass: float, first_moment: Sequence[float]) -> FloatArray:
+    """π of ``base_pi`` with a rigidly attached point mass that brings the total to ``mass`` and
+    ``first_moment``: the added body's mass ``Δm = m̂ − m`` (> 0) at ``r_p = Δc/Δm``, whose
+    inertia about B is ``Δm (|r_p|² I − r_p r_pᵀ)``.  The smallest inertia any added body with
+    that mass and CoM can have (its own inertia about its CoM is ⪰ 0 and unknown); physically
+    consistent whenever ``base_pi`` is (a sum of two consistent bodies)."""
+    base = np.asarray(base_pi, dtype=float).tolist()
+    dm = mass - base[9]
+    if not dm > 0.0:
+        raise ValueError(f"mass: expected more than the base body's {base[9]!r} kg, got {mass!r}")
+    dc = [c - b for c, b in zip(first_moment, base[6:9], strict=True)]
+    added = point_mass_inertia6(dc, dm)
+    return np.array([*(j + a for j, a in zip(base[:6], added, strict=True)), *first_moment, mass])
 
 
 # ============================================================================ the agent
@@ -192,7 +238,8 @@ class AdaptiveTrackingAgent:
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
-        self._model_pi = controller.model.pi
+        self._model_pi = controller.model_pi
+        self._base_pi: FloatArray | None = None
         self.n_model_updates = 0
         self.n_partial_updates = 0
         self.last_reference: ReferenceState | None = None
@@ -211,6 +258,8 @@ class AdaptiveTrackingAgent:
         if self.estimator is not None:
             result = self.estimator.update(t, pose_I, wrench, twist_B if self._needs_twist else None)
             self.last_estimate = result
+            if result.change is not None:  # the body before the change: the base of partial adoption
+                self._base_pi = self._model_pi
             if self._acceptable(result):
                 self._maybe_swap(result)
         return wrench
@@ -252,13 +301,36 @@ class AdaptiveTrackingAgent:
         return full, mass_com <= min(tol, self.partial_max_relative_std)
 
     def mass_com_model(self, pi: ArrayLike) -> InertialParameters:
-        """The estimate's mass and CoM with the current model's inertia about its CoM (see
-        ``partial_adoption``): ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``."""
+        """The model partial adoption builds from an estimate's mass and first moment (see
+        ``partial_adoption``), as :class:`InertialParameters`."""
         pi = np.asarray(pi, dtype=float)
         mass = float(pi[9])
         if not (mass > 0.0 and math.isfinite(mass)):
             raise ValueError(f"pi: expected a positive mass pi[9], got {mass!r}")
-        return InertialParameters.from_com_inertia(mass, pi[6:9] / mass, self.controller.model.inertia_C)
+        return InertialParameters.from_pi(self._composed_pi(pi.tolist()))
+
+    def _composed_pi(self, pi: list[float]) -> FloatArray:
+        """π of partial adoption from the estimate's mass ``m̂`` and first moment ``ĉ`` (``pi``, 10
+        floats, ``m̂ > 0``): :func:`added_body_pi` on the body before the last change when ``m̂``
+        exceeds its mass, else :func:`shifted_inertia_pi` of the current model."""
+        base = self._base_pi
+        if base is not None and pi[9] > float(base[9]):
+            return added_body_pi(base, pi[9], pi[6:9])
+        return shifted_inertia_pi(self._model_pi, pi[9], pi[6:9])
+
+    def _consistent_pi(self, result: EstimateResult) -> FloatArray | None:
+        """The physically consistent π to adopt in full: the result's (``consistency`` "always",
+        or an LS fit that passed the Cholesky test), else the estimator's lazy consistent estimate
+        (the SDP, solved only now that the gate asks for it; None if it fails)."""
+        pi = result.pi
+        assert pi is not None and self.estimator is not None
+        mode = self.estimator.consistency
+        if mode == "always" or (mode == "lazy" and result.ls_consistent):
+            return pi
+        if mode != "lazy":
+            return pi if is_pd_pseudo_inertia(pi.tolist()) else None
+        out = self.estimator.consistent_estimate(self._model_pi)
+        return out.pi if out.from_data and out.pi is not None else None
 
     def _close_to_model(self, pi: FloatArray) -> bool:
         old = self._model_pi
@@ -270,29 +342,27 @@ class AdaptiveTrackingAgent:
         assert pi is not None
         # Cheap test first: an estimate that already equals the model (to min_relative_change)
         # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
-        if self._close_to_model(pi) or not result.physically_consistent:
+        if self._close_to_model(pi):
             return
         full, mass_com = self._precision(result)
         partial = not full and mass_com and self._partial_ok
-        if not (full or partial):
+        if full:
+            candidate = self._consistent_pi(result)
+        elif partial and pi[9] > 0.0:
+            candidate = self._composed_pi(pi.tolist())
+        else:
             return
-        if partial:
-            try:
-                composed = self.mass_com_model(pi)
-            except ValueError:
-                return
-            if not composed.is_physically_consistent():
-                return
-            pi = composed.pi
-        if partial and self._close_to_model(pi):
+        if candidate is None or (partial and self._close_to_model(candidate)):
             return
         try:
-            self.controller.set_model(pi)
+            self.controller.set_model_pi(candidate)
         except ValueError:  # inconsistent within the controller's own test: keep the current model
             return
-        self._model_pi = pi.copy()
+        self._model_pi = candidate.copy()
         self.n_model_updates += 1
         self.n_partial_updates += int(partial)
+        if full:
+            self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
 
     def notify_change(self, t_change: float | None = None) -> None:
         """A known change of the body at ``t_change`` [s] (default: the latest sample's time), e.g.
@@ -306,7 +376,7 @@ class AdaptiveTrackingAgent:
     def set_model(self, params: object) -> None:
         """Replace the controller's model from outside (e.g. the oracle's true parameters)."""
         self.controller.set_model(params)
-        self._model_pi = self.controller.model.pi
+        self._model_pi = self.controller.model_pi
 
 
 class EstimatorChoice(NamedTuple):

@@ -55,7 +55,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from adaptive.inertia import InertialParameters
+from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
 from adaptive.trajectory import QUAT_NORM_TOL, ReferenceState, as_twist
 
 FloatArray = NDArray[np.float64]
@@ -360,6 +360,8 @@ class SE3TrackingController:
         force_limit_B: ArrayLike | None = None,
         saturation: SaturationMode = "scale",
     ) -> None:
+        self.model_version = -1
+        """Counts the model swaps (0 after construction): a cheap test whether the model changed."""
         self.set_model(model)
         if gains is None:
             gains = TrackingGains()
@@ -389,16 +391,50 @@ class SE3TrackingController:
             msg = str(exc)
             raise ValueError(msg if msg.startswith("model") else f"model: {msg}") from None
         model.require_consistent("model")
-        self._model = model
+        self._model: InertialParameters | None = model
         # m, c = m r and J_B (6 entries) as floats for the kernel
         self._mass = model.mass
         self._first_moment = tuple(model.first_moment_B.tolist())
         self._J6 = (*np.diag(model.inertia_B).tolist(), *model.inertia_B[[0, 0, 1], [1, 2, 2]].tolist())
+        self._pi: FloatArray | None = None
+        self.model_version += 1
+
+    def set_model_pi(self, pi: ArrayLike) -> None:
+        """Replace the model by the parameter vector ``π`` (10,) ``[J_B (6), m r (3), m]``: the
+        cheap swap for an adaptive loop (no :class:`InertialParameters` is built until
+        :attr:`model` is read).  ValueError unless ``π`` is 10 finite numbers with ``P(π) ≻ 0``
+        (:func:`~adaptive.inertia.is_pd_pseudo_inertia`), as :meth:`set_model`."""
+        values = _components(pi, 10, "model", "a pi 10-vector [J_B (6), m r (3), m]")
+        if not is_pd_pseudo_inertia(values):
+            raise ValueError(
+                "model: not physically consistent (the pseudo-inertia P(pi) is not positive definite)"
+            )
+        self._pi = np.array(values)
+        self._model = None
+        self._mass = values[9]
+        self._first_moment = (values[6], values[7], values[8])
+        self._J6 = tuple(values[:6])
+        self.model_version += 1
 
     @property
     def model(self) -> InertialParameters:
         """The inertial parameters the controller currently believes."""
+        if self._model is None:
+            assert self._pi is not None
+            self._model = InertialParameters.from_pi(self._pi)
         return self._model
+
+    def model_mass_com(self) -> tuple[float, FloatArray]:
+        """The model's mass [kg] and CoM offset ``com_B`` (3,) [m], without building
+        :attr:`model` after a :meth:`set_model_pi` swap."""
+        if self._pi is None:
+            return self.model.mass, self.model.com_B
+        return float(self._pi[9]), self._pi[6:9] / self._pi[9]
+
+    @property
+    def model_pi(self) -> FloatArray:
+        """The model's π (10,) (a copy)."""
+        return self.model.pi if self._pi is None else self._pi.copy()
 
     @property
     def gains(self) -> TrackingGains:
@@ -492,6 +528,6 @@ class SE3TrackingController:
 
     def __repr__(self) -> str:
         return (
-            f"SE3TrackingController(model={self._model!r}, gains={self._gains!r}, "
+            f"SE3TrackingController(model={self.model!r}, gains={self._gains!r}, "
             f"wrench_limit_B={self._limit.tolist()}, saturation={self._saturation!r})"
         )

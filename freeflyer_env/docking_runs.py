@@ -136,12 +136,10 @@ def make_docking_agent(
     ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
     if controller in ("oracle", "nominal"):
         return AdaptiveTrackingAgent(ctrl, plan.trajectory, adaptation="none")
+    # the agent reads the consistent estimate only when its gate would adopt one in full
+    options = {"consistency": "lazy", **dict(estimator_options or {})}
     choice = make_estimator(
-        controller.split("-", 1)[1],
-        env.control_dt,
-        env.robot,
-        detect_changes=detect_changes,
-        **dict(estimator_options or {}),
+        controller.split("-", 1)[1], env.control_dt, env.robot, detect_changes=detect_changes, **options
     )
     return AdaptiveTrackingAgent(
         ctrl,
@@ -198,8 +196,10 @@ def run_docking_episode(
     poses = np.empty((n_max, 7))
     refs = np.empty((n_max, 7))
     forces = np.empty((n_max, 3))
-    model_changes: list[tuple[int, InertialParameters]] = [(0, agent.controller.model)]
-    truth_changes: list[tuple[int, InertialParameters]] = [(0, env.params)]
+    ctrl = agent.controller
+    model_changes: list[tuple[int, float, FloatArray]] = [(0, *ctrl.model_mass_com())]
+    model_version = ctrl.model_version
+    truth_changes: list[tuple[int, float, FloatArray]] = [(0, env.params.mass, env.params.com_B)]
     t_grasp = None
     started = time.perf_counter()
     cpu_started = time.process_time()
@@ -209,16 +209,16 @@ def run_docking_episode(
         poses[k] = obs[OBS_POSE]
         refs[k] = agent.last_reference.pose_I
         forces[k] = wrench[3:]
-        model = agent.controller.model
-        if model is not model_changes[-1][1]:
-            model_changes.append((k, model))
+        if ctrl.model_version != model_version:
+            model_version = ctrl.model_version
+            model_changes.append((k, *ctrl.model_mass_com()))
         holding_before = obs[OBS_HOLDING]
         obs, _, terminated, _, info = env.step(wrench * inv_limits)
         k += 1
         if contact_switch and obs[OBS_HOLDING] != holding_before and controller.startswith("adaptive"):
             agent.notify_change(float(info["time"]))
         if info["event"] is not None:
-            truth_changes.append((k, env.params))
+            truth_changes.append((k, env.params.mass, env.params.com_B))
             if t_grasp is None and info["event"]["kind"] == "grasp":
                 t_grasp = float(info["time"])
             if controller == "oracle":
@@ -230,11 +230,11 @@ def run_docking_episode(
     wall = time.perf_counter() - started
     cpu = time.process_time() - cpu_started
 
-    def timeline(changes: list[tuple[int, InertialParameters]]) -> tuple[FloatArray, FloatArray]:
+    def timeline(changes: list[tuple[int, float, FloatArray]]) -> tuple[FloatArray, FloatArray]:
         mass, com = np.empty(k), np.empty((k, 3))
-        for (k0, params), (k1, _) in zip(changes, [*changes[1:], (k, None)], strict=True):
-            mass[k0:k1] = params.mass
-            com[k0:k1] = params.com_B
+        for (k0, m, c), (k1, *_) in zip(changes, [*changes[1:], (k,)], strict=True):
+            mass[k0:k1] = m
+            com[k0:k1] = c
         return mass, com
 
     model_mass, model_com = timeline(model_changes)
