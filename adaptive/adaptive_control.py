@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
@@ -51,11 +52,13 @@ FloatArray = NDArray[np.float64]
 
 # ExcitationManoeuvre, SequencedTrajectory: re-exported from adaptive.trajectory (their home).
 __all__ = [
+    "INERTIA_TEST_CHI2",
     "AdaptiveTrackingAgent",
     "EstimatorChoice",
     "ExcitationManoeuvre",
     "SequencedTrajectory",
     "added_body_pi",
+    "inertia_mahalanobis2",
     "make_estimator",
     "point_mass_inertia6",
     "shifted_inertia_pi",
@@ -102,6 +105,33 @@ def added_body_pi(base_pi: ArrayLike, mass: float, first_moment: Sequence[float]
     dc = [c - b for c, b in zip(first_moment, base[6:9], strict=True)]
     added = point_mass_inertia6(dc, dm)
     return np.array([*(j + a for j, a in zip(base[:6], added, strict=True)), *first_moment, mass])
+
+
+#: χ²₆ quantile of 1 − 1e-3: the inertia test's level (a false rejection once in 1000 tests).
+INERTIA_TEST_CHI2 = 22.4577
+
+
+def inertia_mahalanobis2(result: EstimateResult, inertia6: Sequence[float]) -> float:
+    """``δᵀ C⁻¹ δ`` with ``δ = Ĵ₆ − inertia6``: how far (in its own standard errors) the fit's
+    inertia about B ``Ĵ₆ = π̂[:6]`` is from a model's ``[Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]``.  ``C`` is
+    the 6×6 inertia block of the fit's covariance ``(c σ̂)² R⁻¹R⁻ᵀ`` (as
+    :attr:`~adaptive.results.EstimateResult.standard_errors`).  Under the model and Gaussian
+    errors it is χ²₆-distributed; NaN without a fit from data."""
+    R, pi = result.R, result.pi
+    if R is None or pi is None or result.n_rows <= 10:
+        return math.nan
+    R_inv, info = lapack.dtrtri(R, lower=0)
+    if info != 0:
+        return math.nan
+    scale = result.noise_inflation**2 * result.rss / (result.n_rows - 10)
+    C = scale * (R_inv[:6] @ R_inv[:6].T)
+    delta = pi[:6] - np.asarray(inertia6, dtype=float)
+    try:
+        L = np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        return math.nan
+    y = np.linalg.solve(L, delta)
+    return float(y @ y)
 
 
 # ============================================================================ the agent
@@ -173,6 +203,7 @@ class AdaptiveTrackingAgent:
         max_relative_std: float | None = 0.05,
         partial_adoption: bool | None = None,
         partial_max_relative_std: float = 0.05,
+        adopt_rejected_inertia: bool = True,
         adaptation: str | None = None,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
@@ -235,6 +266,11 @@ class AdaptiveTrackingAgent:
                 f"partial_max_relative_std: expected a positive number, got {partial_max_relative_std!r}"
             )
         self.partial_max_relative_std = tol_p
+        if not isinstance(adopt_rejected_inertia, (bool, np.bool_)):
+            raise ValueError(
+                f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
+            )
+        self.adopt_rejected_inertia = bool(adopt_rejected_inertia)
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
@@ -345,12 +381,17 @@ class AdaptiveTrackingAgent:
         if self._close_to_model(pi):
             return
         full, mass_com = self._precision(result)
-        partial = not full and mass_com and self._partial_ok
+        partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
+        if partial:
+            candidate = self._composed_pi(pi.tolist())
+            rejected = self.adopt_rejected_inertia and (
+                inertia_mahalanobis2(result, candidate[:6]) > INERTIA_TEST_CHI2
+            )
+            if rejected:  # the data reject the composed inertia: adopt the fit's
+                full, partial = True, False
         if full:
             candidate = self._consistent_pi(result)
-        elif partial and pi[9] > 0.0:
-            candidate = self._composed_pi(pi.tolist())
-        else:
+        elif not partial:
             return
         if candidate is None or (partial and self._close_to_model(candidate)):
             return

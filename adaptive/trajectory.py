@@ -499,6 +499,84 @@ class ExcitationManoeuvre:
         th, dth, _ = self._offsets(t, self.amplitude_rad, self.rotation_cycles)
         return _right_jacobian_times(th, dth)
 
+    def _offsets_array(
+        self, t: FloatArray, amplitude: float, cycles: Sequence[float]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`_offsets` at the times ``t`` (N,): (f, ḟ, f̈), each (N, 3)."""
+        T = self.duration
+        tau = (t - self.t_start) / T
+        e = np.sin(np.pi * tau) ** 2
+        de = np.pi * np.sin(2.0 * np.pi * tau)
+        dde = 2.0 * np.pi**2 * np.cos(2.0 * np.pi * tau)
+        w = 2.0 * np.pi * np.asarray(cycles)
+        sg, cg = np.sin(np.outer(tau, w)), np.cos(np.outer(tau, w))
+        e, de, dde = e[:, None], de[:, None], dde[:, None]
+        f = amplitude * e * sg
+        df = amplitude * (de * sg + e * w * cg) / T
+        ddf = amplitude * (dde * sg + 2.0 * de * w * cg - e * w * w * sg) / (T * T)
+        return f, df, ddf
+
+    def _omega_array(self, t: FloatArray) -> FloatArray:
+        """:meth:`_omega` at the times ``t`` (N,) → (N, 3)."""
+        th, dth, _ = self._offsets_array(t, self.amplitude_rad, self.rotation_cycles)
+        angle = np.linalg.norm(th, axis=1)
+        small = angle < 1e-4
+        safe = np.where(small, 1.0, angle)
+        a = np.where(small, 0.5 - angle**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+        b = np.where(small, 1.0 / 6.0 - angle**2 / 120.0, (safe - np.sin(safe)) / safe**3)
+        c = np.cross(th, dth)
+        out = dth - a[:, None] * c + b[:, None] * np.cross(th, c)
+        inside = (t > self.t_start) & (t < self.t_end)
+        return np.where(inside[:, None], out, 0.0)
+
+    def sample(self, times: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The reference at the times ``times`` (N,) [s], vectorised: poses (N, 7), body twists
+        (N, 6) and twist rates (N, 6), equal to :meth:`__call__` at each time (to round-off).
+        For designing the manoeuvre (:func:`adaptive.information.design_excitation`)."""
+        t = np.asarray(times, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(t)):
+            raise ValueError("times: expected finite times [s]")
+        inside = (t > self.t_start) & (t < self.t_end)
+        th, _, _ = self._offsets_array(t, self.amplitude_rad, self.rotation_cycles)
+        omega = self._omega_array(t)
+        eps = 1e-4
+        t_lo, t_hi = np.maximum(t - eps, self.t_start), np.minimum(t + eps, self.t_end)
+        span = np.where(inside, t_hi - t_lo, 1.0)
+        omega_dot = (self._omega_array(t_hi) - self._omega_array(t_lo)) / span[:, None]
+        angle = np.linalg.norm(th, axis=1)
+        k = np.where(angle > 0.0, np.sin(0.5 * angle) / np.where(angle > 0.0, angle, 1.0), 0.5)
+        b = np.concatenate([np.cos(0.5 * angle)[:, None], k[:, None] * th], axis=1)
+        a0, a1, a2, a3 = self.center_pose_I[3:].tolist()
+        b0, b1, b2, b3 = b.T
+        q = np.stack(
+            [
+                a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+                a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+                a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+                a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+            ],
+            axis=1,
+        )
+        dp, dp_dot, dp_ddot = self._offsets_array(t, self.amplitude_m, self.translation_cycles)
+        w, x, y, z = q.T
+        R = np.stack(
+            [
+                w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+                2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x),
+                2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z,
+            ],
+            axis=1,
+        ).reshape(-1, 3, 3)  # fmt: skip
+        v_B = np.einsum("nji,nj->ni", R, dp_dot)
+        v_dot_B = np.einsum("nji,nj->ni", R, dp_ddot) - np.cross(omega, v_B)
+        poses = np.concatenate([self.center_pose_I[:3] + dp, q], axis=1)
+        twists = np.concatenate([omega, v_B], axis=1)
+        twist_dots = np.concatenate([omega_dot, v_dot_B], axis=1)
+        poses[~inside] = self.center_pose_I
+        twists[~inside] = 0.0
+        twist_dots[~inside] = 0.0
+        return poses, twists, twist_dots
+
     def __call__(self, t: float) -> ReferenceState:
         t = float(t)
         if not self.t_start < t < self.t_end:

@@ -25,27 +25,28 @@ respect the same actuator limits as the learned policy.
 from __future__ import annotations
 
 import json
-import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
 
+from adaptive import information
 from adaptive.inertia import InertialParameters
-from adaptive.regressors import dqvi4_regressor
+from adaptive.information import FREQ_BOUNDS_HZ, Multisine
+from adaptive.information import wrench_limits as _limits
 from adaptive.robots import PRESETS
 from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval
-from freeflyer_env.state import IDX_OMEGA, IDX_P, STATE_DIM, pose_from_state
+from freeflyer_env.state import IDX_OMEGA, IDX_P, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "FREQ_BOUNDS_HZ",
     "INFO_OPTIMAL_CACHE",
     "Multisine",
+    "env_rollout",
     "information_objective",
     "information_optimal_multisine",
     "paper_sinusoids",
@@ -54,44 +55,9 @@ __all__ = [
 ]
 
 INFO_OPTIMAL_CACHE = Path(__file__).parent / "policies" / "information_optimal.json"
-#: Frequency bounds of the optimised multisine [Hz] (0.05 Hz: one period in 20 s; 1 Hz: 20 samples
-#: per period).
-FREQ_BOUNDS_HZ = (0.05, 1.0)
 #: The env's termination thresholds (defaults of FreeFlyerExcitation-v0) [rad/s], [m].
 LOST_ANGULAR_SPEED = 10.0
 LOST_DISTANCE = 5.0
-
-
-@dataclass(frozen=True)
-class Multisine:
-    """Normalised open-loop action ``clip(A sin(2π f t + φ), −1, 1)`` per axis (6 each)."""
-
-    amplitudes: FloatArray
-    frequencies_hz: FloatArray
-    phases_rad: FloatArray
-    name: str = "multisine"
-
-    def action(self, t: float) -> FloatArray:
-        a = self.amplitudes * np.sin(2.0 * np.pi * self.frequencies_hz * t + self.phases_rad)
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-    def actions(self, n: int, dt: float) -> FloatArray:
-        """Actions at ``t_k = k dt``, k < n → (n, 6)."""
-        t = np.arange(n)[:, None] * dt
-        a = self.amplitudes * np.sin(2.0 * np.pi * self.frequencies_hz * t + self.phases_rad)
-        return np.clip(a, -1.0, 1.0)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "amplitudes": self.amplitudes.tolist(),
-            "frequencies_hz": self.frequencies_hz.tolist(),
-            "phases_rad": self.phases_rad.tolist(),
-        }
-
-
-def _limits(torque_limit: float, force_limit: float) -> FloatArray:
-    return np.array([torque_limit] * 3 + [force_limit] * 3, dtype=float)
 
 
 def zero_wrench() -> Multisine:
@@ -131,117 +97,38 @@ def paper_sinusoids(
 
 
 # ---------------------------------------------------------------------------- D-optimal design
-def information_objective(
-    x: FloatArray,
-    nominal: InertialParameters,
-    n_steps: int = 400,
-    dt: float = 0.05,
-    torque_limit: float = 2.0,
-    force_limit: float = 3.0,
-    workspace_half_width: float = 1.0,
-    max_angular_speed: float = 2.0,
-    max_linear_speed: float = 0.5,
-    penalty_weight: float = 10.0,
-) -> float:
-    """``−log det(S HᵀH S) + penalty_weight · (workspace + speed penalties of the env)`` for the
-    multisine ``x = [A (6), f (6) Hz, φ (6)]`` on the noise-free nominal robot from rest at the
-    origin (to be minimised)."""
-    ms = Multisine(x[:6], x[6:12], x[12:18])
-    actions = ms.actions(n_steps, dt)
-    W = actions * _limits(torque_limit, force_limit)
+# The design lives in adaptive.information (the adaptive layer may not import agents); these thin
+# wrappers give it the env's simulator and keep the old signatures.
+def env_rollout(nominal: InertialParameters, wrenches: FloatArray, dt: float) -> FloatArray:
+    """:data:`adaptive.information.Rollout` with the env's integrator: states (k + 1, 13) of the
+    noise-free ``nominal`` body from rest at the origin, stopped after the first step that the
+    env would terminate (angular speed above ``LOST_ANGULAR_SPEED`` or B farther than
+    ``LOST_DISTANCE`` from the origin; a spinning body is also slow to integrate)."""
     model = RigidBodyModel.from_params(nominal)
+    n_steps = len(wrenches)
     X = np.empty((n_steps + 1, STATE_DIM))
     X[0] = initial_state()
     for k in range(n_steps):
-        X[k + 1] = integrate_interval(X[k], model, W[k], dt)
+        X[k + 1] = integrate_interval(X[k], model, wrenches[k], dt)
         s = X[k + 1]
-        # the env would terminate here (lost / tumbling): stop (a spinning body is also slow to
-        # integrate); the sooner, the worse
         w, p = s[IDX_OMEGA], s[IDX_P]
         if w @ w > LOST_ANGULAR_SPEED**2 or p @ p > LOST_DISTANCE**2:
-            return 1e4 * (2.0 - k / n_steps)
-    poses = pose_from_state(X)
-    rows = dqvi4_regressor(poses, W, dt)
-    tr = float(np.trace(nominal.inertia_B))
-    scale = np.array([tr / 2.0] * 6 + [nominal.mass * 0.1] * 3 + [nominal.mass])
-    H = rows.H.reshape(-1, 10) * scale
-    sign, logdet = np.linalg.slogdet(H.T @ H)
-    if sign <= 0:
-        return 1e6
-    out = np.maximum(np.abs(X[1:, 4:7]) - workspace_half_width, 0.0)
-    d_out = np.sqrt((out * out).sum(axis=1)).sum()
-    w = np.linalg.norm(X[1:, 7:10], axis=1)
-    v = np.linalg.norm(X[1:, 10:13], axis=1)
-    over = (np.maximum(w - max_angular_speed, 0.0) / max_angular_speed).sum() + (
-        np.maximum(v - max_linear_speed, 0.0) / max_linear_speed
-    ).sum()
-    return float(-logdet + penalty_weight * (d_out + over))
+            return X[: k + 2]
+    return X
+
+
+def information_objective(x: FloatArray, nominal: InertialParameters, *args: Any, **kwargs: Any) -> float:
+    """:func:`adaptive.information.information_objective` on the env's simulator
+    (:func:`env_rollout`); the other arguments as there."""
+    return information.information_objective(x, nominal, env_rollout, *args, **kwargs)
 
 
 def information_optimal_multisine(
-    nominal: InertialParameters,
-    n_starts: int = 4,
-    seed: int = 0,
-    maxiter: int = 60,
-    name: str = "information-optimal multisine",
-    **objective_kwargs: Any,
+    nominal: InertialParameters, *args: Any, **kwargs: Any
 ) -> tuple[Multisine, dict[str, Any]]:
-    """Optimise the multisine for ``nominal`` (L-BFGS-B from ``n_starts`` starts: the paper's
-    frequencies and torque phases at half the paper's body-scaled amplitudes, force phases π/2, then
-    random ones on that scale); returns it and a record of the run."""
-    rng = np.random.default_rng(seed)
-    bounds = [(0.0, 1.0)] * 6 + [FREQ_BOUNDS_HZ] * 6 + [(0.0, 2 * np.pi)] * 6
-    # starts on the body's scale: half the paper's body-scaled amplitudes, then random ones
-    # (per group at most that scale); otherwise a light body starts out tumbling
-    lim = _limits(objective_kwargs.get("torque_limit", 2.0), objective_kwargs.get("force_limit", 3.0))
-    body = PAPER_AMPLITUDES.copy()
-    body[:3] *= np.trace(nominal.inertia_B) / 6.5
-    body[3:] *= nominal.mass / 5.0
-    body = np.minimum(body / lim, 1.0)
-    # force phases π/2 (cosines): a force A cos(2πft) from rest gives a bounded, drift-free
-    # displacement, so the starts stay in the box (with the paper's phases the body drifts away)
-    drift_free = np.concatenate([PAPER_PHASES_RAD[:3], np.full(3, np.pi / 2)])
-    starts = [np.concatenate([0.5 * body, PAPER_FREQUENCIES_HZ, drift_free])]
-    for _ in range(n_starts - 1):
-        phases = np.concatenate([rng.uniform(0, 2 * np.pi, 3), np.full(3, np.pi / 2)])
-        starts.append(
-            np.concatenate([body * rng.uniform(0.2, 0.8, 6), rng.uniform(*FREQ_BOUNDS_HZ, 6), phases])
-        )
-    best = None
-    t0 = time.perf_counter()
-    n_eval = 0
-    for x0 in starts:
-        res = (
-            minimize(
-                information_objective,
-                x0,
-                args=(nominal,),
-                method="L-BFGS-B",
-                bounds=bounds,
-                options={"maxiter": maxiter, "eps": 1e-4},
-            )
-            if not objective_kwargs
-            else minimize(
-                lambda x: information_objective(x, nominal, **objective_kwargs),
-                x0,
-                method="L-BFGS-B",
-                bounds=bounds,
-                options={"maxiter": maxiter, "eps": 1e-4},
-            )
-        )
-        n_eval += int(res.nfev)
-        if best is None or res.fun < best.fun:
-            best = res
-    assert best is not None
-    x = best.x
-    ms = Multisine(x[:6].copy(), x[6:12].copy(), x[12:18].copy(), name)
-    record = {
-        "objective": float(best.fun),
-        "evaluations": n_eval,
-        "seconds": round(time.perf_counter() - t0, 1),
-        **ms.to_dict(),
-    }
-    return ms, record
+    """:func:`adaptive.information.information_optimal_multisine` on the env's simulator
+    (:func:`env_rollout`); the other arguments as there."""
+    return information.information_optimal_multisine(nominal, env_rollout, *args, **kwargs)
 
 
 def load_information_optimal(path: Path = INFO_OPTIMAL_CACHE) -> dict[str, Multisine]:

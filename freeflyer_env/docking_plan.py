@@ -10,6 +10,7 @@ the port, and a slow straight final approach.  The pieces are those of :mod:`ada
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,23 @@ class DockingPlan:
     """Arrival at the port."""
 
 
+def _stage(stage: Sequence[float], i: int) -> tuple[float, float, float]:
+    """One entry of ``excitation_stages`` as ``(duration [s] > 0, amplitude [rad] >= 0, amplitude
+    [m] >= 0)``; ValueError naming the entry otherwise."""
+    try:
+        duration, amplitude_rad, amplitude_m = (float(x) for x in stage)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"excitation_stages[{i}]: expected (duration_s, amplitude_rad, amplitude_m), got {stage!r}"
+        ) from None
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ValueError(f"excitation_stages[{i}]: expected a positive duration [s], got {duration!r}")
+    for name, value in (("amplitude_rad", amplitude_rad), ("amplitude_m", amplitude_m)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"excitation_stages[{i}]: expected {name} >= 0, got {value!r}")
+    return duration, amplitude_rad, amplitude_m
+
+
 def plan_docking_trajectory(
     start_pose_I: ArrayLike,
     pickup_position_I: ArrayLike,
@@ -59,6 +77,7 @@ def plan_docking_trajectory(
     excitation_s: float = 4.0,
     excitation_amplitude_rad: float = 0.02,
     excitation_amplitude_m: float = 0.01,
+    excitation_stages: Sequence[tuple[float, float, float]] = (),
     standoff_m: float = 0.25,
     final_approach_s: float = 10.0,
     t_start: float = 0.0,
@@ -68,7 +87,9 @@ def plan_docking_trajectory(
     Phases: (1) minimum-jerk from ``start_pose_I`` to the pick-up point, turning half-way to the
     port attitude (the duration meets the speed and acceleration limits, minimum-jerk peaks);
     (2) hold ``hold_s`` (the capture); (3) an :class:`ExcitationManoeuvre` of ``excitation_s``
-    (0 disables) about the pick-up pose; (4) minimum-jerk to the stand-off point
+    (0 disables) about the pick-up pose, then one per entry ``(duration_s, amplitude_rad,
+    amplitude_m)`` of ``excitation_stages`` (e.g. the designed identification cycles of
+    :func:`adaptive.information.design_excitation`); (4) minimum-jerk to the stand-off point
     ``p_port + standoff_m · n`` with the port attitude (``n`` the port's outward normal, default
     ``−R(q_port) e_x`` as in ``FreeFlyerDocking-v0``); (5) straight in along ``−n`` over
     ``final_approach_s`` (a minimum-jerk law: about 3 cm/s at 2 cm and 2 cm/s at 1 cm from
@@ -123,6 +144,10 @@ def plan_docking_trajectory(
             ExcitationManoeuvre(pick_pose, t, excitation_s, excitation_amplitude_rad, excitation_amplitude_m)
         )
         t += excitation_s
+    for i, stage in enumerate(excitation_stages):
+        duration, amplitude_rad, amplitude_m = _stage(stage, i)
+        pieces.append(ExcitationManoeuvre(pick_pose, t, duration, amplitude_rad, amplitude_m))
+        t += duration
     t_exc1 = t
     T4 = minimum_jerk_duration(pick_pose, standoff_pose, *limits)
     pieces.append(MinimumJerkTrajectory(pick_pose, standoff_pose, T4, t_start=t))
