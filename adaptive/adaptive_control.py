@@ -203,7 +203,7 @@ class AdaptiveTrackingAgent:
         max_relative_std: float | None = 0.05,
         partial_adoption: bool | None = None,
         partial_max_relative_std: float = 0.05,
-        adopt_rejected_inertia: bool = True,
+        adopt_rejected_inertia: bool = False,
         adaptation: str | None = None,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
@@ -319,6 +319,13 @@ class AdaptiveTrackingAgent:
     def is_good(self, result: EstimateResult) -> bool:
         """The acceptance test of an estimate (see the class docstring)."""
         return self._acceptable(result) and result.physically_consistent and self._precise(result)
+
+    def identified(self) -> bool:
+        """True when the latest estimate passes the acceptance tests in full (all ten parameters
+        within ``max_relative_std``): the body is known well enough for tracking and an
+        identification manoeuvre may stop.  False without an estimator or estimate."""
+        r = self.last_estimate
+        return r is not None and self._acceptable(r) and self._precise(r)
 
     def _precise(self, result: EstimateResult) -> bool:
         return self._precision(result)[0]

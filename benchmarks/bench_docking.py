@@ -78,6 +78,8 @@ def random_robot(rng: np.random.Generator) -> InertialParameters:
 
 
 H = 0.05
+#: The controller whose recorded plan (with its identification stages) the others fly.
+PLAN_MAKER = "adaptive-dqvi4"
 #: ``--noise``: sensor and actuation noise of the env (see the module docstring).
 NOISE: dict[str, float] = {
     "position_noise_std": 1e-3,
@@ -98,22 +100,35 @@ def run(
     detect_changes: bool = True,
     env_options: dict[str, float] | None = None,
     contact_switch: bool = False,
+    identification: str = "designed",
 ) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
+    # fairness: the adaptive DQVI4 agent flies first and decides its identification stages; every
+    # other controller then flies its recorded plan in that episode
+    order = sorted(controllers, key=lambda c: c != PLAN_MAKER)
     for i in range(n_episodes):
         seed = first_seed + i
         robot = random_robot(np.random.default_rng([2026, seed]))
-        for c in controllers:
+        plan = None
+        for c in order:
             env = FreeFlyerDockingEnv(robot=robot, control_dt=H, **(env_options or {}))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # rejected-step warnings are counted by the estimator
                 episode = run_docking_episode(
-                    env, c, seed=seed, detect_changes=detect_changes, contact_switch=contact_switch
+                    env,
+                    c,
+                    seed=seed,
+                    detect_changes=detect_changes,
+                    contact_switch=contact_switch,
+                    plan=plan,
+                    identification=identification,
                 )
+                if c == PLAN_MAKER:
+                    plan = episode.plan
                 if contact_switch and c.startswith("adaptive"):
                     episode.adaptation += " + contact switch"
                 results[c].append(episode)
-    return results
+    return {c: results[c] for c in controllers}
 
 
 def _fmt(x: float, scale: float = 1.0, digits: int = 2) -> str:
@@ -201,6 +216,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="sensor (pose 1 mm / 0.1 deg, twist 2 mm/s / 0.2 deg/s) and actuation noise (section 7 levels)",
     )
+    parser.add_argument(
+        "--identification",
+        choices=("designed", "fixed"),
+        default="designed",
+        help="designed (default): after the first manoeuvre, a D-optimal identification stage while "
+        "the estimate does not pass the precision gate (docs/docking.md); fixed: the first manoeuvre only",
+    )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
@@ -217,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         not args.no_change_detection,
         env_options,
         args.contact_switch,
+        args.identification,
     )
     elapsed = time.perf_counter() - started
     adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})

@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_conjugate, quat_multiply, quat_to_rotation_matrix, quat_to_rotation_vector
+from adaptive.inertia import InertialParameters
+from adaptive.information import ExcitationDesign, design_excitation
 from adaptive.trajectory import (
     ExcitationManoeuvre,
     MinimumJerkTrajectory,
@@ -28,7 +30,7 @@ from adaptive.trajectory import (
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["DockingPlan", "plan_docking_trajectory"]
+__all__ = ["DockingPlan", "design_identification_stage", "plan_docking_trajectory"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,14 @@ class DockingPlan:
     """Arrival at the stand-off point in front of the port."""
     t_end: float
     """Arrival at the port."""
+    excitation_stages: tuple[tuple[float, float, float], ...] = ()
+    """The identification stages after the first manoeuvre, ``(duration_s, amplitude_rad,
+    amplitude_m)`` each (``plan_docking_trajectory(excitation_stages=...)``)."""
+
+    @property
+    def pickup_pose_I(self) -> FloatArray:
+        """The pose ``[p_I, q_IB]`` the plan holds for the capture (and wiggles about)."""
+        return self.trajectory(self.t_pickup).pose_I.copy()
 
 
 def _stage(stage: Sequence[float], i: int) -> tuple[float, float, float]:
@@ -155,4 +165,55 @@ def plan_docking_trajectory(
     t_standoff = t
     pieces.append(MinimumJerkTrajectory(standoff_pose, port, float(final_approach_s), t_start=t))
     t += float(final_approach_s)
-    return DockingPlan(SequencedTrajectory(tuple(pieces)), t_pickup, (t_exc0, t_exc1), t_standoff, t)
+    stages = tuple(_stage(stage, i) for i, stage in enumerate(excitation_stages))
+    return DockingPlan(SequencedTrajectory(tuple(pieces)), t_pickup, (t_exc0, t_exc1), t_standoff, t, stages)
+
+
+def design_identification_stage(
+    pickup_pose_I: ArrayLike,
+    design_body: InertialParameters,
+    wrench_limit_B: ArrayLike,
+    *,
+    duration_s: float = 8.0,
+    max_amplitude_rad: float = 0.2,
+    max_amplitude_m: float = 0.05,
+    max_speed: float = 0.25,
+    max_angular_speed: float = 0.3,
+    max_accel: float = 0.05,
+    max_angular_accel: float = 0.08,
+    limit_fraction: float = 0.5,
+    dt: float = 0.05,
+) -> tuple[tuple[float, float, float], ExcitationDesign]:
+    """One identification stage for ``excitation_stages``: an :class:`ExcitationManoeuvre` of
+    ``duration_s`` about the pick-up pose whose amplitudes are D-optimal for ``design_body``
+    (:func:`adaptive.information.design_excitation`, sampled every ``dt``) within
+
+    * the plan's own speed and acceleration limits (the defaults of
+      :func:`plan_docking_trajectory`: the manoeuvre is no more violent than the transfer);
+    * ``limit_fraction`` of the actuator limits ``wrench_limit_B`` (6,) for ``design_body``;
+    * a bounded displacement: ``max_amplitude_m`` per axis and ``max_amplitude_rad`` per body axis
+      about the pick-up pose (the pick-up point is at least the env's ``min_pickup_standoff``,
+      0.5 m, in front of the wall).
+
+    Returns ``((duration_s, amplitude_rad, amplitude_m), design)``."""
+    pose = as_pose(pickup_pose_I, "pickup_pose_I")
+    times = np.arange(0.0, float(duration_s), float(dt))
+
+    def sample(amplitude_rad: float, amplitude_m: float) -> tuple[FloatArray, FloatArray]:
+        manoeuvre = ExcitationManoeuvre(pose, 0.0, duration_s, amplitude_rad, amplitude_m)
+        _, twists, twist_dots = manoeuvre.sample(times)
+        return twists, twist_dots
+
+    design = design_excitation(
+        design_body,
+        sample,
+        wrench_limit_B,
+        max_amplitude_rad=max_amplitude_rad,
+        max_amplitude_m=max_amplitude_m,
+        max_angular_speed=max_angular_speed,
+        max_angular_accel=max_angular_accel,
+        max_speed=max_speed,
+        max_accel=max_accel,
+        limit_fraction=limit_fraction,
+    )
+    return (float(duration_s), design.amplitude_rad, design.amplitude_m), design

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
 from adaptive.control import SE3TrackingController
 from adaptive.inertia import InertialParameters
-from freeflyer_env.docking_plan import DockingPlan, plan_docking_trajectory
+from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
 from freeflyer_env.envs.docking import (
     OBS_HOLDING,
     OBS_PICKUP,
@@ -37,6 +37,7 @@ __all__ = [
     "DOCKING_CONTROLLERS",
     "DockingEpisode",
     "make_docking_agent",
+    "payload_guess",
     "plan_for_observation",
     "run_docking_episode",
 ]
@@ -103,6 +104,20 @@ class DockingEpisode:
         )
 
 
+def payload_guess(env: FreeFlyerDockingEnv) -> InertialParameters:
+    """The body the designed identification stage is planned for: the robot holding a point-mass
+    payload at the top of the task's declared ranges (``payload_mass_ratio[1]`` times the robot's
+    mass, ``payload_offset_range[1]`` from B along the body x axis, the docking face), so that the
+    design's wrench check holds for the heaviest, farthest payload the task declares."""
+    robot = env.robot
+    mass = env.payload_mass_ratio[1] * robot.mass
+    r = np.array([env.payload_offset_range[1], 0.0, 0.0])
+    J = mass * (r @ r * np.eye(3) - np.outer(r, r))
+    return InertialParameters(
+        robot.mass + mass, (robot.first_moment_B + mass * r) / (robot.mass + mass), robot.inertia_B + J
+    )
+
+
 def plan_for_observation(env: FreeFlyerDockingEnv, obs: FloatArray, **plan_kwargs: Any) -> DockingPlan:
     """The episode's reference, :func:`~freeflyer_env.docking_plan.plan_docking_trajectory` from
     the first observation (start pose, pick-up point, port pose) and the env's port normal."""
@@ -161,6 +176,9 @@ def run_docking_episode(
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
     contact_switch: bool = False,
+    plan: DockingPlan | None = None,
+    identification: str = "designed",
+    max_identification_stages: int = 1,
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -180,12 +198,45 @@ def run_docking_episode(
     contact switch) and, when it changes, tell the estimator of a change at that step's time
     (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`) instead of waiting
     for its change detection to find it.
+
+    The plan (docs/docking.md#identification): by default an adaptive agent flies, after the
+    first identification manoeuvre, up to ``max_identification_stages`` designed stages
+    (:func:`~freeflyer_env.docking_plan.design_identification_stage` for the robot with
+    :func:`payload_guess`), each only if its estimate does not yet pass its precision gate
+    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.identified`) when the previous
+    manoeuvre ends; ``identification="fixed"`` flies the first manoeuvre only (as fixed-model
+    controllers do).  ``plan``: fly this recorded plan instead (``DockingEpisode.plan`` of
+    another controller in the same episode: the fairness rule of the benchmark, so that
+    controllers are compared on one plan).  ``plan_kwargs`` go to
+    :func:`~freeflyer_env.docking_plan.plan_docking_trajectory`.
     """
+    if identification not in ("designed", "fixed"):
+        raise ValueError(f"identification: expected 'designed' or 'fixed', got {identification!r}")
+    if plan is not None and not isinstance(plan, DockingPlan):
+        raise ValueError(f"plan: expected a DockingPlan or None, got {type(plan).__name__}")
+    if isinstance(max_identification_stages, bool) or not (
+        isinstance(max_identification_stages, int) and max_identification_stages >= 0
+    ):
+        raise ValueError(
+            f"max_identification_stages: expected an integer >= 0, got {max_identification_stages!r}"
+        )
     obs, info = env.reset(seed=seed)
-    plan = plan_for_observation(env, obs, **plan_kwargs)
+    obs0 = obs.copy()
+    if plan is None:
+        plan = plan_for_observation(env, obs, **plan_kwargs)
+        staged = controller.startswith("adaptive") and identification == "designed"
+        staged = staged and max_identification_stages > 0
+    else:
+        staged = False
     agent = make_docking_agent(
         env, plan, controller, detect_changes=detect_changes, estimator_options=estimator_options
     )
+    stages: list[tuple[float, float, float]] = list(plan.excitation_stages)
+    if staged:
+        stage, _design = design_identification_stage(
+            plan.pickup_pose_I, payload_guess(env), env.actuators.limits
+        )
+        decide_at = plan.t_excitation[1]
     if controller == "oracle":
         agent.set_model(InertialParameters.from_pi(info["params"]))
     inv_limits = 1.0 / env.actuators.limits
@@ -205,6 +256,15 @@ def run_docking_episode(
     cpu_started = time.process_time()
     k = 0
     while k < n_max:
+        if staged and k * dt >= decide_at - 1e-9 * dt:  # the end of an identification manoeuvre
+            if agent.identified():
+                staged = False
+            else:
+                stages.append(stage)
+                plan = plan_for_observation(env, obs0, excitation_stages=tuple(stages), **plan_kwargs)
+                agent.trajectory = plan.trajectory  # the same reference up to now
+                decide_at = plan.t_excitation[1]
+                staged = len(stages) < max_identification_stages
         wrench = agent.act(k * dt, obs[OBS_POSE], obs[OBS_TWIST])
         poses[k] = obs[OBS_POSE]
         refs[k] = agent.last_reference.pose_I
