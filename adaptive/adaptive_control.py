@@ -53,6 +53,7 @@ FloatArray = NDArray[np.float64]
 # ExcitationManoeuvre, SequencedTrajectory: re-exported from adaptive.trajectory (their home).
 __all__ = [
     "INERTIA_TEST_CHI2",
+    "REEVALUATE_EVERY",
     "AdaptiveTrackingAgent",
     "EstimatorChoice",
     "ExcitationManoeuvre",
@@ -107,6 +108,10 @@ def added_body_pi(base_pi: ArrayLike, mass: float, first_moment: Sequence[float]
     return np.array([*(j + a for j, a in zip(base[:6], added, strict=True)), *first_moment, mass])
 
 
+#: With ``min_change_std``, the gate is evaluated again after at most this many skipped samples (as
+#: the estimator re-tests its excitation: ``adaptive.consistent_solve.RCOND_REPORT_EVERY``), so that
+#: a precision that improves without the estimate moving is still seen within a second at 20 Hz.
+REEVALUATE_EVERY = 20
 #: χ²₆ quantile of 1 − 1e-3: the inertia test's level (a false rejection once in 1000 tests).
 INERTIA_TEST_CHI2 = 22.4577
 
@@ -204,6 +209,7 @@ class AdaptiveTrackingAgent:
         partial_adoption: bool | None = None,
         partial_max_relative_std: float = 0.05,
         adopt_rejected_inertia: bool = False,
+        min_change_std: float | None = 0.1,
         adaptation: str | None = None,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
@@ -271,10 +277,27 @@ class AdaptiveTrackingAgent:
                 f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
             )
         self.adopt_rejected_inertia = bool(adopt_rejected_inertia)
+        if min_change_std is not None:
+            k = float(min_change_std)
+            if not (k >= 0.0 and math.isfinite(k)):
+                raise ValueError(
+                    f"min_change_std: expected a finite value >= 0 or None, got {min_change_std!r}"
+                )
+            self.min_change_std: float | None = k
+        else:
+            self.min_change_std = None
+        self._evaluated: tuple[list[float], list[float]] | None = None
+        self._n_skipped = 0
+        # Without forgetting a fit's information only grows, so once it passes the precision test
+        # in full it is treated as precise until the fit restarts (a change, a recall: its row
+        # count falls), as the estimator treats its excitation test (docs/estimation.md).
+        self._sticky = estimator is not None and estimator.forgetting == 1.0
+        self._precise_fit = False
+        self._n_rows = 0
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
-        self._model_pi = controller.model_pi
+        self._set_model_pi(controller.model_pi)
         self._base_pi: FloatArray | None = None
         self.n_model_updates = 0
         self.n_partial_updates = 0
@@ -294,9 +317,11 @@ class AdaptiveTrackingAgent:
         if self.estimator is not None:
             result = self.estimator.update(t, pose_I, wrench, twist_B if self._needs_twist else None)
             self.last_estimate = result
-            if result.change is not None:  # the body before the change: the base of partial adoption
-                self._base_pi = self._model_pi
-            if self._acceptable(result):
+            if result.change is not None or result.n_rows < self._n_rows:  # a new fit
+                self._base_pi = self._model_pi  # the body before the change: partial adoption's base
+                self._precise_fit = False
+            self._n_rows = result.n_rows
+            if self._acceptable(result) and not self._unchanged(result):
                 self._maybe_swap(result)
         return wrench
 
@@ -376,9 +401,33 @@ class AdaptiveTrackingAgent:
         return out.pi if out.from_data and out.pi is not None else None
 
     def _close_to_model(self, pi: FloatArray) -> bool:
-        old = self._model_pi
-        d = pi - old
-        return float(d @ d) <= self.min_relative_change**2 * float(old @ old)
+        d = pi - self._model_pi
+        return float(d @ d) <= self._close_tol2
+
+    def _unchanged(self, result: EstimateResult) -> bool:
+        """True if the estimate is within ``min_change_std`` standard errors (per entry of π) of
+        the one last evaluated for a swap, which was at most ``REEVALUATE_EVERY`` samples ago:
+        then the gate's answer cannot have changed meaningfully and is not evaluated again."""
+        ref = self._evaluated
+        if ref is None or self._n_skipped >= REEVALUATE_EVERY:
+            return False
+        pi_ref, tol = ref
+        assert result.pi is not None
+        for x, x0, d in zip(result.pi.tolist(), pi_ref, tol, strict=True):
+            if abs(x - x0) > d:
+                return False
+        self._n_skipped += 1
+        return True
+
+    def _remember_evaluated(self, result: EstimateResult) -> None:
+        """The reference of :meth:`_unchanged`: this estimate and ``min_change_std`` times its
+        standard errors (none without them or with ``min_change_std`` None)."""
+        self._n_skipped = 0
+        se = result.standard_errors if self.min_change_std is not None else None
+        if se is None or result.pi is None:
+            self._evaluated = None
+        else:
+            self._evaluated = (result.pi.tolist(), (self.min_change_std * se).tolist())
 
     def _maybe_swap(self, result: EstimateResult) -> None:
         pi = result.pi
@@ -387,7 +436,12 @@ class AdaptiveTrackingAgent:
         # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
         if self._close_to_model(pi):
             return
-        full, mass_com = self._precision(result)
+        if self._precise_fit:  # sticky: see _sticky
+            full, mass_com = True, True
+        else:
+            self._remember_evaluated(result)
+            full, mass_com = self._precision(result)
+            self._precise_fit = full and self._sticky
         partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
         if partial:
             candidate = self._composed_pi(pi.tolist())
@@ -406,7 +460,7 @@ class AdaptiveTrackingAgent:
             self.controller.set_model_pi(candidate)
         except ValueError:  # inconsistent within the controller's own test: keep the current model
             return
-        self._model_pi = candidate.copy()
+        self._set_model_pi(candidate)  # (results and candidates are never changed afterwards)
         self.n_model_updates += 1
         self.n_partial_updates += int(partial)
         if full:
@@ -424,7 +478,12 @@ class AdaptiveTrackingAgent:
     def set_model(self, params: object) -> None:
         """Replace the controller's model from outside (e.g. the oracle's true parameters)."""
         self.controller.set_model(params)
-        self._model_pi = self.controller.model_pi
+        self._set_model_pi(self.controller.model_pi)
+
+    def _set_model_pi(self, pi: FloatArray) -> None:
+        """The model's π as the agent tracks it, and the squared tolerance of :meth:`_close_to_model`."""
+        self._model_pi = pi
+        self._close_tol2 = self.min_relative_change**2 * float(pi @ pi)
 
 
 class EstimatorChoice(NamedTuple):

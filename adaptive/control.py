@@ -404,7 +404,12 @@ class SE3TrackingController:
         cheap swap for an adaptive loop (no :class:`InertialParameters` is built until
         :attr:`model` is read).  ValueError unless ``π`` is 10 finite numbers with ``P(π) ≻ 0``
         (:func:`~adaptive.inertia.is_pd_pseudo_inertia`), as :meth:`set_model`."""
-        values = _components(pi, 10, "model", "a pi 10-vector [J_B (6), m r (3), m]")
+        if type(pi) is np.ndarray and pi.shape == (10,) and pi.dtype == np.float64:
+            values = pi.tolist()  # (the adaptive loop's own candidates: no copy via asarray)
+            if not math.isfinite(sum(values)):
+                raise ValueError(f"model: contains non-finite values: {values}")
+        else:
+            values = _components(pi, 10, "model", "a pi 10-vector [J_B (6), m r (3), m]")
         if not is_pd_pseudo_inertia(values):
             raise ValueError(
                 "model: not physically consistent (the pseudo-inertia P(pi) is not positive definite)"
