@@ -410,3 +410,134 @@ def test_partial_adoption_default_is_dqvi4_with_change_detection_only():
     assert not agent("dqvi4", False).partial_adoption
     assert agent("fd", True, partial_adoption=True).partial_adoption
     assert not agent("dqvi4", True, partial_adoption=False).partial_adoption
+
+
+# ---------------------------------------------------------------------------------------- added body
+from adaptive.adaptive_control import (  # noqa: E402
+    added_body_pi,
+    point_mass_inertia6,
+    shifted_inertia_pi,
+)
+from adaptive.inertia import is_pd_pseudo_inertia  # noqa: E402
+
+
+def test_added_body_is_exact_for_a_point_mass_payload_and_the_least_inertia_otherwise():
+    m, r = 4.0, np.array([0.25, -0.3, 0.1])
+    point = PAPER_MAIN.pi + np.array([*point_mass_inertia6(m * r, m), *(m * r), m])
+    np.testing.assert_allclose(
+        added_body_pi(PAPER_MAIN.pi, point[9], point[6:9]), point, rtol=1e-12, atol=1e-14
+    )
+    J_own = np.diag([0.02, 0.03, 0.04])
+    loaded = attach_payload(PAPER_MAIN, InertialParameters.from_com_inertia(m, r, J_own))
+    guess = added_body_pi(PAPER_MAIN.pi, loaded.mass, loaded.first_moment_B)
+    assert is_pd_pseudo_inertia(guess.tolist())
+    # the guess misses exactly the payload's own inertia about its CoM (positive semidefinite)
+    np.testing.assert_allclose(
+        loaded.inertia_B - InertialParameters.from_pi(guess).inertia_B, J_own, atol=1e-12
+    )
+    with pytest.raises(ValueError, match="mass"):
+        added_body_pi(PAPER_MAIN.pi, PAPER_MAIN.mass * 0.9, PAPER_MAIN.first_moment_B)
+
+
+def test_shifted_inertia_keeps_the_inertia_about_the_com():
+    out = InertialParameters.from_pi(shifted_inertia_pi(PAPER_MAIN.pi, 7.5, [0.3, 0.1, -0.2]))
+    np.testing.assert_allclose(out.inertia_C, PAPER_MAIN.inertia_C, atol=1e-12)
+    assert out.mass == 7.5 and np.allclose(out.first_moment_B, [0.3, 0.1, -0.2])
+    c, m = np.array([0.3, -0.2, 0.5]), 2.0
+    r = c / m
+    J = m * (r @ r * np.eye(3) - np.outer(r, r))
+    np.testing.assert_allclose(
+        point_mass_inertia6(c, m), [J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
+    )
+
+
+def test_after_a_change_partial_adoption_adds_the_payload_as_a_point_mass():
+    """Noisy poses (1 mm / 1 mrad), the default agent: once mass and CoM pass the gate after the
+    grasp, the controller's inertia is the body before the grasp plus the estimated payload as a
+    point mass (:func:`added_body_pi` of its model at the change)."""
+    choice = make_estimator("dqvi4", 0.05, PAPER_MAIN)
+    start = np.concatenate([[0.0, 0, 0], Q0])
+    goal = np.concatenate([[0.3, 0.1, 0], Q0])
+    trajectory = SequencedTrajectory(
+        (
+            MinimumJerkTrajectory(start, goal, 3.0, t_start=0.0),
+            ExcitationManoeuvre(goal, 3.0, 8.0, 0.05, 0.03),
+            MinimumJerkTrajectory(goal, goal, 1.5, t_start=11.0),
+            ExcitationManoeuvre(goal, 12.5, 8.0, 0.05, 0.03),
+        )
+    )
+    agent = AdaptiveTrackingAgent(SE3TrackingController(PAPER_MAIN), trajectory, choice.estimator)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, _, truth = fly(agent, t_grasp=12.0, duration=22.0, pose_noise=1e-3)
+    base = agent._base_pi  # the model when the estimator last reported a change
+    assert agent.n_partial_updates >= 1 and base is not None
+    assert [c.test for c in choice.estimator.changes] and base[9] < 0.5 * (PAPER_MAIN.mass + truth.mass)
+    model = agent.controller.model_pi
+    assert model[9] > base[9]  # heavier: the payload's mass is seen
+    np.testing.assert_allclose(model, added_body_pi(base, model[9], model[6:9]), rtol=1e-12, atol=1e-12)
+
+
+def test_lazy_agent_reads_the_consistent_estimate_only_to_adopt_it():
+    """``consistency="lazy"``: the agent adopts the same models as with the SDP at every update
+    (1e-9 relative) on data whose least-squares fit is inconsistent, with far fewer solves."""
+    truth = InertialParameters.from_com_inertia(5.0, [0.0, 0.0, 0.0], np.diag([0.05, 0.05, 0.3]))
+    models = {}
+    solves = {}
+    for mode in ("always", "lazy"):
+        est = OnlineEstimator(
+            "dqvi4", 0.05, prior=PAPER_MAIN, consistency=mode, smooth="none", detect_changes=True
+        )
+        agent = AdaptiveTrackingAgent(
+            SE3TrackingController(PAPER_MAIN),
+            docking_like_trajectory(),
+            est,
+            partial_adoption=False,
+            min_change_std=None,
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fly(agent, pose_noise=0.0)
+        models[mode] = agent.controller.model_pi
+        solves[mode] = est.solver_stats.n_solves
+    np.testing.assert_allclose(models["lazy"], models["always"], rtol=1e-9)
+    assert solves["lazy"] <= solves["always"]
+    del truth
+
+
+def test_identified_is_the_full_precision_gate():
+    for tol in (0.05, 0.1):
+        choice = make_estimator("dqvi4", 0.05, PAPER_MAIN)
+        agent = AdaptiveTrackingAgent(
+            SE3TrackingController(PAPER_MAIN),
+            docking_like_trajectory(),
+            choice.estimator,
+            max_relative_std=tol,
+        )
+        assert not agent.identified()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fly(agent)
+        rel = agent.last_estimate.relative_std
+        assert agent.identified() == (max(rel.values()) <= tol)
+    assert agent.identified()  # noise-free: within 10 % after 4 s of the manoeuvre
+    with pytest.raises(ValueError, match="min_change_std"):
+        AdaptiveTrackingAgent(
+            SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), min_change_std=-1.0
+        )
+    assert not AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN), docking_like_trajectory()
+    ).identified()
+
+
+def test_excitation_manoeuvre_sample_equals_its_calls():
+    m = ExcitationManoeuvre(CENTER, 1.0, 6.0, 0.07, 0.03)
+    times = np.concatenate([[0.0, 1.0], np.linspace(1.0, 7.0, 97), [7.0, 9.0]])
+    poses, twists, rates = m.sample(times)
+    for k, t in enumerate(times):
+        ref = m(t)
+        np.testing.assert_allclose(poses[k], ref.pose_I, atol=1e-13)
+        np.testing.assert_allclose(twists[k], ref.twist_B, atol=1e-13)
+        np.testing.assert_allclose(rates[k], ref.twist_dot_B, atol=1e-10)
+    with pytest.raises(ValueError, match="times"):
+        m.sample([np.nan])

@@ -493,3 +493,39 @@ def test_bad_input_raises_value_error():
     np.testing.assert_allclose(ctl.compute(np.r_[pose[:3], 1.0004, 0, 0, 0], twist, ref), 0.0, atol=1e-15)
     # the default controller is unlimited
     assert np.all(np.isinf(ctl.wrench_limit_B))
+
+
+def test_set_model_pi_is_the_cheap_equal_of_set_model():
+    """The adaptive loop's swap: the same wrenches as ``set_model`` (to round-off of ``m r / m``),
+    the model built only when read, a version counter, and the same validation."""
+    loaded = attach_payload(
+        PAPER_MAIN,
+        InertialParameters.from_com_inertia(3.0, [0.2, -0.1, 0.3], box_inertia_C(3.0, [0.2, 0.2, 0.3])),
+    )
+    slow, fast = SE3TrackingController(PAPER_MAIN), SE3TrackingController(PAPER_MAIN)
+    assert fast.model_version == 0
+    slow.set_model(loaded)
+    fast.set_model_pi(loaded.pi)
+    assert fast.model_version == 1 and fast._model is None  # not built yet
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        pose = np.concatenate([rng.normal(size=3), quat_from_rotation_vector(rng.normal(size=3))])
+        twist = rng.normal(size=6) * 0.1
+        ref = ReferenceState(
+            np.concatenate([rng.normal(size=3), quat_from_rotation_vector(rng.normal(size=3))])
+        )
+        np.testing.assert_allclose(
+            fast.compute(pose, twist, ref), slow.compute(pose, twist, ref), rtol=1e-13, atol=1e-15
+        )
+    mass, com = fast.model_mass_com()
+    assert mass == loaded.mass and np.allclose(com, loaded.com_B, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(fast.model.pi, loaded.pi, rtol=1e-14)
+    np.testing.assert_array_equal(fast.model_pi, loaded.pi)
+    for bad, match in (
+        ([1.0] * 9, "shape"),
+        (np.full(10, np.nan), "non-finite"),
+        (np.zeros(10), "consistent"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            fast.set_model_pi(bad)
+    assert fast.model_version == 1  # a rejected swap keeps the model

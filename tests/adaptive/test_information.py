@@ -120,3 +120,131 @@ def test_predicted_group_errors_are_medians_of_group_errors():
     errors = [group_errors(InertialParameters.from_pi(d), PAPER_MAIN) for d in draws]
     for group in ("inertia", "com", "mass"):
         assert got[group] == pytest.approx(float(np.median([e[group] for e in errors])), rel=1e-9)
+
+
+# ---------------------------------------------------------------------------- designs from the bound
+from adaptive.information import (  # noqa: E402
+    bound_relative_std,
+    design_excitation,
+    inverse_dynamics,
+    reference_information,
+)
+from adaptive.rigid_body import newton_euler_wrench  # noqa: E402
+from adaptive.trajectory import ExcitationManoeuvre  # noqa: E402
+
+POSE0 = np.array([0.5, -0.2, 1.0, 0.9, 0.1, -0.3, 0.3]) / np.array(
+    [1, 1, 1, *[np.linalg.norm([0.9, 0.1, -0.3, 0.3])] * 4]
+)
+LIMITS = np.array([2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
+TIMES = np.arange(0.0, 8.0, H)
+PLAN_LIMITS = dict(max_angular_speed=0.3, max_angular_accel=0.08, max_speed=0.25, max_accel=0.05)
+
+
+def _sample(a_rad: float, a_m: float):
+    _, V, V_dot = ExcitationManoeuvre(POSE0, 0.0, 8.0, a_rad, a_m).sample(TIMES)
+    return V, V_dot
+
+
+def test_inverse_dynamics_and_reference_information_agree_with_the_samplewise_forms(motion):
+    X, W = motion
+    V = X[:-1, 7:13]
+    info = fisher_information(PAPER_MAIN, X[:, 7:13], W, SIGMA)
+    M = PAPER_MAIN.spatial_inertia()
+    omega, v = V[:, :3], V[:, 3:]
+    Lp = V @ M.T
+    bias = np.concatenate(
+        [np.cross(omega, Lp[:, :3]) + np.cross(v, Lp[:, 3:]), np.cross(omega, Lp[:, 3:])], axis=1
+    )
+    V_dot = np.linalg.solve(M, (W - bias).T).T
+    # the plan's accelerations are those of the commanded wrenches here: the same information
+    np.testing.assert_allclose(
+        reference_information(V, V_dot, SIGMA), info, rtol=1e-10, atol=1e-12 * np.abs(info).max()
+    )
+    W_id = inverse_dynamics(PAPER_MAIN, V, V_dot)
+    for k in (0, 57, 199):
+        np.testing.assert_allclose(
+            W_id[k], newton_euler_wrench(PAPER_MAIN, V[k], V_dot[k]), rtol=1e-12, atol=1e-12
+        )
+    np.testing.assert_allclose(W_id, W, rtol=1e-9, atol=1e-12)
+
+
+def test_bound_relative_std_uses_the_estimators_definitions():
+    cov = np.diag(np.arange(1.0, 11.0)) * 1e-6
+    rel = bound_relative_std(PAPER_MAIN, cov)
+    sd = np.sqrt(np.diag(cov))
+    pi = PAPER_MAIN.pi
+    assert rel["mass"] == pytest.approx(sd[9] / pi[9])
+    assert rel["com_m"] == pytest.approx(np.linalg.norm(sd[6:9]) / pi[9])
+    assert rel["inertia"] == pytest.approx(np.linalg.norm(sd[:6]) / np.linalg.norm(pi[:6]))
+    with pytest.raises(ValueError, match="covariance"):
+        bound_relative_std(PAPER_MAIN, np.eye(3))
+
+
+def test_designed_excitation_respects_its_limits_and_sits_on_them():
+    d = design_excitation(
+        PAPER_MAIN, _sample, LIMITS, max_amplitude_rad=0.2, max_amplitude_m=0.05, **PLAN_LIMITS
+    )
+    assert 0.0 < d.amplitude_rad <= 0.2 and 0.0 < d.amplitude_m <= 0.05
+    bounds = {
+        "angular_speed": 0.3,
+        "angular_accel": 0.08,
+        "speed": 0.25,
+        "accel": 0.05,
+        "wrench_fraction": 0.5,
+    }
+    for key, bound in bounds.items():
+        assert d.peaks[key] <= bound, key
+    V, V_dot = _sample(d.amplitude_rad, d.amplitude_m)
+    assert np.max(np.abs(inverse_dynamics(PAPER_MAIN, V, V_dot)) / LIMITS) == pytest.approx(
+        d.peaks["wrench_fraction"]
+    )
+    # on the boundary: 1 % more of both amplitudes breaks a limit (the information grows with both)
+    V, V_dot = _sample(1.01 * d.amplitude_rad, 1.01 * d.amplitude_m)
+    assert (
+        np.max(np.linalg.norm(V_dot[:, :3], axis=1)) > 0.08
+        or np.max(np.linalg.norm(V_dot[:, 3:] + np.cross(V[:, :3], V[:, 3:]), axis=1)) > 0.05
+    )
+    # a tighter actuator budget binds instead: the wrench peak then sits at it
+    tight = design_excitation(
+        PAPER_MAIN, _sample, LIMITS, max_amplitude_rad=0.2, max_amplitude_m=0.05, limit_fraction=0.02
+    )
+    assert tight.peaks["wrench_fraction"] == pytest.approx(0.02, rel=2e-3)
+
+
+def test_the_designed_bound_falls_as_designed():
+    """The design beats the hand-made ±0.02 rad / ±1 cm manoeuvre in log det and in every group's
+    bound-based relative std; over n cycles the bound falls as 1/n (sd as 1/√n)."""
+    d = design_excitation(
+        PAPER_MAIN, _sample, LIMITS, max_amplitude_rad=0.2, max_amplitude_m=0.05, **PLAN_LIMITS
+    )
+    info = reference_information(*_sample(d.amplitude_rad, d.amplitude_m), SIGMA)
+    hand = reference_information(*_sample(0.02, 0.01), SIGMA)
+    assert np.linalg.slogdet(info)[1] > np.linalg.slogdet(hand)[1] + 5.0
+    bound = cramer_rao_bound(PAPER_MAIN, *_sample_twists_wrenches(d), SIGMA)
+    rel1 = bound_relative_std(PAPER_MAIN, np.linalg.inv(info))
+    rel_hand = bound_relative_std(PAPER_MAIN, np.linalg.inv(hand))
+    assert all(rel1[k] < rel_hand[k] for k in rel1)
+    # n cycles: n times the information (additive), so sd / sqrt(n)
+    rel4 = bound_relative_std(PAPER_MAIN, np.linalg.inv(4.0 * info))
+    for k in rel1:
+        assert rel4[k] == pytest.approx(0.5 * rel1[k], rel=1e-9)
+    # the reference information is the bound of the commanded wrenches along the plan
+    np.testing.assert_allclose(np.linalg.inv(info), bound, rtol=1e-6, atol=1e-9 * np.abs(bound).max())
+
+
+def _sample_twists_wrenches(d):
+    V, V_dot = _sample(d.amplitude_rad, d.amplitude_m)
+    return V, inverse_dynamics(PAPER_MAIN, V, V_dot)
+
+
+def test_design_validation():
+    kw = dict(max_amplitude_rad=0.2, max_amplitude_m=0.05)
+    with pytest.raises(ValueError, match="wrench_limit_B"):
+        design_excitation(PAPER_MAIN, _sample, np.ones(5), **kw)
+    with pytest.raises(ValueError, match="max_amplitude_m"):
+        design_excitation(PAPER_MAIN, _sample, LIMITS, max_amplitude_rad=0.2, max_amplitude_m=0.0)
+    with pytest.raises(ValueError, match="limit_fraction"):
+        design_excitation(PAPER_MAIN, _sample, LIMITS, limit_fraction=1.5, **kw)
+    # a family that cannot determine pi (no motion at all)
+    with pytest.raises(ValueError, match="singular"):
+        design_excitation(PAPER_MAIN, lambda a, b: (np.zeros((10, 6)), np.zeros((10, 6))), LIMITS, **kw)

@@ -274,3 +274,59 @@ def test_vector_env_and_pickle():
     env.step(np.zeros(6))
     clone = pickle.loads(pickle.dumps(env))
     np.testing.assert_array_equal(clone.step(np.ones(6))[0], env.step(np.ones(6))[0])
+
+
+# ---------------------------------------------------------------------------------------- identification
+from freeflyer_env.docking_plan import design_identification_stage  # noqa: E402
+from freeflyer_env.docking_runs import payload_guess, plan_for_observation  # noqa: E402
+
+NOISE = {"position_noise_std": 1e-3, "attitude_noise_std": math.radians(0.1)}
+
+
+def test_designed_stage_is_within_the_plans_limits_and_the_actuators():
+    env = FreeFlyerDockingEnv()
+    obs, _ = env.reset(seed=3)
+    plan = plan_for_observation(env, obs)
+    body = payload_guess(env)
+    assert body.mass == pytest.approx(2.5 * env.robot.mass) and body.is_physically_consistent()
+    stage, design = design_identification_stage(plan.pickup_pose_I, body, env.actuators.limits)
+    assert stage == (8.0, design.amplitude_rad, design.amplitude_m)
+    assert 0.0 < design.amplitude_rad <= 0.2 and 0.0 < design.amplitude_m <= 0.05
+    assert design.peaks["angular_accel"] <= 0.08 and design.peaks["accel"] <= 0.05
+    assert design.peaks["angular_speed"] <= 0.3 and design.peaks["speed"] <= 0.25
+    assert design.peaks["wrench_fraction"] <= 0.5
+    staged = plan_for_observation(env, obs, excitation_stages=(stage,))
+    assert staged.excitation_stages == (stage,)
+    assert staged.t_excitation[1] == pytest.approx(plan.t_excitation[1] + 8.0)
+    # the same reference up to the end of the first manoeuvre (a re-plan keeps the flown part)
+    for t in np.linspace(0.0, plan.t_excitation[1], 50):
+        np.testing.assert_array_equal(staged.trajectory(t).pose_I, plan.trajectory(t).pose_I)
+    with pytest.raises(ValueError, match="excitation_stages"):
+        plan_for_observation(env, obs, excitation_stages=((0.0, 0.1, 0.1),))
+
+
+def test_noisy_adaptive_agent_flies_a_stage_and_the_oracle_replays_its_plan():
+    kw = dict(contact_switch=True)
+    ep = run_docking_episode(FreeFlyerDockingEnv(**NOISE), "adaptive-dqvi4", seed=1, **kw)
+    assert len(ep.plan.excitation_stages) == 1  # noisy poses: the inertia never passes the gate
+    oracle = run_docking_episode(FreeFlyerDockingEnv(**NOISE), "oracle", seed=1, plan=ep.plan)
+    assert oracle.plan is ep.plan and oracle.success
+    fixed = run_docking_episode(
+        FreeFlyerDockingEnv(**NOISE), "adaptive-dqvi4", seed=1, identification="fixed", **kw
+    )
+    assert fixed.plan.excitation_stages == ()
+    none = run_docking_episode(
+        FreeFlyerDockingEnv(**NOISE), "adaptive-dqvi4", seed=1, max_identification_stages=0, **kw
+    )
+    assert none.plan.excitation_stages == ()
+    for bad, match in (
+        (dict(identification="x"), "identification"),
+        (dict(plan="x"), "plan"),
+        (dict(max_identification_stages=-1), "max_identification_stages"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            run_docking_episode(FreeFlyerDockingEnv(), "oracle", seed=1, **bad)
+
+
+def test_noise_free_agent_is_identified_after_the_first_manoeuvre(episodes):
+    assert episodes["adaptive-dqvi4"].plan.excitation_stages == ()
