@@ -12,8 +12,14 @@
    consistent, the equilibrated information matrix at least ``min_excitation_rcond`` away from
    singular, relative standard errors ≤ 5 % and, optionally, a small fit residual), it becomes
    the controller's model from the next step on (certainty equivalence); if only its mass and CoM
-   are that precise (noisy poses: the inertia is the hard part), the controller takes those with
-   the inertia about the CoM it had (``partial_adoption``); otherwise it keeps the model it has.
+   are that precise (noisy poses: the inertia is the hard part), the controller takes those
+   (``partial_adoption``: after a change, a heavier estimate is the body before the change plus
+   the payload as a point mass, :func:`added_body_pi`; otherwise the inertia about the CoM it had,
+   :func:`shifted_inertia_pi`); otherwise it keeps the model it has.
+
+With ``consistency="lazy"`` (the docking agents' choice) the estimator's updates are the
+least-squares fits and the agent reads the consistent estimate (the SDP) only for a full adoption
+(docs/docking.md#adoption).
 
 Without an estimator the agent is a fixed-model controller (the *nominal* or, with the true
 parameters swapped in by the caller, the *oracle* of the docking benchmark).
@@ -173,10 +179,12 @@ class AdaptiveTrackingAgent:
             nominal controller.  Evaluated only for a would-be swap.  ``None`` disables it.
         partial_adoption: when the whole estimate fails the precision test but its mass and first
             moment pass it (``mass`` and ``com_m`` of ``relative_std`` at most ``max_relative_std``),
-            adopt the estimate's mass ``m̂`` and CoM ``r̂ = (m r)^/m̂`` with the current model's
-            inertia about its CoM ``J_C`` (the prior's until a full estimate has been adopted):
-            ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)`` (parallel-axis theorem; physically consistent
-            whenever the current model is and ``m̂ > 0``, checked before the swap).  Estimates that
+            adopt the estimate's mass ``m̂`` and CoM ``r̂ = (m r)^/m̂``: after a change (detected or
+            declared) with ``m̂`` above the mass of the model in force at the change, that body
+            plus the payload as a point mass (:func:`added_body_pi`); otherwise with the current
+            model's inertia about its CoM ``J_C``: ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``
+            (:func:`shifted_inertia_pi`).  Both are physically consistent whenever the current
+            model is and ``m̂ > 0`` (checked before the swap).  Estimates that
             pass the test in full are adopted in full as before.  With noisy poses a docking
             motion determines mass and CoM well but the inertia poorly (its angular accelerations
             are small against the pose noise differentiated twice).  ``None`` (default): on for a
@@ -191,6 +199,13 @@ class AdaptiveTrackingAgent:
             smaller of it and ``max_relative_std`` applies to ``mass`` and ``com_m``).  The
             standard errors do not show the bias of fits on noisy poses, so a smaller value trades
             later adoption for fewer biased adoptions.
+        adopt_rejected_inertia: with partial adoption, adopt the fit's inertia (in full) when
+            the composed one is rejected by the data (:func:`inertia_mahalanobis2` above
+            :data:`INERTIA_TEST_CHI2`).  Default False: the fit's standard errors do not show the
+            bias of fits on noisy poses (docs/docking.md#adoption).
+        min_change_std: skip the gate while the estimate is within this many standard errors
+            (per entry of π) of the one last evaluated, for at most :data:`REEVALUATE_EVERY`
+            samples (default 0.1; None: evaluate every sample).
         adaptation: a label of how the agent handles parameter changes, for reports (default
             ``"none"`` without an estimator, else ``"estimator"``; e.g.
             :attr:`EstimatorChoice.description`).

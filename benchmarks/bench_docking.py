@@ -11,8 +11,12 @@ same episode (same robot, seed, payload) is flown by each controller:
   it, else forgetting + a fit-residual gate; the table's caption says which);
 * ``adaptive-fd``: the same with the FD-forward estimator (measured twists).
 
-All use the same plan (``freeflyer_env.docking_plan.plan_docking_trajectory``): approach, capture,
-a 4 s identification manoeuvre (±0.02 rad, ±1 cm), transfer, final approach.  Noise-free sensors
+All fly the same plan in an episode (``freeflyer_env.docking_plan.plan_docking_trajectory``):
+approach, capture, a 4 s identification manoeuvre (±0.02 rad, ±1 cm), then, while the DQVI4
+agent's estimate fails its precision gate, one designed 8 s identification stage (D-optimal within
+the plan's limits, docs/docking.md#identification-stage), transfer, final approach.  The stage
+depends on the estimator, so ``adaptive-dqvi4`` flies first and the other controllers fly its
+recorded plan (docs/docking.md#fairness); ``--identification fixed`` drops the stage.  Noise-free sensors
 and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE` (env arguments):
 
 * pose sensor: white, 1 mm per position axis and 0.1° per attitude axis (``position_noise_std``,
@@ -44,6 +48,7 @@ per wall-clock second.  Ratio rows: per-episode ``adaptive / oracle`` post-grasp
     python benchmarks/bench_docking.py --noise         # the same with sensor and actuation noise
     python benchmarks/bench_docking.py --noise --contact-switch   # the grasp declared, not detected
     python benchmarks/bench_docking.py --no-change-detection   # ablation: forgetting + residual gate
+    python benchmarks/bench_docking.py --noise --identification fixed   # ablation: no designed stage
 """
 
 from __future__ import annotations
@@ -221,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
         choices=("designed", "fixed"),
         default="designed",
         help="designed (default): after the first manoeuvre, a D-optimal identification stage while "
-        "the estimate does not pass the precision gate (docs/docking.md); fixed: the first manoeuvre only",
+        "the estimate does not pass the precision gate (docs/docking.md#identification-stage); "
+        "fixed: the first manoeuvre only",
     )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())

@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         ep = run_docking_episode(env, args.controller, seed=args.seed, on_step=grab if args.video else None)
         contrast = None
         if not args.no_contrast and args.controller != "nominal":
-            contrast = run_docking_episode(FreeFlyerDockingEnv(), "nominal", seed=args.seed)
+            contrast = run_docking_episode(FreeFlyerDockingEnv(), "nominal", seed=args.seed, plan=ep.plan)
 
     print(f"Adaptive docking, FreeFlyerDocking-v0 seed {args.seed}\n")
     print_table(summary(ep, env))

@@ -199,7 +199,7 @@ def run_docking_episode(
     (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`) instead of waiting
     for its change detection to find it.
 
-    The plan (docs/docking.md#identification): by default an adaptive agent flies, after the
+    The plan (docs/docking.md#identification-stage): by default an adaptive agent flies, after the
     first identification manoeuvre, up to ``max_identification_stages`` designed stages
     (:func:`~freeflyer_env.docking_plan.design_identification_stage` for the robot with
     :func:`payload_guess`), each only if its estimate does not yet pass its precision gate
