@@ -309,6 +309,7 @@ class AdaptiveTrackingAgent:
         self._sticky = estimator is not None and estimator.forgetting == 1.0
         self._precise_fit = False
         self._n_rows = 0
+        self._mass_bounds = (0.0, math.inf)  # (see notify_change)
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
@@ -449,7 +450,8 @@ class AdaptiveTrackingAgent:
         assert pi is not None
         # Cheap test first: an estimate that already equals the model (to min_relative_change)
         # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
-        if self._close_to_model(pi):
+        lo, hi = self._mass_bounds
+        if self._close_to_model(pi) or not lo < pi[9] < hi:
             return
         if self._precise_fit:  # sticky: see _sticky
             full, mass_com = True, True
@@ -481,14 +483,21 @@ class AdaptiveTrackingAgent:
         if full:
             self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
 
-    def notify_change(self, t_change: float | None = None) -> None:
+    def notify_change(self, t_change: float | None = None, kind: str | None = None) -> None:
         """A known change of the body at ``t_change`` [s] (default: the latest sample's time), e.g.
         the gripper's contact switch at a grasp or release: passed to the estimator
         (:meth:`OnlineEstimator.declare_change`), which then restarts its fit at the change
         instead of waiting to detect it.  The controller keeps its model until the new fit passes
-        the acceptance tests.  No effect without an estimator."""
-        if self.estimator is not None:
-            self.estimator.declare_change(t_change)
+        the acceptance tests.  ``kind="grasp"`` (``"release"``): the body can only have become
+        heavier (lighter), so until the next notified change estimates whose mass is not above
+        (below) the model's mass now are not adopted.  No effect without an estimator."""
+        if kind not in (None, "grasp", "release"):
+            raise ValueError(f"kind: expected None, 'grasp' or 'release', got {kind!r}")
+        if self.estimator is None:
+            return
+        self.estimator.declare_change(t_change)
+        mass = float(self._model_pi[9])
+        self._mass_bounds = {None: (0.0, math.inf), "grasp": (mass, math.inf), "release": (0.0, mass)}[kind]
 
     def set_model(self, params: object) -> None:
         """Replace the controller's model from outside (e.g. the oracle's true parameters)."""

@@ -130,7 +130,7 @@ def run(
                 )
                 if c == PLAN_MAKER:
                     plan = episode.plan
-                if contact_switch and c.startswith("adaptive"):
+                if contact_switch and c.startswith("adaptive") and "contact switch" not in episode.adaptation:
                     episode.adaptation += " + contact switch"
                 results[c].append(episode)
     return {c: results[c] for c in controllers}

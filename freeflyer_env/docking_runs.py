@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
 from adaptive.control import SE3TrackingController
+from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
 from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
 from freeflyer_env.envs.docking import (
@@ -133,6 +134,7 @@ def make_docking_agent(
     *,
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
+    declared_changes_only: bool = False,
 ) -> AdaptiveTrackingAgent:
     """The agent of one benchmark controller, tracking ``plan`` (:func:`plan_for_observation`).
 
@@ -143,7 +145,10 @@ def make_docking_agent(
     ``detect_changes=False``: forgetting + the agent's fit-residual gate; ``estimator_options`` go
     to the :class:`~adaptive.estimator.OnlineEstimator`; the agent's defaults otherwise, among them
     the precision gate with partial adoption of mass and CoM).  All start from the robot's nominal
-    model; the agent's ``adaptation`` says how it handles changes.
+    model; the agent's ``adaptation`` says how it handles changes.  ``declared_changes_only``
+    (the contact switch tells the agent of every grasp): no change detection, whose false alarms
+    would only restart the fit, and partial adoption on (the declared change keeps fits from
+    spanning the grasp).
     """
     if controller not in DOCKING_CONTROLLERS:
         raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
@@ -153,9 +158,13 @@ def make_docking_agent(
         return AdaptiveTrackingAgent(ctrl, plan.trajectory, adaptation="none")
     # the agent reads the consistent estimate only when its gate would adopt one in full
     options = {"consistency": "lazy", **dict(estimator_options or {})}
-    choice = make_estimator(
-        controller.split("-", 1)[1], env.control_dt, env.robot, detect_changes=detect_changes, **options
-    )
+    method = controller.split("-", 1)[1]
+    if declared_changes_only:
+        est = OnlineEstimator(method, env.control_dt, prior=env.robot, **options)
+        return AdaptiveTrackingAgent(
+            ctrl, plan.trajectory, est, partial_adoption=True, adaptation="declared changes (contact switch)"
+        )
+    choice = make_estimator(method, env.control_dt, env.robot, detect_changes=detect_changes, **options)
     return AdaptiveTrackingAgent(
         ctrl,
         plan.trajectory,
@@ -196,8 +205,9 @@ def run_docking_episode(
 
     ``contact_switch``: the adaptive agents read the observation's ``holding`` flag (the gripper's
     contact switch) and, when it changes, tell the estimator of a change at that step's time
-    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`) instead of waiting
-    for its change detection to find it.
+    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`, a grasp or a
+    release) instead of waiting for its change detection to find it; their estimators then have
+    no change detection (``make_docking_agent(declared_changes_only=True)``).
 
     The plan (docs/docking.md#identification-stage): by default an adaptive agent flies, after the
     first identification manoeuvre, up to ``max_identification_stages`` designed stages
@@ -229,7 +239,12 @@ def run_docking_episode(
     else:
         staged = False
     agent = make_docking_agent(
-        env, plan, controller, detect_changes=detect_changes, estimator_options=estimator_options
+        env,
+        plan,
+        controller,
+        detect_changes=detect_changes,
+        estimator_options=estimator_options,
+        declared_changes_only=contact_switch,
     )
     stages: list[tuple[float, float, float]] = list(plan.excitation_stages)
     if staged:
@@ -276,7 +291,7 @@ def run_docking_episode(
         obs, _, terminated, _, info = env.step(wrench * inv_limits)
         k += 1
         if contact_switch and obs[OBS_HOLDING] != holding_before and controller.startswith("adaptive"):
-            agent.notify_change(float(info["time"]))
+            agent.notify_change(float(info["time"]), "grasp" if obs[OBS_HOLDING] else "release")
         if info["event"] is not None:
             truth_changes.append((k, env.params.mass, env.params.com_B))
             if t_grasp is None and info["event"]["kind"] == "grasp":

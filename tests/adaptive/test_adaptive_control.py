@@ -541,3 +541,30 @@ def test_excitation_manoeuvre_sample_equals_its_calls():
         np.testing.assert_allclose(rates[k], ref.twist_dot_B, atol=1e-10)
     with pytest.raises(ValueError, match="times"):
         m.sample([np.nan])
+
+
+def test_a_notified_grasp_refuses_lighter_estimates():
+    est = OnlineEstimator("dqvi4", 0.05, prior=PAPER_MAIN, smooth="none")
+    agent = AdaptiveTrackingAgent(SE3TrackingController(PAPER_MAIN), docking_like_trajectory(), est)
+    agent.act(0.0, CENTER, np.zeros(6))
+    with pytest.raises(ValueError, match="kind"):
+        agent.notify_change(None, "lift")
+    agent.notify_change(None, "grasp")
+
+    def precise(pi):
+        return EstimateResult(
+            1.0, pi, Status.CONVERGED, 100, 600, 1e-12, 0.5, False, True, (), np.eye(10) * 1e6
+        )
+
+    lighter = PAPER_MAIN.pi * 0.9
+    agent._maybe_swap(precise(lighter))
+    assert agent.n_model_updates == 0  # a grasp cannot make the body lighter
+    heavier = attach_payload(
+        PAPER_MAIN, InertialParameters.from_com_inertia(2.0, [0.2, 0, 0], np.eye(3) * 0.01)
+    ).pi
+    agent._maybe_swap(precise(heavier))
+    assert agent.n_model_updates == 1
+    np.testing.assert_allclose(agent.controller.model_pi, heavier)
+    agent.notify_change(None, "release")  # now only lighter ones
+    agent._maybe_swap(precise(heavier * 1.1))
+    assert agent.n_model_updates == 1
