@@ -205,7 +205,8 @@ class AdaptiveTrackingAgent:
             bias of fits on noisy poses (docs/docking.md#adoption).
         min_change_std: skip the gate while the estimate is within this many standard errors
             (per entry of π) of the one last evaluated, for at most :data:`REEVALUATE_EVERY`
-            samples (default 0.1; None: evaluate every sample).
+            samples (default 0.3: a swap smaller than a third of the estimate's own standard error
+            cannot be told from its noise; None: evaluate every sample).
         adaptation: a label of how the agent handles parameter changes, for reports (default
             ``"none"`` without an estimator, else ``"estimator"``; e.g.
             :attr:`EstimatorChoice.description`).
@@ -224,7 +225,7 @@ class AdaptiveTrackingAgent:
         partial_adoption: bool | None = None,
         partial_max_relative_std: float = 0.05,
         adopt_rejected_inertia: bool = False,
-        min_change_std: float | None = 0.1,
+        min_change_std: float | None = 0.3,
         adaptation: str | None = None,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
