@@ -12,8 +12,14 @@
    consistent, the equilibrated information matrix at least ``min_excitation_rcond`` away from
    singular, relative standard errors ≤ 5 % and, optionally, a small fit residual), it becomes
    the controller's model from the next step on (certainty equivalence); if only its mass and CoM
-   are that precise (noisy poses: the inertia is the hard part), the controller takes those with
-   the inertia about the CoM it had (``partial_adoption``); otherwise it keeps the model it has.
+   are that precise (noisy poses: the inertia is the hard part), the controller takes those
+   (``partial_adoption``: after a change, a heavier estimate is the body before the change plus
+   the payload as a point mass, :func:`added_body_pi`; otherwise the inertia about the CoM it had,
+   :func:`shifted_inertia_pi`); otherwise it keeps the model it has.
+
+With ``consistency="lazy"`` (the docking agents' choice) the estimator's updates are the
+least-squares fits and the agent reads the consistent estimate (the SDP) only for a full adoption
+(docs/docking.md#adoption).
 
 Without an estimator the agent is a fixed-model controller (the *nominal* or, with the true
 parameters swapped in by the caller, the *oracle* of the docking benchmark).
@@ -36,26 +42,107 @@ The docking task's reference (``plan_docking_trajectory``) lives with the task, 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
-from adaptive.inertia import InertialParameters
+from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
 FloatArray = NDArray[np.float64]
 
 # ExcitationManoeuvre, SequencedTrajectory: re-exported from adaptive.trajectory (their home).
 __all__ = [
+    "INERTIA_TEST_CHI2",
+    "REEVALUATE_EVERY",
     "AdaptiveTrackingAgent",
     "EstimatorChoice",
     "ExcitationManoeuvre",
     "SequencedTrajectory",
+    "added_body_pi",
+    "inertia_mahalanobis2",
     "make_estimator",
+    "point_mass_inertia6",
+    "shifted_inertia_pi",
 ]
+
+
+# ============================================================================ partial adoption
+def point_mass_inertia6(first_moment: Sequence[float], mass: float) -> tuple[float, ...]:
+    """``[Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]`` about B of a point mass ``mass`` [kg] with first moment
+    ``c = m r`` [kg m]: ``m (|r|² I − r rᵀ) = (|c|² I − c cᵀ)/m`` (the parallel-axis term)."""
+    cx, cy, cz = first_moment
+    k = 1.0 / mass
+    return (
+        k * (cy * cy + cz * cz),
+        k * (cx * cx + cz * cz),
+        k * (cx * cx + cy * cy),
+        -k * cx * cy,
+        -k * cx * cz,
+        -k * cy * cz,
+    )
+
+
+def shifted_inertia_pi(model_pi: ArrayLike, mass: float, first_moment: Sequence[float]) -> FloatArray:
+    """π with the given mass and first moment and the inertia about the CoM of ``model_pi``:
+    ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``, ``J_C = J_B,model − m (|r|² I − r rᵀ)`` (parallel axes).
+    Physically consistent whenever ``model_pi`` is and ``mass > 0``."""
+    model = np.asarray(model_pi, dtype=float).tolist()
+    old = point_mass_inertia6(model[6:9], model[9])
+    new = point_mass_inertia6(first_moment, mass)
+    J = [j - a + b for j, a, b in zip(model[:6], old, new, strict=True)]
+    return np.array([*J, *first_moment, mass])
+
+
+def added_body_pi(base_pi: ArrayLike, mass: float, first_moment: Sequence[float]) -> FloatArray:
+    """π of ``base_pi`` with a rigidly attached point mass that brings the total to ``mass`` and
+    ``first_moment``: the added body's mass ``Δm = m̂ − m`` (> 0) at ``r_p = Δc/Δm``, whose
+    inertia about B is ``Δm (|r_p|² I − r_p r_pᵀ)``.  The smallest inertia any added body with
+    that mass and CoM can have (its own inertia about its CoM is ⪰ 0 and unknown); physically
+    consistent whenever ``base_pi`` is (a sum of two consistent bodies)."""
+    base = np.asarray(base_pi, dtype=float).tolist()
+    dm = mass - base[9]
+    if not dm > 0.0:
+        raise ValueError(f"mass: expected more than the base body's {base[9]!r} kg, got {mass!r}")
+    dc = [c - b for c, b in zip(first_moment, base[6:9], strict=True)]
+    added = point_mass_inertia6(dc, dm)
+    return np.array([*(j + a for j, a in zip(base[:6], added, strict=True)), *first_moment, mass])
+
+
+#: With ``min_change_std``, the gate is evaluated again after at most this many skipped samples (as
+#: the estimator re-tests its excitation: ``adaptive.consistent_solve.RCOND_REPORT_EVERY``), so that
+#: a precision that improves without the estimate moving is still seen within a second at 20 Hz.
+REEVALUATE_EVERY = 20
+#: χ²₆ quantile of 1 − 1e-3: the inertia test's level (a false rejection once in 1000 tests).
+INERTIA_TEST_CHI2 = 22.4577
+
+
+def inertia_mahalanobis2(result: EstimateResult, inertia6: Sequence[float]) -> float:
+    """``δᵀ C⁻¹ δ`` with ``δ = Ĵ₆ − inertia6``: how far (in its own standard errors) the fit's
+    inertia about B ``Ĵ₆ = π̂[:6]`` is from a model's ``[Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]``.  ``C`` is
+    the 6×6 inertia block of the fit's covariance ``(c σ̂)² R⁻¹R⁻ᵀ`` (as
+    :attr:`~adaptive.results.EstimateResult.standard_errors`).  Under the model and Gaussian
+    errors it is χ²₆-distributed; NaN without a fit from data."""
+    R, pi = result.R, result.pi
+    if R is None or pi is None or result.n_rows <= 10:
+        return math.nan
+    R_inv, info = lapack.dtrtri(R, lower=0)
+    if info != 0:
+        return math.nan
+    scale = result.noise_inflation**2 * result.rss / (result.n_rows - 10)
+    C = scale * (R_inv[:6] @ R_inv[:6].T)
+    delta = pi[:6] - np.asarray(inertia6, dtype=float)
+    try:
+        L = np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        return math.nan
+    y = np.linalg.solve(L, delta)
+    return float(y @ y)
 
 
 # ============================================================================ the agent
@@ -92,10 +179,12 @@ class AdaptiveTrackingAgent:
             nominal controller.  Evaluated only for a would-be swap.  ``None`` disables it.
         partial_adoption: when the whole estimate fails the precision test but its mass and first
             moment pass it (``mass`` and ``com_m`` of ``relative_std`` at most ``max_relative_std``),
-            adopt the estimate's mass ``m̂`` and CoM ``r̂ = (m r)^/m̂`` with the current model's
-            inertia about its CoM ``J_C`` (the prior's until a full estimate has been adopted):
-            ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)`` (parallel-axis theorem; physically consistent
-            whenever the current model is and ``m̂ > 0``, checked before the swap).  Estimates that
+            adopt the estimate's mass ``m̂`` and CoM ``r̂ = (m r)^/m̂``: after a change (detected or
+            declared) with ``m̂`` above the mass of the model in force at the change, that body
+            plus the payload as a point mass (:func:`added_body_pi`); otherwise with the current
+            model's inertia about its CoM ``J_C``: ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``
+            (:func:`shifted_inertia_pi`).  Both are physically consistent whenever the current
+            model is and ``m̂ > 0`` (checked before the swap).  Estimates that
             pass the test in full are adopted in full as before.  With noisy poses a docking
             motion determines mass and CoM well but the inertia poorly (its angular accelerations
             are small against the pose noise differentiated twice).  ``None`` (default): on for a
@@ -110,6 +199,14 @@ class AdaptiveTrackingAgent:
             smaller of it and ``max_relative_std`` applies to ``mass`` and ``com_m``).  The
             standard errors do not show the bias of fits on noisy poses, so a smaller value trades
             later adoption for fewer biased adoptions.
+        adopt_rejected_inertia: with partial adoption, adopt the fit's inertia (in full) when
+            the composed one is rejected by the data (:func:`inertia_mahalanobis2` above
+            :data:`INERTIA_TEST_CHI2`).  Default False: the fit's standard errors do not show the
+            bias of fits on noisy poses (docs/docking.md#adoption).
+        min_change_std: skip the gate while the estimate is within this many standard errors
+            (per entry of π) of the one last evaluated, for at most :data:`REEVALUATE_EVERY`
+            samples (default 0.3: a swap smaller than a third of the estimate's own standard error
+            cannot be told from its noise; None: evaluate every sample).
         adaptation: a label of how the agent handles parameter changes, for reports (default
             ``"none"`` without an estimator, else ``"estimator"``; e.g.
             :attr:`EstimatorChoice.description`).
@@ -127,6 +224,8 @@ class AdaptiveTrackingAgent:
         max_relative_std: float | None = 0.05,
         partial_adoption: bool | None = None,
         partial_max_relative_std: float = 0.05,
+        adopt_rejected_inertia: bool = False,
+        min_change_std: float | None = 0.3,
         adaptation: str | None = None,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
@@ -189,10 +288,34 @@ class AdaptiveTrackingAgent:
                 f"partial_max_relative_std: expected a positive number, got {partial_max_relative_std!r}"
             )
         self.partial_max_relative_std = tol_p
+        if not isinstance(adopt_rejected_inertia, (bool, np.bool_)):
+            raise ValueError(
+                f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
+            )
+        self.adopt_rejected_inertia = bool(adopt_rejected_inertia)
+        if min_change_std is not None:
+            k = float(min_change_std)
+            if not (k >= 0.0 and math.isfinite(k)):
+                raise ValueError(
+                    f"min_change_std: expected a finite value >= 0 or None, got {min_change_std!r}"
+                )
+            self.min_change_std: float | None = k
+        else:
+            self.min_change_std = None
+        self._evaluated: tuple[list[float], list[float]] | None = None
+        self._n_skipped = 0
+        # Without forgetting a fit's information only grows, so once it passes the precision test
+        # in full it is treated as precise until the fit restarts (a change, a recall: its row
+        # count falls), as the estimator treats its excitation test (docs/estimation.md).
+        self._sticky = estimator is not None and estimator.forgetting == 1.0
+        self._precise_fit = False
+        self._n_rows = 0
+        self._mass_bounds = (0.0, math.inf)  # (see notify_change)
         lam = 1.0 if estimator is None else estimator.forgetting
         self._rows_memory = math.inf if lam == 1.0 else 6.0 / (1.0 - lam)
         self._needs_twist = estimator is not None and estimator.method == "fd"
-        self._model_pi = controller.model.pi
+        self._set_model_pi(controller.model_pi)
+        self._base_pi: FloatArray | None = None
         self.n_model_updates = 0
         self.n_partial_updates = 0
         self.last_reference: ReferenceState | None = None
@@ -211,7 +334,11 @@ class AdaptiveTrackingAgent:
         if self.estimator is not None:
             result = self.estimator.update(t, pose_I, wrench, twist_B if self._needs_twist else None)
             self.last_estimate = result
-            if self._acceptable(result):
+            if result.change is not None or result.n_rows < self._n_rows:  # a new fit
+                self._base_pi = self._model_pi  # the body before the change: partial adoption's base
+                self._precise_fit = False
+            self._n_rows = result.n_rows
+            if self._acceptable(result) and not self._unchanged(result):
                 self._maybe_swap(result)
         return wrench
 
@@ -235,6 +362,13 @@ class AdaptiveTrackingAgent:
         """The acceptance test of an estimate (see the class docstring)."""
         return self._acceptable(result) and result.physically_consistent and self._precise(result)
 
+    def identified(self) -> bool:
+        """True when the latest estimate passes the acceptance tests in full (all ten parameters
+        within ``max_relative_std``): the body is known well enough for tracking and an
+        identification manoeuvre may stop.  False without an estimator or estimate."""
+        r = self.last_estimate
+        return r is not None and self._acceptable(r) and self._precise(r)
+
     def _precise(self, result: EstimateResult) -> bool:
         return self._precision(result)[0]
 
@@ -252,61 +386,129 @@ class AdaptiveTrackingAgent:
         return full, mass_com <= min(tol, self.partial_max_relative_std)
 
     def mass_com_model(self, pi: ArrayLike) -> InertialParameters:
-        """The estimate's mass and CoM with the current model's inertia about its CoM (see
-        ``partial_adoption``): ``J_B = J_C + m̂ (|r̂|² I − r̂ r̂ᵀ)``."""
+        """The model partial adoption builds from an estimate's mass and first moment (see
+        ``partial_adoption``), as :class:`InertialParameters`."""
         pi = np.asarray(pi, dtype=float)
         mass = float(pi[9])
         if not (mass > 0.0 and math.isfinite(mass)):
             raise ValueError(f"pi: expected a positive mass pi[9], got {mass!r}")
-        return InertialParameters.from_com_inertia(mass, pi[6:9] / mass, self.controller.model.inertia_C)
+        return InertialParameters.from_pi(self._composed_pi(pi.tolist()))
+
+    def _composed_pi(self, pi: list[float]) -> FloatArray:
+        """π of partial adoption from the estimate's mass ``m̂`` and first moment ``ĉ`` (``pi``, 10
+        floats, ``m̂ > 0``): :func:`added_body_pi` on the body before the last change when ``m̂``
+        exceeds its mass, else :func:`shifted_inertia_pi` of the current model."""
+        base = self._base_pi
+        if base is not None and pi[9] > float(base[9]):
+            return added_body_pi(base, pi[9], pi[6:9])
+        return shifted_inertia_pi(self._model_pi, pi[9], pi[6:9])
+
+    def _consistent_pi(self, result: EstimateResult) -> FloatArray | None:
+        """The physically consistent π to adopt in full: the result's (``consistency`` "always",
+        or an LS fit that passed the Cholesky test), else the estimator's lazy consistent estimate
+        (the SDP, solved only now that the gate asks for it; None if it fails)."""
+        pi = result.pi
+        assert pi is not None and self.estimator is not None
+        mode = self.estimator.consistency
+        if mode == "always" or (mode == "lazy" and result.ls_consistent):
+            return pi
+        if mode != "lazy":
+            return pi if is_pd_pseudo_inertia(pi.tolist()) else None
+        out = self.estimator.consistent_estimate(self._model_pi)
+        return out.pi if out.from_data and out.pi is not None else None
 
     def _close_to_model(self, pi: FloatArray) -> bool:
-        old = self._model_pi
-        d = pi - old
-        return float(d @ d) <= self.min_relative_change**2 * float(old @ old)
+        d = pi - self._model_pi
+        return float(d @ d) <= self._close_tol2
+
+    def _unchanged(self, result: EstimateResult) -> bool:
+        """True if the estimate is within ``min_change_std`` standard errors (per entry of π) of
+        the one last evaluated for a swap, which was at most ``REEVALUATE_EVERY`` samples ago:
+        then the gate's answer cannot have changed meaningfully and is not evaluated again."""
+        ref = self._evaluated
+        if ref is None or self._n_skipped >= REEVALUATE_EVERY:
+            return False
+        pi_ref, tol = ref
+        assert result.pi is not None
+        for x, x0, d in zip(result.pi.tolist(), pi_ref, tol, strict=True):
+            if abs(x - x0) > d:
+                return False
+        self._n_skipped += 1
+        return True
+
+    def _remember_evaluated(self, result: EstimateResult) -> None:
+        """The reference of :meth:`_unchanged`: this estimate and ``min_change_std`` times its
+        standard errors (none without them or with ``min_change_std`` None)."""
+        self._n_skipped = 0
+        se = result.standard_errors if self.min_change_std is not None else None
+        if se is None or result.pi is None:
+            self._evaluated = None
+        else:
+            self._evaluated = (result.pi.tolist(), (self.min_change_std * se).tolist())
 
     def _maybe_swap(self, result: EstimateResult) -> None:
         pi = result.pi
         assert pi is not None
         # Cheap test first: an estimate that already equals the model (to min_relative_change)
         # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
-        if self._close_to_model(pi) or not result.physically_consistent:
+        lo, hi = self._mass_bounds
+        if self._close_to_model(pi) or not lo < pi[9] < hi:
             return
-        full, mass_com = self._precision(result)
-        partial = not full and mass_com and self._partial_ok
-        if not (full or partial):
-            return
+        if self._precise_fit:  # sticky: see _sticky
+            full, mass_com = True, True
+        else:
+            self._remember_evaluated(result)
+            full, mass_com = self._precision(result)
+            self._precise_fit = full and self._sticky
+        partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
         if partial:
-            try:
-                composed = self.mass_com_model(pi)
-            except ValueError:
-                return
-            if not composed.is_physically_consistent():
-                return
-            pi = composed.pi
-        if partial and self._close_to_model(pi):
+            candidate = self._composed_pi(pi.tolist())
+            rejected = self.adopt_rejected_inertia and (
+                inertia_mahalanobis2(result, candidate[:6]) > INERTIA_TEST_CHI2
+            )
+            if rejected:  # the data reject the composed inertia: adopt the fit's
+                full, partial = True, False
+        if full:
+            candidate = self._consistent_pi(result)
+        elif not partial:
+            return
+        if candidate is None or (partial and self._close_to_model(candidate)):
             return
         try:
-            self.controller.set_model(pi)
+            self.controller.set_model_pi(candidate)
         except ValueError:  # inconsistent within the controller's own test: keep the current model
             return
-        self._model_pi = pi.copy()
+        self._set_model_pi(candidate)  # (results and candidates are never changed afterwards)
         self.n_model_updates += 1
         self.n_partial_updates += int(partial)
+        if full:
+            self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
 
-    def notify_change(self, t_change: float | None = None) -> None:
+    def notify_change(self, t_change: float | None = None, kind: str | None = None) -> None:
         """A known change of the body at ``t_change`` [s] (default: the latest sample's time), e.g.
         the gripper's contact switch at a grasp or release: passed to the estimator
         (:meth:`OnlineEstimator.declare_change`), which then restarts its fit at the change
         instead of waiting to detect it.  The controller keeps its model until the new fit passes
-        the acceptance tests.  No effect without an estimator."""
-        if self.estimator is not None:
-            self.estimator.declare_change(t_change)
+        the acceptance tests.  ``kind="grasp"`` (``"release"``): the body can only have become
+        heavier (lighter), so until the next notified change estimates whose mass is not above
+        (below) the model's mass now are not adopted.  No effect without an estimator."""
+        if kind not in (None, "grasp", "release"):
+            raise ValueError(f"kind: expected None, 'grasp' or 'release', got {kind!r}")
+        if self.estimator is None:
+            return
+        self.estimator.declare_change(t_change)
+        mass = float(self._model_pi[9])
+        self._mass_bounds = {None: (0.0, math.inf), "grasp": (mass, math.inf), "release": (0.0, mass)}[kind]
 
     def set_model(self, params: object) -> None:
         """Replace the controller's model from outside (e.g. the oracle's true parameters)."""
         self.controller.set_model(params)
-        self._model_pi = self.controller.model.pi
+        self._set_model_pi(self.controller.model_pi)
+
+    def _set_model_pi(self, pi: FloatArray) -> None:
+        """The model's π as the agent tracks it, and the squared tolerance of :meth:`_close_to_model`."""
+        self._model_pi = pi
+        self._close_tol2 = self.min_relative_change**2 * float(pi @ pi)
 
 
 class EstimatorChoice(NamedTuple):

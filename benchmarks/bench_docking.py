@@ -11,8 +11,12 @@ same episode (same robot, seed, payload) is flown by each controller:
   it, else forgetting + a fit-residual gate; the table's caption says which);
 * ``adaptive-fd``: the same with the FD-forward estimator (measured twists).
 
-All use the same plan (``freeflyer_env.docking_plan.plan_docking_trajectory``): approach, capture,
-a 4 s identification manoeuvre (±0.02 rad, ±1 cm), transfer, final approach.  Noise-free sensors
+All fly the same plan in an episode (``freeflyer_env.docking_plan.plan_docking_trajectory``):
+approach, capture, a 4 s identification manoeuvre (±0.02 rad, ±1 cm), then, while the DQVI4
+agent's estimate fails its precision gate, one designed 8 s identification stage (D-optimal within
+the plan's limits, docs/docking.md#identification-stage), transfer, final approach.  The stage
+depends on the estimator, so ``adaptive-dqvi4`` flies first and the other controllers fly its
+recorded plan (docs/docking.md#fairness); ``--identification fixed`` drops the stage.  Noise-free sensors
 and actuators (the env defaults), or with ``--noise`` the levels of :data:`NOISE` (env arguments):
 
 * pose sensor: white, 1 mm per position axis and 0.1° per attitude axis (``position_noise_std``,
@@ -44,6 +48,7 @@ per wall-clock second.  Ratio rows: per-episode ``adaptive / oracle`` post-grasp
     python benchmarks/bench_docking.py --noise         # the same with sensor and actuation noise
     python benchmarks/bench_docking.py --noise --contact-switch   # the grasp declared, not detected
     python benchmarks/bench_docking.py --no-change-detection   # ablation: forgetting + residual gate
+    python benchmarks/bench_docking.py --noise --identification fixed   # ablation: no designed stage
 """
 
 from __future__ import annotations
@@ -78,6 +83,8 @@ def random_robot(rng: np.random.Generator) -> InertialParameters:
 
 
 H = 0.05
+#: The controller whose recorded plan (with its identification stages) the others fly.
+PLAN_MAKER = "adaptive-dqvi4"
 #: ``--noise``: sensor and actuation noise of the env (see the module docstring).
 NOISE: dict[str, float] = {
     "position_noise_std": 1e-3,
@@ -98,22 +105,35 @@ def run(
     detect_changes: bool = True,
     env_options: dict[str, float] | None = None,
     contact_switch: bool = False,
+    identification: str = "designed",
 ) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
+    # fairness: the adaptive DQVI4 agent flies first and decides its identification stages; every
+    # other controller then flies its recorded plan in that episode
+    order = sorted(controllers, key=lambda c: c != PLAN_MAKER)
     for i in range(n_episodes):
         seed = first_seed + i
         robot = random_robot(np.random.default_rng([2026, seed]))
-        for c in controllers:
+        plan = None
+        for c in order:
             env = FreeFlyerDockingEnv(robot=robot, control_dt=H, **(env_options or {}))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # rejected-step warnings are counted by the estimator
                 episode = run_docking_episode(
-                    env, c, seed=seed, detect_changes=detect_changes, contact_switch=contact_switch
+                    env,
+                    c,
+                    seed=seed,
+                    detect_changes=detect_changes,
+                    contact_switch=contact_switch,
+                    plan=plan,
+                    identification=identification,
                 )
-                if contact_switch and c.startswith("adaptive"):
+                if c == PLAN_MAKER:
+                    plan = episode.plan
+                if contact_switch and c.startswith("adaptive") and "contact switch" not in episode.adaptation:
                     episode.adaptation += " + contact switch"
                 results[c].append(episode)
-    return results
+    return {c: results[c] for c in controllers}
 
 
 def _fmt(x: float, scale: float = 1.0, digits: int = 2) -> str:
@@ -201,6 +221,14 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="sensor (pose 1 mm / 0.1 deg, twist 2 mm/s / 0.2 deg/s) and actuation noise (section 7 levels)",
     )
+    parser.add_argument(
+        "--identification",
+        choices=("designed", "fixed"),
+        default="designed",
+        help="designed (default): after the first manoeuvre, a D-optimal identification stage while "
+        "the estimate does not pass the precision gate (docs/docking.md#identification-stage); "
+        "fixed: the first manoeuvre only",
+    )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
@@ -217,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         not args.no_change_detection,
         env_options,
         args.contact_switch,
+        args.identification,
     )
     elapsed = time.perf_counter() - started
     adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})

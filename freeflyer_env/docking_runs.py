@@ -20,8 +20,9 @@ from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
 from adaptive.control import SE3TrackingController
+from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
-from freeflyer_env.docking_plan import DockingPlan, plan_docking_trajectory
+from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
 from freeflyer_env.envs.docking import (
     OBS_HOLDING,
     OBS_PICKUP,
@@ -37,6 +38,7 @@ __all__ = [
     "DOCKING_CONTROLLERS",
     "DockingEpisode",
     "make_docking_agent",
+    "payload_guess",
     "plan_for_observation",
     "run_docking_episode",
 ]
@@ -103,6 +105,20 @@ class DockingEpisode:
         )
 
 
+def payload_guess(env: FreeFlyerDockingEnv) -> InertialParameters:
+    """The body the designed identification stage is planned for: the robot holding a point-mass
+    payload at the top of the task's declared ranges (``payload_mass_ratio[1]`` times the robot's
+    mass, ``payload_offset_range[1]`` from B along the body x axis, the docking face), so that the
+    design's wrench check holds for the heaviest, farthest payload the task declares."""
+    robot = env.robot
+    mass = env.payload_mass_ratio[1] * robot.mass
+    r = np.array([env.payload_offset_range[1], 0.0, 0.0])
+    J = mass * (r @ r * np.eye(3) - np.outer(r, r))
+    return InertialParameters(
+        robot.mass + mass, (robot.first_moment_B + mass * r) / (robot.mass + mass), robot.inertia_B + J
+    )
+
+
 def plan_for_observation(env: FreeFlyerDockingEnv, obs: FloatArray, **plan_kwargs: Any) -> DockingPlan:
     """The episode's reference, :func:`~freeflyer_env.docking_plan.plan_docking_trajectory` from
     the first observation (start pose, pick-up point, port pose) and the env's port normal."""
@@ -118,6 +134,7 @@ def make_docking_agent(
     *,
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
+    declared_changes_only: bool = False,
 ) -> AdaptiveTrackingAgent:
     """The agent of one benchmark controller, tracking ``plan`` (:func:`plan_for_observation`).
 
@@ -128,7 +145,10 @@ def make_docking_agent(
     ``detect_changes=False``: forgetting + the agent's fit-residual gate; ``estimator_options`` go
     to the :class:`~adaptive.estimator.OnlineEstimator`; the agent's defaults otherwise, among them
     the precision gate with partial adoption of mass and CoM).  All start from the robot's nominal
-    model; the agent's ``adaptation`` says how it handles changes.
+    model; the agent's ``adaptation`` says how it handles changes.  ``declared_changes_only``
+    (the contact switch tells the agent of every grasp): no change detection, whose false alarms
+    would only restart the fit, and partial adoption on (the declared change keeps fits from
+    spanning the grasp).
     """
     if controller not in DOCKING_CONTROLLERS:
         raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
@@ -136,13 +156,15 @@ def make_docking_agent(
     ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
     if controller in ("oracle", "nominal"):
         return AdaptiveTrackingAgent(ctrl, plan.trajectory, adaptation="none")
-    choice = make_estimator(
-        controller.split("-", 1)[1],
-        env.control_dt,
-        env.robot,
-        detect_changes=detect_changes,
-        **dict(estimator_options or {}),
-    )
+    # the agent reads the consistent estimate only when its gate would adopt one in full
+    options = {"consistency": "lazy", **dict(estimator_options or {})}
+    method = controller.split("-", 1)[1]
+    if declared_changes_only:
+        est = OnlineEstimator(method, env.control_dt, prior=env.robot, **options)
+        return AdaptiveTrackingAgent(
+            ctrl, plan.trajectory, est, partial_adoption=True, adaptation="declared changes (contact switch)"
+        )
+    choice = make_estimator(method, env.control_dt, env.robot, detect_changes=detect_changes, **options)
     return AdaptiveTrackingAgent(
         ctrl,
         plan.trajectory,
@@ -163,6 +185,9 @@ def run_docking_episode(
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
     contact_switch: bool = False,
+    plan: DockingPlan | None = None,
+    identification: str = "designed",
+    max_identification_stages: int = 1,
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -180,14 +205,53 @@ def run_docking_episode(
 
     ``contact_switch``: the adaptive agents read the observation's ``holding`` flag (the gripper's
     contact switch) and, when it changes, tell the estimator of a change at that step's time
-    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`) instead of waiting
-    for its change detection to find it.
+    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.notify_change`, a grasp or a
+    release) instead of waiting for its change detection to find it; their estimators then have
+    no change detection (``make_docking_agent(declared_changes_only=True)``).
+
+    The plan (docs/docking.md#identification-stage): by default an adaptive agent flies, after the
+    first identification manoeuvre, up to ``max_identification_stages`` designed stages
+    (:func:`~freeflyer_env.docking_plan.design_identification_stage` for the robot with
+    :func:`payload_guess`), each only if its estimate does not yet pass its precision gate
+    (:meth:`~adaptive.adaptive_control.AdaptiveTrackingAgent.identified`) when the previous
+    manoeuvre ends; ``identification="fixed"`` flies the first manoeuvre only (as fixed-model
+    controllers do).  ``plan``: fly this recorded plan instead (``DockingEpisode.plan`` of
+    another controller in the same episode: the fairness rule of the benchmark, so that
+    controllers are compared on one plan).  ``plan_kwargs`` go to
+    :func:`~freeflyer_env.docking_plan.plan_docking_trajectory`.
     """
+    if identification not in ("designed", "fixed"):
+        raise ValueError(f"identification: expected 'designed' or 'fixed', got {identification!r}")
+    if plan is not None and not isinstance(plan, DockingPlan):
+        raise ValueError(f"plan: expected a DockingPlan or None, got {type(plan).__name__}")
+    if isinstance(max_identification_stages, bool) or not (
+        isinstance(max_identification_stages, int) and max_identification_stages >= 0
+    ):
+        raise ValueError(
+            f"max_identification_stages: expected an integer >= 0, got {max_identification_stages!r}"
+        )
     obs, info = env.reset(seed=seed)
-    plan = plan_for_observation(env, obs, **plan_kwargs)
+    obs0 = obs.copy()
+    if plan is None:
+        plan = plan_for_observation(env, obs, **plan_kwargs)
+        staged = controller.startswith("adaptive") and identification == "designed"
+        staged = staged and max_identification_stages > 0
+    else:
+        staged = False
     agent = make_docking_agent(
-        env, plan, controller, detect_changes=detect_changes, estimator_options=estimator_options
+        env,
+        plan,
+        controller,
+        detect_changes=detect_changes,
+        estimator_options=estimator_options,
+        declared_changes_only=contact_switch,
     )
+    stages: list[tuple[float, float, float]] = list(plan.excitation_stages)
+    if staged:
+        stage, _design = design_identification_stage(
+            plan.pickup_pose_I, payload_guess(env), env.actuators.limits
+        )
+        decide_at = plan.t_excitation[1]
     if controller == "oracle":
         agent.set_model(InertialParameters.from_pi(info["params"]))
     inv_limits = 1.0 / env.actuators.limits
@@ -198,27 +262,38 @@ def run_docking_episode(
     poses = np.empty((n_max, 7))
     refs = np.empty((n_max, 7))
     forces = np.empty((n_max, 3))
-    model_changes: list[tuple[int, InertialParameters]] = [(0, agent.controller.model)]
-    truth_changes: list[tuple[int, InertialParameters]] = [(0, env.params)]
+    ctrl = agent.controller
+    model_changes: list[tuple[int, float, FloatArray]] = [(0, *ctrl.model_mass_com())]
+    model_version = ctrl.model_version
+    truth_changes: list[tuple[int, float, FloatArray]] = [(0, env.params.mass, env.params.com_B)]
     t_grasp = None
     started = time.perf_counter()
     cpu_started = time.process_time()
     k = 0
     while k < n_max:
+        if staged and k * dt >= decide_at - 1e-9 * dt:  # the end of an identification manoeuvre
+            if agent.identified():
+                staged = False
+            else:
+                stages.append(stage)
+                plan = plan_for_observation(env, obs0, excitation_stages=tuple(stages), **plan_kwargs)
+                agent.trajectory = plan.trajectory  # the same reference up to now
+                decide_at = plan.t_excitation[1]
+                staged = len(stages) < max_identification_stages
         wrench = agent.act(k * dt, obs[OBS_POSE], obs[OBS_TWIST])
         poses[k] = obs[OBS_POSE]
         refs[k] = agent.last_reference.pose_I
         forces[k] = wrench[3:]
-        model = agent.controller.model
-        if model is not model_changes[-1][1]:
-            model_changes.append((k, model))
+        if ctrl.model_version != model_version:
+            model_version = ctrl.model_version
+            model_changes.append((k, *ctrl.model_mass_com()))
         holding_before = obs[OBS_HOLDING]
         obs, _, terminated, _, info = env.step(wrench * inv_limits)
         k += 1
         if contact_switch and obs[OBS_HOLDING] != holding_before and controller.startswith("adaptive"):
-            agent.notify_change(float(info["time"]))
+            agent.notify_change(float(info["time"]), "grasp" if obs[OBS_HOLDING] else "release")
         if info["event"] is not None:
-            truth_changes.append((k, env.params))
+            truth_changes.append((k, env.params.mass, env.params.com_B))
             if t_grasp is None and info["event"]["kind"] == "grasp":
                 t_grasp = float(info["time"])
             if controller == "oracle":
@@ -230,11 +305,11 @@ def run_docking_episode(
     wall = time.perf_counter() - started
     cpu = time.process_time() - cpu_started
 
-    def timeline(changes: list[tuple[int, InertialParameters]]) -> tuple[FloatArray, FloatArray]:
+    def timeline(changes: list[tuple[int, float, FloatArray]]) -> tuple[FloatArray, FloatArray]:
         mass, com = np.empty(k), np.empty((k, 3))
-        for (k0, params), (k1, _) in zip(changes, [*changes[1:], (k, None)], strict=True):
-            mass[k0:k1] = params.mass
-            com[k0:k1] = params.com_B
+        for (k0, m, c), (k1, *_) in zip(changes, [*changes[1:], (k,)], strict=True):
+            mass[k0:k1] = m
+            com[k0:k1] = c
         return mass, com
 
     model_mass, model_com = timeline(model_changes)
