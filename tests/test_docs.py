@@ -222,3 +222,40 @@ def test_code_names_in_pages_exist(page: Path) -> None:
 )
 def test_github_anchor_rule(heading: str, anchor: str) -> None:
     assert github_anchor(heading) == anchor
+
+
+def _module_map_tokens() -> dict[str, set[str]]:
+    """The module names in docs/architecture.md's module map, per package block of its code block."""
+    text = (DOCS / "architecture.md").read_text(encoding="utf-8")
+    section = text.split("## Module map", 1)[1].split("\n## ", 1)[0]
+    block = section.split("```", 2)[1]
+    tokens: dict[str, set[str]] = {}
+    package = None
+    for line in block.splitlines():
+        if line and not line.startswith(" "):
+            package = line.split("/", 1)[0]
+            tokens[package] = set()
+        elif package is not None:
+            names = line.strip().split("  ", 1)[0]  # the names column, before the description
+            tokens[package].update(re.findall(r"[\w/]+\.py|\w+/", names))
+    return tokens
+
+
+def test_module_map_names_every_module() -> None:
+    """Every module of adaptive, freeflyer_env and agents (private `_x.py` helpers of a subpackage
+    aside) is named in docs/architecture.md#module-map: the map is the index of who owns what."""
+    tokens = _module_map_tokens()
+    missing = []
+    for package in ("adaptive", "freeflyer_env", "agents"):
+        names = tokens.get(package, set())
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT / package).as_posix()
+            if path.name == "__init__.py" or (path.name.startswith("_") and path.name != "__main__.py"):
+                continue
+            parts = rel.split("/")
+            named = path.name in names or rel in names
+            if len(parts) > 1:
+                named = named or f"{parts[0]}/" in names
+            if not named:
+                missing.append(f"{package}/{rel}")
+    assert not missing, f"not in docs/architecture.md#module-map: {missing}"
