@@ -31,6 +31,8 @@ from scipy.stats import chi2
 
 from adaptive.results import restamp, with_fields
 
+_dist = math.dist
+
 __all__ = [
     "HOLD_OFFSETS",
     "OUTLIER_MODES",
@@ -66,6 +68,10 @@ SCALE_MEMORY = 16
 WARMUP = 9
 _ALPHA = 1.0 / SCALE_MEMORY
 _SPIKE2 = SPIKE_FACTOR * SPIKE_FACTOR
+#: The inline wrench test's level: a relative margin of 1e-12 below ``_SPIKE2`` covers the rounding
+#: of ``math.dist`` squared (a few ulps), so a sample it passes passes the general (exactly
+#: rounded) test too; a sample within the margin takes the general path.
+_SPIKE2_FAST = _SPIKE2 * (1.0 - 1e-12)
 #: A glitch: the next sample's deviation from the curve before the suspect is at most this
 #: fraction of the suspect's own (a velocity jump gives at least 2, docs/outliers.md#pose-glitches).
 RETURN_RATIO = 0.5
@@ -218,50 +224,67 @@ class OutlierScreen:
         self.wrenches: deque[list[float] | None] = deque(maxlen=_RING)
         self.n_uniform = 0  # consecutive uniform steps up to the newest sample
         self._ready = False
+        self._fast = False  # the inline test applies: _ready and not skip_next
         self.pose_suspect = False
         self.wrench_suspect = False
         self.pending_e2: tuple[float, float] = (0.0, 0.0)
-        self.skip_next = False  # the previous suspect was a real motion change
+        self._skip_next = False  # the previous suspect was a real motion change
+
+    @property
+    def skip_next(self) -> bool:
+        """The next sample is not suspected (the previous suspect was a real motion change, or a
+        declared change explains a jump)."""
+        return self._skip_next
+
+    @skip_next.setter
+    def skip_next(self, value: bool) -> None:
+        self._skip_next = value
+        self._fast = self._ready and not value
 
     # ------------------------------------------------------------------ suspicion
     def observe(self, t: float, p: list[float], wrench: list[float] | None) -> bool:
         """Add sample ``(t, p, wrench)``; True if it is suspicious (hold it, :meth:`decide` next)."""
         times = self.times
-        # the common case, inline: a uniform step of a synchronous stream, the scales started
-        ready = self._ready and not self.skip_next and wrench is not None
-        if ready and abs(t - times[-1] - self.h) <= self.tol:
+        # The common case, inline (a uniform step of a synchronous stream, the scales started, the
+        # previous sample not a released motion change): a sufficient test for "not suspicious"
+        # under the general path's rule (docs/outliers.md#cost); anything else goes to _observe.
+        if self._fast and wrench is not None and abs(t - times[-1] - self.h) <= self.tol:
             poses = self.poses
-            _, _, _, _, a4, a5, a6 = a = poses[-3]
-            _, _, _, _, b4, b5, b6 = b = poses[-2]
-            _, _, _, c3, c4, c5, c6 = c = poses[-1]
+            c0, c1, c2, c3, c4, c5, c6 = poses[-1]
             p0, p1, p2, p3, p4, p5, p6 = p
             if p3 * c3 + p4 * c4 + p5 * c5 + p6 * c6 >= 0.0:
-                # the quaternion's vector part only: its scalar part moves at second order
-                e0 = p0 - a[0] + 3.0 * (b[0] - c[0])
-                e1 = p1 - a[1] + 3.0 * (b[1] - c[1])
-                e2 = p2 - a[2] + 3.0 * (b[2] - c[2])
-                e4 = p4 - a4 + 3.0 * (b4 - c4)
-                e5 = p5 - a5 + 3.0 * (b5 - c5)
-                e6 = p6 - a6 + 3.0 * (b6 - c6)
+                a0, a1, a2, _, a4, a5, a6 = poses[-3]
+                b0, b1, b2, _, b4, b5, b6 = poses[-2]
+                # the third difference; of the quaternion its vector part only (its scalar part
+                # moves at second order)
+                e0 = p0 - a0 + 3.0 * (b0 - c0)
+                e1 = p1 - a1 + 3.0 * (b1 - c1)
+                e2 = p2 - a2 + 3.0 * (b2 - c2)
                 e_pos = e0 * e0 + e1 * e1 + e2 * e2
-                e_att = e4 * e4 + e5 * e5 + e6 * e6
-                pos, att, wr = self.pos, self.att, self.wr
-                w0, w1, w2, w3, w4, w5 = wrench
-                v0, v1, v2, v3, v4, v5 = self.wrenches[-1]  # type: ignore[misc]
-                d0, d1, d2, d3, d4, d5 = w0 - v0, w1 - v1, w2 - v2, w3 - v3, w4 - v4, w5 - v5
-                s2p, s2a, s2w = pos.s2, att.s2, wr.s2
-                if (
-                    e_pos <= _Q_POS * s2p
-                    and e_att <= _Q_ATT * s2a
-                    and d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5 <= _SPIKE2 * s2w
-                ):
-                    pos.s2 = s2p + _ALPHA * (e_pos - s2p)
-                    att.s2 = s2a + _ALPHA * (e_att - s2a)
-                    wr.s2 = s2w + _ALPHA * (w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4 + w5 * w5 - s2w)
-                    times.append(t)  # (n_uniform stays >= 2: enough for the general path's test)
-                    poses.append(p)
-                    self.wrenches.append(wrench)
-                    return False
+                pos = self.pos
+                s2p = pos.s2
+                if e_pos <= _Q_POS * s2p:
+                    e4 = p4 - a4 + 3.0 * (b4 - c4)
+                    e5 = p5 - a5 + 3.0 * (b5 - c5)
+                    e6 = p6 - a6 + 3.0 * (b6 - c6)
+                    e_att = e4 * e4 + e5 * e5 + e6 * e6
+                    att = self.att
+                    s2a = att.s2
+                    if e_att <= _Q_ATT * s2a:
+                        wrenches = self.wrenches
+                        wr = self.wr
+                        s2w = wr.s2
+                        d = _dist(wrench, wrenches[-1])
+                        if d * d <= _SPIKE2_FAST * s2w:
+                            pos.s2 = s2p + _ALPHA * (e_pos - s2p)
+                            att.s2 = s2a + _ALPHA * (e_att - s2a)
+                            w0, w1, w2, w3, w4, w5 = wrench
+                            ww = w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4 + w5 * w5
+                            wr.s2 = s2w + _ALPHA * (ww - s2w)
+                            times.append(t)  # (n_uniform stays >= 2: enough for the general path's test)
+                            poses.append(p)
+                            wrenches.append(wrench)
+                            return False
         return self._observe(t, p, wrench)
 
     def _observe(self, t: float, p: list[float], wrench: list[float] | None) -> bool:
@@ -281,6 +304,7 @@ class OutlierScreen:
         self.wrenches.append(wrench)
         self._ready = self.n_uniform >= 2 and self.wr.warm is None and self.pos.warm is None
         suspect = self.pose_suspect = len(poses) >= 4 and self._pose_suspect()
+        self._fast = self._ready and not self._skip_next
         if wrench is not None and len(poses) >= 2:
             self.wrench_suspect = self._wrench_suspect(wrench)
             return suspect or self.wrench_suspect
