@@ -14,10 +14,11 @@ the paper's noise; the paper's noise plus 0.1 mm / 0.01 deg pose noise, smoothed
   ``relative_std``; meaningful on the noisy logs only);
 * false changes with ``detect_changes=True`` (summed over seeds, screen off / on).
 
-Then the median per-update latency on the clean log, screen off and on, interleaved repeats in
-one run (the ratio is the figure; the machine is noisy).
+Then the median per-update thread CPU time on the clean log, screen off and on, interleaved repeats
+in one run, the order alternating (the median of the per-round ratios is the figure; the machine is
+noisy).
 
-Run: ``python benchmarks/bench_outliers.py [--seeds 5] [--duration 30] [--repeats 7]``.
+Run: ``python benchmarks/bench_outliers.py [--seeds 5] [--duration 30] [--repeats 7] [--latency-only]``.
 """
 
 from __future__ import annotations
@@ -79,20 +80,25 @@ def simulate(seed: int, duration: float, noise: str) -> dict:
     return vars(run_paper_experiment(seed, duration, h=H, **kw))
 
 
-def latency(run: dict, repeats: int) -> tuple[float, float]:
-    """Median per-update time [us] with the screen off and on (interleaved repeats)."""
+def latency(run: dict, repeats: int) -> tuple[float, float, float]:
+    """Median per-update thread CPU time [us] with the screen off and on, and the median over the
+    rounds of the on/off ratio of the two runs of that round (interleaved repeats, the order
+    alternating; the updates after the first 50)."""
     t, P, W = run["t"], run["poses"], run["wrenches"]
     out: dict[str, list[float]] = {"off": [], "hold_out": []}
-    for _ in range(repeats):
-        for mode in ("off", "hold_out"):
+    ratios = []
+    clock = time.thread_time_ns
+    for r in range(repeats):
+        for mode in ("off", "hold_out") if r % 2 == 0 else ("hold_out", "off"):
             est = OnlineEstimator("dqvi4", H, outliers=mode, smooth="none")
             times = []
             for k in range(len(W)):
-                t0 = time.perf_counter_ns()
+                t0 = clock()
                 est.update(t[k], P[k], W[k])
-                times.append(time.perf_counter_ns() - t0)
+                times.append(clock() - t0)
             out[mode].append(float(np.median(times[50:])) / 1e3)
-    return float(np.median(out["off"])), float(np.median(out["hold_out"]))
+        ratios.append(out["hold_out"][-1] / out["off"][-1])
+    return float(np.median(out["off"])), float(np.median(out["hold_out"])), float(np.median(ratios))
 
 
 def _groups(values: list[np.ndarray]) -> str:
@@ -105,7 +111,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--latency-only", action="store_true", help="only the per-update cost")
     args = parser.parse_args()
+    if args.latency_only:
+        off, on, ratio = latency(simulate(0, args.duration, "paper noise"), args.repeats)
+        print(f"per-update thread CPU: off {off:.2f} us, on {on:.2f} us, median ratio {ratio:.3f}")
+        return
     print(f"{args.seeds} seeds, {args.duration:g} s logs, h = {H} s, DQVI4, outlier at t = duration/2")
     print(
         "| noise | outlier | max group-error change, screen off | screen on "
@@ -140,11 +151,11 @@ def main() -> None:
                 f"{_groups(s_off)} | {_groups(s_on)} | {false['off']} / {false['hold_out']} | "
                 f"{found}/{len(runs)} |"
             )
-    off, on = latency(simulate(0, args.duration, "paper noise"), args.repeats)
+    off, on, ratio = latency(simulate(0, args.duration, "paper noise"), args.repeats)
     print()
     print(
-        f"per-update latency (clean log, smooth='none'): off {off:.2f} us, on {on:.2f} us, "
-        f"ratio {on / off:.3f}"
+        f"per-update thread CPU (clean log, smooth='none'): off {off:.2f} us, on {on:.2f} us, "
+        f"median ratio of the rounds {ratio:.3f}"
     )
 
 

@@ -10,6 +10,7 @@ through an estimator with the same options.
 from __future__ import annotations
 
 import json
+import math
 import warnings
 
 import numpy as np
@@ -331,3 +332,46 @@ def test_tiny_step_and_missing_time_are_value_errors():
             est.add_command(bad, wrench)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"^outliers: expected one of hold_out, off"):
         OnlineEstimator("dqvi4", H, outliers="drop")
+
+
+@pytest.mark.parametrize("kind", [None, *KINDS])
+@pytest.mark.parametrize("noise", ["noise-free", "paper"])
+def test_the_inline_test_is_only_a_shortcut_of_the_general_rule(clean, kind, noise, monkeypatch):
+    """docs/outliers.md#cost: with every sample through the general path (``_observe``), the same
+    outliers are found and every result is bit-identical (the inline test passes only samples the
+    general rule passes too)."""
+    run = clean if noise == "noise-free" else experiment(seed=1)
+    k = round(10.0 / H)
+    P, W = run["poses"], run["wrenches"]
+    if kind is not None:
+        P, W = with_outlier(P, W, kind, k)
+    est_fast, out_fast = feed(run["t"], P, W, detect_changes=True)
+    monkeypatch.setattr(OutlierScreen, "observe", OutlierScreen._observe)
+    est_gen, out_gen = feed(run["t"], P, W, detect_changes=True)
+    assert est_fast.outliers == est_gen.outliers
+    assert [round(t / H) for t, _ in est_fast.outliers] == ([] if kind is None else [k])
+    for a, b in zip(out_fast, out_gen, strict=True):
+        assert np.array_equal(a.pi, b.pi) and a.status == b.status
+    assert est_fast.changes == est_gen.changes
+
+
+def test_a_wrench_step_at_the_spike_level_takes_the_general_path():
+    """The inline wrench test stops a relative 1e-12 below SPIKE_FACTOR² · s²: a step just below the
+    level is decided by the general (exactly rounded) test, not passed inline."""
+    scr = OutlierScreen(H)
+    rng = np.random.default_rng(0)
+    calls = []
+    general = scr._observe
+    scr._observe = lambda t, p, w: calls.append(t) or general(t, p, w)  # type: ignore[method-assign]
+    pose = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    for k in range(20):
+        w = (1.0 + 0.1 * rng.standard_normal(6)).tolist()
+        assert not scr.observe(k * H, pose, w)
+    n_before = len(calls)
+    prev = scr.wrenches[-1]
+    d = math.sqrt(100.0 * scr.wr.s2) * (1.0 - 1e-14)  # just below the level: not a spike candidate
+    w = [prev[0] + d, *prev[1:]]
+    assert not scr.observe(20 * H, pose, w)
+    assert len(calls) == n_before + 1  # within the margin: the general path decided
+    assert not scr.observe(21 * H, pose, list(prev))
+    assert len(calls) == n_before + 1  # an ordinary step: inline
