@@ -18,12 +18,14 @@ Then the median per-update thread CPU time on the clean log, screen off and on, 
 in one run, the order alternating (the median of the per-round ratios is the figure; the machine is
 noisy).
 
-Run: ``python benchmarks/bench_outliers.py [--seeds 5] [--duration 30] [--repeats 7] [--latency-only]``.
+Run: ``python benchmarks/bench_outliers.py [--seeds 5] [--duration 30] [--repeats 7] [--latency-only]``;
+``--compare PATH`` times the screen of the checkout PATH (old) against this one, interleaved.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
 import warnings
 
@@ -101,6 +103,38 @@ def latency(run: dict, repeats: int) -> tuple[float, float, float]:
     return float(np.median(out["off"])), float(np.median(out["hold_out"])), float(np.median(ratios))
 
 
+def compare(run: dict, repeats: int, checkout: str) -> dict[str, tuple[float, float]]:
+    """Per-update thread CPU [us] with the screen off, with the ``OutlierScreen`` of
+    ``checkout/adaptive/outliers.py`` ("old") and with this one ("new"), interleaved (the order
+    reversed every other round): per case the median over the rounds, and the median over the
+    rounds of the ratio to "off" of that round."""
+    from adaptive.stencil_tables import TIME_STEP_RTOL
+
+    spec = importlib.util.spec_from_file_location("_old_outliers", f"{checkout}/adaptive/outliers.py")
+    assert spec is not None and spec.loader is not None
+    old = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(old)
+    t, P, W = run["t"], run["poses"], run["wrenches"]
+    cases = ("off", "old", "new")
+    med: dict[str, list[float]] = {c: [] for c in cases}
+    ratio: dict[str, list[float]] = {c: [] for c in cases}
+    clock = time.thread_time_ns
+    for r in range(repeats):
+        for case in cases if r % 2 == 0 else cases[::-1]:
+            est = OnlineEstimator("dqvi4", H, outliers="off" if case == "off" else "hold_out", smooth="none")
+            if case == "old":
+                est._screen = old.OutlierScreen(H, TIME_STEP_RTOL)
+            times = []
+            for k in range(len(W)):
+                t0 = clock()
+                est.update(t[k], P[k], W[k])
+                times.append(clock() - t0)
+            med[case].append(float(np.median(times[50:])) / 1e3)
+        for case in cases:
+            ratio[case].append(med[case][-1] / med["off"][-1])
+    return {c: (float(np.median(med[c])), float(np.median(ratio[c]))) for c in cases}
+
+
 def _groups(values: list[np.ndarray]) -> str:
     """Median over seeds per group (inertia / CoM / mass)."""
     return " / ".join(f"{v:.2g}" for v in np.median(np.array(values), axis=0))
@@ -112,7 +146,13 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--latency-only", action="store_true", help="only the per-update cost")
+    parser.add_argument("--compare", metavar="PATH", help="time the screen of another checkout too")
     args = parser.parse_args()
+    if args.compare:
+        timings = compare(simulate(0, args.duration, "paper noise"), args.repeats, args.compare)
+        for case, (us, ratio) in timings.items():
+            print(f"{case}: {us:.2f} us per update, ratio to off {ratio:.3f}")
+        return
     if args.latency_only:
         off, on, ratio = latency(simulate(0, args.duration, "paper noise"), args.repeats)
         print(f"per-update thread CPU: off {off:.2f} us, on {on:.2f} us, median ratio {ratio:.3f}")
