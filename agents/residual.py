@@ -32,7 +32,6 @@ import argparse
 import json
 import math
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -317,80 +316,40 @@ def train_residual(
     log_std_init: float | None = None,
     argv: list[str] | None = None,
 ):
-    """PPO on :class:`ResidualExcitationWrapper`; writes what :func:`agents.train.train` writes
-    (``policy.zip``, ``config.json`` with a ``"residual"`` entry, ``progress.csv``, the curve).
+    """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
+    writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
+    ``progress.csv``, the curve).
 
     The PPO defaults are :data:`agents.train.DEFAULT_PPO` / ``DEFAULT_NET_ARCH`` /
     ``DEFAULT_LOG_STD_INIT``.  Returns the model."""
-    import stable_baselines3
-    import torch
-    from stable_baselines3 import PPO
-
     from agents import train as base
 
-    if timesteps < 1:
-        raise ValueError(f"timesteps: expected a positive integer, got {timesteps!r}")
-    if n_envs < 1:
-        raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
     scale = check_residual_scale(residual_scale)
     hold = check_hold_frequency(hold_natural_frequency)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(torch_threads)
-    env_kwargs = dict(base.DEFAULT_ENV_KWARGS if env_kwargs is None else env_kwargs)
-    ppo = {**base.DEFAULT_PPO, **(ppo_kwargs or {})}
-    arch = list(base.DEFAULT_NET_ARCH if net_arch is None else net_arch)
-    log_std = base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init)
-    venv = make_residual_vec_env(n_envs, seed, env_kwargs, scale, vec, hold)
-    config: dict[str, Any] = {
-        "algorithm": "PPO",
-        "env_id": "FreeFlyerExcitation-v0",
-        "env_kwargs": env_kwargs,
-        "residual": {
-            "design": "information-optimal multisine (agents/policies/information_optimal.json)",
-            "residual_scale": scale,
-            "hold_natural_frequency": hold,
-            "observe_design": True,
-            "extra_observation": list(RESIDUAL_EXTRA_LABELS),
-        },
-        "timesteps": int(timesteps),
-        "seed": int(seed),
-        "n_envs": int(n_envs),
-        "vec": vec,
-        "ppo": ppo,
-        "policy": "MlpPolicy",
-        "net_arch": arch,
-        "activation": "tanh",
-        "log_std_init": log_std,
-        "torch_threads": torch_threads,
-        "versions": {
-            "stable_baselines3": stable_baselines3.__version__,
-            "torch": torch.__version__,
-            "numpy": np.__version__,
-        },
-        "command": " ".join(["python -m agents.residual", *(argv if argv is not None else [])]),
+    residual = {
+        "design": "information-optimal multisine (agents/policies/information_optimal.json)",
+        "residual_scale": scale,
+        "hold_natural_frequency": hold,
+        "observe_design": True,
+        "extra_observation": list(RESIDUAL_EXTRA_LABELS),
     }
-    model = PPO(
-        "MlpPolicy",
-        venv,
+    return base.train(
+        out_dir,
+        timesteps=timesteps,
         seed=seed,
-        verbose=0,
-        policy_kwargs={"net_arch": arch, "activation_fn": torch.nn.Tanh, "log_std_init": log_std},
-        device="cpu",
-        **ppo,
+        n_envs=n_envs,
+        vec=vec,
+        env_kwargs=env_kwargs,
+        ppo_kwargs=ppo_kwargs,
+        net_arch=net_arch,
+        progress_every=progress_every,
+        torch_threads=torch_threads,
+        log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
+        argv=argv,
+        make_venv=lambda n, s, kwargs, v: make_residual_vec_env(n, s, kwargs, scale, v, hold),
+        extra_config={"residual": residual},
+        command="python -m agents.residual",
     )
-    callback = base._progress_callback(int(timesteps), out, progress_every)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=int(timesteps), callback=callback)
-    wall = time.perf_counter() - t0
-    venv.close()
-    model.save(out / "policy.zip")
-    config["wall_time_s"] = round(wall, 1)
-    config["steps_per_s"] = round(model.num_timesteps / wall, 1)
-    (out / "config.json").write_text(json.dumps(config, indent=2))
-    if (out / "progress.csv").exists():
-        base.plot_learning_curve(out / "progress.csv", out / "learning_curve.png")
-    return model
 
 
 def main(argv: list[str] | None = None) -> int:

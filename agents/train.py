@@ -39,6 +39,7 @@ import platform
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -211,11 +212,17 @@ def train(
     torch_threads: int = 1,
     log_std_init: float = DEFAULT_LOG_STD_INIT,
     argv: list[str] | None = None,
+    make_venv: Callable[[int, int, dict[str, Any], str], Any] | None = None,
+    extra_config: dict[str, Any] | None = None,
+    command: str = "python -m agents.train",
 ):
     """Train PPO; save ``policy.zip``, ``config.json``, ``progress.csv`` (and the curve) in ``out_dir``.
 
     Returns the trained model.  Training robots come from the envs' seeds ``seed … seed+n_envs−1``
     (evaluation uses seeds from :data:`agents.evaluate.HELD_OUT_SEED_BASE`, disjoint).
+    ``make_venv(n_envs, seed, env_kwargs, vec)`` replaces :func:`make_vec_env` (e.g. wrapped envs,
+    :func:`agents.residual.train_residual`); ``extra_config`` is merged into ``config.json`` and
+    ``command`` names the entry point there.
     """
     import stable_baselines3
     import torch
@@ -253,9 +260,10 @@ def train(
             "torch": torch.__version__,
             "numpy": np.__version__,
         },
-        "command": " ".join(["python -m agents.train", *(argv if argv is not None else [])]),
+        "command": " ".join([command, *(argv if argv is not None else [])]),
+        **(extra_config or {}),
     }
-    venv = make_vec_env(n_envs, seed, env_kwargs, vec)
+    venv = (make_vec_env if make_venv is None else make_venv)(n_envs, seed, env_kwargs, vec)
     model = PPO(
         "MlpPolicy",
         venv,
