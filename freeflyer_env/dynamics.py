@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,11 +45,13 @@ FloatArray = NDArray[np.float64]
 _NORM2_TOL = 2.0 * QUAT_NORM_TOL  # |q|² within 1 ± 2 tol ⇔ |q| within 1 ± tol (to first order)
 
 __all__ = [
+    "DOP853_TABLEAU",
     "INTEGRATOR_ORDER",
     "MAX_SUBSTEPS",
     "MAX_SUBSTEP_ANGLE",
     "STATE_DIM",
     "BatchRigidBodyModel",
+    "ButcherTableau",
     "RigidBodyModel",
     "initial_state",
     "integrate_interval",
@@ -250,6 +253,21 @@ _DOP853_B = (
     (10, 0.20136540080403034),
     (11, 0.04471061572777259),
 )
+
+
+class ButcherTableau(NamedTuple):
+    """An explicit Runge-Kutta tableau in sparse form: nodes ``c`` (s,), the rows of the strictly
+    lower-triangular ``a`` as ``((j, a_ij), ...)`` of the non-zero entries, and the non-zero
+    weights ``b`` as ``((j, b_j), ...)``."""
+
+    c: tuple[float, ...]
+    a: tuple[tuple[tuple[int, float], ...], ...]
+    b: tuple[tuple[int, float], ...]
+
+
+#: The simulator's DOP853 tableau (the public name of ``_DOP853_C/_A/_B``; the stacked integrator
+#: of the native vector env builds its dense tables from it).
+DOP853_TABLEAU = ButcherTableau(_DOP853_C, _DOP853_A, _DOP853_B)
 #: Order of the scheme (the convergence test checks it).
 INTEGRATOR_ORDER = 8
 
@@ -406,6 +424,13 @@ class RigidBodyModel:
         """The model of ``params`` (an InertialParameters, or anything ``InertialParameters.coerce``
         accepts)."""
         return cls(params)
+
+    @property
+    def constants(self) -> tuple[float, ...]:
+        """The 30 precomputed constants, in this order: mass (1), CoM offset r_B (3), ``J_B`` as
+        ``[xx, yy, zz, xy, xz, yz]`` (6), ``Q_BP`` row-major (9), ``q_BP`` (4), ``1/J1, 1/J2,
+        1/J3`` (3), the gyroscopic ratios ``(J2 − J3)/J1, (J3 − J1)/J2, (J1 − J2)/J3`` (3), κ (1)."""
+        return self._consts
 
     def __repr__(self) -> str:
         return f"RigidBodyModel({self.params!r})"

@@ -24,30 +24,24 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from freeflyer_env.dynamics import (
-    _DOP853_A,
-    _DOP853_B,
-    _DOP853_C,
-    MAX_SUBSTEP_ANGLE,
-    MAX_SUBSTEPS,
-    RigidBodyModel,
-)
+from freeflyer_env.dynamics import DOP853_TABLEAU, MAX_SUBSTEP_ANGLE, MAX_SUBSTEPS, RigidBodyModel
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["StackedModels", "integrate_intervals"]
 
-_N_STAGES = len(_DOP853_A)
+_N_STAGES = len(DOP853_TABLEAU.a)
 #: a_ij as a dense (12, 12) lower-triangular table, and the weights b (12,) and b̄ = b (1 − c).
 _A = np.zeros((_N_STAGES, _N_STAGES))
-for _i, _row in enumerate(_DOP853_A):
+for _i, _row in enumerate(DOP853_TABLEAU.a):
     for _j, _a in _row:
         _A[_i, _j] = _a
 _B = np.zeros(_N_STAGES)
-for _j, _b in _DOP853_B:
+for _j, _b in DOP853_TABLEAU.b:
     _B[_j] = _b
-_BBAR = np.array([_B[j] * (1.0 - _DOP853_C[j]) if _DOP853_C[j] != 1.0 else 0.0 for j in range(_N_STAGES)])
-_G_STAGES = [j for j, _ in _DOP853_B]  # the stages whose g enters the result
+_C = DOP853_TABLEAU.c
+_BBAR = np.array([_B[j] * (1.0 - _C[j]) if _C[j] != 1.0 else 0.0 for j in range(_N_STAGES)])
+_G_STAGES = [j for j, _ in DOP853_TABLEAU.b]  # the stages whose g enters the result
 _B_G, _BBAR_G = _B[_G_STAGES], _BBAR[_G_STAGES]
 
 
@@ -92,7 +86,7 @@ def _thrust_tensor() -> FloatArray:
 
 _T_ATT = _attitude_tensor()
 _T_G = _thrust_tensor()
-#: Columns of RigidBodyModel constants (see RigidBodyModel._consts), and those of J_B (3×3).
+#: Columns of RigidBodyModel constants (see RigidBodyModel.constants), and those of J_B (3×3).
 _N_CONSTS = 30
 _JB_COLUMNS = [4, 7, 8, 7, 5, 9, 8, 9, 6]
 
@@ -118,7 +112,7 @@ class StackedModels:
 
 def _consts_of(model: RigidBodyModel) -> tuple[float, ...]:
     try:
-        consts = model._consts
+        consts = model.constants
     except AttributeError:
         raise ValueError(f"models: expected RigidBodyModel instances, got {type(model).__name__}") from None
     if len(consts) != _N_CONSTS:  # pragma: no cover - guards a change of the model's layout

@@ -272,3 +272,18 @@ def test_batched_pure_functions_match_the_scalar_ones():
     got = batch_normalised_errors(est, pis)
     want = np.array([normalised_errors(e, t) for e, t in zip(est, pis, strict=True)])
     assert np.allclose(got, want, rtol=1e-12, atol=0.0)
+
+
+def test_dynamics_public_names_for_the_stacked_integrator():
+    """The stacked integrator reads the simulator's tableau and model constants through public
+    names, which are the private ones the scalar kernel uses (kept working)."""
+    from freeflyer_env import dynamics
+    from freeflyer_env.dynamics import DOP853_TABLEAU
+
+    assert DOP853_TABLEAU.c is dynamics._DOP853_C
+    assert DOP853_TABLEAU.a is dynamics._DOP853_A
+    assert DOP853_TABLEAU.b is dynamics._DOP853_B
+    assert len(DOP853_TABLEAU.a) == len(DOP853_TABLEAU.c) == 12
+    model = RigidBodyModel(PRESETS["paper"])
+    assert model.constants is model._consts and len(model.constants) == 30
+    assert model.constants[0] == model.params.mass
