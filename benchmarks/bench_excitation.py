@@ -12,7 +12,9 @@ within one):
   and, with ``--old-root``, of another checkout measured in a subprocess with that checkout first
   on PYTHONPATH, replaying the same recorded actions; old and new are interleaved (``--repeats``
   rounds, medians);
-* the native vector env's env-steps/s at 1, 4, 16 and 64 robots (noisy multisine actions);
+* the native vector env's env-steps/s at 1, 4, 16 and 64 robots (noisy multisine actions), with
+  ``--old-root`` old and new interleaved (subprocess for the old checkout, ``--repeats`` rounds,
+  medians);
 * PPO's training steps/s on the SB3 adapter of the native vector env (the config is printed).
 """
 
@@ -108,6 +110,19 @@ def vector_env_steps_per_s(n_envs: int, n_steps: int) -> float:
     return n_envs * n_steps / (time.perf_counter() - t0)
 
 
+def old_vector_env_steps_per_s(root: str, n_envs: int, n_steps: int) -> float:
+    """:func:`vector_env_steps_per_s` in a subprocess that imports the package from ``root``."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    here = str(Path(__file__).resolve().parent)
+    code = (
+        f"import sys, json; sys.path.insert(0, {here!r}); "
+        "from bench_excitation import vector_env_steps_per_s; "
+        f"print(json.dumps(vector_env_steps_per_s({n_envs}, {n_steps})))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
 #: PPO configuration of the throughput measurement (the training defaults' network and learning
 #: rate; larger rollouts and mini-batches than the single-env defaults, for the vector env).
 PPO_BENCH = {"n_envs": 64, "n_steps": 64, "batch_size": 1024, "n_epochs": 5, "net_arch": [64, 64]}
@@ -175,10 +190,20 @@ def main() -> None:
                     [round(x) for x in old],
                 )
                 print(f"  speed-up    {old_us / new_us:7.2f}x  ({args.old_root})")
-    print("Native vector env (gymnasium.make_vec), env-steps/s")
+    print("Native vector env (gymnasium.make_vec), env-steps/s (median of interleaved repeats)")
     for n in (1, 4, 16, 64):
-        rate = vector_env_steps_per_s(n, args.vector_steps)
-        print(f"  {n:3d} robots  {rate:9.0f} env-steps/s  ({1e6 * n / rate:6.0f} us per vector step)")
+        new_r, old_r = [], []
+        for _ in range(args.repeats):
+            if args.old_root:
+                old_r.append(old_vector_env_steps_per_s(args.old_root, n, args.vector_steps))
+            new_r.append(vector_env_steps_per_s(n, args.vector_steps))
+        rate = statistics.median(new_r)
+        us = 1e6 * n / rate
+        line = f"  {n:3d} robots  this tree {rate:9.0f} env-steps/s ({us:6.0f} us per vector step)"
+        if old_r:
+            old_rate = statistics.median(old_r)
+            line += f"  old root {old_rate:9.0f} env-steps/s  speed-up {rate / old_rate:5.2f}x"
+        print(line)
     if not args.skip_ppo:
         rate = ppo_steps_per_s(args.ppo_steps, PPO_BENCH)
         print(f"PPO on the native vector env (SB3 adapter), {PPO_BENCH}, 1 torch thread")
