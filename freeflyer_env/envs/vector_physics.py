@@ -186,16 +186,21 @@ def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
 
 
 #: The attitude stages need products ``y_a ω_b`` only (``y = [ω (3), q (4)]``, b = x, y, z): all 21
-#: of them are one broadcast product ``y[:, :, None] * y[:, None, :3]``; their (7, 21) coefficients
-#: (from the 49 of :func:`_attitude_tensor`).
+#: of them are one broadcast product ``y[:, None] * y[None, :3]`` (components by rows); their (7, 21)
+#: coefficients (from the 49 of :func:`_attitude_tensor`).
 _T_STAGE = np.ascontiguousarray(_T_ATT.reshape(7, 7, 7)[:, :3, :].reshape(21, 7).T)
 _T_G_T = np.ascontiguousarray(_T_G.T)  # (3, 48)
-#: ``[y, k_0, …, k_11]`` weights of the stage values (row i: ``y + h Σ_j a_ij k_j``, the k's
-#: holding the step h) and of the result (row 12: ``y + Σ_j b_j k_j``).
-_STAGE_WEIGHTS = np.zeros((_N_STAGES + 1, _N_STAGES + 1))
+#: Weights of ``[y, κ, k̃_0, …, k̃_11]`` in the stage values (row i: ``y + Σ_j a_ij k_j`` with
+#: ``k_j = k̃_j + κ``, κ the stages' constant part ``[h a, 0]``, so κ's weight is ``Σ_j a_ij``) and in
+#: the result (row 12: ``y + Σ_j b_j k_j``).
+_STAGE_WEIGHTS = np.zeros((_N_STAGES + 1, _N_STAGES + 2))
 _STAGE_WEIGHTS[:, 0] = 1.0
-_STAGE_WEIGHTS[:_N_STAGES, 1:] = _A
-_STAGE_WEIGHTS[_N_STAGES, 1:] = _B
+_STAGE_WEIGHTS[:_N_STAGES, 1] = _A.sum(axis=1)
+_STAGE_WEIGHTS[_N_STAGES, 1] = _B.sum()
+_STAGE_WEIGHTS[:_N_STAGES, 2:] = _A
+_STAGE_WEIGHTS[_N_STAGES, 2:] = _B
+_STAGE_ROWS = [np.ascontiguousarray(_STAGE_WEIGHTS[i, : i + 2]) for i in range(_N_STAGES)]
+_RESULT_ROW = np.ascontiguousarray(_STAGE_WEIGHTS[_N_STAGES])
 #: weights b and b̄ of every stage's ``q qᵀ`` (zero for the stages whose g is not used), and their
 #: sums (the weights of f in ``Σ b_j g_j``, since g is ``f + G(q qᵀ ⊗ f)``, linear in ``q qᵀ``)
 _QQ_WEIGHTS = np.stack([_B, _BBAR])
@@ -205,65 +210,68 @@ _F_WEIGHTS = np.array([_B_G.sum(), _BBAR_G.sum()])
 def _substeps(
     y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, dt: float, n: NDArray[np.int64]
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows
-    (robots along the first axis): ``y = [ω_P, q_IP]`` (k, 7), ``a = τ_P / J`` (k, 3),
-    gyroscopic ratios ``c`` (k, 3), ``f = F_P / m`` (k, 3).  Returns ``(y, Δu, Δc)`` as the
+    """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows,
+    components by rows (robots along the last axis): ``y = [ω_P, q_IP]`` (7, k), ``a = τ_P / J``
+    (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k).  Returns ``(y, Δu, Δc)`` as the
     scalar kernel.
 
-    Each stage is three calls for all rows: its value ``s = y + Σ_j a_ij k_j`` (one product with
-    the tableau), the 21 products ``s_a ω_b`` (and a constant 1) and one stacked product with a
-    per-row (7, 22) matrix ``M`` (the constant pattern scaled by the row's step and gyroscopic
-    ratios, and the constant ``h a``).  The CoM's ``Σ b_j g_j`` (and the b̄ sum) is linear in the
-    stages' ``q qᵀ``: their weighted sums are formed once per substep, then one product with the
-    thrust tensor.  A row that has done its substeps gets ``M = 0`` and ``h = 0``: its later
-    substeps add exact zeros, so every row's values are its own count's."""
-    k = y.shape[0]
+    Each stage is four small calls for all rows: its value (one product of the tableau row with
+    ``[y, κ, k̃_0, …]``), the 21 products ``s_a ω_b``, one product with the constant (7, 21) pattern
+    and the per-row scale (step, gyroscopic ratios); the constant part κ = ``[h a, 0]`` of the
+    stage derivatives enters through the tableau's row sums.  The CoM's ``Σ b_j g_j`` (and the b̄
+    sum) is linear in the stages' ``q qᵀ``: their weighted sums are formed once per substep, then
+    one product with the thrust tensor.  A row that has done its substeps gets a zero step (scale,
+    κ and h): its later substeps add exact zeros, so every row's values are its own count's."""
+    k = y.shape[1]
     n_max = int(n.max())
     h = dt / n
-    M = np.empty((k, 7, 22))
-    M[:, :3, :21] = _T_STAGE[None, :3] * (h[:, None] * c)[:, :, None]
-    M[:, 3:, :21] = _T_STAGE[None, 3:] * (0.5 * h)[:, None, None]
-    M[:, :3, 21] = h[:, None] * a
-    M[:, 3:, 21] = 0.0
-    YK = np.empty((_N_STAGES + 1, k, 7))  # [y, k_0, …, k_11]
-    YK2 = YK.reshape(_N_STAGES + 1, 7 * k)
+    coef = np.empty((7, k))
+    coef[:3] = h * c
+    coef[3:] = 0.5 * h
+    YK = np.empty((_N_STAGES + 2, 7, k))  # [y, κ, k̃_0, …, k̃_11]
+    YK2 = YK.reshape(_N_STAGES + 2, 7 * k)
     YK[0] = y
-    S = np.empty((_N_STAGES, k, 7))
+    YK[1, :3] = h * a
+    YK[1, 3:] = 0.0
+    S = np.empty((_N_STAGES, 7, k))
     S2 = S.reshape(_N_STAGES, 7 * k)
-    P = np.empty((k, 22))
-    P[:, 21] = 1.0
-    P3 = P[:, :21].reshape(k, 7, 3)
-    Pc = P[:, :, None]
-    s_left = [S[i][:, :, None] for i in range(_N_STAGES)]
-    s_right = [S[i][:, None, :3] for i in range(_N_STAGES)]
-    k_out = [YK[1 + i][:, :, None] for i in range(_N_STAGES)]
-    q_stages = S[:, :, 3:7]
-    qq = np.empty((_N_STAGES, k, 4, 4))
+    P = np.empty((21, k))
+    P3 = P.reshape(7, 3, k)
+    TP = np.empty((7, k))
+    s_left = [S[i][:, None, :] for i in range(_N_STAGES)]
+    s_right = [S[i][None, :3, :] for i in range(_N_STAGES)]
+    q_stages = S[:, 3:7]
+    qq = np.empty((_N_STAGES, 4, 4, k))
     qq2 = qq.reshape(_N_STAGES, 16 * k)
-    f_part = _F_WEIGHTS[:, None, None] * f  # (2, k, 3)
-    steps = np.stack([h, h * h])[:, :, None]  # (2, k, 1)
-    du = np.zeros((k, 3))
-    dc = np.zeros((k, 3))
+    Qw = np.empty((2, 16 * k))
+    f_part = _F_WEIGHTS[:, None, None] * f  # (2, 3, k)
+    f_b = f[None, None, :, :]
+    steps = np.stack([h, h * h])[:, None, :]  # (2, 1, k)
+    du = np.zeros((3, k))
+    dc = np.zeros((3, k))
     y_new = np.empty(7 * k)
     n_min = int(n.min())
+    dot, multiply = np.dot, np.multiply
     for it in range(n_max):
         if it >= n_min:
             done = n == it
             if done.any():
-                M[done] = 0.0
-                steps[:, done] = 0.0
+                coef[:, done] = 0.0
+                YK[1][:, done] = 0.0
+                steps[:, :, done] = 0.0
         for i in range(_N_STAGES):
-            np.matmul(_STAGE_WEIGHTS[i, : i + 1], YK2[: i + 1], out=S2[i])
-            np.multiply(s_left[i], s_right[i], out=P3)
-            np.matmul(M, Pc, out=k_out[i])
-        np.multiply(q_stages[:, :, :, None], q_stages[:, :, None, :], out=qq)
-        Qw = (_QQ_WEIGHTS @ qq2).reshape(2, k, 4, 4)  # Σ_j b_j q_j q_jᵀ, Σ_j b̄_j q_j q_jᵀ
-        g = f_part + ((Qw[:, :, :, :, None] * f[None, :, None, None, :]).reshape(2, k, 48) @ _T_G)
+            dot(_STAGE_ROWS[i], YK2[: i + 2], out=S2[i])
+            multiply(s_left[i], s_right[i], out=P3)
+            dot(_T_STAGE, P, out=TP)
+            multiply(TP, coef, out=YK[2 + i])
+        multiply(q_stages[:, :, None, :], q_stages[:, None, :, :], out=qq)
+        dot(_QQ_WEIGHTS, qq2, out=Qw)  # Σ_j b_j q_j q_jᵀ, Σ_j b̄_j q_j q_jᵀ
+        g = f_part + _T_G_T @ (Qw.reshape(2, 16, 1, k) * f_b).reshape(2, 48, k)
         g *= steps  # [h Σ b_j g_j, h² Σ b̄_j g_j]
         dc += steps[0] * du
         dc += g[1]
         du += g[0]
-        np.matmul(_STAGE_WEIGHTS[_N_STAGES], YK2, out=y_new)
+        dot(_RESULT_ROW, YK2, out=y_new)
         YK2[0] = y_new
     return YK[0].copy(), du, dc
 
@@ -319,7 +327,15 @@ def integrate_intervals(
         rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
         raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
     n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
-    y, du, dc = _substeps(y, a, c, f, dt, n_sub)
+    yT, duT, dcT = _substeps(
+        np.ascontiguousarray(y.T),
+        np.ascontiguousarray(a.T),
+        np.ascontiguousarray(c.T),
+        np.ascontiguousarray(f.T),
+        dt,
+        n_sub,
+    )
+    y, du, dc = yT.T, duT.T, dcT.T
     qp = y[:, 3:]
     qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
     conj = q_BP * np.array([1.0, -1.0, -1.0, -1.0])
