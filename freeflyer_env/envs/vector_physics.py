@@ -190,6 +190,11 @@ def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
 #: coefficients (from the 49 of :func:`_attitude_tensor`).
 _T_STAGE = np.ascontiguousarray(_T_ATT.reshape(7, 7, 7)[:, :3, :].reshape(21, 7).T)
 _T_G_T = np.ascontiguousarray(_T_G.T)  # (3, 48)
+#: The stage values are carried as 49 rows: the 7 components, then the left and the right factors
+#: of the 21 products (``y_a`` and ``ω_b`` for ``a·3 + b``), so that the products are one
+#: same-shape multiply; every carried quantity is linear in y, so it is carried in this form.
+_ROWS49 = np.concatenate([np.arange(7), np.repeat(np.arange(7), 3), np.tile(np.arange(3), 7)])
+_T_STAGE49 = np.ascontiguousarray(_T_STAGE[_ROWS49])  # (49, 21)
 #: Weights of ``[y, κ, k̃_0, …, k̃_11]`` in the stage values (row i: ``y + Σ_j a_ij k_j`` with
 #: ``k_j = k̃_j + κ``, κ the stages' constant part ``[h a, 0]``, so κ's weight is ``Σ_j a_ij``) and in
 #: the result (row 12: ``y + Σ_j b_j k_j``).
@@ -216,30 +221,33 @@ def _substeps(
     scalar kernel.
 
     Each stage is four small calls for all rows: its value (one product of the tableau row with
-    ``[y, κ, k̃_0, …]``), the 21 products ``s_a ω_b``, one product with the constant (7, 21) pattern
-    and the per-row scale (step, gyroscopic ratios); the constant part κ = ``[h a, 0]`` of the
-    stage derivatives enters through the tableau's row sums.  The CoM's ``Σ b_j g_j`` (and the b̄
-    sum) is linear in the stages' ``q qᵀ``: their weighted sums are formed once per substep, then
-    one product with the thrust tensor.  A row that has done its substeps gets a zero step (scale,
-    κ and h): its later substeps add exact zeros, so every row's values are its own count's."""
+    ``[y, κ, k̃_0, …]``, carried in the 49-row form of :data:`_ROWS49`, so that it also gives the
+    factors of the products), the 21 products ``s_a ω_b`` (one same-shape multiply), one product
+    with the constant pattern and the per-row scale (step, gyroscopic ratios); the constant part
+    κ = ``[h a, 0]`` of the stage derivatives enters through the tableau's row sums.  The CoM's
+    ``Σ b_j g_j`` (and the b̄ sum) is linear in the stages' ``q qᵀ``: their weighted sums are formed
+    once per substep, then one product with the thrust tensor.  A row that has done its substeps
+    gets a zero step (scale, κ and h): its later substeps add exact zeros, so every row's values
+    are its own count's."""
     k = y.shape[1]
     n_max = int(n.max())
     h = dt / n
     coef = np.empty((7, k))
     coef[:3] = h * c
     coef[3:] = 0.5 * h
-    YK = np.empty((_N_STAGES + 2, 7, k))  # [y, κ, k̃_0, …, k̃_11]
-    YK2 = YK.reshape(_N_STAGES + 2, 7 * k)
-    YK[0] = y
-    YK[1, :3] = h * a
-    YK[1, 3:] = 0.0
-    S = np.empty((_N_STAGES, 7, k))
-    S2 = S.reshape(_N_STAGES, 7 * k)
+    coef = coef[_ROWS49]
+    YK = np.empty((_N_STAGES + 2, 49, k))  # [y, κ, k̃_0, …, k̃_11], 49-row form
+    YK2 = YK.reshape(_N_STAGES + 2, 49 * k)
+    YK[0] = y[_ROWS49]
+    kappa = np.zeros((7, k))
+    kappa[:3] = h * a
+    YK[1] = kappa[_ROWS49]
+    S = np.empty((_N_STAGES, 49, k))
+    S2 = S.reshape(_N_STAGES, 49 * k)
     P = np.empty((21, k))
-    P3 = P.reshape(7, 3, k)
-    TP = np.empty((7, k))
-    s_left = [S[i][:, None, :] for i in range(_N_STAGES)]
-    s_right = [S[i][None, :3, :] for i in range(_N_STAGES)]
+    TP = np.empty((49, k))
+    s_left = [S[i, 7:28] for i in range(_N_STAGES)]
+    s_right = [S[i, 28:49] for i in range(_N_STAGES)]
     q_stages = S[:, 3:7]
     qq = np.empty((_N_STAGES, 4, 4, k))
     qq2 = qq.reshape(_N_STAGES, 16 * k)
@@ -249,7 +257,7 @@ def _substeps(
     steps = np.stack([h, h * h])[:, None, :]  # (2, 1, k)
     du = np.zeros((3, k))
     dc = np.zeros((3, k))
-    y_new = np.empty(7 * k)
+    y_new = np.empty(49 * k)
     n_min = int(n.min())
     dot, multiply = np.dot, np.multiply
     for it in range(n_max):
@@ -261,8 +269,8 @@ def _substeps(
                 steps[:, :, done] = 0.0
         for i in range(_N_STAGES):
             dot(_STAGE_ROWS[i], YK2[: i + 2], out=S2[i])
-            multiply(s_left[i], s_right[i], out=P3)
-            dot(_T_STAGE, P, out=TP)
+            multiply(s_left[i], s_right[i], out=P)
+            dot(_T_STAGE49, P, out=TP)
             multiply(TP, coef, out=YK[2 + i])
         multiply(q_stages[:, :, None, :], q_stages[:, None, :, :], out=qq)
         dot(_QQ_WEIGHTS, qq2, out=Qw)  # Σ_j b_j q_j q_jᵀ, Σ_j b̄_j q_j q_jᵀ
@@ -273,7 +281,7 @@ def _substeps(
         du += g[0]
         dot(_RESULT_ROW, YK2, out=y_new)
         YK2[0] = y_new
-    return YK[0].copy(), du, dc
+    return YK[0, :7].copy(), du, dc
 
 
 def integrate_intervals(
