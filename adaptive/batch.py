@@ -109,34 +109,53 @@ def _dqvi4_block_matrix(h: float) -> tuple[FloatArray, NDArray[np.intp], NDArray
     return np.ascontiguousarray(M.T), np.array(first, dtype=np.intp), np.array(second, dtype=np.intp)
 
 
+def _relative_pose_tensors() -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Constant tensors of :func:`batch_relative_pose_z`'s polynomials (the stencil's scalar
+    formulas, docs/dqvi.md#relative-pose): ``f = a* ∘ b`` from ``a ⊗ b`` (16, 4);
+    ``t − d = −2 a_w (a_v × d) + 2 a_v × (a_v × d)`` from ``a ⊗ a ⊗ d`` (48, 3); ``[s, Ψ]`` (as
+    columns of z) from ``f ⊗ t`` (12, 8) and ``[c, Φ]`` from f (4, 8)."""
+    eye3 = np.eye(3)
+    F = np.zeros((4, 4, 4))
+    F[0, 0, 0] = F[1, 1, 0] = F[2, 2, 0] = F[3, 3, 0] = 1.0  # c = a·b
+    for m in range(3):  # Φ = a_w b_v − b_w a_v − a_v × b_v
+        F[0, 1 + m, 1 + m] = 1.0
+        F[1 + m, 0, 1 + m] = -1.0
+        for n in range(3):
+            F[1 + m, 1 + n, 1:] -= np.cross(eye3[m], eye3[n])
+    Tt = np.zeros((4, 4, 3, 3))
+    for m in range(3):
+        Cm = np.array([np.cross(eye3[m], eye3[k]) for k in range(3)])  # row k: e_m × e_k
+        Tt[0, 1 + m] -= 2.0 * Cm
+        for b in range(3):
+            Tt[1 + b, 1 + m] += 2.0 * np.array([np.cross(eye3[b], Cm[k]) for k in range(3)])
+    S = np.zeros((4, 3, 8))
+    for k in range(3):
+        S[1 + k, k, 1] = -0.5  # s = −½ Φ·t
+        S[0, k, 5 + k] = 0.5  # Ψ = ½ (c t − Φ × t)
+        for m in range(3):
+            S[1 + m, k, 5:] -= 0.5 * np.cross(eye3[m], eye3[k])
+    E = np.zeros((4, 8))
+    E[0, 0] = E[1, 2] = E[2, 3] = E[3, 4] = 1.0
+    return F.reshape(16, 4), Tt.reshape(48, 3), S.reshape(12, 8), E
+
+
+_REL_F, _REL_T, _REL_S, _REL_E = _relative_pose_tensors()
+
+
 def batch_relative_pose_z(pose_a: FloatArray, pose_b: FloatArray) -> FloatArray:
     """``z = [c, s, Φ, Ψ]`` (n, 8) of ``f = p_a* ⊗ p_b`` for poses (n, 7) ``[p_I, q_IB]`` with unit
-    quaternions (sign with ``c ≥ 0``; docs/dqvi.md#relative-pose): the stencil's scalar formulas on
-    columns."""
-    lax, lay, laz, aw, ax, ay, az = pose_a.T
-    lbx, lby, lbz, bw, bx, by, bz = pose_b.T
-    c = aw * bw + ax * bx + ay * by + az * bz
-    fx = aw * bx - ax * bw - ay * bz + az * by
-    fy = aw * by + ax * bz - ay * bw - az * bx
-    fz = aw * bz - ax * by + ay * bx - az * bw
-    sign = np.where(c < 0.0, -1.0, 1.0)
-    c, fx, fy, fz = c * sign, fx * sign, fy * sign, fz * sign
-    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
-    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
-    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
-    tx = dx - 2.0 * aw * cx + 2.0 * ccx
-    ty = dy - 2.0 * aw * cy + 2.0 * ccy
-    tz = dz - 2.0 * aw * cz + 2.0 * ccz
-    out = np.empty((len(c), 8))
-    out[:, 0] = c
-    out[:, 1] = -0.5 * (fx * tx + fy * ty + fz * tz)
-    out[:, 2] = fx
-    out[:, 3] = fy
-    out[:, 4] = fz
-    out[:, 5] = 0.5 * (c * tx - (fy * tz - fz * ty))
-    out[:, 6] = 0.5 * (c * ty - (fz * tx - fx * tz))
-    out[:, 7] = 0.5 * (c * tz - (fx * ty - fy * tx))
-    return out
+    quaternions (sign with ``c ≥ 0``; docs/dqvi.md#relative-pose): the stencil's scalar polynomials
+    as a few products with constant tensors (:func:`_relative_pose_tensors`)."""
+    n = len(pose_a)
+    qa, qb = pose_a[:, 3:], pose_b[:, 3:]
+    f = np.dot((qa[:, :, None] * qb[:, None, :]).reshape(n, 16), _REL_F)
+    f *= np.where(f[:, :1] < 0.0, -1.0, 1.0)
+    d = pose_b[:, :3] - pose_a[:, :3]
+    t = np.dot(((qa[:, :, None] * qa[:, None, :]).reshape(n, 16, 1) * d[:, None, :]).reshape(n, 48), _REL_T)
+    t += d
+    z = np.dot((f[:, :, None] * t[:, None, :]).reshape(n, 12), _REL_S)
+    z += np.dot(f, _REL_E)
+    return z
 
 
 def batch_is_pd_pseudo_inertia(pi: FloatArray, eps: float = 0.0) -> BoolArray:

@@ -287,3 +287,19 @@ def test_dynamics_public_names_for_the_stacked_integrator():
     model = RigidBodyModel(PRESETS["paper"])
     assert model.constants is model._consts and len(model.constants) == 30
     assert model.constants[0] == model.params.mass
+
+
+def test_batched_relative_pose_z_matches_the_stencil():
+    """The tensor form of the relative-pose polynomials = the stencil's scalar formulas (including
+    the sign flip to c >= 0), on random poses."""
+    from adaptive.batch import batch_relative_pose_z
+    from adaptive.stencil_tables import _relative_pose_z
+
+    rng = np.random.default_rng(3)
+    P, Q = rng.standard_normal((2, 300, 7))
+    P[:, 3:] /= np.linalg.norm(P[:, 3:], axis=1)[:, None]
+    Q[:, 3:] /= np.linalg.norm(Q[:, 3:], axis=1)[:, None]
+    z = batch_relative_pose_z(P, Q)
+    ref = np.array([_relative_pose_z(list(a), list(b)) for a, b in zip(P, Q, strict=True)])
+    assert np.all(z[:, 0] >= 0.0)
+    np.testing.assert_allclose(z, ref, rtol=0, atol=1e-14)
