@@ -351,61 +351,84 @@ class BatchEstimator:
             new = self._fit(np.flatnonzero(has_block), j)
         return new
 
-    def _blocks(self, idx: NDArray[np.intp]) -> FloatArray:
-        """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx``."""
-        out = np.empty((len(idx), 66))
-        for start in range(0, len(idx), _GEMM_ROWS):  # (small products: BLAS stays single-threaded)
-            rows = idx[start : start + _GEMM_ROWS]
-            np.matmul(self._register[rows], self._MT, out=out[start : start + _GEMM_ROWS])
-        return out.reshape(len(idx), 6, 11)
+    def _blocks(self, idx: NDArray[np.intp] | slice) -> FloatArray:
+        """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx`` (indices, or
+        ``slice(None)`` for all)."""
+        reg = self._register[idx]
+        out = np.empty((len(reg), 66))
+        for start in range(0, len(reg), _GEMM_ROWS):  # (small products: BLAS stays single-threaded)
+            stop = start + _GEMM_ROWS
+            np.matmul(reg[start:stop], self._MT, out=out[start:stop])
+        return out.reshape(len(reg), 6, 11)
 
     def _fit(self, idx: NDArray[np.intp], j: NDArray[np.int64]) -> BoolArray:
-        blocks = self._blocks(idx)
-        stack = np.concatenate([self.r_aug[idx], blocks], axis=1)  # (k, 17, 11)
+        """One recursive-QR step and the LS solution for the robots ``idx`` that have a new block.
+        When a set is every robot (the steady state of a batch) it is indexed as a slice: the
+        same values, without the copies of fancy indexing."""
+        B = self.n
+        sel: NDArray[np.intp] | slice = slice(None) if len(idx) == B else idx
+        blocks = self._blocks(sel)
+        stack = np.concatenate([self.r_aug[sel], blocks], axis=1)  # (k, 17, 11)
         if not np.isfinite(np.einsum("kij,kij->k", blocks, blocks)).all():
             raise ValueError("poses, wrenches: regressor blocks overflowed (check the units)")
-        self.r_aug[idx] = np.linalg.qr(stack, mode="r")  # (upper triangular: numpy zeroes the rest)
-        self.n_rows[idx] += 6
-        B = self.n
+        self.r_aug[sel] = np.linalg.qr(stack, mode="r")  # (upper triangular: numpy zeroes the rest)
+        self.n_rows[sel] += 6
         new = np.zeros(B, dtype=bool)
-        ready = idx[self.n_rows[idx] >= self.min_rows]
-        warming = idx[self.n_rows[idx] < self.min_rows]
-        self._fallback(warming, _WARMING_UP)
+        is_ready = self.n_rows[sel] >= self.min_rows
+        if is_ready.all():
+            ready, rsel = idx, sel
+        else:
+            ready = idx[is_ready]
+            rsel = ready
+            self._fallback(idx[~is_ready], _WARMING_UP)
         if len(ready) == 0:
             return new
-        R = self.r_aug[ready, :10, :10]
-        zvec = self.r_aug[ready, :10, 10]
+        R = self.r_aug[rsel, :10, :10]
+        zvec = self.r_aug[rsel, :10, 10]
         d = np.sqrt(np.einsum("kij,kij->kj", R, R))  # column norms
-        sticky = self.excited[ready]
+        sticky = self.excited[rsel]
         # the excitation test until it first passes (sticky without forgetting): column-equilibrated
         # R (units-independent), LAPACK's rcond estimate, as ConsistentSolve.solve
-        good = sticky | (d.min(axis=1) > 1e-150 * d.max(axis=1))
-        unexcited = np.zeros(len(ready), dtype=bool)
-        for pos in np.flatnonzero(~sticky & good).tolist():
-            Rs = R[pos] / d[pos]  # C order: Rs.T is the Fortran-ordered lower factor
-            rcond, info = _dtrcon(Rs.T, "I", "L", "N")
-            rcond = float(rcond) if info == 0 else 0.0
-            if rcond < self.excitation_rcond or rcond == 0.0:
-                unexcited[pos] = True
-        good &= ~unexcited
-        pi = np.full((len(ready), 10), np.nan)
-        sel = np.flatnonzero(good)
-        if len(sel):
-            pi[sel] = _solve_equilibrated(R[sel], zvec[sel], d[sel])
-        good &= np.isfinite(pi).all(axis=1)
-        self.excited[ready[unexcited]] = False
-        self._fallback(ready[~good], _INSUFFICIENT)
-        ok_idx = ready[good]
-        pi = pi[good]
-        self.excited[ok_idx] = True
-        self.pi[ok_idx] = pi
-        self.from_data[ok_idx] = True
-        self.ls_consistent[ok_idx] = batch_is_pd_pseudo_inertia(pi, self.eps)
-        self.status[ok_idx] = _CONVERGED
+        if sticky.all():
+            good = np.ones(len(ready), dtype=bool)
+        else:
+            good = sticky | (d.min(axis=1) > 1e-150 * d.max(axis=1))
+            for pos in np.flatnonzero(~sticky & good).tolist():
+                Rs = R[pos] / d[pos]  # C order: Rs.T is the Fortran-ordered lower factor
+                rcond, info = _dtrcon(Rs.T, "I", "L", "N")
+                rcond = float(rcond) if info == 0 else 0.0
+                if rcond < self.excitation_rcond or rcond == 0.0:
+                    good[pos] = False
+                    self.excited[ready[pos]] = False
+        if good.all():
+            pi = _solve_equilibrated(R, zvec, d)
+        else:
+            pi = np.full((len(ready), 10), np.nan)
+            sel_good = np.flatnonzero(good)
+            if len(sel_good):
+                pi[sel_good] = _solve_equilibrated(R[sel_good], zvec[sel_good], d[sel_good])
+        finite = np.isfinite(pi).all(axis=1)
+        if finite.all() and good.all():
+            ok = rsel
+        else:
+            good &= finite
+            self._fallback(ready[~good], _INSUFFICIENT)
+            ok = ready[good]
+            pi = pi[good]
+        self.excited[ok] = True
+        self.pi[ok] = pi
+        self.from_data[ok] = True
+        self.ls_consistent[ok] = batch_is_pd_pseudo_inertia(pi, self.eps)
+        self.status[ok] = _CONVERGED
         nz = pi[:, 9] != 0.0
-        self.last_good[ok_idx[nz]] = pi[nz]
-        self.has_last_good[ok_idx[nz]] = True
-        new[ok_idx] = True
+        if nz.all():
+            self.last_good[ok] = pi
+            self.has_last_good[ok] = True
+        else:
+            ok_idx = np.arange(B)[ok]
+            self.last_good[ok_idx[nz]] = pi[nz]
+            self.has_last_good[ok_idx[nz]] = True
+        new[ok] = True
         return new
 
     def _fallback(self, idx: NDArray[np.intp], code: int) -> None:
