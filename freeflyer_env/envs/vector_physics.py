@@ -93,18 +93,37 @@ _JB_COLUMNS = [4, 7, 8, 7, 5, 9, 8, 9, 6]
 
 class StackedModels:
     """The constants of n rigid-body models as one (n, 30) table (columns as
-    :class:`~freeflyer_env.dynamics.RigidBodyModel`'s), with rows replaceable one at a time."""
+    :attr:`~freeflyer_env.dynamics.RigidBodyModel.constants`), with rows replaceable one at a time,
+    and the arrays the integrator reads, laid out once per change (not per step): ``m`` (n, 1),
+    ``r`` (n, 3), ``Q`` and ``Qt`` (n, 3, 3: ``Q_BP`` and its transpose), ``q_BP`` and its conjugate
+    (n, 4), ``inv_J`` and ``c`` (n, 3), ``c_t`` (3, n), ``kappa`` (n,), ``J_B`` (n, 3, 3)."""
 
-    __slots__ = ("table",)
+    __slots__ = ("J_B", "Q", "Qt", "c", "c_t", "inv_J", "kappa", "m", "q_BP", "q_BP_conj", "r", "table")
 
     def __init__(self, models: Sequence[RigidBodyModel]) -> None:
         if len(models) == 0:
             raise ValueError("models: expected at least one RigidBodyModel")
         self.table = np.array([_consts_of(m) for m in models], dtype=float)
+        self._layout()
 
     def set(self, i: int, model: RigidBodyModel) -> None:
         """Replace row i by ``model``'s constants."""
         self.table[i] = _consts_of(model)
+        self._layout()
+
+    def _layout(self) -> None:
+        C = self.table
+        self.m = np.ascontiguousarray(C[:, 0:1])
+        self.r = np.ascontiguousarray(C[:, 1:4])
+        self.Q = np.ascontiguousarray(C[:, 10:19].reshape(-1, 3, 3))  # rows: body, columns: principal
+        self.Qt = np.ascontiguousarray(self.Q.transpose(0, 2, 1))
+        self.q_BP = np.ascontiguousarray(C[:, 19:23])
+        self.q_BP_conj = self.q_BP * np.array([1.0, -1.0, -1.0, -1.0])
+        self.inv_J = np.ascontiguousarray(C[:, 23:26])
+        self.c = np.ascontiguousarray(C[:, 26:29])
+        self.c_t = np.ascontiguousarray(self.c.T)
+        self.kappa = np.ascontiguousarray(C[:, 29])
+        self.J_B = np.ascontiguousarray(C[:, _JB_COLUMNS].reshape(-1, 3, 3))
 
     def __len__(self) -> int:
         return len(self.table)
@@ -296,38 +315,34 @@ def integrate_intervals(
     :class:`StackedModels`.  The substep count of every row is the scalar path's
     (:func:`~freeflyer_env.dynamics.substep_count`).  The caller validates the inputs (finite,
     unit quaternions); a turn needing more than MAX_SUBSTEPS substeps raises ValueError."""
-    C = models.table
-    m = C[:, 0]
-    r = C[:, 1:4]
-    Q = C[:, 10:19].reshape(-1, 3, 3)  # Q_BP (rows: body axes; columns: principal axes)
-    q_BP = C[:, 19:23]
-    iJ = C[:, 23:26]
-    c = C[:, 26:29]
-    kappa = C[:, 29]
+    M = models
+    m, r, c = M.m, M.r, M.c
     q = states[:, 0:4]
     q = q * (np.einsum("ij,ij->i", q, q) ** -0.5)[:, None]
-    p = states[:, 4:7]
-    w = states[:, 7:10]
-    v = states[:, 10:13]
     tau = wrenches_B[:, :3]
     F = wrenches_B[:, 3:]
     if accel_disturbances_B is not None:  # the wrench M d = [J_B α + m r×a ; m (a + α×r)]
         al, ac = accel_disturbances_B[:, :3], accel_disturbances_B[:, 3:]
-        JB = C[:, _JB_COLUMNS].reshape(-1, 3, 3)
-        tau = tau + _apply(JB, al) + m[:, None] * _cross(r, ac)
-        F = F + m[:, None] * (ac + _cross(al, r))
+        x = _cross(np.concatenate([r, al]), np.concatenate([ac, r]))  # [r × a, α × r]
+        tau = tau + _apply(M.J_B, al) + m * x[: len(q)]
+        F = F + m * (ac + x[len(q) :])
     R = _rotation(q)
-    u = _apply(R, v + _cross(w, r))
-    cI = p + _apply(R, r)
-    tau_C = tau - _cross(r, F)
-    a = _apply_t(Q, tau_C) * iJ
-    f = _apply_t(Q, F) / m[:, None]
-    o = _apply_t(Q, w)
-    y = np.empty((len(q), 7))
-    y[:, :3] = o
-    y[:, 3:] = _quat_mul(q, q_BP)
+    wr = np.concatenate([states[:, 7:10], r])
+    x = _cross(wr, np.concatenate([r, F]))  # [ω × r, r × F]
+    n = len(q)
+    # u = R (v + ω × r), R r; Q_BPᵀ [τ_C, F, ω]: one stacked product each
+    Ru = R @ np.stack([states[:, 10:13] + x[:n], r], axis=2)
+    u = Ru[:, :, 0]
+    cI = states[:, 4:7] + Ru[:, :, 1]
+    X = M.Qt @ np.stack([tau - x[n:], F, states[:, 7:10]], axis=2)
+    a = X[:, :, 0] * M.inv_J
+    f = X[:, :, 1] / m
+    o = X[:, :, 2]
+    y = np.empty((7, n))
+    y[:3] = o.T
+    y[3:] = _quat_mul(q, M.q_BP).T
     do = a + c * (o[:, [1, 2, 0]] * o[:, [2, 0, 1]])
-    omega_norm = kappa * np.sqrt(np.einsum("ij,ij->i", o, o))
+    omega_norm = M.kappa * np.sqrt(np.einsum("ij,ij->i", o, o))
     omega_dot_norm = np.sqrt(np.einsum("ij,ij->i", do, do))
     turn = (omega_norm + omega_dot_norm * dt) * dt
     n_sub = np.ceil(turn / MAX_SUBSTEP_ANGLE)
@@ -335,28 +350,17 @@ def integrate_intervals(
         rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
         raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
     n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
-    yT, duT, dcT = _substeps(
-        np.ascontiguousarray(y.T),
-        np.ascontiguousarray(a.T),
-        np.ascontiguousarray(c.T),
-        np.ascontiguousarray(f.T),
-        dt,
-        n_sub,
-    )
-    y, du, dc = yT.T, duT.T, dcT.T
-    qp = y[:, 3:]
+    yT, duT, dcT = _substeps(y, np.ascontiguousarray(a.T), M.c_t, np.ascontiguousarray(f.T), dt, n_sub)
+    qp = yT[3:].T
     qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
-    conj = q_BP * np.array([1.0, -1.0, -1.0, -1.0])
-    q_new = _quat_mul(qp, conj)
-    w_new = _apply(Q, y[:, :3])
-    cI = cI + dt * u + dc
-    u = u + du
-    R = _rotation(q_new)
     out = np.empty_like(states)
-    out[:, 0:4] = q_new
-    out[:, 4:7] = cI - _apply(R, r)
-    out[:, 7:10] = w_new
-    out[:, 10:13] = _apply_t(R, u) - _cross(w_new, r)
+    q_new = out[:, 0:4]
+    q_new[...] = _quat_mul(qp, M.q_BP_conj)
+    w_new = out[:, 7:10]
+    w_new[...] = _apply(M.Q, yT[:3].T)
+    R = _rotation(q_new)
+    out[:, 4:7] = (cI + dt * u + dcT.T) - _apply(R, r)
+    out[:, 10:13] = _apply_t(R, u + duT.T) - _cross(w_new, r)
     if not np.isfinite(out).all():
         raise ValueError("states/wrenches_B: integration overflowed (non-finite result)")
     return out
