@@ -19,6 +19,7 @@ equals ``R(q) f`` only for a unit q: the stages' q are not), so the two paths ag
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 
 import numpy as np
@@ -231,13 +232,60 @@ _QQ_WEIGHTS = np.stack([_B, _BBAR])
 _F_WEIGHTS = np.array([_B_G.sum(), _BBAR_G.sum()])
 
 
+class _Workspace:
+    """The buffers of :func:`_substeps` for k rows, and their views, made once per row count."""
+
+    def __init__(self, k: int) -> None:
+        self.YK = np.empty((_N_STAGES + 2, 49, k))  # [y, κ, k̃_0, …, k̃_11], 49-row form
+        self.YK2 = self.YK.reshape(_N_STAGES + 2, 49 * k)
+        self.S = np.empty((_N_STAGES, 49, k))
+        self.S2 = self.S.reshape(_N_STAGES, 49 * k)
+        self.P = np.empty((21, k))
+        self.TP = np.empty((49, k))
+        self.s_left = [self.S[i, 7:28] for i in range(_N_STAGES)]
+        self.s_right = [self.S[i, 28:49] for i in range(_N_STAGES)]
+        self.k_out = [self.YK[2 + i] for i in range(_N_STAGES)]
+        self.YK_rows = [self.YK2[: i + 2] for i in range(_N_STAGES)]
+        self.q_stages = self.S[:, 3:7]
+        self.q_left = self.q_stages[:, :, None, :]
+        self.q_right = self.q_stages[:, None, :, :]
+        self.qq = np.empty((_N_STAGES, 4, 4, k))
+        self.qq2 = self.qq.reshape(_N_STAGES, 16 * k)
+        self.Qw = np.empty((2, 16 * k))
+        self.Qw4 = self.Qw.reshape(2, 16, 1, k)
+        self.a7 = np.zeros((7, k))
+        self.steps = np.empty((2, 1, k))
+        self.y_new = np.empty(49 * k)
+        #: 49-row scale pattern: ``c`` on the ω rows (filled per call), ½ on the q rows
+        self.c7 = np.full((7, k), 0.5)
+
+
+_LOCAL = threading.local()  # one set of workspaces per thread (the buffers are written in place)
+
+
+def _workspace(k: int) -> _Workspace:
+    spaces: dict[int, _Workspace] | None = getattr(_LOCAL, "spaces", None)
+    if spaces is None:
+        spaces = _LOCAL.spaces = {}
+    ws = spaces.get(k)
+    if ws is None:
+        ws = spaces[k] = _Workspace(k)
+    return ws
+
+
 def _substeps(
-    y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, dt: float, n: NDArray[np.int64]
+    y: FloatArray,
+    a: FloatArray,
+    c: FloatArray,
+    f: FloatArray,
+    dt: float,
+    n: NDArray[np.int64],
+    n_range: tuple[int, int] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows,
     components by rows (robots along the last axis): ``y = [ω_P, q_IP]`` (7, k), ``a = τ_P / J``
-    (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k).  Returns ``(y, Δu, Δc)`` as the
-    scalar kernel.
+    (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k); ``n_range`` is
+    ``(min n, max n)`` when the caller has it.  Returns ``(y, Δu, Δc)`` as the scalar kernel.
 
     Each stage is four small calls for all rows: its value (one product of the tableau row with
     ``[y, κ, k̃_0, …]``, carried in the 49-row form of :data:`_ROWS49`, so that it also gives the
@@ -247,37 +295,29 @@ def _substeps(
     ``Σ b_j g_j`` (and the b̄ sum) is linear in the stages' ``q qᵀ``: their weighted sums are formed
     once per substep, then one product with the thrust tensor.  A row that has done its substeps
     gets a zero step (scale, κ and h): its later substeps add exact zeros, so every row's values
-    are its own count's."""
+    are its own count's.  The buffers are reused across calls (one set per row count and thread; the
+    results are fresh arrays)."""
     k = y.shape[1]
-    n_max = int(n.max())
+    n_min, n_max = (int(n.min()), int(n.max())) if n_range is None else n_range
+    ws = _workspace(k)
+    YK, YK2, S2 = ws.YK, ws.YK2, ws.S2
     h = dt / n
-    coef = np.empty((7, k))
-    coef[:3] = h * c
-    coef[3:] = 0.5 * h
-    coef = coef[_ROWS49]
-    YK = np.empty((_N_STAGES + 2, 49, k))  # [y, κ, k̃_0, …, k̃_11], 49-row form
-    YK2 = YK.reshape(_N_STAGES + 2, 49 * k)
-    YK[0] = y[_ROWS49]
-    kappa = np.zeros((7, k))
-    kappa[:3] = h * a
-    YK[1] = kappa[_ROWS49]
-    S = np.empty((_N_STAGES, 49, k))
-    S2 = S.reshape(_N_STAGES, 49 * k)
-    P = np.empty((21, k))
-    TP = np.empty((49, k))
-    s_left = [S[i, 7:28] for i in range(_N_STAGES)]
-    s_right = [S[i, 28:49] for i in range(_N_STAGES)]
-    q_stages = S[:, 3:7]
-    qq = np.empty((_N_STAGES, 4, 4, k))
-    qq2 = qq.reshape(_N_STAGES, 16 * k)
-    Qw = np.empty((2, 16 * k))
+    ws.c7[:3] = c
+    coef = ws.c7[_ROWS49]
+    coef *= h
+    np.take(y, _ROWS49, axis=0, out=YK[0])
+    np.multiply(h, a, out=ws.a7[:3])
+    np.take(ws.a7, _ROWS49, axis=0, out=YK[1])
+    P, TP, s_left, s_right, k_out, YK_rows = ws.P, ws.TP, ws.s_left, ws.s_right, ws.k_out, ws.YK_rows
+    qq, qq2, Qw = ws.qq, ws.qq2, ws.Qw
     f_part = _F_WEIGHTS[:, None, None] * f  # (2, 3, k)
     f_b = f[None, None, :, :]
-    steps = np.stack([h, h * h])[:, None, :]  # (2, 1, k)
+    steps = ws.steps  # [h, h²]
+    steps[0, 0] = h
+    np.multiply(h, h, out=steps[1, 0])
     du = np.zeros((3, k))
     dc = np.zeros((3, k))
-    y_new = np.empty(49 * k)
-    n_min = int(n.min())
+    y_new = ws.y_new
     dot, multiply = np.dot, np.multiply
     for it in range(n_max):
         if it >= n_min:
@@ -287,13 +327,13 @@ def _substeps(
                 YK[1][:, done] = 0.0
                 steps[:, :, done] = 0.0
         for i in range(_N_STAGES):
-            dot(_STAGE_ROWS[i], YK2[: i + 2], out=S2[i])
+            dot(_STAGE_ROWS[i], YK_rows[i], out=S2[i])
             multiply(s_left[i], s_right[i], out=P)
             dot(_T_STAGE49, P, out=TP)
-            multiply(TP, coef, out=YK[2 + i])
-        multiply(q_stages[:, :, None, :], q_stages[:, None, :, :], out=qq)
+            multiply(TP, coef, out=k_out[i])
+        multiply(ws.q_left, ws.q_right, out=qq)
         dot(_QQ_WEIGHTS, qq2, out=Qw)  # Σ_j b_j q_j q_jᵀ, Σ_j b̄_j q_j q_jᵀ
-        g = f_part + _T_G_T @ (Qw.reshape(2, 16, 1, k) * f_b).reshape(2, 48, k)
+        g = f_part + _T_G_T @ (ws.Qw4 * f_b).reshape(2, 48, k)
         g *= steps  # [h Σ b_j g_j, h² Σ b̄_j g_j]
         dc += steps[0] * du
         dc += g[1]
@@ -346,11 +386,13 @@ def integrate_intervals(
     omega_dot_norm = np.sqrt(np.einsum("ij,ij->i", do, do))
     turn = (omega_norm + omega_dot_norm * dt) * dt
     n_sub = np.ceil(turn / MAX_SUBSTEP_ANGLE)
-    if np.any(n_sub > MAX_SUBSTEPS):
-        rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
+    n_max = float(n_sub.max())
+    if n_max > MAX_SUBSTEPS or n_max != n_max:
+        rows = np.flatnonzero(~(n_sub <= MAX_SUBSTEPS))
         raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
     n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
-    yT, duT, dcT = _substeps(y, np.ascontiguousarray(a.T), M.c_t, np.ascontiguousarray(f.T), dt, n_sub)
+    n_range = (max(1, int(n_sub.min())), max(1, int(n_max)))
+    yT, duT, dcT = _substeps(y, a.T, M.c_t, f.T, dt, n_sub, n_range)
     qp = yT[3:].T
     qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
     out = np.empty_like(states)
