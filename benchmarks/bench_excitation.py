@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_excitation.py [--old-root /path/to/old/checkout]
         [--episodes 3] [--repeats 3] [--vector-steps 200] [--ppo-steps 16384] [--skip-ppo]
+        [--skip-single]
 
 Prints, from ONE run (the machine's load changes between runs, so ratios are only meaningful
 within one):
@@ -166,11 +167,12 @@ def main() -> None:
     p.add_argument("--vector-steps", type=int, default=200)
     p.add_argument("--ppo-steps", type=int, default=16384)
     p.add_argument("--skip-ppo", action="store_true")
+    p.add_argument("--skip-single", action="store_true", help="only the vector env (and PPO)")
     args = p.parse_args()
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        for c, name in enumerate(CONDITIONS):
+        for c, name in enumerate(() if args.skip_single else CONDITIONS):
             path = str(Path(tmp) / f"actions{c}.npy")
             np.save(path, _actions(c, args.episodes))
             new, old = [], []

@@ -188,6 +188,8 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         self._est = np.zeros((B, 11))
         self._outside = np.zeros(B, dtype=bool)
         self._over_speed = np.zeros(B, dtype=bool)
+        self._draws = np.empty((B, 6 * (self._actuation_noisy + self._disturbed)))
+        self._rngs: list[np.random.Generator] = []  # each sub-env's generator, set at its reset
         self._needs_reset = True
 
     # ------------------------------------------------------------------ gymnasium API
@@ -214,6 +216,9 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         if options is not None and options.get("payloads") is not None:
             raise ValueError("options['payloads']: the native vector env has no payload events")
         obs, info = env.reset(seed=seed, options=options)
+        if len(self._rngs) < self.num_envs:
+            self._rngs = [e.np_random for e in self.envs]
+        self._rngs[i] = env.np_random  # (a seeded reset makes a new generator)
         self._states[i] = env._state
         self._models.set(i, env._model)
         self._steps[i] = 0
@@ -245,7 +250,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
             )
         if not np.isfinite(a).all():
             raise ValueError(f"actions: non-finite values in rows {np.flatnonzero(~np.isfinite(a).all(1))}")
-        a = np.clip(a, -1.0, 1.0)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)  # (np.clip's value for finite a)
         wrench_cmd = a * self._action_scale
         wrench, dist = self._actuate(wrench_cmd)
         self._states = integrate_intervals(self._states, self._models, wrench, self.dt, dist)
@@ -301,7 +306,9 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         n_draw = 6 * (act + dist)
         if n_draw == 0:
             return wrench_cmd, None
-        draws = np.stack([env.np_random.standard_normal(n_draw) for env in self.envs])
+        draws = self._draws
+        for i, rng in enumerate(self._rngs):
+            rng.standard_normal(n_draw, out=draws[i])
         wrench = wrench_cmd
         if act:
             wrench = wrench_cmd + self._noise_std * draws[:, :6]
@@ -320,7 +327,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         est = self._estimator
         env0 = self.envs[0]
         take = est.from_data & est.ls_consistent
-        self._estimate[take] = est.pi[take]
+        np.copyto(self._estimate, est.pi, where=take[:, None])
         changed = take.copy()
         solve = est.from_data & ~est.ls_consistent & (last | (self._steps % env0.solve_every == 0))
         for i in np.flatnonzero(solve).tolist():

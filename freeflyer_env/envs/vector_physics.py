@@ -260,6 +260,9 @@ class _Workspace:
         self.c7 = np.full((7, k), 0.5)
 
 
+#: the gyroscopic products ω_y ω_z, ω_z ω_x, ω_x ω_y as ``o[:, _CYCLE_1] * o[:, _CYCLE_2]``
+_CYCLE_1 = np.array([1, 2, 0])
+_CYCLE_2 = np.array([2, 0, 1])
 _LOCAL = threading.local()  # one set of workspaces per thread (the buffers are written in place)
 
 
@@ -381,7 +384,7 @@ def integrate_intervals(
     y = np.empty((7, n))
     y[:3] = o.T
     y[3:] = _quat_mul(q, M.q_BP).T
-    do = a + c * (o[:, [1, 2, 0]] * o[:, [2, 0, 1]])
+    do = a + c * (o[:, _CYCLE_1] * o[:, _CYCLE_2])
     omega_norm = M.kappa * np.sqrt(np.einsum("ij,ij->i", o, o))
     omega_dot_norm = np.sqrt(np.einsum("ij,ij->i", do, do))
     turn = (omega_norm + omega_dot_norm * dt) * dt
