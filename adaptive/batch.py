@@ -311,10 +311,9 @@ class BatchEstimator:
         if not (np.isfinite(P).all() and np.isfinite(W).all()):
             raise ValueError("poses, wrenches: expected finite values")
         qn = np.sqrt(np.einsum("ij,ij->i", P[:, 3:], P[:, 3:]))
-        if np.any(np.abs(qn - 1.0) > 1e-6):
-            raise ValueError(
-                f"poses: quaternion norm off 1 in rows {np.flatnonzero(np.abs(qn - 1.0) > 1e-6)}"
-            )
+        off = np.abs(qn - 1.0) > 1e-6
+        if off.any():
+            raise ValueError(f"poses: quaternion norm off 1 in rows {np.flatnonzero(off)}")
         P[:, 3:] /= qn[:, None]
         j = self.n_samples.copy()  # this sample's index per robot
         self.n_samples += 1
@@ -336,14 +335,16 @@ class BatchEstimator:
         reg[:, :-width] = reg[:, width:]
         reg[:, -width:] = u[:, self._I1] * u[:, self._I2]
         zf = z[:B]
-        angle = 2.0 * np.arctan2(np.sqrt(zf[:, 2] ** 2 + zf[:, 3] ** 2 + zf[:, 4] ** 2), zf[:, 0])
-        ok = (angle <= self.max_step_rotation_rad) & (j >= 1)
-        self._step_ok[:, 3] = ok
+        phi = zf[:, 2:5]
+        angle = 2.0 * np.arctan2(np.sqrt(np.einsum("ij,ij->i", phi, phi)), zf[:, 0])
         first = j == 0
-        has_block = (j >= 4) & self._step_ok.all(axis=1)
-        no_block = ~has_block & ~first
+        ok = (angle <= self.max_step_rotation_rad) & ~first
+        self._step_ok[:, 3] = ok
+        full = j >= 4
+        has_block = full & self._step_ok.all(axis=1)
+        no_block = ~(has_block | first)
         # no block: the previous estimate (REJECTED_STEP when a stencil was broken by a rejection)
-        missed = no_block & (~ok | (j >= 4))
+        missed = no_block & (~ok | full)
         self.status[missed] = _REJECTED
         self.status[first] = _WARMING_UP
         new = np.zeros(B, dtype=bool)
