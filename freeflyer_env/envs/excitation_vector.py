@@ -47,30 +47,44 @@ __all__ = [
     "batch_excitation_penalties",
     "batch_log_errors",
     "batch_normalised_errors",
+    "batch_truth_terms",
 ]
 
 _OBS_TWIST = slice(7, 13)
 
 
 # ============================================================================ pure batched functions
-def batch_normalised_errors(pi_est: FloatArray, pi_true: FloatArray, com_floor_m: float = 0.05) -> FloatArray:
+def batch_truth_terms(pi_true: FloatArray, com_floor_m: float = 0.05) -> FloatArray:
+    """The parts of :func:`batch_normalised_errors` that depend on the true π only (fixed for an
+    episode), (n, 6): ``[‖J_true‖², |m_true|, r_true (3), max(‖r_true‖, com_floor_m)]``."""
+    out = np.empty((len(pi_true), 6))
+    out[:, 0] = np.einsum("ij,ij->i", pi_true[:, :6], pi_true[:, :6])
+    out[:, 1] = np.abs(pi_true[:, 9])
+    rt = pi_true[:, 6:9] / pi_true[:, 9:10]
+    out[:, 2:5] = rt
+    out[:, 5] = np.maximum(np.sqrt(np.einsum("ij,ij->i", rt, rt)), com_floor_m)
+    return out
+
+
+def batch_normalised_errors(
+    pi_est: FloatArray, pi_true: FloatArray, com_floor_m: float = 0.05, truth_terms: FloatArray | None = None
+) -> FloatArray:
     """:func:`~freeflyer_env.envs.excitation.normalised_errors` of the rows of ``pi_est`` against
     ``pi_true`` (both (n, 10)): (n, 3) ``[inertia, com, mass]``; a non-positive estimated mass
-    gives an infinite CoM error."""
+    gives an infinite CoM error.  ``truth_terms``: :func:`batch_truth_terms` of ``pi_true`` and
+    ``com_floor_m`` when the caller keeps them (the same values, fewer operations per call)."""
+    t = batch_truth_terms(pi_true, com_floor_m) if truth_terms is None else truth_terms
+    out = np.empty((len(pi_est), 3))
     de = pi_est[:, :6] - pi_true[:, :6]
-    inertia = np.sqrt(np.einsum("ij,ij->i", de, de) / np.einsum("ij,ij->i", pi_true[:, :6], pi_true[:, :6]))
-    m_est, m_true = pi_est[:, 9], pi_true[:, 9]
-    mass = np.abs(m_est - m_true) / np.abs(m_true)
-    rt = pi_true[:, 6:9] / m_true[:, None]
+    np.sqrt(np.einsum("ij,ij->i", de, de) / t[:, 0], out=out[:, 0])
+    m_est = pi_est[:, 9]
+    np.divide(np.abs(m_est - pi_true[:, 9]), t[:, 1], out=out[:, 2])
     positive = m_est > 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        re = pi_est[:, 6:9] / np.where(positive, m_est, 1.0)[:, None]
-    dr = re - rt
-    com = np.sqrt(np.einsum("ij,ij->i", dr, dr)) / np.maximum(
-        np.sqrt(np.einsum("ij,ij->i", rt, rt)), com_floor_m
-    )
-    com = np.where(positive, com, np.inf)
-    return np.stack([inertia, com, mass], axis=1)
+        dr = pi_est[:, 6:9] / np.where(positive, m_est, 1.0)[:, None] - t[:, 2:5]
+    com = np.sqrt(np.einsum("ij,ij->i", dr, dr)) / t[:, 5]
+    out[:, 1] = np.where(positive, com, np.inf)
+    return out
 
 
 def batch_log_errors(errors: FloatArray, floor: float, ceiling: float) -> FloatArray:
@@ -177,6 +191,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         self._obs = np.zeros((B, env0.observation_space.shape[0]))
         self._last_pose = np.zeros((B, 7))
         self._truth = np.zeros((B, 10))
+        self._truth_terms = np.ones((B, 6))
         self._prior = np.zeros((B, 10))
         self._estimate = np.zeros((B, 10))
         self._from_data = np.zeros(B, dtype=bool)
@@ -226,6 +241,7 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         self._obs[i] = obs
         self._last_pose[i] = obs[OBS_POSE]
         self._truth[i] = env._truth_pi
+        self._truth_terms[i] = batch_truth_terms(env._truth_pi[None], env.com_floor_m)[0]
         self._prior[i] = env._prior_pi
         self._estimate[i] = env._prior_pi
         self._from_data[i] = False
@@ -339,7 +355,9 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         r_est = np.zeros(self.num_envs)
         if changed.any():
             idx = np.flatnonzero(changed)
-            errs = batch_normalised_errors(self._estimate[idx], self._truth[idx], env0.com_floor_m)
+            errs = batch_normalised_errors(
+                self._estimate[idx], self._truth[idx], env0.com_floor_m, self._truth_terms[idx]
+            )
             log_e = batch_log_errors(errs, env0.error_floor, env0.error_ceiling)
             self._errors[idx] = errs
             r_est[idx] = env0.estimate_weight * (self._log_error[idx] - log_e)

@@ -19,7 +19,11 @@ from adaptive.signals import paper_excitation
 from freeflyer_env import EXCITATION_ID
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv, normalised_errors, random_robot
-from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv, batch_normalised_errors
+from freeflyer_env.envs.excitation_vector import (
+    FreeFlyerExcitationVectorEnv,
+    batch_normalised_errors,
+    batch_truth_terms,
+)
 from freeflyer_env.envs.vector_physics import StackedModels, integrate_intervals
 
 
@@ -272,6 +276,11 @@ def test_batched_pure_functions_match_the_scalar_ones():
     got = batch_normalised_errors(est, pis)
     want = np.array([normalised_errors(e, t) for e, t in zip(est, pis, strict=True)])
     assert np.allclose(got, want, rtol=1e-12, atol=0.0)
+    # with the episode's truth terms kept by the caller: the same values; m_est <= 0 gives inf
+    est[::4, 9] = -est[::4, 9]
+    terms = batch_truth_terms(pis, 0.05)
+    assert np.array_equal(batch_normalised_errors(est, pis, 0.05, terms), batch_normalised_errors(est, pis))
+    assert np.all(np.isinf(batch_normalised_errors(est, pis, 0.05, terms)[::4, 1]))
 
 
 def test_dynamics_public_names_for_the_stacked_integrator():
