@@ -109,34 +109,53 @@ def _dqvi4_block_matrix(h: float) -> tuple[FloatArray, NDArray[np.intp], NDArray
     return np.ascontiguousarray(M.T), np.array(first, dtype=np.intp), np.array(second, dtype=np.intp)
 
 
+def _relative_pose_tensors() -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Constant tensors of :func:`batch_relative_pose_z`'s polynomials (the stencil's scalar
+    formulas, docs/dqvi.md#relative-pose): ``f = a* ∘ b`` from ``a ⊗ b`` (16, 4);
+    ``t − d = −2 a_w (a_v × d) + 2 a_v × (a_v × d)`` from ``a ⊗ a ⊗ d`` (48, 3); ``[s, Ψ]`` (as
+    columns of z) from ``f ⊗ t`` (12, 8) and ``[c, Φ]`` from f (4, 8)."""
+    eye3 = np.eye(3)
+    F = np.zeros((4, 4, 4))
+    F[0, 0, 0] = F[1, 1, 0] = F[2, 2, 0] = F[3, 3, 0] = 1.0  # c = a·b
+    for m in range(3):  # Φ = a_w b_v − b_w a_v − a_v × b_v
+        F[0, 1 + m, 1 + m] = 1.0
+        F[1 + m, 0, 1 + m] = -1.0
+        for n in range(3):
+            F[1 + m, 1 + n, 1:] -= np.cross(eye3[m], eye3[n])
+    Tt = np.zeros((4, 4, 3, 3))
+    for m in range(3):
+        Cm = np.array([np.cross(eye3[m], eye3[k]) for k in range(3)])  # row k: e_m × e_k
+        Tt[0, 1 + m] -= 2.0 * Cm
+        for b in range(3):
+            Tt[1 + b, 1 + m] += 2.0 * np.array([np.cross(eye3[b], Cm[k]) for k in range(3)])
+    S = np.zeros((4, 3, 8))
+    for k in range(3):
+        S[1 + k, k, 1] = -0.5  # s = −½ Φ·t
+        S[0, k, 5 + k] = 0.5  # Ψ = ½ (c t − Φ × t)
+        for m in range(3):
+            S[1 + m, k, 5:] -= 0.5 * np.cross(eye3[m], eye3[k])
+    E = np.zeros((4, 8))
+    E[0, 0] = E[1, 2] = E[2, 3] = E[3, 4] = 1.0
+    return F.reshape(16, 4), Tt.reshape(48, 3), S.reshape(12, 8), E
+
+
+_REL_F, _REL_T, _REL_S, _REL_E = _relative_pose_tensors()
+
+
 def batch_relative_pose_z(pose_a: FloatArray, pose_b: FloatArray) -> FloatArray:
     """``z = [c, s, Φ, Ψ]`` (n, 8) of ``f = p_a* ⊗ p_b`` for poses (n, 7) ``[p_I, q_IB]`` with unit
-    quaternions (sign with ``c ≥ 0``; docs/dqvi.md#relative-pose): the stencil's scalar formulas on
-    columns."""
-    lax, lay, laz, aw, ax, ay, az = pose_a.T
-    lbx, lby, lbz, bw, bx, by, bz = pose_b.T
-    c = aw * bw + ax * bx + ay * by + az * bz
-    fx = aw * bx - ax * bw - ay * bz + az * by
-    fy = aw * by + ax * bz - ay * bw - az * bx
-    fz = aw * bz - ax * by + ay * bx - az * bw
-    sign = np.where(c < 0.0, -1.0, 1.0)
-    c, fx, fy, fz = c * sign, fx * sign, fy * sign, fz * sign
-    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
-    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
-    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
-    tx = dx - 2.0 * aw * cx + 2.0 * ccx
-    ty = dy - 2.0 * aw * cy + 2.0 * ccy
-    tz = dz - 2.0 * aw * cz + 2.0 * ccz
-    out = np.empty((len(c), 8))
-    out[:, 0] = c
-    out[:, 1] = -0.5 * (fx * tx + fy * ty + fz * tz)
-    out[:, 2] = fx
-    out[:, 3] = fy
-    out[:, 4] = fz
-    out[:, 5] = 0.5 * (c * tx - (fy * tz - fz * ty))
-    out[:, 6] = 0.5 * (c * ty - (fz * tx - fx * tz))
-    out[:, 7] = 0.5 * (c * tz - (fx * ty - fy * tx))
-    return out
+    quaternions (sign with ``c ≥ 0``; docs/dqvi.md#relative-pose): the stencil's scalar polynomials
+    as a few products with constant tensors (:func:`_relative_pose_tensors`)."""
+    n = len(pose_a)
+    qa, qb = pose_a[:, 3:], pose_b[:, 3:]
+    f = np.dot((qa[:, :, None] * qb[:, None, :]).reshape(n, 16), _REL_F)
+    f *= np.where(f[:, :1] < 0.0, -1.0, 1.0)
+    d = pose_b[:, :3] - pose_a[:, :3]
+    t = np.dot(((qa[:, :, None] * qa[:, None, :]).reshape(n, 16, 1) * d[:, None, :]).reshape(n, 48), _REL_T)
+    t += d
+    z = np.dot((f[:, :, None] * t[:, None, :]).reshape(n, 12), _REL_S)
+    z += np.dot(f, _REL_E)
+    return z
 
 
 def batch_is_pd_pseudo_inertia(pi: FloatArray, eps: float = 0.0) -> BoolArray:
@@ -292,10 +311,9 @@ class BatchEstimator:
         if not (np.isfinite(P).all() and np.isfinite(W).all()):
             raise ValueError("poses, wrenches: expected finite values")
         qn = np.sqrt(np.einsum("ij,ij->i", P[:, 3:], P[:, 3:]))
-        if np.any(np.abs(qn - 1.0) > 1e-6):
-            raise ValueError(
-                f"poses: quaternion norm off 1 in rows {np.flatnonzero(np.abs(qn - 1.0) > 1e-6)}"
-            )
+        off = np.abs(qn - 1.0) > 1e-6
+        if off.any():
+            raise ValueError(f"poses: quaternion norm off 1 in rows {np.flatnonzero(off)}")
         P[:, 3:] /= qn[:, None]
         j = self.n_samples.copy()  # this sample's index per robot
         self.n_samples += 1
@@ -317,14 +335,16 @@ class BatchEstimator:
         reg[:, :-width] = reg[:, width:]
         reg[:, -width:] = u[:, self._I1] * u[:, self._I2]
         zf = z[:B]
-        angle = 2.0 * np.arctan2(np.sqrt(zf[:, 2] ** 2 + zf[:, 3] ** 2 + zf[:, 4] ** 2), zf[:, 0])
-        ok = (angle <= self.max_step_rotation_rad) & (j >= 1)
-        self._step_ok[:, 3] = ok
+        phi = zf[:, 2:5]
+        angle = 2.0 * np.arctan2(np.sqrt(np.einsum("ij,ij->i", phi, phi)), zf[:, 0])
         first = j == 0
-        has_block = (j >= 4) & self._step_ok.all(axis=1)
-        no_block = ~has_block & ~first
+        ok = (angle <= self.max_step_rotation_rad) & ~first
+        self._step_ok[:, 3] = ok
+        full = j >= 4
+        has_block = full & self._step_ok.all(axis=1)
+        no_block = ~(has_block | first)
         # no block: the previous estimate (REJECTED_STEP when a stencil was broken by a rejection)
-        missed = no_block & (~ok | (j >= 4))
+        missed = no_block & (~ok | full)
         self.status[missed] = _REJECTED
         self.status[first] = _WARMING_UP
         new = np.zeros(B, dtype=bool)
@@ -332,61 +352,84 @@ class BatchEstimator:
             new = self._fit(np.flatnonzero(has_block), j)
         return new
 
-    def _blocks(self, idx: NDArray[np.intp]) -> FloatArray:
-        """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx``."""
-        out = np.empty((len(idx), 66))
-        for start in range(0, len(idx), _GEMM_ROWS):  # (small products: BLAS stays single-threaded)
-            rows = idx[start : start + _GEMM_ROWS]
-            np.matmul(self._register[rows], self._MT, out=out[start : start + _GEMM_ROWS])
-        return out.reshape(len(idx), 6, 11)
+    def _blocks(self, idx: NDArray[np.intp] | slice) -> FloatArray:
+        """The blocks ``[H̄ | T̄]`` (k, 6, 11) of node j − 2 of the robots ``idx`` (indices, or
+        ``slice(None)`` for all)."""
+        reg = self._register[idx]
+        out = np.empty((len(reg), 66))
+        for start in range(0, len(reg), _GEMM_ROWS):  # (small products: BLAS stays single-threaded)
+            stop = start + _GEMM_ROWS
+            np.matmul(reg[start:stop], self._MT, out=out[start:stop])
+        return out.reshape(len(reg), 6, 11)
 
     def _fit(self, idx: NDArray[np.intp], j: NDArray[np.int64]) -> BoolArray:
-        blocks = self._blocks(idx)
-        stack = np.concatenate([self.r_aug[idx], blocks], axis=1)  # (k, 17, 11)
+        """One recursive-QR step and the LS solution for the robots ``idx`` that have a new block.
+        When a set is every robot (the steady state of a batch) it is indexed as a slice: the
+        same values, without the copies of fancy indexing."""
+        B = self.n
+        sel: NDArray[np.intp] | slice = slice(None) if len(idx) == B else idx
+        blocks = self._blocks(sel)
+        stack = np.concatenate([self.r_aug[sel], blocks], axis=1)  # (k, 17, 11)
         if not np.isfinite(np.einsum("kij,kij->k", blocks, blocks)).all():
             raise ValueError("poses, wrenches: regressor blocks overflowed (check the units)")
-        self.r_aug[idx] = np.linalg.qr(stack, mode="r")  # (upper triangular: numpy zeroes the rest)
-        self.n_rows[idx] += 6
-        B = self.n
+        self.r_aug[sel] = np.linalg.qr(stack, mode="r")  # (upper triangular: numpy zeroes the rest)
+        self.n_rows[sel] += 6
         new = np.zeros(B, dtype=bool)
-        ready = idx[self.n_rows[idx] >= self.min_rows]
-        warming = idx[self.n_rows[idx] < self.min_rows]
-        self._fallback(warming, _WARMING_UP)
+        is_ready = self.n_rows[sel] >= self.min_rows
+        if is_ready.all():
+            ready, rsel = idx, sel
+        else:
+            ready = idx[is_ready]
+            rsel = ready
+            self._fallback(idx[~is_ready], _WARMING_UP)
         if len(ready) == 0:
             return new
-        R = self.r_aug[ready, :10, :10]
-        zvec = self.r_aug[ready, :10, 10]
+        R = self.r_aug[rsel, :10, :10]
+        zvec = self.r_aug[rsel, :10, 10]
         d = np.sqrt(np.einsum("kij,kij->kj", R, R))  # column norms
-        sticky = self.excited[ready]
+        sticky = self.excited[rsel]
         # the excitation test until it first passes (sticky without forgetting): column-equilibrated
         # R (units-independent), LAPACK's rcond estimate, as ConsistentSolve.solve
-        good = sticky | (d.min(axis=1) > 1e-150 * d.max(axis=1))
-        unexcited = np.zeros(len(ready), dtype=bool)
-        for pos in np.flatnonzero(~sticky & good).tolist():
-            Rs = R[pos] / d[pos]  # C order: Rs.T is the Fortran-ordered lower factor
-            rcond, info = _dtrcon(Rs.T, "I", "L", "N")
-            rcond = float(rcond) if info == 0 else 0.0
-            if rcond < self.excitation_rcond or rcond == 0.0:
-                unexcited[pos] = True
-        good &= ~unexcited
-        pi = np.full((len(ready), 10), np.nan)
-        sel = np.flatnonzero(good)
-        if len(sel):
-            pi[sel] = _solve_equilibrated(R[sel], zvec[sel], d[sel])
-        good &= np.isfinite(pi).all(axis=1)
-        self.excited[ready[unexcited]] = False
-        self._fallback(ready[~good], _INSUFFICIENT)
-        ok_idx = ready[good]
-        pi = pi[good]
-        self.excited[ok_idx] = True
-        self.pi[ok_idx] = pi
-        self.from_data[ok_idx] = True
-        self.ls_consistent[ok_idx] = batch_is_pd_pseudo_inertia(pi, self.eps)
-        self.status[ok_idx] = _CONVERGED
+        if sticky.all():
+            good = np.ones(len(ready), dtype=bool)
+        else:
+            good = sticky | (d.min(axis=1) > 1e-150 * d.max(axis=1))
+            for pos in np.flatnonzero(~sticky & good).tolist():
+                Rs = R[pos] / d[pos]  # C order: Rs.T is the Fortran-ordered lower factor
+                rcond, info = _dtrcon(Rs.T, "I", "L", "N")
+                rcond = float(rcond) if info == 0 else 0.0
+                if rcond < self.excitation_rcond or rcond == 0.0:
+                    good[pos] = False
+                    self.excited[ready[pos]] = False
+        if good.all():
+            pi = _solve_equilibrated(R, zvec, d)
+        else:
+            pi = np.full((len(ready), 10), np.nan)
+            sel_good = np.flatnonzero(good)
+            if len(sel_good):
+                pi[sel_good] = _solve_equilibrated(R[sel_good], zvec[sel_good], d[sel_good])
+        finite = np.isfinite(pi).all(axis=1)
+        if finite.all() and good.all():
+            ok = rsel
+        else:
+            good &= finite
+            self._fallback(ready[~good], _INSUFFICIENT)
+            ok = ready[good]
+            pi = pi[good]
+        self.excited[ok] = True
+        self.pi[ok] = pi
+        self.from_data[ok] = True
+        self.ls_consistent[ok] = batch_is_pd_pseudo_inertia(pi, self.eps)
+        self.status[ok] = _CONVERGED
         nz = pi[:, 9] != 0.0
-        self.last_good[ok_idx[nz]] = pi[nz]
-        self.has_last_good[ok_idx[nz]] = True
-        new[ok_idx] = True
+        if nz.all():
+            self.last_good[ok] = pi
+            self.has_last_good[ok] = True
+        else:
+            ok_idx = np.arange(B)[ok]
+            self.last_good[ok_idx[nz]] = pi[nz]
+            self.has_last_good[ok_idx[nz]] = True
+        new[ok] = True
         return new
 
     def _fallback(self, idx: NDArray[np.intp], code: int) -> None:

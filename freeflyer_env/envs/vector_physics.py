@@ -19,35 +19,30 @@ equals ``R(q) f`` only for a unit q: the stages' q are not), so the two paths ag
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from freeflyer_env.dynamics import (
-    _DOP853_A,
-    _DOP853_B,
-    _DOP853_C,
-    MAX_SUBSTEP_ANGLE,
-    MAX_SUBSTEPS,
-    RigidBodyModel,
-)
+from freeflyer_env.dynamics import DOP853_TABLEAU, MAX_SUBSTEP_ANGLE, MAX_SUBSTEPS, RigidBodyModel
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["StackedModels", "integrate_intervals"]
 
-_N_STAGES = len(_DOP853_A)
+_N_STAGES = len(DOP853_TABLEAU.a)
 #: a_ij as a dense (12, 12) lower-triangular table, and the weights b (12,) and b̄ = b (1 − c).
 _A = np.zeros((_N_STAGES, _N_STAGES))
-for _i, _row in enumerate(_DOP853_A):
+for _i, _row in enumerate(DOP853_TABLEAU.a):
     for _j, _a in _row:
         _A[_i, _j] = _a
 _B = np.zeros(_N_STAGES)
-for _j, _b in _DOP853_B:
+for _j, _b in DOP853_TABLEAU.b:
     _B[_j] = _b
-_BBAR = np.array([_B[j] * (1.0 - _DOP853_C[j]) if _DOP853_C[j] != 1.0 else 0.0 for j in range(_N_STAGES)])
-_G_STAGES = [j for j, _ in _DOP853_B]  # the stages whose g enters the result
+_C = DOP853_TABLEAU.c
+_BBAR = np.array([_B[j] * (1.0 - _C[j]) if _C[j] != 1.0 else 0.0 for j in range(_N_STAGES)])
+_G_STAGES = [j for j, _ in DOP853_TABLEAU.b]  # the stages whose g enters the result
 _B_G, _BBAR_G = _B[_G_STAGES], _BBAR[_G_STAGES]
 
 
@@ -92,25 +87,44 @@ def _thrust_tensor() -> FloatArray:
 
 _T_ATT = _attitude_tensor()
 _T_G = _thrust_tensor()
-#: Columns of RigidBodyModel constants (see RigidBodyModel._consts), and those of J_B (3×3).
+#: Columns of RigidBodyModel constants (see RigidBodyModel.constants), and those of J_B (3×3).
 _N_CONSTS = 30
 _JB_COLUMNS = [4, 7, 8, 7, 5, 9, 8, 9, 6]
 
 
 class StackedModels:
     """The constants of n rigid-body models as one (n, 30) table (columns as
-    :class:`~freeflyer_env.dynamics.RigidBodyModel`'s), with rows replaceable one at a time."""
+    :attr:`~freeflyer_env.dynamics.RigidBodyModel.constants`), with rows replaceable one at a time,
+    and the arrays the integrator reads, laid out once per change (not per step): ``m`` (n, 1),
+    ``r`` (n, 3), ``Q`` and ``Qt`` (n, 3, 3: ``Q_BP`` and its transpose), ``q_BP`` and its conjugate
+    (n, 4), ``inv_J`` and ``c`` (n, 3), ``c_t`` (3, n), ``kappa`` (n,), ``J_B`` (n, 3, 3)."""
 
-    __slots__ = ("table",)
+    __slots__ = ("J_B", "Q", "Qt", "c", "c_t", "inv_J", "kappa", "m", "q_BP", "q_BP_conj", "r", "table")
 
     def __init__(self, models: Sequence[RigidBodyModel]) -> None:
         if len(models) == 0:
             raise ValueError("models: expected at least one RigidBodyModel")
         self.table = np.array([_consts_of(m) for m in models], dtype=float)
+        self._layout()
 
     def set(self, i: int, model: RigidBodyModel) -> None:
         """Replace row i by ``model``'s constants."""
         self.table[i] = _consts_of(model)
+        self._layout()
+
+    def _layout(self) -> None:
+        C = self.table
+        self.m = np.ascontiguousarray(C[:, 0:1])
+        self.r = np.ascontiguousarray(C[:, 1:4])
+        self.Q = np.ascontiguousarray(C[:, 10:19].reshape(-1, 3, 3))  # rows: body, columns: principal
+        self.Qt = np.ascontiguousarray(self.Q.transpose(0, 2, 1))
+        self.q_BP = np.ascontiguousarray(C[:, 19:23])
+        self.q_BP_conj = self.q_BP * np.array([1.0, -1.0, -1.0, -1.0])
+        self.inv_J = np.ascontiguousarray(C[:, 23:26])
+        self.c = np.ascontiguousarray(C[:, 26:29])
+        self.c_t = np.ascontiguousarray(self.c.T)
+        self.kappa = np.ascontiguousarray(C[:, 29])
+        self.J_B = np.ascontiguousarray(C[:, _JB_COLUMNS].reshape(-1, 3, 3))
 
     def __len__(self) -> int:
         return len(self.table)
@@ -118,7 +132,7 @@ class StackedModels:
 
 def _consts_of(model: RigidBodyModel) -> tuple[float, ...]:
     try:
-        consts = model._consts
+        consts = model.constants
     except AttributeError:
         raise ValueError(f"models: expected RigidBodyModel instances, got {type(model).__name__}") from None
     if len(consts) != _N_CONSTS:  # pragma: no cover - guards a change of the model's layout
@@ -192,64 +206,144 @@ def _apply_t(M: FloatArray, x: FloatArray) -> FloatArray:
 
 
 #: The attitude stages need products ``y_a ω_b`` only (``y = [ω (3), q (4)]``, b = x, y, z): all 21
-#: of them are one broadcast product, ``(y[:, None] * y[None, :3]).reshape(21, k)``; their (7, 21)
+#: of them are one broadcast product ``y[:, None] * y[None, :3]`` (components by rows); their (7, 21)
 #: coefficients (from the 49 of :func:`_attitude_tensor`).
 _T_STAGE = np.ascontiguousarray(_T_ATT.reshape(7, 7, 7)[:, :3, :].reshape(21, 7).T)
 _T_G_T = np.ascontiguousarray(_T_G.T)  # (3, 48)
+#: The stage values are carried as 49 rows: the 7 components, then the left and the right factors
+#: of the 21 products (``y_a`` and ``ω_b`` for ``a·3 + b``), so that the products are one
+#: same-shape multiply; every carried quantity is linear in y, so it is carried in this form.
+_ROWS49 = np.concatenate([np.arange(7), np.repeat(np.arange(7), 3), np.tile(np.arange(3), 7)])
+_T_STAGE49 = np.ascontiguousarray(_T_STAGE[_ROWS49])  # (49, 21)
+#: Weights of ``[y, κ, k̃_0, …, k̃_11]`` in the stage values (row i: ``y + Σ_j a_ij k_j`` with
+#: ``k_j = k̃_j + κ``, κ the stages' constant part ``[h a, 0]``, so κ's weight is ``Σ_j a_ij``) and in
+#: the result (row 12: ``y + Σ_j b_j k_j``).
+_STAGE_WEIGHTS = np.zeros((_N_STAGES + 1, _N_STAGES + 2))
+_STAGE_WEIGHTS[:, 0] = 1.0
+_STAGE_WEIGHTS[:_N_STAGES, 1] = _A.sum(axis=1)
+_STAGE_WEIGHTS[_N_STAGES, 1] = _B.sum()
+_STAGE_WEIGHTS[:_N_STAGES, 2:] = _A
+_STAGE_WEIGHTS[_N_STAGES, 2:] = _B
+_STAGE_ROWS = [np.ascontiguousarray(_STAGE_WEIGHTS[i, : i + 2]) for i in range(_N_STAGES)]
+_RESULT_ROW = np.ascontiguousarray(_STAGE_WEIGHTS[_N_STAGES])
+#: weights b and b̄ of every stage's ``q qᵀ`` (zero for the stages whose g is not used), and their
+#: sums (the weights of f in ``Σ b_j g_j``, since g is ``f + G(q qᵀ ⊗ f)``, linear in ``q qᵀ``)
+_QQ_WEIGHTS = np.stack([_B, _BBAR])
+_F_WEIGHTS = np.array([_B_G.sum(), _BBAR_G.sum()])
+
+
+class _Workspace:
+    """The buffers of :func:`_substeps` for k rows, and their views, made once per row count."""
+
+    def __init__(self, k: int) -> None:
+        self.YK = np.empty((_N_STAGES + 2, 49, k))  # [y, κ, k̃_0, …, k̃_11], 49-row form
+        self.YK2 = self.YK.reshape(_N_STAGES + 2, 49 * k)
+        self.S = np.empty((_N_STAGES, 49, k))
+        self.S2 = self.S.reshape(_N_STAGES, 49 * k)
+        self.P = np.empty((21, k))
+        self.TP = np.empty((49, k))
+        self.s_left = [self.S[i, 7:28] for i in range(_N_STAGES)]
+        self.s_right = [self.S[i, 28:49] for i in range(_N_STAGES)]
+        self.k_out = [self.YK[2 + i] for i in range(_N_STAGES)]
+        self.YK_rows = [self.YK2[: i + 2] for i in range(_N_STAGES)]
+        self.q_stages = self.S[:, 3:7]
+        self.q_left = self.q_stages[:, :, None, :]
+        self.q_right = self.q_stages[:, None, :, :]
+        self.qq = np.empty((_N_STAGES, 4, 4, k))
+        self.qq2 = self.qq.reshape(_N_STAGES, 16 * k)
+        self.Qw = np.empty((2, 16 * k))
+        self.Qw4 = self.Qw.reshape(2, 16, 1, k)
+        self.a7 = np.zeros((7, k))
+        self.steps = np.empty((2, 1, k))
+        self.y_new = np.empty(49 * k)
+        #: 49-row scale pattern: ``c`` on the ω rows (filled per call), ½ on the q rows
+        self.c7 = np.full((7, k), 0.5)
+
+
+#: the gyroscopic products ω_y ω_z, ω_z ω_x, ω_x ω_y as ``o[:, _CYCLE_1] * o[:, _CYCLE_2]``
+_CYCLE_1 = np.array([1, 2, 0])
+_CYCLE_2 = np.array([2, 0, 1])
+_LOCAL = threading.local()  # one set of workspaces per thread (the buffers are written in place)
+
+
+def _workspace(k: int) -> _Workspace:
+    spaces: dict[int, _Workspace] | None = getattr(_LOCAL, "spaces", None)
+    if spaces is None:
+        spaces = _LOCAL.spaces = {}
+    ws = spaces.get(k)
+    if ws is None:
+        ws = spaces[k] = _Workspace(k)
+    return ws
 
 
 def _substeps(
-    y: FloatArray, a: FloatArray, c: FloatArray, f: FloatArray, dt: float, n: NDArray[np.int64]
-) -> tuple:
+    y: FloatArray,
+    a: FloatArray,
+    c: FloatArray,
+    f: FloatArray,
+    dt: float,
+    n: NDArray[np.int64],
+    n_range: tuple[int, int] | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``n`` (k,) DOP853 substeps of length ``h = dt / n`` of the principal-axes problem for k rows,
     components by rows (robots along the last axis): ``y = [ω_P, q_IP]`` (7, k), ``a = τ_P / J``
-    (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k).  Returns ``(y, Δu, Δc)`` as the
-    scalar kernel.
+    (3, k), gyroscopic ratios ``c`` (3, k), ``f = F_P / m`` (3, k); ``n_range`` is
+    ``(min n, max n)`` when the caller has it.  Returns ``(y, Δu, Δc)`` as the scalar kernel.
 
-    Each stage is ``k_i = (T p(s)) ⊙ coef + const``: the 21 products ``s_a ω_b`` of the stage value
-    s (the ODE needs 15 of them), a constant (7, 21) pattern, the per-robot step and gyroscopic
-    ratios ``coef`` and the constant ``h a``.  The CoM's ``g = R(q) f`` of the weighted stages is
-    formed after the stages, from their stored q, in one product.  Rows that have done their
-    substeps keep their values while the others go on (every row's arithmetic is its own)."""
+    Each stage is four small calls for all rows: its value (one product of the tableau row with
+    ``[y, κ, k̃_0, …]``, carried in the 49-row form of :data:`_ROWS49`, so that it also gives the
+    factors of the products), the 21 products ``s_a ω_b`` (one same-shape multiply), one product
+    with the constant pattern and the per-row scale (step, gyroscopic ratios); the constant part
+    κ = ``[h a, 0]`` of the stage derivatives enters through the tableau's row sums.  The CoM's
+    ``Σ b_j g_j`` (and the b̄ sum) is linear in the stages' ``q qᵀ``: their weighted sums are formed
+    once per substep, then one product with the thrust tensor.  A row that has done its substeps
+    gets a zero step (scale, κ and h): its later substeps add exact zeros, so every row's values
+    are its own count's.  The buffers are reused across calls (one set per row count and thread; the
+    results are fresh arrays)."""
     k = y.shape[1]
-    n_max = int(n.max())
+    n_min, n_max = (int(n.min()), int(n.max())) if n_range is None else n_range
+    ws = _workspace(k)
+    YK, YK2, S2 = ws.YK, ws.YK2, ws.S2
     h = dt / n
-    coef = np.empty((7, k))
-    coef[:3] = h * c
-    coef[3:] = 0.5 * h
-    const = np.zeros((7, k))
-    const[:3] = h * a
-    K = np.empty((_N_STAGES, 7, k))
-    K2 = K.reshape(_N_STAGES, 7 * k)
-    S = np.empty((_N_STAGES, 7, k))
-    n_g = len(_G_STAGES)
+    ws.c7[:3] = c
+    coef = ws.c7[_ROWS49]
+    coef *= h
+    np.take(y, _ROWS49, axis=0, out=YK[0])
+    np.multiply(h, a, out=ws.a7[:3])
+    np.take(ws.a7, _ROWS49, axis=0, out=YK[1])
+    P, TP, s_left, s_right, k_out, YK_rows = ws.P, ws.TP, ws.s_left, ws.s_right, ws.k_out, ws.YK_rows
+    qq, qq2, Qw = ws.qq, ws.qq2, ws.Qw
+    f_part = _F_WEIGHTS[:, None, None] * f  # (2, 3, k)
+    f_b = f[None, None, :, :]
+    steps = ws.steps  # [h, h²]
+    steps[0, 0] = h
+    np.multiply(h, h, out=steps[1, 0])
     du = np.zeros((3, k))
     dc = np.zeros((3, k))
+    y_new = ws.y_new
+    dot, multiply = np.dot, np.multiply
     for it in range(n_max):
-        yf = y.reshape(7 * k)
+        if it >= n_min:
+            done = n == it
+            if done.any():
+                coef[:, done] = 0.0
+                YK[1][:, done] = 0.0
+                steps[:, :, done] = 0.0
         for i in range(_N_STAGES):
-            s = S[i]
-            if i == 0:
-                s[...] = y
-            else:
-                np.add(yf, _A[i, :i] @ K2[:i], out=s.reshape(7 * k))
-            np.multiply(_T_STAGE @ (s[:, None, :] * s[None, :3, :]).reshape(21, k), coef, out=K[i])
-            K[i] += const
-        q = S[_G_STAGES, 3:7]  # (8, 4, k)
-        qq = (q[:, :, None, :] * q[:, None, :, :]).reshape(n_g, 16, 1, k)
-        g = f + _T_G_T @ (qq * f[None, None, :, :]).reshape(n_g, 48, k)
-        g2 = g.reshape(n_g, 3 * k)
-        y_new = y + (_B @ K2).reshape(7, k)
-        dc_new = dc + h * du + (h * h) * (_BBAR_G @ g2).reshape(3, k)
-        du_new = du + h * (_B_G @ g2).reshape(3, k)
-        if it < int(n.min()):
-            y, dc, du = y_new, dc_new, du_new
-        else:
-            going = it < n
-            y = np.where(going, y_new, y)
-            dc = np.where(going, dc_new, dc)
-            du = np.where(going, du_new, du)
-    return y, du, dc
+            dot(_STAGE_ROWS[i], YK_rows[i], out=S2[i])
+            multiply(s_left[i], s_right[i], out=P)
+            dot(_T_STAGE49, P, out=TP)
+            multiply(TP, coef, out=k_out[i])
+        multiply(ws.q_left, ws.q_right, out=qq)
+        dot(_QQ_WEIGHTS, qq2, out=Qw)  # Σ_j b_j q_j q_jᵀ, Σ_j b̄_j q_j q_jᵀ
+        g = f_part + _T_G_T @ (ws.Qw4 * f_b).reshape(2, 48, k)
+        g *= steps  # [h Σ b_j g_j, h² Σ b̄_j g_j]
+        dc += steps[0] * du
+        dc += g[1]
+        du += g[0]
+        dot(_RESULT_ROW, YK2, out=y_new)
+        YK2[0] = y_new
+    return YK[0, :7].copy(), du, dc
 
 
 def integrate_intervals(
@@ -264,67 +358,54 @@ def integrate_intervals(
     :class:`StackedModels`.  The substep count of every row is the scalar path's
     (:func:`~freeflyer_env.dynamics.substep_count`).  The caller validates the inputs (finite,
     unit quaternions); a turn needing more than MAX_SUBSTEPS substeps raises ValueError."""
-    C = models.table
-    m = C[:, 0]
-    r = C[:, 1:4]
-    Q = C[:, 10:19].reshape(-1, 3, 3)  # Q_BP (rows: body axes; columns: principal axes)
-    q_BP = C[:, 19:23]
-    iJ = C[:, 23:26]
-    c = C[:, 26:29]
-    kappa = C[:, 29]
+    M = models
+    m, r, c = M.m, M.r, M.c
     q = states[:, 0:4]
     q = q * (np.einsum("ij,ij->i", q, q) ** -0.5)[:, None]
-    p = states[:, 4:7]
-    w = states[:, 7:10]
-    v = states[:, 10:13]
     tau = wrenches_B[:, :3]
     F = wrenches_B[:, 3:]
     if accel_disturbances_B is not None:  # the wrench M d = [J_B α + m r×a ; m (a + α×r)]
         al, ac = accel_disturbances_B[:, :3], accel_disturbances_B[:, 3:]
-        JB = C[:, _JB_COLUMNS].reshape(-1, 3, 3)
-        tau = tau + _apply(JB, al) + m[:, None] * _cross(r, ac)
-        F = F + m[:, None] * (ac + _cross(al, r))
+        x = _cross(np.concatenate([r, al]), np.concatenate([ac, r]))  # [r × a, α × r]
+        tau = tau + _apply(M.J_B, al) + m * x[: len(q)]
+        F = F + m * (ac + x[len(q) :])
     R = _rotation(q)
-    u = _apply(R, v + _cross(w, r))
-    cI = p + _apply(R, r)
-    tau_C = tau - _cross(r, F)
-    a = _apply_t(Q, tau_C) * iJ
-    f = _apply_t(Q, F) / m[:, None]
-    o = _apply_t(Q, w)
-    y = np.empty((len(q), 7))
-    y[:, :3] = o
-    y[:, 3:] = _quat_mul(q, q_BP)
-    do = a + c * (o[:, [1, 2, 0]] * o[:, [2, 0, 1]])
-    omega_norm = kappa * np.sqrt(np.einsum("ij,ij->i", o, o))
+    wr = np.concatenate([states[:, 7:10], r])
+    x = _cross(wr, np.concatenate([r, F]))  # [ω × r, r × F]
+    n = len(q)
+    # u = R (v + ω × r), R r; Q_BPᵀ [τ_C, F, ω]: one stacked product each
+    Ru = R @ np.stack([states[:, 10:13] + x[:n], r], axis=2)
+    u = Ru[:, :, 0]
+    cI = states[:, 4:7] + Ru[:, :, 1]
+    X = M.Qt @ np.stack([tau - x[n:], F, states[:, 7:10]], axis=2)
+    a = X[:, :, 0] * M.inv_J
+    f = X[:, :, 1] / m
+    o = X[:, :, 2]
+    y = np.empty((7, n))
+    y[:3] = o.T
+    y[3:] = _quat_mul(q, M.q_BP).T
+    do = a + c * (o[:, _CYCLE_1] * o[:, _CYCLE_2])
+    omega_norm = M.kappa * np.sqrt(np.einsum("ij,ij->i", o, o))
     omega_dot_norm = np.sqrt(np.einsum("ij,ij->i", do, do))
     turn = (omega_norm + omega_dot_norm * dt) * dt
     n_sub = np.ceil(turn / MAX_SUBSTEP_ANGLE)
-    if np.any(n_sub > MAX_SUBSTEPS):
-        rows = np.flatnonzero(n_sub > MAX_SUBSTEPS)
+    n_max = float(n_sub.max())
+    if n_max > MAX_SUBSTEPS or n_max != n_max:
+        rows = np.flatnonzero(~(n_sub <= MAX_SUBSTEPS))
         raise ValueError(f"states/wrenches_B: rows {rows} would need more than MAX_SUBSTEPS substeps")
     n_sub = np.maximum(n_sub, 1.0).astype(np.int64)
-    yT, duT, dcT = _substeps(
-        np.ascontiguousarray(y.T),
-        np.ascontiguousarray(a.T),
-        np.ascontiguousarray(c.T),
-        np.ascontiguousarray(f.T),
-        dt,
-        n_sub,
-    )
-    y, du, dc = yT.T, duT.T, dcT.T
-    qp = y[:, 3:]
+    n_range = (max(1, int(n_sub.min())), max(1, int(n_max)))
+    yT, duT, dcT = _substeps(y, a.T, M.c_t, f.T, dt, n_sub, n_range)
+    qp = yT[3:].T
     qp = qp * (np.einsum("ij,ij->i", qp, qp) ** -0.5)[:, None]
-    conj = q_BP * np.array([1.0, -1.0, -1.0, -1.0])
-    q_new = _quat_mul(qp, conj)
-    w_new = _apply(Q, y[:, :3])
-    cI = cI + dt * u + dc
-    u = u + du
-    R = _rotation(q_new)
     out = np.empty_like(states)
-    out[:, 0:4] = q_new
-    out[:, 4:7] = cI - _apply(R, r)
-    out[:, 7:10] = w_new
-    out[:, 10:13] = _apply_t(R, u) - _cross(w_new, r)
+    q_new = out[:, 0:4]
+    q_new[...] = _quat_mul(qp, M.q_BP_conj)
+    w_new = out[:, 7:10]
+    w_new[...] = _apply(M.Q, yT[:3].T)
+    R = _rotation(q_new)
+    out[:, 4:7] = (cI + dt * u + dcT.T) - _apply(R, r)
+    out[:, 10:13] = _apply_t(R, u + duT.T) - _cross(w_new, r)
     if not np.isfinite(out).all():
         raise ValueError("states/wrenches_B: integration overflowed (non-finite result)")
     return out

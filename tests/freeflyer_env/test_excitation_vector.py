@@ -19,7 +19,11 @@ from adaptive.signals import paper_excitation
 from freeflyer_env import EXCITATION_ID
 from freeflyer_env.dynamics import RigidBodyModel, initial_state, integrate_interval, simulate
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv, normalised_errors, random_robot
-from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv, batch_normalised_errors
+from freeflyer_env.envs.excitation_vector import (
+    FreeFlyerExcitationVectorEnv,
+    batch_normalised_errors,
+    batch_truth_terms,
+)
 from freeflyer_env.envs.vector_physics import StackedModels, integrate_intervals
 
 
@@ -272,3 +276,39 @@ def test_batched_pure_functions_match_the_scalar_ones():
     got = batch_normalised_errors(est, pis)
     want = np.array([normalised_errors(e, t) for e, t in zip(est, pis, strict=True)])
     assert np.allclose(got, want, rtol=1e-12, atol=0.0)
+    # with the episode's truth terms kept by the caller: the same values; m_est <= 0 gives inf
+    est[::4, 9] = -est[::4, 9]
+    terms = batch_truth_terms(pis, 0.05)
+    assert np.array_equal(batch_normalised_errors(est, pis, 0.05, terms), batch_normalised_errors(est, pis))
+    assert np.all(np.isinf(batch_normalised_errors(est, pis, 0.05, terms)[::4, 1]))
+
+
+def test_dynamics_public_names_for_the_stacked_integrator():
+    """The stacked integrator reads the simulator's tableau and model constants through public
+    names, which are the private ones the scalar kernel uses (kept working)."""
+    from freeflyer_env import dynamics
+    from freeflyer_env.dynamics import DOP853_TABLEAU
+
+    assert DOP853_TABLEAU.c is dynamics._DOP853_C
+    assert DOP853_TABLEAU.a is dynamics._DOP853_A
+    assert DOP853_TABLEAU.b is dynamics._DOP853_B
+    assert len(DOP853_TABLEAU.a) == len(DOP853_TABLEAU.c) == 12
+    model = RigidBodyModel(PRESETS["paper"])
+    assert model.constants is model._consts and len(model.constants) == 30
+    assert model.constants[0] == model.params.mass
+
+
+def test_batched_relative_pose_z_matches_the_stencil():
+    """The tensor form of the relative-pose polynomials = the stencil's scalar formulas (including
+    the sign flip to c >= 0), on random poses."""
+    from adaptive.batch import batch_relative_pose_z
+    from adaptive.stencil_tables import _relative_pose_z
+
+    rng = np.random.default_rng(3)
+    P, Q = rng.standard_normal((2, 300, 7))
+    P[:, 3:] /= np.linalg.norm(P[:, 3:], axis=1)[:, None]
+    Q[:, 3:] /= np.linalg.norm(Q[:, 3:], axis=1)[:, None]
+    z = batch_relative_pose_z(P, Q)
+    ref = np.array([_relative_pose_z(list(a), list(b)) for a, b in zip(P, Q, strict=True)])
+    assert np.all(z[:, 0] >= 0.0)
+    np.testing.assert_allclose(z, ref, rtol=0, atol=1e-14)
