@@ -30,11 +30,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
+from adaptive.consistent_solve import MASS_SIGNIFICANCE
 from adaptive.inertia import CONSISTENCY_EPS
 from adaptive.recursive import QRState, RecursiveQR
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import Status
 from adaptive.sdp import ConsistentLeastSquares
+from adaptive.stencil_tables import row_noise_inflation
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -244,6 +246,7 @@ class BatchEstimator:
             eps,
             rot,
         )
+        self._mass_z2 = (MASS_SIGNIFICANCE * row_noise_inflation("dqvi4")) ** 2  # (z c)² of the mass rule
         self._a = 8.0 / (3.0 * h * h)  # weight of the h rows
         self._b = 1.0 / (6.0 * h * h)  # weight of the 2h rows
         B = self.n
@@ -408,15 +411,23 @@ class BatchEstimator:
             sel_good = np.flatnonzero(good)
             if len(sel_good):
                 pi[sel_good] = _solve_equilibrated(R[sel_good], zvec[sel_good], d[sel_good])
-        finite = np.isfinite(pi).all(axis=1)
-        if finite.all() and good.all():
+        good &= np.isfinite(pi).all(axis=1)
+        # the excitation test passed: sticky, as in ConsistentSolve.solve, before the mass rule
+        self.excited[ready[good]] = True
+        # the data determine the mass (docs/estimation.md#identifiability-from-the-data): the LS mass
+        # exceeds the margin by more than MASS_SIGNIFICANCE standard errors, as _mass_determined
+        excess = pi[:, 9] - self.eps
+        r_mass = R[:, 9, 9]
+        dof = np.maximum(self.n_rows[rsel] - 10, 1)
+        rss = self.r_aug[rsel, 10, 10] ** 2
+        with np.errstate(invalid="ignore"):
+            good &= (excess > 0.0) & (excess * excess * r_mass * r_mass * dof > self._mass_z2 * rss)
+        if good.all():
             ok = rsel
         else:
-            good &= finite
             self._fallback(ready[~good], _INSUFFICIENT)
             ok = ready[good]
             pi = pi[good]
-        self.excited[ok] = True
         self.pi[ok] = pi
         self.from_data[ok] = True
         self.ls_consistent[ok] = batch_is_pd_pseudo_inertia(pi, self.eps)

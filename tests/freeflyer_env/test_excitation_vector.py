@@ -28,7 +28,7 @@ from freeflyer_env.envs.vector_physics import StackedModels, integrate_intervals
 
 
 def mixed_actions(n_steps: int, n_envs: int, seed: int = 1) -> np.ndarray:
-    """Actions (T, B, 6): env 0 torques only (its LS fits are often inconsistent: the SDP path), env
+    """Actions (T, B, 6): env 0 torques only (the mass stays undetermined: the insufficient-excitation path), env
     1 a fast spin (several substeps, rejected steps, terminations), the others noisy multisines."""
     rng = np.random.default_rng(seed)
     k = np.arange(n_steps)[:, None, None]
@@ -91,14 +91,20 @@ def test_same_episodes_at_the_default_duration():
 
 
 def test_sdp_path_is_exercised_and_matches():
-    """Torques only: the LS fits are often inconsistent, and the consistent estimate is the SDP's,
-    the same in both envs."""
+    """Forces only (env 0): the mass is determined while the inertia is barely excited, so the LS
+    fits are often inconsistent and the consistent estimate is the SDP's, the same in both envs.
+    (Torques only would leave the mass undetermined: insufficient_excitation, no SDP at all;
+    docs/estimation.md#identifiability-from-the-data.)"""
     venv = FreeFlyerExcitationVectorEnv(2, duration=5.0)
     single = FreeFlyerExcitationEnv(duration=5.0)
     venv.reset(seed=0)
     single.reset(seed=0)
+    actions = mixed_actions(99, 2)
+    k = np.arange(99)[:, None]
+    actions[:, 0, :3] = 0.0
+    actions[:, 0, 3:] = 0.3 * np.sin(0.05 * k * np.arange(1, 4)[None, :])
     solves = 0
-    for a in mixed_actions(99, 2):
+    for a in actions:
         _, _, _, _, info_v = venv.step(a)
         _, _, _, _, info = single.step(a[0])
         est = venv._estimator
