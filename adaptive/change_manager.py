@@ -276,6 +276,7 @@ class ChangeManager:
             return SKIP, None
         verdict = Verdict.UNTESTED
         if state is not None:
+            det.correlation_time = self.front.correlation_time
             verdict = det.test(
                 qr.rss - lam * rss_before,
                 lam * rss_before,

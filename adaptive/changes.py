@@ -191,6 +191,10 @@ class ResidualChangeDetector:
         self.min_dof = min_dof
         self.cusum_drift = cusum_drift
         self.cusum_threshold = cusum_threshold
+        #: correlation time τ [blocks] of the rows' noise (1: white; set by the estimator from its
+        #: smoothing window): testing waits for ``min_dof · τ`` residual degrees of freedom, the
+        #: same precision of σ̂² as ``min_dof`` white ones (docs/changes.md#correlated-rows)
+        self.correlation_time = 1.0
         #: the CUSUM, the node time of its excursion's first block and the excursion's statistics
         self.cusum = 0.0
         self.excursion_start_t: float | None = None
@@ -238,7 +242,7 @@ class ResidualChangeDetector:
         signal_power: float = 0.0,
     ) -> Verdict:
         """Verdict on one block (see :class:`Verdict`); updates the run of failures."""
-        if dof < self.min_dof:
+        if dof < self.min_dof * self.correlation_time:
             self.clear()
             return Verdict.UNTESTED
         s = self.statistic(delta_rss, self.floored_rss(rss, dof, signal_power), dof, n_rows_block)

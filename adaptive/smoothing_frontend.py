@@ -18,7 +18,15 @@ import numpy as np
 
 from adaptive.results import EstimateResult, Status
 from adaptive.smoothing import PoseSmoother
-from adaptive.smoothing.auto import AUTO_EARLY_SAMPLES, FirstFit, auto_rule, auto_smooth_samples
+from adaptive.smoothing.auto import (
+    ACCELERATION_STENCILS,
+    AUTO_EARLY_SAMPLES,
+    FirstFit,
+    auto_rule,
+    auto_smooth_samples,
+)
+from adaptive.smoothing.filters import savgol_centre_coefficients
+from adaptive.smoothing.noise import row_noise_correlation_time
 
 if TYPE_CHECKING:
     from adaptive.estimator import OnlineEstimator
@@ -70,6 +78,9 @@ class SmoothingFrontEnd:
         self.messages: list[str] = []
         self.smoother: PoseSmoother | None = None
         self.state: str | None = None
+        #: correlation time [samples] of the smoothed rows' pose noise (1 without smoothing): the
+        #: change detector's warm-up scales with it (docs/changes.md#correlated-rows)
+        self.correlation_time = 1.0
         #: ``(t, wrench, twist, raw pose)`` of the samples in the smoother (the pose: duplicate checks)
         self.delayed: deque[tuple[float, list[float], list[float] | None, list[float]]] = deque(maxlen=1)
         self.buffer: list[Sample] = []
@@ -105,10 +116,14 @@ class SmoothingFrontEnd:
             self.state = None
             self.smoother = None
             self.delay = 0
+            self.correlation_time = 1.0
         else:
             self.state = "on"
             self.smoother = PoseSmoother(window)
             self.delay = self.smoother.delay
+            stencil = ACCELERATION_STENCILS["dqvi4" if self.method == "dqvi4" else "dqvi"]
+            weights = savgol_centre_coefficients(window, self.smoother.polyorder, self.smoother.kernel)
+            self.correlation_time = row_noise_correlation_time(weights, stencil)
             self.delayed = deque(maxlen=self.delay + 1)
 
     def decide(

@@ -22,6 +22,7 @@ __all__ = [
     "PoseNoise",
     "PoseNoiseEstimator",
     "estimate_pose_noise",
+    "row_noise_correlation_time",
 ]
 
 #: Noise levels below this (m, and rad) count as exact poses: nothing is smoothed, and a channel
@@ -163,3 +164,26 @@ class PoseNoiseEstimator:
         if n < self.min_samples:
             return None
         return _noise_from_differences(self._dp[:n], self._va[:n], self.order)
+
+
+def row_noise_correlation_time(smoothing_weights: ArrayLike, stencil: ArrayLike) -> float:
+    """Correlation time τ = Σ_j ρ_j² [samples] of the squared row noise that white pose noise
+    leaves in the regressor's accelerations (docs/changes.md#correlated-rows).
+
+    The accelerations are the ``stencil`` (second-difference weights on consecutive poses) applied
+    to the poses smoothed with ``smoothing_weights`` (the centre weights of the smoother, ``[1]``
+    for none), i.e. the white noise filtered by ``d = stencil * weights``; its autocorrelation at
+    lag j is ``ρ_j = Σ_i d_i d_(i+j) / Σ_i d_i²``.  For Gaussian noise the squares at lag j
+    correlate by ``ρ_j²``, so the residual sum of squares of n such rows varies like that of n / τ
+    independent ones: τ = 1 for white rows, ≈ 7 for a 27-sample biweight window under DQVI4.
+    """
+    c = np.asarray(smoothing_weights, dtype=float).ravel()
+    s = np.asarray(stencil, dtype=float).ravel()
+    d = np.convolve(s, c) if c.size and s.size else c[:0]
+    if not (d.size and np.all(np.isfinite(d)) and np.any(d)):
+        raise ValueError(
+            "smoothing_weights, stencil: expected finite non-empty weights with a non-zero convolution"
+        )
+    a = np.correlate(d, d, "full")
+    rho = a / a[d.size - 1]
+    return float(rho @ rho)

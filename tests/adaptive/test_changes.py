@@ -301,3 +301,54 @@ def test_forgetting_tracks_a_slow_drift_without_false_detections():
     assert kinds[1.0, 30.0] and set(kinds[1.0, 30.0]) == {"cusum"}
     assert final[0.99, 30.0] < 0.015 and final[1.0, None] > 0.03, final
     assert final[1.0, 30.0] < final[1.0, None]
+
+
+def test_row_noise_correlation_time_is_the_variance_ratio_of_the_residual_sum_of_squares():
+    """τ = Σ ρ_j² (docs/changes.md#correlated-rows): white rows give 1; for white noise filtered by
+    the DQVI4 stencil and a 27-sample smoother, the sum of n squares varies τ times as much as that
+    of n white ones (Monte Carlo, 4000 sums of 400 samples: the ratio's sampling error is ~3 %)."""
+    from adaptive.smoothing.auto import ACCELERATION_STENCILS
+    from adaptive.smoothing.filters import savgol_centre_coefficients
+    from adaptive.smoothing.noise import row_noise_correlation_time
+
+    assert row_noise_correlation_time([1.0], [1.0]) == 1.0
+    weights = savgol_centre_coefficients(27, 3, "biweight")
+    stencil = ACCELERATION_STENCILS["dqvi4"]
+    tau = row_noise_correlation_time(weights, stencil)
+    d = np.convolve(stencil, weights)
+    rng = np.random.default_rng(7)
+    n, reps = 400, 4000
+    white = rng.standard_normal((reps, n + d.size - 1))
+    rows = np.stack([np.convolve(w, d, "valid") for w in white])
+    rows /= np.sqrt(d @ d)  # unit variance per row
+    ratio = np.var((rows**2).sum(axis=1)) / (2.0 * n)
+    assert tau > 5.0
+    assert abs(ratio / tau - 1.0) < 0.12
+    with pytest.raises(ValueError, match="smoothing_weights"):
+        row_noise_correlation_time([], stencil)
+
+
+def test_detector_warm_up_scales_with_the_correlation_time():
+    """Testing starts at ``min_dof · τ`` residual degrees of freedom (docs/changes.md#correlated-rows)."""
+    det = ResidualChangeDetector(min_dof=30)
+    assert det.test(600.0, 40.0, 40.0, 6, 0.0) is Verdict.FAIL  # tested at 40 dof: s = 100
+    det = ResidualChangeDetector(min_dof=30)
+    det.correlation_time = 7.0
+    assert det.test(600.0, 40.0, 40.0, 6, 0.0) is Verdict.UNTESTED
+    assert det.test(600.0, 220.0, 220.0, 6, 0.0) is Verdict.FAIL  # 220 >= 210: tested, s = 100
+
+
+def test_smoothing_estimator_gives_its_detector_the_windows_correlation_time():
+    """The estimator's detector gets τ of the smoothing window (1 without smoothing)."""
+    from adaptive.smoothing.auto import ACCELERATION_STENCILS
+    from adaptive.smoothing.filters import savgol_centre_coefficients
+    from adaptive.smoothing.noise import row_noise_correlation_time
+
+    plain_est = OnlineEstimator("dqvi4", H, detect_changes=True, smooth="none")
+    assert plain_est._front.correlation_time == 1.0
+    expected = row_noise_correlation_time(
+        savgol_centre_coefficients(27, 3, "biweight"), ACCELERATION_STENCILS["dqvi4"]
+    )
+    est, _ = stream(simulate_env(0, 4.0), smooth=27)
+    assert est._front.correlation_time == pytest.approx(expected, rel=1e-12)
+    assert est._changes.detector.correlation_time == pytest.approx(expected, rel=1e-12)
