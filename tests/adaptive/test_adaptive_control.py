@@ -282,10 +282,16 @@ def test_without_the_fit_gates_forgetting_adopts_a_fit_of_neither_body(gate):
 
 @pytest.mark.parametrize("max_relative_std", [None, 0.05])
 def test_precision_gate_keeps_noisy_raw_fits_out_of_the_controller(max_relative_std):
-    """1 mm / 1 mrad pose noise, no smoothing (``smooth="none"``): raw DQVI4 fits are far off
+    """0.2 mm / 0.2 mrad pose noise, no smoothing (``smooth="none"``): raw DQVI4 fits are far off
     (docs/smoothing.md#error-model).
     Without the precision test the controller adopts them; with it (the default) it keeps models
-    near the true bodies (here: its prior)."""
+    near the true bodies (here: its prior).
+
+    The noise level is where this premise holds: at 1 mm the estimator's own mass-significance
+    rule already calls every raw fit ``insufficient_excitation`` (the LS mass is within a few
+    standard errors of the margin), so no fit reaches the agent and the gate is not exercised.
+    At 0.2 mm some raw fits pass the estimator's rule with a wrong mass (0.04-1.6 kg for 5 kg);
+    only the agent's gate keeps them out of the controller."""
     choice = make_estimator(
         "dqvi4", 0.05, PAPER_MAIN, detect_changes=False, residual_gate=None, smooth="none"
     )
@@ -297,7 +303,7 @@ def test_precision_gate_keeps_noisy_raw_fits_out_of_the_controller(max_relative_
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        masses, _, truth = fly(agent, pose_noise=1e-3)
+        masses, _, truth = fly(agent, pose_noise=2e-4)
     m0, m1 = PAPER_MAIN.mass, truth.mass
     near = (np.abs(masses - m0) <= 0.05 * m0) | (np.abs(masses - m1) <= 0.05 * m1)
     if max_relative_std is None:
