@@ -110,14 +110,18 @@ def test_one_outlier_moves_no_group_error_by_more_than_1e_4(clean, kind, t_out, 
 
 def test_without_the_screen_the_same_outliers_ruin_the_fit_and_fake_a_change(clean):
     """The screen off (the behaviour before): the same outliers move a group error by far more
-    than 1e-4 and, with change detection, are confirmed as a change."""
+    than 1e-4 and, with change detection, are confirmed as a change.  A 1e4 N spike may instead
+    make the fits after it fail the mass-significance rule
+    (docs/estimation.md#identifiability-from-the-data), so they are ``insufficient_excitation``
+    with the last good estimate kept: either way not a silently wrong converged answer."""
     truth = InertialParameters.from_pi(clean["params"][-1])
     t, P, W = clean["t"], clean["poses"], clean["wrenches"]
     _, ref = feed(t, P, W, outliers="off")
     for kind in KINDS:
         P2, W2 = with_outlier(P, W, kind, 200)
         _, res = feed(t, P2, W2, outliers="off")
-        assert np.max(np.abs(errors(res[-1], truth) - errors(ref[-1], truth))) > 1e-2
+        moved = np.max(np.abs(errors(res[-1], truth) - errors(ref[-1], truth))) > 1e-2
+        assert moved or (kind == "force" and res[-1].status != "converged")
         est, _ = feed(t, P2, W2, outliers="off", detect_changes=True)
         assert len(est.changes) >= 1
 
@@ -223,8 +227,9 @@ def test_fd_with_a_wrench_spike(run_factory):
         for k in range(n):
             r = ref.update(t[k], P[k], W[k], V[k])
     np.testing.assert_allclose(res[-1].pi, r.pi, rtol=1e-9, atol=0.0)
-    _, off = feed(t, P2, W2, V, method="fd", outliers="off")
-    assert np.max(np.abs(errors(off[-1], PAPER_MAIN) - errors(r, PAPER_MAIN))) > 1e-2
+    _, off = feed(t, P2, W2, V, method="fd", outliers="off")  # not converged, or ruined
+    moved = np.max(np.abs(errors(off[-1], PAPER_MAIN) - errors(r, PAPER_MAIN))) > 1e-2
+    assert moved or off[-1].status != "converged"
 
 
 # ------------------------------------------------------------------------------ no false outliers
