@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from adaptive.results import EstimateResult, Status
-from adaptive.smoothing import PoseSmoother
+from adaptive.smoothing import MAX_WINDOW, PoseSmoother
+from adaptive.smoothing._checks import plain
 from adaptive.smoothing.auto import AUTO_EARLY_SAMPLES, FirstFit, auto_rule, auto_smooth_samples
 
 if TYPE_CHECKING:
@@ -30,7 +31,9 @@ Sample = tuple[float, list[float], list[float], "list[float] | None"]
 
 
 def validate_smooth(smooth: Any) -> str | int:
-    """The ``smooth`` option as "auto", "none" or an odd window ≥ 5 (ValueError otherwise)."""
+    """The ``smooth`` option as "auto", "none" or an odd window of 5 to :data:`MAX_WINDOW` samples
+    (ValueError naming ``smooth`` otherwise).  The upper bound keeps the smoother's memory and
+    time bounded (docs/smoothing.md#window-bound) instead of failing at allocation."""
     if isinstance(smooth, str):
         text = smooth.strip().lower()
         if text in ("auto", "none"):
@@ -39,12 +42,17 @@ def validate_smooth(smooth: Any) -> str | int:
             smooth = int(text)
         except ValueError:
             raise ValueError(
-                f"smooth: expected 'auto', 'none' or an odd window length >= 5, got {smooth!r}"
+                f"smooth: expected 'auto', 'none' or an odd window length >= 5, got {plain(smooth)}"
             ) from None
     if isinstance(smooth, (bool, np.bool_)) or not isinstance(smooth, (int, np.integer)):
-        raise ValueError(f"smooth: expected 'auto', 'none' or an odd window length >= 5, got {smooth!r}")
+        raise ValueError(f"smooth: expected 'auto', 'none' or an odd window length >= 5, got {plain(smooth)}")
     if smooth < 5 or smooth % 2 == 0:
-        raise ValueError(f"smooth: expected an odd window length >= 5, got {smooth!r}")
+        raise ValueError(f"smooth: expected an odd window length >= 5, got {plain(smooth)}")
+    if smooth > MAX_WINDOW:
+        raise ValueError(
+            f"smooth: expected an odd window length of at most MAX_WINDOW = {MAX_WINDOW} samples "
+            f"(the smoothing bound, docs/smoothing.md#window-bound), got {plain(smooth)}"
+        )
     return int(smooth)
 
 

@@ -341,10 +341,8 @@ OPTION_CASES = [
     pytest.param("h", -0.05),
     pytest.param("h", math.nan),
     pytest.param("h", math.inf),
-    pytest.param(
-        "h", 1e-300, marks=_xfail_api("h = 1e-300 raises ZeroDivisionError; bound h below (e.g. h >= 1e-9 s)")
-    ),
-    pytest.param("h", "abc", marks=_xfail_api("float('abc') escapes without the name 'h'")),
+    pytest.param("h", 1e-300),
+    pytest.param("h", "abc"),
     pytest.param("forgetting", 0.0),
     pytest.param("forgetting", 1.5),
     pytest.param("forgetting", np.float64(math.nan)),
@@ -352,14 +350,8 @@ OPTION_CASES = [
     pytest.param("min_rows", -1),
     pytest.param("smooth", 4),
     pytest.param("smooth", "wide"),
-    pytest.param(
-        "smooth",
-        100_001,
-        marks=_xfail_api(
-            "validate_smooth should name 'smooth' beyond MAX_WINDOW (today PoseSmoother's 'window:' message)"
-        ),
-    ),
-    pytest.param("smooth", np.int64(4), marks=_xfail_api("validate_smooth prints np.int64(4)")),
+    pytest.param("smooth", 100_001),
+    pytest.param("smooth", np.int64(4)),
     pytest.param("instruments", 2),
     pytest.param("max_relative_std", -1.0),
     pytest.param("prior", [1.0] * 9),
@@ -383,8 +375,8 @@ UPDATE_CASES = [
     pytest.param("pose", (0.0, [math.nan] * 7, np.zeros(6))),
     pytest.param("wrench_B", (0.0, _POSE, "abc")),
     pytest.param("t", (math.nan, _POSE, np.zeros(6))),
-    pytest.param("t", (None, _POSE, np.zeros(6)), marks=_xfail_api("update(None, ...) raises TypeError")),
-    pytest.param("t", ("a", _POSE, np.zeros(6)), marks=_xfail_api("update('a', ...) does not name 't'")),
+    pytest.param("t", (None, _POSE, np.zeros(6))),
+    pytest.param("t", ("a", _POSE, np.zeros(6))),
     pytest.param(
         "pose",
         (0.0, [1e300, 0, 0, 1, 0, 0, 0], np.zeros(6)),

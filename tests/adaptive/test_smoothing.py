@@ -586,6 +586,22 @@ def test_window_beyond_the_bound_is_an_error(exact_poses) -> None:
     assert PoseSmoother(MAX_WINDOW).delay == MAX_WINDOW // 2
 
 
+def test_estimator_smooth_beyond_the_bound_is_a_clear_error() -> None:
+    """OnlineEstimator(smooth=...) above MAX_WINDOW fails at construction with a message naming
+    ``smooth`` and the bound (no allocation is tried); values print as plain numbers."""
+    import numpy as np
+
+    from adaptive.estimator import OnlineEstimator
+    from adaptive.smoothing import MAX_WINDOW
+
+    for bad in (MAX_WINDOW + 2, 100_001, np.int64(MAX_WINDOW + 2)):
+        with pytest.raises(ValueError, match=rf"^smooth: .*at most MAX_WINDOW = {MAX_WINDOW} samples"):
+            OnlineEstimator("dqvi4", H, smooth=bad)
+    with pytest.raises(ValueError, match=r"^smooth: .*got 4$"):
+        OnlineEstimator("dqvi4", H, smooth=np.int64(4))
+    assert OnlineEstimator("dqvi4", H, smooth=MAX_WINDOW).smoothing_window == MAX_WINDOW
+
+
 def test_largest_streaming_window_memory_is_linear() -> None:
     """PoseSmoother(MAX_WINDOW) through a full window and a few centred outputs allocates O(window)
     (a few MB), not the W × W table of rolled weights (800 MB at W = 10001)."""
