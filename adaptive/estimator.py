@@ -66,6 +66,7 @@ from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, Consistent
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
+from adaptive.log_model import PHYSICAL_RANGE
 from adaptive.outliers import OUTLIER_MODES, CommandScreen, OutlierScreen, ScreenMethods, hold_offsets
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
 from adaptive.results import (
@@ -127,8 +128,9 @@ _POSE_SHAPE, _WRENCH_SHAPE = (7,), (6,)
 
 def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float], list[float]]:
     """``update``'s pose (quaternion normalised) and wrench as lists (copies of the caller's values).
-    One call: float64 arrays of the right shapes, finite values and a unit quaternion are checked
-    here; anything else goes to ``_pose_list`` and ``_sample_list``, which raise in that order."""
+    One call: float64 arrays of the right shapes, finite values within ``PHYSICAL_RANGE`` and a
+    unit quaternion are checked here; anything else goes to ``_pose_list`` and ``_sample_list``,
+    which raise in that order."""
     if (
         type(pose) is _NDARRAY
         and type(wrench_B) is _NDARRAY
@@ -138,7 +140,12 @@ def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float
         and wrench_B.shape == _WRENCH_SHAPE
     ):
         p, wrench = pose.tolist(), wrench_B.tolist()
-        if math.isfinite(sum(p)) and math.isfinite(sum(wrench)):
+        if (
+            math.isfinite(sum(p))
+            and math.isfinite(sum(wrench))
+            and max(map(abs, p)) <= PHYSICAL_RANGE
+            and max(map(abs, wrench)) <= PHYSICAL_RANGE
+        ):
             qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
             if abs(qn - 1.0) <= QUAT_NORM_TOL:
                 if qn != 1.0:

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from adaptive.dualquat import QUAT_NORM_TOL
+from adaptive.log_model import PHYSICAL_RANGE
 from adaptive.results import DuplicateSampleWarning, EstimateResult, Status
 
 __all__ = ["ASYNC", "MIN_STEP", "SYNC", "TYPICAL_STEP_COUNT", "CommandHold", "StreamInput", "StreamMethods"]
@@ -196,7 +197,18 @@ def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
         values = arr.tolist()
     if not math.isfinite(sum(values)):  # NaN or ±inf (or values so large that their sum overflows)
         raise ValueError(f"{name}: expected finite values, got {values}")
+    if max(map(abs, values)) > PHYSICAL_RANGE:
+        raise ValueError(_beyond_range(values, name))
     return values
+
+
+def _beyond_range(values: list[float], name: str) -> str:
+    """The message for the first entry of ``values`` beyond :data:`PHYSICAL_RANGE`."""
+    j = next(i for i, v in enumerate(values) if abs(v) > PHYSICAL_RANGE)
+    return (
+        f"{name}: {name}[{j}] = {values[j]:.6g} is beyond the physical range "
+        f"(|x| <= {PHYSICAL_RANGE:g} m, N, N m, rad/s or m/s): a logging error, not data"
+    )
 
 
 def _pose_list(pose: ArrayLike) -> list[float]:
