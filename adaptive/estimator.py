@@ -140,12 +140,9 @@ def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float
         and wrench_B.shape == _WRENCH_SHAPE
     ):
         p, wrench = pose.tolist(), wrench_B.tolist()
-        if (
-            math.isfinite(sum(p))
-            and math.isfinite(sum(wrench))
-            and max(map(abs, p)) <= PHYSICAL_RANGE
-            and max(map(abs, wrench)) <= PHYSICAL_RANGE
-        ):
+        # One C call: the norm of all 13 entries is NaN or inf for a non-finite entry, and within
+        # the range only if every entry is; a finite sample beyond it takes the exact checks below.
+        if math.hypot(*p, *wrench) <= PHYSICAL_RANGE:
             qn = math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5] + p[6] * p[6])
             if abs(qn - 1.0) <= QUAT_NORM_TOL:
                 if qn != 1.0:

@@ -197,7 +197,7 @@ def _sample_list(value: ArrayLike, n: int, name: str) -> list[float]:
         values = arr.tolist()
     if not math.isfinite(sum(values)):  # NaN or ±inf (or values so large that their sum overflows)
         raise ValueError(f"{name}: expected finite values, got {values}")
-    if max(map(abs, values)) > PHYSICAL_RANGE:
+    if math.hypot(*values) > PHYSICAL_RANGE and max(map(abs, values)) > PHYSICAL_RANGE:  # (norm first: cheap)
         raise ValueError(_beyond_range(values, name))
     return values
 

@@ -377,16 +377,11 @@ UPDATE_CASES = [
     pytest.param("t", (math.nan, _POSE, np.zeros(6))),
     pytest.param("t", (None, _POSE, np.zeros(6))),
     pytest.param("t", ("a", _POSE, np.zeros(6))),
-    pytest.param(
-        "pose",
-        (0.0, [1e300, 0, 0, 1, 0, 0, 0], np.zeros(6)),
-        marks=_xfail_api("positions beyond adaptive.logs.PHYSICAL_RANGE are accepted"),
-    ),
-    pytest.param(
-        "wrench_B",
-        (0.0, _POSE, [1e300] * 6),
-        marks=_xfail_api("wrenches beyond adaptive.logs.PHYSICAL_RANGE are accepted"),
-    ),
+    pytest.param("pose", (0.0, [1e300, 0, 0, 1, 0, 0, 0], np.zeros(6))),
+    pytest.param("pose", (0.0, np.array([0.0, -2e6, 0, 1, 0, 0, 0]), np.zeros(6))),  # the fast path
+    pytest.param("wrench_B", (0.0, _POSE, [1e300] * 6)),
+    pytest.param("wrench_B", (0.0, _POSE, np.array([0.0, 0, 0, 0, 0, 1.5e6]))),  # the fast path
+    pytest.param("twist_B", (0.0, _POSE, np.zeros(6), [0.0, 0, 1e7, 0, 0, 0])),
 ]
 
 
@@ -396,6 +391,22 @@ def test_bad_samples_are_value_errors_naming_the_argument(name, args):
     with pytest.raises(Exception) as info:
         est.update(*args)
     _named_value_error(info.value, name)
+
+
+def test_the_physical_range_names_the_entry_and_bounds_each_entry_not_the_norm():
+    """Each entry is bounded by PHYSICAL_RANGE (not the sample's norm, which the fast path tests
+    first): 13 entries of 0.9e6 are accepted; one beyond is named ``name[j]``, on every input."""
+    big = 0.9 * PHYSICAL_RANGE
+    OnlineEstimator("dqvi4", H).update(0.0, np.array([big, -big, big, 1.0, 0, 0, 0]), np.full(6, big))
+    streams = OnlineEstimator("dqvi4", H)
+    streams.add_command(0.0, [-big] * 6)
+    streams.add_pose(H, [big, big, big, 1.0, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"^wrench_B: wrench_B\[4\] = -2e\+06 is beyond the physical range"):
+        OnlineEstimator("dqvi4", H).update(0.0, _POSE, np.array([0.0, 0, 0, 0, -2e6, 0]))
+    with pytest.raises(ValueError, match=r"^pose: pose\[2\] = 1e\+07 is beyond the physical range"):
+        OnlineEstimator("dqvi4", H).add_pose(0.0, [0.0, 0, 1e7, 1, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"^wrench_B: wrench_B\[0\] = 1e\+300 is beyond"):
+        OnlineEstimator("dqvi4", H).add_command(0.0, [1e300] + [0.0] * 5)
 
 
 def _result_promise(res, consistent: bool) -> None:
