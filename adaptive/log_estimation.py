@@ -10,8 +10,9 @@ issues per event (rejected steps, gaps, duplicates) are collected into summary l
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from adaptive.changes import ChangeEvent
 from adaptive.results import (
@@ -22,6 +23,9 @@ from adaptive.results import (
     RejectedStepWarning,
     Status,
 )
+
+if TYPE_CHECKING:
+    from adaptive.stencil import RejectedRun
 
 __all__ = ["MAX_GAP_LINES", "EstimationRun", "estimate_from_log"]
 
@@ -48,27 +52,20 @@ class EstimationRun:
     outliers: list[tuple[float, str]] = field(default_factory=list)
 
 
-def _summarise_rejections(steps: list[RejectedStep], h: float) -> list[str]:
-    """One line per run of rejected steps (steps closer than h/2 to the previous one join its run;
-    h the typical step, so the rule holds on irregular steps too)."""
+def _summarise_rejections(runs: Sequence[RejectedRun], n_runs: int) -> list[str]:
+    """One line per run of rejected steps (steps starting within h/2 of the previous one's end join
+    its run; h the typical step, so the rule holds on irregular steps too), from the per-run
+    aggregates the stencil keeps: the count and span are exact however many steps were rejected.
+    Runs older than the most recent ones kept are counted in one line."""
     out: list[str] = []
-    run: list[RejectedStep] = []
-
-    def flush() -> None:
-        if run:
-            worst = max(s.angle_rad for s in run)
-            out.append(
-                f"rejected {len(run)} step(s) between t = {run[0].t_start:.6g} and {run[-1].t_end:.6g} s "
-                f"(first: {run[0].reason}; largest pose rotation {worst:.3g} rad per sample); "
-                "rows touching them were not formed"
-            )
-
-    for s in steps:
-        if run and abs(s.t_start - run[-1].t_end) > 0.5 * h:
-            flush()
-            run = []
-        run.append(s)
-    flush()
+    if n_runs > len(runs):
+        out.append(f"{n_runs - len(runs)} earlier run(s) of rejected steps not listed ({n_runs} in all)")
+    for run in runs:
+        out.append(
+            f"rejected {run.count} step(s) between t = {run.t_start:.6g} and {run.t_end:.6g} s "
+            f"(first: {run.first_reason}; largest pose rotation {run.worst_angle_rad:.3g} rad per "
+            "sample); rows touching them were not formed"
+        )
     return out
 
 
@@ -151,7 +148,7 @@ def estimate_from_log(log: Any, method: str = "dqvi4", **kwargs: Any) -> Estimat
         if trace:  # a last sample the outlier screen still holds: released as it is
             trace[-1] = est.flush()
     h = est.h if est.h is not None else log.h
-    messages = _summarise_rejections(est.rejected_steps, h)
+    messages = _summarise_rejections(est.rejected_runs, est.n_rejected_runs)
     messages += _summarise_gaps(est.gaps, est.n_gaps)
     messages += _summarise_outliers(est.outliers)
     if est.n_duplicates:

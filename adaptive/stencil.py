@@ -12,9 +12,10 @@ stencil touches it is formed, when its relative rotation angle ``θ_k = 2 atan2(
 exceeds ``max_step_rotation_rad``, or (when twists are given at both ends) ``|ω| h`` at either
 end does.  ``|Φ|`` near 1 does not catch aliasing (a true rotation θ > π per step looks like
 2π − θ), which is why the twist test exists; without twists, only steps whose apparent angle
-exceeds the threshold are caught.  Every rejected step is recorded and a
-:class:`~adaptive.results.RejectedStepWarning` is issued at the first step of each run of
-consecutive rejected steps.
+exceeds the threshold are caught.  Every rejected step is recorded (the most recent
+:data:`MAX_REJECTED_RECORDS`), its run of consecutive rejected steps is aggregated
+(:class:`RejectedRun`: exact count, span, worst angle and first reason however long the run), and a
+:class:`~adaptive.results.RejectedStepWarning` is issued at the first step of each run.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -60,6 +62,7 @@ __all__ = [
     "STENCIL_SPAN",
     "TIME_STEP_RTOL",
     "WEIGHTED_METHODS",
+    "RejectedRun",
     "Stencil",
     "row_noise_inflation",
 ]
@@ -76,6 +79,30 @@ _HISTORY = 256
 
 #: Rejected-step records kept (memory stays bounded on endless streams; older ones are counted).
 MAX_REJECTED_RECORDS = 10_000
+
+
+@dataclass(slots=True)
+class RejectedRun:
+    """A run of consecutive rejected steps (each starting within h/2 of the previous one's end):
+    how many, from ``t_start`` (the first step's start) to ``t_end`` (the last step's end) [s], the
+    largest pose rotation per sample [rad] and the first step's reason.  Kept per run, so the
+    summary is exact however many steps the run has (the step records themselves are capped)."""
+
+    count: int
+    t_start: float
+    t_end: float
+    worst_angle_rad: float
+    first_reason: str
+
+    def joins(self, t_a: float, h: float) -> bool:
+        """Whether a rejected step starting at ``t_a`` [s] extends this run (typical step ``h``)."""
+        return abs(t_a - self.t_end) <= 0.5 * h
+
+    def extend(self, t_b: float, angle_rad: float) -> None:
+        """Add a rejected step ending at ``t_b`` [s] with pose rotation ``angle_rad``."""
+        self.count += 1
+        self.t_end = t_b
+        self.worst_angle_rad = max(self.worst_angle_rad, angle_rad)
 
 
 class Stencil:
@@ -124,6 +151,9 @@ class Stencil:
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
         self.n_rejected_steps = 0
+        #: the runs of rejected steps (the most recent MAX_REJECTED_RECORDS) and the count of all
+        self.rejected_runs: deque[RejectedRun] = deque(maxlen=MAX_REJECTED_RECORDS)
+        self.n_rejected_runs = 0
         #: gaps ``(t_start, t_end)`` [s] (at most MAX_REJECTED_RECORDS) and the count of all
         self.gaps: deque[tuple[float, float]] = deque(maxlen=MAX_REJECTED_RECORDS)
         self.n_gaps = 0
@@ -159,6 +189,8 @@ class Stencil:
         """Forget the rejected-step and gap records."""
         self.rejected_steps.clear()
         self.n_rejected_steps = 0
+        self.rejected_runs.clear()
+        self.n_rejected_runs = 0
         self.gaps.clear()
         self.n_gaps = 0
 
@@ -424,6 +456,12 @@ class Stencil:
             return _UNIFORM if uniform and held else _VALID
         self.rejected_steps.append(RejectedStep(t_a, t_b, angle, omega_h, reason))
         self.n_rejected_steps += 1
+        runs = self.rejected_runs
+        if runs and runs[-1].joins(t_a, self.h):
+            runs[-1].extend(t_b, angle)
+        else:
+            runs.append(RejectedRun(1, t_a, t_b, angle, reason))
+            self.n_rejected_runs += 1
         msg = f"rejected step t = {t_a:.6g} .. {t_b:.6g} s ({reason}); rows touching it not formed"
         messages.append(msg)
         if not self._in_rejected_run:

@@ -441,6 +441,17 @@ class StreamMethods:
         return self._stencil.n_rejected_steps
 
     @property
+    def rejected_runs(self) -> Any:
+        """The runs of consecutive rejected steps (a deque of :class:`~adaptive.stencil.RejectedRun`,
+        the most recent 10,000), each with its exact count and span."""
+        return self._stencil.rejected_runs
+
+    @property
+    def n_rejected_runs(self) -> int:
+        """All runs of rejected steps (also those no longer in :attr:`rejected_runs`)."""
+        return self._stencil.n_rejected_runs
+
+    @property
     def gaps(self) -> list[tuple[float, float]]:
         """Gaps ``(t_start, t_end)`` [s] that no row crosses: steps longer than ``GAP_FACTOR_SYNC``
         (``update``) or ``GAP_FACTOR_ASYNC`` (``add_pose``) typical steps (the most recent 10,000)."""

@@ -304,12 +304,6 @@ def test_random_cell_corruptions_keep_the_promise(capsys, tmp_path_factory, base
     cli_promise(capsys, [str(path), "--json", *extra])
 
 
-@pytest.mark.xfail(
-    reason="needs adaptive/stencil.py + adaptive/log_estimation.py: the summary of rejected steps is "
-    "built from the capped deque rejected_steps (MAX_REJECTED_RECORDS); keep the count and first/last "
-    "times of each run separately (see the robust branch's report)",
-    strict=False,
-)
 def test_summary_of_many_rejected_steps_has_the_true_count_and_span():
     n = 10_300  # more than the records the estimator keeps
     angle = 2.0  # rad per sample: every step is rejected
@@ -321,6 +315,25 @@ def test_summary_of_many_rejected_steps_has_the_true_count_and_span():
     lines = [w for w in run.warnings if w.startswith("rejected ")]
     assert len(lines) == 1
     assert lines[0].startswith(f"rejected {n - 1} step(s) between t = 0 and {H * (n - 1):.6g} s")
+    assert "largest pose rotation 2 rad per sample" in lines[0]
+
+
+def test_rejected_runs_are_summarised_one_line_each_with_their_own_counts():
+    """Two runs of rejected steps (3 and 5 steps, separated by calm samples): two lines, each with
+    its own count, span and worst angle."""
+    n = 80
+    rate = np.full(n - 1, 0.01)  # rad per sample
+    rate[10:13], rate[40:45] = 1.0, [1.0, 1.2, 1.5, 1.2, 1.0]
+    half = 0.5 * np.concatenate([[0.0], np.cumsum(rate)])
+    poses = np.zeros((n, 7))
+    poses[:, 3], poses[:, 6] = np.cos(half), np.sin(half)
+    log = validate_log_arrays(H * np.arange(n), poses, np.ones((n, 6)))
+    run = estimate_from_log(log, "dqvi4", smooth="none")
+    lines = [w for w in run.warnings if w.startswith("rejected ")]
+    assert len(lines) == 2
+    assert lines[0].startswith(f"rejected 3 step(s) between t = {10 * H:.6g} and {13 * H:.6g} s")
+    assert lines[1].startswith(f"rejected 5 step(s) between t = {40 * H:.6g} and {45 * H:.6g} s")
+    assert "largest pose rotation 1 rad" in lines[0] and "largest pose rotation 1.5 rad" in lines[1]
 
 
 # ----------------------------------------------------------------------------------------------
