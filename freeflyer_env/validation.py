@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from adaptive.dualquat import QUAT_NORM_TOL
 from adaptive.inertia import InertialParameters
+from adaptive.log_model import PHYSICAL_RANGE
 from adaptive.robots import PRESETS
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_Q, IDX_V, STATE_DIM
 
@@ -34,8 +35,9 @@ __all__ = [
 
 #: Bound on every component of a start state's position [m], angular velocity [rad/s] and
 #: velocity [m/s]: beyond it the input is an error (far outside any free-flyer's range), not a
-#: state to integrate until it overflows.
-MAX_STATE_MAGNITUDE = 1e6
+#: state to integrate until it overflows.  The same bound as the estimator's inputs and logs
+#: (one home: :data:`adaptive.log_model.PHYSICAL_RANGE`).
+MAX_STATE_MAGNITUDE = PHYSICAL_RANGE
 
 
 def finite_number(value: Any, name: str, *, positive: bool = False, allow_inf: bool = False) -> float:
