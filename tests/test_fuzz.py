@@ -483,11 +483,13 @@ def env(request):
 
 
 @pytest.mark.xfail(
-    reason="gymnasium 1.4's PassiveEnvChecker (on by default in gym.make) keeps no reset data when "
-    "the first reset raised, so the first step after a later good reset raises TypeError inside "
-    "the checker; needs freeflyer_env/__init__.py to register the envs with disable_env_checker=True "
-    "(their own checks are stricter) or a gymnasium fix",
-    strict=False,
+    reason="gymnasium 1.4's PassiveEnvChecker (on by default in gym.make) sets checked_reset before "
+    "its first reset returns, so when that reset raises it keeps _previous_data = None, and the "
+    "first step after a later good reset fails inside env_data_reuse_passive_checker (TypeError: "
+    "cannot unpack None); any env whose first reset raises does this (the minimal env below), so it "
+    "is gymnasium's, not ours: see the tests below",
+    raises=TypeError,
+    strict=True,
 )
 def test_a_refused_first_reset_leaves_the_env_usable(env):
     with pytest.raises(ValueError):
@@ -495,6 +497,46 @@ def test_a_refused_first_reset_leaves_the_env_usable(env):
     env.reset(seed=0)
     obs, reward, *_ = env.step(np.zeros(6))
     assert np.isfinite(obs).all() and math.isfinite(reward)
+
+
+class _RefusingEnv(gym.Env):
+    """The smallest env whose reset refuses bad options (as ours do)."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError("options: refused")
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), 0.0, False, False, {}
+
+
+@pytest.mark.xfail(
+    reason="gymnasium's PassiveEnvChecker after a raising first reset (above)", raises=TypeError, strict=True
+)
+def test_gymnasiums_checker_fails_after_any_refused_first_reset():
+    from gymnasium.wrappers.common import PassiveEnvChecker
+
+    checked = PassiveEnvChecker(_RefusingEnv())
+    with pytest.raises(ValueError):
+        checked.reset(options={"x": 1})
+    checked.reset(seed=0)
+    checked.step(np.zeros(2, np.float32))
+
+
+def test_a_refused_first_reset_leaves_the_env_usable_without_gymnasiums_checker(env):
+    """The env itself is usable after a refused first reset (the failure above is the checker's)."""
+    fresh = gym.make(env.spec.id, disable_env_checker=True)
+    with pytest.raises(ValueError):
+        fresh.reset(options={"state": [1, 0, 0]})
+    fresh.reset(seed=0)
+    obs, reward, *_ = fresh.step(np.zeros(6))
+    assert np.isfinite(obs).all() and math.isfinite(reward)
+    fresh.close()
 
 
 def test_step_before_reset_names_the_problem(env):
