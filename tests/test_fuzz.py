@@ -12,8 +12,8 @@ The promise checked on every path:
   reset-needed error before the first reset, or finite observations and rewards.
 
 Table-driven cases name each hostile input of the issue; hypothesis adds random cell corruptions,
-option values and actions (``derandomize=True``: the same examples on every run).  Cases that
-need a change in a module owned elsewhere are marked ``xfail`` with the change in the reason.
+option values and actions (``derandomize=True``: the same examples on every run).  The only
+``xfail`` (strict) is gymnasium's own env checker after a refused first reset (see its reason).
 Glitch cases (a 1 cm / 0.5 deg pose glitch, a 1e4 N spike) assert only "finite and consistent":
 the outlier handling decides their status.
 """
@@ -343,10 +343,6 @@ def _named_value_error(exc: BaseException, name: str) -> None:
     assert isinstance(exc, ValueError), f"{type(exc).__name__}: {exc}"
     assert str(exc).startswith(f"{name}:"), str(exc)
     assert not re.search(r"np\.(float|int)\d*\(", str(exc)), str(exc)
-
-
-def _xfail_api(reason: str):
-    return pytest.mark.xfail(reason=f"needs adaptive/estimator.py (outliers' file): {reason}", strict=False)
 
 
 OPTION_CASES = [
