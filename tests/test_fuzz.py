@@ -12,8 +12,8 @@ The promise checked on every path:
   reset-needed error before the first reset, or finite observations and rewards.
 
 Table-driven cases name each hostile input of the issue; hypothesis adds random cell corruptions,
-option values and actions (``derandomize=True``: the same examples on every run).  Cases that
-need a change in a module owned elsewhere are marked ``xfail`` with the change in the reason.
+option values and actions (``derandomize=True``: the same examples on every run).  The only
+``xfail`` (strict) is gymnasium's own env checker after a refused first reset (see its reason).
 Glitch cases (a 1 cm / 0.5 deg pose glitch, a 1e4 N spike) assert only "finite and consistent":
 the outlier handling decides their status.
 """
@@ -304,12 +304,6 @@ def test_random_cell_corruptions_keep_the_promise(capsys, tmp_path_factory, base
     cli_promise(capsys, [str(path), "--json", *extra])
 
 
-@pytest.mark.xfail(
-    reason="needs adaptive/stencil.py + adaptive/log_estimation.py: the summary of rejected steps is "
-    "built from the capped deque rejected_steps (MAX_REJECTED_RECORDS); keep the count and first/last "
-    "times of each run separately (see the robust branch's report)",
-    strict=False,
-)
 def test_summary_of_many_rejected_steps_has_the_true_count_and_span():
     n = 10_300  # more than the records the estimator keeps
     angle = 2.0  # rad per sample: every step is rejected
@@ -321,6 +315,25 @@ def test_summary_of_many_rejected_steps_has_the_true_count_and_span():
     lines = [w for w in run.warnings if w.startswith("rejected ")]
     assert len(lines) == 1
     assert lines[0].startswith(f"rejected {n - 1} step(s) between t = 0 and {H * (n - 1):.6g} s")
+    assert "largest pose rotation 2 rad per sample" in lines[0]
+
+
+def test_rejected_runs_are_summarised_one_line_each_with_their_own_counts():
+    """Two runs of rejected steps (3 and 5 steps, separated by calm samples): two lines, each with
+    its own count, span and worst angle."""
+    n = 80
+    rate = np.full(n - 1, 0.01)  # rad per sample
+    rate[10:13], rate[40:45] = 1.0, [1.0, 1.2, 1.5, 1.2, 1.0]
+    half = 0.5 * np.concatenate([[0.0], np.cumsum(rate)])
+    poses = np.zeros((n, 7))
+    poses[:, 3], poses[:, 6] = np.cos(half), np.sin(half)
+    log = validate_log_arrays(H * np.arange(n), poses, np.ones((n, 6)))
+    run = estimate_from_log(log, "dqvi4", smooth="none")
+    lines = [w for w in run.warnings if w.startswith("rejected ")]
+    assert len(lines) == 2
+    assert lines[0].startswith(f"rejected 3 step(s) between t = {10 * H:.6g} and {13 * H:.6g} s")
+    assert lines[1].startswith(f"rejected 5 step(s) between t = {40 * H:.6g} and {45 * H:.6g} s")
+    assert "largest pose rotation 1 rad" in lines[0] and "largest pose rotation 1.5 rad" in lines[1]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -332,19 +345,13 @@ def _named_value_error(exc: BaseException, name: str) -> None:
     assert not re.search(r"np\.(float|int)\d*\(", str(exc)), str(exc)
 
 
-def _xfail_api(reason: str):
-    return pytest.mark.xfail(reason=f"needs adaptive/estimator.py (outliers' file): {reason}", strict=False)
-
-
 OPTION_CASES = [
     pytest.param("h", 0.0),
     pytest.param("h", -0.05),
     pytest.param("h", math.nan),
     pytest.param("h", math.inf),
-    pytest.param(
-        "h", 1e-300, marks=_xfail_api("h = 1e-300 raises ZeroDivisionError; bound h below (e.g. h >= 1e-9 s)")
-    ),
-    pytest.param("h", "abc", marks=_xfail_api("float('abc') escapes without the name 'h'")),
+    pytest.param("h", 1e-300),
+    pytest.param("h", "abc"),
     pytest.param("forgetting", 0.0),
     pytest.param("forgetting", 1.5),
     pytest.param("forgetting", np.float64(math.nan)),
@@ -352,14 +359,8 @@ OPTION_CASES = [
     pytest.param("min_rows", -1),
     pytest.param("smooth", 4),
     pytest.param("smooth", "wide"),
-    pytest.param(
-        "smooth",
-        100_001,
-        marks=_xfail_api(
-            "validate_smooth should name 'smooth' beyond MAX_WINDOW (today PoseSmoother's 'window:' message)"
-        ),
-    ),
-    pytest.param("smooth", np.int64(4), marks=_xfail_api("validate_smooth prints np.int64(4)")),
+    pytest.param("smooth", 100_001),
+    pytest.param("smooth", np.int64(4)),
     pytest.param("instruments", 2),
     pytest.param("max_relative_std", -1.0),
     pytest.param("prior", [1.0] * 9),
@@ -383,18 +384,13 @@ UPDATE_CASES = [
     pytest.param("pose", (0.0, [math.nan] * 7, np.zeros(6))),
     pytest.param("wrench_B", (0.0, _POSE, "abc")),
     pytest.param("t", (math.nan, _POSE, np.zeros(6))),
-    pytest.param("t", (None, _POSE, np.zeros(6)), marks=_xfail_api("update(None, ...) raises TypeError")),
-    pytest.param("t", ("a", _POSE, np.zeros(6)), marks=_xfail_api("update('a', ...) does not name 't'")),
-    pytest.param(
-        "pose",
-        (0.0, [1e300, 0, 0, 1, 0, 0, 0], np.zeros(6)),
-        marks=_xfail_api("positions beyond adaptive.logs.PHYSICAL_RANGE are accepted"),
-    ),
-    pytest.param(
-        "wrench_B",
-        (0.0, _POSE, [1e300] * 6),
-        marks=_xfail_api("wrenches beyond adaptive.logs.PHYSICAL_RANGE are accepted"),
-    ),
+    pytest.param("t", (None, _POSE, np.zeros(6))),
+    pytest.param("t", ("a", _POSE, np.zeros(6))),
+    pytest.param("pose", (0.0, [1e300, 0, 0, 1, 0, 0, 0], np.zeros(6))),
+    pytest.param("pose", (0.0, np.array([0.0, -2e6, 0, 1, 0, 0, 0]), np.zeros(6))),  # the fast path
+    pytest.param("wrench_B", (0.0, _POSE, [1e300] * 6)),
+    pytest.param("wrench_B", (0.0, _POSE, np.array([0.0, 0, 0, 0, 0, 1.5e6]))),  # the fast path
+    pytest.param("twist_B", (0.0, _POSE, np.zeros(6), [0.0, 0, 1e7, 0, 0, 0])),
 ]
 
 
@@ -404,6 +400,22 @@ def test_bad_samples_are_value_errors_naming_the_argument(name, args):
     with pytest.raises(Exception) as info:
         est.update(*args)
     _named_value_error(info.value, name)
+
+
+def test_the_physical_range_names_the_entry_and_bounds_each_entry_not_the_norm():
+    """Each entry is bounded by PHYSICAL_RANGE (not the sample's norm, which the fast path tests
+    first): 13 entries of 0.9e6 are accepted; one beyond is named ``name[j]``, on every input."""
+    big = 0.9 * PHYSICAL_RANGE
+    OnlineEstimator("dqvi4", H).update(0.0, np.array([big, -big, big, 1.0, 0, 0, 0]), np.full(6, big))
+    streams = OnlineEstimator("dqvi4", H)
+    streams.add_command(0.0, [-big] * 6)
+    streams.add_pose(H, [big, big, big, 1.0, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"^wrench_B: wrench_B\[4\] = -2e\+06 is beyond the physical range"):
+        OnlineEstimator("dqvi4", H).update(0.0, _POSE, np.array([0.0, 0, 0, 0, -2e6, 0]))
+    with pytest.raises(ValueError, match=r"^pose: pose\[2\] = 1e\+07 is beyond the physical range"):
+        OnlineEstimator("dqvi4", H).add_pose(0.0, [0.0, 0, 1e7, 1, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"^wrench_B: wrench_B\[0\] = 1e\+300 is beyond"):
+        OnlineEstimator("dqvi4", H).add_command(0.0, [1e300] + [0.0] * 5)
 
 
 def _result_promise(res, consistent: bool) -> None:
@@ -467,11 +479,13 @@ def env(request):
 
 
 @pytest.mark.xfail(
-    reason="gymnasium 1.4's PassiveEnvChecker (on by default in gym.make) keeps no reset data when "
-    "the first reset raised, so the first step after a later good reset raises TypeError inside "
-    "the checker; needs freeflyer_env/__init__.py to register the envs with disable_env_checker=True "
-    "(their own checks are stricter) or a gymnasium fix",
-    strict=False,
+    reason="gymnasium 1.4's PassiveEnvChecker (on by default in gym.make) sets checked_reset before "
+    "its first reset returns, so when that reset raises it keeps _previous_data = None, and the "
+    "first step after a later good reset fails inside env_data_reuse_passive_checker (TypeError: "
+    "cannot unpack None); any env whose first reset raises does this (the minimal env below), so it "
+    "is gymnasium's, not ours: see the tests below",
+    raises=TypeError,
+    strict=True,
 )
 def test_a_refused_first_reset_leaves_the_env_usable(env):
     with pytest.raises(ValueError):
@@ -479,6 +493,46 @@ def test_a_refused_first_reset_leaves_the_env_usable(env):
     env.reset(seed=0)
     obs, reward, *_ = env.step(np.zeros(6))
     assert np.isfinite(obs).all() and math.isfinite(reward)
+
+
+class _RefusingEnv(gym.Env):
+    """The smallest env whose reset refuses bad options (as ours do)."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError("options: refused")
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), 0.0, False, False, {}
+
+
+@pytest.mark.xfail(
+    reason="gymnasium's PassiveEnvChecker after a raising first reset (above)", raises=TypeError, strict=True
+)
+def test_gymnasiums_checker_fails_after_any_refused_first_reset():
+    from gymnasium.wrappers.common import PassiveEnvChecker
+
+    checked = PassiveEnvChecker(_RefusingEnv())
+    with pytest.raises(ValueError):
+        checked.reset(options={"x": 1})
+    checked.reset(seed=0)
+    checked.step(np.zeros(2, np.float32))
+
+
+def test_a_refused_first_reset_leaves_the_env_usable_without_gymnasiums_checker(env):
+    """The env itself is usable after a refused first reset (the failure above is the checker's)."""
+    fresh = gym.make(env.spec.id, disable_env_checker=True)
+    with pytest.raises(ValueError):
+        fresh.reset(options={"state": [1, 0, 0]})
+    fresh.reset(seed=0)
+    obs, reward, *_ = fresh.step(np.zeros(6))
+    assert np.isfinite(obs).all() and math.isfinite(reward)
+    fresh.close()
 
 
 def test_step_before_reset_names_the_problem(env):
