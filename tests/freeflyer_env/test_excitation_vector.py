@@ -28,8 +28,9 @@ from freeflyer_env.envs.vector_physics import StackedModels, integrate_intervals
 
 
 def mixed_actions(n_steps: int, n_envs: int, seed: int = 1) -> np.ndarray:
-    """Actions (T, B, 6): env 0 torques only (the mass stays undetermined: the insufficient-excitation path), env
-    1 a fast spin (several substeps, rejected steps, terminations), the others noisy multisines."""
+    """Actions (T, B, 6): env 0 torques only (the mass stays undetermined: the insufficient-excitation
+    path), env 1 a fast spin (several substeps, rejected steps, terminations), the others noisy
+    multisines."""
     rng = np.random.default_rng(seed)
     k = np.arange(n_steps)[:, None, None]
     f = np.arange(1, 7)[None, None, :] * (1.0 + 0.1 * np.arange(n_envs)[None, :, None])
