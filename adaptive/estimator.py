@@ -64,6 +64,7 @@ from adaptive.changes import (
 )
 from adaptive.consistent_solve import CONSISTENCY_MODES, SDP_SOLVERS, ConsistentSolve, consistency_mode
 from adaptive.dualquat import QUAT_NORM_TOL
+from adaptive.estimator_state import EstimatorState
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.log_estimation import EstimationRun, estimate_from_log
 from adaptive.log_model import PHYSICAL_RANGE
@@ -252,7 +253,7 @@ def _first_fit(buffer: list[Any], method: str, h: float, max_rot: float) -> Firs
     return first_fit
 
 
-class OnlineEstimator(StreamMethods, ScreenMethods):
+class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
     """Streaming inertial-parameter estimator (DQVI4 / DQVI / FD rows, recursive QR, SDP).
 
     Arguments:
@@ -598,77 +599,6 @@ class OnlineEstimator(StreamMethods, ScreenMethods):
         (``from_data`` False) without a fit from data or when the solve fails (SOLVER_FAILURE).
         """
         return self._solver.consistent_estimate(self._latest, self._changes.fit, _prior_vector(prior))
-
-    # ------------------------------------------------------------------ read-only state
-    @property
-    def solver_stats(self) -> SolverStats:
-        """Counts and total time of the SDP solves so far."""
-        return self._solver.sdp.stats()
-
-    @property
-    def detector_statistics(self) -> DetectorStatistics | None:
-        """The change detector's statistics; None without ``detect_changes``."""
-        return self._changes.statistics()
-
-    @property
-    def changes(self) -> list[ChangeEvent]:
-        """Confirmed and declared parameter changes, oldest first."""
-        return self._changes.changes
-
-    @property
-    def recalls(self) -> list[tuple[float, float]]:
-        """``(t, t_change of the stored fit)`` for every resumed earlier fit."""
-        return self._changes.recalls
-
-    @property
-    def rows(self) -> list[tuple[float, FloatArray, FloatArray]]:
-        """With ``keep_rows``: every block added to the fit, ``(node_time, H̄ (6, 10), T̄ (6,))``."""
-        return self._changes.rows
-
-    @property
-    def n_held_out(self) -> int:
-        """Blocks held out of the fit by the change test."""
-        return self._changes.n_held_out
-
-    @property
-    def n_dropped(self) -> int:
-        """Blocks dropped after a change (their stencils may straddle it)."""
-        return self._changes.n_dropped
-
-    @property
-    def n_banked_fits(self) -> int:
-        """Fits of earlier parameter states kept for recall (at most 4)."""
-        return len(self._changes.bank)
-
-    @property
-    def n_recall_candidates(self) -> int:
-        """Stored fits currently being tested against the new data after a change."""
-        return len(self._changes.candidates)
-
-    @property
-    def n_pending_declared(self) -> int:
-        """Declared changes not yet applied in the (possibly delayed) sample stream."""
-        return len(self._changes.declared)
-
-    @property
-    def n_buffered_samples(self) -> int:
-        """Samples held by the smoothing front end (the delay line and the ``smooth="auto"`` buffer)."""
-        return self._front.n_buffered
-
-    @property
-    def smoothing_window(self) -> int | None:
-        """The smoothing window in use (None: poses as given, or ``smooth="auto"`` still deciding)."""
-        return self._front.window
-
-    @property
-    def smoothing_delay(self) -> int:
-        """Samples by which rows (hence estimates) lag the input: ``window // 2``."""
-        return self._front.delay
-
-    @property
-    def smoothing_messages(self) -> list[str]:
-        """The ``smooth="auto"`` decision, as a message."""
-        return self._front.messages
 
 
 def _prior_vector(prior: ArrayLike | None) -> FloatArray | None:
