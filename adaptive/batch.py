@@ -31,12 +31,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
 from adaptive.accelerate import resolve_backend
-from adaptive.consistent_solve import MASS_SIGNIFICANCE
+from adaptive.consistent_solve import MASS_SIGNIFICANCE, SdpSolver
 from adaptive.inertia import CONSISTENCY_EPS
 from adaptive.recursive import QRState, RecursiveQR
 from adaptive.regressors import DEFAULT_MAX_STEP_ANGLE, dqvi_half_blocks
-from adaptive.results import Status
-from adaptive.sdp import ConsistentLeastSquares
+from adaptive.results import SolverStats, Status
 from adaptive.stencil_tables import row_noise_inflation
 
 FloatArray = NDArray[np.float64]
@@ -276,7 +275,7 @@ class BatchEstimator:
         self._width = len(self._I1)
         self._register = np.zeros((B, 4 * self._width))  # the window of the last four slots
         self._u = np.ones((B, 23))  # [z_f, z_g, W_{j−1}, 1]
-        self._solvers: list[ConsistentLeastSquares | None] = [None] * B
+        self._solvers: list[SdpSolver | None] = [None] * B
         self._lazy: list[tuple[int, FloatArray | None] | None] = [None] * B
         self._compiled = _CompiledUpdate(self) if self.backend == "numba" else None
 
@@ -499,14 +498,19 @@ class BatchEstimator:
             return cached[1]
         solver = self._solvers[i]
         if solver is None:
-            solver = self._solvers[i] = ConsistentLeastSquares(self.eps)
+            solver = self._solvers[i] = SdpSolver(self.eps)
         qr = RecursiveQR(10)
         r_aug = np.asfortranarray(self.r_aug[i])
         qr.restore(QRState(r_aug, int(self.n_rows[i]), float(self.n_rows[i])))
-        res = solver.solve_recursive(qr, prior=np.asarray(prior, dtype=float))
-        out = res.pi if res.ok else None
+        # (the estimator's lazy path: ConsistentLeastSquares.solve_recursive, counted)
+        out = solver.solve_lazy(qr, None, self.pi[i], np.asarray(prior, dtype=float))
         self._lazy[i] = (version, out)
         return out
+
+    def solver_stats(self, i: int) -> SolverStats:
+        """Counts and total time of robot i's SDP solves since its last :meth:`reset`."""
+        solver = self._solvers[i]
+        return (solver or SdpSolver(self.eps)).stats()
 
 
 class _CompiledUpdate:
@@ -523,6 +527,17 @@ class _CompiledUpdate:
         self.blocks = np.zeros((B, 6, 11))
         self.pending = np.zeros(B, dtype=bool)
         self.new = np.zeros(B, dtype=bool)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["k"]  # (a module: imported again when unpickled)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        from adaptive import batch_kernels
+
+        self.__dict__.update(state)
+        self.k = batch_kernels
 
     def update(self, P: FloatArray, W: FloatArray) -> BoolArray:
         est, k = self.est, self.k

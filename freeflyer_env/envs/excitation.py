@@ -42,8 +42,10 @@ from typing import Any, ClassVar, SupportsFloat
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive.accelerate import resolve_backend
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
@@ -386,6 +388,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         max_position_error: float = 5.0,
         max_angular_velocity: float = 10.0,
         termination_penalty: float = 10.0,
+        backend: str | None = "auto",
         **kwargs: Any,
     ) -> None:
         if "robot" in kwargs:
@@ -445,7 +448,30 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._log_ceiling = math.log10(self.error_ceiling)
         self._nominal_name = self._nominals[0][0]
         self._nominal = self._nominals[0][1]
+        self._fast = None  # the compiled step (docs/vector_env.md#the-single-env-on-the-compiled-kernels)
+        self._fast_view = None
         self._init_episode_estimator()
+        self.backend = self._choose_backend(backend)
+
+    def _choose_backend(self, backend: str | None) -> str:
+        """``"numba"`` (the compiled step) or ``"numpy"`` (the Python step and ``OnlineEstimator``):
+        ``"auto"`` takes the compiled step when numba is installed and the configuration is one the
+        batched estimator supports, else the Python step; an explicit ``"numba"`` for an
+        unsupported configuration is a ValueError."""
+        from freeflyer_env.envs.excitation_fast import compiled_step_unsupported
+
+        choice = resolve_backend(backend)
+        if choice == "numba":
+            why = compiled_step_unsupported(self)
+            if why is not None:
+                if backend == "numba":
+                    raise ValueError(f"backend: 'numba' does not support {why}; use backend='numpy'")
+                return "numpy"
+            from freeflyer_env.envs.excitation_fast import BatchRobotEstimator, CompiledExcitationStep
+
+            self._fast = CompiledExcitationStep(self)
+            self._fast_view = BatchRobotEstimator(self._fast.estimator)
+        return choice
 
     # ------------------------------------------------------------------ public views
     @property
@@ -459,13 +485,17 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         return self._nominal_name
 
     @property
-    def estimator(self) -> OnlineEstimator:
-        """The estimator running inside the env (read it; do not feed it)."""
-        return self._estimator
+    def estimator(self) -> Any:
+        """The estimator running inside the env (read it; do not feed it): an
+        :class:`~adaptive.estimator.OnlineEstimator` on the numpy backend; on the compiled step a
+        :class:`~freeflyer_env.envs.excitation_fast.BatchRobotEstimator` (the same rows and fit,
+        with the estimator's read API: ``estimate``, ``n_rows``, ``information_matrix``,
+        ``information_singular_values``, ``consistent_estimate``, ``solver_stats``)."""
+        return self._estimator if self._fast is None else self._fast_view
 
     @property
     def estimate(self) -> EstimateResult:
-        return self._estimator.estimate
+        return self.estimator.estimate
 
     # ------------------------------------------------------------------ gymnasium API
     def _make_observation_space(self) -> spaces.Box:
@@ -474,14 +504,26 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[FloatArray, dict[str, Any]]:
+        if self._fast is not None and options is not None and options.get("payloads") not in (None, [], ()):
+            raise ValueError(
+                "options['payloads']: the compiled step has no payload events; use backend='numpy'"
+            )
         obs, info = super().reset(seed=seed, options=options)
         # the error baseline L_0: the prior's error against the episode's truth (after t = 0 events)
         self._truth_pi = self._pi
         self._errors, self._log_error = self._error_of(self._prior_pi, self._pi)
         self._last_pose = obs[OBS_POSE].copy()
+        if self._fast is not None:
+            self._fast.start_episode(self, obs)
+            self._state = self._fast.state  # (the compiled step advances it in place)
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._fast is not None:
+            if self._needs_reset:
+                raise ResetNeeded("step: call reset() before the first step of the env")
+            self._state = self._fast.state
+            return self._fast.step(self, action)
         obs, reward, terminated, _, info = super().step(action)
         truncated = self._steps >= self.episode_steps and not terminated
         return obs, reward, terminated, truncated, self._add_info(info)
@@ -504,9 +546,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         nom = self._nominal
         # exact pose sensors: poses as given (the auto rule can take disturbance for pose noise)
         smooth = "auto" if self.sensor_noise.pose_enabled else "none"
-        self._estimator = OnlineEstimator(
-            self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
-        )
+        if self._fast is None:  # (the compiled step's estimator is restarted by its reset)
+            self._estimator = OnlineEstimator(
+                self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
+            )
         self._prior_pi = nom.pi
         self._estimate_pi = self._prior_pi  # the env's current (always consistent) estimate
         self._estimate_from_data = False

@@ -174,7 +174,8 @@ class FreeFlyerExcitationVectorEnv(VectorEnv):
         if kwargs.get("estimator_method", "dqvi4") != "dqvi4":
             raise ValueError("estimator_method: the native vector env supports 'dqvi4' only")
         self.num_envs = int(num_envs)
-        self.envs = [FreeFlyerExcitationEnv(**kwargs) for _ in range(self.num_envs)]
+        # (the sub-envs only draw the episodes: their own Python step and estimator are never run)
+        self.envs = [FreeFlyerExcitationEnv(backend="numpy", **kwargs) for _ in range(self.num_envs)]
         env0 = self.envs[0]
         self.single_observation_space = env0.observation_space
         self.single_action_space = env0.action_space
