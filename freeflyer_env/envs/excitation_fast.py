@@ -226,7 +226,7 @@ class CompiledExcitationStep:
         self._k = single_kernels
         self.F = np.zeros(_N_FLOAT)
         self.Bv = np.zeros(len(BOOL_FIELDS), dtype=bool)
-        self.steps = np.zeros(1, dtype=np.int64)
+        self.I = np.zeros(1, dtype=np.int64)  # [steps, the estimator's integers]
         self.estimator = BatchEstimator(1, env.control_dt, backend="numba")
         est = self.estimator
         self._compiled = est._compiled
@@ -271,23 +271,28 @@ class CompiledExcitationStep:
         return self.F[o : o + _SIZES[name]]
 
     def _views(self) -> None:
-        o = FLOAT_OFFSETS
+        """Pack the estimator's arrays after the env's fields (:func:`pack_arrays`) and make the
+        views the shell reads."""
+        est, c = self.estimator, self._compiled
+        est.status = est.status.astype(np.int64)  # (one integer buffer; the codes are the same)
+        starts, inputs, values = c.sparse
+        sparse = _Sparse(starts, inputs, values)
+        owners = {"est": est, "cu": c, "sparse": sparse}
+        self.F, f_off = pack_arrays(self.F[:_N_FLOAT], [(owners[o], a) for o, a in _EST_FLOATS])
+        self.Bv, b_off = pack_arrays(self.Bv[: len(BOOL_FIELDS)], [(owners[o], a) for o, a in _EST_BOOLS])
+        self.I, i_off = pack_arrays(self.I[:1], [(owners[o], a) for o, a in _EST_INTS])
+        c.sparse = (sparse.starts, sparse.inputs, sparse.values)
+        self.offsets = np.array(f_off + b_off + i_off, dtype=np.int64)
+        self.steps = self.I[:1]
         self.state = self.field("state")
         self.obs = self.field("obs")
-        self._info_block = slice(o["wrench_cmd"], o["wrench"] + 6)
-        self._terms_errors = slice(o["errors"], o["errors"] + 3)
-        self._terms = slice(o["terms"], o["terms"] + 4)
-        est, c = self.estimator, self._compiled
-        self._est_args = (
-            est._poses, est._w_prev, est._step_ok, est._register, est._u, est._I1, est._I2, *c.sparse,
-            est.n_samples, est.n_rows, est.r_aug, c.blocks, est.excited, est.pi, est.from_data,
-            est.ls_consistent, est.status, est.last_good, est.has_last_good, est.prior_pi, c.pending,
-            c.new,
-        )  # fmt: skip
+        self._info_block = slice(FLOAT_OFFSETS["wrench_cmd"], FLOAT_OFFSETS["wrench"] + 6)
+        self._terms_errors = slice(FLOAT_OFFSETS["errors"], FLOAT_OFFSETS["errors"] + 3)
+        self._terms = slice(FLOAT_OFFSETS["terms"], FLOAT_OFFSETS["terms"] + 4)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_k", "state", "obs", "_est_args", "_compiled"):
+        for key in ("_k", "state", "obs", "steps", "_compiled"):
             state.pop(key, None)
         return state
 
@@ -297,7 +302,7 @@ class CompiledExcitationStep:
         self.__dict__.update(state)
         self._k = single_kernels
         self._compiled = self.estimator._compiled
-        self._views()
+        self._views()  # (the unpickled arrays are copies: packed again)
 
     # ------------------------------------------------------------------ episode
     def start_episode(self, env: Any, obs: FloatArray) -> None:
@@ -347,7 +352,7 @@ class CompiledExcitationStep:
         draws = env.np_random.standard_normal(self.n_draw) if self.n_draw else self._no_draws
         k = self._k
         F, Bv, steps = self.F, self.Bv, self.steps
-        code = k.excitation_step(k.PHASE_START, F, Bv, steps, a, draws, *self._est_args)
+        code = k.excitation_step(k.PHASE_START, F, Bv, self.I, a, draws, self.offsets)
         if code != k.DONE:
             code = self._resume(env, code, a, draws)
         env._steps = int(steps[0])
@@ -358,7 +363,7 @@ class CompiledExcitationStep:
         block = F[self._info_block].copy()
         r_est, r_ws, r_sp, r_term = F[self._terms].tolist()
         e_i, e_c, e_m = F[self._terms_errors].tolist()
-        terminated, _last, outside, over_speed, _c, _s, truncated, _f = Bv.tolist()
+        terminated, _last, outside, over_speed, _c, _s, truncated = Bv[:7].tolist()
         s = self.state
         t = env._steps * env.control_dt
         info = {
@@ -404,7 +409,7 @@ class CompiledExcitationStep:
                 phase = k.PHASE_SCORE
             else:
                 self._raise(env, code, a)
-            code = k.excitation_step(phase, self.F, self.Bv, self.steps, a, draws, *self._est_args)
+            code = k.excitation_step(phase, self.F, self.Bv, self.I, a, draws, self.offsets)
             if code == k.DONE:
                 return code
 
@@ -426,3 +431,62 @@ class CompiledExcitationStep:
 
 
 _POSE_FROM_STATE = np.array([4, 5, 6, 0, 1, 2, 3])
+
+#: The one-robot estimator's arrays packed after the env's fields, in the kernel's order
+#: (``(owner, attribute)``: the :class:`~adaptive.batch.BatchEstimator`, its compiled update, the
+#: sparse block matrix).
+_EST_FLOATS = (
+    ("est", "_poses"),
+    ("est", "_w_prev"),
+    ("est", "_register"),
+    ("est", "_u"),
+    ("est", "r_aug"),
+    ("est", "pi"),
+    ("est", "last_good"),
+    ("est", "prior_pi"),
+    ("cu", "blocks"),
+    ("sparse", "values"),
+)
+_EST_BOOLS = (
+    ("est", "_step_ok"),
+    ("est", "excited"),
+    ("est", "from_data"),
+    ("est", "ls_consistent"),
+    ("est", "has_last_good"),
+    ("cu", "pending"),
+    ("cu", "new"),
+)
+_EST_INTS = (
+    ("est", "_I1"),
+    ("est", "_I2"),
+    ("sparse", "starts"),
+    ("sparse", "inputs"),
+    ("est", "n_samples"),
+    ("est", "n_rows"),
+    ("est", "status"),
+)
+
+
+class _Sparse:
+    """The compiled update's sparse block matrix as attributes (for :func:`pack_arrays`)."""
+
+    def __init__(self, starts: NDArray[np.int64], inputs: NDArray[np.int64], values: FloatArray) -> None:
+        self.starts, self.inputs, self.values = starts, inputs, values
+
+
+def pack_arrays(head: NDArray[Any], arrays: list[tuple[Any, str]]) -> tuple[NDArray[Any], list[int]]:
+    """One buffer ``[head, a_1, a_2, …]`` (``head``'s dtype) for the arrays ``getattr(owner, name)``;
+    each attribute is replaced by a view of the buffer with its values and shape.  Returns the
+    buffer and ``[offset_1, size_1, offset_2, size_2, …]`` (the compiled kernel's views)."""
+    values = [np.asarray(getattr(owner, name)) for owner, name in arrays]
+    total = len(head) + sum(v.size for v in values)
+    buf = np.zeros(total, dtype=head.dtype)
+    buf[: len(head)] = head
+    pos, offsets = len(head), []
+    for (owner, name), v in zip(arrays, values, strict=True):
+        view = buf[pos : pos + v.size].reshape(v.shape)
+        view[...] = v
+        setattr(owner, name, view)
+        offsets += [pos, v.size]
+        pos += v.size
+    return buf, offsets

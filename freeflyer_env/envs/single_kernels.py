@@ -148,46 +148,49 @@ def _physics(F, Bv, steps, action, draws):
 
 
 @njit(cache=True, error_model="numpy")
-def excitation_step(
-    phase,
-    F,
-    Bv,
-    steps,
-    action,
-    draws,
-    poses,
-    w_prev,
-    step_ok,
-    register,
-    u,
-    I1,
-    I2,
-    starts,
-    inputs,
-    values,
-    n_samples,
-    n_rows,
-    r_aug,
-    blocks,
-    excited,
-    pi,
-    from_data,
-    ls_consistent,
-    status,
-    last_good,
-    has_last_good,
-    prior_pi,
-    pending,
-    new,
-):
+def _view(buf, OFF, k):
+    """The k-th packed array of ``buf`` (flat): ``buf[OFF[2k] : OFF[2k] + OFF[2k + 1]]``."""
+    o = OFF[2 * k]
+    return buf[o : o + OFF[2 * k + 1]]
+
+
+@njit(cache=True, error_model="numpy")
+def excitation_step(phase, F, Bv, I, action, draws, OFF):
     """One env step from ``phase`` (:data:`PHASE_START`: the whole step; ``PHASE_ESTIMATE``: after
     the caller's excitation test; ``PHASE_SCORE``: after its SDP read); see the module docstring.
-    ``F``, ``Bv``: the env's packed float and bool buffers; ``steps`` (1,) its step count;
-    ``action`` (6,) float64; ``draws`` the step's standard normals (actuation, then disturbance);
-    the rest: the one-robot :class:`~adaptive.batch.BatchEstimator`'s arrays, as
-    :func:`~adaptive.batch_kernels.sample_rows_qr`.  Returns :data:`DONE`, a request to the caller
-    (:data:`NEED_EXCITATION_TEST`, :data:`NEED_SDP`) or an error code (state unchanged for
-    ``BAD_ACTION`` and ``TOO_MANY_SUBSTEPS``)."""
+    ``F``, ``Bv``, ``I``: the env's packed float, bool and integer buffers (the env's fields, then
+    the one-robot :class:`~adaptive.batch.BatchEstimator`'s arrays at the offsets ``OFF``, in the
+    order of ``excitation_fast._EST_FLOATS``, ``_EST_BOOLS``, ``_EST_INTS``); ``I[0]`` the step
+    count; ``action`` (6,) float64; ``draws`` the step's standard normals (actuation, then
+    disturbance).  Returns :data:`DONE`, a request to the caller (:data:`NEED_EXCITATION_TEST`,
+    :data:`NEED_SDP`) or an error code (state unchanged for ``BAD_ACTION`` and
+    ``TOO_MANY_SUBSTEPS``)."""
+    steps = I[0:1]
+    poses = _view(F, OFF, 0).reshape((1, 3, 7))
+    w_prev = _view(F, OFF, 1).reshape((1, 6))
+    register = _view(F, OFF, 2)
+    register = register.reshape((1, register.shape[0]))
+    u = _view(F, OFF, 3).reshape((1, 23))
+    r_aug = _view(F, OFF, 4).reshape((1, 11, 11))
+    pi = _view(F, OFF, 5).reshape((1, 10))
+    last_good = _view(F, OFF, 6).reshape((1, 10))
+    prior_pi = _view(F, OFF, 7).reshape((1, 10))
+    blocks = _view(F, OFF, 8).reshape((1, 6, 11))
+    values = _view(F, OFF, 9)
+    step_ok = _view(Bv, OFF, 10).reshape((1, 4))
+    excited = _view(Bv, OFF, 11)
+    from_data = _view(Bv, OFF, 12)
+    ls_consistent = _view(Bv, OFF, 13)
+    has_last_good = _view(Bv, OFF, 14)
+    pending = _view(Bv, OFF, 15)
+    new = _view(Bv, OFF, 16)
+    I1 = _view(I, OFF, 17)
+    I2 = _view(I, OFF, 18)
+    starts = _view(I, OFF, 19)
+    inputs = _view(I, OFF, 20)
+    n_samples = _view(I, OFF, 21)
+    n_rows = _view(I, OFF, 22)
+    status = _view(I, OFF, 23)
     if phase == PHASE_START:
         code = _physics(F, Bv, steps, action, draws)
         if code != DONE:
