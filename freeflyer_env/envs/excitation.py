@@ -42,15 +42,14 @@ from typing import Any, ClassVar, SupportsFloat
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
-from adaptive.accelerate import resolve_backend
 from adaptive.dualquat import quat_from_rotation_vector, quat_to_rotation_matrix
 from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarning
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
+from freeflyer_env.envs.excitation_fast import compiled_step_for
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
 from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
@@ -159,6 +158,21 @@ def episode_robot(
         name = nominal_option if isinstance(nominal_option, str) else "custom"
         nominal = coerce_robot(nominal_option, "options['nominal']")
     return name, nominal, truth
+
+
+def nominal_robots(
+    robots: str | InertialParameters | Sequence[str | InertialParameters],
+) -> tuple[tuple[str, InertialParameters], ...]:
+    """The ``robots`` argument as ``(name, parameters)`` pairs (``"custom"`` for parameter sets)."""
+    if isinstance(robots, str | InertialParameters):
+        robots = (robots,)
+    try:
+        robot_list = list(robots)
+    except TypeError:
+        raise ValueError(f"robots: expected preset names or InertialParameters, got {robots!r}") from None
+    if not robot_list:
+        raise ValueError("robots: expected at least one preset name or InertialParameters")
+    return tuple((r if isinstance(r, str) else "custom", coerce_robot(r, "robots")) for r in robot_list)
 
 
 def estimate_feature_values(
@@ -393,17 +407,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     ) -> None:
         if "robot" in kwargs:
             raise ValueError("robot: FreeFlyerExcitation-v0 draws its robot; pass robots=... (and randomize)")
-        if isinstance(robots, str | InertialParameters):
-            robots = (robots,)
-        try:
-            robot_list = list(robots)
-        except TypeError:
-            raise ValueError(f"robots: expected preset names or InertialParameters, got {robots!r}") from None
-        if not robot_list:
-            raise ValueError("robots: expected at least one preset name or InertialParameters")
-        self._nominals: tuple[tuple[str, InertialParameters], ...] = tuple(
-            (r if isinstance(r, str) else "custom", coerce_robot(r, "robots")) for r in robot_list
-        )
+        self._nominals = nominal_robots(robots)
         super().__init__(
             robot=self._nominals[0][1],
             torque_noise_std=torque_noise_std,
@@ -449,29 +453,9 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._nominal_name = self._nominals[0][0]
         self._nominal = self._nominals[0][1]
         self._fast = None  # the compiled step (docs/vector_env.md#the-single-env-on-the-compiled-kernels)
-        self._fast_view = None
         self._init_episode_estimator()
-        self.backend = self._choose_backend(backend)
-
-    def _choose_backend(self, backend: str | None) -> str:
-        """``"numba"`` (the compiled step) or ``"numpy"`` (the Python step and ``OnlineEstimator``):
-        ``"auto"`` takes the compiled step when numba is installed and the configuration is one the
-        batched estimator supports, else the Python step; an explicit ``"numba"`` for an
-        unsupported configuration is a ValueError."""
-        from freeflyer_env.envs.excitation_fast import compiled_step_unsupported
-
-        choice = resolve_backend(backend)
-        if choice == "numba":
-            why = compiled_step_unsupported(self)
-            if why is not None:
-                if backend == "numba":
-                    raise ValueError(f"backend: 'numba' does not support {why}; use backend='numpy'")
-                return "numpy"
-            from freeflyer_env.envs.excitation_fast import BatchRobotEstimator, CompiledExcitationStep
-
-            self._fast = CompiledExcitationStep(self)
-            self._fast_view = BatchRobotEstimator(self._fast.estimator)
-        return choice
+        self._fast = compiled_step_for(self, backend)
+        self.backend = "numpy" if self._fast is None else "numba"
 
     # ------------------------------------------------------------------ public views
     @property
@@ -486,12 +470,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
 
     @property
     def estimator(self) -> Any:
-        """The estimator running inside the env (read it; do not feed it): an
-        :class:`~adaptive.estimator.OnlineEstimator` on the numpy backend; on the compiled step a
-        :class:`~freeflyer_env.envs.excitation_fast.BatchRobotEstimator` (the same rows and fit,
-        with the estimator's read API: ``estimate``, ``n_rows``, ``information_matrix``,
-        ``information_singular_values``, ``consistent_estimate``, ``solver_stats``)."""
-        return self._estimator if self._fast is None else self._fast_view
+        """The estimator running inside the env (read it; do not feed it): an ``OnlineEstimator``
+        on the numpy backend, else a :class:`~freeflyer_env.envs.excitation_fast.BatchRobotEstimator`
+        (the same fit, with the estimator's read API)."""
+        return self._estimator if self._fast is None else self._fast.view
 
     @property
     def estimate(self) -> EstimateResult:
@@ -504,10 +486,8 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[FloatArray, dict[str, Any]]:
-        if self._fast is not None and options is not None and options.get("payloads") not in (None, [], ()):
-            raise ValueError(
-                "options['payloads']: the compiled step has no payload events; use backend='numpy'"
-            )
+        if self._fast is not None:
+            self._fast.check_options(options)
         obs, info = super().reset(seed=seed, options=options)
         # the error baseline L_0: the prior's error against the episode's truth (after t = 0 events)
         self._truth_pi = self._pi
@@ -515,14 +495,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._last_pose = obs[OBS_POSE].copy()
         if self._fast is not None:
             self._fast.start_episode(self, obs)
-            self._state = self._fast.state  # (the compiled step advances it in place)
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._fast is not None:
-            if self._needs_reset:
-                raise ResetNeeded("step: call reset() before the first step of the env")
-            self._state = self._fast.state
             return self._fast.step(self, action)
         obs, reward, terminated, _, info = super().step(action)
         truncated = self._steps >= self.episode_steps and not terminated

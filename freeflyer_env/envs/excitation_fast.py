@@ -22,8 +22,10 @@ import math
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
+from adaptive.accelerate import resolve_backend
 from adaptive.batch import STATUS_CODES, BatchEstimator
 from adaptive.results import EstimateResult, SolverStats, Status
 
@@ -35,6 +37,7 @@ __all__ = [
     "PARAMS",
     "BatchRobotEstimator",
     "CompiledExcitationStep",
+    "compiled_step_for",
     "compiled_step_unsupported",
 ]
 
@@ -119,6 +122,21 @@ def _offsets(fields: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
 FLOAT_OFFSETS, _N_FLOAT = _offsets(FLOAT_FIELDS)
 BOOL_OFFSETS = {name: i for i, name in enumerate(BOOL_FIELDS)}
 _SIZES = dict(FLOAT_FIELDS)
+
+
+def compiled_step_for(env: Any, backend: str | None) -> CompiledExcitationStep | None:
+    """The compiled step of ``env`` for its ``backend`` argument, or None (the numpy step):
+    ``"auto"`` (:func:`adaptive.accelerate.resolve_backend`) takes the compiled step when numba
+    is installed and :func:`compiled_step_unsupported` finds nothing; ``"numba"`` for an
+    unsupported configuration is a ValueError naming the reason."""
+    if resolve_backend(backend) != "numba":
+        return None
+    why = compiled_step_unsupported(env)
+    if why is None:
+        return CompiledExcitationStep(env)
+    if backend == "numba":
+        raise ValueError(f"backend: 'numba' does not support {why}; use backend='numpy'")
+    return None
 
 
 def compiled_step_unsupported(env: Any) -> str | None:
@@ -264,6 +282,15 @@ class CompiledExcitationStep:
         self.twist_noisy = env.sensor_noise.twist_enabled
         self._no_draws = np.zeros(0)
         self._views()
+        self.view = BatchRobotEstimator(self.estimator)
+
+    @staticmethod
+    def check_options(options: dict[str, Any] | None) -> None:
+        """ValueError for reset options the compiled step does not support (payload events)."""
+        if options is not None and options.get("payloads") not in (None, [], ()):
+            raise ValueError(
+                "options['payloads']: the compiled step has no payload events; use backend='numpy'"
+            )
 
     def field(self, name: str) -> FloatArray:
         """The float buffer's field ``name`` (a view)."""
@@ -334,10 +361,14 @@ class CompiledExcitationStep:
         self.Bv[:] = False
         self.steps[0] = 0
         self.estimator.reset([0], env._prior_pi)
+        env._state = self.state  # (the compiled step advances it in place)
 
     # ------------------------------------------------------------------ step
     def step(self, env: Any, action: Any) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
         """One env step (the single env's ``step`` on this path)."""
+        if env._needs_reset:
+            raise ResetNeeded("step: call reset() before the first step of the env")
+        env._state = self.state  # (a copy after unpickling: the buffer's view again)
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
