@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from adaptive.accelerate import numba_available
 from adaptive.inertia import InertialParameters, group_errors
 from adaptive.robots import ASTROBEE, PAPER_MAIN, PRESETS
 from adaptive.signals import PAPER_AMPLITUDES, PAPER_FREQUENCIES_HZ, PAPER_PHASES_RAD
@@ -24,6 +25,17 @@ from freeflyer_env.envs.excitation import (
     random_robot,
 )
 from freeflyer_env.payload import Payload, grasp
+
+
+@pytest.fixture(autouse=True, params=["numba", "numpy"])
+def backend(request, monkeypatch):
+    """Every test on both steps of the env (docs/vector_env.md#the-single-env-on-the-compiled-kernels):
+    the compiled one (numba, where the configuration allows it) and the Python one."""
+    if request.param == "numba" and not numba_available():
+        pytest.skip("numba not installed (the fast extra)")
+    monkeypatch.setenv("FREEFLYER_BACKEND", request.param)
+    return request.param
+
 
 NOISE_FREE = dict(
     torque_noise_std=0.0,

@@ -56,7 +56,7 @@ def compare_with_single_envs(
     differences, and the counts of ended episodes and SDP reads."""
     venv = FreeFlyerExcitationVectorEnv(n_envs, backend=backend, **kwargs)
     assert venv.backend == backend or backend == "auto"
-    singles = [FreeFlyerExcitationEnv(**kwargs) for _ in range(n_envs)]
+    singles = [FreeFlyerExcitationEnv(backend="numpy", **kwargs) for _ in range(n_envs)]
     obs_v, _ = venv.reset(seed=seed)
     obs_s = [env.reset(seed=seed + i)[0] for i, env in enumerate(singles)]
     assert np.array_equal(obs_v, np.array(obs_s))
@@ -112,7 +112,7 @@ def test_sdp_path_is_exercised_and_matches(backend):
     (Torques only would leave the mass undetermined: insufficient_excitation, no SDP at all;
     docs/estimation.md#identifiability-from-the-data.)"""
     venv = FreeFlyerExcitationVectorEnv(2, backend=backend, duration=5.0)
-    single = FreeFlyerExcitationEnv(duration=5.0)
+    single = FreeFlyerExcitationEnv(backend="numpy", duration=5.0)
     venv.reset(seed=0)
     single.reset(seed=0)
     actions = mixed_actions(99, 2)
