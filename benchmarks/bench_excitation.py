@@ -7,12 +7,14 @@
 Prints, from ONE run (the machine's load changes between runs, so ratios are only meaningful
 within one):
 
-* single env under two conditions (:data:`CONDITIONS`: the old bench's, robots around "paper"
-  under the seed paper's multisine; and the default settings under the shipped policy's
-  stochastic actions, as in training), no termination: median µs/step and steps/s of this tree
-  and, with ``--old-root``, of another checkout measured in a subprocess with that checkout first
-  on PYTHONPATH, replaying the same recorded actions; old and new are interleaved (``--repeats``
-  rounds, medians);
+* single env (``gymnasium.make``, wrappers included) under two conditions (:data:`CONDITIONS`:
+  the old bench's, robots around "paper" under the seed paper's multisine; and the default
+  settings under the shipped policy's stochastic actions, as in training), no termination: median
+  µs/step and steps/s of this tree on each of ``--backends`` (the compiled step and the Python
+  step, docs/vector_env.md#the-single-env-on-the-compiled-kernels) and, with ``--old-root``, of
+  another checkout measured in a subprocess with that checkout first on PYTHONPATH (the file it
+  imported the env from is printed and checked), replaying the same recorded actions; old and new
+  are interleaved (``--repeats`` rounds, medians);
 * the native vector env's env-steps/s at 1, 4, 16 and 64 robots (noisy multisine actions), for
   each of ``--backends`` (the numba kernels and the numpy path, docs/vector_env.md#the-numba-accelerator),
   with ``--old-root`` old and new interleaved (subprocess for the old checkout, ``--repeats``
@@ -66,14 +68,24 @@ def _actions(condition: int, episodes: int, steps: int = 400) -> np.ndarray:
     return out
 
 
-def single_env_us(condition: int, actions_file: str) -> float:
-    """Median wall time per step [µs] of ``FreeFlyerExcitationEnv`` replaying the actions
-    (episodes, steps, 6) of ``actions_file`` (episode e with seed e)."""
-    from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
+def single_env_us(condition: int, actions_file: str, backend: str | None = None) -> float:
+    """Median wall time per step [µs] of ``gymnasium.make("FreeFlyerExcitation-v0", ...)`` (its
+    wrappers included) replaying the actions (episodes, steps, 6) of ``actions_file`` (episode e
+    with seed e), after one warm-up step (the compiled step loads its kernels there); ``backend``
+    None: the env's default (a checkout without the argument is measured so)."""
+    import gymnasium as gym
 
-    kw = {"max_position_error": float("inf"), "max_angular_velocity": float("inf")}
-    env = FreeFlyerExcitationEnv(robots="paper", **kw) if condition == 0 else FreeFlyerExcitationEnv(**kw)
+    import freeflyer_env  # noqa: F401  (registers the env)
+
+    kw: dict = {"max_position_error": float("inf"), "max_angular_velocity": float("inf")}
+    if condition == 0:
+        kw["robots"] = "paper"
+    if backend is not None:
+        kw["backend"] = backend
+    env = gym.make("FreeFlyerExcitation-v0", **kw)
     actions = np.load(actions_file)
+    env.reset(seed=0)
+    env.step(actions[0, 0])
     times = []
     for ep, episode in enumerate(actions):
         env.reset(seed=ep)
@@ -84,19 +96,24 @@ def single_env_us(condition: int, actions_file: str) -> float:
     return 1e6 * float(np.median(times))
 
 
-def old_single_env_us(root: str, condition: int, actions_file: str) -> float:
-    """:func:`single_env_us` in a subprocess that imports the package from ``root``."""
+def old_single_env_us(root: str, condition: int, actions_file: str) -> tuple[float, str]:
+    """:func:`single_env_us` in a subprocess that imports the package from ``root``; also the file
+    the subprocess imported the env from (to check that it is ``root``'s)."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     here = str(Path(__file__).resolve().parent)
     code = (
         f"import sys, json; sys.path.insert(0, {here!r}); from bench_excitation import single_env_us; "
-        f"print(json.dumps(single_env_us({condition}, {actions_file!r})))"
+        f"us = single_env_us({condition}, {actions_file!r}); "
+        "import freeflyer_env.envs.excitation as m; print(json.dumps([us, m.__file__]))"
     )
     # cwd=root: ``python -c`` puts the working directory first on sys.path, ahead of PYTHONPATH
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, cwd=str(root), capture_output=True, text=True, check=True
     )
-    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+    us, source = json.loads(out.stdout.strip().splitlines()[-1])
+    if not Path(source).resolve().is_relative_to(Path(root).resolve()):
+        raise RuntimeError(f"old root {root}: the subprocess imported the env from {source}")
+    return float(us), source
 
 
 #: The clocks of the vector-env measurement: wall time, or this process's CPU time (less sensitive
@@ -148,19 +165,30 @@ def old_vector_env_steps_per_s(root: str, n_envs: int, n_steps: int, clock: str 
     return float(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
-def compile_seconds() -> tuple[float, float]:
+#: The first two steps of the vector env (16 robots) and of the single env, in a fresh process.
+_FIRST_STEPS = {
+    "vector": (
+        "from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv as V; "
+        "import numpy as np; v = V(16, backend=sys.argv[1]); v.reset(seed=0); a = np.zeros((16, 6)); "
+    ),
+    "single": (
+        "from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv as E; "
+        "import numpy as np; v = E(backend=sys.argv[1]); v.reset(seed=0); a = np.zeros(6); "
+    ),
+}
+
+
+def compile_seconds(which: str = "vector") -> tuple[float, float]:
     """``(cold, cached)``: the numba path's one-off cost per process [s]: the time from importing
-    the vector env to the end of its first step (16 robots) minus the second step's, in a fresh
-    process with an empty numba cache (numba imported, the kernels compiled), then in another that
-    loads that cache, each minus the same time of the numpy backend (imports of the rest)."""
+    the vector env (``which="vector"``, 16 robots) or the single env (``"single"``) to the end of
+    its first step minus the second step's, in a fresh process with an empty numba cache (numba
+    imported, the kernels compiled), then in another that loads that cache, each minus the same
+    time of the numpy backend (imports of the rest)."""
     import tempfile
 
     code = (
-        "import sys, time; t0 = time.perf_counter(); "
-        "from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv as V; "
-        "import numpy as np; v = V(16, backend=sys.argv[1]); v.reset(seed=0); a = np.zeros((16, 6)); "
-        "v.step(a); t1 = time.perf_counter(); v.step(a); "
-        "t2 = time.perf_counter(); print((t1 - t0) - (t2 - t1))"
+        "import sys, time; t0 = time.perf_counter(); " + _FIRST_STEPS[which] + "v.step(a); "
+        "t1 = time.perf_counter(); v.step(a); t2 = time.perf_counter(); print((t1 - t0) - (t2 - t1))"
     )
     root = str(Path(__file__).resolve().parents[1])
     out = []
@@ -224,7 +252,7 @@ def main() -> None:
     p.add_argument("--skip-ppo", action="store_true")
     p.add_argument("--skip-single", action="store_true", help="only the vector env (and PPO)")
     p.add_argument(
-        "--backends", default="numba,numpy", help="comma-separated vector-env backends (numba, numpy)"
+        "--backends", default="numba,numpy", help="comma-separated backends of both envs (numba, numpy)"
     )
     p.add_argument("--skip-compile", action="store_true", help="skip the numba compile-time measurement")
     p.add_argument("--clock", choices=sorted(CLOCKS), default="wall", help="vector env: wall or CPU time")
@@ -232,26 +260,32 @@ def main() -> None:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
+        backends_single = [b.strip() for b in args.backends.split(",") if b.strip()]
         for c, name in enumerate(() if args.skip_single else CONDITIONS):
             path = str(Path(tmp) / f"actions{c}.npy")
             np.save(path, _actions(c, args.episodes))
-            new, old = [], []
+            new: dict[str, list[float]] = {b: [] for b in backends_single}
+            old, source = [], ""
             for _ in range(args.repeats):
                 if args.old_root:
-                    old.append(old_single_env_us(args.old_root, c, path))
-                new.append(single_env_us(c, path))
-            new_us = statistics.median(new)
-            print(f"FreeFlyerExcitation-v0, {name} (median of interleaved repeats)")
-            print(
-                f"  this tree   {new_us:7.0f} us/step  {1e6 / new_us:8.0f} steps/s", [round(x) for x in new]
-            )
+                    us, source = old_single_env_us(args.old_root, c, path)
+                    old.append(us)
+                for b in backends_single:
+                    new[b].append(single_env_us(c, path, b))
+            print(f"FreeFlyerExcitation-v0 (gym.make), {name} (median of interleaved repeats)")
+            old_us = statistics.median(old) if old else None
             if old:
-                old_us = statistics.median(old)
                 print(
-                    f"  old root    {old_us:7.0f} us/step  {1e6 / old_us:8.0f} steps/s",
+                    f"  old root        {old_us:7.0f} us/step  {1e6 / old_us:8.0f} steps/s",
                     [round(x) for x in old],
+                    f"(imported from {source})",
                 )
-                print(f"  speed-up    {old_us / new_us:7.2f}x  ({args.old_root})")
+            for b in backends_single:
+                new_us = statistics.median(new[b])
+                line = f"  this tree {b:5s} {new_us:7.1f} us/step  {1e6 / new_us:8.0f} steps/s"
+                if old_us is not None:
+                    line += f"  speed-up {old_us / new_us:6.2f}x"
+                print(line, [round(x) for x in new[b]])
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
     for b in backends:
         vector_env_steps_per_s(1, 2, b)  # (compile or load the kernels before timing)
@@ -283,11 +317,13 @@ def main() -> None:
             line += "".join(f"  {b}/old {statistics.median(rates[b]) / old_rate:5.2f}x" for b in backends)
         print(line)
     if "numba" in backends and not args.skip_compile:
-        cold, cached = compile_seconds()
-        print(
-            f"numba path, once per process: {cold:.1f} s with an empty cache (import and compile), "
-            f"{cached:.2f} s from the cache (differences of process start-ups: about +-1 s of noise)"
-        )
+        for which in ("vector", "single"):
+            cold, cached = compile_seconds(which)
+            print(
+                f"numba path of the {which} env, once per process: {cold:.1f} s with an empty cache "
+                f"(import and compile), {cached:.2f} s from the cache (differences of process "
+                "start-ups: about +-1 s of noise)"
+            )
     if not args.skip_ppo:
         print(f"PPO on the native vector env (SB3 adapter), {PPO_BENCH}, 1 torch thread")
         for b in backends:  # (make_vec_env builds the env with backend "auto": the variable chooses)

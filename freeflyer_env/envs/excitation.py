@@ -49,7 +49,7 @@ from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarn
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
-from freeflyer_env.envs.excitation_fast import compiled_step_for
+from freeflyer_env.envs._excitation_fast import BatchRobotEstimator, compiled_step_for
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
 from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
@@ -61,6 +61,7 @@ __all__ = [
     "DEFAULT_PRESETS",
     "EXCITATION_OBSERVATION_LABELS",
     "EXCITATION_REWARD_TERMS",
+    "BatchRobotEstimator",
     "FreeFlyerExcitationEnv",
     "estimate_features",
     "normalised_errors",
@@ -471,7 +472,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     @property
     def estimator(self) -> Any:
         """The estimator running inside the env (read it; do not feed it): an ``OnlineEstimator``
-        on the numpy backend, else a :class:`~freeflyer_env.envs.excitation_fast.BatchRobotEstimator`
+        on the numpy backend, else a :class:`BatchRobotEstimator`
         (the same fit, with the estimator's read API)."""
         return self._estimator if self._fast is None else self._fast.view
 

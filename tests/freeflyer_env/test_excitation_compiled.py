@@ -17,8 +17,7 @@ from gymnasium.utils.env_checker import check_env
 from adaptive.accelerate import numba_available
 from adaptive.estimator import OnlineEstimator
 from freeflyer_env import EXCITATION_ID
-from freeflyer_env.envs.excitation import EXCITATION_REWARD_TERMS, FreeFlyerExcitationEnv
-from freeflyer_env.envs.excitation_fast import BatchRobotEstimator
+from freeflyer_env.envs.excitation import EXCITATION_REWARD_TERMS, BatchRobotEstimator, FreeFlyerExcitationEnv
 from freeflyer_env.payload import Payload, grasp
 
 pytestmark = pytest.mark.skipif(not numba_available(), reason="numba not installed (the fast extra)")

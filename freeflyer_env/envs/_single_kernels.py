@@ -7,14 +7,14 @@ order of the single env's step: the action's check and clip, the actuation noise
 (:func:`~freeflyer_env.envs.vector_kernels.advance_rows`), the observation, termination and
 penalties, the estimator's sample and recursive QR (:func:`adaptive.batch_kernels.sample_rows_qr`),
 the estimate refresh, the errors, rewards and features.  The one-robot arrays are 1-row views of
-the env's packed buffers (:mod:`freeflyer_env.envs.excitation_fast` lays them out), so that a
+the env's packed buffers (:mod:`freeflyer_env.envs._excitation_fast` lays them out), so that a
 call passes a few arrays: the dispatch of a compiled call costs per argument.
 
 Two things stay in Python and split the call: the excitation test's rcond (LAPACK's ``dtrcon``,
 until it first passes) and the SDP read of an inconsistent fit.  The kernel then returns
 :data:`NEED_EXCITATION_TEST` or :data:`NEED_SDP` and the caller resumes it at the next phase.
 
-This module imports numba: import it only through :mod:`freeflyer_env.envs.excitation_fast`.
+This module imports numba: import it only through :mod:`freeflyer_env.envs._excitation_fast`.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ import math
 from numba import njit
 
 from adaptive.batch_kernels import sample_rows_qr
-from freeflyer_env.envs.excitation_fast import BOOL_OFFSETS as _BO
-from freeflyer_env.envs.excitation_fast import FLOAT_OFFSETS as _FO
-from freeflyer_env.envs.excitation_fast import PARAM_INDEX as _PI
+from freeflyer_env.envs._excitation_fast import BOOL_OFFSETS as _BO
+from freeflyer_env.envs._excitation_fast import FLOAT_OFFSETS as _FO
+from freeflyer_env.envs._excitation_fast import PARAM_INDEX as _PI
 from freeflyer_env.envs.vector_kernels import (
     _B_IDX,
     _B_VAL,
@@ -160,7 +160,7 @@ def excitation_step(phase, F, Bv, I, action, draws, OFF):
     the caller's excitation test; ``PHASE_SCORE``: after its SDP read); see the module docstring.
     ``F``, ``Bv``, ``I``: the env's packed float, bool and integer buffers (the env's fields, then
     the one-robot :class:`~adaptive.batch.BatchEstimator`'s arrays at the offsets ``OFF``, in the
-    order of ``excitation_fast._EST_FLOATS``, ``_EST_BOOLS``, ``_EST_INTS``); ``I[0]`` the step
+    order of ``_excitation_fast._EST_FLOATS``, ``_EST_BOOLS``, ``_EST_INTS``); ``I[0]`` the step
     count; ``action`` (6,) float64; ``draws`` the step's standard normals (actuation, then
     disturbance).  Returns :data:`DONE`, a request to the caller (:data:`NEED_EXCITATION_TEST`,
     :data:`NEED_SDP`) or an error code (state unchanged for ``BAD_ACTION`` and

@@ -3,7 +3,7 @@
 
 With numba (the ``fast`` extra) and a configuration the batched estimator supports (exact pose
 sensors, no payload events, ``estimator_method="dqvi4"``, no rendering), the single env's step is
-:class:`CompiledExcitationStep`: one call of :func:`freeflyer_env.envs.single_kernels.excitation_step`
+:class:`CompiledExcitationStep`: one call of :func:`freeflyer_env.envs._single_kernels.excitation_step`
 (two or three when the excitation test or an SDP read is due) and a thin Python shell (the action's
 shape, the generator's draws, the info dict).  Its estimator is a one-robot
 :class:`~adaptive.batch.BatchEstimator`, the vector env's: the same DQVI4 rows and recursive QR as
@@ -236,12 +236,12 @@ class BatchRobotEstimator:
 class CompiledExcitationStep:
     """The single env's step on the compiled kernels (see the module docstring): the packed
     buffers, the one-robot :class:`~adaptive.batch.BatchEstimator` and the Python shell around
-    :func:`~freeflyer_env.envs.single_kernels.excitation_step`."""
+    :func:`~freeflyer_env.envs._single_kernels.excitation_step`."""
 
     def __init__(self, env: Any) -> None:
-        from freeflyer_env.envs import single_kernels
+        from freeflyer_env.envs import _single_kernels
 
-        self._k = single_kernels
+        self._k = _single_kernels
         self.F = np.zeros(_N_FLOAT)
         self.Bv = np.zeros(len(BOOL_FIELDS), dtype=bool)
         self.I = np.zeros(1, dtype=np.int64)  # [steps, the estimator's integers]
@@ -324,10 +324,10 @@ class CompiledExcitationStep:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        from freeflyer_env.envs import single_kernels
+        from freeflyer_env.envs import _single_kernels
 
         self.__dict__.update(state)
-        self._k = single_kernels
+        self._k = _single_kernels
         self._compiled = self.estimator._compiled
         self._views()  # (the unpickled arrays are copies: packed again)
 
