@@ -472,8 +472,7 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     @property
     def estimator(self) -> Any:
         """The estimator running inside the env (read it; do not feed it): an ``OnlineEstimator``
-        on the numpy backend, else a :class:`BatchRobotEstimator`
-        (the same fit, with the estimator's read API)."""
+        on the numpy backend, else a :class:`BatchRobotEstimator` (its read API, the same fit)."""
         return self._estimator if self._fast is None else self._fast.view
 
     @property
