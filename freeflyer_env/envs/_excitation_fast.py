@@ -19,6 +19,7 @@ module does not import numba (the kernel module does, on the first compiled env)
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -286,8 +287,9 @@ class CompiledExcitationStep:
 
     @staticmethod
     def check_options(options: dict[str, Any] | None) -> None:
-        """ValueError for reset options the compiled step does not support (payload events)."""
-        if options is not None and options.get("payloads") not in (None, [], ()):
+        """ValueError for reset options the compiled step does not support (payload events); the
+        env's reset checks the rest (a non-mapping is its error)."""
+        if isinstance(options, Mapping) and options.get("payloads") not in (None, [], ()):
             raise ValueError(
                 "options['payloads']: the compiled step has no payload events; use backend='numpy'"
             )

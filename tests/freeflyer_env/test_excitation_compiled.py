@@ -22,6 +22,12 @@ from freeflyer_env.payload import Payload, grasp
 
 pytestmark = pytest.mark.skipif(not numba_available(), reason="numba not installed (the fast extra)")
 
+@pytest.fixture(autouse=True)
+def _auto_backend(monkeypatch):
+    """``backend="auto"`` means the compiled step here, whatever FREEFLYER_BACKEND says outside."""
+    monkeypatch.delenv("FREEFLYER_BACKEND", raising=False)
+
+
 INF = {"max_position_error": float("inf"), "max_angular_velocity": float("inf")}
 
 
@@ -125,7 +131,14 @@ def test_backend_choice(monkeypatch):
             FreeFlyerExcitationEnv(backend="numba", **kwargs)
     with pytest.raises(ValueError, match="backend"):
         FreeFlyerExcitationEnv(backend="fortran")
+    # numba missing: the Python step under "auto", an ImportError for an explicit "numba"
+    with monkeypatch.context() as m:
+        m.setattr("adaptive.accelerate.numba_available", lambda: False)
+        assert FreeFlyerExcitationEnv().backend == "numpy"
+        with pytest.raises(ImportError, match="numba"):
+            FreeFlyerExcitationEnv(backend="numba")
     env = FreeFlyerExcitationEnv()
+    assert env.backend == "numba"
     with pytest.raises(ValueError, match="payloads"):
         env.reset(seed=0, options={"payloads": [grasp(1.0, Payload.box(1.0, [0.2] * 3, [0.3, 0.0, 0.0]))]})
 
