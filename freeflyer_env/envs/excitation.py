@@ -49,6 +49,7 @@ from adaptive.estimator import EstimateResult, OnlineEstimator, RejectedStepWarn
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
 from freeflyer_env.dynamics import RigidBodyModel
+from freeflyer_env.envs._excitation_fast import BatchRobotEstimator, compiled_step_for
 from freeflyer_env.envs.freeflyer import FreeFlyerEnv
 from freeflyer_env.state import IDX_OMEGA, IDX_P, IDX_V
 from freeflyer_env.tasks import excitation_penalties, is_lost, require_finite
@@ -60,6 +61,7 @@ __all__ = [
     "DEFAULT_PRESETS",
     "EXCITATION_OBSERVATION_LABELS",
     "EXCITATION_REWARD_TERMS",
+    "BatchRobotEstimator",
     "FreeFlyerExcitationEnv",
     "estimate_features",
     "normalised_errors",
@@ -157,6 +159,21 @@ def episode_robot(
         name = nominal_option if isinstance(nominal_option, str) else "custom"
         nominal = coerce_robot(nominal_option, "options['nominal']")
     return name, nominal, truth
+
+
+def nominal_robots(
+    robots: str | InertialParameters | Sequence[str | InertialParameters],
+) -> tuple[tuple[str, InertialParameters], ...]:
+    """The ``robots`` argument as ``(name, parameters)`` pairs (``"custom"`` for parameter sets)."""
+    if isinstance(robots, str | InertialParameters):
+        robots = (robots,)
+    try:
+        robot_list = list(robots)
+    except TypeError:
+        raise ValueError(f"robots: expected preset names or InertialParameters, got {robots!r}") from None
+    if not robot_list:
+        raise ValueError("robots: expected at least one preset name or InertialParameters")
+    return tuple((r if isinstance(r, str) else "custom", coerce_robot(r, "robots")) for r in robot_list)
 
 
 def estimate_feature_values(
@@ -386,21 +403,12 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         max_position_error: float = 5.0,
         max_angular_velocity: float = 10.0,
         termination_penalty: float = 10.0,
+        backend: str | None = "auto",
         **kwargs: Any,
     ) -> None:
         if "robot" in kwargs:
             raise ValueError("robot: FreeFlyerExcitation-v0 draws its robot; pass robots=... (and randomize)")
-        if isinstance(robots, str | InertialParameters):
-            robots = (robots,)
-        try:
-            robot_list = list(robots)
-        except TypeError:
-            raise ValueError(f"robots: expected preset names or InertialParameters, got {robots!r}") from None
-        if not robot_list:
-            raise ValueError("robots: expected at least one preset name or InertialParameters")
-        self._nominals: tuple[tuple[str, InertialParameters], ...] = tuple(
-            (r if isinstance(r, str) else "custom", coerce_robot(r, "robots")) for r in robot_list
-        )
+        self._nominals = nominal_robots(robots)
         super().__init__(
             robot=self._nominals[0][1],
             torque_noise_std=torque_noise_std,
@@ -445,7 +453,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         self._log_ceiling = math.log10(self.error_ceiling)
         self._nominal_name = self._nominals[0][0]
         self._nominal = self._nominals[0][1]
+        self._fast = None  # the compiled step (docs/vector_env.md#the-single-env-on-the-compiled-kernels)
         self._init_episode_estimator()
+        self._fast = compiled_step_for(self, backend)
+        self.backend = "numpy" if self._fast is None else "numba"
 
     # ------------------------------------------------------------------ public views
     @property
@@ -459,13 +470,14 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         return self._nominal_name
 
     @property
-    def estimator(self) -> OnlineEstimator:
-        """The estimator running inside the env (read it; do not feed it)."""
-        return self._estimator
+    def estimator(self) -> Any:
+        """The estimator running inside the env (read it; do not feed it): an ``OnlineEstimator``
+        on the numpy backend, else a :class:`BatchRobotEstimator` (its read API, the same fit)."""
+        return self._estimator if self._fast is None else self._fast.view
 
     @property
     def estimate(self) -> EstimateResult:
-        return self._estimator.estimate
+        return self.estimator.estimate
 
     # ------------------------------------------------------------------ gymnasium API
     def _make_observation_space(self) -> spaces.Box:
@@ -474,14 +486,20 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[FloatArray, dict[str, Any]]:
+        if self._fast is not None:
+            self._fast.check_options(options)
         obs, info = super().reset(seed=seed, options=options)
         # the error baseline L_0: the prior's error against the episode's truth (after t = 0 events)
         self._truth_pi = self._pi
         self._errors, self._log_error = self._error_of(self._prior_pi, self._pi)
         self._last_pose = obs[OBS_POSE].copy()
+        if self._fast is not None:
+            self._fast.start_episode(self, obs)
         return obs, self._add_info(info)
 
     def step(self, action: ArrayLike) -> tuple[FloatArray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._fast is not None:
+            return self._fast.step(self, action)
         obs, reward, terminated, _, info = super().step(action)
         truncated = self._steps >= self.episode_steps and not terminated
         return obs, reward, terminated, truncated, self._add_info(info)
@@ -504,9 +522,10 @@ class FreeFlyerExcitationEnv(FreeFlyerEnv):
         nom = self._nominal
         # exact pose sensors: poses as given (the auto rule can take disturbance for pose noise)
         smooth = "auto" if self.sensor_noise.pose_enabled else "none"
-        self._estimator = OnlineEstimator(
-            self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
-        )
+        if self._fast is None:  # (the compiled step's estimator is restarted by its reset)
+            self._estimator = OnlineEstimator(
+                self.estimator_method, self.control_dt, prior=nom, consistency="lazy", smooth=smooth
+            )
         self._prior_pi = nom.pi
         self._estimate_pi = self._prior_pi  # the env's current (always consistent) estimate
         self._estimate_from_data = False
