@@ -62,12 +62,14 @@ FloatArray = NDArray[np.float64]
 SaturationMode = Literal["scale", "clip"]
 
 __all__ = [
+    "CONTROL_LAWS",
     "ControlTerms",
     "SE3TrackingController",
     "TrackingError",
     "TrackingGains",
     "saturate_wrench",
     "tracking_error",
+    "zoh_error_matrix",
 ]
 
 
@@ -81,12 +83,18 @@ def _finite_nonneg(value: float, name: str, positive: bool = False) -> float:
 
 @dataclass(frozen=True)
 class TrackingGains:
-    """Feedback gains as second-order error dynamics per axis, ``ë + 2ζω_n ė + ω_n² e = 0``.
+    """Feedback gains as error dynamics per axis: ``ë + 2ζω_n ė + ω_n² e = 0`` (PD), or with an
+    integral rate λ > 0 the third-order ``(d/dt + λ)(ë + 2ζω_n ė + ω_n² e) = 0`` (PID, see
+    docs/control.md#integral-action).
 
     * ``natural_frequency_position`` ω_n [rad/s] and ``damping_position`` ζ [-] of the position of
       B (default 1 rad/s, ζ = 1: critically damped, no overshoot towards a docking port;
       an initial error decays to 2 % in ≈ 5.8 s);
-    * ``natural_frequency_attitude`` [rad/s] and ``damping_attitude`` [-] likewise for the attitude.
+    * ``natural_frequency_attitude`` [rad/s] and ``damping_attitude`` [-] likewise for the attitude;
+    * ``integral_rate_position`` / ``integral_rate_attitude`` λ [rad/s] (default 0: no integral
+      action): the extra real closed-loop pole at −λ that the integral of the error adds.  The
+      gains are those of the polynomial ``(s + λ)(s² + 2ζω_n s + ω_n²)``:
+      ``k_d = 2ζω_n + λ``, ``k_p = ω_n² + 2ζω_n λ``, ``k_i = λ ω_n²``.
 
     Zero natural frequency and damping (:meth:`zero`) give pure feed-forward.
     """
@@ -95,6 +103,8 @@ class TrackingGains:
     damping_position: float = 1.0
     natural_frequency_attitude: float = 1.0
     damping_attitude: float = 1.0
+    integral_rate_position: float = 0.0
+    integral_rate_attitude: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -102,6 +112,8 @@ class TrackingGains:
             "damping_position",
             "natural_frequency_attitude",
             "damping_attitude",
+            "integral_rate_position",
+            "integral_rate_attitude",
         ):
             object.__setattr__(self, name, _finite_nonneg(getattr(self, name), name))
 
@@ -112,23 +124,47 @@ class TrackingGains:
 
     @property
     def kp_position(self) -> float:
-        """Position stiffness ``ω_n²`` [1/s²] (acceleration per metre of error)."""
-        return self.natural_frequency_position**2
+        """Position stiffness ``ω_n² + 2ζω_n λ`` [1/s²] (acceleration per metre of error)."""
+        w, lam = self.natural_frequency_position, self.integral_rate_position
+        return w**2 + 2.0 * self.damping_position * w * lam
 
     @property
     def kd_position(self) -> float:
-        """Velocity damping ``2ζω_n`` [1/s]."""
-        return 2.0 * self.damping_position * self.natural_frequency_position
+        """Velocity damping ``2ζω_n + λ`` [1/s]."""
+        return 2.0 * self.damping_position * self.natural_frequency_position + self.integral_rate_position
+
+    @property
+    def ki_position(self) -> float:
+        """Integral gain ``λ ω_n²`` [1/s³] (acceleration per metre-second of error)."""
+        return self.integral_rate_position * self.natural_frequency_position**2
 
     @property
     def kp_attitude(self) -> float:
-        """Attitude stiffness ``ω_n²`` [1/s²] (angular acceleration per radian of error)."""
-        return self.natural_frequency_attitude**2
+        """Attitude stiffness ``ω_n² + 2ζω_n λ`` [1/s²] (angular acceleration per radian of error)."""
+        w, lam = self.natural_frequency_attitude, self.integral_rate_attitude
+        return w**2 + 2.0 * self.damping_attitude * w * lam
 
     @property
     def kd_attitude(self) -> float:
-        """Angular-rate damping ``2ζω_n`` [1/s]."""
-        return 2.0 * self.damping_attitude * self.natural_frequency_attitude
+        """Angular-rate damping ``2ζω_n + λ`` [1/s]."""
+        return 2.0 * self.damping_attitude * self.natural_frequency_attitude + self.integral_rate_attitude
+
+    @property
+    def ki_attitude(self) -> float:
+        """Integral gain ``λ ω_n²`` [1/s³] (angular acceleration per radian-second of error)."""
+        return self.integral_rate_attitude * self.natural_frequency_attitude**2
+
+    @property
+    def has_integral(self) -> bool:
+        """True if either integral rate is positive (the law then has state)."""
+        return self.integral_rate_position > 0.0 or self.integral_rate_attitude > 0.0
+
+
+#: The named laws of the docking benchmark (docs/control.md#the-benchmarks-laws): ``"pd"`` the
+#: original PD law (ω_n = 1 rad/s, ζ = 1), ``"pid"`` ... (filled in below).
+CONTROL_LAWS: dict[str, TrackingGains] = {
+    "pd": TrackingGains(),
+}
 
 
 class TrackingError(NamedTuple):
@@ -292,6 +328,28 @@ def tracking_error(pose_I: ArrayLike, twist_B: ArrayLike, ref: ReferenceState) -
     )
 
 
+def zoh_error_matrix(
+    kp: float, kd: float, ki: float, dt: float, gain_ratio: float = 1.0
+) -> FloatArray:
+    """One axis of the sampled closed loop: ``x_{k+1} = A x_k`` for the error state
+    ``x = [e, ė]`` (``ki = 0``) or ``[e, ė, ∫e]`` (``ki > 0``), when the commanded acceleration
+    ``a_k = −kp e_k − kd ė_k − ki I_k`` is held over ``[t_k, t_k + dt)`` (zero-order hold) on a
+    double integrator whose acceleration is ``gain_ratio · a_k`` (``gain_ratio = m̂/m``: the model's
+    mass over the truth's; 1 for the true model) and ``I_{k+1} = I_k + dt e_k``.
+
+    The loop is asymptotically stable iff the spectral radius of ``A`` is below 1
+    (docs/control.md#stability-with-zero-order-hold).
+    """
+    for value, name in ((kp, "kp"), (kd, "kd"), (ki, "ki")):
+        _finite_nonneg(value, name)
+    dt = _finite_nonneg(dt, "dt", positive=True)
+    mu = _finite_nonneg(gain_ratio, "gain_ratio", positive=True)
+    A = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [dt, 0.0, 1.0]])
+    B = np.array([0.5 * dt * dt, dt, 0.0])
+    A -= mu * np.outer(B, [kp, kd, ki])
+    return A if ki > 0.0 else A[:2, :2].copy()
+
+
 def _limits(value: ArrayLike | None, name: str) -> FloatArray:
     if value is None:
         return np.full(3, np.inf)
@@ -347,9 +405,16 @@ class SE3TrackingController:
             (``τ ∋ m r × a``), and clipping one axis alone would turn a translation command into
             an unintended rotation (and vice versa); scaling instead slows the manoeuvre along
             the commanded screw.  ``"clip"`` clips per axis.
+        control_dt: the control interval Δt [s] over which each wrench is held; required (and
+            only used) when ``gains`` has integral action (:attr:`TrackingGains.has_integral`).
 
-    The only state is the model (and the fixed gains and limits): :meth:`compute` is a pure
-    function of its arguments and the current model.
+    Without integral action the only state is the model (and the fixed gains and limits):
+    :meth:`compute` is a pure function of its arguments and the current model.  With it, each
+    :meth:`compute` (or :meth:`compute_terms`) call is one control interval: the integrals of the
+    position error (inertial) and of the attitude error (body) advance by ``e Δt`` after the call,
+    unless the wrench was saturated (conditional integration, the anti-windup of
+    docs/control.md#anti-windup-and-model-swaps).  A model swap keeps them; :meth:`reset_integral`
+    clears them.
     """
 
     def __init__(
@@ -359,6 +424,7 @@ class SE3TrackingController:
         torque_limit_B: ArrayLike | None = None,
         force_limit_B: ArrayLike | None = None,
         saturation: SaturationMode = "scale",
+        control_dt: float | None = None,
     ) -> None:
         self.model_version = -1
         """Counts the model swaps (0 after construction): a cheap test whether the model changed."""
@@ -370,6 +436,17 @@ class SE3TrackingController:
         self._gains = gains
         self._kp_R, self._kd_R = gains.kp_attitude, gains.kd_attitude
         self._kp_p, self._kd_p = gains.kp_position, gains.kd_position
+        self._ki_R, self._ki_p = gains.ki_attitude, gains.ki_position
+        self._integral = gains.has_integral
+        if control_dt is not None:
+            control_dt = _finite_nonneg(control_dt, "control_dt", positive=True)
+        elif self._integral:
+            raise ValueError(
+                "control_dt: required (a positive interval [s]) when the gains have integral action"
+            )
+        self._dt = control_dt
+        self._int_p: Vec3 = (0.0, 0.0, 0.0)
+        self._int_R: Vec3 = (0.0, 0.0, 0.0)
         if saturation not in ("scale", "clip"):
             raise ValueError(f"saturation: expected 'scale' or 'clip', got {saturation!r}")
         self._saturation: SaturationMode = saturation
@@ -446,6 +523,21 @@ class SE3TrackingController:
         return self._gains
 
     @property
+    def control_dt(self) -> float | None:
+        """The control interval Δt [s] of the integral action (None if not given)."""
+        return self._dt
+
+    @property
+    def integral_state(self) -> tuple[FloatArray, FloatArray]:
+        """``(∫e_p dt [m s] inertial, ∫φ dt [rad s] body)``, zeros without integral action."""
+        return np.array(self._int_p), np.array(self._int_R)
+
+    def reset_integral(self) -> None:
+        """Clear the integrals of the errors (e.g. at a new reference)."""
+        self._int_p = (0.0, 0.0, 0.0)
+        self._int_R = (0.0, 0.0, 0.0)
+
+    @property
     def saturation(self) -> SaturationMode:
         return self._saturation
 
@@ -506,8 +598,12 @@ class SE3TrackingController:
         accel_ff = _sub(accel_ref_B, _cross(omega, v))
         # feedback acceleration
         alpha_fb = _lincomb(-self._kp_R, phi, -self._kd_R, e_omega)
-        e_p_B = _mat_T_vec(_rotation(pose[3:]), e_p_I)
+        R = _rotation(pose[3:])
+        e_p_B = _mat_T_vec(R, e_p_I)
         accel_fb = _lincomb(-self._kp_p, e_p_B, -self._kd_p, e_v)
+        if self._integral:  # − k_i ∫e dt, the position integral (inertial) rotated into the body
+            alpha_fb = _lincomb(1.0, alpha_fb, -self._ki_R, self._int_R)
+            accel_fb = _lincomb(1.0, accel_fb, -self._ki_p, _mat_T_vec(R, self._int_p))
 
         # inverse dynamics of the model at the measured twist: M̂ a_ff + [ω×L + v×p ; ω×p], [L; p] = M̂ V
         L, p = self._spatial_inertia_times(omega, v)
@@ -519,6 +615,10 @@ class SE3TrackingController:
         feedback = (*tau_fb, *force_fb)
         unsaturated = tuple(a + b for a, b in zip(feedforward, feedback, strict=True))
         wrench, saturated = self._saturate(unsaturated)
+        if self._integral and not saturated:  # conditional integration (anti-windup)
+            dt = self._dt
+            self._int_p = _lincomb(1.0, self._int_p, dt, e_p_I)
+            self._int_R = _lincomb(1.0, self._int_R, dt, phi)
         return wrench, unsaturated, feedforward, feedback, (e_p_I, phi, e_omega, e_v), saturated
 
     def _saturate(self, wrench: tuple[float, ...]) -> tuple[tuple[float, ...], bool]:
@@ -534,5 +634,6 @@ class SE3TrackingController:
     def __repr__(self) -> str:
         return (
             f"SE3TrackingController(model={self.model!r}, gains={self._gains!r}, "
-            f"wrench_limit_B={self._limit.tolist()}, saturation={self._saturation!r})"
+            f"wrench_limit_B={self._limit.tolist()}, saturation={self._saturation!r}, "
+            f"control_dt={self._dt!r})"
         )

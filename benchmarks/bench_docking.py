@@ -74,6 +74,7 @@ import warnings
 
 import numpy as np
 
+from adaptive.control import CONTROL_LAWS
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
@@ -135,6 +136,7 @@ def run(
     identification: str = "designed",
     gyro_fusion: bool = True,
     estimator_options: dict[str, object] | None = None,
+    control_law: str = "pd",
 ) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
     # fairness: the adaptive DQVI4 agent flies first and decides its identification stages; every
@@ -158,6 +160,7 @@ def run(
                     identification=identification,
                     gyro_fusion=gyro_fusion,
                     estimator_options=estimator_options,
+                    control_law=control_law,
                 )
                 if c == PLAN_MAKER:
                     plan = episode.plan
@@ -300,6 +303,12 @@ def main(argv: list[str] | None = None) -> int:
         default="auto",
         help="the adaptive agents' estimator pose smoothing: auto (default), none or an odd window",
     )
+    parser.add_argument(
+        "--control-law",
+        choices=tuple(CONTROL_LAWS),
+        default="pd",
+        help="the tracking controller's law, flown by every controller (docs/control.md#the-benchmarks-laws)",
+    )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
@@ -325,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         args.identification,
         args.gyro_fusion == "on",
         _smooth_options(args.smooth),
+        args.control_law,
     )
     elapsed = time.perf_counter() - started
     adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})
@@ -333,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.first_seed + args.episodes - 1}), random robots and payloads, "
         f"{_sensor_caption(sensors, args.gyro_fusion)}; "
         f"{'' if args.smooth == 'auto' else f'estimator smooth={args.smooth}; '}"
+        f"control law {args.control_law}; "
         f"adaptation: {'; '.join(adaptations) or 'n/a'}\n"
     )
     print(table(results))

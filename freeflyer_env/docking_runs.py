@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
-from adaptive.control import SE3TrackingController
+from adaptive.control import CONTROL_LAWS, SE3TrackingController
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
 from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
@@ -139,6 +139,7 @@ def make_docking_agent(
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
     declared_changes_only: bool = False,
+    control_law: str = "pd",
 ) -> AdaptiveTrackingAgent:
     """The agent of one benchmark controller, tracking ``plan`` (:func:`plan_for_observation`).
 
@@ -152,12 +153,22 @@ def make_docking_agent(
     model; the agent's ``adaptation`` says how it handles changes.  ``declared_changes_only``
     (the contact switch tells the agent of every grasp): no change detection, whose false alarms
     would only restart the fit, and partial adoption on (the declared change keeps fits from
-    spanning the grasp).
+    spanning the grasp).  ``control_law``: the tracking controller's gains, a key of
+    :data:`~adaptive.control.CONTROL_LAWS` (docs/control.md#the-benchmarks-laws); every controller
+    of an episode should fly the same law, so that a comparison compares models, not laws.
     """
     if controller not in DOCKING_CONTROLLERS:
         raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
     limits = env.actuators.limits
-    ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
+    if control_law not in CONTROL_LAWS:
+        raise ValueError(f"control_law: expected one of {', '.join(CONTROL_LAWS)}, got {control_law!r}")
+    ctrl = SE3TrackingController(
+        env.robot,
+        CONTROL_LAWS[control_law],
+        torque_limit_B=limits[:3],
+        force_limit_B=limits[3:],
+        control_dt=env.control_dt,
+    )
     if controller in ("oracle", "nominal"):
         return AdaptiveTrackingAgent(ctrl, plan.trajectory, adaptation="none")
     # the agent reads the consistent estimate only when its gate would adopt one in full
@@ -255,6 +266,7 @@ def run_docking_episode(
     identification: str = "designed",
     max_identification_stages: int = 1,
     gyro_fusion: bool = True,
+    control_law: str = "pd",
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -292,6 +304,8 @@ def run_docking_episode(
     fuses them with the pose attitude (docs/sensors.md#attitude-fusion); the controller still
     sees the observation.  With a Gauss–Markov pose error (``env.pose_error``) the adaptive agents
     declare it to their estimator (:func:`declare_pose_noise`), fused or not.
+
+    ``control_law``: the tracking controller's law (:func:`make_docking_agent`).
     """
     if identification not in ("designed", "fixed"):
         raise ValueError(f"identification: expected 'designed' or 'fixed', got {identification!r}")
@@ -318,6 +332,7 @@ def run_docking_episode(
         detect_changes=detect_changes,
         estimator_options=estimator_options,
         declared_changes_only=contact_switch,
+        control_law=control_law,
     )
     if controller.startswith("adaptive"):
         declare_pose_noise(env, agent.estimator)

@@ -9,9 +9,17 @@ import itertools
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from adaptive.control import SE3TrackingController, TrackingGains, saturate_wrench, tracking_error
+from adaptive.control import (
+    CONTROL_LAWS,
+    SE3TrackingController,
+    TrackingGains,
+    saturate_wrench,
+    tracking_error,
+    zoh_error_matrix,
+)
 from adaptive.dualquat import (
     quat_conjugate,
     quat_from_rotation_vector,
@@ -529,3 +537,92 @@ def test_set_model_pi_is_the_cheap_equal_of_set_model():
         with pytest.raises(ValueError, match=match):
             fast.set_model_pi(bad)
     assert fast.model_version == 1  # a rejected swap keeps the model
+
+
+# ----------------------------------------------------------------------------------- integral action
+PID = TrackingGains(1.0, 1.0, 1.0, 1.0, integral_rate_position=1.0, integral_rate_attitude=1.0)
+
+
+def zoh_response(A: np.ndarray, x0: np.ndarray, n: int) -> np.ndarray:
+    """e_k of the sampled loop x_{k+1} = A x_k (:func:`zoh_error_matrix`), k = 0..n."""
+    out, x = [x0[0]], x0.copy()
+    for _ in range(n):
+        x = A @ x
+        out.append(x[0])
+    return np.array(out)
+
+
+def test_integral_gains_place_the_extra_pole_and_a_zero_rate_is_the_pd_law():
+    """``(s + λ)(s² + 2ζω_n s + ω_n²) = s³ + k_d s² + k_p s + k_i``; with λ = 0 the gains are the PD
+    law's to the bit and the controller computes the same wrenches, with no state."""
+    g = TrackingGains(1.3, 0.8, 0.7, 1.1, 0.6, 0.4)
+    for w, z, lam, kp, kd, ki in (
+        (1.3, 0.8, 0.6, g.kp_position, g.kd_position, g.ki_position),
+        (0.7, 1.1, 0.4, g.kp_attitude, g.kd_attitude, g.ki_attitude),
+    ):
+        np.testing.assert_allclose(
+            np.polymul([1.0, lam], [1.0, 2 * z * w, w * w]), [1.0, kd, kp, ki], rtol=1e-15
+        )
+    assert g.has_integral and not TrackingGains().has_integral
+    pd = TrackingGains(1.7, 0.9, 0.6, 1.2)
+    assert pd.kp_position == 1.7**2 and pd.kd_position == 2.0 * 0.9 * 1.7 and pd.ki_position == 0.0
+    assert pd.kp_attitude == 0.6**2 and pd.kd_attitude == 2.0 * 1.2 * 0.6 and pd.ki_attitude == 0.0
+    rng = np.random.default_rng(5)
+    plain, timed = SE3TrackingController(LOADED, pd), SE3TrackingController(LOADED, pd, control_dt=DT)
+    for _ in range(5):
+        pose = np.concatenate([rng.normal(size=3), quat_from_rotation_vector(rng.normal(size=3))])
+        ref = ReferenceState(
+            np.concatenate([rng.normal(size=3), quat_from_rotation_vector(rng.normal(size=3))])
+        )
+        twist = rng.normal(size=6)
+        np.testing.assert_array_equal(timed.compute(pose, twist, ref), plain.compute(pose, twist, ref))
+    assert all(not v.any() for v in timed.integral_state)
+
+
+@pytest.mark.parametrize("law", sorted(CONTROL_LAWS))
+def test_sampled_loop_is_stable_for_the_benchmarks_laws_over_model_mass_errors(law):
+    """docs/control.md#stability-with-zero-order-hold: at Δt = 0.05 s with the wrench held, every
+    law's one-axis error loop is stable for a model mass from 0.3 to 3 times the truth's (the
+    pre-grasp model of a payload 1.5× the robot's is 0.4), and with the true model its response
+    from a unit offset is within 2 % of the continuous design's."""
+    g = CONTROL_LAWS[law]
+    for kp, kd, ki in (
+        (g.kp_position, g.kd_position, g.ki_position),
+        (g.kp_attitude, g.kd_attitude, g.ki_attitude),
+    ):
+        for mu in np.geomspace(0.3, 3.0, 11):
+            rho = max(abs(np.linalg.eigvals(zoh_error_matrix(kp, kd, ki, DT, mu))))
+            assert rho < 1.0 - 1e-3, (law, mu, rho)
+        A = zoh_error_matrix(kp, kd, ki, DT)
+        x0 = np.zeros(A.shape[0])
+        x0[0] = 1.0
+        sampled = zoh_response(A, x0, 400)
+        # the continuous loop ẋ = F x, x = [e, ė, ∫e]
+        F = np.array([[0.0, 1.0, 0.0], [-kp, -kd, -ki], [1.0, 0.0, 0.0]])[: A.shape[0], : A.shape[0]]
+        step = expm(F * DT)
+        continuous = zoh_response(step, x0, 400)
+        assert np.abs(sampled - continuous).max() < 0.02, law
+
+
+@pytest.mark.parametrize("mass_ratio", [1.0, 0.5, 2.0])
+@pytest.mark.parametrize(
+    "gains", [TrackingGains(), PID, TrackingGains(2.0, 1.0, 2.0, 1.0, 0.5, 0.5)], ids=["pd", "pid", "pid-2"]
+)
+def test_translation_from_an_offset_is_the_sampled_loop_of_the_analysis(gains, mass_ratio):
+    """A body with its CoM at B holding a pose from a 0.3 m offset, the model's mass ``mass_ratio``
+    times the truth's: the simulated error is exactly ``A^k x_0`` of :func:`zoh_error_matrix`
+    (the analysis of docs/control.md#stability-with-zero-order-hold is the code's loop)."""
+    truth = InertialParameters.from_com_inertia(8.0, np.zeros(3), np.diag([0.3, 0.4, 0.5]))
+    model = InertialParameters.from_com_inertia(mass_ratio * 8.0, np.zeros(3), truth.inertia_C)
+    goal = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    hold = ReferenceState.hold(goal)
+    e0 = np.array([0.1, -0.2, 0.2])
+    ctl = SE3TrackingController(model, gains, control_dt=DT)
+    n = 200
+    _, states, _ = run_closed_loop(truth, ctl, lambda t: hold, state_of(np.r_[e0, goal[3:]], np.zeros(6)), n)
+    A = zoh_error_matrix(gains.kp_position, gains.kd_position, gains.ki_position, DT, mass_ratio)
+    x0 = np.zeros(A.shape[0])
+    x0[0] = 1.0
+    np.testing.assert_allclose(states[:, 4:7], np.outer(zoh_response(A, x0, n), e0), atol=1e-12)
+    integral = DT * states[:n, 4:7].sum(axis=0) if gains.has_integral else np.zeros(3)
+    np.testing.assert_allclose(ctl.integral_state[0], integral, atol=1e-12)
