@@ -63,10 +63,13 @@ SaturationMode = Literal["scale", "clip"]
 
 __all__ = [
     "CONTROL_LAWS",
+    "MAX_OMEGA_DT",
     "ControlTerms",
     "SE3TrackingController",
     "TrackingError",
     "TrackingGains",
+    "robust_frequency",
+    "robust_tracking_gains",
     "saturate_wrench",
     "tracking_error",
     "zoh_error_matrix",
@@ -161,10 +164,50 @@ class TrackingGains:
 
 
 #: The named laws of the docking benchmark (docs/control.md#the-benchmarks-laws): ``"pd"`` the
-#: original PD law (ω_n = 1 rad/s, ζ = 1), ``"pid"`` ... (filled in below).
-CONTROL_LAWS: dict[str, TrackingGains] = {
-    "pd": TrackingGains(),
-}
+#: original law (:class:`TrackingGains` defaults: ω_n = 1 rad/s, ζ = 1); ``"robust"`` the PD gains
+#: of :func:`robust_tracking_gains` for the robot's sensor noise and control interval;
+#: ``"robust-pid"`` those gains with integral action at λ = ω_n / 4.
+CONTROL_LAWS: tuple[str, ...] = ("pd", "robust", "robust-pid")
+
+#: ``robust_tracking_gains``: the largest ``ω_n Δt`` (the sampled loop's response from an offset
+#: stays within 2 % of the continuous design's, docs/control.md#stability-with-zero-order-hold).
+MAX_OMEGA_DT = 0.1
+
+
+def robust_frequency(
+    relative_model_error: float, max_accel: float, noise_std: float, control_dt: float
+) -> float:
+    """The natural frequency ``ω_n = √(δ a_max / σ)`` [rad/s] at which a relative model error δ at
+    the reference's acceleration ``a_max`` leaves a tracking error ``δ a_max / ω_n²`` equal to the
+    sensor's noise std σ (docs/control.md#choosing-the-gain), at most ``MAX_OMEGA_DT / Δt``
+    (σ = 0: the cap).  Units: a_max [m/s²] with σ [m], or [rad/s²] with [rad]."""
+    delta = _finite_nonneg(relative_model_error, "relative_model_error", positive=True)
+    a = _finite_nonneg(max_accel, "max_accel", positive=True)
+    sigma = _finite_nonneg(noise_std, "noise_std")
+    cap = MAX_OMEGA_DT / _finite_nonneg(control_dt, "control_dt", positive=True)
+    return cap if sigma == 0.0 else min(math.sqrt(delta * a / sigma), cap)
+
+
+def robust_tracking_gains(
+    relative_model_error: float,
+    max_accel: float,
+    max_angular_accel: float,
+    position_noise_std: float,
+    attitude_noise_std: float,
+    control_dt: float,
+    integral_fraction: float = 0.0,
+) -> TrackingGains:
+    """Critically damped gains whose stiffness holds the error of a relative model error δ at the
+    plan's accelerations (``max_accel`` [m/s²], ``max_angular_accel`` [rad/s²]) to the pose noise
+    (``position_noise_std`` [m], ``attitude_noise_std`` [rad]), within the sampled loop's
+    ``ω_n Δt ≤ MAX_OMEGA_DT`` (:func:`robust_frequency` per loop); ``integral_fraction`` f > 0 adds
+    integral action at ``λ = f ω_n``, and the cap then applies to ``(ω_n + λ) Δt`` (which keeps
+    the same 2 % bound on the sampled response; docs/control.md#choosing-the-gain)."""
+    f = _finite_nonneg(integral_fraction, "integral_fraction")
+    cap = MAX_OMEGA_DT / _finite_nonneg(control_dt, "control_dt", positive=True) / (1.0 + f)
+    w_p = min(robust_frequency(relative_model_error, max_accel, position_noise_std, control_dt), cap)
+    w_R = min(robust_frequency(relative_model_error, max_angular_accel, attitude_noise_std, control_dt), cap)
+    return TrackingGains(w_p, 1.0, w_R, 1.0, f * w_p, f * w_R)
 
 
 class TrackingError(NamedTuple):
@@ -328,9 +371,7 @@ def tracking_error(pose_I: ArrayLike, twist_B: ArrayLike, ref: ReferenceState) -
     )
 
 
-def zoh_error_matrix(
-    kp: float, kd: float, ki: float, dt: float, gain_ratio: float = 1.0
-) -> FloatArray:
+def zoh_error_matrix(kp: float, kd: float, ki: float, dt: float, gain_ratio: float = 1.0) -> FloatArray:
     """One axis of the sampled closed loop: ``x_{k+1} = A x_k`` for the error state
     ``x = [e, ė]`` (``ki = 0``) or ``[e, ė, ∫e]`` (``ki > 0``), when the commanded acceleration
     ``a_k = −kp e_k − kd ė_k − ki I_k`` is held over ``[t_k, t_k + dt)`` (zero-order hold) on a

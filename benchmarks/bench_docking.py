@@ -305,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--control-law",
-        choices=tuple(CONTROL_LAWS),
+        choices=CONTROL_LAWS,
         default="pd",
         help="the tracking controller's law, flown by every controller (docs/control.md#the-benchmarks-laws)",
     )

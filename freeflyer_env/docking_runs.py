@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
-from adaptive.control import CONTROL_LAWS, SE3TrackingController
+from adaptive.control import CONTROL_LAWS, SE3TrackingController, TrackingGains, robust_tracking_gains
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
 from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
@@ -38,6 +38,7 @@ __all__ = [
     "DOCKING_CONTROLLERS",
     "DockingEpisode",
     "configure_gyro",
+    "control_law_gains",
     "declare_pose_noise",
     "feed_gyro",
     "make_docking_agent",
@@ -131,6 +132,36 @@ def plan_for_observation(env: FreeFlyerDockingEnv, obs: FloatArray, **plan_kwarg
     )
 
 
+#: The relative model error the ``"robust"`` laws are sized for: twice the adaptive agent's
+#: precision gate on mass and CoM (relative std 0.05), i.e. an adopted estimate at its gate's 2σ.
+ROBUST_MODEL_ERROR = 0.1
+#: The plan's acceleration limits (:func:`~freeflyer_env.docking_plan.plan_docking_trajectory`'s
+#: defaults, which the transfer and the designed stage reach) [m/s², rad/s²].
+PLAN_MAX_ACCEL, PLAN_MAX_ANGULAR_ACCEL = 0.05, 0.08
+
+
+def control_law_gains(env: FreeFlyerDockingEnv, control_law: str) -> TrackingGains:
+    """The gains of one of :data:`~adaptive.control.CONTROL_LAWS` for ``env``: ``"pd"`` the
+    defaults; ``"robust"`` / ``"robust-pid"``
+    :func:`~adaptive.control.robust_tracking_gains` for :data:`ROBUST_MODEL_ERROR`, the plan's
+    acceleration limits, the env's pose noise (:func:`pose_noise_model`) and control interval
+    (docs/control.md#the-benchmarks-laws)."""
+    if control_law not in CONTROL_LAWS:
+        raise ValueError(f"control_law: expected one of {', '.join(CONTROL_LAWS)}, got {control_law!r}")
+    if control_law == "pd":
+        return TrackingGains()
+    sigma_p, sigma_theta, _tau = pose_noise_model(env)
+    return robust_tracking_gains(
+        ROBUST_MODEL_ERROR,
+        PLAN_MAX_ACCEL,
+        PLAN_MAX_ANGULAR_ACCEL,
+        sigma_p,
+        sigma_theta,
+        env.control_dt,
+        integral_fraction=0.25 if control_law == "robust-pid" else 0.0,
+    )
+
+
 def make_docking_agent(
     env: FreeFlyerDockingEnv,
     plan: DockingPlan,
@@ -160,11 +191,9 @@ def make_docking_agent(
     if controller not in DOCKING_CONTROLLERS:
         raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
     limits = env.actuators.limits
-    if control_law not in CONTROL_LAWS:
-        raise ValueError(f"control_law: expected one of {', '.join(CONTROL_LAWS)}, got {control_law!r}")
     ctrl = SE3TrackingController(
         env.robot,
-        CONTROL_LAWS[control_law],
+        control_law_gains(env, control_law),
         torque_limit_B=limits[:3],
         force_limit_B=limits[3:],
         control_dt=env.control_dt,

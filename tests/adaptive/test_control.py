@@ -9,13 +9,15 @@ import itertools
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.linalg import expm
+from scipy.linalg import expm, solve_discrete_lyapunov
 from scipy.spatial.transform import Rotation
 
 from adaptive.control import (
-    CONTROL_LAWS,
+    MAX_OMEGA_DT,
     SE3TrackingController,
     TrackingGains,
+    robust_frequency,
+    robust_tracking_gains,
     saturate_wrench,
     tracking_error,
     zoh_error_matrix,
@@ -541,6 +543,14 @@ def test_set_model_pi_is_the_cheap_equal_of_set_model():
 
 # ----------------------------------------------------------------------------------- integral action
 PID = TrackingGains(1.0, 1.0, 1.0, 1.0, integral_rate_position=1.0, integral_rate_attitude=1.0)
+#: The benchmark's laws at Δt = 0.05 s (docs/control.md#the-benchmarks-laws): the robust gains for
+#: its --noise pose sensor (1 mm, 0.1°) and noise-free, with and without integral action.
+BENCH_LAWS = {
+    "pd": TrackingGains(),
+    "robust": robust_tracking_gains(0.1, 0.05, 0.08, 1e-3, np.radians(0.1), DT),
+    "robust-noise-free": robust_tracking_gains(0.1, 0.05, 0.08, 0.0, 0.0, DT),
+    "robust-pid": robust_tracking_gains(0.1, 0.05, 0.08, 1e-3, np.radians(0.1), DT, integral_fraction=0.25),
+}
 
 
 def zoh_response(A: np.ndarray, x0: np.ndarray, n: int) -> np.ndarray:
@@ -579,13 +589,13 @@ def test_integral_gains_place_the_extra_pole_and_a_zero_rate_is_the_pd_law():
     assert all(not v.any() for v in timed.integral_state)
 
 
-@pytest.mark.parametrize("law", sorted(CONTROL_LAWS))
+@pytest.mark.parametrize("law", sorted(BENCH_LAWS))
 def test_sampled_loop_is_stable_for_the_benchmarks_laws_over_model_mass_errors(law):
     """docs/control.md#stability-with-zero-order-hold: at Δt = 0.05 s with the wrench held, every
     law's one-axis error loop is stable for a model mass from 0.3 to 3 times the truth's (the
     pre-grasp model of a payload 1.5× the robot's is 0.4), and with the true model its response
     from a unit offset is within 2 % of the continuous design's."""
-    g = CONTROL_LAWS[law]
+    g = BENCH_LAWS[law]
     for kp, kd, ki in (
         (g.kp_position, g.kd_position, g.ki_position),
         (g.kp_attitude, g.kd_attitude, g.ki_attitude),
@@ -626,3 +636,123 @@ def test_translation_from_an_offset_is_the_sampled_loop_of_the_analysis(gains, m
     np.testing.assert_allclose(states[:, 4:7], np.outer(zoh_response(A, x0, n), e0), atol=1e-12)
     integral = DT * states[:n, 4:7].sum(axis=0) if gains.has_integral else np.zeros(3)
     np.testing.assert_allclose(ctl.integral_state[0], integral, atol=1e-12)
+
+
+def test_robust_gain_holds_a_model_errors_tracking_error_to_the_noise():
+    """docs/control.md#choosing-the-gain: uncapped, ``δ a_max / ω_n² = σ``; the cap is
+    ``ω_n Δt = MAX_OMEGA_DT`` (also for noise-free sensors), shared with λ for the PID option."""
+    w = robust_frequency(0.1, 0.05, 4e-3, DT)
+    assert 0.1 * 0.05 / w**2 == pytest.approx(4e-3, rel=1e-12) and w * DT < MAX_OMEGA_DT
+    assert robust_frequency(0.1, 0.05, 1e-3, DT) == MAX_OMEGA_DT / DT  # sqrt(5) capped at 2 rad/s
+    assert robust_frequency(0.1, 0.05, 0.0, 0.1) == pytest.approx(1.0)
+    g = robust_tracking_gains(0.1, 0.05, 0.08, 4e-3, 8e-3, DT, integral_fraction=0.25)
+    assert g.natural_frequency_attitude == pytest.approx(np.sqrt(0.1 * 0.08 / 8e-3))
+    assert g.integral_rate_position == 0.25 * g.natural_frequency_position
+    capped = robust_tracking_gains(0.1, 0.05, 0.08, 0.0, 0.0, DT, integral_fraction=0.25)
+    assert (capped.natural_frequency_position + capped.integral_rate_position) * DT == pytest.approx(
+        MAX_OMEGA_DT
+    )
+    for kwargs, match in (
+        ({"relative_model_error": 0.0}, "relative_model_error"),
+        ({"max_accel": -1.0}, "max_accel"),
+        ({"noise_std": np.nan}, "noise_std"),
+        ({"control_dt": 0.0}, "control_dt"),
+    ):
+        args = {"relative_model_error": 0.1, "max_accel": 0.05, "noise_std": 1e-3, "control_dt": DT, **kwargs}
+        with pytest.raises(ValueError, match=match):
+            robust_frequency(**args)
+
+
+def noisy_hold(gains, n, seed, sigma_p=1e-3, sigma_v=2e-3):
+    """Hold a pose with the true model and white pose / twist sensor noise: the true position
+    errors (n, 3) [m] after the first 200 steps."""
+    robot = InertialParameters.from_com_inertia(8.0, np.zeros(3), np.diag([0.3, 0.4, 0.5]))
+    model = RigidBodyModel.from_params(robot)
+    ctl = SE3TrackingController(robot, gains, control_dt=DT)
+    hold = ReferenceState.hold(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    rng = np.random.default_rng(seed)
+    x = state_of(hold.pose_I, np.zeros(6))
+    out = []
+    for k in range(n + 200):
+        pose = pose_of(x)
+        pose[:3] += rng.normal(scale=sigma_p, size=3)
+        twist = x[7:13] + np.r_[np.zeros(3), rng.normal(scale=sigma_v, size=3)]
+        x = integrate_interval(x, model, ctl.compute(pose, twist, hold), DT)
+        if k >= 200:
+            out.append(x[4:7].copy())
+    return np.array(out)
+
+
+def predicted_noise_std(gains, sigma_p=1e-3, sigma_v=2e-3):
+    """The true position error's stationary std per axis of the sampled loop (zoh_error_matrix)
+    driven by white pose and velocity noise: the discrete Lyapunov equation."""
+    A = zoh_error_matrix(gains.kp_position, gains.kd_position, gains.ki_position, DT)
+    B = np.array([0.5 * DT * DT, DT, 0.0])[: A.shape[0]]
+    G = -np.outer(B, [gains.kp_position, gains.kd_position])  # inputs: pose and velocity noise
+    P = solve_discrete_lyapunov(A, G @ np.diag([sigma_p**2, sigma_v**2]) @ G.T)
+    return float(np.sqrt(P[0, 0]))
+
+
+@pytest.mark.parametrize("law", ["pd", "robust", "robust-pid"])
+def test_true_model_error_under_sensor_noise_is_the_predicted_one(law):
+    """With the true model the sensor noise alone drives the error: its std is the sampled loop's
+    Lyapunov prediction (within 10 %: 3 axes × 2000 steps, correlation time ≈ 1 s), and the
+    robust law's is no larger than the original law's (0.36 against 0.46 mm predicted)."""
+    gains = BENCH_LAWS[law]
+    err = noisy_hold(gains, 2000, seed=11)
+    predicted = predicted_noise_std(gains)
+    assert np.std(err) == pytest.approx(predicted, rel=0.10)
+    assert predicted <= predicted_noise_std(BENCH_LAWS["pd"]) * (1 + 1e-12)
+
+
+def test_robust_law_cuts_the_wrong_mass_tracking_error():
+    """A 60 %-mass model on a docking-like transfer (1.9 m in 15 s, peak 0.049 m/s², the plan's
+    limit): the error is the low-frequency ``δ a_ref / (μ k_p)`` of docs/control.md#choosing-the-gain,
+    so the robust gains (k_p = 4 /s²) cut it about 4× from the original law's, integral action cuts
+    it further, and all decay once the reference stops; with the true model no law is worse than
+    the original law (ZOH's residual)."""
+    truth = InertialParameters.from_com_inertia(8.0, np.zeros(3), np.diag([0.3, 0.4, 0.5]))
+    wrong = InertialParameters.from_com_inertia(0.6 * truth.mass, np.zeros(3), truth.inertia_C)
+    start = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    traj = MinimumJerkTrajectory(start, np.array([1.5, 1.0, -0.5, 1.0, 0.0, 0.0, 0.0]), 15.0)
+    rms, final = {}, {}
+    for law in ("pd", "robust", "robust-pid"):
+        for name, model in (("wrong", wrong), ("true", truth)):
+            ctl = SE3TrackingController(model, BENCH_LAWS[law], control_dt=DT)
+            _, states, _ = run_closed_loop(truth, ctl, traj, state_of(start, np.zeros(6)), 600)
+            pos, _ = tracking_history(states, traj)
+            rms[law, name] = np.sqrt(np.mean(pos[:300] ** 2))  # while the reference moves
+            final[law, name] = pos[-1]
+    assert rms["pd", "wrong"] > 0.01  # the original law: centimetres
+    assert rms["robust", "wrong"] < 0.35 * rms["pd", "wrong"]
+    assert rms["robust-pid", "wrong"] < rms["robust", "wrong"]
+    for law in ("pd", "robust", "robust-pid"):
+        assert final[law, "wrong"] < 1e-2 * rms["pd", "wrong"]  # bounded, and it decays at rest
+        assert rms[law, "true"] <= rms["pd", "true"] * (1 + 1e-9)
+
+
+def test_integral_state_anti_windup_swap_and_reset():
+    """The integrals advance by ``e Δt`` per call, not while the wrench is saturated, survive a
+    model swap and are cleared by ``reset_integral``; integral gains need ``control_dt``."""
+    hold = ReferenceState.hold(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    pose = np.array([0.2, -0.1, 0.05, 1.0, 0.0, 0.0, 0.0])
+    tight = SE3TrackingController(LOADED, PID, force_limit_B=0.01, control_dt=DT)
+    assert tight.compute_terms(pose, np.zeros(6), hold).saturated
+    assert not tight.integral_state[0].any()  # saturated: frozen
+    free = SE3TrackingController(LOADED, PID, control_dt=DT)
+    first = free.compute(pose, np.zeros(6), hold)
+    np.testing.assert_allclose(free.integral_state[0], DT * pose[:3], rtol=1e-15)
+    second = free.compute(pose, np.zeros(6), hold)  # the integral now adds −k_i ∫e
+    np.testing.assert_allclose(
+        second[3:] - first[3:], -LOADED.mass * PID.ki_position * DT * pose[:3], rtol=1e-12
+    )
+    free.set_model_pi(PAPER_MAIN.pi)
+    np.testing.assert_allclose(free.integral_state[0], 2 * DT * pose[:3], rtol=1e-15)
+    free.reset_integral()
+    assert not free.integral_state[0].any() and not free.integral_state[1].any()
+    with pytest.raises(ValueError, match="control_dt"):
+        SE3TrackingController(LOADED, PID)
+    with pytest.raises(ValueError, match="control_dt"):
+        SE3TrackingController(LOADED, control_dt=-0.05)
+    with pytest.raises(ValueError, match="integral_rate_position"):
+        TrackingGains(integral_rate_position=-1.0)
