@@ -63,6 +63,8 @@ SaturationMode = Literal["scale", "clip"]
 
 __all__ = [
     "CONTROL_LAWS",
+    "MAX_INERTIA_RATIO",
+    "MAX_MASS_RATIO",
     "MAX_OMEGA_DT",
     "ControlTerms",
     "SE3TrackingController",
@@ -175,17 +177,36 @@ MAX_OMEGA_DT = 0.1
 
 
 def robust_frequency(
-    relative_model_error: float, max_accel: float, noise_std: float, control_dt: float
+    relative_model_error: float,
+    max_accel: float,
+    noise_std: float,
+    control_dt: float,
+    max_model_ratio: float = 1.0,
 ) -> float:
-    """The natural frequency ``ω_n = √(δ a_max / σ)`` [rad/s] at which a relative model error δ at
-    the reference's acceleration ``a_max`` leaves a tracking error ``δ a_max / ω_n²`` equal to the
-    sensor's noise std σ (docs/control.md#choosing-the-gain), at most ``MAX_OMEGA_DT / Δt``
-    (σ = 0: the cap).  Units: a_max [m/s²] with σ [m], or [rad/s²] with [rad]."""
+    """The natural frequency [rad/s] of one loop (critically damped) for a model that may be off:
+
+    * ``√(δ a_max / σ)``: a relative model error δ at the reference's acceleration ``a_max``
+      leaves a tracking error ``δ a_max / ω_n²`` equal to the sensor's noise std σ
+      (docs/control.md#choosing-the-gain; σ = 0: no such bound);
+    * at most ``MAX_OMEGA_DT / Δt`` (the sampled response within 2 % of the design);
+    * at most ``1 / (2 μ_max Δt)``: the sampled loop stays stable (``μ k_d Δt < 2``,
+      docs/control.md#stability-with-zero-order-hold) up to twice ``max_model_ratio`` μ_max, the
+      largest ratio of the model's mass (or inertia) to the truth's that the loop must tolerate.
+
+    Units: ``a_max`` [m/s²] with σ [m], or [rad/s²] with [rad]."""
     delta = _finite_nonneg(relative_model_error, "relative_model_error", positive=True)
     a = _finite_nonneg(max_accel, "max_accel", positive=True)
     sigma = _finite_nonneg(noise_std, "noise_std")
-    cap = MAX_OMEGA_DT / _finite_nonneg(control_dt, "control_dt", positive=True)
+    dt = _finite_nonneg(control_dt, "control_dt", positive=True)
+    mu = _finite_nonneg(max_model_ratio, "max_model_ratio", positive=True)
+    cap = min(MAX_OMEGA_DT / dt, 1.0 / (2.0 * mu * dt))
     return cap if sigma == 0.0 else min(math.sqrt(delta * a / sigma), cap)
+
+
+#: ``"robust"``'s largest model-to-truth ratios (docs/control.md#choosing-the-gain): the mass is
+#: gated by the agent's precision test, the inertia is the poorly determined part under pose noise
+#: (an adopted inertia 10.4 times the truth's was seen with a detected grasp).
+MAX_MASS_RATIO, MAX_INERTIA_RATIO = 3.0, 10.0
 
 
 def robust_tracking_gains(
@@ -196,17 +217,23 @@ def robust_tracking_gains(
     attitude_noise_std: float,
     control_dt: float,
     integral_fraction: float = 0.0,
+    max_mass_ratio: float = MAX_MASS_RATIO,
+    max_inertia_ratio: float = MAX_INERTIA_RATIO,
 ) -> TrackingGains:
-    """Critically damped gains whose stiffness holds the error of a relative model error δ at the
-    plan's accelerations (``max_accel`` [m/s²], ``max_angular_accel`` [rad/s²]) to the pose noise
-    (``position_noise_std`` [m], ``attitude_noise_std`` [rad]), within the sampled loop's
-    ``ω_n Δt ≤ MAX_OMEGA_DT`` (:func:`robust_frequency` per loop); ``integral_fraction`` f > 0 adds
-    integral action at ``λ = f ω_n``, and the cap then applies to ``(ω_n + λ) Δt`` (which keeps
-    the same 2 % bound on the sampled response; docs/control.md#choosing-the-gain)."""
+    """Critically damped gains (:func:`robust_frequency` per loop) for a relative model error δ at
+    the plan's accelerations (``max_accel`` [m/s²], ``max_angular_accel`` [rad/s²]), the pose
+    noise (``position_noise_std`` [m], ``attitude_noise_std`` [rad]) and the control interval,
+    stable for models up to ``max_mass_ratio`` / ``max_inertia_ratio`` times the truth's (twice,
+    with margin).  ``integral_fraction`` f > 0 adds integral action at ``λ = f ω_n``; the caps
+    then apply to ``ω_n + λ`` (docs/control.md#integral-action)."""
     f = _finite_nonneg(integral_fraction, "integral_fraction")
-    cap = MAX_OMEGA_DT / _finite_nonneg(control_dt, "control_dt", positive=True) / (1.0 + f)
-    w_p = min(robust_frequency(relative_model_error, max_accel, position_noise_std, control_dt), cap)
-    w_R = min(robust_frequency(relative_model_error, max_angular_accel, attitude_noise_std, control_dt), cap)
+    w_p = robust_frequency(relative_model_error, max_accel, position_noise_std, control_dt, max_mass_ratio)
+    w_R = robust_frequency(
+        relative_model_error, max_angular_accel, attitude_noise_std, control_dt, max_inertia_ratio
+    )
+    cap_p = robust_frequency(relative_model_error, max_accel, 0.0, control_dt, max_mass_ratio) / (1.0 + f)
+    cap_R = robust_frequency(relative_model_error, max_angular_accel, 0.0, control_dt, max_inertia_ratio)
+    w_p, w_R = min(w_p, cap_p), min(w_R, cap_R / (1.0 + f))
     return TrackingGains(w_p, 1.0, w_R, 1.0, f * w_p, f * w_R)
 
 

@@ -13,6 +13,8 @@ from scipy.linalg import expm, solve_discrete_lyapunov
 from scipy.spatial.transform import Rotation
 
 from adaptive.control import (
+    MAX_INERTIA_RATIO,
+    MAX_MASS_RATIO,
     MAX_OMEGA_DT,
     SE3TrackingController,
     TrackingGains,
@@ -592,15 +594,22 @@ def test_integral_gains_place_the_extra_pole_and_a_zero_rate_is_the_pd_law():
 @pytest.mark.parametrize("law", sorted(BENCH_LAWS))
 def test_sampled_loop_is_stable_for_the_benchmarks_laws_over_model_mass_errors(law):
     """docs/control.md#stability-with-zero-order-hold: at Δt = 0.05 s with the wrench held, every
-    law's one-axis error loop is stable for a model mass from 0.3 to 3 times the truth's (the
-    pre-grasp model of a payload 1.5× the robot's is 0.4), and with the true model its response
-    from a unit offset is within 2 % of the continuous design's."""
+    law's one-axis error loop is stable for a model from 0.3 times the truth's (the pre-grasp
+    model of a payload 1.5× the robot's is 0.4) to the largest declared over-estimate (mass 3×,
+    inertia 10×); the PD loops' limit is exactly the Jury condition ``μ k_d Δt < 2`` (for the
+    robust laws at least twice the declared ratio);
+    with the true model the response from a unit offset is within 2 % of the continuous design's."""
     g = BENCH_LAWS[law]
-    for kp, kd, ki in (
-        (g.kp_position, g.kd_position, g.ki_position),
-        (g.kp_attitude, g.kd_attitude, g.ki_attitude),
+    for kp, kd, ki, mu_max in (
+        (g.kp_position, g.kd_position, g.ki_position, MAX_MASS_RATIO),
+        (g.kp_attitude, g.kd_attitude, g.ki_attitude, MAX_INERTIA_RATIO),
     ):
-        for mu in np.geomspace(0.3, 3.0, 11):
+        if ki == 0.0:  # the Jury bound of the PD loop, μ k_d Δt = 2, is the stability limit
+            limit = 2.0 / (kd * DT)
+            assert max(abs(np.linalg.eigvals(zoh_error_matrix(kp, kd, ki, DT, 0.99 * limit)))) < 1.0
+            assert max(abs(np.linalg.eigvals(zoh_error_matrix(kp, kd, ki, DT, 1.01 * limit)))) > 1.0
+            assert law == "pd" or limit >= 2 * mu_max * (1 - 1e-12)
+        for mu in np.geomspace(0.3, mu_max if law != "pd" else 3.0, 11):
             rho = max(abs(np.linalg.eigvals(zoh_error_matrix(kp, kd, ki, DT, mu))))
             assert rho < 1.0 - 1e-3, (law, mu, rho)
         A = zoh_error_matrix(kp, kd, ki, DT)
@@ -639,24 +648,29 @@ def test_translation_from_an_offset_is_the_sampled_loop_of_the_analysis(gains, m
 
 
 def test_robust_gain_holds_a_model_errors_tracking_error_to_the_noise():
-    """docs/control.md#choosing-the-gain: uncapped, ``δ a_max / ω_n² = σ``; the cap is
-    ``ω_n Δt = MAX_OMEGA_DT`` (also for noise-free sensors), shared with λ for the PID option."""
+    """docs/control.md#choosing-the-gain: uncapped, ``δ a_max / ω_n² = σ``; the caps are
+    ``ω_n Δt = MAX_OMEGA_DT`` (also for noise-free sensors) and ``1 / (2 μ_max Δt)``, shared with λ
+    for the PID option; the benchmark's attitude loop keeps 1 rad/s (inertia up to 10× the truth's)."""
     w = robust_frequency(0.1, 0.05, 4e-3, DT)
     assert 0.1 * 0.05 / w**2 == pytest.approx(4e-3, rel=1e-12) and w * DT < MAX_OMEGA_DT
     assert robust_frequency(0.1, 0.05, 1e-3, DT) == MAX_OMEGA_DT / DT  # sqrt(5) capped at 2 rad/s
     assert robust_frequency(0.1, 0.05, 0.0, 0.1) == pytest.approx(1.0)
-    g = robust_tracking_gains(0.1, 0.05, 0.08, 4e-3, 8e-3, DT, integral_fraction=0.25)
-    assert g.natural_frequency_attitude == pytest.approx(np.sqrt(0.1 * 0.08 / 8e-3))
-    assert g.integral_rate_position == 0.25 * g.natural_frequency_position
-    capped = robust_tracking_gains(0.1, 0.05, 0.08, 0.0, 0.0, DT, integral_fraction=0.25)
-    assert (capped.natural_frequency_position + capped.integral_rate_position) * DT == pytest.approx(
-        MAX_OMEGA_DT
-    )
+    assert robust_frequency(0.1, 0.05, 1e-3, DT, max_model_ratio=10.0) == pytest.approx(1.0)
+    g = robust_tracking_gains(0.1, 0.05, 0.08, 1e-3, np.radians(0.1), DT)
+    assert (g.natural_frequency_position, g.natural_frequency_attitude) == (2.0, pytest.approx(1.0))
+    assert not g.has_integral and MAX_MASS_RATIO * g.kd_position * DT < 1.0
+    assert MAX_INERTIA_RATIO * g.kd_attitude * DT == pytest.approx(1.0)  # half the stability limit 2
+    loose = robust_tracking_gains(0.1, 0.05, 0.08, 4e-3, 8e-3, DT, max_inertia_ratio=1.0)
+    assert loose.natural_frequency_attitude == pytest.approx(np.sqrt(0.1 * 0.08 / 8e-3))
+    pid = robust_tracking_gains(0.1, 0.05, 0.08, 0.0, 0.0, DT, integral_fraction=0.25)
+    assert pid.integral_rate_position == 0.25 * pid.natural_frequency_position
+    assert (pid.natural_frequency_position + pid.integral_rate_position) * DT == pytest.approx(MAX_OMEGA_DT)
     for kwargs, match in (
         ({"relative_model_error": 0.0}, "relative_model_error"),
         ({"max_accel": -1.0}, "max_accel"),
         ({"noise_std": np.nan}, "noise_std"),
         ({"control_dt": 0.0}, "control_dt"),
+        ({"max_model_ratio": 0.0}, "max_model_ratio"),
     ):
         args = {"relative_model_error": 0.1, "max_accel": 0.05, "noise_std": 1e-3, "control_dt": DT, **kwargs}
         with pytest.raises(ValueError, match=match):
