@@ -52,6 +52,13 @@ per wall-clock second.  Ratio rows: per-episode ``adaptive / oracle`` post-grasp
     python benchmarks/bench_docking.py --sensors imu   # the realistic sensors: IMU + correlated poses
     python benchmarks/bench_docking.py --sensors imu --gyro-fusion off   # ablation: gyro not used
     python benchmarks/bench_docking.py --sensors white-imu   # the --noise sensors plus the IMU
+    python benchmarks/bench_docking.py --noise --control-law pd   # the original tracking law
+
+Every controller flies the same tracking law, ``--control-law`` (docs/control.md#the-benchmarks-laws):
+``robust`` (the default) has the gains of ``adaptive.control.robust_tracking_gains`` for the env's
+pose noise and control interval (2 rad/s in position, 1 rad/s in attitude here, noisy or not);
+``pd`` is the original law (1 rad/s in both, the library's default), ``robust-pid`` adds integral
+action.  The ratios compare models under one law.
 
 ``--sensors white`` is ``--noise``.  ``--sensors imu`` (docs/sensors.md): the same actuation noise
 and twist sensor, the pose error a Gauss–Markov process of the same stationary std (1 mm, 0.1°)
@@ -136,7 +143,7 @@ def run(
     identification: str = "designed",
     gyro_fusion: bool = True,
     estimator_options: dict[str, object] | None = None,
-    control_law: str = "pd",
+    control_law: str = "robust",
 ) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
     # fairness: the adaptive DQVI4 agent flies first and decides its identification stages; every
@@ -306,8 +313,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--control-law",
         choices=CONTROL_LAWS,
-        default="pd",
-        help="the tracking controller's law, flown by every controller (docs/control.md#the-benchmarks-laws)",
+        default="robust",
+        help="the tracking controller's law, flown by every controller: robust (default; gains from the "
+        "pose noise and the control interval), pd (the original law) or robust-pid "
+        "(docs/control.md#the-benchmarks-laws)",
     )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
