@@ -30,9 +30,10 @@ A wrong model leaves a tracking error ``≈ M⁻¹(M̂ − M) a`` divided by the
 online estimator removes.
 
 The law is continuous-time; the wrench is held over each control interval (zero-order hold), so
-keep ``ω_n Δt ≲ 0.2`` (the defaults give 0.05 at Δt = 0.05 s).  The hold makes the feed-forward lag
-by Δt/2 and turns the body-fixed force with the body within an interval; the residual tracking
-error with the *true* model is first order in Δt and grows with the reference's jerk.  Measured
+keep ``ω_n Δt ≤ 0.1`` (:data:`MAX_OMEGA_DT`; the defaults give 0.05 at Δt = 0.05 s).  The hold
+makes the feed-forward lag by Δt/2 and turns the body-fixed force with the body within an
+interval; the residual tracking error with the *true* model is first order in Δt and grows with
+the reference's jerk.  Measured
 (tests/adaptive/test_control.py scenarios, 5 kg robot + 4 kg payload at 0.48 m, Δt = 0.05 s):
 
     reference                     model        RMS position   RMS attitude
@@ -41,20 +42,35 @@ error with the *true* model is first order in Δt and grows with the reference's
     2 m + 90° in 20 s             true          0.13 mm        0.005°
                                   pre-grasp     11.8 mm        0.42°
 
-There is no integral action: in micro-gravity a wrong model leaves no steady-state error at rest,
-only an error while the reference accelerates (which is what adaptation removes).
+In micro-gravity a wrong model leaves no steady-state error at rest, only an error while the
+reference accelerates, ``≈ (μ − 1) a_ref / (μ k_p)`` per axis for a model mass ``μ`` times the
+truth's (what adaptation removes).  Stiffer gains divide it (:func:`robust_tracking_gains`
+chooses them from the pose noise, the control interval and the largest model over-estimate the
+sampled loop must tolerate); optional integral action (``TrackingGains`` integral rates) leaves
+one proportional to the reference's jerk instead.  docs/control.md derives both, the sampled
+loop's stability (:func:`zoh_error_matrix`) and the benchmark's laws (:data:`CONTROL_LAWS`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive.control_gains import (
+    CONTROL_LAWS,
+    MAX_INERTIA_RATIO,
+    MAX_MASS_RATIO,
+    MAX_OMEGA_DT,
+    TrackingGains,
+    _finite_nonneg,
+    robust_frequency,
+    robust_tracking_gains,
+    zoh_error_matrix,
+)
 from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
 from adaptive.trajectory import QUAT_NORM_TOL, ReferenceState, as_twist
 
@@ -62,73 +78,20 @@ FloatArray = NDArray[np.float64]
 SaturationMode = Literal["scale", "clip"]
 
 __all__ = [
+    "CONTROL_LAWS",
+    "MAX_INERTIA_RATIO",
+    "MAX_MASS_RATIO",
+    "MAX_OMEGA_DT",
     "ControlTerms",
     "SE3TrackingController",
     "TrackingError",
     "TrackingGains",
+    "robust_frequency",
+    "robust_tracking_gains",
     "saturate_wrench",
     "tracking_error",
+    "zoh_error_matrix",
 ]
-
-
-def _finite_nonneg(value: float, name: str, positive: bool = False) -> float:
-    x = float(value)
-    if not np.isfinite(x) or x < 0.0 or (positive and x == 0.0):
-        kind = "positive" if positive else "non-negative"
-        raise ValueError(f"{name}: expected a finite {kind} number, got {value!r}")
-    return x
-
-
-@dataclass(frozen=True)
-class TrackingGains:
-    """Feedback gains as second-order error dynamics per axis, ``ë + 2ζω_n ė + ω_n² e = 0``.
-
-    * ``natural_frequency_position`` ω_n [rad/s] and ``damping_position`` ζ [-] of the position of
-      B (default 1 rad/s, ζ = 1: critically damped, no overshoot towards a docking port;
-      an initial error decays to 2 % in ≈ 5.8 s);
-    * ``natural_frequency_attitude`` [rad/s] and ``damping_attitude`` [-] likewise for the attitude.
-
-    Zero natural frequency and damping (:meth:`zero`) give pure feed-forward.
-    """
-
-    natural_frequency_position: float = 1.0
-    damping_position: float = 1.0
-    natural_frequency_attitude: float = 1.0
-    damping_attitude: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in (
-            "natural_frequency_position",
-            "damping_position",
-            "natural_frequency_attitude",
-            "damping_attitude",
-        ):
-            object.__setattr__(self, name, _finite_nonneg(getattr(self, name), name))
-
-    @classmethod
-    def zero(cls) -> TrackingGains:
-        """No feedback (feed-forward only)."""
-        return cls(0.0, 0.0, 0.0, 0.0)
-
-    @property
-    def kp_position(self) -> float:
-        """Position stiffness ``ω_n²`` [1/s²] (acceleration per metre of error)."""
-        return self.natural_frequency_position**2
-
-    @property
-    def kd_position(self) -> float:
-        """Velocity damping ``2ζω_n`` [1/s]."""
-        return 2.0 * self.damping_position * self.natural_frequency_position
-
-    @property
-    def kp_attitude(self) -> float:
-        """Attitude stiffness ``ω_n²`` [1/s²] (angular acceleration per radian of error)."""
-        return self.natural_frequency_attitude**2
-
-    @property
-    def kd_attitude(self) -> float:
-        """Angular-rate damping ``2ζω_n`` [1/s]."""
-        return 2.0 * self.damping_attitude * self.natural_frequency_attitude
 
 
 class TrackingError(NamedTuple):
@@ -347,9 +310,16 @@ class SE3TrackingController:
             (``τ ∋ m r × a``), and clipping one axis alone would turn a translation command into
             an unintended rotation (and vice versa); scaling instead slows the manoeuvre along
             the commanded screw.  ``"clip"`` clips per axis.
+        control_dt: the control interval Δt [s] over which each wrench is held; required (and
+            only used) when ``gains`` has integral action (:attr:`TrackingGains.has_integral`).
 
-    The only state is the model (and the fixed gains and limits): :meth:`compute` is a pure
-    function of its arguments and the current model.
+    Without integral action the only state is the model (and the fixed gains and limits):
+    :meth:`compute` is a pure function of its arguments and the current model.  With it, each
+    :meth:`compute` (or :meth:`compute_terms`) call is one control interval: the integrals of the
+    position error (inertial) and of the attitude error (body) advance by ``e Δt`` after the call,
+    unless the wrench was saturated (conditional integration, the anti-windup of
+    docs/control.md#anti-windup-and-model-swaps).  A model swap keeps them; :meth:`reset_integral`
+    clears them.
     """
 
     def __init__(
@@ -359,6 +329,7 @@ class SE3TrackingController:
         torque_limit_B: ArrayLike | None = None,
         force_limit_B: ArrayLike | None = None,
         saturation: SaturationMode = "scale",
+        control_dt: float | None = None,
     ) -> None:
         self.model_version = -1
         """Counts the model swaps (0 after construction): a cheap test whether the model changed."""
@@ -370,6 +341,17 @@ class SE3TrackingController:
         self._gains = gains
         self._kp_R, self._kd_R = gains.kp_attitude, gains.kd_attitude
         self._kp_p, self._kd_p = gains.kp_position, gains.kd_position
+        self._ki_R, self._ki_p = gains.ki_attitude, gains.ki_position
+        self._integral = gains.has_integral
+        if control_dt is not None:
+            control_dt = _finite_nonneg(control_dt, "control_dt", positive=True)
+        elif self._integral:
+            raise ValueError(
+                "control_dt: required (a positive interval [s]) when the gains have integral action"
+            )
+        self._dt = control_dt
+        self._int_p: Vec3 = (0.0, 0.0, 0.0)
+        self._int_R: Vec3 = (0.0, 0.0, 0.0)
         if saturation not in ("scale", "clip"):
             raise ValueError(f"saturation: expected 'scale' or 'clip', got {saturation!r}")
         self._saturation: SaturationMode = saturation
@@ -446,6 +428,21 @@ class SE3TrackingController:
         return self._gains
 
     @property
+    def control_dt(self) -> float | None:
+        """The control interval Δt [s] of the integral action (None if not given)."""
+        return self._dt
+
+    @property
+    def integral_state(self) -> tuple[FloatArray, FloatArray]:
+        """``(∫e_p dt [m s] inertial, ∫φ dt [rad s] body)``, zeros without integral action."""
+        return np.array(self._int_p), np.array(self._int_R)
+
+    def reset_integral(self) -> None:
+        """Clear the integrals of the errors (e.g. at a new reference)."""
+        self._int_p = (0.0, 0.0, 0.0)
+        self._int_R = (0.0, 0.0, 0.0)
+
+    @property
     def saturation(self) -> SaturationMode:
         return self._saturation
 
@@ -506,8 +503,12 @@ class SE3TrackingController:
         accel_ff = _sub(accel_ref_B, _cross(omega, v))
         # feedback acceleration
         alpha_fb = _lincomb(-self._kp_R, phi, -self._kd_R, e_omega)
-        e_p_B = _mat_T_vec(_rotation(pose[3:]), e_p_I)
+        R = _rotation(pose[3:])
+        e_p_B = _mat_T_vec(R, e_p_I)
         accel_fb = _lincomb(-self._kp_p, e_p_B, -self._kd_p, e_v)
+        if self._integral:  # − k_i ∫e dt, the position integral (inertial) rotated into the body
+            alpha_fb = _lincomb(1.0, alpha_fb, -self._ki_R, self._int_R)
+            accel_fb = _lincomb(1.0, accel_fb, -self._ki_p, _mat_T_vec(R, self._int_p))
 
         # inverse dynamics of the model at the measured twist: M̂ a_ff + [ω×L + v×p ; ω×p], [L; p] = M̂ V
         L, p = self._spatial_inertia_times(omega, v)
@@ -519,6 +520,10 @@ class SE3TrackingController:
         feedback = (*tau_fb, *force_fb)
         unsaturated = tuple(a + b for a, b in zip(feedforward, feedback, strict=True))
         wrench, saturated = self._saturate(unsaturated)
+        if self._integral and not saturated:  # conditional integration (anti-windup)
+            dt = self._dt
+            self._int_p = _lincomb(1.0, self._int_p, dt, e_p_I)
+            self._int_R = _lincomb(1.0, self._int_R, dt, phi)
         return wrench, unsaturated, feedforward, feedback, (e_p_I, phi, e_omega, e_v), saturated
 
     def _saturate(self, wrench: tuple[float, ...]) -> tuple[tuple[float, ...], bool]:
@@ -534,5 +539,6 @@ class SE3TrackingController:
     def __repr__(self) -> str:
         return (
             f"SE3TrackingController(model={self.model!r}, gains={self._gains!r}, "
-            f"wrench_limit_B={self._limit.tolist()}, saturation={self._saturation!r})"
+            f"wrench_limit_B={self._limit.tolist()}, saturation={self._saturation!r}, "
+            f"control_dt={self._dt!r})"
         )

@@ -52,6 +52,13 @@ per wall-clock second.  Ratio rows: per-episode ``adaptive / oracle`` post-grasp
     python benchmarks/bench_docking.py --sensors imu   # the realistic sensors: IMU + correlated poses
     python benchmarks/bench_docking.py --sensors imu --gyro-fusion off   # ablation: gyro not used
     python benchmarks/bench_docking.py --sensors white-imu   # the --noise sensors plus the IMU
+    python benchmarks/bench_docking.py --noise --control-law pd   # the original tracking law
+
+Every controller flies the same tracking law, ``--control-law`` (docs/control.md#the-benchmarks-laws):
+``robust`` (the default) has the gains of ``adaptive.control.robust_tracking_gains`` for the env's
+pose noise and control interval (2 rad/s in position, 1 rad/s in attitude here, noisy or not);
+``pd`` is the original law (1 rad/s in both, the library's default), ``robust-pid`` adds integral
+action.  The ratios compare models under one law.
 
 ``--sensors white`` is ``--noise``.  ``--sensors imu`` (docs/sensors.md): the same actuation noise
 and twist sensor, the pose error a Gauss–Markov process of the same stationary std (1 mm, 0.1°)
@@ -74,6 +81,7 @@ import warnings
 
 import numpy as np
 
+from adaptive.control import CONTROL_LAWS
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
 from adaptive.signals import paper_noise
@@ -135,6 +143,7 @@ def run(
     identification: str = "designed",
     gyro_fusion: bool = True,
     estimator_options: dict[str, object] | None = None,
+    control_law: str = "robust",
 ) -> dict[str, list]:
     results: dict[str, list] = {c: [] for c in controllers}
     # fairness: the adaptive DQVI4 agent flies first and decides its identification stages; every
@@ -158,6 +167,7 @@ def run(
                     identification=identification,
                     gyro_fusion=gyro_fusion,
                     estimator_options=estimator_options,
+                    control_law=control_law,
                 )
                 if c == PLAN_MAKER:
                     plan = episode.plan
@@ -300,6 +310,14 @@ def main(argv: list[str] | None = None) -> int:
         default="auto",
         help="the adaptive agents' estimator pose smoothing: auto (default), none or an odd window",
     )
+    parser.add_argument(
+        "--control-law",
+        choices=CONTROL_LAWS,
+        default="robust",
+        help="the tracking controller's law, flown by every controller: robust (default; gains from the "
+        "pose noise and the control interval), pd (the original law) or robust-pid "
+        "(docs/control.md#the-benchmarks-laws)",
+    )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
@@ -325,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         args.identification,
         args.gyro_fusion == "on",
         _smooth_options(args.smooth),
+        args.control_law,
     )
     elapsed = time.perf_counter() - started
     adaptations = sorted({e.adaptation for eps in results.values() for e in eps if e.adaptation != "none"})
@@ -333,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.first_seed + args.episodes - 1}), random robots and payloads, "
         f"{_sensor_caption(sensors, args.gyro_fusion)}; "
         f"{'' if args.smooth == 'auto' else f'estimator smooth={args.smooth}; '}"
+        f"control law {args.control_law}; "
         f"adaptation: {'; '.join(adaptations) or 'n/a'}\n"
     )
     print(table(results))

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
-from adaptive.control import SE3TrackingController
+from adaptive.control import CONTROL_LAWS, SE3TrackingController, TrackingGains, robust_tracking_gains
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
 from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
@@ -38,6 +38,7 @@ __all__ = [
     "DOCKING_CONTROLLERS",
     "DockingEpisode",
     "configure_gyro",
+    "control_law_gains",
     "declare_pose_noise",
     "feed_gyro",
     "make_docking_agent",
@@ -131,6 +132,36 @@ def plan_for_observation(env: FreeFlyerDockingEnv, obs: FloatArray, **plan_kwarg
     )
 
 
+#: The relative model error the ``"robust"`` laws are sized for: twice the adaptive agent's
+#: precision gate on mass and CoM (relative std 0.05), i.e. an adopted estimate at its gate's 2σ.
+ROBUST_MODEL_ERROR = 0.1
+#: The plan's acceleration limits (:func:`~freeflyer_env.docking_plan.plan_docking_trajectory`'s
+#: defaults, which the transfer and the designed stage reach) [m/s², rad/s²].
+PLAN_MAX_ACCEL, PLAN_MAX_ANGULAR_ACCEL = 0.05, 0.08
+
+
+def control_law_gains(env: FreeFlyerDockingEnv, control_law: str) -> TrackingGains:
+    """The gains of one of :data:`~adaptive.control.CONTROL_LAWS` for ``env``: ``"pd"`` the
+    defaults; ``"robust"`` / ``"robust-pid"``
+    :func:`~adaptive.control.robust_tracking_gains` for :data:`ROBUST_MODEL_ERROR`, the plan's
+    acceleration limits, the env's pose noise (:func:`pose_noise_model`) and control interval
+    (docs/control.md#the-benchmarks-laws)."""
+    if control_law not in CONTROL_LAWS:
+        raise ValueError(f"control_law: expected one of {', '.join(CONTROL_LAWS)}, got {control_law!r}")
+    if control_law == "pd":
+        return TrackingGains()
+    sigma_p, sigma_theta, _tau = pose_noise_model(env)
+    return robust_tracking_gains(
+        ROBUST_MODEL_ERROR,
+        PLAN_MAX_ACCEL,
+        PLAN_MAX_ANGULAR_ACCEL,
+        sigma_p,
+        sigma_theta,
+        env.control_dt,
+        integral_fraction=0.25 if control_law == "robust-pid" else 0.0,
+    )
+
+
 def make_docking_agent(
     env: FreeFlyerDockingEnv,
     plan: DockingPlan,
@@ -139,6 +170,7 @@ def make_docking_agent(
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
     declared_changes_only: bool = False,
+    control_law: str = "pd",
 ) -> AdaptiveTrackingAgent:
     """The agent of one benchmark controller, tracking ``plan`` (:func:`plan_for_observation`).
 
@@ -152,12 +184,20 @@ def make_docking_agent(
     model; the agent's ``adaptation`` says how it handles changes.  ``declared_changes_only``
     (the contact switch tells the agent of every grasp): no change detection, whose false alarms
     would only restart the fit, and partial adoption on (the declared change keeps fits from
-    spanning the grasp).
+    spanning the grasp).  ``control_law``: the tracking controller's gains, a key of
+    :data:`~adaptive.control.CONTROL_LAWS` (docs/control.md#the-benchmarks-laws); every controller
+    of an episode should fly the same law, so that a comparison compares models, not laws.
     """
     if controller not in DOCKING_CONTROLLERS:
         raise ValueError(f"controller: expected one of {', '.join(DOCKING_CONTROLLERS)}, got {controller!r}")
     limits = env.actuators.limits
-    ctrl = SE3TrackingController(env.robot, torque_limit_B=limits[:3], force_limit_B=limits[3:])
+    ctrl = SE3TrackingController(
+        env.robot,
+        control_law_gains(env, control_law),
+        torque_limit_B=limits[:3],
+        force_limit_B=limits[3:],
+        control_dt=env.control_dt,
+    )
     if controller in ("oracle", "nominal"):
         return AdaptiveTrackingAgent(ctrl, plan.trajectory, adaptation="none")
     # the agent reads the consistent estimate only when its gate would adopt one in full
@@ -255,6 +295,7 @@ def run_docking_episode(
     identification: str = "designed",
     max_identification_stages: int = 1,
     gyro_fusion: bool = True,
+    control_law: str = "pd",
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -292,6 +333,8 @@ def run_docking_episode(
     fuses them with the pose attitude (docs/sensors.md#attitude-fusion); the controller still
     sees the observation.  With a Gauss–Markov pose error (``env.pose_error``) the adaptive agents
     declare it to their estimator (:func:`declare_pose_noise`), fused or not.
+
+    ``control_law``: the tracking controller's law (:func:`make_docking_agent`).
     """
     if identification not in ("designed", "fixed"):
         raise ValueError(f"identification: expected 'designed' or 'fixed', got {identification!r}")
@@ -318,6 +361,7 @@ def run_docking_episode(
         detect_changes=detect_changes,
         estimator_options=estimator_options,
         declared_changes_only=contact_switch,
+        control_law=control_law,
     )
     if controller.startswith("adaptive"):
         declare_pose_noise(env, agent.estimator)
