@@ -46,6 +46,7 @@ The estimator is the public face of collaborators with one job each:
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from typing import Any
@@ -53,6 +54,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive.accelerate import resolve_backend
 from adaptive.change_manager import FIT, WARM, ChangeManager
 from adaptive.changes import (
     DEFAULT_CONFIRM,
@@ -150,6 +152,14 @@ def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float
                     p[3:] = [p[3] / qn, p[4] / qn, p[5] / qn, p[6] / qn]  # (as _pose_list)
                 return p, wrench
     return _pose_list(pose), _sample_list(wrench_B, 6, "wrench_B")
+
+
+@functools.lru_cache(maxsize=1)
+def _compiled_kernels() -> None:
+    """Compile (or load from numba's cache) the estimator's kernels once per process."""
+    from adaptive.estimator_kernels import warm_up
+
+    warm_up()
 
 
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
@@ -306,6 +316,10 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
         outliers: ``"hold_out"`` (default): screen the raw samples for isolated pose glitches and
             wrench spikes and hold out the rows that touch them (:attr:`outliers`, the result's
             ``outliers``; docs/outliers.md); ``"off"``: every sample is fitted.
+        backend: ``"auto"`` (default: numba when installed, overridden by ``FREEFLYER_BACKEND``),
+            ``"numba"`` or ``"numpy"`` (:func:`adaptive.accelerate.resolve_backend`): with numba the
+            DQVI4 register and uniform blocks and the QR update run as compiled kernels
+            (docs/estimation.md#the-compiled-path; equal to the numpy path to rounding).
     """
 
     def __init__(
@@ -332,8 +346,10 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
         instruments: int | None = None,
         sdp_solver: str = "auto",
         outliers: str = "hold_out",
+        backend: str | None = "auto",
     ) -> None:
         o = _check_options(dict(locals()))
+        self.backend = resolve_backend(backend)
         self.outlier_mode = outliers
         self.method, self.forgetting = o["method"], o["forgetting"]
         self.h: float | None = o["h"]
@@ -377,6 +393,10 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
             self.consistency, self.eps, self.min_rows, self.forgetting, self.excitation_rcond,
             self.max_relative_std, row_noise_inflation(self.method), self._options[4], prior_pi,
         )  # fmt: skip
+        if self.backend == "numba":  # docs/estimation.md#the-compiled-path
+            _compiled_kernels()
+            self._stencil.use_kernels()
+            self._changes.fit.qr.use_kernels()
         self._screen = OutlierScreen(h, TIME_STEP_RTOL) if self.outlier_mode == "hold_out" else None
         self._held = None  # a suspicious sample held back one sample by the screen
         self._held_command = None  # a suspicious command (and the poses after it) until the next one

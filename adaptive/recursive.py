@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -130,6 +130,25 @@ class RecursiveQR:
         self._backup = np.zeros((self._n + 1, self._n + 1), order="F")
         self._k = 0
         self._switch_stack(6)
+        self._kernel: Any = None  # the compiled update (use_kernels)
+
+    def use_kernels(self, enable: bool = True) -> None:
+        """Make :meth:`update_unchecked` the compiled structured Householder update
+        (:func:`adaptive.estimator_kernels.qr_update_block`; imports numba;
+        docs/estimation.md#the-compiled-path) or, with ``enable=False``, LAPACK ``dgeqrf`` again.
+        The factor agrees with ``dgeqrf``'s to rounding (not bit for bit)."""
+        if not enable:
+            self._kernel = None
+            return
+        from adaptive.estimator_kernels import qr_update_block
+
+        self._scratch = np.empty((6, self._n + 1))
+        self._kernel = qr_update_block
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`update_unchecked` runs the compiled kernel (:meth:`use_kernels`)."""
+        return self._kernel is not None
 
     def _switch_stack(self, k: int) -> None:
         """Move the factor to the (cached, created zeroed) work stack for blocks of k rows."""
@@ -251,6 +270,17 @@ class RecursiveQR:
         Same arithmetic as :meth:`update`: the results are bit-for-bit identical.
         """
         stack = self._stack
+        kernel = self._kernel
+        if kernel is not None and block.shape == stack.block_shape == (6, self._n + 1):
+            rho = kernel(self._r_aug, block, self._sqrt_lam, self._scratch)
+            if not math.isfinite(rho):
+                raise ValueError(
+                    "block: QR update gave a non-finite factor (non-finite or overflowing entries); "
+                    "the state is invalid until reset() or restore()"
+                )
+            self._n_rows += 6
+            self._effective_rows = self._lam * self._effective_rows + 6
+            return
         if block.shape != stack.block_shape:
             shape = block.shape
             if len(shape) != 2 or shape[1] != self._n + 1 or shape[0] < 1:
@@ -312,6 +342,7 @@ class RecursiveQR:
             "r_aug": self._r_aug.copy(order="F"),
             "n_rows": self._n_rows,
             "effective_rows": self._effective_rows,
+            "compiled": self._kernel is not None,
         }
 
     def __setstate__(self, state: dict[str, object]) -> None:
@@ -319,6 +350,8 @@ class RecursiveQR:
         self._r_aug[:] = state["r_aug"]
         self._n_rows = int(state["n_rows"])  # type: ignore[call-overload]
         self._effective_rows = float(state["effective_rows"])  # type: ignore[arg-type]
+        if state.get("compiled", False):
+            self.use_kernels()
 
     def copy(self) -> RecursiveQR:
         """Independent copy (same settings and state)."""
@@ -326,6 +359,8 @@ class RecursiveQR:
         out._r_aug[:] = self._r_aug
         out._n_rows = self._n_rows
         out._effective_rows = self._effective_rows
+        if self._kernel is not None:
+            out.use_kernels()
         return out
 
     # ------------------------------------------------------------------ solutions and statistics

@@ -160,6 +160,7 @@ class Stencil:
         self._coef = np.empty({"dqvi": 4, "dqvi4": 8}.get(method, 0))
         #: the variable-step rows' residual-variance model (docs/irregular.md#row-weights)
         self.row_variance = RowVarianceModel() if method in WEIGHTED_METHODS else None
+        self._kernel: Any = None  # the compiled register-and-block kernel (use_kernels)
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
@@ -198,6 +199,23 @@ class Stencil:
         if self.row_variance is not None:
             self.row_variance.clear()
 
+    def use_kernels(self, enable: bool = True) -> None:
+        """Form the DQVI4 register slots and uniform blocks with the compiled kernel
+        (:func:`adaptive.estimator_kernels.dqvi4_register_block`; imports numba) or, with
+        ``enable=False``, with the numpy path.  The other methods keep the numpy path."""
+        if not enable or self.method != "dqvi4":
+            self._kernel = None
+            return
+        from adaptive.estimator_kernels import dqvi4_register_block, uniform_block_tables
+
+        self._tables = uniform_block_tables(self.h)
+        self._pose_ring = np.zeros((3, 7))
+        for i, p in enumerate(self._poses):
+            if p is not None:
+                self._pose_ring[i] = p
+        self._u[22] = 1.0
+        self._kernel = dqvi4_register_block
+
     def clear_records(self) -> None:
         """Forget the rejected-step and gap records."""
         self.rejected_steps.clear()
@@ -227,12 +245,19 @@ class Stencil:
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
-        # arrays): drop them and rebuild them from their bases in __setstate__.
-        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        # arrays): drop them and rebuild them from their bases in __setstate__; the compiled
+        # kernel is set up again from the pose ring.
+        out = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        out["_kernel"] = self._kernel is not None
+        return out
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._make_views()
+        compiled = bool(state.get("_kernel", False))
+        self._kernel = None
+        if compiled:
+            self.use_kernels()
 
     # ------------------------------------------------------------------ times
     def time_of(self, i: int) -> float:
@@ -295,6 +320,8 @@ class Stencil:
         self.n = j + 1
         poses, twists, step_ok = self._poses, self._twists, self._step_ok
         poses[j % 3] = p
+        if self._kernel is not None:
+            self._pose_ring[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
         history = self._history
@@ -342,6 +369,19 @@ class Stencil:
         # from u = [z…, W_{j−1}, 1.0], packed straight into its buffer
         u_arr, pack = self._u, self._pack_u
         method = self.method
+        if self._kernel is not None:  # DQVI4, compiled (docs/estimation.md#the-compiled-path)
+            code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
+            u_arr[16:22] = w_prev  # type: ignore[index]
+            starts, inputs, values = self._tables
+            block, ring = self.block, self._pose_ring
+            self._kernel(ring, j, u_arr, self._register, j & 3, starts, inputs, values, block, code == 3)
+            if code:
+                if code != 3:
+                    dqvi4_block(self, j)
+                self.node = j - self._lag
+                return self.block
+            self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
+            return None
         if method == "fd":  # z = [1, V_{j−1}, (V_j − V_{j−1})/h]
             inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
             a0, a1, a2, a3, a4, a5 = twist_prev  # type: ignore[misc]

@@ -1,0 +1,146 @@
+"""Compiled (numba) kernels of the single-robot :class:`~adaptive.estimator.OnlineEstimator`'s
+per-sample path (docs/estimation.md#the-compiled-path).
+
+Two kernels, each replacing a run of numpy calls of the hot path by one compiled call:
+
+* :func:`dqvi4_register_block`: the DQVI4 stencil's relative poses ``z_f``, ``z_g`` of the newest
+  sample (the scalar formulas of :func:`adaptive.stencil_tables._relative_pose_z`), its slot of
+  the shift register (the products ``u[I1] u[I2]`` of :data:`adaptive.stencil_tables._GATHER`) and,
+  for a uniform block, the block ``[H̄ | T̄]`` as the product with the rotated block matrix of
+  that slot applied through its non-zeros (:func:`uniform_block_tables`).  The relative poses and
+  the register are the numpy path's doubles (the same operations in the same order, no fused
+  multiply-adds); the block's sums run in another order than BLAS ``dgemv``'s, so the block
+  agrees with the numpy path's to rounding only.
+* :func:`qr_update_block`: the recursive QR's update (docs/estimation.md#recursive-qr) as the
+  structured Householder QR of the batched estimator (:func:`adaptive.batch_kernels._qr_update`:
+  the top of the stack is upper triangular, so each reflector touches its diagonal row and the
+  block's rows only; LAPACK ``dlarfg``'s sign convention), after the forgetting scale.
+
+The backend is chosen by :func:`adaptive.accelerate.resolve_backend` (the estimator's ``backend``
+argument); this module imports numba, so it is imported only when the numba backend is resolved.
+The kernels are compiled with ``cache=True`` (the first run compiles them, later processes load
+them from numba's cache).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from adaptive.batch_kernels import _qr_update, sparse_by_output
+from adaptive.stencil_tables import _GATHER, _rotated_block_matrices
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["dqvi4_register_block", "qr_update_block", "uniform_block_tables", "warm_up"]
+
+# the slot gather of the DQVI4 register (compile-time constants of the kernel)
+_I1, _I2 = (np.ascontiguousarray(g, dtype=np.int64) for g in _GATHER["dqvi4"])
+
+
+@functools.lru_cache(maxsize=16)
+def uniform_block_tables(h: float) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+    """The non-zeros of the rotated DQVI4 block matrices of step ``h`` (one row per register slot
+    s = 0 … 3, :func:`adaptive.stencil_tables._rotated_block_matrices`), grouped by output entry
+    of the block: ``(starts (4, 67), inputs (4, nnz), values (4, nnz))`` with output o of slot s
+    at ``starts[s, o]:starts[s, o + 1]`` (:func:`adaptive.batch_kernels.sparse_by_output`)."""
+    tables = [sparse_by_output(M.T) for M in _rotated_block_matrices("dqvi4", h)]
+    starts = np.ascontiguousarray(np.stack([t[0] for t in tables]))
+    inputs = np.ascontiguousarray(np.stack([t[1] for t in tables]))
+    values = np.ascontiguousarray(np.stack([t[2] for t in tables]))
+    for a in (starts, inputs, values):
+        a.flags.writeable = False
+    return starts, inputs, values
+
+
+@njit(cache=True, error_model="numpy")
+def _z_into(P, ia, ib, u, o):
+    """``u[o:o + 8] = z`` of the relative pose ``P[ia]* ⊗ P[ib]`` (the arithmetic of
+    ``adaptive.stencil_tables._relative_pose_z``, in its order)."""
+    lax, lay, laz, aw, ax, ay, az = P[ia, 0], P[ia, 1], P[ia, 2], P[ia, 3], P[ia, 4], P[ia, 5], P[ia, 6]
+    lbx, lby, lbz, bw, bx, by, bz = P[ib, 0], P[ib, 1], P[ib, 2], P[ib, 3], P[ib, 4], P[ib, 5], P[ib, 6]
+    c = aw * bw + ax * bx + ay * by + az * bz
+    fx = aw * bx - ax * bw - ay * bz + az * by
+    fy = aw * by + ax * bz - ay * bw - az * bx
+    fz = aw * bz - ax * by + ay * bx - az * bw
+    if c < 0.0:
+        c, fx, fy, fz = -c, -fx, -fy, -fz
+    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
+    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
+    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
+    tx = dx - 2.0 * aw * cx + 2.0 * ccx
+    ty = dy - 2.0 * aw * cy + 2.0 * ccy
+    tz = dz - 2.0 * aw * cz + 2.0 * ccz
+    u[o] = c
+    u[o + 1] = -0.5 * (fx * tx + fy * ty + fz * tz)
+    u[o + 2] = fx
+    u[o + 3] = fy
+    u[o + 4] = fz
+    u[o + 5] = 0.5 * (c * tx - (fy * tz - fz * ty))
+    u[o + 6] = 0.5 * (c * ty - (fz * tx - fx * tz))
+    u[o + 7] = 0.5 * (c * tz - (fx * ty - fy * tx))
+
+
+@njit(cache=True, error_model="numpy")
+def dqvi4_register_block(P, j, u, register, slot, starts, inputs, values, block, want_block):
+    """Sample ``j ≥ 1`` of a DQVI4 stencil: ``u[0:16] = [z_f, z_g]`` from the pose ring ``P``
+    (3, 7; sample i in row i mod 3; ``z_g = 0`` for j = 1), the register slot ``slot`` (a row of
+    ``register`` (4, 54), C order) ``= u[I1] u[I2]`` (``u[16:22]`` the held wrench and ``u[22] =
+    1`` set by the caller), and with ``want_block`` the uniform block ``block`` (6, 11) from the
+    tables of :func:`uniform_block_tables` for that slot."""
+    _z_into(P, (j - 1) % 3, j % 3, u, 0)
+    if j >= 2:
+        _z_into(P, (j - 2) % 3, j % 3, u, 8)
+    else:
+        for k in range(8, 16):
+            u[k] = 0.0
+    width = register.shape[1]
+    for t in range(width):
+        register[slot, t] = u[_I1[t]] * u[_I2[t]]
+    if want_block:
+        st, ins, val = starts[slot], inputs[slot], values[slot]
+        for o in range(66):
+            acc = 0.0
+            for t in range(st[o], st[o + 1]):
+                i = ins[t]
+                acc += register[i // width, i % width] * val[t]
+            block[o // 11, o % 11] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def qr_update_block(top, block, sqrt_lam, scratch):
+    """The recursive QR's update in place: ``top`` ((n+1) × (n+1), the upper-triangular augmented
+    factor ``[[R, z], [0, ρ]]``) ← the R factor of ``[√λ top; block]`` (block (k, n+1) ``[H | T]``,
+    copied into ``scratch`` (k, n+1) first: the caller's block is not changed).  Returns the new
+    ``ρ`` (non-finite for non-finite or overflowing data)."""
+    n1 = top.shape[1]
+    if sqrt_lam != 1.0:
+        for c in range(n1):
+            for r in range(c + 1):
+                top[r, c] *= sqrt_lam
+    for r in range(block.shape[0]):
+        for c in range(n1):
+            scratch[r, c] = block[r, c]
+    _qr_update(top, scratch)
+    return top[n1 - 1, n1 - 1]
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) both kernels for the array layouts the estimator passes
+    them, so that the first sample does not pay for it."""
+    P = np.zeros((3, 7))
+    P[:, 3] = 1.0
+    u = np.zeros(23)
+    u[22] = 1.0
+    register = np.zeros((4, 54))
+    block = np.zeros((6, 11))
+    starts, inputs, values = uniform_block_tables(0.05)
+    dqvi4_register_block(P, 2, u, register, 1, starts, inputs, values, block, True)
+    W = np.zeros((17, 11), order="F")
+    W[:11] = np.eye(11)
+    qr_update_block(W[:11], block, 1.0, np.empty((6, 11)))
+    assert math.isfinite(W[10, 10])
