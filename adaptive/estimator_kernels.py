@@ -36,25 +36,49 @@ from adaptive.stencil_tables import _GATHER, _rotated_block_matrices
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["dqvi4_register_block", "qr_update_block", "uniform_block_tables", "warm_up"]
+__all__ = [
+    "WORK_SIZE",
+    "dqvi4_register_block",
+    "qr_update_block",
+    "uniform_block_tables",
+    "warm_up",
+    "work_views",
+]
 
 # the slot gather of the DQVI4 register (compile-time constants of the kernel)
 _I1, _I2 = (np.ascontiguousarray(g, dtype=np.int64) for g in _GATHER["dqvi4"])
 
 
+#: The layout of the stencil's work buffer (:func:`work_views`): the pose ring (3 × 7), the
+#: vector u = [z_f, z_g, W, 1] (23), the register (4 × 54) and the block (6 × 11), one float64
+#: array, so that the kernel takes one array for all of them.
+_POSES, _U, _REG, _BLOCK = 0, 21, 44, 260
+WORK_SIZE = 326
+
+
+def work_views(work: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``(pose ring (3, 7), u (23,), register (4, 54), block (6, 11))``: views into ``work``."""
+    return (
+        work[_POSES:_U].reshape(3, 7),
+        work[_U:_REG],
+        work[_REG:_BLOCK].reshape(4, 54),
+        work[_BLOCK:WORK_SIZE].reshape(6, 11),
+    )
+
+
 @functools.lru_cache(maxsize=16)
-def uniform_block_tables(h: float) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+def uniform_block_tables(h: float) -> tuple[NDArray[np.int64], FloatArray]:
     """The non-zeros of the rotated DQVI4 block matrices of step ``h`` (one row per register slot
     s = 0 … 3, :func:`adaptive.stencil_tables._rotated_block_matrices`), grouped by output entry
-    of the block: ``(starts (4, 67), inputs (4, nnz), values (4, nnz))`` with output o of slot s
-    at ``starts[s, o]:starts[s, o + 1]`` (:func:`adaptive.batch_kernels.sparse_by_output`)."""
+    of the block (:func:`adaptive.batch_kernels.sparse_by_output`): ``(index (4, 67 + nnz), values
+    (4, nnz))``, the output o of slot s summing ``register[index[s, 67 + t]] * values[s, t]`` over
+    ``index[s, o] ≤ t < index[s, o + 1]`` (register entries in flat C order)."""
     tables = [sparse_by_output(M.T) for M in _rotated_block_matrices("dqvi4", h)]
-    starts = np.ascontiguousarray(np.stack([t[0] for t in tables]))
-    inputs = np.ascontiguousarray(np.stack([t[1] for t in tables]))
+    index = np.ascontiguousarray(np.stack([np.concatenate([t[0], t[1]]) for t in tables]))
     values = np.ascontiguousarray(np.stack([t[2] for t in tables]))
-    for a in (starts, inputs, values):
-        a.flags.writeable = False
-    return starts, inputs, values
+    index.flags.writeable = False
+    values.flags.writeable = False
+    return index, values
 
 
 @njit(cache=True, error_model="numpy")
@@ -86,61 +110,65 @@ def _z_into(P, ia, ib, u, o):
 
 
 @njit(cache=True, error_model="numpy")
-def dqvi4_register_block(P, j, u, register, slot, starts, inputs, values, block, want_block):
-    """Sample ``j ≥ 1`` of a DQVI4 stencil: ``u[0:16] = [z_f, z_g]`` from the pose ring ``P``
-    (3, 7; sample i in row i mod 3; ``z_g = 0`` for j = 1), the register slot ``slot`` (a row of
-    ``register`` (4, 54), C order) ``= u[I1] u[I2]`` (``u[16:22]`` the held wrench and ``u[22] =
-    1`` set by the caller), and with ``want_block`` the uniform block ``block`` (6, 11) from the
-    tables of :func:`uniform_block_tables` for that slot."""
+def dqvi4_register_block(work, j, index, values, want_block):
+    """Sample ``j ≥ 1`` of a DQVI4 stencil, on the work buffer (:func:`work_views`):
+    ``u[0:16] = [z_f, z_g]`` from the pose ring (sample i in row i mod 3; ``z_g = 0`` for j = 1),
+    the register's slot ``j mod 4`` ``= u[I1] u[I2]`` (``u[16:22]``, the held wrench, and ``u[22]
+    = 1`` are set by the caller) and, with ``want_block``, the uniform block from the tables of
+    :func:`uniform_block_tables` for that slot."""
+    P = work[_POSES:_U].reshape(3, 7)
+    u = work[_U:_REG]
+    reg = work[_REG:_BLOCK]
     _z_into(P, (j - 1) % 3, j % 3, u, 0)
     if j >= 2:
         _z_into(P, (j - 2) % 3, j % 3, u, 8)
     else:
         for k in range(8, 16):
             u[k] = 0.0
-    width = register.shape[1]
-    for t in range(width):
-        register[slot, t] = u[_I1[t]] * u[_I2[t]]
+    slot = j % 4
+    base = slot * 54
+    for t in range(54):
+        reg[base + t] = u[_I1[t]] * u[_I2[t]]
     if want_block:
-        st, ins, val = starts[slot], inputs[slot], values[slot]
+        ix, val = index[slot], values[slot]
         for o in range(66):
             acc = 0.0
-            for t in range(st[o], st[o + 1]):
-                i = ins[t]
-                acc += register[i // width, i % width] * val[t]
-            block[o // 11, o % 11] = acc
+            for t in range(ix[o], ix[o + 1]):
+                acc += reg[ix[67 + t]] * val[t]
+            work[_BLOCK + o] = acc
 
 
 @njit(cache=True, error_model="numpy")
-def qr_update_block(top, block, sqrt_lam, scratch):
-    """The recursive QR's update in place: ``top`` ((n+1) × (n+1), the upper-triangular augmented
-    factor ``[[R, z], [0, ρ]]``) ← the R factor of ``[√λ top; block]`` (block (k, n+1) ``[H | T]``,
-    copied into ``scratch`` (k, n+1) first: the caller's block is not changed).  Returns the new
-    ``ρ`` (non-finite for non-finite or overflowing data)."""
-    n1 = top.shape[1]
+def qr_update_block(W, block, sqrt_lam):
+    """The recursive QR's update in place on its work stack ``W`` ((n+1+k) × (n+1)): the top
+    ``W[:n+1]`` (the upper-triangular augmented factor ``[[R, z], [0, ρ]]``) ← the R factor of
+    ``[√λ top; block]`` (block (k, n+1) ``[H | T]``, copied into the bottom rows of W first: the
+    caller's block is not changed).  Returns the new ``ρ`` (non-finite for non-finite or
+    overflowing data)."""
+    n1 = W.shape[1]
+    top = W[:n1]
     if sqrt_lam != 1.0:
         for c in range(n1):
             for r in range(c + 1):
                 top[r, c] *= sqrt_lam
+    bottom = W[n1:]
     for r in range(block.shape[0]):
         for c in range(n1):
-            scratch[r, c] = block[r, c]
-    _qr_update(top, scratch)
+            bottom[r, c] = block[r, c]
+    _qr_update(top, bottom)
     return top[n1 - 1, n1 - 1]
 
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) both kernels for the array layouts the estimator passes
     them, so that the first sample does not pay for it."""
-    P = np.zeros((3, 7))
-    P[:, 3] = 1.0
-    u = np.zeros(23)
+    work = np.zeros(WORK_SIZE)
+    poses, u, _, _ = work_views(work)
+    poses[:, 3] = 1.0
     u[22] = 1.0
-    register = np.zeros((4, 54))
-    block = np.zeros((6, 11))
-    starts, inputs, values = uniform_block_tables(0.05)
-    dqvi4_register_block(P, 2, u, register, 1, starts, inputs, values, block, True)
+    index, values = uniform_block_tables(0.05)
+    dqvi4_register_block(work, 2, index, values, True)
     W = np.zeros((17, 11), order="F")
     W[:11] = np.eye(11)
-    qr_update_block(W[:11], block, 1.0, np.empty((6, 11)))
+    qr_update_block(W, work_views(work)[3], 1.0)
     assert math.isfinite(W[10, 10])

@@ -142,7 +142,6 @@ class RecursiveQR:
             return
         from adaptive.estimator_kernels import qr_update_block
 
-        self._scratch = np.empty((6, self._n + 1))
         self._kernel = qr_update_block
 
     @property
@@ -272,7 +271,7 @@ class RecursiveQR:
         stack = self._stack
         kernel = self._kernel
         if kernel is not None and block.shape == stack.block_shape == (6, self._n + 1):
-            rho = kernel(self._r_aug, block, self._sqrt_lam, self._scratch)
+            rho = kernel(stack.W, block, self._sqrt_lam)
             if not math.isfinite(rho):
                 raise ValueError(
                     "block: QR update gave a non-finite factor (non-finite or overflowing entries); "

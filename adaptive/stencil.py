@@ -206,14 +206,26 @@ class Stencil:
         if not enable or self.method != "dqvi4":
             self._kernel = None
             return
-        from adaptive.estimator_kernels import dqvi4_register_block, uniform_block_tables
+        from adaptive.estimator_kernels import (
+            WORK_SIZE,
+            dqvi4_register_block,
+            uniform_block_tables,
+            work_views,
+        )
 
         self._tables = uniform_block_tables(self.h)
-        self._pose_ring = np.zeros((3, 7))
+        # one buffer for the kernel's arrays (views replace the stencil's own, values copied)
+        self._work = np.zeros(WORK_SIZE)
+        ring, u, register, block = work_views(self._work)
         for i, p in enumerate(self._poses):
             if p is not None:
-                self._pose_ring[i] = p
-        self._u[22] = 1.0
+                ring[i] = p
+        u[:] = self._u
+        u[22] = 1.0
+        register[:] = self._register
+        block[:] = self.block
+        self._pose_ring, self._u, self._register, self.block = ring, u, register, block
+        self._make_views()
         self._kernel = dqvi4_register_block
 
     def clear_records(self) -> None:
@@ -372,9 +384,8 @@ class Stencil:
         if self._kernel is not None:  # DQVI4, compiled (docs/estimation.md#the-compiled-path)
             code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
             u_arr[16:22] = w_prev  # type: ignore[index]
-            starts, inputs, values = self._tables
-            block, ring = self.block, self._pose_ring
-            self._kernel(ring, j, u_arr, self._register, j & 3, starts, inputs, values, block, code == 3)
+            index, values = self._tables
+            self._kernel(self._work, j, index, values, code == 3)
             if code:
                 if code != 3:
                     dqvi4_block(self, j)
