@@ -389,12 +389,17 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
             self.method, h, self.forgetting, detector, self.recall_fits, self.keep_rows,
             self.instruments, iv_memory, self._stencil, self._front,
         )  # fmt: skip
-        self._solver = ConsistentSolve(
+        solver_class = ConsistentSolve
+        if self.backend == "numba":  # docs/estimation.md#the-compiled-path
+            _compiled_kernels()
+            from adaptive.estimator_kernels import CompiledSolve
+
+            solver_class = CompiledSolve
+        self._solver = solver_class(
             self.consistency, self.eps, self.min_rows, self.forgetting, self.excitation_rcond,
             self.max_relative_std, row_noise_inflation(self.method), self._options[4], prior_pi,
         )  # fmt: skip
-        if self.backend == "numba":  # docs/estimation.md#the-compiled-path
-            _compiled_kernels()
+        if self.backend == "numba":
             self._stencil.use_kernels()
             self._changes.fit.qr.use_kernels()
         self._screen = OutlierScreen(h, TIME_STEP_RTOL) if self.outlier_mode == "hold_out" else None

@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of the single-robot :class:`~adaptive.estimator.OnlineEstimator`'s
 per-sample path (docs/estimation.md#the-compiled-path).
 
-Two kernels, each replacing a run of numpy calls of the hot path by one compiled call:
+Three kernels, each replacing a run of numpy calls of the hot path by one compiled call:
 
 * :func:`dqvi4_register_block`: the DQVI4 stencil's relative poses ``z_f``, ``z_g`` of the newest
   sample (the scalar formulas of :func:`adaptive.stencil_tables._relative_pose_z`), its slot of
@@ -11,6 +11,10 @@ Two kernels, each replacing a run of numpy calls of the hot path by one compiled
   the register are the numpy path's doubles (the same operations in the same order, no fused
   multiply-adds); the block's sums run in another order than BLAS ``dgemv``'s, so the block
   agrees with the numpy path's to rounding only.
+* :func:`sticky_solution` (through :class:`CompiledSolve`): the least-squares solution of a fit
+  whose excitation test is sticky (no forgetting, once passed; docs/estimation.md#excitation-test)
+  by back substitution, the mass rule and the Cholesky test of ``P(π) − εI``, as
+  :meth:`adaptive.consistent_solve.ConsistentSolve.solve` does them between its rcond re-tests.
 * :func:`qr_update_block`: the recursive QR's update (docs/estimation.md#recursive-qr) as the
   structured Householder QR of the batched estimator (:func:`adaptive.batch_kernels._qr_update`:
   the top of the stack is upper triangular, so each reflector touches its diagonal row and the
@@ -31,15 +35,20 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from adaptive.batch_kernels import _qr_update, sparse_by_output
+from adaptive.batch_kernels import _is_pd, _qr_update, sparse_by_output
+from adaptive.consistent_solve import RCOND_REPORT_EVERY, ConsistentSolve
+from adaptive.fit import Fit
+from adaptive.results import EstimateResult, Status
 from adaptive.stencil_tables import _GATHER, _rotated_block_matrices
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "WORK_SIZE",
+    "CompiledSolve",
     "dqvi4_register_block",
     "qr_update_block",
+    "sticky_solution",
     "uniform_block_tables",
     "warm_up",
     "work_views",
@@ -159,6 +168,95 @@ def qr_update_block(W, block, sqrt_lam):
     return top[n1 - 1, n1 - 1]
 
 
+@njit(cache=True, error_model="numpy")
+def sticky_solution(W, R, pi, eps, mass_z2, n_rows):
+    """From the QR work stack ``W`` (its top ``[[R, z], [0, ρ]]``, n = 10): ``R`` (10, 10) ← the
+    factor (lower triangle 0), ``pi`` (10,) ← ``R⁻¹ z`` (back substitution).  Returns 0 when π is
+    not finite (a zero pivot, overflow), 1 when the mass rule finds the mass undetermined
+    (:func:`adaptive.consistent_solve._mass_determined` with ``mass_z2 = (z c)²``), else 2 (π
+    passes) or 3 (π fails) the Cholesky test of ``P(π) − εI``."""
+    n = 10
+    for r in range(n):
+        for c in range(n):
+            R[r, c] = W[r, c] if c >= r else 0.0
+    total = 0.0
+    for k in range(n - 1, -1, -1):
+        d = W[k, k]
+        if d == 0.0:
+            return 0
+        acc = W[k, n]
+        for c in range(k + 1, n):
+            acc -= W[k, c] * pi[c]
+        pi[k] = acc / d
+        total += pi[k]
+    if not math.isfinite(total):
+        return 0
+    rho = W[n, n]
+    excess = pi[9] - eps
+    r_mass = W[9, 9]
+    if not (excess > 0.0 and excess * excess * r_mass * r_mass * max(n_rows - 10, 1) > mass_z2 * rho * rho):
+        return 1
+    return 2 if _is_pd(pi, eps) else 3
+
+
+class CompiledSolve(ConsistentSolve):
+    """:class:`~adaptive.consistent_solve.ConsistentSolve` whose common step runs
+    :func:`sticky_solution`: a fit of a compiled QR (:meth:`adaptive.recursive.RecursiveQR.use_kernels`)
+    that is excited without forgetting, between the rcond re-tests, without instruments, with
+    ``max_relative_std`` None and ``consistency`` "lazy" or "none".  Every other step, and a
+    step whose mass the kernel finds undetermined (for the message), is the parent's."""
+
+    def solve(
+        self,
+        fit: Fit,
+        t: float,
+        messages: list[str],
+        n_samples: int,
+        n_stencil: int,
+        prev_rcond: float,
+        t_out: float,
+    ) -> EstimateResult:
+        qr = fit.qr
+        n_rows = qr.n_rows
+        if not (
+            fit.excited
+            and n_stencil % RCOND_REPORT_EVERY != 0
+            and self.forgetting == 1.0
+            and fit.iv is None
+            and self.max_relative_std is None
+            and self.mode != "always"
+            and n_rows >= self.min_rows
+            and qr.compiled
+        ):
+            return super().solve(fit, t, messages, n_samples, n_stencil, prev_rcond, t_out)
+        R = np.empty((10, 10))
+        pi = np.empty(10)
+        code = sticky_solution(qr.work_stack, R, pi, self.eps, self._mass_z2, n_rows)
+        if code == 0:
+            return self.fallback(fit, t_out, Status.INSUFFICIENT_EXCITATION, messages, n_samples, prev_rcond)
+        if code == 1:
+            return super().solve(fit, t, messages, n_samples, n_stencil, prev_rcond, t_out)
+        self._undetermined_noted = False
+        if pi[9] != 0.0:
+            self.last_good = pi
+        return EstimateResult(
+            t_out,
+            pi,
+            Status.CONVERGED,
+            n_samples,
+            n_rows,
+            qr.rss,
+            prev_rcond,
+            False,
+            True,
+            tuple(messages) if messages else (),
+            R,
+            None,
+            self.noise_inflation,
+            (code == 2) if self.mode == "lazy" else None,
+        )
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) both kernels for the array layouts the estimator passes
     them, so that the first sample does not pay for it."""
@@ -172,3 +270,4 @@ def warm_up() -> None:
     W[:11] = np.eye(11)
     qr_update_block(W, work_views(work)[3], 1.0)
     assert math.isfinite(W[10, 10])
+    sticky_solution(W, np.empty((10, 10)), np.empty(10), 1e-6, 1.0, 36)

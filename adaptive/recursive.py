@@ -145,6 +145,12 @@ class RecursiveQR:
         self._kernel = qr_update_block
 
     @property
+    def work_stack(self) -> FloatArray:
+        """The live work stack ``[R_aug; block]`` ((n+1+k) × (n+1), Fortran order; its top n+1 rows
+        are the augmented factor) for the compiled kernels: read it, never write it."""
+        return self._W
+
+    @property
     def compiled(self) -> bool:
         """Whether :meth:`update_unchecked` runs the compiled kernel (:meth:`use_kernels`)."""
         return self._kernel is not None
