@@ -152,9 +152,15 @@ def qr_update_block(W, block, sqrt_lam):
     """The recursive QR's update in place on its work stack ``W`` ((n+1+k) × (n+1)): the top
     ``W[:n+1]`` (the upper-triangular augmented factor ``[[R, z], [0, ρ]]``) ← the R factor of
     ``[√λ top; block]`` (block (k, n+1) ``[H | T]``, copied into the bottom rows of W first: the
-    caller's block is not changed).  Returns the new ``ρ`` (non-finite for non-finite or
-    overflowing data)."""
+    caller's block is not changed).  Returns the new ``ρ``; NaN, with the state unchanged, when
+    the block's squared entries do not sum to a finite value (non-finite or overflowing data)."""
     n1 = W.shape[1]
+    ssq = 0.0
+    for r in range(block.shape[0]):
+        for c in range(n1):
+            ssq += block[r, c] * block[r, c]
+    if not math.isfinite(ssq):
+        return math.nan
     top = W[:n1]
     if sqrt_lam != 1.0:
         for c in range(n1):

@@ -272,17 +272,16 @@ class RecursiveQR:
         non-finite block (or an overflow) is still detected after the QR and raises ValueError,
         but then, unlike :meth:`update`, the state is *not* rolled back: the factor is left
         non-finite and every later update raises again until :meth:`reset` or :meth:`restore`.
-        Same arithmetic as :meth:`update`: the results are bit-for-bit identical.
+        Same arithmetic as :meth:`update`: the results are bit-for-bit identical.  With
+        :meth:`use_kernels` the update is the compiled kernel instead (equal to rounding), which
+        tests the block's entries first and raises with the state unchanged.
         """
         stack = self._stack
         kernel = self._kernel
         if kernel is not None and block.shape == stack.block_shape == (6, self._n + 1):
             rho = kernel(stack.W, block, self._sqrt_lam)
             if not math.isfinite(rho):
-                raise ValueError(
-                    "block: QR update gave a non-finite factor (non-finite or overflowing entries); "
-                    "the state is invalid until reset() or restore()"
-                )
+                raise ValueError("block: non-finite or overflowing entries (the state is unchanged)")
             self._n_rows += 6
             self._effective_rows = self._lam * self._effective_rows + 6
             return
