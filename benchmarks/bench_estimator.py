@@ -33,8 +33,14 @@ thread CPU time per update, for old and new, their ratio, the *paired* ratio (th
 rounds of new/old within a round: robust to a machine load that changes during the comparison) and
 the interquartile range of the runs.
 
+Backends (docs/estimation.md#the-compiled-path): ``--backend numba|numpy`` forces the estimator's
+backend (default: ``FREEFLYER_BACKEND``, else numba when installed); with ``--compare`` it is the new
+side's and the old side runs numpy, so ``--compare . --backend numba`` times the numpy path against
+the compiled one in this checkout.
+
 Run:  .venv/bin/python benchmarks/bench_estimator.py [--steps N] [--repeats R] [--ref-solves M] [--only TEXT]
       .venv/bin/python benchmarks/bench_estimator.py --compare /path/to/old/checkout [--steps N] [--repeats R]
+      .venv/bin/python benchmarks/bench_estimator.py --compare . --backend numba
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adaptive.accelerate import BACKEND_ENV_VAR, resolve_backend
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import CONSISTENCY_EPS, InertialParameters
 from adaptive.logs import RobotLog
@@ -230,8 +237,11 @@ def paired_ratio(old: np.ndarray, new: np.ndarray) -> float:
     return float(np.median(np.asarray(new) / np.asarray(old)))
 
 
-def compare(old_root: str, steps: int, repeats: int) -> None:
-    """Old against new in alternating subprocesses (module doc)."""
+def compare(old_root: str, steps: int, repeats: int, backend: str | None = None) -> None:
+    """Old against new in alternating subprocesses (module doc).  ``backend``: the new side's
+    ``FREEFLYER_BACKEND`` (the old side's is then ``numpy``; an old checkout without backends
+    ignores it), e.g. ``--compare . --backend numba`` for the numpy path against the compiled one
+    in one checkout; None: both sides inherit the environment."""
     new_root = str(Path(__file__).resolve().parents[1])
     old_root = str(Path(old_root).resolve())
     n = steps + SKIP
@@ -249,13 +259,17 @@ def compare(old_root: str, steps: int, repeats: int) -> None:
             for side in order:
                 root = old_root if side == "old" else new_root
                 env = dict(os.environ, PYTHONPATH=root)
+                if backend is not None:
+                    env[BACKEND_ENV_VAR] = backend if side == "new" else "numpy"
                 cmd = [sys.executable, __file__, "--worker", logs_path]
                 res = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True, check=True)
                 for name, us in json.loads(res.stdout.strip().splitlines()[-1]).items():
                     runs[side].setdefault(name, []).append(us)
+    sides = "" if backend is None else f" (backends: old numpy, new {backend})"
     print(
-        f"old {old_root} against new {new_root}: {steps} timed updates per run, {repeats} runs each, "
-        f"alternating; thread CPU time per update, median over runs of each run's median [us]"
+        f"old {old_root} against new {new_root}{sides}: {steps} timed updates per run, {repeats} runs "
+        f"each, alternating; thread CPU time per update, median over runs of each run's median [us]; "
+        f"load average {os.getloadavg()[0]:.2f}"
     )
     print(
         f"{'case':42s} {'old':>8s} {'new':>8s} {'new/old':>8s} {'paired':>7s}   {'old IQR':>15s}   "
@@ -277,20 +291,28 @@ def main() -> None:
     ap.add_argument("--ref-solves", type=int, default=100)
     ap.add_argument("--compare", metavar="PATH", help="checkout of the old commit to compare against")
     ap.add_argument("--only", metavar="TEXT", help="cases whose name contains one of these (comma-separated)")
+    ap.add_argument(
+        "--backend",
+        choices=("numba", "numpy"),
+        help="the estimator backend (docs/estimation.md#the-compiled-path; default: FREEFLYER_BACKEND or "
+        "auto); with --compare: the new side's, the old side's numpy",
+    )
     ap.add_argument("--worker", metavar="LOGS", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.backend and not args.compare:
+        os.environ[BACKEND_ENV_VAR] = args.backend
     if args.worker:
         _worker(args.worker)
         return
     if args.compare:
-        compare(args.compare, args.steps, max(args.repeats, 7))
+        compare(args.compare, args.steps, max(args.repeats, 7), args.backend)
         return
     n = args.steps + SKIP
     a6 = np.ones(6)
     unit = min(timeit.repeat(lambda: np.add(a6, a6), number=20000, repeat=5)) / 20000 * 1e6
     print(
         f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, one small numpy call "
-        f"(np.add on (6,)) = {unit:.2f} us"
+        f"(np.add on (6,)) = {unit:.2f} us; estimator backend {resolve_backend('auto')}"
     )
     log_a = make_log(PAPER_MAIN, n)
     log_b = make_log(INCONSISTENT, n)
