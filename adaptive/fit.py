@@ -63,9 +63,22 @@ class Fit:
 
         A block whose squared entries sum to a finite value goes through the unchecked update
         (its QR cannot overflow then); anything else (non-finite or overflowing rows from absurd
-        inputs) through the checked :meth:`RecursiveQR.update`, which rolls back and raises.
+        inputs) through the checked :meth:`RecursiveQR.update`, which rolls back and raises.  A
+        compiled QR (:meth:`RecursiveQR.use_kernels`) makes that test itself.
         """
-        if math.isfinite(flat.dot(flat)):  # (ndarray.dot: cheaper than ``@`` here)
+        qr = self.qr
+        if qr._kernel is not None:  # compiled: the kernel tests the entries first
+            try:
+                qr.update_unchecked(block)
+                return True
+            except ValueError as exc:
+                if math.isfinite(flat.dot(flat)):  # the QR itself failed: the factor is invalid
+                    qr.reset()
+                    self.excited = False
+                    messages.append(f"t = {t:.6g} s: regressor block not fitted ({exc}); the fit was reset")
+                    return False
+                # non-finite entries (the state is unchanged): the checked update below reports them
+        elif math.isfinite(flat.dot(flat)):  # (ndarray.dot: cheaper than ``@`` here)
             try:
                 self.qr.update_unchecked(block)
             except ValueError as exc:  # not expected for such a block; the factor is invalid now

@@ -207,3 +207,27 @@ def test_compiled_estimator_pickles_mid_stream():
         assert a.status == b.status and a.n_rows == b.n_rows
         if a.pi is not None:
             assert np.array_equal(a.pi, b.pi)  # the same backend: bit for bit
+
+
+@needs_numba
+@pytest.mark.filterwarnings("ignore:overflow encountered")
+def test_compiled_fit_handles_unusable_blocks_as_the_numpy_fit():
+    """Fit.add_block on both QR backends: a NaN block is not fitted (False, a message, the factor
+    unchanged); a block whose squares overflow takes LAPACK's checked (scaled) update on both."""
+    from adaptive.fit import Fit
+
+    rng = np.random.default_rng(8)
+    fits = [Fit(1.0), Fit(1.0)]
+    fits[0].qr.use_kernels()
+    good = rng.normal(0.0, 1.0, (6, 11))
+    nan = np.full((6, 11), np.nan)
+    huge = rng.normal(0.0, 1.0, (6, 11)) * 1e200
+    for fit in fits:
+        assert fit.add_block(good, good.reshape(-1), 0.0, [])
+        before = fit.qr.R
+        messages: list[str] = []
+        assert not fit.add_block(nan, nan.reshape(-1), 1.0, messages)
+        assert len(messages) == 1 and "not fitted" in messages[0]
+        assert np.array_equal(fit.qr.R, before) and fit.qr.n_rows == 6
+        assert fit.add_block(huge, huge.reshape(-1), 2.0, messages) and len(messages) == 1
+    assert np.all(np.isfinite(fits[0].qr.R)) and _rel(fits[1].qr.R, fits[0].qr.R) < 1e-12
