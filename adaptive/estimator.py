@@ -157,7 +157,7 @@ def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float
 @functools.lru_cache(maxsize=1)
 def _compiled_kernels() -> None:
     """Compile (or load from numba's cache) the estimator's kernels once per process."""
-    from adaptive.estimator_kernels import warm_up
+    from adaptive._estimator_kernels import warm_up
 
     warm_up()
 
@@ -392,7 +392,7 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
         solver_class = ConsistentSolve
         if self.backend == "numba":  # docs/estimation.md#the-compiled-path
             _compiled_kernels()
-            from adaptive.estimator_kernels import CompiledSolve
+            from adaptive._estimator_kernels import CompiledSolve
 
             solver_class = CompiledSolve
         self._solver = solver_class(

@@ -134,13 +134,13 @@ class RecursiveQR:
 
     def use_kernels(self, enable: bool = True) -> None:
         """Make :meth:`update_unchecked` the compiled structured Householder update
-        (:func:`adaptive.estimator_kernels.qr_update_block`; imports numba;
+        (:func:`adaptive._estimator_kernels.qr_update_block`; imports numba;
         docs/estimation.md#the-compiled-path) or, with ``enable=False``, LAPACK ``dgeqrf`` again.
         The factor agrees with ``dgeqrf``'s to rounding (not bit for bit)."""
         if not enable:
             self._kernel = None
             return
-        from adaptive.estimator_kernels import qr_update_block
+        from adaptive._estimator_kernels import qr_update_block
 
         self._kernel = qr_update_block
 

@@ -201,12 +201,12 @@ class Stencil:
 
     def use_kernels(self, enable: bool = True) -> None:
         """Form the DQVI4 register slots and uniform blocks with the compiled kernel
-        (:func:`adaptive.estimator_kernels.dqvi4_register_block`; imports numba) or, with
+        (:func:`adaptive._estimator_kernels.dqvi4_register_block`; imports numba) or, with
         ``enable=False``, with the numpy path.  The other methods keep the numpy path."""
         if not enable or self.method != "dqvi4":
             self._kernel = None
             return
-        from adaptive.estimator_kernels import (
+        from adaptive._estimator_kernels import (
             WORK_SIZE,
             dqvi4_register_block,
             uniform_block_tables,
