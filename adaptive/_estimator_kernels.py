@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -46,6 +47,7 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "WORK_SIZE",
     "CompiledSolve",
+    "attach_stencil_kernel",
     "dqvi4_register_block",
     "qr_update_block",
     "sticky_solution",
@@ -261,6 +263,25 @@ class CompiledSolve(ConsistentSolve):
             self.noise_inflation,
             (code == 2) if self.mode == "lazy" else None,
         )
+
+
+def attach_stencil_kernel(st: Any) -> None:
+    """Put a DQVI4 :class:`~adaptive.stencil.Stencil` on the compiled path: one work buffer whose
+    views replace its pose ring, u vector, register and block (their values copied), the block
+    tables of its step, and the kernel (:meth:`adaptive.stencil.Stencil.use_kernels`)."""
+    st._tables = uniform_block_tables(st.h)
+    st._work = np.zeros(WORK_SIZE)
+    ring, u, register, block = work_views(st._work)
+    for i, p in enumerate(st._poses):
+        if p is not None:
+            ring[i] = p
+    u[:] = st._u
+    u[22] = 1.0
+    register[:] = st._register
+    block[:] = st.block
+    st._pose_ring, st._u, st._register, st.block = ring, u, register, block
+    st._make_views()
+    st._kernel = dqvi4_register_block
 
 
 def warm_up() -> None:

@@ -206,27 +206,9 @@ class Stencil:
         if not enable or self.method != "dqvi4":
             self._kernel = None
             return
-        from adaptive._estimator_kernels import (
-            WORK_SIZE,
-            dqvi4_register_block,
-            uniform_block_tables,
-            work_views,
-        )
+        from adaptive._estimator_kernels import attach_stencil_kernel
 
-        self._tables = uniform_block_tables(self.h)
-        # one buffer for the kernel's arrays (views replace the stencil's own, values copied)
-        self._work = np.zeros(WORK_SIZE)
-        ring, u, register, block = work_views(self._work)
-        for i, p in enumerate(self._poses):
-            if p is not None:
-                ring[i] = p
-        u[:] = self._u
-        u[22] = 1.0
-        register[:] = self._register
-        block[:] = self.block
-        self._pose_ring, self._u, self._register, self.block = ring, u, register, block
-        self._make_views()
-        self._kernel = dqvi4_register_block
+        attach_stencil_kernel(self)
 
     def clear_records(self) -> None:
         """Forget the rejected-step and gap records."""
@@ -361,7 +343,7 @@ class Stencil:
                 ok = 3  # _UNIFORM (fast path of _check_step)
                 self._in_rejected_run = False
             else:
-                ok = self._uniform_step_code(t, dt, angle, twist_prev, twist, messages)
+                ok = _uniform_step_code(self, t, dt, angle, twist_prev, twist, messages)
         elif (
             w_prev is not None
             and self._first_pending is None
@@ -382,17 +364,7 @@ class Stencil:
         u_arr, pack = self._u, self._pack_u
         method = self.method
         if self._kernel is not None:  # DQVI4, compiled (docs/estimation.md#the-compiled-path)
-            code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
-            u_arr[16:22] = w_prev  # type: ignore[index]
-            index, values = self._tables
-            self._kernel(self._work, j, index, values, code == 3)
-            if code:
-                if code != 3:
-                    dqvi4_block(self, j)
-                self.node = j - self._lag
-                return self.block
-            self.missed = (not ok or j >= self._first_row) and j > self._quiet_until
-            return None
+            return _compiled_push(self, j, ok, w_prev)  # type: ignore[arg-type]
         if method == "fd":  # z = [1, V_{j−1}, (V_j − V_{j−1})/h]
             inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
             a0, a1, a2, a3, a4, a5 = twist_prev  # type: ignore[misc]
@@ -493,27 +465,6 @@ class Stencil:
         """Time [s] of the node of the block the last push completed."""
         return self.time_of(self.node)
 
-    def _uniform_step_code(
-        self,
-        t: float,
-        dt: float,
-        angle: float,
-        twist_a: list[float] | None,
-        twist_b: list[float] | None,
-        messages: list[str],
-    ) -> int:
-        """:meth:`_check_step` of a uniform synchronous step, its common outcome first (twists at
-        both ends, ``|ω| h`` and the angle within the limits: FD's every step)."""
-        if twist_a is not None and twist_b is not None:
-            ax, ay, az = twist_a[:3]
-            bx, by, bz = twist_b[:3]
-            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
-            limit = self.max_step_rotation_rad
-            if omega_h <= math.pi and omega_h <= limit and angle <= limit:
-                self._in_rejected_run = False
-                return _UNIFORM
-        return self._check_step(t - self.h, t, dt, True, True, angle, twist_a, twist_b, True, messages)
-
     def _check_step(
         self,
         t_a: float,
@@ -566,3 +517,44 @@ class Stencil:
             warnings.warn(msg, RejectedStepWarning, stacklevel=4)
         self._in_rejected_run = True
         return 0
+
+
+def _uniform_step_code(
+    st: Stencil,
+    t: float,
+    dt: float,
+    angle: float,
+    twist_a: list[float] | None,
+    twist_b: list[float] | None,
+    messages: list[str],
+) -> int:
+    """:meth:`Stencil._check_step` of a uniform synchronous step, its common outcome first (twists
+    at both ends, ``|ω| h`` and the angle within the limits: FD's every step)."""
+    if twist_a is not None and twist_b is not None:
+        ax, ay, az = twist_a[:3]
+        bx, by, bz = twist_b[:3]
+        omega_h = st.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+        limit = st.max_step_rotation_rad
+        if omega_h <= math.pi and omega_h <= limit and angle <= limit:
+            st._in_rejected_run = False
+            return _UNIFORM
+    return st._check_step(t - st.h, t, dt, True, True, angle, twist_a, twist_b, True, messages)
+
+
+def _compiled_push(st: Stencil, j: int, ok: int, w_prev: list[float]) -> FloatArray | None:
+    """The end of :meth:`Stencil.push` for sample j with the compiled kernel (DQVI4): the block
+    code of node j − 2 from the step codes, the register slot and the uniform block in one call
+    (:func:`adaptive._estimator_kernels.dqvi4_register_block`), a variable-step block from the
+    register as on the numpy path."""
+    step_ok = st._step_ok
+    code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
+    st._u[16:22] = w_prev
+    index, values = st._tables
+    st._kernel(st._work, j, index, values, code == 3)
+    if code:
+        if code != 3:
+            dqvi4_block(st, j)
+        st.node = j - st._lag
+        return st.block
+    st.missed = (not ok or j >= st._first_row) and j > st._quiet_until
+    return None
