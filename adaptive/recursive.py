@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -130,6 +130,30 @@ class RecursiveQR:
         self._backup = np.zeros((self._n + 1, self._n + 1), order="F")
         self._k = 0
         self._switch_stack(6)
+        self._kernel: Any = None  # the compiled update (use_kernels)
+
+    def use_kernels(self, enable: bool = True) -> None:
+        """Make :meth:`update_unchecked` the compiled structured Householder update
+        (:func:`adaptive._estimator_kernels.qr_update_block`; imports numba;
+        docs/estimation.md#the-compiled-path) or, with ``enable=False``, LAPACK ``dgeqrf`` again.
+        The factor agrees with ``dgeqrf``'s to rounding (not bit for bit)."""
+        if not enable:
+            self._kernel = None
+            return
+        from adaptive._estimator_kernels import qr_update_block
+
+        self._kernel = qr_update_block
+
+    @property
+    def work_stack(self) -> FloatArray:
+        """The live work stack ``[R_aug; block]`` ((n+1+k) × (n+1), Fortran order; its top n+1 rows
+        are the augmented factor) for the compiled kernels: read it, never write it."""
+        return self._W
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`update_unchecked` runs the compiled kernel (:meth:`use_kernels`)."""
+        return self._kernel is not None
 
     def _switch_stack(self, k: int) -> None:
         """Move the factor to the (cached, created zeroed) work stack for blocks of k rows."""
@@ -248,9 +272,19 @@ class RecursiveQR:
         non-finite block (or an overflow) is still detected after the QR and raises ValueError,
         but then, unlike :meth:`update`, the state is *not* rolled back: the factor is left
         non-finite and every later update raises again until :meth:`reset` or :meth:`restore`.
-        Same arithmetic as :meth:`update`: the results are bit-for-bit identical.
+        Same arithmetic as :meth:`update`: the results are bit-for-bit identical.  With
+        :meth:`use_kernels` the update is the compiled kernel instead (equal to rounding), which
+        tests the block's entries first and raises with the state unchanged.
         """
         stack = self._stack
+        kernel = self._kernel
+        if kernel is not None and block.shape == stack.block_shape == (6, self._n + 1):
+            rho = kernel(stack.W, block, self._sqrt_lam)
+            if not math.isfinite(rho):
+                raise ValueError("block: non-finite or overflowing entries (the state is unchanged)")
+            self._n_rows += 6
+            self._effective_rows = self._lam * self._effective_rows + 6
+            return
         if block.shape != stack.block_shape:
             shape = block.shape
             if len(shape) != 2 or shape[1] != self._n + 1 or shape[0] < 1:
@@ -312,6 +346,7 @@ class RecursiveQR:
             "r_aug": self._r_aug.copy(order="F"),
             "n_rows": self._n_rows,
             "effective_rows": self._effective_rows,
+            "compiled": self._kernel is not None,
         }
 
     def __setstate__(self, state: dict[str, object]) -> None:
@@ -319,6 +354,8 @@ class RecursiveQR:
         self._r_aug[:] = state["r_aug"]
         self._n_rows = int(state["n_rows"])  # type: ignore[call-overload]
         self._effective_rows = float(state["effective_rows"])  # type: ignore[arg-type]
+        if state.get("compiled", False):
+            self.use_kernels()
 
     def copy(self) -> RecursiveQR:
         """Independent copy (same settings and state)."""
@@ -326,6 +363,8 @@ class RecursiveQR:
         out._r_aug[:] = self._r_aug
         out._n_rows = self._n_rows
         out._effective_rows = self._effective_rows
+        if self._kernel is not None:
+            out.use_kernels()
         return out
 
     # ------------------------------------------------------------------ solutions and statistics

@@ -160,6 +160,7 @@ class Stencil:
         self._coef = np.empty({"dqvi": 4, "dqvi4": 8}.get(method, 0))
         #: the variable-step rows' residual-variance model (docs/irregular.md#row-weights)
         self.row_variance = RowVarianceModel() if method in WEIGHTED_METHODS else None
+        self._kernel: Any = None  # the compiled register-and-block kernel (use_kernels)
         self._make_views()
         #: the most recent rejected steps (at most MAX_REJECTED_RECORDS) and the count of all
         self.rejected_steps: deque[RejectedStep] = deque(maxlen=MAX_REJECTED_RECORDS)
@@ -198,6 +199,17 @@ class Stencil:
         if self.row_variance is not None:
             self.row_variance.clear()
 
+    def use_kernels(self, enable: bool = True) -> None:
+        """Form the DQVI4 register slots and uniform blocks with the compiled kernel
+        (:func:`adaptive._estimator_kernels.dqvi4_register_block`; imports numba) or, with
+        ``enable=False``, with the numpy path.  The other methods keep the numpy path."""
+        if not enable or self.method != "dqvi4":
+            self._kernel = None
+            return
+        from adaptive._estimator_kernels import attach_stencil_kernel
+
+        attach_stencil_kernel(self)
+
     def clear_records(self) -> None:
         """Forget the rejected-step and gap records."""
         self.rejected_steps.clear()
@@ -227,12 +239,19 @@ class Stencil:
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would be pickled as independent copies (the hot path would then write into dead
-        # arrays): drop them and rebuild them from their bases in __setstate__.
-        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        # arrays): drop them and rebuild them from their bases in __setstate__; the compiled
+        # kernel is set up again from the pose ring.
+        out = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        out["_kernel"] = self._kernel is not None
+        return out
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._make_views()
+        compiled = bool(state.get("_kernel", False))
+        self._kernel = None
+        if compiled:
+            self.use_kernels()
 
     # ------------------------------------------------------------------ times
     def time_of(self, i: int) -> float:
@@ -295,6 +314,8 @@ class Stencil:
         self.n = j + 1
         poses, twists, step_ok = self._poses, self._twists, self._step_ok
         poses[j % 3] = p
+        if self._kernel is not None:
+            self._pose_ring[j % 3] = p
         twists[j % 2] = twist
         w_prev, self._w_pending = self._w_pending, wrench
         history = self._history
@@ -322,7 +343,7 @@ class Stencil:
                 ok = 3  # _UNIFORM (fast path of _check_step)
                 self._in_rejected_run = False
             else:
-                ok = self._uniform_step_code(t, dt, angle, twist_prev, twist, messages)
+                ok = _uniform_step_code(self, t, dt, angle, twist_prev, twist, messages)
         elif (
             w_prev is not None
             and self._first_pending is None
@@ -342,6 +363,8 @@ class Stencil:
         # from u = [z…, W_{j−1}, 1.0], packed straight into its buffer
         u_arr, pack = self._u, self._pack_u
         method = self.method
+        if self._kernel is not None:  # DQVI4, compiled (docs/estimation.md#the-compiled-path)
+            return _compiled_push(self, j, ok, w_prev)  # type: ignore[arg-type]
         if method == "fd":  # z = [1, V_{j−1}, (V_j − V_{j−1})/h]
             inv_h = 1.0 / self.h if ok == 3 else 1.0 / dt  # a uniform step counts as h
             a0, a1, a2, a3, a4, a5 = twist_prev  # type: ignore[misc]
@@ -442,27 +465,6 @@ class Stencil:
         """Time [s] of the node of the block the last push completed."""
         return self.time_of(self.node)
 
-    def _uniform_step_code(
-        self,
-        t: float,
-        dt: float,
-        angle: float,
-        twist_a: list[float] | None,
-        twist_b: list[float] | None,
-        messages: list[str],
-    ) -> int:
-        """:meth:`_check_step` of a uniform synchronous step, its common outcome first (twists at
-        both ends, ``|ω| h`` and the angle within the limits: FD's every step)."""
-        if twist_a is not None and twist_b is not None:
-            ax, ay, az = twist_a[:3]
-            bx, by, bz = twist_b[:3]
-            omega_h = self.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
-            limit = self.max_step_rotation_rad
-            if omega_h <= math.pi and omega_h <= limit and angle <= limit:
-                self._in_rejected_run = False
-                return _UNIFORM
-        return self._check_step(t - self.h, t, dt, True, True, angle, twist_a, twist_b, True, messages)
-
     def _check_step(
         self,
         t_a: float,
@@ -515,3 +517,44 @@ class Stencil:
             warnings.warn(msg, RejectedStepWarning, stacklevel=4)
         self._in_rejected_run = True
         return 0
+
+
+def _uniform_step_code(
+    st: Stencil,
+    t: float,
+    dt: float,
+    angle: float,
+    twist_a: list[float] | None,
+    twist_b: list[float] | None,
+    messages: list[str],
+) -> int:
+    """:meth:`Stencil._check_step` of a uniform synchronous step, its common outcome first (twists
+    at both ends, ``|ω| h`` and the angle within the limits: FD's every step)."""
+    if twist_a is not None and twist_b is not None:
+        ax, ay, az = twist_a[:3]
+        bx, by, bz = twist_b[:3]
+        omega_h = st.h * math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
+        limit = st.max_step_rotation_rad
+        if omega_h <= math.pi and omega_h <= limit and angle <= limit:
+            st._in_rejected_run = False
+            return _UNIFORM
+    return st._check_step(t - st.h, t, dt, True, True, angle, twist_a, twist_b, True, messages)
+
+
+def _compiled_push(st: Stencil, j: int, ok: int, w_prev: list[float]) -> FloatArray | None:
+    """The end of :meth:`Stencil.push` for sample j with the compiled kernel (DQVI4): the block
+    code of node j − 2 from the step codes, the register slot and the uniform block in one call
+    (:func:`adaptive._estimator_kernels.dqvi4_register_block`), a variable-step block from the
+    register as on the numpy path."""
+    step_ok = st._step_ok
+    code = ok & step_ok[(j - 2) % 4] & step_ok[(j - 3) % 4] & step_ok[j % 4] if j >= 4 else 0
+    st._u[16:22] = w_prev
+    index, values = st._tables
+    st._kernel(st._work, j, index, values, code == 3)
+    if code:
+        if code != 3:
+            dqvi4_block(st, j)
+        st.node = j - st._lag
+        return st.block
+    st.missed = (not ok or j >= st._first_row) and j > st._quiet_until
+    return None
