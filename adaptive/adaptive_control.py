@@ -49,9 +49,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
+from adaptive.adoption import better_model_threshold, residual_reduction
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
+from adaptive.reference_iv import WEAK_INSTRUMENT_F, ReferenceInstruments
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -203,6 +205,19 @@ class AdaptiveTrackingAgent:
             the composed one is rejected by the data (:func:`inertia_mahalanobis2` above
             :data:`INERTIA_TEST_CHI2`).  Default False: the fit's standard errors do not show the
             bias of fits on noisy poses (docs/docking.md#adoption).
+        better_than_model: with partial adoption, also adopt the composed mass-and-CoM model when
+            the precision test fails but the data prefer it to the model in force at this level α
+            (:func:`~adaptive.adoption.residual_reduction` above ``χ²₁₀(1 − α)``: a false switch at
+            most once in 1/α tests; docs/docking.md#better-than-the-model-in-force).  Default None:
+            off (the precision test alone decides).
+        reference_instruments: with partial adoption, after a change, fit the mass and first
+            moment also by instrumental variables with the reference trajectory's rows as the
+            instrument (:class:`~adaptive.reference_iv.ReferenceInstruments`: free of the
+            closed-loop errors-in-variables bias of least squares on noisy poses), and adopt
+            them (composed as in partial adoption) when the instrument is strong (first-stage F ≥
+            :data:`~adaptive.reference_iv.WEAK_INSTRUMENT_F`) and their sandwich standard errors
+            pass the partial precision test; re-fitted every :data:`REEVALUATE_EVERY` samples.
+            Needs ``OnlineEstimator(keep_rows=True)``.  Default False.
         min_change_std: skip the gate while the estimate is within this many standard errors
             (per entry of π) of the one last evaluated, for at most :data:`REEVALUATE_EVERY`
             samples (default 0.3: a swap smaller than a third of the estimate's own standard error
@@ -227,6 +242,8 @@ class AdaptiveTrackingAgent:
         adopt_rejected_inertia: bool = False,
         min_change_std: float | None = 0.3,
         adaptation: str | None = None,
+        better_than_model: float | None = None,
+        reference_instruments: bool = False,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
             raise ValueError(
@@ -293,6 +310,21 @@ class AdaptiveTrackingAgent:
                 f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
             )
         self.adopt_rejected_inertia = bool(adopt_rejected_inertia)
+        if better_than_model is not None and not 0.0 < float(better_than_model) < 1.0:
+            raise ValueError(
+                f"better_than_model: expected a level in (0, 1) or None, got {better_than_model!r}"
+            )
+        self.better_than_model = None if better_than_model is None else float(better_than_model)
+        self._better_chi2 = (
+            math.inf if better_than_model is None else better_model_threshold(better_than_model)
+        )
+        self.n_better_updates = 0
+        if reference_instruments and not (estimator is not None and estimator.keep_rows):
+            raise ValueError("reference_instruments: needs an estimator with keep_rows=True")
+        self._iv = ReferenceInstruments(estimator.h) if reference_instruments and estimator else None
+        self._iv_fit: tuple[float, ...] | None = None  # (mass, c_x, c_y, c_z) of a usable IV fit
+        self._iv_age = REEVALUATE_EVERY
+        self.n_iv_updates = 0
         if min_change_std is not None:
             k = float(min_change_std)
             if not (k >= 0.0 and math.isfinite(k)):
@@ -337,6 +369,12 @@ class AdaptiveTrackingAgent:
             if result.change is not None or result.n_rows < self._n_rows:  # a new fit
                 self._base_pi = self._model_pi  # the body before the change: partial adoption's base
                 self._precise_fit = False
+                if self._iv is not None:
+                    self._iv.restart(t if result.change is None else result.change.t_change)
+                    self._iv_fit = None
+            if self._iv is not None:
+                self._iv.record(t, ref.twist_B.tolist(), ref.twist_dot_B.tolist())
+                self._iv_age += 1
             self._n_rows = result.n_rows
             if self._acceptable(result) and not self._unchanged(result):
                 self._maybe_swap(result)
@@ -451,17 +489,25 @@ class AdaptiveTrackingAgent:
         assert pi is not None
         # Cheap test first: an estimate that already equals the model (to min_relative_change)
         # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
+        # Every evaluation, also one that ends here, restarts the skip count of _unchanged.
+        self._remember_evaluated(result)
         lo, hi = self._mass_bounds
         if self._close_to_model(pi) or not lo < pi[9] < hi:
             return
         if self._precise_fit:  # sticky: see _sticky
             full, mass_com = True, True
         else:
-            self._remember_evaluated(result)
             full, mass_com = self._precision(result)
             self._precise_fit = full and self._sticky
         partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
-        if partial:
+        better = False
+        iv = None if full or self._iv is None else self._reference_iv(result)
+        if iv is not None and lo < iv[0] < hi:
+            candidate, partial = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]]), True
+        elif not (full or partial) and self._partial_ok and pi[9] > 0.0 and self._better_chi2 < math.inf:
+            candidate = self._composed_pi(pi.tolist())
+            better = partial = residual_reduction(result, self._model_pi, candidate) > self._better_chi2
+        elif partial:
             candidate = self._composed_pi(pi.tolist())
             rejected = self.adopt_rejected_inertia and (
                 inertia_mahalanobis2(result, candidate[:6]) > INERTIA_TEST_CHI2
@@ -481,8 +527,34 @@ class AdaptiveTrackingAgent:
         self._set_model_pi(candidate)  # (results and candidates are never changed afterwards)
         self.n_model_updates += 1
         self.n_partial_updates += int(partial)
+        self.n_better_updates += int(better)
+        self.n_iv_updates += int(partial and iv is not None)
         if full:
             self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
+
+    def _reference_iv(self, result: EstimateResult) -> tuple[float, ...] | None:
+        """``(m, c_x, c_y, c_z)`` of the reference-instrumented fit when it is usable (strong
+        instrument, precise under the partial test), else None; re-fitted every
+        :data:`REEVALUATE_EVERY` samples (see ``reference_instruments``)."""
+        assert self._iv is not None and self.estimator is not None
+        if self._iv_age < REEVALUATE_EVERY:
+            return self._iv_fit
+        self._iv_age = 0
+        est = self.estimator
+        window = est.row_noise_span[0]
+        # the rows' noise is a moving average over the smoother's window and the DQVI4 stencil
+        # (4 intervals): twice that span, so Bartlett's weights stay >= 1/2 across it; the
+        # first-stage F counts the rows as white (docs/docking.md#reference-instruments)
+        fit = self._iv.fit(est.rows, self._model_pi[:6], 2 * (window + 4), 1.0)
+        self._iv_fit = None
+        if fit is None or not fit.first_stage_f >= WEAK_INSTRUMENT_F or not fit.pi[3] > 0.0:
+            return None
+        se = fit.standard_errors
+        m = float(fit.pi[3])
+        tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
+        if se[3] / m <= tol and float(np.linalg.norm(se[:3])) / m <= tol:
+            self._iv_fit = (m, *fit.pi[:3].tolist())
+        return self._iv_fit
 
     def notify_change(self, t_change: float | None = None, kind: str | None = None) -> None:
         """A known change of the body at ``t_change`` [s] (default: the latest sample's time), e.g.

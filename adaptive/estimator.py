@@ -609,6 +609,12 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
         :meth:`information_matrix` with the same ``scale``."""
         return np.linalg.svd(_scaled(self._changes.fit.qr.R, scale), compute_uv=False)
 
+    @property
+    def row_noise_span(self) -> tuple[int, float]:
+        """``(window, τ)``: the pose smoothing window in samples (1 unsmoothed) and the rows' noise
+        correlation time τ (docs/changes.md#correlated-rows): how far the rows' errors correlate."""
+        return self._front.window or 1, self._front.correlation_time
+
     def consistent_estimate(self, prior: ArrayLike | None = None) -> EstimateResult:
         """A physically consistent estimate of the current fit, computed when read and cached until
         the next :meth:`update` (the point of ``consistency="lazy"``; works in every mode).

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
+from adaptive.adoption import BETTER_MODEL_LEVEL
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
@@ -139,6 +140,8 @@ def make_docking_agent(
     detect_changes: bool = True,
     estimator_options: Mapping[str, Any] | None = None,
     declared_changes_only: bool = False,
+    better_than_model: float | None = BETTER_MODEL_LEVEL,
+    reference_instruments: bool = True,
 ) -> AdaptiveTrackingAgent:
     """The agent of one benchmark controller, tracking ``plan`` (:func:`plan_for_observation`).
 
@@ -163,10 +166,21 @@ def make_docking_agent(
     # the agent reads the consistent estimate only when its gate would adopt one in full
     options = {"consistency": "lazy", **dict(estimator_options or {})}
     method = controller.split("-", 1)[1]
+    # the reference-instrumented mass and CoM (docs/docking.md#reference-instruments) read the
+    # estimator's kept rows; only for DQVI4 (the instrument is the reference's DQVI4 rows)
+    reference_instruments = reference_instruments and method == "dqvi4"
+    if reference_instruments:
+        options["keep_rows"] = True
     if declared_changes_only:
         est = OnlineEstimator(method, env.control_dt, prior=env.robot, **options)
         return AdaptiveTrackingAgent(
-            ctrl, plan.trajectory, est, partial_adoption=True, adaptation="declared changes (contact switch)"
+            ctrl,
+            plan.trajectory,
+            est,
+            partial_adoption=True,
+            adaptation="declared changes (contact switch)",
+            better_than_model=better_than_model,
+            reference_instruments=reference_instruments,
         )
     choice = make_estimator(method, env.control_dt, env.robot, detect_changes=detect_changes, **options)
     return AdaptiveTrackingAgent(
@@ -175,6 +189,8 @@ def make_docking_agent(
         choice.estimator,
         max_residual_rms=choice.max_residual_rms,
         adaptation=choice.description,
+        better_than_model=better_than_model,
+        reference_instruments=reference_instruments,
     )
 
 
