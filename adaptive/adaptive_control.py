@@ -53,7 +53,7 @@ from adaptive.adoption import better_model_threshold, residual_reduction
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
-from adaptive.reference_iv import WEAK_INSTRUMENT_F, ReferenceInstruments
+from adaptive.reference_iv import ReferenceInstruments
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -145,6 +145,17 @@ def inertia_mahalanobis2(result: EstimateResult, inertia6: Sequence[float]) -> f
         return math.nan
     y = np.linalg.solve(L, delta)
     return float(y @ y)
+
+
+def _number_or_none(value: object, name: str, *, positive: bool, allow_none: bool = True) -> float | None:
+    """``value`` as a finite float (> 0 if ``positive``, else >= 0), or None when allowed."""
+    if value is None and allow_none:
+        return None
+    x = float(value)  # type: ignore[arg-type]
+    if not ((x > 0.0 if positive else x >= 0.0) and math.isfinite(x)):
+        form = "a positive number" if positive else "a finite value >= 0"
+        raise ValueError(f"{name}: expected {form}{' or None' if allow_none else ''}, got {value!r}")
+    return x
 
 
 # ============================================================================ the agent
@@ -273,24 +284,8 @@ class AdaptiveTrackingAgent:
         self.adaptation = adaptation or ("none" if estimator is None else "estimator")
         self.min_excitation_rcond = rc
         self.min_relative_change = change
-        if max_residual_rms is not None:
-            gate = float(max_residual_rms)
-            if not (gate > 0.0 and math.isfinite(gate)):
-                raise ValueError(
-                    f"max_residual_rms: expected a positive number or None, got {max_residual_rms!r}"
-                )
-            self.max_residual_rms: float | None = gate
-        else:
-            self.max_residual_rms = None
-        if max_relative_std is not None:
-            tol = float(max_relative_std)
-            if not (tol > 0.0 and math.isfinite(tol)):
-                raise ValueError(
-                    f"max_relative_std: expected a positive number or None, got {max_relative_std!r}"
-                )
-            self.max_relative_std: float | None = tol
-        else:
-            self.max_relative_std = None
+        self.max_residual_rms = _number_or_none(max_residual_rms, "max_residual_rms", positive=True)
+        self.max_relative_std = _number_or_none(max_relative_std, "max_relative_std", positive=True)
         if partial_adoption is not None and not isinstance(partial_adoption, (bool, np.bool_)):
             raise ValueError(f"partial_adoption: expected True, False or None, got {partial_adoption!r}")
         if partial_adoption is None:
@@ -299,12 +294,9 @@ class AdaptiveTrackingAgent:
             )
         self.partial_adoption = bool(partial_adoption) and estimator is not None
         self._partial_ok = self.partial_adoption and self.max_relative_std is not None
-        tol_p = float(partial_max_relative_std)
-        if not (tol_p > 0.0 and math.isfinite(tol_p)):
-            raise ValueError(
-                f"partial_max_relative_std: expected a positive number, got {partial_max_relative_std!r}"
-            )
-        self.partial_max_relative_std = tol_p
+        self.partial_max_relative_std: float = _number_or_none(  # type: ignore[assignment]
+            partial_max_relative_std, "partial_max_relative_std", positive=True, allow_none=False
+        )
         if not isinstance(adopt_rejected_inertia, (bool, np.bool_)):
             raise ValueError(
                 f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
@@ -321,19 +313,9 @@ class AdaptiveTrackingAgent:
         self.n_better_updates = 0
         if reference_instruments and not (estimator is not None and estimator.keep_rows):
             raise ValueError("reference_instruments: needs an estimator with keep_rows=True")
-        self._iv = ReferenceInstruments(estimator.h) if reference_instruments and estimator else None
-        self._iv_fit: tuple[float, ...] | None = None  # (mass, c_x, c_y, c_z) of a usable IV fit
-        self._iv_age = REEVALUATE_EVERY
+        self._iv = ReferenceInstruments(estimator.h, REEVALUATE_EVERY) if reference_instruments else None
         self.n_iv_updates = 0
-        if min_change_std is not None:
-            k = float(min_change_std)
-            if not (k >= 0.0 and math.isfinite(k)):
-                raise ValueError(
-                    f"min_change_std: expected a finite value >= 0 or None, got {min_change_std!r}"
-                )
-            self.min_change_std: float | None = k
-        else:
-            self.min_change_std = None
+        self.min_change_std = _number_or_none(min_change_std, "min_change_std", positive=False)
         self._evaluated: tuple[list[float], list[float]] | None = None
         self._n_skipped = 0
         # Without forgetting a fit's information only grows, so once it passes the precision test
@@ -371,10 +353,8 @@ class AdaptiveTrackingAgent:
                 self._precise_fit = False
                 if self._iv is not None:
                     self._iv.restart(t if result.change is None else result.change.t_change)
-                    self._iv_fit = None
             if self._iv is not None:
                 self._iv.record(t, ref.twist_B.tolist(), ref.twist_dot_B.tolist())
-                self._iv_age += 1
             self._n_rows = result.n_rows
             if self._acceptable(result) and not self._unchanged(result):
                 self._maybe_swap(result)
@@ -501,7 +481,10 @@ class AdaptiveTrackingAgent:
             self._precise_fit = full and self._sticky
         partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
         better = False
-        iv = None if full or self._iv is None else self._reference_iv(result)
+        iv = None
+        if not full and self._iv is not None and self.estimator is not None:
+            tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
+            iv = self._iv.usable_mass_com(self.estimator, self._model_pi[:6], tol)
         if iv is not None and lo < iv[0] < hi:
             candidate, partial = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]]), True
         elif not (full or partial) and self._partial_ok and pi[9] > 0.0 and self._better_chi2 < math.inf:
@@ -531,30 +514,6 @@ class AdaptiveTrackingAgent:
         self.n_iv_updates += int(partial and iv is not None)
         if full:
             self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
-
-    def _reference_iv(self, result: EstimateResult) -> tuple[float, ...] | None:
-        """``(m, c_x, c_y, c_z)`` of the reference-instrumented fit when it is usable (strong
-        instrument, precise under the partial test), else None; re-fitted every
-        :data:`REEVALUATE_EVERY` samples (see ``reference_instruments``)."""
-        assert self._iv is not None and self.estimator is not None
-        if self._iv_age < REEVALUATE_EVERY:
-            return self._iv_fit
-        self._iv_age = 0
-        est = self.estimator
-        window = est.row_noise_span[0]
-        # the rows' noise is a moving average over the smoother's window and the DQVI4 stencil
-        # (4 intervals): twice that span, so Bartlett's weights stay >= 1/2 across it; the
-        # first-stage F counts the rows as white (docs/docking.md#reference-instruments)
-        fit = self._iv.fit(est.rows, self._model_pi[:6], 2 * (window + 4), 1.0)
-        self._iv_fit = None
-        if fit is None or not fit.first_stage_f >= WEAK_INSTRUMENT_F or not fit.pi[3] > 0.0:
-            return None
-        se = fit.standard_errors
-        m = float(fit.pi[3])
-        tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
-        if se[3] / m <= tol and float(np.linalg.norm(se[:3])) / m <= tol:
-            self._iv_fit = (m, *fit.pi[:3].tolist())
-        return self._iv_fit
 
     def notify_change(self, t_change: float | None = None, kind: str | None = None) -> None:
         """A known change of the body at ``t_change`` [s] (default: the latest sample's time), e.g.

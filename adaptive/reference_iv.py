@@ -172,12 +172,19 @@ class ReferenceInstruments:
 
     Arguments:
         h: the control interval [s] (regular steps ``t = k h``).
+        refit_every: :meth:`usable_mass_com` fits again after this many recorded steps (and
+            repeats its last answer in between).
     """
 
-    def __init__(self, h: float) -> None:
+    def __init__(self, h: float, refit_every: int = 20) -> None:
         if not (h > 0.0 and math.isfinite(h)):
             raise ValueError(f"h: expected a positive sample interval [s], got {h!r}")
+        if int(refit_every) != refit_every or refit_every < 1:
+            raise ValueError(f"refit_every: expected a positive integer [steps], got {refit_every!r}")
         self.h = float(h)
+        self.refit_every = int(refit_every)
+        self._age = self.refit_every
+        self._usable: tuple[float, ...] | None = None
         self._states: dict[int, tuple[float, ...]] = {}
         self._t_from = math.inf
         self._rows_ref: object = None
@@ -203,10 +210,12 @@ class ReferenceInstruments:
     def record(self, t: float, twist_B: Sequence[float], twist_dot_B: Sequence[float]) -> None:
         """The reference's body twist ``[ω; v]`` and its derivative at step time ``t`` [s]."""
         self._states[round(t / self.h)] = (*twist_B, *twist_dot_B)
+        self._age += 1
 
     def restart(self, t_from: float) -> None:
         """A new fit from rows after ``t_from`` [s] (a change); forgets the blocks gathered."""
         self._t_from = float(t_from)
+        self._usable = None
         self._clear_blocks()
         self._rows_ref = None
 
@@ -248,3 +257,27 @@ class ReferenceInstruments:
         H = self._H[:n]
         T4 = self._T[:n] - H[:, :, :6].reshape(-1, 6).dot(np.asarray(inertia6, dtype=float)).reshape(n, 6)
         return iv_fit(self._Z[:n], np.ascontiguousarray(H[:, :, 6:]), T4, bandwidth, correlation_time)
+
+    def usable_mass_com(
+        self, estimator: object, inertia6: Sequence[float], tol: float
+    ) -> tuple[float, ...] | None:
+        """``(m, c_x, c_y, c_z)`` of the IV fit of ``estimator``'s current fit (an
+        :class:`~adaptive.estimator.OnlineEstimator` with ``keep_rows``) when it is usable: a
+        strong instrument (F ≥ :data:`WEAK_INSTRUMENT_F`), ``m > 0`` and sandwich standard errors
+        ``se(m)/m`` and ``‖se(m c)‖/m`` [m] at most ``tol``; else None.  Fitted again every
+        ``refit_every`` steps.  The bandwidth is twice the rows' noise span (the smoother's
+        window plus the DQVI4 stencil's 4 intervals: Bartlett's weights stay ≥ ½ across it); the
+        first-stage F counts the rows as white (module docstring)."""
+        if self._age < self.refit_every:
+            return self._usable
+        self._age = 0
+        window = estimator.row_noise_span[0]  # type: ignore[attr-defined]
+        fit = self.fit(estimator.rows, inertia6, 2 * (window + 4), 1.0)  # type: ignore[attr-defined]
+        self._usable = None
+        if fit is None or not fit.first_stage_f >= WEAK_INSTRUMENT_F or not fit.pi[3] > 0.0:
+            return None
+        se = fit.standard_errors
+        m = float(fit.pi[3])
+        if se[3] / m <= tol and float(np.linalg.norm(se[:3])) / m <= tol:
+            self._usable = (m, *fit.pi[:3].tolist())
+        return self._usable
