@@ -49,11 +49,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
-from adaptive.adoption import better_model_threshold, residual_reduction
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
-from adaptive.reference_iv import ReferenceInstruments
+from adaptive.instrumental import ReferenceInstruments
+from adaptive.results import better_model_threshold, residual_reduction
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -218,15 +218,15 @@ class AdaptiveTrackingAgent:
             bias of fits on noisy poses (docs/docking.md#adoption).
         better_than_model: with partial adoption, also adopt the composed mass-and-CoM model when
             the precision test fails but the data prefer it to the model in force at this level α
-            (:func:`~adaptive.adoption.residual_reduction` above ``χ²₁₀(1 − α)``: a false switch at
+            (:func:`~adaptive.results.residual_reduction` above ``χ²₁₀(1 − α)``: a false switch at
             most once in 1/α tests; docs/docking.md#better-than-the-model-in-force).  Default None:
             off (the precision test alone decides).
         reference_instruments: with partial adoption, after a change, fit the mass and first
             moment also by instrumental variables with the reference trajectory's rows as the
-            instrument (:class:`~adaptive.reference_iv.ReferenceInstruments`: free of the
+            instrument (:class:`~adaptive.instrumental.ReferenceInstruments`: free of the
             closed-loop errors-in-variables bias of least squares on noisy poses), and adopt
             them (composed as in partial adoption) when the instrument is strong (first-stage F ≥
-            :data:`~adaptive.reference_iv.WEAK_INSTRUMENT_F`) and their sandwich standard errors
+            :data:`~adaptive.instrumental.WEAK_INSTRUMENT_F`) and their sandwich standard errors
             pass the partial precision test; re-fitted every :data:`REEVALUATE_EVERY` samples.
             Needs ``OnlineEstimator(keep_rows=True)``.  Default False.
         min_change_std: skip the gate while the estimate is within this many standard errors

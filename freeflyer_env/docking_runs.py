@@ -19,10 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent, make_estimator
-from adaptive.adoption import BETTER_MODEL_LEVEL
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
+from adaptive.results import BETTER_MODEL_LEVEL
 from freeflyer_env.docking_plan import DockingPlan, design_identification_stage, plan_docking_trajectory
 from freeflyer_env.envs.docking import (
     OBS_HOLDING,

@@ -1,5 +1,5 @@
-"""Reference-trajectory instruments (adaptive.reference_iv) and the better-than-the-model test
-(adaptive.adoption): docs/docking.md#reference-instruments, docs/docking.md#better-than-the-model-in-force."""
+"""Reference-trajectory instruments (adaptive.instrumental) and the better-than-the-model test
+(adaptive.results): docs/docking.md#reference-instruments, docs/docking.md#better-than-the-model-in-force."""
 
 from __future__ import annotations
 
@@ -9,18 +9,17 @@ import numpy as np
 import pytest
 
 from adaptive.adaptive_control import AdaptiveTrackingAgent
-from adaptive.adoption import better_model_threshold, residual_reduction
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters
-from adaptive.reference_iv import (
+from adaptive.instrumental import (
     ReferenceInstruments,
     bartlett_long_run,
     iv_fit,
     reference_mass_columns,
 )
 from adaptive.regressors import dqvi4_regressor
-from adaptive.results import EstimateResult, Status
+from adaptive.results import EstimateResult, Status, better_model_threshold, residual_reduction
 from adaptive.trajectory import ExcitationManoeuvre
 
 CENTER = np.array([0.1, -0.2, 0.3, 1.0, 0.0, 0.0, 0.0])
