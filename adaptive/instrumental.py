@@ -342,6 +342,8 @@ class ReferenceInstruments:
     def restart(self, t_from: float) -> None:
         """A new fit from rows after ``t_from`` [s] (a change); forgets the blocks gathered."""
         self._t_from = float(t_from)
+        k_from = round(self._t_from / self.h) if math.isfinite(self._t_from) else 0
+        self._states = {k: x for k, x in self._states.items() if k >= k_from}  # older: never read
         self._usable = None
         self._clear_blocks()
         self._rows_ref = None
