@@ -52,6 +52,8 @@ from scipy.linalg import lapack
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
+from adaptive.instrumental import ReferenceInstruments
+from adaptive.results import better_model_threshold, residual_reduction
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -145,6 +147,17 @@ def inertia_mahalanobis2(result: EstimateResult, inertia6: Sequence[float]) -> f
     return float(y @ y)
 
 
+def _number_or_none(value: object, name: str, *, positive: bool, allow_none: bool = True) -> float | None:
+    """``value`` as a finite float (> 0 if ``positive``, else >= 0), or None when allowed."""
+    if value is None and allow_none:
+        return None
+    x = float(value)  # type: ignore[arg-type]
+    if not ((x > 0.0 if positive else x >= 0.0) and math.isfinite(x)):
+        form = "a positive number" if positive else "a finite value >= 0"
+        raise ValueError(f"{name}: expected {form}{' or None' if allow_none else ''}, got {value!r}")
+    return x
+
+
 # ============================================================================ the agent
 class AdaptiveTrackingAgent:
     """Estimator → controller, once per control step (see the module docstring).
@@ -203,6 +216,19 @@ class AdaptiveTrackingAgent:
             the composed one is rejected by the data (:func:`inertia_mahalanobis2` above
             :data:`INERTIA_TEST_CHI2`).  Default False: the fit's standard errors do not show the
             bias of fits on noisy poses (docs/docking.md#adoption).
+        better_than_model: with partial adoption, also adopt the composed mass-and-CoM model when
+            the precision test fails but the data prefer it to the model in force at this level α
+            (:func:`~adaptive.results.residual_reduction` above ``χ²₁₀(1 − α)``: a false switch at
+            most once in 1/α tests; docs/docking.md#better-than-the-model-in-force).  Default None:
+            off (the precision test alone decides).
+        reference_instruments: with partial adoption, after a change, fit the mass and first
+            moment also by instrumental variables with the reference trajectory's rows as the
+            instrument (:class:`~adaptive.instrumental.ReferenceInstruments`: free of the
+            closed-loop errors-in-variables bias of least squares on noisy poses), and adopt
+            them (composed as in partial adoption) when the instrument is strong (first-stage F ≥
+            :data:`~adaptive.instrumental.WEAK_INSTRUMENT_F`) and their sandwich standard errors
+            pass the partial precision test; re-fitted every :data:`REEVALUATE_EVERY` samples.
+            Needs ``OnlineEstimator(keep_rows=True)``.  Default False.
         min_change_std: skip the gate while the estimate is within this many standard errors
             (per entry of π) of the one last evaluated, for at most :data:`REEVALUATE_EVERY`
             samples (default 0.3: a swap smaller than a third of the estimate's own standard error
@@ -227,6 +253,8 @@ class AdaptiveTrackingAgent:
         adopt_rejected_inertia: bool = False,
         min_change_std: float | None = 0.3,
         adaptation: str | None = None,
+        better_than_model: float | None = None,
+        reference_instruments: bool = False,
     ) -> None:
         if not isinstance(controller, SE3TrackingController):
             raise ValueError(
@@ -256,24 +284,8 @@ class AdaptiveTrackingAgent:
         self.adaptation = adaptation or ("none" if estimator is None else "estimator")
         self.min_excitation_rcond = rc
         self.min_relative_change = change
-        if max_residual_rms is not None:
-            gate = float(max_residual_rms)
-            if not (gate > 0.0 and math.isfinite(gate)):
-                raise ValueError(
-                    f"max_residual_rms: expected a positive number or None, got {max_residual_rms!r}"
-                )
-            self.max_residual_rms: float | None = gate
-        else:
-            self.max_residual_rms = None
-        if max_relative_std is not None:
-            tol = float(max_relative_std)
-            if not (tol > 0.0 and math.isfinite(tol)):
-                raise ValueError(
-                    f"max_relative_std: expected a positive number or None, got {max_relative_std!r}"
-                )
-            self.max_relative_std: float | None = tol
-        else:
-            self.max_relative_std = None
+        self.max_residual_rms = _number_or_none(max_residual_rms, "max_residual_rms", positive=True)
+        self.max_relative_std = _number_or_none(max_relative_std, "max_relative_std", positive=True)
         if partial_adoption is not None and not isinstance(partial_adoption, (bool, np.bool_)):
             raise ValueError(f"partial_adoption: expected True, False or None, got {partial_adoption!r}")
         if partial_adoption is None:
@@ -282,26 +294,28 @@ class AdaptiveTrackingAgent:
             )
         self.partial_adoption = bool(partial_adoption) and estimator is not None
         self._partial_ok = self.partial_adoption and self.max_relative_std is not None
-        tol_p = float(partial_max_relative_std)
-        if not (tol_p > 0.0 and math.isfinite(tol_p)):
-            raise ValueError(
-                f"partial_max_relative_std: expected a positive number, got {partial_max_relative_std!r}"
-            )
-        self.partial_max_relative_std = tol_p
+        self.partial_max_relative_std: float = _number_or_none(  # type: ignore[assignment]
+            partial_max_relative_std, "partial_max_relative_std", positive=True, allow_none=False
+        )
         if not isinstance(adopt_rejected_inertia, (bool, np.bool_)):
             raise ValueError(
                 f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
             )
         self.adopt_rejected_inertia = bool(adopt_rejected_inertia)
-        if min_change_std is not None:
-            k = float(min_change_std)
-            if not (k >= 0.0 and math.isfinite(k)):
-                raise ValueError(
-                    f"min_change_std: expected a finite value >= 0 or None, got {min_change_std!r}"
-                )
-            self.min_change_std: float | None = k
-        else:
-            self.min_change_std = None
+        if better_than_model is not None and not 0.0 < float(better_than_model) < 1.0:
+            raise ValueError(
+                f"better_than_model: expected a level in (0, 1) or None, got {better_than_model!r}"
+            )
+        self.better_than_model = None if better_than_model is None else float(better_than_model)
+        self._better_chi2 = (
+            math.inf if better_than_model is None else better_model_threshold(better_than_model)
+        )
+        self.n_better_updates = 0
+        if reference_instruments and not (estimator is not None and estimator.keep_rows):
+            raise ValueError("reference_instruments: needs an estimator with keep_rows=True")
+        self._iv = ReferenceInstruments(estimator.h, REEVALUATE_EVERY) if reference_instruments else None
+        self.n_iv_updates = 0
+        self.min_change_std = _number_or_none(min_change_std, "min_change_std", positive=False)
         self._evaluated: tuple[list[float], list[float]] | None = None
         self._n_skipped = 0
         # Without forgetting a fit's information only grows, so once it passes the precision test
@@ -337,6 +351,10 @@ class AdaptiveTrackingAgent:
             if result.change is not None or result.n_rows < self._n_rows:  # a new fit
                 self._base_pi = self._model_pi  # the body before the change: partial adoption's base
                 self._precise_fit = False
+                if self._iv is not None:
+                    self._iv.restart(t if result.change is None else result.change.t_change)
+            if self._iv is not None:
+                self._iv.record(t, ref.twist_B.tolist(), ref.twist_dot_B.tolist())
             self._n_rows = result.n_rows
             if self._acceptable(result) and not self._unchanged(result):
                 self._maybe_swap(result)
@@ -451,17 +469,28 @@ class AdaptiveTrackingAgent:
         assert pi is not None
         # Cheap test first: an estimate that already equals the model (to min_relative_change)
         # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
+        # Every evaluation, also one that ends here, restarts the skip count of _unchanged.
+        self._remember_evaluated(result)
         lo, hi = self._mass_bounds
         if self._close_to_model(pi) or not lo < pi[9] < hi:
             return
         if self._precise_fit:  # sticky: see _sticky
             full, mass_com = True, True
         else:
-            self._remember_evaluated(result)
             full, mass_com = self._precision(result)
             self._precise_fit = full and self._sticky
         partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
-        if partial:
+        better = False
+        iv = None
+        if not full and self._iv is not None and self.estimator is not None:
+            tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
+            iv = self._iv.usable_mass_com(self.estimator, self._model_pi[:6], tol)
+        if iv is not None and lo < iv[0] < hi:
+            candidate, partial = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]]), True
+        elif not (full or partial) and self._partial_ok and pi[9] > 0.0 and self._better_chi2 < math.inf:
+            candidate = self._composed_pi(pi.tolist())
+            better = partial = residual_reduction(result, self._model_pi, candidate) > self._better_chi2
+        elif partial:
             candidate = self._composed_pi(pi.tolist())
             rejected = self.adopt_rejected_inertia and (
                 inertia_mahalanobis2(result, candidate[:6]) > INERTIA_TEST_CHI2
@@ -481,6 +510,8 @@ class AdaptiveTrackingAgent:
         self._set_model_pi(candidate)  # (results and candidates are never changed afterwards)
         self.n_model_updates += 1
         self.n_partial_updates += int(partial)
+        self.n_better_updates += int(better)
+        self.n_iv_updates += int(partial and iv is not None)
         if full:
             self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
 
