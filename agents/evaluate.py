@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from adaptive.inertia import InertialParameters, group_errors
+from agents.barrier import BarrierConstants, box_barrier_action
 from agents.baselines import (
     Multisine,
     paper_sinusoids,
@@ -168,12 +169,14 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     scale = check_residual_scale(residual["residual_scale"])
     hold_wn = check_hold_frequency(residual.get("hold_natural_frequency", 0.0))
     observe = bool(residual.get("observe_design", True))
+    barrier_on = bool(residual.get("box_barrier", False))
     designs = InformationOptimalDesigns()
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
+        barrier = BarrierConstants.from_env(env) if barrier_on else None
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
@@ -181,7 +184,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
             r = model.predict(o, deterministic=deterministic)[0]
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
-            return residual_action(base, r, scale)
+            a = residual_action(base, r, scale)
+            return a if barrier is None else box_barrier_action(a, obs, barrier)
 
         return act
 
@@ -203,6 +207,19 @@ def info_optimal_strategy() -> Strategy:
     return open_loop(lambda env, seed: designs.for_env(env))
 
 
+def info_optimal_barrier_strategy() -> Strategy:
+    """The information-optimal multisine through the box barrier (:mod:`agents.barrier`): a
+    residual policy's design with a zero residual, the non-learned base a barrier policy starts
+    from."""
+    designs = InformationOptimalDesigns()
+
+    def make(env: FreeFlyerExcitationEnv, seed: int):
+        design, barrier = designs.for_env(env), BarrierConstants.from_env(env)
+        return lambda obs, t: box_barrier_action(design.action(t), obs, barrier)
+
+    return make
+
+
 def baseline_strategies() -> dict[str, Strategy]:
     """The non-learned strategies, by name."""
     lim = lambda env: (float(env.actuators.limits[0]), float(env.actuators.limits[3]))  # noqa: E731
@@ -214,6 +231,7 @@ def baseline_strategies() -> dict[str, Strategy]:
             lambda env, s: paper_sinusoids(*lim(env), body_scaled=True, nominal=env.nominal)
         ),
         "information-optimal multisine": info_optimal_strategy(),
+        "information-optimal multisine + box barrier": info_optimal_barrier_strategy(),
     }
 
 

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
+from agents.barrier import BarrierConstants, box_barrier_action
 from agents.baselines import Multisine, information_optimal_multisine, load_information_optimal
 
 FloatArray = NDArray[np.float64]
@@ -107,6 +108,25 @@ def check_residual_scale(scale: float) -> float:
     if not (0.0 <= s <= 1.0):
         raise ValueError(f"residual_scale: expected a number in [0, 1], got {scale!r}")
     return s
+
+
+def check_residual_cost(cost: float) -> float:
+    """``cost`` as a finite float ≥ 0; ``ValueError`` naming ``residual_cost`` otherwise."""
+    try:
+        c = float(cost)
+    except (TypeError, ValueError):
+        raise ValueError(f"residual_cost: expected a number >= 0, got {cost!r}") from None
+    if not (math.isfinite(c) and c >= 0.0):
+        raise ValueError(f"residual_cost: expected a number >= 0, got {cost!r}")
+    return c
+
+
+def residual_cost_term(residual: ArrayLike, cost: float) -> float:
+    """``−c · mean(clip(r, −1, 1)²)``: the L2 shaping of the policy's residual ``r`` (6,) per step
+    (at most ``c`` per step, so at most ``c · steps`` an episode, against the env's reward of
+    about the decades of error removed)."""
+    r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
+    return -float(cost) * float(np.mean(r * r))
 
 
 def check_hold_frequency(wn: float) -> float:
@@ -204,7 +224,10 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     reset; the action space is ``Box(−1, 1, (6,), float32)`` (the residual); with
     ``observe_design=True`` (default) the observation gains :data:`RESIDUAL_EXTRA_LABELS`.
     ``info["design_action"]`` is the design's action of the step and ``info["residual_action"]``
-    the residual actually added (after the clips)."""
+    the residual actually added (after the clips).  ``box_barrier=True`` passes the applied action
+    through :func:`agents.barrier.box_barrier_action` (zero in the box's interior);
+    ``residual_cost`` c > 0 adds ``info["reward_residual"]`` = :func:`residual_cost_term` to the
+    reward (a training-only shaping: the env's own reward terms are unchanged)."""
 
     def __init__(
         self,
@@ -213,9 +236,14 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         observe_design: bool = True,
         designs: InformationOptimalDesigns | None = None,
         hold_natural_frequency: float = 0.0,
+        box_barrier: bool = False,
+        residual_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
+        self.box_barrier = bool(box_barrier)
+        self.residual_cost = check_residual_cost(residual_cost)
+        self._barrier: BarrierConstants | None = None
         self.residual_scale = check_residual_scale(residual_scale)
         self.hold_natural_frequency = check_hold_frequency(hold_natural_frequency)
         if self.hold_natural_frequency > 0.0 and self.residual_scale == 0.0:
@@ -247,6 +275,8 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         self._last_obs = obs
         if self.hold_natural_frequency > 0.0:
             self._hold = HoldTerm(self._base_env, self.hold_natural_frequency, self.residual_scale)
+        if self.box_barrier:
+            self._barrier = BarrierConstants.from_env(self._base_env)
         self._design = self.designs.for_env(self._base_env)
         self._nominal_features = nominal_scale_features(self._base_env.nominal)
         self._base_action = self._design.action(self._base_env.time)
@@ -257,12 +287,18 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
             raise gym.error.ResetNeeded("step: call reset() before the first step of the env")
         if self._hold is not None:
             action = np.asarray(action, dtype=np.float64) + self._hold(self._last_obs)
-        return residual_action(self._base_action, action, self.residual_scale)
+        a = residual_action(self._base_action, action, self.residual_scale)
+        if self._barrier is not None:
+            a = box_barrier_action(a, self._last_obs, self._barrier)
+        return a
 
     def step(self, action: ArrayLike):
         a = self.action(action)
         base = self._base_action
         obs, reward, terminated, truncated, info = self.env.step(a)
+        if self.residual_cost > 0.0:
+            info["reward_residual"] = residual_cost_term(action, self.residual_cost)
+            reward = float(reward) + info["reward_residual"]
         self._last_obs = obs
         info["design_action"] = base
         info["residual_action"] = a - base
@@ -278,6 +314,8 @@ def make_residual_vec_env(
     residual_scale: float = DEFAULT_RESIDUAL_SCALE,
     vec: str = "dummy",
     hold_natural_frequency: float = 0.0,
+    box_barrier: bool = False,
+    residual_cost: float = 0.0,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -296,7 +334,12 @@ def make_residual_vec_env(
         vec_env_cls=SubprocVecEnv if vec == "subproc" else DummyVecEnv,
         monitor_kwargs={"info_keywords": ("error",)},
         wrapper_class=ResidualExcitationWrapper,
-        wrapper_kwargs={"residual_scale": residual_scale, "hold_natural_frequency": hold_natural_frequency},
+        wrapper_kwargs={
+            "residual_scale": residual_scale,
+            "hold_natural_frequency": hold_natural_frequency,
+            "box_barrier": box_barrier,
+            "residual_cost": residual_cost,
+        },
     )
 
 
@@ -311,6 +354,8 @@ def train_residual(
     net_arch: list[int] | None = None,
     residual_scale: float = DEFAULT_RESIDUAL_SCALE,
     hold_natural_frequency: float = 0.0,
+    box_barrier: bool = False,
+    residual_cost: float = 0.0,
     progress_every: int = 10_000,
     torch_threads: int = 1,
     log_std_init: float | None = None,
@@ -327,10 +372,14 @@ def train_residual(
 
     scale = check_residual_scale(residual_scale)
     hold = check_hold_frequency(hold_natural_frequency)
+    cost = check_residual_cost(residual_cost)
+    barrier = bool(box_barrier)
     residual = {
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
         "residual_scale": scale,
         "hold_natural_frequency": hold,
+        "box_barrier": barrier,
+        "residual_cost": cost,
         "observe_design": True,
         "extra_observation": list(RESIDUAL_EXTRA_LABELS),
     }
@@ -347,7 +396,7 @@ def train_residual(
         torch_threads=torch_threads,
         log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
         argv=argv,
-        make_venv=lambda n, s, kwargs, v: make_residual_venv(n, s, kwargs, scale, v, hold),
+        make_venv=lambda n, s, kwargs, v: make_residual_venv(n, s, kwargs, scale, v, hold, barrier, cost),
         extra_config={"residual": residual},
         command="python -m agents.residual",
     )
@@ -373,6 +422,17 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=0.0,
         help="natural frequency [rad/s] of a fixed position hold added to the residual (default 0: none)",
+    )
+    p.add_argument(
+        "--box-barrier",
+        action="store_true",
+        help="pass the applied action through the box barrier of agents.barrier (zero inside the box)",
+    )
+    p.add_argument(
+        "--residual-cost",
+        type=float,
+        default=0.0,
+        help="weight c of the L2 shaping -c·mean(r²) per step on the residual (default 0: none)",
     )
     try:  # agents.train's parser may gain the same option: then it is already there
         p.add_argument(
@@ -401,6 +461,8 @@ def main(argv: list[str] | None = None) -> int:
             net_arch=net_arch,
             residual_scale=args.residual_scale,
             hold_natural_frequency=args.hold_natural_frequency,
+            box_barrier=args.box_barrier,
+            residual_cost=args.residual_cost,
             progress_every=args.progress_every,
             log_std_init=args.log_std_init,
             argv=args_list,

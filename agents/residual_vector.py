@@ -34,11 +34,13 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
+from agents.barrier import SQRT3, batch_box_barrier_action
 from agents.residual import (
     DEFAULT_RESIDUAL_SCALE,
     RESIDUAL_EXTRA_LABELS,
     InformationOptimalDesigns,
     check_hold_frequency,
+    check_residual_cost,
     check_residual_scale,
     make_residual_vec_env,
     nominal_scale_features,
@@ -130,6 +132,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         observe_design: bool = True,
         designs: InformationOptimalDesigns | None = None,
         hold_natural_frequency: float = 0.0,
+        box_barrier: bool = False,
+        residual_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -149,6 +153,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         if self.hold_natural_frequency > 0.0 and self.residual_scale == 0.0:
             raise ValueError("hold_natural_frequency: a hold needs residual_scale > 0")
         self.observe_design = bool(observe_design)
+        self.box_barrier = bool(box_barrier)
+        self.residual_cost = check_residual_cost(residual_cost)
         self.designs = designs if designs is not None else InformationOptimalDesigns()
         B = self.num_envs
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
@@ -167,6 +173,11 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self._inertia = np.ones(B)
         self._unit = np.ones((B, 6))
         self._threshold = float(subs[0].max_angular_speed)
+        self._limits = np.ones((B, 6))
+        self._brake = np.ones(B)
+        self._push = np.ones(B)
+        self._half_width = float(subs[0].workspace_half_width)
+        self._dt = float(subs[0].control_dt)
         self._base = np.zeros((B, 6), dtype=np.float32)
         self._last_obs: FloatArray | None = None
 
@@ -190,11 +201,17 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self._phase[i] = design.phases_rad
         nom = sub.nominal
         self._features[i] = nominal_scale_features(nom)
-        if self.hold_natural_frequency > 0.0:
+        if self.hold_natural_frequency > 0.0 or self.box_barrier:
             self._ref[i] = sub.reference[:3]
             self._mass[i] = float(nom.mass)
             self._inertia[i] = float(np.trace(nom.inertia_B)) / 3.0
             self._unit[i] = self.residual_scale * np.asarray(sub.actuators.limits, dtype=np.float64)
+        if self.box_barrier:  # agents.barrier.BarrierConstants.from_env, row i
+            m_lo, m_hi = (float(x) for x in sub.mass_scale)
+            self._limits[i] = np.asarray(sub.actuators.limits, dtype=np.float64)
+            force = float(self._limits[i, 3:].min())
+            self._brake[i] = force / (SQRT3 * float(nom.mass) * m_hi)
+            self._push[i] = SQRT3 * force / (float(nom.mass) * m_lo)
 
     def _observation(self, obs: FloatArray, base: ArrayLike, features: FloatArray) -> FloatArray:
         if not self.observe_design:
@@ -224,12 +241,23 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
                 self._threshold,
             )  # fmt: skip
             r = r + hold / self._unit
-        return batch_residual_action(self._base, r, self.residual_scale)
+        a = batch_residual_action(self._base, r, self.residual_scale)
+        if self.box_barrier:
+            a = batch_box_barrier_action(
+                a, self._last_obs, self._ref, self._half_width, self._limits, self._brake, self._push,
+                self._dt, self._inertia, self._threshold,
+            )  # fmt: skip
+        return a
 
     def step(self, actions: ArrayLike):
         a = self.actions(actions)
         base = self._base
         obs, rewards, terminated, truncated, infos = self.env.step(a)
+        if self.residual_cost > 0.0:
+            r = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+            cost = -self.residual_cost * np.mean(r * r, axis=1)
+            infos["reward_residual"], infos["_reward_residual"] = cost, np.ones(self.num_envs, dtype=bool)
+            rewards = rewards + cost
         done = terminated | truncated
         infos["design_action"], infos["_design_action"] = base, np.ones(self.num_envs, dtype=bool)
         infos["residual_action"] = a - base
@@ -260,6 +288,8 @@ def make_residual_native_venv(
     env_kwargs: dict[str, Any] | None = None,
     backend: str | None = "auto",
     designs: InformationOptimalDesigns | None = None,
+    box_barrier: bool = False,
+    residual_cost: float = 0.0,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -270,7 +300,12 @@ def make_residual_native_venv(
 
     venv = FreeFlyerExcitationVectorEnv(n_envs, backend=backend, **dict(env_kwargs or {}))
     wrapped = ResidualExcitationVectorWrapper(
-        venv, residual_scale=residual_scale, designs=designs, hold_natural_frequency=hold_natural_frequency
+        venv,
+        residual_scale=residual_scale,
+        designs=designs,
+        hold_natural_frequency=hold_natural_frequency,
+        box_barrier=box_barrier,
+        residual_cost=residual_cost,
     )
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
@@ -284,14 +319,24 @@ def make_residual_venv(
     residual_scale: float = DEFAULT_RESIDUAL_SCALE,
     vec: str = "native",
     hold_natural_frequency: float = 0.0,
+    box_barrier: bool = False,
+    residual_cost: float = 0.0,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
     (:func:`agents.residual.make_residual_vec_env`), with the latter's signature."""
     if vec == "native":
         return make_residual_native_venv(
-            n_envs, seed, residual_scale, hold_natural_frequency, env_kwargs=env_kwargs
+            n_envs,
+            seed,
+            residual_scale,
+            hold_natural_frequency,
+            env_kwargs=env_kwargs,
+            box_barrier=box_barrier,
+            residual_cost=residual_cost,
         )
     if vec not in ("dummy", "subproc"):
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
-    return make_residual_vec_env(n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency)
+    return make_residual_vec_env(
+        n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost
+    )
