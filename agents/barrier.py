@@ -5,9 +5,15 @@ exactly zero in the interior and brakes only when the robot's stopping distance 
 The fixed hold of :func:`agents.residual.hold_wrench` (a PD to the box centre) acts at every step
 and removes part of the design's own motion.  The barrier instead acts on an inertial axis ``i``
 only when the robot, moving towards a wall of the box ``|p_I,i − p_ref,i| ≤ W``, could no longer
-stop inside it one control period later:
+stop inside it one control period later.  The box constrains the body origin B, but a force moves
+the centre of mass C (``m a_C = F`` wherever it is applied), while B circles C when the robot
+turns (``p_B = p_C − R r``, ``r = com_B``).  So the test is on C, estimated from the nominal
+``r₀``: ``p̂_C = p_B + R r₀`` and ``v̂_C = R (v_B + ω × r₀)``, in the box shrunk by
+``ρ = |r₀| + 2δ`` (B within ``|r| ≤ |r₀| + δ`` of C, and C within δ of its estimate; δ the env's
+``com_offset_m``), with the speed raised by ``|ω| δ`` (the estimate's velocity error):
 
-    D(|v_i|) = (|v_i| + a_push Δt)² / (2 a_brake) + |v_i| Δt + a_push Δt² / 2  ≥  W − sign(v_i) p_i
+    D(max(0, ±v̂_C,i) + |ω| δ)  ≥  W − ρ ∓ p̂_C,i      (the wall at ±W)
+    D(v) = (v + a_push Δt)² / (2 a_brake) + v Δt + a_push Δt² / 2
 
 with every constant derived from the env's public limits, not tuned:
 
@@ -20,10 +26,10 @@ with every constant derived from the env's public limits, not tuned:
 * ``Δt`` the control period, ``W`` the env's ``workspace_half_width``, ``F`` its smallest force
   limit.
 
-When an axis triggers (or the robot is already outside on that axis) the action's force is taken
-to the inertial frame, every component is clipped to ``±F/√3``, the triggered components are set
-to the full braking force ``−sign(v_i) F/√3`` (``−sign(p_i)`` outside and at rest) and the result
-is mapped back to the body frame.  On every other step the force is untouched.
+When an axis triggers (C outside the shrunk box triggers too: its room is negative) the action's
+force is taken to the inertial frame, every component is clipped to ``±F/√3``, the triggered components
+are set to the full braking force ``∓F/√3`` away from the wall at ±W (away from the nearer one
+if both trigger) and the result is mapped back to the body frame.  On every other step the force is untouched.
 
 The torque is untouched below the env's penalised spin ``max_angular_speed`` ω₀; above it the
 spin is damped as in :func:`agents.residual.hold_wrench` (``−J₀ (|ω| − ω₀)/1 s · ω/|ω|``), so it
@@ -63,7 +69,8 @@ class BarrierConstants:
 
     ``reference_p_I`` (3,) the box centre [m], ``half_width`` W [m], ``limits`` (6,) the actuator
     limits ``[τ; F]`` [Nm, N], ``brake_accel`` and ``push_accel`` [m/s²], ``dt`` [s], ``inertia``
-    ``tr J₀/3`` [kg m²] and ``spin_threshold`` ω₀ [rad/s]."""
+    ``tr J₀/3`` [kg m²], ``spin_threshold`` ω₀ [rad/s], ``com_B`` (3,) the nominal CoM offset r₀
+    [m] and ``com_uncertainty`` δ [m] (the largest ``|r − r₀|``)."""
 
     reference_p_I: FloatArray
     half_width: float
@@ -73,12 +80,14 @@ class BarrierConstants:
     dt: float
     inertia: float
     spin_threshold: float
+    com_B: FloatArray
+    com_uncertainty: float
 
     @classmethod
     def from_env(cls, env: Any) -> BarrierConstants:
         """The constants of a reset ``FreeFlyerExcitation-v0`` (public properties only: ``nominal``,
         ``mass_scale``, ``actuators.limits``, ``reference``, ``workspace_half_width``,
-        ``control_dt``, ``max_angular_speed``)."""
+        ``control_dt``, ``max_angular_speed``, ``com_offset_m``)."""
         nom = env.nominal
         m_lo, m_hi = (float(x) for x in env.mass_scale)
         limits = np.asarray(env.actuators.limits, dtype=np.float64)
@@ -98,6 +107,8 @@ class BarrierConstants:
             dt=float(env.control_dt),
             inertia=float(np.trace(nom.inertia_B)) / 3.0,
             spin_threshold=float(env.max_angular_speed),
+            com_B=np.asarray(nom.com_B, dtype=np.float64).copy(),
+            com_uncertainty=float(env.com_offset_m) if getattr(env, "randomize", True) else 0.0,
         )
 
 
@@ -110,13 +121,19 @@ def stopping_distance(speed: ArrayLike, brake_accel: float, push_accel: float, d
     return late * late / (2.0 * brake_accel) + v * dt + 0.5 * push_accel * dt * dt
 
 
-def _brake_directions(p: FloatArray, v: FloatArray, c: BarrierConstants | Any) -> FloatArray:
-    """Per row and inertial axis: −1/+1 the braking direction where the barrier acts, else 0."""
-    toward = np.sign(v)
-    remaining = c.half_width - toward * p
-    trig_v = (toward != 0.0) & (stopping_distance(v, c.brake_accel, c.push_accel, c.dt) >= remaining)
-    outside = np.abs(p) >= c.half_width
-    return np.where(trig_v, -toward, np.where(outside, -np.sign(p), 0.0))
+def _brake_directions(
+    p: FloatArray, v: FloatArray, speed_error: FloatArray, half_width: FloatArray, c: BarrierConstants | Any
+) -> FloatArray:
+    """Per row and inertial axis: −1/+1 the braking direction where the barrier acts, else 0
+    (``p``, ``v`` the CoM estimate's position and velocity, ``speed_error`` the bound on the
+    velocity's error, ``half_width`` the shrunk box)."""
+    def reaches(speed_toward: FloatArray, room: FloatArray) -> FloatArray:
+        return stopping_distance(speed_toward, c.brake_accel, c.push_accel, c.dt) >= room
+
+    up = reaches(np.maximum(v, 0.0) + speed_error, half_width - p)  # the wall at +W
+    down = reaches(np.maximum(-v, 0.0) + speed_error, half_width + p)  # the wall at −W
+    both = np.where(p != 0.0, -np.sign(p), -np.sign(v))
+    return np.where(up & down, both, np.where(up, -1.0, np.where(down, 1.0, 0.0)))
 
 
 def box_barrier_action(action: ArrayLike, obs: ArrayLike, c: BarrierConstants) -> FloatArray:
@@ -136,9 +153,12 @@ def box_barrier_action(action: ArrayLike, obs: ArrayLike, c: BarrierConstants) -
         torque = a[:3] * c.limits[:3] - c.inertia * excess * w / speed
         out[:3] = np.clip(torque / c.limits[:3], -1.0, 1.0)
     R = quat_to_rotation_matrix(o[3:7])
-    p = o[0:3] - c.reference_p_I
-    v = R @ o[10:13]
-    brake = _brake_directions(p, v, c)
+    r0 = c.com_B
+    p = o[0:3] - c.reference_p_I + R @ r0
+    v = R @ (o[10:13] + np.cross(w, r0))
+    delta = c.com_uncertainty
+    shrunk = c.half_width - float(np.linalg.norm(r0)) - 2.0 * delta
+    brake = _brake_directions(p, v, speed * delta, shrunk, c)
     if brake.any():
         cap = float(c.limits[3:].min()) / SQRT3
         f_I = np.clip(R @ (a[3:] * c.limits[3:]), -cap, cap)
@@ -158,10 +178,12 @@ def batch_box_barrier_action(
     dt: float,
     inertia: FloatArray,
     spin_threshold: float,
+    com_B: FloatArray,
+    com_uncertainty: float,
 ) -> FloatArray:
     """:func:`box_barrier_action` of every row: ``actions`` (n, 6), ``obs`` (n, ≥ 13), per-row
-    ``reference_p_I`` (n, 3), ``limits`` (n, 6), ``brake_accel``, ``push_accel``, ``inertia`` (n,);
-    equal to the single map up to the rounding of its 3-vector products."""
+    ``reference_p_I`` (n, 3), ``limits`` (n, 6), ``brake_accel``, ``push_accel``, ``inertia`` (n,),
+    ``com_B`` (n, 3); equal to the single map up to the rounding of its 3-vector products."""
     a = np.asarray(actions, dtype=np.float64)
     o = np.asarray(obs, dtype=np.float64)
     out = a.copy()
@@ -174,10 +196,13 @@ def batch_box_barrier_action(
         torque = a[:, :3] * limits[:, :3] - (inertia * excess)[:, None] * w / safe
         out[:, :3] = np.where(spinning[:, None], np.clip(torque / limits[:, :3], -1.0, 1.0), a[:, :3])
     R = quat_to_rotation_matrix(o[:, 3:7])
-    p = o[:, 0:3] - reference_p_I
-    v = np.einsum("nij,nj->ni", R, o[:, 10:13])
-    consts = _Rows(half_width, brake_accel[:, None], push_accel[:, None], dt)
-    brake = _brake_directions(p, v, consts)
+    r0 = np.asarray(com_B, dtype=np.float64)
+    p = o[:, 0:3] - reference_p_I + np.einsum("nij,nj->ni", R, r0)
+    v = np.einsum("nij,nj->ni", R, o[:, 10:13] + np.cross(w, r0))
+    delta = float(com_uncertainty)
+    shrunk = (half_width - np.sqrt(np.einsum("ni,ni->n", r0, r0)) - 2.0 * delta)[:, None]
+    consts = _Rows(brake_accel[:, None], push_accel[:, None], dt)
+    brake = _brake_directions(p, v, (speed * delta)[:, None], shrunk, consts)
     rows = brake.any(axis=1)
     if rows.any():
         cap = (limits[:, 3:].min(axis=1) / SQRT3)[:, None]
@@ -192,7 +217,6 @@ def batch_box_barrier_action(
 class _Rows:
     """The constants :func:`_brake_directions` reads, as broadcastable per-row arrays."""
 
-    half_width: float
     brake_accel: FloatArray
     push_accel: FloatArray
     dt: float

@@ -49,6 +49,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "DEFAULT_RESIDUAL_SCALE",
+    "INFORMATION_FEATURES",
     "RESIDUAL_EXTRA_LABELS",
     "InformationOptimalDesigns",
     "ResidualExcitationWrapper",
@@ -110,14 +111,14 @@ def check_residual_scale(scale: float) -> float:
     return s
 
 
-def check_residual_cost(cost: float) -> float:
-    """``cost`` as a finite float ≥ 0; ``ValueError`` naming ``residual_cost`` otherwise."""
+def check_residual_cost(cost: float, name: str = "residual_cost") -> float:
+    """``cost`` as a finite float ≥ 0; ``ValueError`` naming ``name`` otherwise."""
     try:
         c = float(cost)
     except (TypeError, ValueError):
-        raise ValueError(f"residual_cost: expected a number >= 0, got {cost!r}") from None
+        raise ValueError(f"{name}: expected a number >= 0, got {cost!r}") from None
     if not (math.isfinite(c) and c >= 0.0):
-        raise ValueError(f"residual_cost: expected a number >= 0, got {cost!r}")
+        raise ValueError(f"{name}: expected a number >= 0, got {cost!r}")
     return c
 
 
@@ -127,6 +128,21 @@ def residual_cost_term(residual: ArrayLike, cost: float) -> float:
     about the decades of error removed)."""
     r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
     return -float(cost) * float(np.mean(r * r))
+
+
+#: The env's observation entries ``log10(1 + λ_i)/10`` of the scaled information matrix's eigenvalues
+#: (``FreeFlyerExcitation-v0``'s entries 14–23).
+INFORMATION_FEATURES = slice(14, 24)
+
+
+def information_gain_term(previous_obs: ArrayLike, obs: ArrayLike, weight: float) -> float:
+    """``w · Δ log10 det(I + S RᵀR S)``: the dense information reward of one step, from the env's
+    eigenvalue entries (:data:`INFORMATION_FEATURES`, each ``log10(1 + λ_i)/10``) before and after
+    it.  Over an episode it sums to ``w`` times the decades of the final scaled information's
+    determinant (the env refreshes the entries every ``solve_every`` steps)."""
+    before = np.asarray(previous_obs, dtype=np.float64)[INFORMATION_FEATURES]
+    after = np.asarray(obs, dtype=np.float64)[INFORMATION_FEATURES]
+    return float(weight) * 10.0 * float(np.sum(after) - np.sum(before))
 
 
 def check_hold_frequency(wn: float) -> float:
@@ -226,8 +242,10 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     ``info["design_action"]`` is the design's action of the step and ``info["residual_action"]``
     the residual actually added (after the clips).  ``box_barrier=True`` passes the applied action
     through :func:`agents.barrier.box_barrier_action` (zero in the box's interior);
-    ``residual_cost`` c > 0 adds ``info["reward_residual"]`` = :func:`residual_cost_term` to the
-    reward (a training-only shaping: the env's own reward terms are unchanged)."""
+    ``residual_cost`` c > 0 adds ``info["reward_residual"]`` = :func:`residual_cost_term` and
+    ``information_weight`` w > 0 adds ``info["reward_information"]`` =
+    :func:`information_gain_term` to the reward (training-only shaping: the env's own reward
+    terms are unchanged)."""
 
     def __init__(
         self,
@@ -238,11 +256,13 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         hold_natural_frequency: float = 0.0,
         box_barrier: bool = False,
         residual_cost: float = 0.0,
+        information_weight: float = 0.0,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
         self.box_barrier = bool(box_barrier)
         self.residual_cost = check_residual_cost(residual_cost)
+        self.information_weight = check_residual_cost(information_weight, "information_weight")
         self._barrier: BarrierConstants | None = None
         self.residual_scale = check_residual_scale(residual_scale)
         self.hold_natural_frequency = check_hold_frequency(hold_natural_frequency)
@@ -299,6 +319,9 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         if self.residual_cost > 0.0:
             info["reward_residual"] = residual_cost_term(action, self.residual_cost)
             reward = float(reward) + info["reward_residual"]
+        if self.information_weight > 0.0:
+            info["reward_information"] = information_gain_term(self._last_obs, obs, self.information_weight)
+            reward = float(reward) + info["reward_information"]
         self._last_obs = obs
         info["design_action"] = base
         info["residual_action"] = a - base
@@ -316,6 +339,7 @@ def make_residual_vec_env(
     hold_natural_frequency: float = 0.0,
     box_barrier: bool = False,
     residual_cost: float = 0.0,
+    information_weight: float = 0.0,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -339,6 +363,7 @@ def make_residual_vec_env(
             "hold_natural_frequency": hold_natural_frequency,
             "box_barrier": box_barrier,
             "residual_cost": residual_cost,
+            "information_weight": information_weight,
         },
     )
 
@@ -356,6 +381,7 @@ def train_residual(
     hold_natural_frequency: float = 0.0,
     box_barrier: bool = False,
     residual_cost: float = 0.0,
+    information_weight: float = 0.0,
     progress_every: int = 10_000,
     torch_threads: int = 1,
     log_std_init: float | None = None,
@@ -373,6 +399,7 @@ def train_residual(
     scale = check_residual_scale(residual_scale)
     hold = check_hold_frequency(hold_natural_frequency)
     cost = check_residual_cost(residual_cost)
+    info_w = check_residual_cost(information_weight, "information_weight")
     barrier = bool(box_barrier)
     residual = {
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
@@ -380,6 +407,7 @@ def train_residual(
         "hold_natural_frequency": hold,
         "box_barrier": barrier,
         "residual_cost": cost,
+        "information_weight": info_w,
         "observe_design": True,
         "extra_observation": list(RESIDUAL_EXTRA_LABELS),
     }
@@ -396,7 +424,9 @@ def train_residual(
         torch_threads=torch_threads,
         log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
         argv=argv,
-        make_venv=lambda n, s, kwargs, v: make_residual_venv(n, s, kwargs, scale, v, hold, barrier, cost),
+        make_venv=lambda n, s, kwargs, v: make_residual_venv(
+            n, s, kwargs, scale, v, hold, barrier, cost, info_w
+        ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
     )
@@ -434,6 +464,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="weight c of the L2 shaping -c·mean(r²) per step on the residual (default 0: none)",
     )
+    p.add_argument(
+        "--information-weight",
+        type=float,
+        default=0.0,
+        help="weight w of the dense reward w·Δlog10 det(I + S RᵀR S) per step (default 0: none)",
+    )
     try:  # agents.train's parser may gain the same option: then it is already there
         p.add_argument(
             "--log-std-init",
@@ -463,6 +499,7 @@ def main(argv: list[str] | None = None) -> int:
             hold_natural_frequency=args.hold_natural_frequency,
             box_barrier=args.box_barrier,
             residual_cost=args.residual_cost,
+            information_weight=args.information_weight,
             progress_every=args.progress_every,
             log_std_init=args.log_std_init,
             argv=args_list,

@@ -37,6 +37,7 @@ from adaptive.dualquat import quat_to_rotation_matrix
 from agents.barrier import SQRT3, batch_box_barrier_action
 from agents.residual import (
     DEFAULT_RESIDUAL_SCALE,
+    INFORMATION_FEATURES,
     RESIDUAL_EXTRA_LABELS,
     InformationOptimalDesigns,
     check_hold_frequency,
@@ -134,6 +135,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         hold_natural_frequency: float = 0.0,
         box_barrier: bool = False,
         residual_cost: float = 0.0,
+        information_weight: float = 0.0,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -155,6 +157,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self.observe_design = bool(observe_design)
         self.box_barrier = bool(box_barrier)
         self.residual_cost = check_residual_cost(residual_cost)
+        self.information_weight = check_residual_cost(information_weight, "information_weight")
         self.designs = designs if designs is not None else InformationOptimalDesigns()
         B = self.num_envs
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
@@ -178,6 +181,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self._push = np.ones(B)
         self._half_width = float(subs[0].workspace_half_width)
         self._dt = float(subs[0].control_dt)
+        self._com = np.zeros((B, 3))
+        self._com_uncertainty = float(subs[0].com_offset_m) if subs[0].randomize else 0.0
         self._base = np.zeros((B, 6), dtype=np.float32)
         self._last_obs: FloatArray | None = None
 
@@ -212,6 +217,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             force = float(self._limits[i, 3:].min())
             self._brake[i] = force / (SQRT3 * float(nom.mass) * m_hi)
             self._push[i] = SQRT3 * force / (float(nom.mass) * m_lo)
+            self._com[i] = nom.com_B
 
     def _observation(self, obs: FloatArray, base: ArrayLike, features: FloatArray) -> FloatArray:
         if not self.observe_design:
@@ -245,7 +251,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         if self.box_barrier:
             a = batch_box_barrier_action(
                 a, self._last_obs, self._ref, self._half_width, self._limits, self._brake, self._push,
-                self._dt, self._inertia, self._threshold,
+                self._dt, self._inertia, self._threshold, self._com, self._com_uncertainty,
             )  # fmt: skip
         return a
 
@@ -259,6 +265,15 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             infos["reward_residual"], infos["_reward_residual"] = cost, np.ones(self.num_envs, dtype=bool)
             rewards = rewards + cost
         done = terminated | truncated
+        if self.information_weight > 0.0:
+            after = obs[:, INFORMATION_FEATURES].sum(axis=1)
+            for i in np.flatnonzero(done).tolist():  # the ended episode's last observation
+                after[i] = np.sum(infos["final_obs"][i][INFORMATION_FEATURES])
+            before = self._last_obs[:, INFORMATION_FEATURES].sum(axis=1)
+            gain = self.information_weight * 10.0 * (after - before)
+            infos["reward_information"] = gain
+            infos["_reward_information"] = np.ones(self.num_envs, dtype=bool)
+            rewards = rewards + gain
         infos["design_action"], infos["_design_action"] = base, np.ones(self.num_envs, dtype=bool)
         infos["residual_action"] = a - base
         infos["_residual_action"] = infos["_design_action"].copy()
@@ -290,6 +305,7 @@ def make_residual_native_venv(
     designs: InformationOptimalDesigns | None = None,
     box_barrier: bool = False,
     residual_cost: float = 0.0,
+    information_weight: float = 0.0,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -306,6 +322,7 @@ def make_residual_native_venv(
         hold_natural_frequency=hold_natural_frequency,
         box_barrier=box_barrier,
         residual_cost=residual_cost,
+        information_weight=information_weight,
     )
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
@@ -321,6 +338,7 @@ def make_residual_venv(
     hold_natural_frequency: float = 0.0,
     box_barrier: bool = False,
     residual_cost: float = 0.0,
+    information_weight: float = 0.0,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -334,9 +352,11 @@ def make_residual_venv(
             env_kwargs=env_kwargs,
             box_barrier=box_barrier,
             residual_cost=residual_cost,
+            information_weight=information_weight,
         )
     if vec not in ("dummy", "subproc"):
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
     return make_residual_vec_env(
-        n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost
-    )
+        n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost,
+        information_weight,
+    )  # fmt: skip

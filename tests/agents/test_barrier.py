@@ -16,7 +16,7 @@ from agents.barrier import (
     box_barrier_action,
     stopping_distance,
 )
-from agents.residual import ResidualExcitationWrapper, residual_cost_term
+from agents.residual import ResidualExcitationWrapper, information_gain_term, residual_cost_term
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 
 #: Seeds no evaluation or selection uses (training 0…, selection 3,000,000, claims 1M and 2M).
@@ -27,6 +27,7 @@ def constants(**over) -> BarrierConstants:
     base = dict(
         reference_p_I=np.zeros(3), half_width=1.0, limits=np.array([2.0, 2, 2, 3, 3, 3]),
         brake_accel=0.2, push_accel=1.0, dt=0.05, inertia=0.5, spin_threshold=2.0,
+        com_B=np.zeros(3), com_uncertainty=0.0,
     )  # fmt: skip
     base.update(over)
     return BarrierConstants(**base)
@@ -75,6 +76,27 @@ def test_barrier_brakes_in_the_inertial_frame_whatever_the_attitude():
     assert np.all(np.abs(out) <= 1.0)
 
 
+def test_barrier_reasons_on_the_centre_of_mass():
+    """B at rest in the interior but circling a CoM 0.2 m away at 1.5 rad/s: the barrier works
+    on the CoM estimate p_B + R r₀ and its velocity R(v_B + ω × r₀), in the box shrunk by
+    |r₀| + 2δ, with the speed raised by |ω| δ."""
+    c = constants(com_B=np.array([0.2, 0.0, 0.0]), com_uncertainty=0.05)
+    a = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
+    # C at x = 0.4 (B at 0.2), not turning: shrunk half-width 1 − 0.2 − 2·0.05 = 0.7: untouched
+    assert np.array_equal(box_barrier_action(a, obs_at([0.2, 0.0, 0.0], [0.0, 0.0, 0.0]), c), a)
+    # spinning at 1.5 rad/s: speed error |ω| δ = 0.075 m/s, stopping distance 0.044 m; C at
+    # x = 0.62 (room 0.08 m to the shrunk wall at 0.7): untouched; at 0.67 (room 0.03 m): brakes
+    # (C moves at ω × r₀ = (0, 0, −0.3) m/s: z is far from its walls)
+    assert stopping_distance(0.075, 0.2, 1.0, 0.05) == pytest.approx(0.044, abs=1e-3)
+    spin = obs_at([0.42, 0.0, 0.0], [0.0, 0.0, 0.0], w=[0.0, 1.5, 0.0])
+    assert np.array_equal(box_barrier_action(a, spin, c), a)
+    spin = obs_at([0.47, 0.0, 0.0], [0.0, 0.0, 0.0], w=[0.0, 1.5, 0.0])
+    out = box_barrier_action(a, spin, c)
+    assert out[3] * 3.0 == pytest.approx(-3.0 / math.sqrt(3.0))
+    # the same B position without the CoM offset: untouched (0.47 m is far from the 1 m wall)
+    assert np.array_equal(box_barrier_action(a, spin, constants()), a)
+
+
 def test_batched_barrier_equals_the_single_map():
     rng = np.random.default_rng(1)
     n = 40
@@ -88,10 +110,12 @@ def test_batched_barrier_equals_the_single_map():
     ref = rng.uniform(-0.1, 0.1, (n, 3))
     lim = np.tile([2.0, 2, 2, 3, 3, 3], (n, 1))
     brake, push, inertia = rng.uniform(0.1, 0.5, n), rng.uniform(0.5, 2, n), rng.uniform(0.05, 3, n)
-    got = batch_box_barrier_action(a, obs, ref, 1.0, lim, brake, push, 0.05, inertia, 2.0)
+    com = rng.uniform(-0.15, 0.15, (n, 3))
+    got = batch_box_barrier_action(a, obs, ref, 1.0, lim, brake, push, 0.05, inertia, 2.0, com, 0.05)
     want = np.array([
         box_barrier_action(a[i], obs[i], constants(
-            reference_p_I=ref[i], brake_accel=brake[i], push_accel=push[i], inertia=inertia[i]))
+            reference_p_I=ref[i], brake_accel=brake[i], push_accel=push[i], inertia=inertia[i],
+            com_B=com[i], com_uncertainty=0.05))
         for i in range(n)
     ])  # fmt: skip
     changed = np.any(want != a, axis=1)
@@ -108,11 +132,31 @@ def test_constants_from_the_env_and_bad_input():
     assert c.brake_accel == pytest.approx(3.0 / (math.sqrt(3.0) * m * 1.25))
     assert c.push_accel == pytest.approx(math.sqrt(3.0) * 3.0 / (m * 0.8))
     assert c.dt == env.control_dt and c.half_width == env.workspace_half_width
+    assert np.array_equal(c.com_B, env.nominal.com_B) and c.com_uncertainty == env.com_offset_m
     with pytest.raises(ValueError, match="action, obs"):
         box_barrier_action(np.zeros(5), np.zeros(35), c)
     with pytest.raises(ValueError, match="residual_cost"):
         ResidualExcitationWrapper(FreeFlyerExcitationEnv(), residual_cost=-1.0)
     assert residual_cost_term(np.array([2.0, 0, 0, 0, 0, -1.0]), 0.3) == pytest.approx(-0.1)
+    with pytest.raises(ValueError, match="information_weight"):
+        ResidualExcitationWrapper(FreeFlyerExcitationEnv(), information_weight=float("nan"))
+
+
+def test_information_reward_sums_to_the_final_log_det():
+    """The dense information reward telescopes: over an episode it is w · log10 det(I + S RᵀR S)
+    at the end minus at the start, read from the env's eigenvalue entries."""
+    env = ResidualExcitationWrapper(
+        FreeFlyerExcitationEnv(robots="paper", duration=3.0), information_weight=0.2
+    )
+    obs, _ = env.reset(seed=TEST_SEED_BASE)
+    first, total, done = obs[14:24].copy(), 0.0, False
+    while not done:
+        obs, _, term, trunc, info = env.step(np.zeros(6, dtype=np.float32))
+        total += info["reward_information"]
+        done = term or trunc
+    want = 0.2 * 10.0 * (obs[14:24].sum() - first.sum())
+    assert want > 1.0 and total == pytest.approx(want, rel=1e-12)
+    assert information_gain_term(np.zeros(35), np.full(35, 0.1), 1.0) == pytest.approx(10.0)
 
 
 def test_zero_residual_with_the_barrier_is_the_barrier_baseline():

@@ -42,14 +42,15 @@ def compare_native_with_dummy(
     backend: str,
     barrier: bool = False,
     cost: float = 0.0,
+    info: float = 0.0,
     **env_kwargs,
 ) -> dict[str, float]:
     """Step both SB3 vector envs with the same residual actions; the largest relative differences
     of observations (terminal ones included), rewards and final errors, and the episode ends."""
-    dummy = make_residual_vec_env(n_envs, seed, env_kwargs, 0.25, "dummy", hold, barrier, cost)
+    dummy = make_residual_vec_env(n_envs, seed, env_kwargs, 0.25, "dummy", hold, barrier, cost, info)
     native = make_residual_native_venv(
         n_envs, seed, 0.25, hold, env_kwargs=env_kwargs, backend=backend,
-        box_barrier=barrier, residual_cost=cost,
+        box_barrier=barrier, residual_cost=cost, information_weight=info,
     )  # fmt: skip
     obs_d, obs_n = dummy.reset(), native.reset()
     assert obs_n.shape == obs_d.shape == (n_envs, 43)
@@ -100,10 +101,10 @@ def test_same_episodes_as_the_dummy_residual_venv(backend, hold):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_same_episodes_with_the_box_barrier_and_the_residual_cost(backend):
-    """As above with the box barrier on (a 0.3 m box so that it acts) and the L2 residual cost
-    in the reward: the same episodes on both vector envs."""
+    """As above with the box barrier on (a 0.3 m box so that it acts), the L2 residual cost and
+    the dense information reward in the reward: the same episodes on both vector envs."""
     stats = compare_native_with_dummy(
-        3, 130, seed=11, hold=0.0, backend=backend, barrier=True, cost=0.05, duration=2.0,
+        3, 130, seed=11, hold=0.0, backend=backend, barrier=True, cost=0.05, info=0.1, duration=2.0,
         workspace_half_width=0.3, max_angular_velocity=1.0,
     )  # fmt: skip
     assert stats["min_ends"] >= 2
