@@ -19,8 +19,10 @@ seeded, and its mean action alone; a residual policy of :mod:`agents.residual` i
 its config and runs on the episode's design; the earlier full-authority policy is
 :data:`PPO_POLICY`), zero
 wrench, a random multisine (seeded per robot), the seed paper's sinusoids scaled to the limits and
-body-scaled, and the information-optimal multisine of the episode's nominal robot
-(:mod:`agents.baselines`).  Learned strategies' names start with ``learned``.
+body-scaled, the information-optimal multisine of the episode's nominal robot
+(:mod:`agents.baselines`), and that multisine through the box barrier of :mod:`agents.barrier`
+(the non-learned base of a barrier residual policy).  Learned strategies' names start with
+``learned``.
 
 Printed: a Markdown table of the median [IQR] over robots of the final group errors
 (docs/experiments.md#error-metrics, ``adaptive.inertia.group_errors``: inertia, CoM relative to

@@ -101,17 +101,42 @@ def test_same_episodes_as_the_dummy_residual_venv(backend, hold):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_same_episodes_with_the_box_barrier_and_the_residual_cost(backend):
-    """As above with the box barrier on (a 0.3 m box so that it acts), the L2 residual cost and
-    the dense information reward in the reward: the same episodes on both vector envs."""
+    """As above with the box barrier on, the L2 residual cost and the dense information reward in
+    the reward: the same episodes on both vector envs."""
     stats = compare_native_with_dummy(
         3, 130, seed=11, hold=0.0, backend=backend, barrier=True, cost=0.05, info=0.1, duration=2.0,
-        workspace_half_width=0.3, max_angular_velocity=1.0,
+        max_angular_velocity=1.0,
     )  # fmt: skip
     assert stats["min_ends"] >= 2
     assert stats["obs"] <= 1e-9
     assert stats["reward"] <= 1e-6
     assert stats["error"] <= 1e-9
-    assert stats["episode_r"] <= 2e-6
+    # no episode_r check: SB3's Monitor sits inside the single wrapper and sums the env's own
+    # reward, the native adapter sums the shaped reward PPO learns from (checked above)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_barrier_actions_equal_the_single_wrappers_row_by_row(backend):
+    """In a 0.3 m box, where the barrier acts on most steps: for the same last observation, the
+    vector wrapper's applied actions are the single wrappers' (the barrier is a threshold, so a
+    1e-12 difference of the states can flip a decision later and the episodes need not stay
+    equal; the map itself must)."""
+    kw = dict(duration=2.0, workspace_half_width=0.3)
+    dummy = make_residual_vec_env(3, 11, kw, 0.25, "dummy", 0.0, True)
+    native = make_residual_native_venv(3, 11, 0.25, 0.0, env_kwargs=kw, backend=backend, box_barrier=True)
+    dummy.reset(), native.reset()
+    wrapper = native.venv
+    acted = 0
+    for r in residual_actions(90, 3):
+        got = wrapper.actions(r)
+        for i, single in enumerate(dummy.envs):
+            single._last_obs = wrapper._last_obs[i]
+            want = single.action(r[i])
+            assert np.allclose(got[i], want, rtol=0.0, atol=1e-12)
+            plain = residual_action(single._base_action, r[i], 0.25)
+            acted += not np.array_equal(want, plain)
+        dummy.step(r), native.step(r)
+    assert acted > 30
 
 
 def test_batched_maps_equal_the_single_maps():
