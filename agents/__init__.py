@@ -8,12 +8,15 @@ Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerEx
   with bootstrap intervals (``freeflyer-evaluate-excitation``, docs/sweeps.md#the-per-preset-table);
 * :mod:`agents.residual` — the residual policy on top of the information-optimal multisine
   (``python -m agents.residual``, docs/sweeps.md#residual-excitation);
+* :mod:`agents.barrier` — the box barrier, a safety filter zero in the box's interior
+  (docs/sweeps.md#the-box-barrier);
 * :mod:`agents.sweep` — Ray Tune sweeps of seeds × hyper-parameters × reward variants
   (``freeflyer-sweep-excitation``, the ``sweep`` extra, docs/sweeps.md#sweeps);
 * :mod:`agents.baselines` — zero wrench, random multisine, the seed paper's sinusoids and the
   information-optimal (D-optimal) multisine;
-* ``agents/policies/residual_excitation.zip`` — the shipped policy, a residual on the
-  information-optimal multisine (docs/sweeps.md#the-shipped-residual-policy);
+* ``agents/policies/residual_barrier_excitation.zip`` — the shipped policy, a residual on the
+  information-optimal multisine through the box barrier (docs/sweeps.md#the-shipped-residual-policy);
+  ``agents/policies/residual_excitation.zip`` — the earlier residual policy with a fixed hold;
   ``agents/policies/ppo_excitation.zip`` — the earlier full-authority policy (see ``agents/README.md``).
 
 Importing :mod:`agents` itself imports neither torch, stable-baselines3 nor ray.

@@ -1,4 +1,4 @@
-"""The shipped residual excitation policy (agents/policies/residual_excitation.*, docs/sweeps.md):
+"""The shipped residual excitation policy (agents/policies/residual_barrier_excitation.*, docs/sweeps.md):
 it loads, is run as a residual on the information-optimal design, stays in the box on a robot of
 every preset, and the earlier full-authority policy stays loadable."""
 
@@ -33,6 +33,18 @@ def test_shipped_residual_policy_files_and_config():
     names = list(evaluate.learned_strategies(evaluate.SHIPPED_POLICY))
     assert names == ["learned residual policy (PPO, sampled)", "learned residual policy (PPO, mean action)"]
     assert json.loads((POLICIES / f"{stem}.config.json").read_text()) == cfg
+    assert cfg["residual"]["box_barrier"] is True
+
+
+def test_the_earlier_residual_policy_with_the_hold_stays_loadable():
+    """agents/policies/residual_excitation.* (the hold, no barrier) still runs as it was trained."""
+    path = evaluate.RESIDUAL_HOLD_POLICY
+    assert path.is_file() and evaluate.is_residual_policy(path)
+    cfg = evaluate.policy_config(path)["residual"]
+    assert cfg["hold_natural_frequency"] == 0.3 and not cfg.get("box_barrier", False)
+    episodes = evaluate.held_out_episodes(robots_per_preset=1, seed_base=TEST_SEED_BASE)[:1]
+    (row,) = evaluate.run_episodes({"learned": evaluate.learned_strategy(path)}, episodes)["learned"]
+    assert row["error"] < 0.01 and not row["terminated"]
 
 
 @pytest.mark.parametrize("deterministic", [False, True])
