@@ -14,13 +14,16 @@ training seeds (``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose l
 those streams).
 
 Strategies: the learned policy (``--policy``, default the shipped residual policy
-``agents/policies/residual_excitation.zip``, :data:`SHIPPED_POLICY`; sampled actions as trained,
+``agents/policies/residual_barrier_excitation.zip``, :data:`SHIPPED_POLICY`; the earlier residual
+policy with the fixed hold is :data:`RESIDUAL_HOLD_POLICY`; sampled actions as trained,
 seeded, and its mean action alone; a residual policy of :mod:`agents.residual` is recognised from
 its config and runs on the episode's design; the earlier full-authority policy is
 :data:`PPO_POLICY`), zero
 wrench, a random multisine (seeded per robot), the seed paper's sinusoids scaled to the limits and
-body-scaled, and the information-optimal multisine of the episode's nominal robot
-(:mod:`agents.baselines`).  Learned strategies' names start with ``learned``.
+body-scaled, the information-optimal multisine of the episode's nominal robot
+(:mod:`agents.baselines`), and that multisine through the box barrier of :mod:`agents.barrier`
+(the non-learned base of a barrier residual policy).  Learned strategies' names start with
+``learned``.
 
 Printed: a Markdown table of the median [IQR] over robots of the final group errors
 (docs/experiments.md#error-metrics, ``adaptive.inertia.group_errors``: inertia, CoM relative to
@@ -54,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from adaptive.inertia import InertialParameters, group_errors
+from agents.barrier import BarrierConstants, box_barrier_action
 from agents.baselines import (
     Multisine,
     paper_sinusoids,
@@ -75,9 +79,12 @@ from freeflyer_env.envs.excitation import DEFAULT_PRESETS, FreeFlyerExcitationEn
 HELD_OUT_SEED_BASE = 1_000_000
 #: With ``--robots-per-preset``, the j-th preset's seeds start at ``seed_base + j · PRESET_SEED_STRIDE``.
 PRESET_SEED_STRIDE = 100_000
-#: The shipped policy: the residual PPO policy on top of the information-optimal multisine
-#: (:mod:`agents.residual`, docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_excitation.zip"
+#: The shipped policy: the residual PPO policy on top of the information-optimal multisine through
+#: the box barrier (:mod:`agents.residual`, :mod:`agents.barrier`,
+#: docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_barrier_excitation.zip"
+#: The earlier residual policy (with the fixed 0.3 rad/s hold, no barrier), kept loadable.
+RESIDUAL_HOLD_POLICY = Path(__file__).parent / "policies" / "residual_excitation.zip"
 #: The earlier full-authority PPO policy (no design underneath), kept loadable for comparison.
 PPO_POLICY = Path(__file__).parent / "policies" / "ppo_excitation.zip"
 #: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
@@ -168,12 +175,14 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     scale = check_residual_scale(residual["residual_scale"])
     hold_wn = check_hold_frequency(residual.get("hold_natural_frequency", 0.0))
     observe = bool(residual.get("observe_design", True))
+    barrier_on = bool(residual.get("box_barrier", False))
     designs = InformationOptimalDesigns()
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
+        barrier = BarrierConstants.from_env(env) if barrier_on else None
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
@@ -181,7 +190,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
             r = model.predict(o, deterministic=deterministic)[0]
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
-            return residual_action(base, r, scale)
+            a = residual_action(base, r, scale)
+            return a if barrier is None else box_barrier_action(a, obs, barrier)
 
         return act
 
@@ -203,6 +213,19 @@ def info_optimal_strategy() -> Strategy:
     return open_loop(lambda env, seed: designs.for_env(env))
 
 
+def info_optimal_barrier_strategy() -> Strategy:
+    """The information-optimal multisine through the box barrier (:mod:`agents.barrier`): a
+    residual policy's design with a zero residual, the non-learned base a barrier policy starts
+    from."""
+    designs = InformationOptimalDesigns()
+
+    def make(env: FreeFlyerExcitationEnv, seed: int):
+        design, barrier = designs.for_env(env), BarrierConstants.from_env(env)
+        return lambda obs, t: box_barrier_action(design.action(t), obs, barrier)
+
+    return make
+
+
 def baseline_strategies() -> dict[str, Strategy]:
     """The non-learned strategies, by name."""
     lim = lambda env: (float(env.actuators.limits[0]), float(env.actuators.limits[3]))  # noqa: E731
@@ -214,6 +237,7 @@ def baseline_strategies() -> dict[str, Strategy]:
             lambda env, s: paper_sinusoids(*lim(env), body_scaled=True, nominal=env.nominal)
         ),
         "information-optimal multisine": info_optimal_strategy(),
+        "information-optimal multisine + box barrier": info_optimal_barrier_strategy(),
     }
 
 
