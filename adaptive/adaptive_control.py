@@ -120,6 +120,9 @@ def added_body_pi(base_pi: ArrayLike, mass: float, first_moment: Sequence[float]
 #: the estimator re-tests its excitation: ``adaptive.consistent_solve.RCOND_REPORT_EVERY``), so that
 #: a precision that improves without the estimate moving is still seen within a second at 20 Hz.
 REEVALUATE_EVERY = 20
+#: One-sided normal quantile of 1 − 1e-3: the added mass of partial adoption must exceed this many
+#: of its standard errors (the level of the agent's other tests).
+ADDED_MASS_Z = 3.0902
 #: χ²₆ quantile of 1 − 1e-3: the inertia test's level (a false rejection once in 1000 tests).
 INERTIA_TEST_CHI2 = 22.4577
 
@@ -145,6 +148,12 @@ def inertia_mahalanobis2(result: EstimateResult, inertia6: Sequence[float]) -> f
         return math.nan
     y = np.linalg.solve(L, delta)
     return float(y @ y)
+
+
+def _mass_se(result: EstimateResult) -> float:
+    """The standard error [kg] of the fit's mass (0 without standard errors)."""
+    se = result.standard_errors
+    return 0.0 if se is None else float(se[9])
 
 
 def _number_or_none(value: object, name: str, *, positive: bool, allow_none: bool = True) -> float | None:
@@ -412,12 +421,15 @@ class AdaptiveTrackingAgent:
             raise ValueError(f"pi: expected a positive mass pi[9], got {mass!r}")
         return InertialParameters.from_pi(self._composed_pi(pi.tolist()))
 
-    def _composed_pi(self, pi: list[float]) -> FloatArray:
+    def _composed_pi(self, pi: list[float], mass_se: float = 0.0) -> FloatArray:
         """π of partial adoption from the estimate's mass ``m̂`` and first moment ``ĉ`` (``pi``, 10
-        floats, ``m̂ > 0``): :func:`added_body_pi` on the body before the last change when ``m̂``
-        exceeds its mass, else :func:`shifted_inertia_pi` of the current model."""
+        floats, ``m̂ > 0``; ``mass_se`` the standard error of ``m̂`` [kg]): :func:`added_body_pi`
+        on the body before the last change when the added mass ``Δm = m̂ − m_base`` is
+        significantly positive (``Δm > z · mass_se``, :data:`ADDED_MASS_Z`: then ``r_p = Δc/Δm``
+        is known to about 1/z; a Δm within its noise would put the point mass metres away), else
+        :func:`shifted_inertia_pi` of the current model (docs/docking.md#adoption)."""
         base = self._base_pi
-        if base is not None and pi[9] > float(base[9]):
+        if base is not None and pi[9] - float(base[9]) > max(0.0, ADDED_MASS_Z * mass_se):
             return added_body_pi(base, pi[9], pi[6:9])
         return shifted_inertia_pi(self._model_pi, pi[9], pi[6:9])
 
@@ -486,12 +498,12 @@ class AdaptiveTrackingAgent:
             tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
             iv = self._iv.usable_mass_com(self.estimator, self._model_pi[:6], tol)
         if iv is not None and lo < iv[0] < hi:
-            candidate, partial = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]]), True
+            candidate, partial = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]], self._iv.mass_se), True
         elif not (full or partial) and self._partial_ok and pi[9] > 0.0 and self._better_chi2 < math.inf:
-            candidate = self._composed_pi(pi.tolist())
+            candidate = self._composed_pi(pi.tolist(), _mass_se(result))
             better = partial = residual_reduction(result, self._model_pi, candidate) > self._better_chi2
         elif partial:
-            candidate = self._composed_pi(pi.tolist())
+            candidate = self._composed_pi(pi.tolist(), _mass_se(result))
             rejected = self.adopt_rejected_inertia and (
                 inertia_mahalanobis2(result, candidate[:6]) > INERTIA_TEST_CHI2
             )

@@ -312,6 +312,8 @@ class ReferenceInstruments:
         self.refit_every = int(refit_every)
         self._age = self.refit_every
         self._usable: tuple[float, ...] | None = None
+        #: the sandwich standard error [kg] of the mass of the last usable fit (0 before one)
+        self.mass_se = 0.0
         self._states: dict[int, tuple[float, ...]] = {}
         self._t_from = math.inf
         self._rows_ref: object = None
@@ -409,4 +411,5 @@ class ReferenceInstruments:
         m = float(fit.pi[3])
         if se[3] / m <= tol and float(np.linalg.norm(se[:3])) / m <= tol:
             self._usable = (m, *fit.pi[:3].tolist())
+            self.mass_se = float(se[3])
         return self._usable

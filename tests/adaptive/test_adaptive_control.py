@@ -420,6 +420,7 @@ def test_partial_adoption_default_is_dqvi4_with_change_detection_only():
 
 # ---------------------------------------------------------------------------------------- added body
 from adaptive.adaptive_control import (  # noqa: E402
+    ADDED_MASS_Z,
     added_body_pi,
     point_mass_inertia6,
     shifted_inertia_pi,
@@ -574,3 +575,26 @@ def test_a_notified_grasp_refuses_lighter_estimates():
     agent.notify_change(None, "release")  # now only lighter ones
     agent._maybe_swap(precise(heavier * 1.1))
     assert agent.n_model_updates == 1
+
+
+def test_added_body_only_when_the_added_mass_is_determined():
+    """Partial adoption composes the payload as a point mass only when the added mass
+    ``Δm = m̂ − m_base`` is significantly positive (``Δm > z · se(m̂)``, z = ADDED_MASS_Z); a
+    ``Δm`` within its noise (e.g. a base made lighter by an earlier biased adoption) would put the
+    point mass at ``r_p = Δc/Δm`` metres away with an inertia many times the body's, so the current
+    model's inertia about its CoM is shifted instead (docs/docking.md#adoption)."""
+    agent = AdaptiveTrackingAgent(SE3TrackingController(PAPER_MAIN), docking_like_trajectory())
+    base = PAPER_MAIN.pi.copy()
+    agent._base_pi = base
+    dm, dc = 0.4, np.array([0.3, -0.2, 0.1])  # r_p = Δc/Δm ≈ 0.94 m
+    pi = [0.0] * 6 + [*(base[6:9] + dc), base[9] + dm]
+    determined = agent._composed_pi(pi, mass_se=0.9 * dm / ADDED_MASS_Z)
+    np.testing.assert_allclose(determined, added_body_pi(base, pi[9], pi[6:9]), rtol=1e-12, atol=1e-12)
+    undetermined = agent._composed_pi(pi, mass_se=1.1 * dm / ADDED_MASS_Z)
+    np.testing.assert_allclose(
+        undetermined, shifted_inertia_pi(agent.controller.model_pi, pi[9], pi[6:9]), rtol=1e-12, atol=1e-12
+    )
+    # the added point mass's inertia about B has trace 2 Δm |r_p|² = 2 |Δc|²/Δm: unbounded as Δm → 0
+    added_trace = float(np.sum(determined[:3]) - np.sum(base[:3]))
+    assert added_trace == pytest.approx(2.0 * float(dc @ dc) / dm, rel=1e-12)
+    assert is_pd_pseudo_inertia(undetermined.tolist())
