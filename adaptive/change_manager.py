@@ -290,9 +290,11 @@ class ChangeManager:
         if det.excursion_started:
             self.pre_excursion = (state, node)  # the fit before the CUSUM's excursion began
         if verdict is Verdict.UNTESTED or verdict is Verdict.PASS:
+            blk = st.block.copy()  # one copy of [H̄ | T̄] shared by the records (never written to)
+            H_c, T_c = blk[:, :10], blk[:, 10]
             if self.keep_rows:
-                self.rows.append((node_t, H.copy(), T.copy()))
-            self.recent.append((node, H.copy(), T.copy()))
+                self.rows.append((node_t, H_c, T_c))
+            self.recent.append((node, H_c, T_c))
             if fit.iv is not None:
                 fit.iv.add(H, T, self.iv_lag)
             return FIT, None
