@@ -123,7 +123,8 @@ class ChangeManager:
         self.signal_sum = 0.0  # Σ λ^j ‖T̄‖² of the blocks seen (the detector's model-error floor)
         self.signal_rows = 0.0
         self.run_start_node = -1  # node of the first block of the current run of failures
-        self.recent: deque[tuple[int, FloatArray, FloatArray]] = deque(maxlen=RECENT_BLOCKS)
+        #: ``(node, [H̄ | T̄])`` of the recent fitted blocks (copies)
+        self.recent: deque[tuple[int, FloatArray]] = deque(maxlen=RECENT_BLOCKS)
         self.pre_excursion: tuple[Any, int] | None = None
         if self.detector is not None:
             self.detector.clear()
@@ -291,10 +292,9 @@ class ChangeManager:
             self.pre_excursion = (state, node)  # the fit before the CUSUM's excursion began
         if verdict is Verdict.UNTESTED or verdict is Verdict.PASS:
             blk = st.block.copy()  # one copy of [H̄ | T̄] shared by the records (never written to)
-            H_c, T_c = blk[:, :10], blk[:, 10]
             if self.keep_rows:
-                self.rows.append((node_t, H_c, T_c))
-            self.recent.append((node, H_c, T_c))
+                self.rows.append((node_t, blk[:, :10], blk[:, 10]))
+            self.recent.append((node, blk))
             if fit.iv is not None:
                 fit.iv.add(H, T, self.iv_lag)
             return FIT, None
@@ -355,13 +355,14 @@ class ChangeManager:
         reuse = [blk for blk in self.recent if blk[0] > drop_until]
         n_recent = len(self.recent) + 1
         if node > drop_until:
-            reuse.append((node, st.block_H.copy(), st.block_T.copy()))
+            reuse.append((node, st.block.copy()))
         self._restart(event, drop_until, banked)
         for blk in reuse:
-            fit.qr.update(blk[1], blk[2])
+            H_r, T_r = blk[1][:, :10], blk[1][:, 10]
+            fit.qr.update(H_r, T_r)
             self.recent.append(blk)
             if fit.iv is not None:
-                fit.iv.add(blk[1], blk[2], self.iv_lag)
+                fit.iv.add(H_r, T_r, self.iv_lag)
         self.n_dropped += n_recent - len(reuse)
         messages.append(
             f"parameter change detected at t = {event.t_detected:.6g} s by the CUSUM (began near t = "
