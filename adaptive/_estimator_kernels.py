@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from adaptive.batch_kernels import _is_pd, _qr_update, sparse_by_output
+from adaptive.batch_kernels import _is_pd, _qr_update, _relative_pose_list, sparse_by_output
 from adaptive.consistent_solve import RCOND_REPORT_EVERY, ConsistentSolve
 from adaptive.fit import Fit
 from adaptive.results import EstimateResult, Status
@@ -94,30 +94,12 @@ def uniform_block_tables(h: float) -> tuple[NDArray[np.int64], FloatArray]:
 
 @njit(cache=True, error_model="numpy")
 def _z_into(P, ia, ib, u, o):
-    """``u[o:o + 8] = z`` of the relative pose ``P[ia]* ⊗ P[ib]`` (the arithmetic of
-    ``adaptive.stencil_tables._relative_pose_z``, in its order)."""
-    lax, lay, laz, aw, ax, ay, az = P[ia, 0], P[ia, 1], P[ia, 2], P[ia, 3], P[ia, 4], P[ia, 5], P[ia, 6]
-    lbx, lby, lbz, bw, bx, by, bz = P[ib, 0], P[ib, 1], P[ib, 2], P[ib, 3], P[ib, 4], P[ib, 5], P[ib, 6]
-    c = aw * bw + ax * bx + ay * by + az * bz
-    fx = aw * bx - ax * bw - ay * bz + az * by
-    fy = aw * by + ax * bz - ay * bw - az * bx
-    fz = aw * bz - ax * by + ay * bx - az * bw
-    if c < 0.0:
-        c, fx, fy, fz = -c, -fx, -fy, -fz
-    dx, dy, dz = lbx - lax, lby - lay, lbz - laz
-    cx, cy, cz = ay * dz - az * dy, az * dx - ax * dz, ax * dy - ay * dx
-    ccx, ccy, ccz = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
-    tx = dx - 2.0 * aw * cx + 2.0 * ccx
-    ty = dy - 2.0 * aw * cy + 2.0 * ccy
-    tz = dz - 2.0 * aw * cz + 2.0 * ccz
-    u[o] = c
-    u[o + 1] = -0.5 * (fx * tx + fy * ty + fz * tz)
-    u[o + 2] = fx
-    u[o + 3] = fy
-    u[o + 4] = fz
-    u[o + 5] = 0.5 * (c * tx - (fy * tz - fz * ty))
-    u[o + 6] = 0.5 * (c * ty - (fz * tx - fx * tz))
-    u[o + 7] = 0.5 * (c * tz - (fx * ty - fy * tx))
+    """``u[o:o + 8] = z`` of the relative pose ``P[ia]* ⊗ P[ib]``: the stencil's own formulas
+    (``adaptive.stencil_tables._relative_pose_z``, compiled once in ``adaptive.batch_kernels``),
+    so the scalar, batched and compiled paths share one source."""
+    v = _relative_pose_list(P[ia], P[ib])
+    for k in range(8):
+        u[o + k] = v[k]
 
 
 @njit(cache=True, error_model="numpy")
