@@ -106,6 +106,25 @@ def random_robot(rng: np.random.Generator) -> InertialParameters:
 H = 0.05
 #: The controller whose recorded plan (with its identification stages) the others fly.
 PLAN_MAKER = "adaptive-dqvi4"
+#: A diagnostic controller (with :data:`PLAN_MAKER` in the run): the oracle, told the truth after
+#: the grasp only when the plan maker's model took the payload on
+#: (:func:`payload_adoption_time`; docs/docking.md#the-noise-free-ratio).
+LATE_ORACLE = "oracle-late"
+
+
+def payload_adoption_time(episode) -> float:
+    """Time [s] from which ``episode``'s controller model carries the payload: the first step after
+    the grasp whose model mass is nearer the true mass after the grasp than the one before it
+    (inf if none)."""
+    if episode.t_grasp is None:
+        return math.inf
+    k0 = int(np.searchsorted(episode.t, episode.t_grasp - 1e-9))
+    if k0 == 0 or k0 >= len(episode.t):
+        return math.inf
+    m_before, m_after = episode.true_mass[k0 - 1], episode.true_mass[k0]
+    model = episode.model_mass[k0:]
+    hits = np.flatnonzero(np.abs(model - m_after) < np.abs(model - m_before))
+    return float(episode.t[k0 + hits[0]]) if hits.size else math.inf
 #: ``--noise``: sensor and actuation noise of the env (see the module docstring).
 NOISE: dict[str, float] = {
     "position_noise_std": 1e-3,
@@ -149,17 +168,20 @@ def run(
     # fairness: the adaptive DQVI4 agent flies first and decides its identification stages; every
     # other controller then flies its recorded plan in that episode
     order = sorted(controllers, key=lambda c: c != PLAN_MAKER)
+    if LATE_ORACLE in controllers and PLAN_MAKER not in controllers:
+        raise ValueError(f"controllers: {LATE_ORACLE} needs {PLAN_MAKER} in the same run")
     for i in range(n_episodes):
         seed = first_seed + i
         robot = random_robot(np.random.default_rng([2026, seed]))
         plan = None
+        truth_at = None
         for c in order:
             env = FreeFlyerDockingEnv(robot=robot, control_dt=H, **(env_options or {}))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # rejected-step warnings are counted by the estimator
                 episode = run_docking_episode(
                     env,
-                    c,
+                    "oracle" if c == LATE_ORACLE else c,
                     seed=seed,
                     detect_changes=detect_changes,
                     contact_switch=contact_switch,
@@ -168,9 +190,13 @@ def run(
                     gyro_fusion=gyro_fusion,
                     estimator_options=estimator_options,
                     control_law=control_law,
+                    oracle_truth_at=truth_at if c == LATE_ORACLE else None,
                 )
+                if c == LATE_ORACLE:
+                    episode.controller = LATE_ORACLE
                 if c == PLAN_MAKER:
                     plan = episode.plan
+                    truth_at = payload_adoption_time(episode)
                 if contact_switch and c.startswith("adaptive") and "contact switch" not in episode.adaptation:
                     episode.adaptation += " + contact switch"
                 results[c].append(episode)
@@ -232,6 +258,18 @@ def ratios(results: dict[str, list]) -> list[str]:
                 f"- {c} / oracle, RMS position {label}: median {np.nanmedian(r):.2f}, "
                 f"90th percentile {np.nanpercentile(r, 90):.2f}, max {np.nanmax(r):.2f}{extra}"
             )
+    if LATE_ORACLE in results and PLAN_MAKER in results:
+        r = np.array(
+            [
+                e.rms_after(e.t_grasp)[0] / o.rms_after(o.t_grasp)[0]
+                for e, o in zip(results[PLAN_MAKER], results[LATE_ORACLE], strict=True)
+            ]
+        )
+        out.append(
+            f"- {PLAN_MAKER} / {LATE_ORACLE} (the truth from when the adaptive agent's model took the "
+            f"payload on), RMS position after grasp: median {np.nanmedian(r):.2f}, "
+            f"90th percentile {np.nanpercentile(r, 90):.2f}, max {np.nanmax(r):.2f}"
+        )
     return out
 
 
@@ -265,7 +303,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--controllers",
         default=",".join(DOCKING_CONTROLLERS),
-        help=f"comma-separated subset of {','.join(DOCKING_CONTROLLERS)}",
+        help=f"comma-separated subset of {','.join(DOCKING_CONTROLLERS)}; also {LATE_ORACLE} (a diagnostic, "
+        f"with {PLAN_MAKER}: the oracle told the truth only when the adaptive agent's model took the payload "
+        "on)",
     )
     parser.add_argument(
         "--no-change-detection",
@@ -320,9 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-    bad = [c for c in controllers if c not in DOCKING_CONTROLLERS]
+    bad = [c for c in controllers if c not in (*DOCKING_CONTROLLERS, LATE_ORACLE)]
     if bad or not controllers:
         parser.error(f"--controllers: unknown {bad}; expected a subset of {','.join(DOCKING_CONTROLLERS)}")
+    if LATE_ORACLE in controllers and PLAN_MAKER not in controllers:
+        parser.error(f"--controllers: {LATE_ORACLE} needs {PLAN_MAKER} in the same run")
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     started = time.perf_counter()

@@ -312,6 +312,7 @@ def run_docking_episode(
     max_identification_stages: int = 1,
     gyro_fusion: bool = True,
     control_law: str = "pd",
+    oracle_truth_at: float | None = None,
     **plan_kwargs: Any,
 ) -> DockingEpisode:
     """One closed-loop episode of ``env`` (an unwrapped :class:`FreeFlyerDockingEnv`) with one of
@@ -351,9 +352,25 @@ def run_docking_episode(
     declare it to their estimator (:func:`declare_pose_noise`), fused or not.
 
     ``control_law``: the tracking controller's law (:func:`make_docking_agent`).
+
+    ``oracle_truth_at`` (the oracle only; a diagnostic): the truth after an event reaches the
+    oracle's model at this time [s] rather than right after the event, when that is later; until
+    then the oracle keeps the true model of before the event.  The benchmark's ``oracle-late``
+    sets it to the time the adaptive agent's model took the payload on, which separates the
+    timing of the adoption from the quality of the estimate (docs/docking.md#the-noise-free-ratio).
     """
     if identification not in ("designed", "fixed"):
         raise ValueError(f"identification: expected 'designed' or 'fixed', got {identification!r}")
+    if oracle_truth_at is not None:
+        if controller != "oracle":
+            raise ValueError(f"oracle_truth_at: only for the 'oracle' controller, got {controller!r}")
+        if isinstance(oracle_truth_at, bool) or not (
+            isinstance(oracle_truth_at, int | float) and oracle_truth_at >= 0  # inf: never
+        ):
+            raise ValueError(
+                f"oracle_truth_at: expected a time >= 0 [s] (or inf) or None, got {oracle_truth_at!r}"
+            )
+    late_truth: InertialParameters | None = None  # the truth the oracle_truth_at delay holds back
     if plan is not None and not isinstance(plan, DockingPlan):
         raise ValueError(f"plan: expected a DockingPlan or None, got {type(plan).__name__}")
     if isinstance(max_identification_stages, bool) or not (
@@ -416,6 +433,9 @@ def run_docking_episode(
                 agent.trajectory = plan.trajectory  # the same reference up to now
                 decide_at = plan.t_excitation[1]
                 staged = len(stages) < max_identification_stages
+        if late_truth is not None and k * dt >= oracle_truth_at - 1e-9 * dt:
+            agent.set_model(late_truth)
+            late_truth = None
         wrench = agent.act(k * dt, obs[OBS_POSE], obs[OBS_TWIST])
         poses[k] = obs[OBS_POSE]
         refs[k] = agent.last_reference.pose_I
@@ -435,7 +455,11 @@ def run_docking_episode(
             if t_grasp is None and info["event"]["kind"] == "grasp":
                 t_grasp = float(info["time"])
             if controller == "oracle":
-                agent.set_model(InertialParameters.from_pi(info["params"]))
+                truth = InertialParameters.from_pi(info["params"])
+                if oracle_truth_at is not None and k * dt < oracle_truth_at - 1e-9 * dt:
+                    late_truth = truth
+                else:
+                    agent.set_model(truth)
         if on_step is not None:
             on_step(env, agent, obs, info)
         if terminated:

@@ -242,6 +242,31 @@ def test_adaptive_model_moves_to_the_truth_after_the_grasp(episodes):
     assert ep.rms_after(*window)[0] <= 1.5 * oracle.rms_after(*window)[0]
 
 
+def test_late_oracle_keeps_the_model_of_before_the_grasp_until_told(episodes):
+    """``oracle_truth_at``: the oracle's model stays the pre-grasp truth until that time, then is
+    the truth; before the grasp the episode is the oracle's, bit for bit."""
+    oracle = episodes["oracle"]
+    t_at = oracle.t_grasp + 1.0
+    late = run_docking_episode(FreeFlyerDockingEnv(), "oracle", seed=0, plan=oracle.plan, oracle_truth_at=t_at)
+    before = late.t <= oracle.t_grasp
+    np.testing.assert_array_equal(late.p_I[before], oracle.p_I[before])
+    held = (late.t > oracle.t_grasp - 1e-9) & (late.t < t_at - 1e-9)
+    assert held.sum() == round(1.0 / FreeFlyerDockingEnv().control_dt)
+    assert np.all(late.model_mass[held] == oracle.model_mass[0])
+    assert np.all(late.true_mass[held] > late.model_mass[held])  # the payload's mass is withheld
+    told = late.t >= t_at - 1e-9
+    np.testing.assert_allclose(late.model_mass[told], late.true_mass[told], rtol=1e-12)
+    never = run_docking_episode(
+        FreeFlyerDockingEnv(), "oracle", seed=0, plan=oracle.plan, oracle_truth_at=math.inf, max_time=t_at
+    )
+    assert np.all(never.model_mass == oracle.model_mass[0])
+    for bad in (-1.0, math.nan, True, "1"):
+        with pytest.raises(ValueError, match="oracle_truth_at"):
+            run_docking_episode(FreeFlyerDockingEnv(), "oracle", seed=0, oracle_truth_at=bad)
+    with pytest.raises(ValueError, match="oracle_truth_at"):
+        run_docking_episode(FreeFlyerDockingEnv(), "nominal", seed=0, oracle_truth_at=1.0)
+
+
 def test_contact_switch_declares_the_grasp_to_the_estimator():
     """With ``contact_switch`` the adaptive agent tells its estimator of the grasp at the step the
     holding flag rises: one declared change at the capture time, none detected, and the model ends
