@@ -52,7 +52,7 @@ from scipy.linalg import lapack
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import EstimateResult, OnlineEstimator, Status
 from adaptive.inertia import InertialParameters, is_pd_pseudo_inertia
-from adaptive.instrumental import ReferenceInstruments
+from adaptive.instrumental import WEAK_INSTRUMENT_F, IVFit, ReferenceInstruments
 from adaptive.results import better_model_threshold, residual_reduction
 from adaptive.trajectory import ExcitationManoeuvre, ReferenceState, SequencedTrajectory, Trajectory
 
@@ -150,6 +150,27 @@ def inertia_mahalanobis2(result: EstimateResult, inertia6: Sequence[float]) -> f
     return float(y @ y)
 
 
+def iv_wald_statistic(fit: IVFit, theta4: Sequence[float]) -> float:
+    """Wald statistic ``(θ̂ − θ₀)ᵀ Σ̂⁻¹ (θ̂ − θ₀)`` of an IV fit of ``θ = [m c, m]`` (``fit.pi`` (4,),
+    sandwich covariance ``fit.cov``) against ``theta4`` = θ₀ (e.g. the model in force's first
+    moment [kg m] and mass [kg]): χ²₄ when θ₀ is the truth.  NaN if Σ̂ is not positive definite."""
+    d = np.asarray(fit.pi, dtype=float) - np.asarray(theta4, dtype=float)
+    try:
+        L = np.linalg.cholesky(np.asarray(fit.cov, dtype=float))
+    except np.linalg.LinAlgError:
+        return math.nan
+    z = np.linalg.solve(L, d)
+    return float(z @ z)
+
+
+def strong_iv_fit(fit: IVFit | None) -> IVFit | None:
+    """``fit`` when its instrument is strong (first-stage F ≥ :data:`WEAK_INSTRUMENT_F`) and its
+    mass positive, else None: a weak instrument tests nothing."""
+    if fit is None or not (fit.first_stage_f >= WEAK_INSTRUMENT_F and fit.pi[3] > 0.0):
+        return None
+    return fit
+
+
 def _mass_se(result: EstimateResult) -> float:
     """The standard error [kg] of the fit's mass (0 without standard errors)."""
     se = result.standard_errors
@@ -237,6 +258,9 @@ class AdaptiveTrackingAgent:
             them (composed as in partial adoption) when the instrument is strong (first-stage F ≥
             :data:`~adaptive.instrumental.WEAK_INSTRUMENT_F`) and their sandwich standard errors
             pass the partial precision test; re-fitted every :data:`REEVALUATE_EVERY` samples.
+            A strong instrumented fit also vetoes a least-squares mass and CoM that it rejects and
+            replaces a model in force that it rejects (:func:`iv_wald_statistic` above χ²₄(1 − α),
+            α = ``better_than_model``; docs/docking.md#the-instrument-as-a-test).
             Needs ``OnlineEstimator(keep_rows=True)``.  Default False.
         min_change_std: skip the gate while the estimate is within this many standard errors
             (per entry of π) of the one last evaluated, for at most :data:`REEVALUATE_EVERY`
@@ -280,11 +304,9 @@ class AdaptiveTrackingAgent:
             raise ValueError(
                 f"min_excitation_rcond: expected a value in [0, 1), got {min_excitation_rcond!r}"
             )
-        change = float(min_relative_change)
-        if not (change >= 0.0 and math.isfinite(change)):
-            raise ValueError(
-                f"min_relative_change: expected a finite value >= 0, got {min_relative_change!r}"
-            )
+        change: float = _number_or_none(  # type: ignore[assignment]
+            min_relative_change, "min_relative_change", positive=False, allow_none=False
+        )
         self.controller = controller
         self.trajectory = trajectory
         self.estimator = estimator
@@ -320,6 +342,8 @@ class AdaptiveTrackingAgent:
             math.inf if better_than_model is None else better_model_threshold(better_than_model)
         )
         self.n_better_updates = 0
+        level = better_than_model
+        self._iv_chi2 = math.inf if level is None else better_model_threshold(level, n_params=4)
         if reference_instruments and not (estimator is not None and estimator.keep_rows):
             raise ValueError("reference_instruments: needs an estimator with keep_rows=True")
         self._iv = ReferenceInstruments(estimator.h, REEVALUATE_EVERY) if reference_instruments else None
@@ -479,36 +503,49 @@ class AdaptiveTrackingAgent:
     def _maybe_swap(self, result: EstimateResult) -> None:
         pi = result.pi
         assert pi is not None
-        # Cheap test first: an estimate that already equals the model (to min_relative_change)
-        # has nothing to adopt, in full or in part (its mass and CoM are the model's too).
-        # Every evaluation, also one that ends here, restarts the skip count of _unchanged.
+        # Cheap test first: an estimate equal to the model (to min_relative_change) has nothing to
+        # adopt.  Every evaluation, also one that ends here, restarts the skip count of _unchanged.
         self._remember_evaluated(result)
         lo, hi = self._mass_bounds
-        if self._close_to_model(pi) or not lo < pi[9] < hi:
+        if self._close_to_model(pi):
             return
-        if self._precise_fit:  # sticky: see _sticky
+        ls_in = lo < pi[9] < hi  # outside notify_change's bounds: no least-squares candidate, but
+        if not ls_in:  # the instrumented fit is asked regardless
+            if self._iv is None:
+                return
+            full, mass_com = False, False
+        elif self._precise_fit:  # sticky: see _sticky
             full, mass_com = True, True
         else:
             full, mass_com = self._precision(result)
             self._precise_fit = full and self._sticky
         partial = not full and mass_com and self._partial_ok and pi[9] > 0.0
-        better = False
-        iv = None
+        better = via_iv = False
+        candidate = iv = fit = None
         if not full and self._iv is not None and self.estimator is not None:
             tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
             iv = self._iv.usable_mass_com(self.estimator, self._model_pi[:6], tol)
+            fit = strong_iv_fit(self._iv.last_fit)
+        # a strong instrumented fit that rejects the least-squares mass and CoM shows them biased
+        ls_ok = ls_in and not (fit is not None and iv_wald_statistic(fit, pi[6:10]) > self._iv_chi2)
         if iv is not None and lo < iv[0] < hi:
-            candidate, partial = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]], self._iv.mass_se), True
-        elif not (full or partial) and self._partial_ok and pi[9] > 0.0 and self._better_chi2 < math.inf:
-            candidate = self._composed_pi(pi.tolist(), _mass_se(result))
-            better = partial = residual_reduction(result, self._model_pi, candidate) > self._better_chi2
-        elif partial:
+            candidate = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]], self._iv.mass_se)
+            partial = via_iv = True
+        elif ls_ok and partial:
             candidate = self._composed_pi(pi.tolist(), _mass_se(result))
             rejected = self.adopt_rejected_inertia and (
                 inertia_mahalanobis2(result, candidate[:6]) > INERTIA_TEST_CHI2
             )
             if rejected:  # the data reject the composed inertia: adopt the fit's
                 full, partial = True, False
+        elif ls_ok and not full and self._partial_ok and pi[9] > 0.0 and self._better_chi2 < math.inf:
+            composed = self._composed_pi(pi.tolist(), _mass_se(result))
+            if residual_reduction(result, self._model_pi, composed) > self._better_chi2:
+                candidate, better, partial = composed, True, True
+        if candidate is None and not full and fit is not None and lo < fit.pi[3] < hi:  # the instrumented
+            if iv_wald_statistic(fit, self._model_pi[6:10]) > self._iv_chi2:  # better-than-the-model test
+                candidate = self._composed_pi([0.0] * 6 + fit.pi.tolist(), float(fit.standard_errors[3]))
+                partial = via_iv = True
         if full:
             candidate = self._consistent_pi(result)
         elif not partial:
@@ -523,7 +560,7 @@ class AdaptiveTrackingAgent:
         self.n_model_updates += 1
         self.n_partial_updates += int(partial)
         self.n_better_updates += int(better)
-        self.n_iv_updates += int(partial and iv is not None)
+        self.n_iv_updates += int(via_iv)
         if full:
             self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
 

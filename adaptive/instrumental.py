@@ -314,6 +314,8 @@ class ReferenceInstruments:
         self._usable: tuple[float, ...] | None = None
         #: the sandwich standard error [kg] of the mass of the last usable fit (0 before one)
         self.mass_se = 0.0
+        #: the last IV fit of :meth:`usable_mass_com`, usable or not (None before one, or undetermined)
+        self.last_fit: IVFit | None = None
         self._states: dict[int, tuple[float, ...]] = {}
         self._t_from = math.inf
         self._rows_ref: object = None
@@ -347,6 +349,7 @@ class ReferenceInstruments:
         k_from = round(self._t_from / self.h) if math.isfinite(self._t_from) else 0
         self._states = {k: x for k, x in self._states.items() if k >= k_from}  # older: never read
         self._usable = None
+        self.last_fit = None
         self._clear_blocks()
         self._rows_ref = None
 
@@ -404,7 +407,7 @@ class ReferenceInstruments:
         self._age = 0
         window = estimator.row_noise_span[0]  # type: ignore[attr-defined]
         fit = self.fit(estimator.rows, inertia6, 2 * (window + 4), 1.0)  # type: ignore[attr-defined]
-        self._usable = None
+        self._usable, self.last_fit = None, fit
         if fit is None or not fit.first_stage_f >= WEAK_INSTRUMENT_F or not fit.pi[3] > 0.0:
             return None
         se = fit.standard_errors

@@ -1,0 +1,114 @@
+"""The instrumented fit as a test of the least-squares mass and CoM and of the model in force
+(docs/docking.md#reference-instruments)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from adaptive.adaptive_control import AdaptiveTrackingAgent, iv_wald_statistic
+from adaptive.control import SE3TrackingController
+from adaptive.estimator import OnlineEstimator
+from adaptive.inertia import InertialParameters, attach_payload
+from adaptive.instrumental import IVFit
+from adaptive.results import BETTER_MODEL_LEVEL, EstimateResult, Status
+from adaptive.robots import PAPER_MAIN
+from adaptive.trajectory import ExcitationManoeuvre
+
+CENTER = np.array([0.1, -0.2, 0.3, 1.0, 0.0, 0.0, 0.0])
+TRUTH = attach_payload(PAPER_MAIN, InertialParameters.from_com_inertia(4.0, [0.3, 0.1, 0.0], np.eye(3) * 0.02))
+
+
+def test_iv_wald_statistic_is_chi2_4_when_the_hypothesis_is_true():
+    rng = np.random.default_rng(7)
+    A = rng.standard_normal((4, 4))
+    cov = A @ A.T + 0.5 * np.eye(4)
+    theta0 = np.array([0.3, -0.1, 0.2, 9.0])
+    draws = rng.multivariate_normal(theta0, cov, size=20000)
+    w = np.array([iv_wald_statistic(IVFit(d, cov, 50.0, 100), theta0) for d in draws])
+    assert w.mean() == pytest.approx(4.0, abs=0.1)  # E χ²₄ = 4, Var = 8
+    assert w.var() == pytest.approx(8.0, rel=0.08)
+    assert np.mean(w > chi2.ppf(0.99, 4)) == pytest.approx(0.01, abs=0.003)
+    d = rng.standard_normal(4)
+    assert iv_wald_statistic(IVFit(theta0 + d, cov, 50.0, 100), theta0) == pytest.approx(
+        float(d @ np.linalg.solve(cov, d)), rel=1e-10
+    )
+    assert math.isnan(iv_wald_statistic(IVFit(theta0, -np.eye(4), 50.0, 100), theta0))
+
+
+class _StubInstruments:
+    """Stands in for the agent's ReferenceInstruments: no fit usable by its own precision test,
+    ``last_fit`` the given one."""
+
+    mass_se = 0.0
+
+    def __init__(self, fit: IVFit | None) -> None:
+        self.last_fit = fit
+
+    def usable_mass_com(self, estimator, inertia6, tol):
+        return None
+
+
+def _agent_after_a_grasp(fit: IVFit | None) -> AdaptiveTrackingAgent:
+    est = OnlineEstimator("dqvi4", 0.05, prior=PAPER_MAIN, smooth="none", keep_rows=True)
+    agent = AdaptiveTrackingAgent(
+        SE3TrackingController(PAPER_MAIN),
+        ExcitationManoeuvre(CENTER, 0.0, 8.0, 0.07, 0.03),
+        est,
+        partial_adoption=True,
+        reference_instruments=True,
+        better_than_model=BETTER_MODEL_LEVEL,
+    )
+    agent.act(0.0, CENTER, np.zeros(6))
+    agent.notify_change(None, "grasp")
+    agent._base_pi = PAPER_MAIN.pi.copy()  # the body before the change, as after a new fit
+    agent._iv = _StubInstruments(fit)
+    return agent
+
+
+def _ls_mass_com_precise(mass_scale: float) -> EstimateResult:
+    """A least-squares result with the truth's inertia and first moment / mass scaled by
+    ``mass_scale`` (a biased fit), mass and first moment precise (se 1e-6), inertia not (se 1e3)."""
+    pi = TRUTH.pi.copy()
+    pi[6:10] *= mass_scale
+    R = np.diag([1e-3] * 6 + [1e6] * 4)
+    return EstimateResult(1.0, pi, Status.CONVERGED, 100, 600, 590.0, 0.5, False, True, (), R)
+
+
+def _iv_at_truth(first_stage_f: float = 50.0, rel_se: float = 0.1) -> IVFit:
+    theta = TRUTH.pi[6:10]
+    se = np.array([0.02, 0.02, 0.02, rel_se * theta[3]])  # [kg m] ×3, [kg]
+    return IVFit(theta.copy(), np.diag(se**2), first_stage_f, 300)
+
+
+def test_a_strong_instrument_vetoes_a_biased_least_squares_mass_and_replaces_a_rejected_model():
+    """With a strong instrument whose fit is not precise enough for adoption on its own: a
+    least-squares mass and CoM that it rejects are not adopted; the model in force, which it also
+    rejects, is replaced by the instrumented mass and CoM; a consistent least-squares one is
+    adopted as before; a weak instrument tests nothing."""
+    m_truth = TRUTH.mass
+    # biased far below the grasp bound (lighter than the body before the grasp): the instrument is
+    # asked all the same, and it rejects the model in force
+    agent = _agent_after_a_grasp(_iv_at_truth())
+    agent._maybe_swap(_ls_mass_com_precise(0.5))
+    assert agent.n_iv_updates == 1 and agent.controller.model_mass_com()[0] == pytest.approx(m_truth)
+    # biased heavy, precise, inside the bound: vetoed, the instrumented fit adopted instead
+    agent = _agent_after_a_grasp(_iv_at_truth())
+    agent._maybe_swap(_ls_mass_com_precise(1.6))
+    assert agent.n_iv_updates == 1 and agent.controller.model_mass_com()[0] == pytest.approx(m_truth)
+    # consistent with the instrumented fit (2 % off, its se 10 %): the precise LS one is adopted
+    agent = _agent_after_a_grasp(_iv_at_truth())
+    agent._maybe_swap(_ls_mass_com_precise(1.02))
+    assert agent.n_iv_updates == 0 and agent.n_partial_updates == 1
+    assert agent.controller.model_mass_com()[0] == pytest.approx(1.02 * m_truth)
+    # a weak instrument: neither veto nor adoption, the least-squares path as without instruments
+    agent = _agent_after_a_grasp(_iv_at_truth(first_stage_f=5.0))
+    agent._maybe_swap(_ls_mass_com_precise(1.6))
+    assert agent.n_iv_updates == 0 and agent.controller.model_mass_com()[0] == pytest.approx(1.6 * m_truth)
+    # the instrumented fit agrees with the model in force: nothing to adopt from it
+    agent = _agent_after_a_grasp(IVFit(PAPER_MAIN.pi[6:10].copy(), np.diag([4e-4] * 3 + [1.0]), 50.0, 300))
+    agent._maybe_swap(_ls_mass_com_precise(0.5))
+    assert agent.n_model_updates == 0
