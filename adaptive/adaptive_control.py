@@ -188,6 +188,13 @@ def _number_or_none(value: object, name: str, *, positive: bool, allow_none: boo
     return x
 
 
+def _flag(value: object, name: str, *, allow_none: bool = False) -> bool | None:
+    """``value`` if it is a bool (or None when allowed); ValueError naming ``name`` otherwise."""
+    if (value is None and allow_none) or isinstance(value, (bool, np.bool_)):
+        return None if value is None else bool(value)
+    raise ValueError(f"{name}: expected True, False{' or None' if allow_none else ''}, got {value!r}")
+
+
 # ============================================================================ the agent
 class AdaptiveTrackingAgent:
     """Estimator → controller, once per control step (see the module docstring).
@@ -317,9 +324,7 @@ class AdaptiveTrackingAgent:
         self.min_relative_change = change
         self.max_residual_rms = _number_or_none(max_residual_rms, "max_residual_rms", positive=True)
         self.max_relative_std = _number_or_none(max_relative_std, "max_relative_std", positive=True)
-        if partial_adoption is not None and not isinstance(partial_adoption, (bool, np.bool_)):
-            raise ValueError(f"partial_adoption: expected True, False or None, got {partial_adoption!r}")
-        if partial_adoption is None:
+        if _flag(partial_adoption, "partial_adoption", allow_none=True) is None:
             partial_adoption = (
                 estimator is not None and estimator.method == "dqvi4" and bool(estimator.detect_changes)
             )
@@ -328,11 +333,7 @@ class AdaptiveTrackingAgent:
         self.partial_max_relative_std: float = _number_or_none(  # type: ignore[assignment]
             partial_max_relative_std, "partial_max_relative_std", positive=True, allow_none=False
         )
-        if not isinstance(adopt_rejected_inertia, (bool, np.bool_)):
-            raise ValueError(
-                f"adopt_rejected_inertia: expected True or False, got {adopt_rejected_inertia!r}"
-            )
-        self.adopt_rejected_inertia = bool(adopt_rejected_inertia)
+        self.adopt_rejected_inertia = bool(_flag(adopt_rejected_inertia, "adopt_rejected_inertia"))
         if better_than_model is not None and not 0.0 < float(better_than_model) < 1.0:
             raise ValueError(
                 f"better_than_model: expected a level in (0, 1) or None, got {better_than_model!r}"
@@ -348,6 +349,7 @@ class AdaptiveTrackingAgent:
             raise ValueError("reference_instruments: needs an estimator with keep_rows=True")
         self._iv = ReferenceInstruments(estimator.h, REEVALUATE_EVERY) if reference_instruments else None
         self.n_iv_updates = 0
+        self._model_from_iv = False  # the model in force came from an instrumented fit
         self.min_change_std = _number_or_none(min_change_std, "min_change_std", positive=False)
         self._evaluated: tuple[list[float], list[float]] | None = None
         self._n_skipped = 0
@@ -526,8 +528,10 @@ class AdaptiveTrackingAgent:
             tol = min(self.max_relative_std or math.inf, self.partial_max_relative_std)
             iv = self._iv.usable_mass_com(self.estimator, self._model_pi[:6], tol)
             fit = strong_iv_fit(self._iv.last_fit)
-        # a strong instrumented fit that rejects the least-squares mass and CoM shows them biased
-        ls_ok = ls_in and not (fit is not None and iv_wald_statistic(fit, pi[6:10]) > self._iv_chi2)
+        # a strong instrumented fit that rejects the least-squares mass and CoM shows them biased;
+        # an instrumented model in force gives way to least squares only where an instrument can check
+        ls_ok = ls_in and (fit is not None or not self._model_from_iv)
+        ls_ok = ls_ok and not (fit is not None and iv_wald_statistic(fit, pi[6:10]) > self._iv_chi2)
         if iv is not None and lo < iv[0] < hi:
             candidate = self._composed_pi([0.0] * 6 + [*iv[1:], iv[0]], self._iv.mass_se)
             partial = via_iv = True
@@ -561,6 +565,7 @@ class AdaptiveTrackingAgent:
         self.n_partial_updates += int(partial)
         self.n_better_updates += int(better)
         self.n_iv_updates += int(via_iv)
+        self._model_from_iv = via_iv
         if full:
             self._base_pi = None  # a body known in full: partial adoption shifts its inertia again
 
@@ -577,6 +582,7 @@ class AdaptiveTrackingAgent:
         if self.estimator is None:
             return
         self.estimator.declare_change(t_change)
+        self._model_from_iv = False
         mass = float(self._model_pi[9])
         self._mass_bounds = {None: (0.0, math.inf), "grasp": (mass, math.inf), "release": (0.0, mass)}[kind]
 

@@ -19,7 +19,9 @@ from adaptive.robots import PAPER_MAIN
 from adaptive.trajectory import ExcitationManoeuvre
 
 CENTER = np.array([0.1, -0.2, 0.3, 1.0, 0.0, 0.0, 0.0])
-TRUTH = attach_payload(PAPER_MAIN, InertialParameters.from_com_inertia(4.0, [0.3, 0.1, 0.0], np.eye(3) * 0.02))
+TRUTH = attach_payload(
+    PAPER_MAIN, InertialParameters.from_com_inertia(4.0, [0.3, 0.1, 0.0], np.eye(3) * 0.02)
+)
 
 
 def test_iv_wald_statistic_is_chi2_4_when_the_hypothesis_is_true():
@@ -112,3 +114,31 @@ def test_a_strong_instrument_vetoes_a_biased_least_squares_mass_and_replaces_a_r
     agent = _agent_after_a_grasp(IVFit(PAPER_MAIN.pi[6:10].copy(), np.diag([4e-4] * 3 + [1.0]), 50.0, 300))
     agent._maybe_swap(_ls_mass_com_precise(0.5))
     assert agent.n_model_updates == 0
+
+
+def test_an_instrumented_model_gives_way_to_least_squares_only_where_an_instrument_can_check():
+    """After an instrumented adoption, a precise least-squares mass and CoM are adopted only while a
+    strong instrumented fit exists that does not reject them (a fit restarted by a detected change
+    has none for its first seconds); a notified change ends this."""
+    agent = _agent_after_a_grasp(_iv_at_truth())
+    agent._maybe_swap(_ls_mass_com_precise(1.6))  # vetoed; the instrumented fit adopted
+    assert agent.n_iv_updates == 1
+    agent._iv = _StubInstruments(None)  # e.g. a new fit after a detected change: no fit yet
+    agent._maybe_swap(_ls_mass_com_precise(0.7))
+    agent._iv = _StubInstruments(_iv_at_truth(first_stage_f=5.0))  # weak
+    agent._maybe_swap(_ls_mass_com_precise(0.7))
+    assert agent.n_model_updates == 1 and agent.controller.model_mass_com()[0] == pytest.approx(TRUTH.mass)
+    agent._iv = _StubInstruments(_iv_at_truth())  # strong, and consistent with this one
+    agent._maybe_swap(_ls_mass_com_precise(1.03))
+    assert agent.n_model_updates == 2 and agent.controller.model_mass_com()[0] == pytest.approx(
+        1.03 * TRUTH.mass
+    )
+    # a notified change: the least-squares path is open again (here: no instrumented fit yet)
+    agent = _agent_after_a_grasp(_iv_at_truth())
+    agent._maybe_swap(_ls_mass_com_precise(1.6))
+    agent.notify_change(None, "grasp")
+    agent._iv = _StubInstruments(None)
+    agent._maybe_swap(_ls_mass_com_precise(1.3))
+    assert agent.n_model_updates == 2 and agent.controller.model_mass_com()[0] == pytest.approx(
+        1.3 * TRUTH.mass
+    )
