@@ -158,8 +158,10 @@ def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float
 def _compiled_kernels() -> None:
     """Compile (or load from numba's cache) the estimator's kernels once per process."""
     from adaptive._estimator_kernels import warm_up
+    from adaptive._smoother_kernels import warm_up as warm_up_smoother
 
     warm_up()
+    warm_up_smoother()
 
 
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
@@ -383,7 +385,7 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
         self._stencil = Stencil(self.method, h, self.max_step_rotation_rad)  # add_pose: the async gap
         self._tol = TIME_STEP_RTOL * h
         com = None if self.prior is None else float(np.linalg.norm(self.prior.com_B))
-        self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com)
+        self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com, self.backend)
         self._front.noise_model = self._pose_noise_model
         self._changes = ChangeManager(
             self.method, h, self.forgetting, detector, self.recall_fits, self.keep_rows,

@@ -76,9 +76,16 @@ class SmoothingFrontEnd:
     """
 
     def __init__(
-        self, smooth: str | int, method: str, h: float, prior_pi: Any, com_offset_m: float | None
+        self,
+        smooth: str | int,
+        method: str,
+        h: float,
+        prior_pi: Any,
+        com_offset_m: float | None,
+        backend: str = "numpy",
     ) -> None:
         self.method = method
+        self.backend = backend
         self.h = h
         self.prior_pi = prior_pi
         self.com_offset_m = com_offset_m
@@ -130,7 +137,12 @@ class SmoothingFrontEnd:
             self.correlation_time = 1.0
         else:
             self.state = "on"
-            self.smoother = PoseSmoother(window)
+            if self.backend == "numba":  # docs/estimation.md#the-compiled-path
+                from adaptive._smoother_kernels import CompiledPoseSmoother
+
+                self.smoother = CompiledPoseSmoother(window)
+            else:
+                self.smoother = PoseSmoother(window)
             self.delay = self.smoother.delay
             stencil = ACCELERATION_STENCILS["dqvi4" if self.method == "dqvi4" else "dqvi"]
             weights = savgol_centre_coefficients(window, self.smoother.polyorder, self.smoother.kernel)
@@ -208,8 +220,8 @@ class SmoothingFrontEnd:
         smoother = self.smoother
         assert smoother is not None
         self.delayed.append((t, wrench, twist, p))  # maxlen delay + 1: samples k − delay … k
-        out = smoother.push(p)
+        out = smoother.push_list(p)
         if out is None:
             return owner._restamp(t_out, None, ())
         t_s, w_s, tw_s, _ = self.delayed.popleft()
-        return owner._ingest(t_s, out.tolist(), w_s, tw_s, t_out)
+        return owner._ingest(t_s, out, w_s, tw_s, t_out)

@@ -357,6 +357,11 @@ class PoseSmoother:
         self._last_q: tuple[float, float, float, float] | None = None
         self.n_pushed = 0
 
+    def push_list(self, pose: ArrayLike) -> list[float] | None:
+        """:meth:`push` as a list of 7 floats (None before the window is full)."""
+        out = self.push(pose)
+        return None if out is None else out.tolist()
+
     def push(self, pose: ArrayLike) -> FloatArray | None:
         """Add pose k (7,) ``[p_I, q_IB]``; return the smoothed pose of sample k − delay, or None.
 
