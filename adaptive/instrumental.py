@@ -261,6 +261,18 @@ def iv_fit(
     return IVFit(pi, 0.5 * (cov + cov.T), f_stat, n)
 
 
+def _cross_rows(x: FloatArray, y: FloatArray) -> FloatArray:
+    """``x × y`` of each row of ``x, y (n, 3)``: the products and differences of ``np.cross``
+    (the same doubles) without its axis handling."""
+    out = np.empty((len(x), 3))
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    y0, y1, y2 = y[:, 0], y[:, 1], y[:, 2]
+    out[:, 0] = x1 * y2 - x2 * y1
+    out[:, 1] = x2 * y0 - x0 * y2
+    out[:, 2] = x0 * y1 - x1 * y0
+    return out
+
+
 def _skew(x: FloatArray) -> FloatArray:
     """``[x]×`` of each row of ``x (n, 3)``: (n, 3, 3)."""
     out = np.zeros((len(x), 3, 3))
@@ -277,7 +289,7 @@ def reference_mass_columns(
     ``F = m a + (ω̇× + ω×ω×) c`` and ``τ = J ω̇ + ω×Jω + c × a`` with ``a = v̇ + ω × v``.  The
     instrument of :class:`ReferenceInstruments` (the estimator's DQVI4 rows are the discrete
     form of the same equations)."""
-    a = v_dot + np.cross(omega, v)
+    a = v_dot + _cross_rows(omega, v)
     W = _skew(omega)
     Z = np.zeros((len(a), 6, 4))
     Z[:, :3, :3] = -_skew(a)
@@ -323,17 +335,21 @@ class ReferenceInstruments:
     def _clear_blocks(self) -> None:
         self._n = 0
         self._Z = np.empty((256, 6, 4))  # the reference's [m c, m] columns, grown by doubling
-        self._H = np.empty((256, 6, 10))
+        # the rows' inertia and [m c, m] columns apart (contiguous: the fit reads them as they are)
+        self._HJ = np.empty((256, 6, 6))
+        self._Hm = np.empty((256, 6, 4))
         self._T = np.empty((256, 6))
 
     def _append(self, Z: FloatArray, H: FloatArray, T: FloatArray) -> None:
         n, k = self._n, len(Z)
-        if n + k > len(self._H):
+        if n + k > len(self._T):
             cap = 2 * (n + k)
             self._Z = np.concatenate([self._Z[:n], np.empty((cap - n, 6, 4))])
-            self._H = np.concatenate([self._H[:n], np.empty((cap - n, 6, 10))])
+            self._HJ = np.concatenate([self._HJ[:n], np.empty((cap - n, 6, 6))])
+            self._Hm = np.concatenate([self._Hm[:n], np.empty((cap - n, 6, 4))])
             self._T = np.concatenate([self._T[:n], np.empty((cap - n, 6))])
-        self._Z[n : n + k], self._H[n : n + k], self._T[n : n + k] = Z, H, T
+        self._Z[n : n + k], self._T[n : n + k] = Z, T
+        self._HJ[n : n + k], self._Hm[n : n + k] = H[:, :, :6], H[:, :, 6:]
         self._n = n + k
 
     def record(self, t: float, twist_B: Sequence[float], twist_dot_B: Sequence[float]) -> None:
@@ -385,9 +401,8 @@ class ReferenceInstruments:
         n = self._n
         if n == 0:
             return None
-        H = self._H[:n]
-        T4 = self._T[:n] - H[:, :, :6].reshape(-1, 6).dot(np.asarray(inertia6, dtype=float)).reshape(n, 6)
-        return iv_fit(self._Z[:n], np.ascontiguousarray(H[:, :, 6:]), T4, bandwidth, correlation_time)
+        T4 = self._T[:n] - self._HJ[:n].reshape(-1, 6).dot(np.asarray(inertia6, dtype=float)).reshape(n, 6)
+        return iv_fit(self._Z[:n], self._Hm[:n], T4, bandwidth, correlation_time)
 
     def usable_mass_com(
         self, estimator: object, inertia6: Sequence[float], tol: float
