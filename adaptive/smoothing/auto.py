@@ -11,6 +11,7 @@ its first samples, :func:`auto_smoothing_window` on a whole log.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -74,6 +75,29 @@ class SmoothingErrorModel(NamedTuple):
         return self.bias_position + self.bias_attitude + self.noise_position + self.noise_attitude
 
 
+@functools.lru_cache(maxsize=512, typed=True)
+def _window_terms(
+    window: int, polyorder: int, kernel: str, stencil: str, n: int, h: float
+) -> tuple[FloatArray, FloatArray, float, FloatArray]:
+    """The motion-free terms of :func:`smoothing_error_model` for one window (validated
+    arguments), computed once per argument tuple (a decision evaluates every candidate window):
+    the centre weights ``c``, the acceleration stencil at stride ``n`` applied to them ``d2``,
+    its noise gain ``‖d2‖² / (n h)⁴`` and the sample offsets ``j h`` [s].  Arrays read-only."""
+    c = savgol_centre_coefficients(window, polyorder, kernel)
+    half = len(c) // 2
+    # The regressor's acceleration stencil (per h'², at stride n) applied to the smoothed sequence.
+    d = ACCELERATION_STENCILS[stencil]
+    r = len(d) // 2
+    d2 = np.zeros(len(c) + 2 * r * n)
+    for i, di in enumerate(d):
+        d2[i * n : i * n + len(c)] += di * c
+    gain2 = float(d2 @ d2) / (n * h) ** 4  # noise variance of the acceleration per σ²
+    jh = np.arange(-half, half + 1) * h
+    for a in (c, d2, jh):
+        a.setflags(write=False)
+    return c, d2, gain2, jh
+
+
 def smoothing_error_model(
     window: int | None,
     sigma_position_m: float,
@@ -102,18 +126,9 @@ def smoothing_error_model(
         raise ValueError(f"stencil: expected one of {sorted(ACCELERATION_STENCILS)}, got {stencil!r}")
     if not np.isfinite(bias_weight) or bias_weight <= 0.0:
         raise ValueError(f"bias_weight: expected a positive number, got {plain(bias_weight)}")
-    c = savgol_centre_coefficients(window, polyorder, kernel)
-    half = len(c) // 2
     n = int(subsample)
-    # The regressor's acceleration stencil (per h'², at stride n) applied to the smoothed sequence.
-    d = ACCELERATION_STENCILS[stencil]
-    r = len(d) // 2
-    d2 = np.zeros(len(c) + 2 * r * n)
-    for i, di in enumerate(d):
-        d2[i * n : i * n + len(c)] += di * c
-    gain2 = float(d2 @ d2) / (n * h) ** 4  # noise variance of the acceleration per σ²
-    j = np.arange(-half, half + 1)
-    H = np.cos(np.outer(motion.omega_rad_s, j * h)) @ c  # SG frequency response (real, symmetric)
+    c, d2, gain2, jh = _window_terms(window, polyorder, kernel, stencil, n, h)
+    H = np.cos(np.outer(motion.omega_rad_s, jh)) @ c  # SG frequency response (real, symmetric)
     correlated = noise_model is not None and not noise_model.white
     out = []
     for channel, sigma, S in (

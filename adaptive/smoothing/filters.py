@@ -35,6 +35,7 @@ No smoothing (``window`` None, 0 or 1) returns the input unchanged: exact poses 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -107,6 +108,19 @@ def savgol_centre_coefficients(
         if deriv:
             raise ValueError("window: a derivative needs a window (odd integer > polyorder)")
         return np.ones(1)
+    return _centre_coefficients(window, polyorder, kernel, deriv).copy()
+
+
+@functools.lru_cache(maxsize=256, typed=True)
+def _centre_coefficients(window: int, polyorder: int, kernel: str, deriv: int) -> FloatArray:
+    """:func:`savgol_centre_coefficients` for validated arguments and a window, computed once per
+    argument tuple (the auto rule evaluates every candidate window at each decision); read-only."""
+    out = _solve_centre_coefficients(window, polyorder, kernel, deriv)
+    out.setflags(write=False)
+    return out
+
+
+def _solve_centre_coefficients(window: int, polyorder: int, kernel: str, deriv: int) -> FloatArray:
     if kernel == "uniform":
         return savgol_coeffs(window, polyorder, deriv=deriv, use="dot")
     half = window // 2
