@@ -76,7 +76,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import eigh, lapack
+from scipy.linalg import lapack
 
 FloatArray = NDArray[np.float64]
 
@@ -225,8 +225,25 @@ def bartlett_long_run(scores: FloatArray, bandwidth: int) -> FloatArray:
     return (W.T @ W) / ((L + 1.0) * (1.0 - b + b * b / 3.0))
 
 
+def _generalized_eigvals(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Eigenvalues (ascending) of ``a x = λ b x`` (symmetric ``a``, positive definite ``b``):
+    the LAPACK call ``scipy.linalg.eigh(a, b, eigvals_only=True)`` makes (``dsygvd``, lower
+    triangle), without its argument handling.  ValueError for non-finite entries, LinAlgError
+    when LAPACK fails (``b`` not positive definite), as ``eigh``."""
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError("array must not contain infs or NaNs")
+    w, _, info = lapack.dsygvd(a, b, itype=1, jobz="N", uplo="L")
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dsygvd info={info}")
+    return w
+
+
 def iv_fit(
-    Z: FloatArray, H: FloatArray, T: FloatArray, bandwidth: int, correlation_time: float = 1.0
+    Z: FloatArray,
+    H: FloatArray,
+    T: FloatArray,
+    bandwidth: int,
+    correlation_time: float = 1.0,
 ) -> IVFit | None:
     """The IV fit of blocks ``H (n, k, K)``, ``T (n, k)`` with instruments ``Z (n, k, K)`` (module
     docstring), the HAC covariance with ``bandwidth`` blocks (:func:`bartlett_long_run`) and the
@@ -249,7 +266,7 @@ def iv_fit(
         pi = np.linalg.solve(A, Zs.T @ Ts)
         HPH = A.T @ np.linalg.solve(Zs.T @ Zs, A)  # Hᵀ P_Z H
         A_inv = np.linalg.inv(A)
-        lam = eigh(HPH, Hs.T @ Hs - HPH, eigvals_only=True)  # against Hᵀ M_Z H
+        lam = _generalized_eigvals(HPH, Hs.T @ Hs - HPH)  # against Hᵀ M_Z H
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not (np.all(np.isfinite(pi)) and np.all(np.isfinite(lam))):
