@@ -8,6 +8,9 @@ noise):
       control loop does), which costs the next update ≈ 7 µs here; (a) checks after the run;
   (c) as (a) with change detection (block test by a tentative QR update, snapshot/restore);
   (d) as (a) with pose smoothing, window 13 (streaming PoseSmoother, local-chart attitudes);
+  (f) (``--compare`` only) the docking agent's estimator options (prior, change detection, lazy
+      consistency, kept rows, ``smooth="auto"``) on the log of (a) with the pose noise of
+      ``bench_docking.py --noise``: the auto decision, its replay and the smoothed stream;
   (e) as (a) on a log with 10 % timing jitter (steps ``h (1 + j_{k+1} − j_k)``, ``j`` Gaussian of std
       0.1 clipped at ±0.3): every block is a variable-step row (docs/irregular.md#variable-step-rows),
       timed in the same run as (a);
@@ -80,6 +83,24 @@ def make_log(params: InertialParameters, n: int, seed: int = 0) -> RobotLog:
     D = rng.normal(0.0, paper_noise(H).acceleration, (n, 6))
     X = simulate(initial_state(), params, W, H, D)
     return log_from_states(X, W + rng.normal(0.0, paper_noise(H).wrench, W.shape), H)
+
+
+#: ``--compare`` case (f): the pose noise of ``bench_docking.py --noise`` (1 mm, 0.1° per axis).
+POSE_NOISE = (1e-3, np.radians(0.1))
+
+
+def noisy_poses(poses: np.ndarray, seed: int = 1) -> np.ndarray:
+    """``poses`` (n, 7) with white :data:`POSE_NOISE`: the position plus Gaussian noise, the attitude
+    turned by a Gaussian rotation vector (as the docking env's pose sensor)."""
+    from adaptive.dualquat import quat_from_rotation_vector, quat_multiply
+
+    rng = np.random.default_rng(seed)
+    out = np.array(poses, dtype=float)
+    out[:, :3] += rng.normal(0.0, POSE_NOISE[0], (len(out), 3))
+    for k in range(len(out)):
+        q = quat_multiply(out[k, 3:], quat_from_rotation_vector(rng.normal(0.0, POSE_NOISE[1], 3)))
+        out[k, 3:] = q / np.linalg.norm(q)
+    return out
 
 
 def make_jittered_log(params: InertialParameters, n: int, seed: int = 0, rel: float = 0.1) -> RobotLog:
@@ -197,6 +218,15 @@ COMPARE_CASES = [
     ("(b) constraint active, dqvi4", "b", "dqvi4", False, {}),
     ("(b) constraint active, dqvi", "b", "dqvi", False, {}),
     ("(b') constraint active, dqvi4, clarabel", "b", "dqvi4", True, {}),
+    # the docking agent's estimator (freeflyer_env.docking_runs.make_docking_agent) on noisy poses:
+    # smooth="auto" decides a window after its first samples and replays them through the smoother
+    (
+        "(f) docking options, noisy poses, auto",
+        "n",
+        "dqvi4",
+        False,
+        {"detect_changes": True, "consistency": "lazy", "keep_rows": True, "prior": PAPER_MAIN},
+    ),
 ]
 
 
@@ -216,7 +246,11 @@ def _worker(logs_path: str) -> None:
                 est = Estimator(method, H, **kwargs)
                 est._sdp.force_clarabel = True
         else:
-            est = Estimator(method, H, **kwargs)
+            try:
+                est = Estimator(method, H, **kwargs)
+            except TypeError:  # an old estimator without these options: the case is not timed
+                out[name] = float("nan")
+                continue
         cpu = np.empty(len(t))
         clock = time.thread_time_ns
         with warnings.catch_warnings():
@@ -252,6 +286,8 @@ def compare(old_root: str, steps: int, repeats: int, backend: str | None = None)
             log = make_log(params, n)
             arrays.update({f"{key}_t": log.t, f"{key}_poses": log.poses, f"{key}_wrenches": log.wrenches})
             arrays[f"{key}_twists"] = log.twists
+        arrays.update({f"n_{f}": arrays[f"a_{f}"] for f in ("t", "wrenches", "twists")})
+        arrays["n_poses"] = noisy_poses(arrays["a_poses"])
         np.savez(logs_path, **arrays)
         runs: dict[str, dict[str, list[float]]] = {"old": {}, "new": {}}
         for r in range(repeats):
