@@ -113,3 +113,19 @@ def test_estimator_smoothing_backends_agree(smooth):
             n_data += 1
             assert _rel(ra.pi, rb.pi) < 1e-9
     assert n_data > 300
+
+
+@needs_numba
+def test_compiled_smoother_pickles_mid_stream():
+    import pickle
+
+    from adaptive._smoother_kernels import CompiledPoseSmoother
+
+    poses = _noisy_poses(np.random.default_rng(9), 80, 1e-3, np.radians(0.2))
+    s = CompiledPoseSmoother(9)
+    for p in poses[:30]:
+        s.push(p)
+    again = pickle.loads(pickle.dumps(s))
+    for p in poses[30:]:
+        a, b = s.push(p), again.push(p)
+        assert np.array_equal(a, b)
