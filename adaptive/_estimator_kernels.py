@@ -267,8 +267,12 @@ def attach_stencil_kernel(st: Any) -> None:
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) both kernels for the array layouts the estimator passes
-    them, so that the first sample does not pay for it."""
+    """Compile (or load from numba's cache) the kernels for the array layouts the estimator passes
+    them, so that the first sample does not pay for it: these, and the streaming pose smoother's
+    (:mod:`adaptive._smoother_kernels`)."""
+    from adaptive._smoother_kernels import warm_up as warm_up_smoother
+
+    warm_up_smoother()
     work = np.zeros(WORK_SIZE)
     poses, u, _, _ = work_views(work)
     poses[:, 3] = 1.0

@@ -157,11 +157,9 @@ def _pose_wrench_lists(pose: ArrayLike, wrench_B: ArrayLike) -> tuple[list[float
 @functools.lru_cache(maxsize=1)
 def _compiled_kernels() -> None:
     """Compile (or load from numba's cache) the estimator's kernels once per process."""
-    from adaptive import _smoother_kernels
     from adaptive._estimator_kernels import warm_up
 
     warm_up()
-    _smoother_kernels.warm_up()
 
 
 def _check_options(o: dict[str, Any]) -> dict[str, Any]:
