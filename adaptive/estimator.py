@@ -383,7 +383,7 @@ class OnlineEstimator(StreamMethods, ScreenMethods, EstimatorState):
         self._stencil = Stencil(self.method, h, self.max_step_rotation_rad)  # add_pose: the async gap
         self._tol = TIME_STEP_RTOL * h
         com = None if self.prior is None else float(np.linalg.norm(self.prior.com_B))
-        self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com)
+        self._front = SmoothingFrontEnd(self.smooth, self.method, h, prior_pi, com, self.backend)
         self._front.noise_model = self._pose_noise_model
         self._changes = ChangeManager(
             self.method, h, self.forgetting, detector, self.recall_fits, self.keep_rows,
