@@ -247,7 +247,9 @@ def test_late_oracle_keeps_the_model_of_before_the_grasp_until_told(episodes):
     the truth; before the grasp the episode is the oracle's, bit for bit."""
     oracle = episodes["oracle"]
     t_at = oracle.t_grasp + 1.0
-    late = run_docking_episode(FreeFlyerDockingEnv(), "oracle", seed=0, plan=oracle.plan, oracle_truth_at=t_at)
+    late = run_docking_episode(
+        FreeFlyerDockingEnv(), "oracle", seed=0, plan=oracle.plan, oracle_truth_at=t_at
+    )
     before = late.t <= oracle.t_grasp
     np.testing.assert_array_equal(late.p_I[before], oracle.p_I[before])
     held = (late.t > oracle.t_grasp - 1e-9) & (late.t < t_at - 1e-9)
