@@ -73,20 +73,45 @@ def import_ray():
     return ray, tune
 
 
-def connect_ray(address: str | None = None, num_cpus: int | None = None, runtime_env: dict | None = None):
+def check_worker_niceness(worker_niceness: int) -> int:
+    """``worker_niceness`` as an int in [0, 19]; ``ValueError`` naming it otherwise."""
+    n = worker_niceness
+    if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= 19:
+        raise ValueError(f"worker_niceness: expected an integer in [0, 19], got {worker_niceness!r}")
+    return int(worker_niceness)
+
+
+def connect_ray(
+    address: str | None = None,
+    num_cpus: int | None = None,
+    runtime_env: dict | None = None,
+    worker_niceness: int = 0,
+):
     """Start or join Ray: ``address`` (or ``RAY_ADDRESS``) joins that cluster; otherwise a local
     instance with ``num_cpus`` CPUs (default all cores), without the dashboard; an instance this
-    process already started is reused.  Returns ``ray``."""
+    process already started is reused.  Returns ``ray``.
+
+    ``worker_niceness`` is what a local instance's workers add to the niceness they inherit from
+    this process (Ray's ``worker_niceness`` system setting, whose own default is 15).  The default 0
+    runs them at the caller's priority: the driver only waits for them, so the work is theirs, and
+    ``nice -n 5 freeflyer-sweep-excitation …`` lowers them all together (see
+    docs/sweeps.md#worker-priority).  A cluster keeps the niceness its nodes were started with."""
     ray, _ = import_ray()
     if ray.is_initialized():  # already connected (e.g. by the caller): use that instance
         return ray
     if num_cpus is not None and num_cpus < 1:
         raise ValueError(f"num_cpus: expected a positive integer, got {num_cpus!r}")
+    niceness = check_worker_niceness(worker_niceness)
     common: dict[str, Any] = {"logging_level": logging.WARNING, "runtime_env": runtime_env}
     if address or os.environ.get("RAY_ADDRESS"):
         ray.init(address=address or None, **common)  # None: ray.init reads RAY_ADDRESS itself
     else:
-        ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, **common)
+        ray.init(
+            num_cpus=num_cpus or os.cpu_count() or 1,
+            include_dashboard=False,
+            _system_config={"worker_niceness": niceness},
+            **common,
+        )
     return ray
 
 

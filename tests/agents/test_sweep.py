@@ -4,7 +4,6 @@ Ray, the spec and the command line (docs/sweeps.md#sweeps)."""
 from __future__ import annotations
 
 import json
-import logging
 import math
 import sys
 
@@ -22,7 +21,7 @@ def local_ray():
     ray = pytest.importorskip("ray")
     pytest.importorskip("ray.tune")
     pytest.importorskip("stable_baselines3")
-    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING)
+    sweep.connect_ray(None, 2)
     yield ray
     ray.shutdown()
 
@@ -77,6 +76,19 @@ def test_evaluation_fanned_out_over_ray_matches_one_process(local_ray):
     here = evaluate.run_episodes(evaluate.default_strategies(evaluate.SHIPPED_POLICY), episodes, kwargs)
     there = evaluate.evaluate_on_ray(evaluate.SHIPPED_POLICY, episodes, kwargs, n_chunks=3)
     assert list(there) == list(here) and there == here
+
+
+def test_local_workers_run_at_the_callers_niceness(local_ray):
+    import os
+
+    niceness = local_ray.remote(lambda: os.nice(0))
+    assert local_ray.get(niceness.remote()) == os.nice(0)
+
+
+@pytest.mark.parametrize("bad", [-1, 20, 1.5, True, "0"])
+def test_worker_niceness_bad_input(bad):
+    with pytest.raises(ValueError, match="worker_niceness"):
+        sweep.check_worker_niceness(bad)
 
 
 def test_spec_from_config_file_and_flags(tmp_path):
