@@ -149,6 +149,26 @@ def is_residual_policy(policy_path: str | Path) -> bool:
     return "residual" in policy_config(policy_path)
 
 
+def sde_predictor(model: Any, deterministic: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs -> action`` of an SB3 model for one episode.  A policy trained with gSDE
+    (``use_sde``) samples its noise as in training: a fresh exploration matrix at the start of the
+    episode and every ``sde_sample_freq`` steps (if > 0), from torch's generator; any other
+    policy is ``model.predict`` as it is."""
+    if deterministic or not getattr(model, "use_sde", False):
+        return lambda obs: model.predict(obs, deterministic=deterministic)[0]
+    freq = int(getattr(model, "sde_sample_freq", -1))
+    model.policy.reset_noise(1)
+    steps = [0]
+
+    def predict(obs: np.ndarray) -> np.ndarray:
+        if freq > 0 and steps[0] > 0 and steps[0] % freq == 0:
+            model.policy.reset_noise(1)
+        steps[0] += 1
+        return model.predict(obs, deterministic=False)[0]
+
+    return predict
+
+
 def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> Strategy:
     """The PPO policy.  By default its actions are *sampled* (the Gaussian policy as trained, with
     torch's generator seeded by the episode's seed, so evaluations are reproducible):
@@ -168,7 +188,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
 
         def make(env: FreeFlyerExcitationEnv, seed: int):
             torch.manual_seed(seed)
-            return lambda obs, t: model.predict(obs, deterministic=deterministic)[0]
+            predict = sde_predictor(model, deterministic)
+            return lambda obs, t: predict(obs)
 
         return make
 
@@ -180,6 +201,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
+        predict = sde_predictor(model, deterministic)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
         barrier = BarrierConstants.from_env(env) if barrier_on else None
@@ -187,7 +209,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
             o = residual_observation(obs, base, features) if observe else obs
-            r = model.predict(o, deterministic=deterministic)[0]
+            r = predict(o)
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
             a = residual_action(base, r, scale)
