@@ -14,7 +14,8 @@ training seeds (``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose l
 those streams).
 
 Strategies: the learned policy (``--policy``, default the shipped residual policy
-``agents/policies/residual_barrier_excitation.zip``, :data:`SHIPPED_POLICY`; the earlier residual
+``agents/policies/residual_info_excitation.zip``, :data:`SHIPPED_POLICY`; the previous one,
+trained without the information reward, is :data:`BARRIER_POLICY`; the earlier residual
 policy with the fixed hold is :data:`RESIDUAL_HOLD_POLICY`; sampled actions as trained,
 seeded, and its mean action alone; a residual policy of :mod:`agents.residual` is recognised from
 its config and runs on the episode's design; the earlier full-authority policy is
@@ -80,9 +81,12 @@ HELD_OUT_SEED_BASE = 1_000_000
 #: With ``--robots-per-preset``, the j-th preset's seeds start at ``seed_base + j · PRESET_SEED_STRIDE``.
 PRESET_SEED_STRIDE = 100_000
 #: The shipped policy: the residual PPO policy on top of the information-optimal multisine through
-#: the box barrier (:mod:`agents.residual`, :mod:`agents.barrier`,
-#: docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_barrier_excitation.zip"
+#: the box barrier, trained with the dense information reward (:mod:`agents.residual`,
+#: :mod:`agents.barrier`, docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_info_excitation.zip"
+#: The previous shipped policy: the same residual through the barrier, trained without the
+#: information reward (docs/sweeps.md#the-barrier-residual-policy), kept loadable.
+BARRIER_POLICY = Path(__file__).parent / "policies" / "residual_barrier_excitation.zip"
 #: The earlier residual policy (with the fixed 0.3 rad/s hold, no barrier), kept loadable.
 RESIDUAL_HOLD_POLICY = Path(__file__).parent / "policies" / "residual_excitation.zip"
 #: The earlier full-authority PPO policy (no design underneath), kept loadable for comparison.

@@ -1,6 +1,7 @@
-"""The shipped residual excitation policy (agents/policies/residual_barrier_excitation.*, docs/sweeps.md):
+"""The shipped residual excitation policy (agents/policies/residual_info_excitation.*, docs/sweeps.md):
 it loads, is run as a residual on the information-optimal design, stays in the box on a robot of
-every preset, and the earlier full-authority policy stays loadable."""
+every preset, and the earlier policies (the barrier residual without the information reward, the
+hold residual, the full-authority policy) stay loadable."""
 
 from __future__ import annotations
 
@@ -34,6 +35,19 @@ def test_shipped_residual_policy_files_and_config():
     assert names == ["learned residual policy (PPO, sampled)", "learned residual policy (PPO, mean action)"]
     assert json.loads((POLICIES / f"{stem}.config.json").read_text()) == cfg
     assert cfg["residual"]["box_barrier"] is True
+    assert cfg["residual"]["information_weight"] > 0.0
+
+
+def test_the_previous_barrier_residual_policy_stays_loadable_and_in_the_box():
+    """agents/policies/residual_barrier_excitation.* (barrier, no information reward) still runs as
+    it was trained, in the box."""
+    path = evaluate.BARRIER_POLICY
+    assert path.is_file() and path != evaluate.SHIPPED_POLICY and evaluate.is_residual_policy(path)
+    cfg = evaluate.policy_config(path)["residual"]
+    assert cfg["box_barrier"] is True and cfg["information_weight"] == 0.0
+    episodes = evaluate.held_out_episodes(robots_per_preset=1, seed_base=TEST_SEED_BASE)[1:2]
+    (row,) = evaluate.run_episodes({"learned": evaluate.learned_strategy(path)}, episodes)["learned"]
+    assert row["steps_outside"] == 0 and not row["terminated"] and row["error"] < 0.01
 
 
 def test_the_earlier_residual_policy_with_the_hold_stays_loadable():
