@@ -14,7 +14,8 @@ training seeds (``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose l
 those streams).
 
 Strategies: the learned policy (``--policy``, default the shipped residual policy
-``agents/policies/residual_barrier_excitation.zip``, :data:`SHIPPED_POLICY`; the earlier residual
+``agents/policies/residual_info_excitation.zip``, :data:`SHIPPED_POLICY`; the previous one,
+trained without the information reward, is :data:`BARRIER_POLICY`; the earlier residual
 policy with the fixed hold is :data:`RESIDUAL_HOLD_POLICY`; sampled actions as trained,
 seeded, and its mean action alone; a residual policy of :mod:`agents.residual` is recognised from
 its config and runs on the episode's design; the earlier full-authority policy is
@@ -80,9 +81,12 @@ HELD_OUT_SEED_BASE = 1_000_000
 #: With ``--robots-per-preset``, the j-th preset's seeds start at ``seed_base + j · PRESET_SEED_STRIDE``.
 PRESET_SEED_STRIDE = 100_000
 #: The shipped policy: the residual PPO policy on top of the information-optimal multisine through
-#: the box barrier (:mod:`agents.residual`, :mod:`agents.barrier`,
-#: docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_barrier_excitation.zip"
+#: the box barrier, trained with the dense information reward (:mod:`agents.residual`,
+#: :mod:`agents.barrier`, docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_info_excitation.zip"
+#: The previous shipped policy: the same residual through the barrier, trained without the
+#: information reward (docs/sweeps.md#the-barrier-residual-policy), kept loadable.
+BARRIER_POLICY = Path(__file__).parent / "policies" / "residual_barrier_excitation.zip"
 #: The earlier residual policy (with the fixed 0.3 rad/s hold, no barrier), kept loadable.
 RESIDUAL_HOLD_POLICY = Path(__file__).parent / "policies" / "residual_excitation.zip"
 #: The earlier full-authority PPO policy (no design underneath), kept loadable for comparison.
@@ -149,6 +153,26 @@ def is_residual_policy(policy_path: str | Path) -> bool:
     return "residual" in policy_config(policy_path)
 
 
+def sde_predictor(model: Any, deterministic: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs -> action`` of an SB3 model for one episode.  A policy trained with gSDE
+    (``use_sde``) samples its noise as in training: a fresh exploration matrix at the start of the
+    episode and every ``sde_sample_freq`` steps (if > 0), from torch's generator; any other
+    policy is ``model.predict`` as it is."""
+    if deterministic or not getattr(model, "use_sde", False):
+        return lambda obs: model.predict(obs, deterministic=deterministic)[0]
+    freq = int(getattr(model, "sde_sample_freq", -1))
+    model.policy.reset_noise(1)
+    steps = [0]
+
+    def predict(obs: np.ndarray) -> np.ndarray:
+        if freq > 0 and steps[0] > 0 and steps[0] % freq == 0:
+            model.policy.reset_noise(1)
+        steps[0] += 1
+        return model.predict(obs, deterministic=False)[0]
+
+    return predict
+
+
 def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> Strategy:
     """The PPO policy.  By default its actions are *sampled* (the Gaussian policy as trained, with
     torch's generator seeded by the episode's seed, so evaluations are reproducible):
@@ -168,7 +192,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
 
         def make(env: FreeFlyerExcitationEnv, seed: int):
             torch.manual_seed(seed)
-            return lambda obs, t: model.predict(obs, deterministic=deterministic)[0]
+            predict = sde_predictor(model, deterministic)
+            return lambda obs, t: predict(obs)
 
         return make
 
@@ -180,6 +205,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
+        predict = sde_predictor(model, deterministic)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
         barrier = BarrierConstants.from_env(env) if barrier_on else None
@@ -187,7 +213,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
             o = residual_observation(obs, base, features) if observe else obs
-            r = model.predict(o, deterministic=deterministic)[0]
+            r = predict(o)
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
             a = residual_action(base, r, scale)
