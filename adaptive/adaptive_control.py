@@ -163,6 +163,24 @@ def iv_wald_statistic(fit: IVFit, theta4: Sequence[float]) -> float:
     return float(z @ z)
 
 
+def iv_replacement(fit: IVFit, theta4: Sequence[float], chi2_level: float) -> list[float] | None:
+    """The instrumented better-than-the-model test: None unless the IV fit rejects the model's
+    ``theta4 = [m c, m]`` (:func:`iv_wald_statistic` above ``chi2_level``); then ``[m c, m]`` (4
+    floats) taking from the fit each group, first moment or mass, whose adoption is expected to
+    reduce its squared error, and the model's otherwise.  For an unbiased ``θ̂`` with covariance
+    ``Σ``, ``‖θ₀ − θ̂‖² − tr Σ`` estimates ``‖θ₀ − θ‖²`` without bias, so ``θ̂`` is the better guess
+    where ``‖θ₀ − θ̂‖² > 2 tr Σ`` (per group, in its own units); None when neither group is."""
+    if not iv_wald_statistic(fit, theta4) > chi2_level:
+        return None
+    est, model = np.asarray(fit.pi, dtype=float), np.asarray(theta4, dtype=float)
+    var = np.diag(np.asarray(fit.cov, dtype=float))
+    d2 = (est - model) ** 2
+    use_c, use_m = d2[:3].sum() > 2.0 * var[:3].sum(), d2[3] > 2.0 * var[3]
+    if not (use_c or use_m):
+        return None
+    return [*(est[:3] if use_c else model[:3]).tolist(), float(est[3] if use_m else model[3])]
+
+
 def strong_iv_fit(fit: IVFit | None) -> IVFit | None:
     """``fit`` when its instrument is strong (first-stage F ≥ :data:`WEAK_INSTRUMENT_F`) and its
     mass positive, else None: a weak instrument tests nothing."""
@@ -547,8 +565,9 @@ class AdaptiveTrackingAgent:
             if residual_reduction(result, self._model_pi, composed) > self._better_chi2:
                 candidate, better, partial = composed, True, True
         if candidate is None and not full and fit is not None and lo < fit.pi[3] < hi:  # the instrumented
-            if iv_wald_statistic(fit, self._model_pi[6:10]) > self._iv_chi2:  # better-than-the-model test
-                candidate = self._composed_pi([0.0] * 6 + fit.pi.tolist(), float(fit.standard_errors[3]))
+            theta = iv_replacement(fit, self._model_pi[6:10], self._iv_chi2)  # better-than-the-model test
+            if theta is not None:
+                candidate = self._composed_pi([0.0] * 6 + theta, float(fit.standard_errors[3]))
                 partial = via_iv = True
         if full:
             candidate = self._consistent_pi(result)

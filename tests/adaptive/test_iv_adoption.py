@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from adaptive.adaptive_control import AdaptiveTrackingAgent, iv_wald_statistic
+from adaptive.adaptive_control import AdaptiveTrackingAgent, iv_replacement, iv_wald_statistic
 from adaptive.control import SE3TrackingController
 from adaptive.estimator import OnlineEstimator
 from adaptive.inertia import InertialParameters, attach_payload
@@ -142,3 +142,22 @@ def test_an_instrumented_model_gives_way_to_least_squares_only_where_an_instrume
     assert agent.n_model_updates == 2 and agent.controller.model_mass_com()[0] == pytest.approx(
         1.3 * TRUTH.mass
     )
+
+
+def test_iv_replacement_takes_only_the_groups_expected_to_improve():
+    """The instrumented better-than-the-model test replaces the model's first moment or mass by the
+    fit's only where ``‖θ₀ − θ̂‖² > 2 tr Σ`` for that group (an unbiased comparison of squared
+    errors): a CoM known to a metre is not adopted because the mass is rejected."""
+    model = np.array([0.5, 0.0, 0.2, 8.0])
+    chi2_4 = chi2.ppf(1.0 - BETTER_MODEL_LEVEL, 4)
+    both = IVFit(np.array([0.9, 0.3, 0.2, 10.0]), np.diag([1e-3, 1e-3, 1e-3, 0.04]), 50.0, 300)
+    assert iv_replacement(both, model, chi2_4) == pytest.approx(both.pi.tolist())
+    vague_com = IVFit(np.array([3.0, -2.0, 1.0, 10.0]), np.diag([9.0, 9.0, 9.0, 0.04]), 50.0, 300)
+    assert iv_replacement(vague_com, model, chi2_4) == pytest.approx([0.5, 0.0, 0.2, 10.0])
+    consistent = IVFit(model + np.array([0.01, 0.0, 0.0, 0.1]), np.diag([1e-3, 1e-3, 1e-3, 0.04]), 50.0, 300)
+    assert iv_replacement(consistent, model, chi2_4) is None  # not rejected
+    # rejected through a correlated direction, yet no group is expected to improve on its own
+    cov = np.array([[1.0, 0, 0, 0.999], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0.999, 0, 0, 1.0]])
+    along = IVFit(model + np.array([1.0, 0.0, 0.0, -1.0]), cov, 50.0, 300)
+    assert iv_wald_statistic(along, model) > chi2_4
+    assert iv_replacement(along, model, chi2_4) is None
