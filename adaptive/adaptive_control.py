@@ -164,21 +164,21 @@ def iv_wald_statistic(fit: IVFit, theta4: Sequence[float]) -> float:
 
 
 def iv_replacement(fit: IVFit, theta4: Sequence[float], chi2_level: float) -> list[float] | None:
-    """The instrumented better-than-the-model test: None unless the IV fit rejects the model's
-    ``theta4 = [m c, m]`` (:func:`iv_wald_statistic` above ``chi2_level``); then ``[m c, m]`` (4
-    floats) taking from the fit each group, first moment or mass, whose adoption is expected to
-    reduce its squared error, and the model's otherwise.  For an unbiased ``θ̂`` with covariance
-    ``Σ``, ``‖θ₀ − θ̂‖² − tr Σ`` estimates ``‖θ₀ − θ‖²`` without bias, so ``θ̂`` is the better guess
-    where ``‖θ₀ − θ̂‖² > 2 tr Σ`` (per group, in its own units); None when neither group is."""
+    """The instrumented better-than-the-model test: the fit's ``[m c, m]`` (4 floats) when it
+    rejects the model's ``theta4`` (:func:`iv_wald_statistic` above ``chi2_level``) and is expected
+    to be the better guess of both the first moment and the mass, else None.  For an unbiased
+    ``θ̂`` with covariance ``Σ``, ``‖θ₀ − θ̂‖² − tr Σ`` estimates ``‖θ₀ − θ‖²`` without bias, so
+    ``θ̂`` is the better guess of a group where ``‖θ₀ − θ̂‖² > 2 tr Σ`` (in the group's units).
+    Both are asked because they are not separable: the CoM is ``c/m``, and a mass or first
+    moment adopted alone with the other's old value puts it elsewhere."""
     if not iv_wald_statistic(fit, theta4) > chi2_level:
         return None
     est, model = np.asarray(fit.pi, dtype=float), np.asarray(theta4, dtype=float)
     var = np.diag(np.asarray(fit.cov, dtype=float))
     d2 = (est - model) ** 2
-    use_c, use_m = d2[:3].sum() > 2.0 * var[:3].sum(), d2[3] > 2.0 * var[3]
-    if not (use_c or use_m):
-        return None
-    return [*(est[:3] if use_c else model[:3]).tolist(), float(est[3] if use_m else model[3])]
+    if d2[:3].sum() > 2.0 * var[:3].sum() and d2[3] > 2.0 * var[3]:
+        return est.tolist()
+    return None
 
 
 def strong_iv_fit(fit: IVFit | None) -> IVFit | None:

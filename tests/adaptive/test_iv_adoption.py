@@ -144,20 +144,18 @@ def test_an_instrumented_model_gives_way_to_least_squares_only_where_an_instrume
     )
 
 
-def test_iv_replacement_takes_only_the_groups_expected_to_improve():
-    """The instrumented better-than-the-model test replaces the model's first moment or mass by the
-    fit's only where ``‖θ₀ − θ̂‖² > 2 tr Σ`` for that group (an unbiased comparison of squared
-    errors): a CoM known to a metre is not adopted because the mass is rejected."""
+def test_iv_replacement_only_where_both_groups_are_expected_to_improve():
+    """The instrumented better-than-the-model test adopts the fit only where ``‖θ₀ − θ̂‖² > 2 tr Σ``
+    for the first moment and for the mass (an unbiased comparison of squared errors): a mass that
+    is clearly wrong does not bring in a CoM known only to a metre."""
     model = np.array([0.5, 0.0, 0.2, 8.0])
     chi2_4 = chi2.ppf(1.0 - BETTER_MODEL_LEVEL, 4)
     both = IVFit(np.array([0.9, 0.3, 0.2, 10.0]), np.diag([1e-3, 1e-3, 1e-3, 0.04]), 50.0, 300)
     assert iv_replacement(both, model, chi2_4) == pytest.approx(both.pi.tolist())
     vague_com = IVFit(np.array([3.0, -2.0, 1.0, 10.0]), np.diag([9.0, 9.0, 9.0, 0.04]), 50.0, 300)
-    assert iv_replacement(vague_com, model, chi2_4) == pytest.approx([0.5, 0.0, 0.2, 10.0])
+    assert iv_wald_statistic(vague_com, model) > chi2_4
+    assert iv_replacement(vague_com, model, chi2_4) is None
+    vague_mass = IVFit(np.array([0.9, 0.3, 0.2, 11.0]), np.diag([1e-3, 1e-3, 1e-3, 9.0]), 50.0, 300)
+    assert iv_replacement(vague_mass, model, chi2_4) is None
     consistent = IVFit(model + np.array([0.01, 0.0, 0.0, 0.1]), np.diag([1e-3, 1e-3, 1e-3, 0.04]), 50.0, 300)
     assert iv_replacement(consistent, model, chi2_4) is None  # not rejected
-    # rejected through a correlated direction, yet no group is expected to improve on its own
-    cov = np.array([[1.0, 0, 0, 0.999], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0.999, 0, 0, 1.0]])
-    along = IVFit(model + np.array([1.0, 0.0, 0.0, -1.0]), cov, 50.0, 300)
-    assert iv_wald_statistic(along, model) > chi2_4
-    assert iv_replacement(along, model, chi2_4) is None
