@@ -164,21 +164,27 @@ def iv_wald_statistic(fit: IVFit, theta4: Sequence[float]) -> float:
 
 
 def iv_replacement(fit: IVFit, theta4: Sequence[float], chi2_level: float) -> list[float] | None:
-    """The instrumented better-than-the-model test: the fit's ``[m c, m]`` (4 floats) when it
-    rejects the model's ``theta4`` (:func:`iv_wald_statistic` above ``chi2_level``) and is expected
-    to be the better guess of both the first moment and the mass, else None.  For an unbiased
-    ``θ̂`` with covariance ``Σ``, ``‖θ₀ − θ̂‖² − tr Σ`` estimates ``‖θ₀ − θ‖²`` without bias, so
-    ``θ̂`` is the better guess of a group where ``‖θ₀ − θ̂‖² > 2 tr Σ`` (in the group's units).
-    Both are asked because they are not separable: the CoM is ``c/m``, and a mass or first
-    moment adopted alone with the other's old value puts it elsewhere."""
+    """The instrumented better-than-the-model test: None unless the IV fit rejects the model's
+    ``theta4 = [m c, m]`` (:func:`iv_wald_statistic` above ``chi2_level``); then ``[m c, m]`` (4
+    floats) with the mass and the CoM ``r = c/m`` each taken from the fit where it is expected to
+    be the better guess, and the model's otherwise (None when neither is).  For an unbiased ``θ̂``
+    with covariance ``Σ``, ``‖θ₀ − θ̂‖² − tr Σ`` estimates ``‖θ₀ − θ‖²`` without bias, so ``θ̂`` is
+    the better guess where ``‖θ₀ − θ̂‖² > 2 tr Σ``; for ``r̂ = ĉ/m̂``, ``Σ_r = J Σ Jᵀ`` with
+    ``J = [I/m̂, −r̂/m̂]``.  Mass and CoM, not mass and first moment: a first moment taken with the
+    other mass would move the CoM."""
     if not iv_wald_statistic(fit, theta4) > chi2_level:
         return None
     est, model = np.asarray(fit.pi, dtype=float), np.asarray(theta4, dtype=float)
-    var = np.diag(np.asarray(fit.cov, dtype=float))
-    d2 = (est - model) ** 2
-    if d2[:3].sum() > 2.0 * var[:3].sum() and d2[3] > 2.0 * var[3]:
-        return est.tolist()
-    return None
+    cov = np.asarray(fit.cov, dtype=float)
+    m_fit, m_model = float(est[3]), float(model[3])
+    r_fit, r_model = est[:3] / m_fit, model[:3] / m_model
+    J = np.hstack([np.eye(3) / m_fit, -r_fit[:, None] / m_fit])
+    use_r = float((r_model - r_fit) @ (r_model - r_fit)) > 2.0 * float(np.trace(J @ cov @ J.T))
+    use_m = (m_model - m_fit) ** 2 > 2.0 * cov[3, 3]
+    if not (use_r or use_m):
+        return None
+    m = m_fit if use_m else m_model
+    return [*(m * (r_fit if use_r else r_model)).tolist(), m]
 
 
 def strong_iv_fit(fit: IVFit | None) -> IVFit | None:

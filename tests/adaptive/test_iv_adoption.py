@@ -144,18 +144,27 @@ def test_an_instrumented_model_gives_way_to_least_squares_only_where_an_instrume
     )
 
 
-def test_iv_replacement_only_where_both_groups_are_expected_to_improve():
-    """The instrumented better-than-the-model test adopts the fit only where ``‖θ₀ − θ̂‖² > 2 tr Σ``
-    for the first moment and for the mass (an unbiased comparison of squared errors): a mass that
-    is clearly wrong does not bring in a CoM known only to a metre."""
-    model = np.array([0.5, 0.0, 0.2, 8.0])
+def test_iv_replacement_takes_the_mass_and_the_com_where_each_is_expected_to_improve():
+    """The instrumented better-than-the-model test takes the fit's mass, and its CoM ``r = c/m``,
+    each only where ``‖θ₀ − θ̂‖² > 2 tr Σ`` (an unbiased comparison of squared errors; the CoM's
+    covariance by the delta method): a mass that is clearly wrong does not bring in a CoM known
+    only to a metre, and a mass taken alone keeps the model's CoM (not its first moment)."""
+    model = np.array([0.5, 0.0, 0.2, 8.0])  # r = (0.0625, 0, 0.025) m
     chi2_4 = chi2.ppf(1.0 - BETTER_MODEL_LEVEL, 4)
-    both = IVFit(np.array([0.9, 0.3, 0.2, 10.0]), np.diag([1e-3, 1e-3, 1e-3, 0.04]), 50.0, 300)
+    both = IVFit(np.array([0.9, 0.3, 0.2, 10.0]), np.diag([1e-4, 1e-4, 1e-4, 0.04]), 50.0, 300)
     assert iv_replacement(both, model, chi2_4) == pytest.approx(both.pi.tolist())
     vague_com = IVFit(np.array([3.0, -2.0, 1.0, 10.0]), np.diag([9.0, 9.0, 9.0, 0.04]), 50.0, 300)
     assert iv_wald_statistic(vague_com, model) > chi2_4
-    assert iv_replacement(vague_com, model, chi2_4) is None
-    vague_mass = IVFit(np.array([0.9, 0.3, 0.2, 11.0]), np.diag([1e-3, 1e-3, 1e-3, 9.0]), 50.0, 300)
-    assert iv_replacement(vague_mass, model, chi2_4) is None
+    np.testing.assert_allclose(iv_replacement(vague_com, model, chi2_4), [*(10.0 * model[:3] / 8.0), 10.0])
+    vague_mass = IVFit(np.array([1.8, 0.6, 0.4, 12.0]), np.diag([1e-4, 1e-4, 1e-4, 25.0]), 50.0, 300)
+    np.testing.assert_allclose(
+        iv_replacement(vague_mass, model, chi2_4), [*(8.0 * vague_mass.pi[:3] / 12.0), 8.0]
+    )
     consistent = IVFit(model + np.array([0.01, 0.0, 0.0, 0.1]), np.diag([1e-3, 1e-3, 1e-3, 0.04]), 50.0, 300)
     assert iv_replacement(consistent, model, chi2_4) is None  # not rejected
+    # rejected along a correlated direction, yet neither the mass nor the CoM is expected to improve
+    cov = np.diag([1.0, 1.0, 1.0, 1.0])
+    cov[0, 3] = cov[3, 0] = 0.999
+    along = IVFit(model + np.array([1.0, 0.0, 0.0, -1.0]), cov, 50.0, 300)
+    assert iv_wald_statistic(along, model) > chi2_4
+    assert iv_replacement(along, model, chi2_4) is None
