@@ -187,7 +187,8 @@ def make_docking_agent(
     model; the agent's ``adaptation`` says how it handles changes.  ``declared_changes_only``
     (the contact switch tells the agent of every grasp): no change detection, whose false alarms
     would only restart the fit, and partial adoption on (the declared change keeps fits from
-    spanning the grasp).  ``control_law``: the tracking controller's gains, a key of
+    spanning the grasp; DQVI4 only, as without the switch).  ``control_law``: the tracking
+    controller's gains, a key of
     :data:`~adaptive.control.CONTROL_LAWS` (docs/control.md#the-benchmarks-laws); every controller
     of an episode should fly the same law, so that a comparison compares models, not laws.
     """
@@ -217,7 +218,9 @@ def make_docking_agent(
             ctrl,
             plan.trajectory,
             est,
-            partial_adoption=True,
+            # DQVI4 only: FD fits on noisy measured twists are biased with small standard errors
+            # (the agent's partial_adoption docstring), and their mass and CoM mislead the controller
+            partial_adoption=method == "dqvi4",
             adaptation="declared changes (contact switch)",
             better_than_model=better_than_model,
             reference_instruments=reference_instruments,

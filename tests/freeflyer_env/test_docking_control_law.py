@@ -41,3 +41,16 @@ def test_each_law_gives_every_controller_the_same_gains():
     assert control_law_gains(slow, "robust").natural_frequency_position == pytest.approx(1.0)
     with pytest.raises(ValueError, match="control_law"):
         control_law_gains(env, "lqr")
+
+
+def test_the_contact_switch_gives_partial_adoption_to_dqvi4_only():
+    """With declared changes the DQVI4 agent adopts mass and CoM in part; the FD agent does not, as
+    without the switch: FD fits on noisy measured twists are biased with small standard errors,
+    and adopting their mass and CoM flew 47 of 50 noisy episodes into the port."""
+    env = FreeFlyerDockingEnv()
+    obs, _ = env.reset(seed=0)
+    plan = plan_for_observation(env, obs)
+    for controller, partial in (("adaptive-dqvi4", True), ("adaptive-fd", False)):
+        agent = make_docking_agent(env, plan, controller, declared_changes_only=True)
+        assert agent.partial_adoption is partial
+        assert make_docking_agent(env, plan, controller).partial_adoption is partial
