@@ -111,15 +111,22 @@ def check_residual_scale(scale: float) -> float:
     return s
 
 
+def check_nonnegative(value: float, name: str, unit: str | None = None) -> float:
+    """``value`` as a finite float ≥ 0 (in ``unit``, shown in the message); ``ValueError`` naming
+    ``name`` otherwise."""
+    form = "a number >= 0" + (f" [{unit}]" if unit else "")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {form}, got {value!r}") from None
+    if not (math.isfinite(x) and x >= 0.0):
+        raise ValueError(f"{name}: expected {form}, got {value!r}")
+    return x
+
+
 def check_residual_cost(cost: float, name: str = "residual_cost") -> float:
     """``cost`` as a finite float ≥ 0; ``ValueError`` naming ``name`` otherwise."""
-    try:
-        c = float(cost)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number >= 0, got {cost!r}") from None
-    if not (math.isfinite(c) and c >= 0.0):
-        raise ValueError(f"{name}: expected a number >= 0, got {cost!r}")
-    return c
+    return check_nonnegative(cost, name)
 
 
 def residual_cost_term(residual: ArrayLike, cost: float) -> float:
@@ -147,13 +154,7 @@ def information_gain_term(previous_obs: ArrayLike, obs: ArrayLike, weight: float
 
 def check_hold_frequency(wn: float) -> float:
     """``wn`` as a float ≥ 0 [rad/s] (0: no hold); ``ValueError`` naming ``hold_natural_frequency``."""
-    try:
-        w = float(wn)
-    except (TypeError, ValueError):
-        raise ValueError(f"hold_natural_frequency: expected a number >= 0 [rad/s], got {wn!r}") from None
-    if not (math.isfinite(w) and w >= 0.0):
-        raise ValueError(f"hold_natural_frequency: expected a number >= 0 [rad/s], got {wn!r}")
-    return w
+    return check_nonnegative(wn, "hold_natural_frequency", "rad/s")
 
 
 def hold_wrench(
