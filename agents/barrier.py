@@ -127,6 +127,7 @@ def _brake_directions(
     """Per row and inertial axis: −1/+1 the braking direction where the barrier acts, else 0
     (``p``, ``v`` the CoM estimate's position and velocity, ``speed_error`` the bound on the
     velocity's error, ``half_width`` the shrunk box)."""
+
     def reaches(speed_toward: FloatArray, room: FloatArray) -> FloatArray:
         return stopping_distance(speed_toward, c.brake_accel, c.push_accel, c.dt) >= room
 

@@ -66,13 +66,16 @@ from agents.baselines import (
     zero_wrench,
 )
 from agents.residual import (
+    SATURATION_MARGIN_SIGMAS,
     HoldTerm,
     InformationOptimalDesigns,
     check_hold_frequency,
     check_residual_scale,
+    clock_features,
     nominal_scale_features,
     residual_action,
     residual_observation,
+    saturation_bound,
 )
 from freeflyer_env.envs.excitation import DEFAULT_PRESETS, FreeFlyerExcitationEnv
 
@@ -200,6 +203,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     scale = check_residual_scale(residual["residual_scale"])
     hold_wn = check_hold_frequency(residual.get("hold_natural_frequency", 0.0))
     observe = bool(residual.get("observe_design", True))
+    observe_clock = bool(residual.get("observe_clock", False))
+    margin = float(residual.get("saturation_margin_sigmas", 0.0))
     barrier_on = bool(residual.get("box_barrier", False))
     designs = InformationOptimalDesigns()
 
@@ -207,16 +212,21 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         torch.manual_seed(seed)
         predict = sde_predictor(model, deterministic)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
+        omega = 2.0 * np.pi * design.frequencies_hz
+        act_model = env.actuators
+        bound = saturation_bound(act_model.limits, act_model.noise_std, margin) if margin > 0.0 else None
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
         barrier = BarrierConstants.from_env(env) if barrier_on else None
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
             o = residual_observation(obs, base, features) if observe else obs
+            if observe_clock:
+                o = np.concatenate([o, clock_features(omega, design.phases_rad, t)])
             r = predict(o)
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
-            a = residual_action(base, r, scale)
+            a = residual_action(base, r, scale, bound)
             return a if barrier is None else box_barrier_action(a, obs, barrier)
 
         return act
@@ -239,15 +249,20 @@ def info_optimal_strategy() -> Strategy:
     return open_loop(lambda env, seed: designs.for_env(env))
 
 
-def info_optimal_barrier_strategy() -> Strategy:
+def info_optimal_barrier_strategy(saturation_margin_sigmas: float = 0.0) -> Strategy:
     """The information-optimal multisine through the box barrier (:mod:`agents.barrier`): a
     residual policy's design with a zero residual, the non-learned base a barrier policy starts
-    from."""
+    from.  ``saturation_margin_sigmas`` k > 0 first bounds the design by
+    :func:`agents.residual.saturation_bound` (k actuation-noise stds inside the limits), as a
+    residual policy trained with that margin does."""
     designs = InformationOptimalDesigns()
 
     def make(env: FreeFlyerExcitationEnv, seed: int):
         design, barrier = designs.for_env(env), BarrierConstants.from_env(env)
-        return lambda obs, t: box_barrier_action(design.action(t), obs, barrier)
+        if saturation_margin_sigmas <= 0.0:
+            return lambda obs, t: box_barrier_action(design.action(t), obs, barrier)
+        u = saturation_bound(env.actuators.limits, env.actuators.noise_std, saturation_margin_sigmas)
+        return lambda obs, t: box_barrier_action(np.clip(design.action(t), -u, u), obs, barrier)
 
     return make
 
@@ -264,6 +279,9 @@ def baseline_strategies() -> dict[str, Strategy]:
         ),
         "information-optimal multisine": info_optimal_strategy(),
         "information-optimal multisine + box barrier": info_optimal_barrier_strategy(),
+        "information-optimal multisine + saturation margin + box barrier": info_optimal_barrier_strategy(
+            SATURATION_MARGIN_SIGMAS
+        ),
     }
 
 

@@ -48,13 +48,18 @@ from agents.baselines import Multisine, information_optimal_multisine, load_info
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "CLOCK_FREQUENCIES_HZ",
+    "CLOCK_LABELS",
     "DEFAULT_RESIDUAL_SCALE",
     "INFORMATION_FEATURES",
     "RESIDUAL_EXTRA_LABELS",
+    "SATURATION_MARGIN_SIGMAS",
     "InformationOptimalDesigns",
     "ResidualExcitationWrapper",
+    "clock_features",
     "residual_action",
     "residual_observation",
+    "saturation_bound",
     "train_residual",
 ]
 
@@ -68,14 +73,35 @@ RESIDUAL_EXTRA_LABELS: tuple[str, ...] = (
     "nominal.log10_mass",
     "nominal.log10_trace_inertia",
 )
+#: The saturation margin of the shipped policy and of its zero-residual baseline, in actuation-noise
+#: standard deviations (:func:`saturation_bound`): below 3 σ the env's clip acts on 0.13 % of the
+#: draws.
+SATURATION_MARGIN_SIGMAS = 3.0
+#: Fixed clock frequencies [Hz] of the optional clock observation (log-spaced across the designs'
+#: band, :data:`adaptive.information.FREQ_BOUNDS_HZ` = 0.05–1 Hz).
+CLOCK_FREQUENCIES_HZ: tuple[float, ...] = (0.05, 0.1, 0.2, 0.4, 0.8)
+#: Entries appended after :data:`RESIDUAL_EXTRA_LABELS` with ``observe_clock=True`` (in this order):
+#: the design's unit sinusoids ``sin(ω_i t + φ_i)``, ``cos(ω_i t + φ_i)`` per axis (also on the axes
+#: the design leaves unexcited) and ``sin``, ``cos`` of ``2π f t`` for the fixed clocks.
+CLOCK_LABELS: tuple[str, ...] = (
+    *(f"design_sin.{a}" for a in ("tau_x", "tau_y", "tau_z", "F_x", "F_y", "F_z")),
+    *(f"design_cos.{a}" for a in ("tau_x", "tau_y", "tau_z", "F_x", "F_y", "F_z")),
+    *(f"clock_sin.{f:g}Hz" for f in CLOCK_FREQUENCIES_HZ),
+    *(f"clock_cos.{f:g}Hz" for f in CLOCK_FREQUENCIES_HZ),
+)
+_CLOCK_OMEGA = 2.0 * np.pi * np.array(CLOCK_FREQUENCIES_HZ)
 
 
 # ---------------------------------------------------------------------------- pure maps
-def residual_action(base: ArrayLike, residual: ArrayLike, scale: float) -> FloatArray:
-    """``clip(base + scale · clip(residual, −1, 1), −1, 1)`` (normalised actions, (6,)).
+def residual_action(
+    base: ArrayLike, residual: ArrayLike, scale: float, bound: ArrayLike | None = None
+) -> FloatArray:
+    """``clip(base + scale · clip(residual, −1, 1), −u, u)`` (normalised actions, (6,)), with ``u``
+    the per-axis ``bound`` (default 1: the actuator limits; see :func:`saturation_bound`).
 
-    ``base`` is the design's action, ``residual`` the policy's.  A zero residual returns ``base``
-    unchanged (the sum with 0.0 and the clip of values already in [−1, 1] are exact)."""
+    ``base`` is the design's action, ``residual`` the policy's.  With the default bound a zero
+    residual returns ``base`` unchanged (the sum with 0.0 and the clip of values already in
+    [−1, 1] are exact)."""
     b = np.asarray(base, dtype=np.float64)
     r = np.asarray(residual, dtype=np.float64)
     if b.shape != (6,) or r.shape != (6,):
@@ -84,9 +110,34 @@ def residual_action(base: ArrayLike, residual: ArrayLike, scale: float) -> Float
     if not all(map(math.isfinite, rs)):
         raise ValueError(f"residual: contains non-finite values {rs}")
     s = float(scale)
+    us = [1.0] * 6 if bound is None else np.broadcast_to(np.asarray(bound, dtype=np.float64), (6,)).tolist()
     return np.array(
-        [min(1.0, max(-1.0, bi + s * min(1.0, max(-1.0, ri)))) for bi, ri in zip(b.tolist(), rs, strict=True)]
+        [
+            min(u, max(-u, bi + s * min(1.0, max(-1.0, ri))))
+            for bi, ri, u in zip(b.tolist(), rs, us, strict=True)
+        ]
     )
+
+
+def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> FloatArray:
+    """The largest normalised command per axis that keeps ``sigmas`` actuation-noise standard
+    deviations below the limit: ``u = 1 − sigmas · σ / limit`` (6,), ``[τ; F]``.
+
+    The env applies ``clip(command + noise, −limit, limit)`` (:mod:`freeflyer_env.sensors`): at a
+    command on the limit the applied wrench is biased inwards by ``σ/√(2π)`` on average, while the
+    estimator regresses on the command, so a saturated excitation biases the estimate (see
+    docs/sweeps.md#the-saturation-margin).  Below ``u`` the clip almost never acts (3 σ: 0.13 %)."""
+    k = check_nonnegative(sigmas, "saturation_margin_sigmas")
+    lim = np.asarray(limits, dtype=np.float64)
+    std = np.asarray(noise_std, dtype=np.float64)
+    if lim.shape != (6,) or std.shape != (6,) or not np.all(lim > 0.0) or not np.all(std >= 0.0):
+        raise ValueError(
+            f"limits, noise_std: expected (6,) positive limits and non-negative stds, got {lim}, {std}"
+        )
+    u = 1.0 - k * std / lim
+    if not np.all(u > 0.0):
+        raise ValueError(f"saturation_margin_sigmas: {k} noise stds exceed the limits (bound {u})")
+    return u
 
 
 def nominal_scale_features(nominal: InertialParameters) -> FloatArray:
@@ -98,6 +149,16 @@ def residual_observation(obs: ArrayLike, base: ArrayLike, nominal_features: Arra
     """The residual policy's observation: the env's ``obs``, the design's action ``base`` and the
     nominal scale ``nominal_features`` (:func:`nominal_scale_features`, computed once an episode)."""
     return np.concatenate([obs, base, nominal_features], dtype=np.float64)
+
+
+def clock_features(angular_frequencies: ArrayLike, phases: ArrayLike, t: float) -> FloatArray:
+    """The clock observation (:data:`CLOCK_LABELS`, (22,)) at time ``t`` [s] of a design with
+    angular frequencies ``2π f`` [rad/s] and phases [rad] (6,) each: phase information a policy can
+    turn into a multisine of its own with a linear map (an MLP cannot easily make a slow sinusoid
+    from the time left alone)."""
+    arg = np.asarray(angular_frequencies, dtype=np.float64) * float(t) + np.asarray(phases, dtype=np.float64)
+    clk = _CLOCK_OMEGA * float(t)
+    return np.concatenate([np.sin(arg), np.cos(arg), np.sin(clk), np.cos(clk)])
 
 
 def check_residual_scale(scale: float) -> float:
@@ -241,8 +302,11 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     reset; the action space is ``Box(−1, 1, (6,), float32)`` (the residual); with
     ``observe_design=True`` (default) the observation gains :data:`RESIDUAL_EXTRA_LABELS`.
     ``info["design_action"]`` is the design's action of the step and ``info["residual_action"]``
-    the residual actually added (after the clips).  ``box_barrier=True`` passes the applied action
-    through :func:`agents.barrier.box_barrier_action` (zero in the box's interior);
+    the residual actually added (after the clips).  ``observe_clock=True`` appends
+    :data:`CLOCK_LABELS` (:func:`clock_features`) after the design entries.
+    ``saturation_margin_sigmas`` k > 0 bounds the design plus residual by
+    :func:`saturation_bound` (k actuation-noise stds inside the limits).  ``box_barrier=True``
+    passes the applied action through :func:`agents.barrier.box_barrier_action` (zero in the box's interior);
     ``residual_cost`` c > 0 adds ``info["reward_residual"]`` = :func:`residual_cost_term` and
     ``information_weight`` w > 0 adds ``info["reward_information"]`` =
     :func:`information_gain_term` to the reward (training-only shaping: the env's own reward
@@ -258,9 +322,18 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         box_barrier: bool = False,
         residual_cost: float = 0.0,
         information_weight: float = 0.0,
+        observe_clock: bool = False,
+        saturation_margin_sigmas: float = 0.0,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
+        self.saturation_margin_sigmas = check_nonnegative(
+            saturation_margin_sigmas, "saturation_margin_sigmas"
+        )
+        self._bound: FloatArray | None = None
+        self.observe_clock = bool(observe_clock)
+        if self.observe_clock and not observe_design:
+            raise ValueError("observe_clock: the clock observation needs observe_design=True")
         self.box_barrier = bool(box_barrier)
         self.residual_cost = check_residual_cost(residual_cost)
         self.information_weight = check_residual_cost(information_weight, "information_weight")
@@ -276,6 +349,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         if self.observe_design:
             n = env.observation_space.shape[0] + len(RESIDUAL_EXTRA_LABELS)
+            n += len(CLOCK_LABELS) if self.observe_clock else 0
             self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self._design: Multisine | None = None
         self._base_action = np.zeros(6, dtype=np.float32)
@@ -289,7 +363,12 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     def _observation(self, obs: FloatArray) -> FloatArray:
         if not self.observe_design:
             return obs
-        return residual_observation(obs, self._base_action, self._nominal_features)
+        o = residual_observation(obs, self._base_action, self._nominal_features)
+        if not self.observe_clock:
+            return o
+        d = self._design
+        clk = clock_features(2.0 * np.pi * d.frequencies_hz, d.phases_rad, self._base_env.time)
+        return np.concatenate([o, clk])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -300,6 +379,9 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
             self._barrier = BarrierConstants.from_env(self._base_env)
         self._design = self.designs.for_env(self._base_env)
         self._nominal_features = nominal_scale_features(self._base_env.nominal)
+        if self.saturation_margin_sigmas > 0.0:
+            act = self._base_env.actuators
+            self._bound = saturation_bound(act.limits, act.noise_std, self.saturation_margin_sigmas)
         self._base_action = self._design.action(self._base_env.time)
         return self._observation(obs), info
 
@@ -308,7 +390,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
             raise gym.error.ResetNeeded("step: call reset() before the first step of the env")
         if self._hold is not None:
             action = np.asarray(action, dtype=np.float64) + self._hold(self._last_obs)
-        a = residual_action(self._base_action, action, self.residual_scale)
+        a = residual_action(self._base_action, action, self.residual_scale, self._bound)
         if self._barrier is not None:
             a = box_barrier_action(a, self._last_obs, self._barrier)
         return a
@@ -341,6 +423,8 @@ def make_residual_vec_env(
     box_barrier: bool = False,
     residual_cost: float = 0.0,
     information_weight: float = 0.0,
+    observe_clock: bool = False,
+    saturation_margin_sigmas: float = 0.0,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -365,6 +449,8 @@ def make_residual_vec_env(
             "box_barrier": box_barrier,
             "residual_cost": residual_cost,
             "information_weight": information_weight,
+            "observe_clock": observe_clock,
+            "saturation_margin_sigmas": saturation_margin_sigmas,
         },
     )
 
@@ -387,6 +473,8 @@ def train_residual(
     torch_threads: int = 1,
     log_std_init: float | None = None,
     argv: list[str] | None = None,
+    observe_clock: bool = False,
+    saturation_margin_sigmas: float = 0.0,
 ):
     """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
     writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
@@ -402,6 +490,7 @@ def train_residual(
     cost = check_residual_cost(residual_cost)
     info_w = check_residual_cost(information_weight, "information_weight")
     barrier = bool(box_barrier)
+    margin = check_nonnegative(saturation_margin_sigmas, "saturation_margin_sigmas")
     residual = {
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
         "residual_scale": scale,
@@ -410,7 +499,9 @@ def train_residual(
         "residual_cost": cost,
         "information_weight": info_w,
         "observe_design": True,
-        "extra_observation": list(RESIDUAL_EXTRA_LABELS),
+        "observe_clock": bool(observe_clock),
+        "saturation_margin_sigmas": margin,
+        "extra_observation": list(RESIDUAL_EXTRA_LABELS) + (list(CLOCK_LABELS) if observe_clock else []),
     }
     return base.train(
         out_dir,
@@ -426,7 +517,7 @@ def train_residual(
         log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
         argv=argv,
         make_venv=lambda n, s, kwargs, v: make_residual_venv(
-            n, s, kwargs, scale, v, hold, barrier, cost, info_w
+            n, s, kwargs, scale, v, hold, barrier, cost, info_w, bool(observe_clock), margin
         ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
@@ -471,6 +562,17 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="weight w of the dense reward w·Δlog10 det(I + S RᵀR S) per step (default 0: none)",
     )
+    p.add_argument(
+        "--observe-clock",
+        action="store_true",
+        help="append the clock observation (the design's unit sinusoids and fixed clocks, CLOCK_LABELS)",
+    )
+    p.add_argument(
+        "--saturation-margin",
+        type=float,
+        default=0.0,
+        help="keep the design plus residual this many actuation-noise stds inside the limits (default 0)",
+    )
     try:  # agents.train's parser may gain the same option: then it is already there
         p.add_argument(
             "--log-std-init",
@@ -504,6 +606,8 @@ def main(argv: list[str] | None = None) -> int:
             progress_every=args.progress_every,
             log_std_init=args.log_std_init,
             argv=args_list,
+            observe_clock=args.observe_clock,
+            saturation_margin_sigmas=args.saturation_margin,
         )
     except (json.JSONDecodeError, ValueError) as exc:
         print(f"agents.residual: {exc}", file=sys.stderr)

@@ -36,21 +36,26 @@ from numpy.typing import ArrayLike, NDArray
 from adaptive.dualquat import quat_to_rotation_matrix
 from agents.barrier import SQRT3, batch_box_barrier_action
 from agents.residual import (
+    _CLOCK_OMEGA,
+    CLOCK_LABELS,
     DEFAULT_RESIDUAL_SCALE,
     INFORMATION_FEATURES,
     RESIDUAL_EXTRA_LABELS,
     InformationOptimalDesigns,
     check_hold_frequency,
+    check_nonnegative,
     check_residual_cost,
     check_residual_scale,
     make_residual_vec_env,
     nominal_scale_features,
+    saturation_bound,
 )
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ResidualExcitationVectorWrapper",
+    "batch_clock_features",
     "batch_design_actions",
     "batch_hold_wrench",
     "batch_residual_action",
@@ -60,10 +65,13 @@ __all__ = [
 
 
 # ---------------------------------------------------------------------------- pure batched maps
-def batch_residual_action(base: ArrayLike, residual: ArrayLike, scale: float) -> FloatArray:
+def batch_residual_action(
+    base: ArrayLike, residual: ArrayLike, scale: float, bound: FloatArray | None = None
+) -> FloatArray:
     """:func:`agents.residual.residual_action` of every row: ``clip(base + scale · clip(residual,
-    −1, 1), −1, 1)``, (n, 6) each.  Element by element the same additions, products and clips,
-    so each row equals the single map's result bit for bit."""
+    −1, 1), −u, u)``, (n, 6) each, ``u`` the rows' ``bound`` (n, 6) (default 1).  Element by
+    element the same additions, products and clips, so each row equals the single map's result
+    bit for bit."""
     b = np.asarray(base, dtype=np.float64)
     r = np.asarray(residual, dtype=np.float64)
     if b.ndim != 2 or b.shape[1] != 6 or r.shape != b.shape:
@@ -71,7 +79,8 @@ def batch_residual_action(base: ArrayLike, residual: ArrayLike, scale: float) ->
     if not np.isfinite(r).all():
         raise ValueError(f"residual: non-finite values in rows {np.flatnonzero(~np.isfinite(r).all(1))}")
     s = float(scale)
-    return np.minimum(1.0, np.maximum(-1.0, b + s * np.minimum(1.0, np.maximum(-1.0, r))))
+    u = 1.0 if bound is None else bound
+    return np.minimum(u, np.maximum(-u, b + s * np.minimum(1.0, np.maximum(-1.0, r))))
 
 
 def batch_design_actions(
@@ -83,6 +92,14 @@ def batch_design_actions(
     tt = np.asarray(t, dtype=np.float64)[:, None]
     a = amplitudes * np.sin(angular_frequencies * tt + phases)
     return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def batch_clock_features(angular_frequencies: FloatArray, phases: FloatArray, t: ArrayLike) -> FloatArray:
+    """:func:`agents.residual.clock_features` of every row (n, 22), row i at its own time ``t[i]``."""
+    tt = np.asarray(t, dtype=np.float64)[:, None]
+    arg = angular_frequencies * tt + phases
+    clk = _CLOCK_OMEGA * tt
+    return np.concatenate([np.sin(arg), np.cos(arg), np.sin(clk), np.cos(clk)], axis=1)
 
 
 def batch_hold_wrench(
@@ -122,6 +139,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
     ``designs`` (shared cache), ``hold_natural_frequency`` (0: no hold).  ``env`` is a
     :class:`~freeflyer_env.envs.excitation_vector.FreeFlyerExcitationVectorEnv`, possibly wrapped
     (``gymnasium.make_vec(EXCITATION_ID, num_envs=B)``).  ``infos["design_action"]`` and
+    ``observe_clock`` (also :data:`agents.residual.CLOCK_LABELS`),
     ``infos["residual_action"]`` (B, 6) are the design's action of the step and the residual
     actually added (after the clips), for every sub-env, also in ``final_info`` of finished ones.
     """
@@ -136,6 +154,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         box_barrier: bool = False,
         residual_cost: float = 0.0,
         information_weight: float = 0.0,
+        observe_clock: bool = False,
+        saturation_margin_sigmas: float = 0.0,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -155,6 +175,12 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         if self.hold_natural_frequency > 0.0 and self.residual_scale == 0.0:
             raise ValueError("hold_natural_frequency: a hold needs residual_scale > 0")
         self.observe_design = bool(observe_design)
+        self.observe_clock = bool(observe_clock)
+        self.saturation_margin_sigmas = check_nonnegative(
+            saturation_margin_sigmas, "saturation_margin_sigmas"
+        )
+        if self.observe_clock and not self.observe_design:
+            raise ValueError("observe_clock: the clock observation needs observe_design=True")
         self.box_barrier = bool(box_barrier)
         self.residual_cost = check_residual_cost(residual_cost)
         self.information_weight = check_residual_cost(information_weight, "information_weight")
@@ -164,6 +190,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self.action_space = batch_space(self.single_action_space, B)
         if self.observe_design:
             n = env.single_observation_space.shape[0] + len(RESIDUAL_EXTRA_LABELS)
+            n += len(CLOCK_LABELS) if self.observe_clock else 0
             self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
             self.observation_space = batch_space(self.single_observation_space, B)
         self._names: list[str | None] = [None] * B
@@ -184,6 +211,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self._com = np.zeros((B, 3))
         self._com_uncertainty = float(subs[0].com_offset_m) if subs[0].randomize else 0.0
         self._base = np.zeros((B, 6), dtype=np.float32)
+        self._bound: FloatArray | None = np.ones((B, 6)) if self.saturation_margin_sigmas > 0.0 else None
         self._last_obs: FloatArray | None = None
 
     @property
@@ -206,6 +234,9 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self._phase[i] = design.phases_rad
         nom = sub.nominal
         self._features[i] = nominal_scale_features(nom)
+        if self._bound is not None:
+            act = sub.actuators
+            self._bound[i] = saturation_bound(act.limits, act.noise_std, self.saturation_margin_sigmas)
         if self.hold_natural_frequency > 0.0 or self.box_barrier:
             self._ref[i] = sub.reference[:3]
             self._mass[i] = float(nom.mass)
@@ -219,10 +250,18 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             self._push[i] = SQRT3 * force / (float(nom.mass) * m_lo)
             self._com[i] = nom.com_B
 
-    def _observation(self, obs: FloatArray, base: ArrayLike, features: FloatArray) -> FloatArray:
+    def _observation(
+        self, obs: FloatArray, base: ArrayLike, features: FloatArray, clock: FloatArray | None = None
+    ) -> FloatArray:
         if not self.observe_design:
             return obs
-        return np.concatenate([obs, base, features], axis=-1, dtype=np.float64)
+        parts = [obs, base, features] if clock is None else [obs, base, features, clock]
+        return np.concatenate(parts, axis=-1, dtype=np.float64)
+
+    def _clock(self, t: ArrayLike, rows: Any = slice(None)) -> FloatArray | None:
+        if not self.observe_clock:
+            return None
+        return batch_clock_features(self._omega[rows], self._phase[rows], t)
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
@@ -232,7 +271,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             self._start_episode(i)
         self._base = batch_design_actions(self._amp, self._omega, self._phase, np.zeros(self.num_envs))
         self._last_obs = obs
-        return self._observation(obs, self._base, self._features), info
+        clock = self._clock(np.zeros(self.num_envs))
+        return self._observation(obs, self._base, self._features, clock), info
 
     def actions(self, actions: ArrayLike) -> FloatArray:
         """The applied normalised actions (B, 6) for the residual ``actions`` (B, 6)."""
@@ -247,7 +287,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
                 self._threshold,
             )  # fmt: skip
             r = r + hold / self._unit
-        a = batch_residual_action(self._base, r, self.residual_scale)
+        a = batch_residual_action(self._base, r, self.residual_scale, self._bound)
         if self.box_barrier:
             a = batch_box_barrier_action(
                 a, self._last_obs, self._ref, self._half_width, self._limits, self._brake, self._push,
@@ -285,13 +325,16 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             # the finished episodes' last observations, with their own design at their last time
             t_end = final_info["time"][idx]
             base_end = batch_design_actions(self._amp[idx], self._omega[idx], self._phase[idx], t_end)
+            clock_end = self._clock(t_end, idx)
             final_obs = infos["final_obs"]
             for j, i in enumerate(idx.tolist()):
-                final_obs[i] = self._observation(final_obs[i], base_end[j], self._features[i])
+                c = None if clock_end is None else clock_end[j]
+                final_obs[i] = self._observation(final_obs[i], base_end[j], self._features[i], c)
                 self._start_episode(i)
         self._base = batch_design_actions(self._amp, self._omega, self._phase, infos["time"])
         self._last_obs = obs
-        return self._observation(obs, self._base, self._features), rewards, terminated, truncated, infos
+        out = self._observation(obs, self._base, self._features, self._clock(infos["time"]))
+        return out, rewards, terminated, truncated, infos
 
 
 # ---------------------------------------------------------------------------- SB3 vector envs
@@ -306,6 +349,8 @@ def make_residual_native_venv(
     box_barrier: bool = False,
     residual_cost: float = 0.0,
     information_weight: float = 0.0,
+    observe_clock: bool = False,
+    saturation_margin_sigmas: float = 0.0,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -323,6 +368,8 @@ def make_residual_native_venv(
         box_barrier=box_barrier,
         residual_cost=residual_cost,
         information_weight=information_weight,
+        observe_clock=observe_clock,
+        saturation_margin_sigmas=saturation_margin_sigmas,
     )
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
@@ -339,6 +386,8 @@ def make_residual_venv(
     box_barrier: bool = False,
     residual_cost: float = 0.0,
     information_weight: float = 0.0,
+    observe_clock: bool = False,
+    saturation_margin_sigmas: float = 0.0,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -353,10 +402,12 @@ def make_residual_venv(
             box_barrier=box_barrier,
             residual_cost=residual_cost,
             information_weight=information_weight,
+            observe_clock=observe_clock,
+            saturation_margin_sigmas=saturation_margin_sigmas,
         )
     if vec not in ("dummy", "subproc"):
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
     return make_residual_vec_env(
         n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost,
-        information_weight,
+        information_weight, observe_clock, saturation_margin_sigmas,
     )  # fmt: skip

@@ -1,0 +1,167 @@
+"""The residual policy's saturation margin and clock observation (agents/residual.py,
+agents/residual_vector.py; docs/sweeps.md#the-saturation-margin and #the-clock-observation):
+why a saturated command biases the estimate's data, the bound's arithmetic and errors, the single
+and batched maps agreeing, and a policy evaluated as it was trained."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from agents import evaluate, residual
+from agents.residual import (
+    CLOCK_FREQUENCIES_HZ,
+    CLOCK_LABELS,
+    ResidualExcitationWrapper,
+    clock_features,
+    residual_action,
+    saturation_bound,
+)
+from agents.residual_vector import batch_clock_features, batch_residual_action, make_residual_native_venv
+from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
+from freeflyer_env.sensors import ActuatorModel, actuate
+
+
+def test_a_command_at_the_limit_is_biased_and_one_below_the_margin_is_not():
+    """The env applies clip(command + noise, ±limit): at the limit the mean applied wrench falls
+    short of the command by σ/√(2π) (the half-normal mean), 3 σ below it the bias is nil; the
+    estimator regresses on the command, so only the second is unbiased data."""
+    sigma, limit = 0.05, 2.0
+    act = ActuatorModel(limit, limit, sigma, sigma)
+    rng = np.random.default_rng(0)
+    n = 40_000
+    u = saturation_bound(act.limits, act.noise_std, 3.0)
+    at_limit = np.array([actuate(act.limits, act, rng) for _ in range(n)]) - act.limits
+    at_bound = np.array([actuate(u * act.limits, act, rng) for _ in range(n)]) - u * act.limits
+    se = sigma / math.sqrt(n)
+    assert np.all(np.abs(at_limit.mean(0) + sigma / math.sqrt(2 * math.pi)) < 5 * se)
+    assert np.all(np.abs(at_bound.mean(0)) < 5 * se)
+
+
+def test_saturation_bound_arithmetic_and_bad_input():
+    u = saturation_bound([2, 2, 2, 3, 3, 3], [0.01] * 6, 3.0)
+    assert np.allclose(u, [1 - 0.015] * 3 + [1 - 0.01] * 3)
+    assert np.array_equal(saturation_bound(np.ones(6), np.zeros(6), 3.0), np.ones(6))
+    with pytest.raises(ValueError, match="saturation_margin_sigmas"):
+        saturation_bound(np.ones(6), np.zeros(6), -1.0)
+    with pytest.raises(ValueError, match="saturation_margin_sigmas"):
+        saturation_bound(np.ones(6), np.full(6, 0.5), 3.0)  # 3 σ beyond the limit
+    with pytest.raises(ValueError, match="limits, noise_std"):
+        saturation_bound(np.ones(5), np.zeros(5), 3.0)
+    with pytest.raises(ValueError, match="saturation_margin_sigmas"):
+        ResidualExcitationWrapper(FreeFlyerExcitationEnv(), saturation_margin_sigmas=math.nan)
+
+
+def test_bounded_residual_action_single_and_batched():
+    rng = np.random.default_rng(1)
+    base = np.clip(rng.uniform(-1.2, 1.2, (50, 6)), -1, 1)
+    r = 2.0 * rng.standard_normal((50, 6))
+    u = np.tile(saturation_bound([2, 2, 2, 3, 3, 3], [0.02] * 6, 3.0), (50, 1))
+    out = batch_residual_action(base, r, 0.5, u)
+    single = [residual_action(b, ri, 0.5, ui) for b, ri, ui in zip(base, r, u, strict=True)]
+    assert np.array_equal(out, np.array(single))
+    assert np.all(np.abs(out) <= u) and np.any(np.isclose(np.abs(out), u))
+    # a zero residual is the design clipped to the bound
+    assert np.array_equal(batch_residual_action(base, np.zeros_like(r), 0.5, u), np.clip(base, -u, u))
+
+
+def test_clock_features_single_and_batched():
+    omega, phase = np.linspace(0.3, 6.0, 6), np.linspace(0.0, 2.0, 6)
+    f = clock_features(omega, phase, 1.7)
+    assert f.shape == (len(CLOCK_LABELS),) == (12 + 2 * len(CLOCK_FREQUENCIES_HZ),)
+    assert np.allclose(f[:6], np.sin(omega * 1.7 + phase)) and np.allclose(
+        f[6:12], np.cos(omega * 1.7 + phase)
+    )
+    assert np.isclose(f[12], np.sin(2 * np.pi * CLOCK_FREQUENCIES_HZ[0] * 1.7))
+    t = np.array([0.0, 1.7, 19.95])
+    batch = batch_clock_features(np.tile(omega, (3, 1)), np.tile(phase, (3, 1)), t)
+    assert np.allclose(batch, np.array([clock_features(omega, phase, ti) for ti in t]), rtol=0, atol=1e-15)
+
+
+def test_native_residual_with_clock_and_margin_equals_the_single_wrappers():
+    """3 robots, 2 s episodes, 130 steps with autoresets: the vector wrapper's observations (the
+    clock entries included) and errors are the single wrappers', and every applied action
+    inside the box stays within the bound."""
+    kw = dict(duration=2.0)
+    native = make_residual_native_venv(
+        3, 7, 0.5, env_kwargs=kw, box_barrier=True, observe_clock=True, saturation_margin_sigmas=3.0
+    )
+    singles = [
+        ResidualExcitationWrapper(
+            FreeFlyerExcitationEnv(**kw), residual_scale=0.5, box_barrier=True, observe_clock=True,
+            saturation_margin_sigmas=3.0,
+        )
+        for _ in range(3)
+    ]  # fmt: skip
+    obs = native.reset()
+    single_obs = np.array([s.reset(seed=7 + i)[0] for i, s in enumerate(singles)])
+    assert obs.shape == (3, 35 + len(residual.RESIDUAL_EXTRA_LABELS) + len(CLOCK_LABELS))
+    diff = float(np.max(np.abs(obs - single_obs)))
+    rng = np.random.default_rng(3)
+    u = saturation_bound(singles[0].unwrapped.actuators.limits, singles[0].unwrapped.actuators.noise_std, 3.0)
+    ends = 0
+    bounded = 0
+    for _ in range(130):
+        r = (2.0 * rng.standard_normal((3, 6))).astype(np.float32)
+        spin = np.linalg.norm(obs[:, 7:10], axis=1)
+        obs, _, done, infos = native.step(r)
+        for i, s in enumerate(singles):
+            o, _, term, trunc, info = s.step(r[i])
+            applied = info["design_action"] + info["residual_action"]
+            if spin[i] <= singles[i].unwrapped.max_angular_speed:  # the barrier's spin damper is off
+                assert np.all(np.abs(applied[:3]) <= u[:3] + 1e-12)
+                bounded += 1
+            if term or trunc:
+                ends += 1
+                assert done[i] and abs(infos[i]["error"] - info["error"]) <= 1e-9 * info["error"]
+                o, _ = s.reset()
+            diff = max(diff, float(np.max(np.abs(obs[i] - o) / np.maximum(1.0, np.abs(o)))))
+    assert ends >= 6 and diff <= 1e-9 and bounded > 300
+
+
+def test_policy_with_clock_and_margin_is_evaluated_as_it_was_trained(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "res"
+    model = residual.train_residual(
+        out, timesteps=128, n_envs=2, env_kwargs={"duration": 2.0},
+        ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, residual_scale=0.5, box_barrier=True,
+        observe_clock=True, saturation_margin_sigmas=3.0,
+    )  # fmt: skip
+    cfg = json.loads((out / "config.json").read_text())["residual"]
+    assert cfg["observe_clock"] is True and cfg["saturation_margin_sigmas"] == 3.0
+    assert cfg["extra_observation"][-len(CLOCK_LABELS) :] == list(CLOCK_LABELS)
+    seed = evaluate.HELD_OUT_SEED_BASE + 4
+    rec = evaluate.run_episode(
+        FreeFlyerExcitationEnv(duration=2.0), seed, evaluate.learned_strategy(out / "policy.zip", True)
+    )
+    wrapped = ResidualExcitationWrapper(
+        FreeFlyerExcitationEnv(duration=2.0), residual_scale=0.5, box_barrier=True, observe_clock=True,
+        saturation_margin_sigmas=3.0,
+    )  # fmt: skip
+    obs, info = wrapped.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, term, trunc, info = wrapped.step(model.predict(obs, deterministic=True)[0])
+        done = term or trunc
+    assert rec["error"] == info["error"]
+
+
+def test_margin_baseline_is_the_zero_residual_of_a_margin_policy():
+    """The non-learned ``+ saturation margin + box barrier`` baseline is what a margin policy with
+    a zero residual does (the comparison includes the policy's own starting point)."""
+    seed = evaluate.HELD_OUT_SEED_BASE + 2
+    name = "information-optimal multisine + saturation margin + box barrier"
+    rec = evaluate.run_episode(FreeFlyerExcitationEnv(), seed, evaluate.baseline_strategies()[name])
+    wrapped = ResidualExcitationWrapper(
+        FreeFlyerExcitationEnv(), residual_scale=0.5, box_barrier=True,
+        saturation_margin_sigmas=residual.SATURATION_MARGIN_SIGMAS,
+    )  # fmt: skip
+    wrapped.reset(seed=seed)
+    done = False
+    while not done:
+        _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
+        done = term or trunc
+    assert rec["error"] == info["error"]
