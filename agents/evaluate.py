@@ -95,6 +95,9 @@ RESIDUAL_HOLD_POLICY = Path(__file__).parent / "policies" / "residual_excitation
 #: The earlier full-authority PPO policy (no design underneath), kept loadable for comparison.
 PPO_POLICY = Path(__file__).parent / "policies" / "ppo_excitation.zip"
 #: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
+#: The amplitude scales of the louder designed baselines (``x g``): the design's amplitudes times g,
+#: clipped at the saturation margin (docs/sweeps.md#the-saturation-margin).
+DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0)
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0
@@ -205,8 +208,9 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     observe = bool(residual.get("observe_design", True))
     observe_clock = bool(residual.get("observe_clock", False))
     margin = float(residual.get("saturation_margin_sigmas", 0.0))
+    gain = float(residual.get("design_gain", 1.0))
     barrier_on = bool(residual.get("box_barrier", False))
-    designs = InformationOptimalDesigns()
+    designs = InformationOptimalDesigns(gain=gain)
 
     def make_residual(env: FreeFlyerExcitationEnv, seed: int):
         torch.manual_seed(seed)
@@ -249,13 +253,14 @@ def info_optimal_strategy() -> Strategy:
     return open_loop(lambda env, seed: designs.for_env(env))
 
 
-def info_optimal_barrier_strategy(saturation_margin_sigmas: float = 0.0) -> Strategy:
+def info_optimal_barrier_strategy(saturation_margin_sigmas: float = 0.0, gain: float = 1.0) -> Strategy:
     """The information-optimal multisine through the box barrier (:mod:`agents.barrier`): a
     residual policy's design with a zero residual, the non-learned base a barrier policy starts
     from.  ``saturation_margin_sigmas`` k > 0 first bounds the design by
     :func:`agents.residual.saturation_bound` (k actuation-noise stds inside the limits), as a
-    residual policy trained with that margin does."""
-    designs = InformationOptimalDesigns()
+    residual policy trained with that margin does; ``gain`` g scales the design's amplitudes
+    (:class:`agents.residual.InformationOptimalDesigns`)."""
+    designs = InformationOptimalDesigns(gain=gain)
 
     def make(env: FreeFlyerExcitationEnv, seed: int):
         design, barrier = designs.for_env(env), BarrierConstants.from_env(env)
@@ -282,6 +287,12 @@ def baseline_strategies() -> dict[str, Strategy]:
         "information-optimal multisine + saturation margin + box barrier": info_optimal_barrier_strategy(
             SATURATION_MARGIN_SIGMAS
         ),
+        **{
+            f"information-optimal multisine x{g:g} + saturation margin + box barrier": (
+                info_optimal_barrier_strategy(SATURATION_MARGIN_SIGMAS, g)
+            )
+            for g in DESIGN_GAINS
+        },
     }
 
 

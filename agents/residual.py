@@ -185,6 +185,14 @@ def check_nonnegative(value: float, name: str, unit: str | None = None) -> float
     return x
 
 
+def check_design_gain(gain: float) -> float:
+    """``gain`` as a finite float ≥ 1 (:class:`InformationOptimalDesigns`); ``ValueError`` otherwise."""
+    g = check_nonnegative(gain, "design_gain")
+    if g < 1.0:
+        raise ValueError(f"design_gain: expected a number >= 1 (a scale of the amplitudes), got {gain!r}")
+    return g
+
+
 def check_residual_cost(cost: float, name: str = "residual_cost") -> float:
     """``cost`` as a finite float ≥ 0; ``ValueError`` naming ``name`` otherwise."""
     return check_nonnegative(cost, name)
@@ -271,15 +279,28 @@ class HoldTerm:
 class InformationOptimalDesigns:
     """The information-optimal multisine of a nominal robot, by preset name (the shipped cache,
     ``agents/policies/information_optimal.json``); a custom nominal is optimised on first use
-    (2 starts, 40 iterations: about a minute) and kept."""
+    (2 starts, 40 iterations: about a minute) and kept.
 
-    def __init__(self, cache: dict[str, Multisine] | None = None) -> None:
+    ``gain`` g ≥ 1 scales every amplitude: the action ``clip(g A sin(2π f t + φ), −1, 1)`` keeps
+    the design's frequencies and phases and spends more time near the limits (a square wave as
+    g grows; see docs/sweeps.md#the-saturation-margin).  g = 1 returns the cached design itself."""
+
+    def __init__(self, cache: dict[str, Multisine] | None = None, gain: float = 1.0) -> None:
         self._cache = dict(load_information_optimal() if cache is None else cache)
+        self.gain = check_design_gain(gain)
+        self._scaled: dict[str, Multisine] = {}
 
     def __call__(self, name: str, nominal: InertialParameters) -> Multisine:
         if name not in self._cache:
             self._cache[name] = information_optimal_multisine(nominal, n_starts=2, maxiter=40)[0]
-        return self._cache[name]
+        if self.gain == 1.0:
+            return self._cache[name]
+        if name not in self._scaled:
+            d = self._cache[name]
+            self._scaled[name] = Multisine(
+                self.gain * d.amplitudes, d.frequencies_hz, d.phases_rad, f"{d.name} x{self.gain:g}"
+            )
+        return self._scaled[name]
 
     def for_env(self, env: Any) -> Multisine:
         """The design of the episode's nominal robot of a reset ``FreeFlyerExcitation-v0``."""
@@ -324,6 +345,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         information_weight: float = 0.0,
         observe_clock: bool = False,
         saturation_margin_sigmas: float = 0.0,
+        design_gain: float = 1.0,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
@@ -345,7 +367,9 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         self._hold: HoldTerm | None = None
         self._last_obs: FloatArray | None = None
         self.observe_design = bool(observe_design)
-        self.designs = designs if designs is not None else InformationOptimalDesigns()
+        self.designs = designs if designs is not None else InformationOptimalDesigns(gain=design_gain)
+        if self.designs.gain != check_design_gain(design_gain):
+            raise ValueError(f"design_gain: {design_gain} differs from the designs' gain {self.designs.gain}")
         self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         if self.observe_design:
             n = env.observation_space.shape[0] + len(RESIDUAL_EXTRA_LABELS)
@@ -425,6 +449,7 @@ def make_residual_vec_env(
     information_weight: float = 0.0,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
+    design_gain: float = 1.0,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -451,6 +476,7 @@ def make_residual_vec_env(
             "information_weight": information_weight,
             "observe_clock": observe_clock,
             "saturation_margin_sigmas": saturation_margin_sigmas,
+            "design_gain": design_gain,
         },
     )
 
@@ -475,6 +501,7 @@ def train_residual(
     argv: list[str] | None = None,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
+    design_gain: float = 1.0,
 ):
     """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
     writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
@@ -491,8 +518,10 @@ def train_residual(
     info_w = check_residual_cost(information_weight, "information_weight")
     barrier = bool(box_barrier)
     margin = check_nonnegative(saturation_margin_sigmas, "saturation_margin_sigmas")
+    gain = check_design_gain(design_gain)
     residual = {
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
+        "design_gain": gain,
         "residual_scale": scale,
         "hold_natural_frequency": hold,
         "box_barrier": barrier,
@@ -517,7 +546,7 @@ def train_residual(
         log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
         argv=argv,
         make_venv=lambda n, s, kwargs, v: make_residual_venv(
-            n, s, kwargs, scale, v, hold, barrier, cost, info_w, bool(observe_clock), margin
+            n, s, kwargs, scale, v, hold, barrier, cost, info_w, bool(observe_clock), margin, gain
         ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
@@ -573,6 +602,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="keep the design plus residual this many actuation-noise stds inside the limits (default 0)",
     )
+    p.add_argument(
+        "--design-gain",
+        type=float,
+        default=1.0,
+        help="scale of the design's amplitudes, >= 1 (clipped at the limits; default 1: the design)",
+    )
     try:  # agents.train's parser may gain the same option: then it is already there
         p.add_argument(
             "--log-std-init",
@@ -608,6 +643,7 @@ def main(argv: list[str] | None = None) -> int:
             argv=args_list,
             observe_clock=args.observe_clock,
             saturation_margin_sigmas=args.saturation_margin,
+            design_gain=args.design_gain,
         )
     except (json.JSONDecodeError, ValueError) as exc:
         print(f"agents.residual: {exc}", file=sys.stderr)

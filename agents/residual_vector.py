@@ -42,6 +42,7 @@ from agents.residual import (
     INFORMATION_FEATURES,
     RESIDUAL_EXTRA_LABELS,
     InformationOptimalDesigns,
+    check_design_gain,
     check_hold_frequency,
     check_nonnegative,
     check_residual_cost,
@@ -156,6 +157,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         information_weight: float = 0.0,
         observe_clock: bool = False,
         saturation_margin_sigmas: float = 0.0,
+        design_gain: float = 1.0,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -184,7 +186,9 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self.box_barrier = bool(box_barrier)
         self.residual_cost = check_residual_cost(residual_cost)
         self.information_weight = check_residual_cost(information_weight, "information_weight")
-        self.designs = designs if designs is not None else InformationOptimalDesigns()
+        self.designs = designs if designs is not None else InformationOptimalDesigns(gain=design_gain)
+        if self.designs.gain != check_design_gain(design_gain):
+            raise ValueError(f"design_gain: {design_gain} differs from the designs' gain {self.designs.gain}")
         B = self.num_envs
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, B)
@@ -351,6 +355,7 @@ def make_residual_native_venv(
     information_weight: float = 0.0,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
+    design_gain: float = 1.0,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -370,6 +375,7 @@ def make_residual_native_venv(
         information_weight=information_weight,
         observe_clock=observe_clock,
         saturation_margin_sigmas=saturation_margin_sigmas,
+        design_gain=design_gain,
     )
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
@@ -388,6 +394,7 @@ def make_residual_venv(
     information_weight: float = 0.0,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
+    design_gain: float = 1.0,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -404,10 +411,11 @@ def make_residual_venv(
             information_weight=information_weight,
             observe_clock=observe_clock,
             saturation_margin_sigmas=saturation_margin_sigmas,
+            design_gain=design_gain,
         )
     if vec not in ("dummy", "subproc"):
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
     return make_residual_vec_env(
         n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost,
-        information_weight, observe_clock, saturation_margin_sigmas,
+        information_weight, observe_clock, saturation_margin_sigmas, design_gain,
     )  # fmt: skip

@@ -66,9 +66,7 @@ def test_train_bad_arguments_exit_2(argv, tmp_path, capsys):
 
 
 def test_shipped_policy_loads_and_beats_zero_wrench():
-    assert evaluate.SHIPPED_POLICY.exists(), (
-        f"the shipped policy {evaluate.SHIPPED_POLICY} is missing"
-    )
+    assert evaluate.SHIPPED_POLICY.exists(), f"the shipped policy {evaluate.SHIPPED_POLICY} is missing"
     env = FreeFlyerExcitationEnv()
     seed = evaluate.HELD_OUT_SEED_BASE + 100  # a held-out robot (training uses seeds 0 … n_envs − 1)
     learned = evaluate.run_episode(env, seed, evaluate.learned_strategy(evaluate.SHIPPED_POLICY))

@@ -128,10 +128,11 @@ def test_policy_with_clock_and_margin_is_evaluated_as_it_was_trained(tmp_path):
     model = residual.train_residual(
         out, timesteps=128, n_envs=2, env_kwargs={"duration": 2.0},
         ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, residual_scale=0.5, box_barrier=True,
-        observe_clock=True, saturation_margin_sigmas=3.0,
+        observe_clock=True, saturation_margin_sigmas=3.0, design_gain=2.0,
     )  # fmt: skip
     cfg = json.loads((out / "config.json").read_text())["residual"]
     assert cfg["observe_clock"] is True and cfg["saturation_margin_sigmas"] == 3.0
+    assert cfg["design_gain"] == 2.0
     assert cfg["extra_observation"][-len(CLOCK_LABELS) :] == list(CLOCK_LABELS)
     seed = evaluate.HELD_OUT_SEED_BASE + 4
     rec = evaluate.run_episode(
@@ -139,7 +140,7 @@ def test_policy_with_clock_and_margin_is_evaluated_as_it_was_trained(tmp_path):
     )
     wrapped = ResidualExcitationWrapper(
         FreeFlyerExcitationEnv(duration=2.0), residual_scale=0.5, box_barrier=True, observe_clock=True,
-        saturation_margin_sigmas=3.0,
+        saturation_margin_sigmas=3.0, design_gain=2.0,
     )  # fmt: skip
     obs, info = wrapped.reset(seed=seed)
     done = False
@@ -157,6 +158,35 @@ def test_margin_baseline_is_the_zero_residual_of_a_margin_policy():
     rec = evaluate.run_episode(FreeFlyerExcitationEnv(), seed, evaluate.baseline_strategies()[name])
     wrapped = ResidualExcitationWrapper(
         FreeFlyerExcitationEnv(), residual_scale=0.5, box_barrier=True,
+        saturation_margin_sigmas=residual.SATURATION_MARGIN_SIGMAS,
+    )  # fmt: skip
+    wrapped.reset(seed=seed)
+    done = False
+    while not done:
+        _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
+        done = term or trunc
+    assert rec["error"] == info["error"]
+
+
+def test_design_gain_scales_the_amplitudes_and_its_baseline_is_the_zero_residual():
+    plain, loud = residual.InformationOptimalDesigns(), residual.InformationOptimalDesigns(gain=2.0)
+    env = FreeFlyerExcitationEnv(robots="paper_i")
+    env.reset(seed=3)
+    d1, d2 = plain.for_env(env), loud.for_env(env)
+    assert np.array_equal(d2.amplitudes, 2.0 * d1.amplitudes) and np.array_equal(d2.phases_rad, d1.phases_rad)
+    t = np.linspace(0.0, 20.0, 401)
+    a1, a2 = np.array([d1.action(x) for x in t]), np.array([d2.action(x) for x in t])
+    assert np.all(np.abs(a2) >= np.abs(a1)) and np.mean(np.abs(a2) == 1.0) > np.mean(np.abs(a1) == 1.0)
+    assert plain.gain == 1.0 and plain.for_env(env) is plain._cache[env.nominal_name]  # the design itself
+    with pytest.raises(ValueError, match="design_gain"):
+        residual.InformationOptimalDesigns(gain=0.5)
+    with pytest.raises(ValueError, match="design_gain"):
+        ResidualExcitationWrapper(FreeFlyerExcitationEnv(), designs=plain, design_gain=2.0)
+    seed = evaluate.HELD_OUT_SEED_BASE + 5
+    name = "information-optimal multisine x2 + saturation margin + box barrier"
+    rec = evaluate.run_episode(FreeFlyerExcitationEnv(), seed, evaluate.baseline_strategies()[name])
+    wrapped = ResidualExcitationWrapper(
+        FreeFlyerExcitationEnv(), residual_scale=0.5, box_barrier=True, design_gain=2.0,
         saturation_margin_sigmas=residual.SATURATION_MARGIN_SIGMAS,
     )  # fmt: skip
     wrapped.reset(seed=seed)
