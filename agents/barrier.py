@@ -43,7 +43,7 @@ too is zero wherever the env does not penalise.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -57,6 +57,7 @@ __all__ = [
     "BarrierConstants",
     "batch_box_barrier_action",
     "box_barrier_action",
+    "saturation_bound",
     "stopping_distance",
 ]
 
@@ -82,12 +83,17 @@ class BarrierConstants:
     spin_threshold: float
     com_B: FloatArray
     com_uncertainty: float
+    #: The largest normalised command per axis the filter gives (6,): 1 (the limits), or the
+    #: :func:`saturation_bound` of a saturation margin.
+    bound: FloatArray = field(default_factory=lambda: np.ones(6))
 
     @classmethod
-    def from_env(cls, env: Any) -> BarrierConstants:
+    def from_env(cls, env: Any, saturation_margin_sigmas: float = 0.0) -> BarrierConstants:
         """The constants of a reset ``FreeFlyerExcitation-v0`` (public properties only: ``nominal``,
         ``mass_scale``, ``actuators.limits``, ``reference``, ``workspace_half_width``,
-        ``control_dt``, ``max_angular_speed``, ``com_offset_m``)."""
+        ``control_dt``, ``max_angular_speed``, ``com_offset_m``; ``actuators.noise_std`` for a
+        ``saturation_margin_sigmas`` k > 0, which bounds the filter's torques and brake forces by
+        :func:`saturation_bound` as well)."""
         nom = env.nominal
         m_lo, m_hi = (float(x) for x in env.mass_scale)
         limits = np.asarray(env.actuators.limits, dtype=np.float64)
@@ -109,7 +115,38 @@ class BarrierConstants:
             spin_threshold=float(env.max_angular_speed),
             com_B=np.asarray(nom.com_B, dtype=np.float64).copy(),
             com_uncertainty=float(env.com_offset_m) if getattr(env, "randomize", True) else 0.0,
+            bound=(
+                saturation_bound(limits, env.actuators.noise_std, saturation_margin_sigmas)
+                if saturation_margin_sigmas > 0.0
+                else np.ones(6)
+            ),
         )
+
+
+def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> FloatArray:
+    """The largest normalised command per axis that keeps ``sigmas`` actuation-noise standard
+    deviations below the limit: ``u = 1 − sigmas · σ / limit`` (6,), ``[τ; F]``.
+
+    The env applies ``clip(command + noise, −limit, limit)`` (:mod:`freeflyer_env.sensors`): at a
+    command on the limit the applied wrench is biased inwards by ``σ/√(2π)`` on average, while the
+    estimator regresses on the command, so a saturated excitation biases the estimate (see
+    docs/sweeps.md#the-saturation-margin).  Below ``u`` the clip almost never acts (3 σ: 0.13 %)."""
+    try:
+        k = float(sigmas)
+    except (TypeError, ValueError):
+        raise ValueError(f"saturation_margin_sigmas: expected a number >= 0, got {sigmas!r}") from None
+    if not (math.isfinite(k) and k >= 0.0):
+        raise ValueError(f"saturation_margin_sigmas: expected a number >= 0, got {sigmas!r}")
+    lim = np.asarray(limits, dtype=np.float64)
+    std = np.asarray(noise_std, dtype=np.float64)
+    if lim.shape != (6,) or std.shape != (6,) or not np.all(lim > 0.0) or not np.all(std >= 0.0):
+        raise ValueError(
+            f"limits, noise_std: expected (6,) positive limits and non-negative stds, got {lim}, {std}"
+        )
+    u = 1.0 - k * std / lim
+    if not np.all(u > 0.0):
+        raise ValueError(f"saturation_margin_sigmas: {k} noise stds exceed the limits (bound {u})")
+    return u
 
 
 def stopping_distance(speed: ArrayLike, brake_accel: float, push_accel: float, dt: float) -> FloatArray:
@@ -152,7 +189,7 @@ def box_barrier_action(action: ArrayLike, obs: ArrayLike, c: BarrierConstants) -
     excess = speed - c.spin_threshold
     if excess > 0.0:
         torque = a[:3] * c.limits[:3] - c.inertia * excess * w / speed
-        out[:3] = np.clip(torque / c.limits[:3], -1.0, 1.0)
+        out[:3] = np.clip(torque / c.limits[:3], -c.bound[:3], c.bound[:3])
     R = quat_to_rotation_matrix(o[3:7])
     r0 = c.com_B
     p = o[0:3] - c.reference_p_I + R @ r0
@@ -164,7 +201,7 @@ def box_barrier_action(action: ArrayLike, obs: ArrayLike, c: BarrierConstants) -
         cap = float(c.limits[3:].min()) / SQRT3
         f_I = np.clip(R @ (a[3:] * c.limits[3:]), -cap, cap)
         f_I = np.where(brake != 0.0, brake * cap, f_I)
-        out[3:] = np.clip((R.T @ f_I) / c.limits[3:], -1.0, 1.0)
+        out[3:] = np.clip((R.T @ f_I) / c.limits[3:], -c.bound[3:], c.bound[3:])
     return out
 
 
@@ -181,10 +218,13 @@ def batch_box_barrier_action(
     spin_threshold: float,
     com_B: FloatArray,
     com_uncertainty: float,
+    bound: FloatArray | None = None,
 ) -> FloatArray:
     """:func:`box_barrier_action` of every row: ``actions`` (n, 6), ``obs`` (n, ≥ 13), per-row
     ``reference_p_I`` (n, 3), ``limits`` (n, 6), ``brake_accel``, ``push_accel``, ``inertia`` (n,),
-    ``com_B`` (n, 3); equal to the single map up to the rounding of its 3-vector products."""
+    ``com_B`` (n, 3), ``bound`` (n, 6) (default 1); equal to the single map up to the rounding of
+    its 3-vector products."""
+    u = np.ones_like(limits) if bound is None else bound
     a = np.asarray(actions, dtype=np.float64)
     o = np.asarray(obs, dtype=np.float64)
     out = a.copy()
@@ -195,7 +235,8 @@ def batch_box_barrier_action(
     if spinning.any():
         safe = np.where(spinning, speed, 1.0)[:, None]
         torque = a[:, :3] * limits[:, :3] - (inertia * excess)[:, None] * w / safe
-        out[:, :3] = np.where(spinning[:, None], np.clip(torque / limits[:, :3], -1.0, 1.0), a[:, :3])
+        tau = np.clip(torque / limits[:, :3], -u[:, :3], u[:, :3])
+        out[:, :3] = np.where(spinning[:, None], tau, a[:, :3])
     R = quat_to_rotation_matrix(o[:, 3:7])
     r0 = np.asarray(com_B, dtype=np.float64)
     p = o[:, 0:3] - reference_p_I + np.einsum("nij,nj->ni", R, r0)
@@ -209,7 +250,7 @@ def batch_box_barrier_action(
         cap = (limits[:, 3:].min(axis=1) / SQRT3)[:, None]
         f_I = np.clip(np.einsum("nij,nj->ni", R, a[:, 3:] * limits[:, 3:]), -cap, cap)
         f_I = np.where(brake != 0.0, brake * cap, f_I)
-        f_B = np.clip(np.einsum("nji,nj->ni", R, f_I) / limits[:, 3:], -1.0, 1.0)
+        f_B = np.clip(np.einsum("nji,nj->ni", R, f_I) / limits[:, 3:], -u[:, 3:], u[:, 3:])
         out[:, 3:] = np.where(rows[:, None], f_B, a[:, 3:])
     return out
 

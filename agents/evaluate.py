@@ -220,7 +220,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         act_model = env.actuators
         bound = saturation_bound(act_model.limits, act_model.noise_std, margin) if margin > 0.0 else None
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
-        barrier = BarrierConstants.from_env(env) if barrier_on else None
+        barrier = BarrierConstants.from_env(env, margin) if barrier_on else None
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
             base = design.action(t)
@@ -263,7 +263,7 @@ def info_optimal_barrier_strategy(saturation_margin_sigmas: float = 0.0, gain: f
     designs = InformationOptimalDesigns(gain=gain)
 
     def make(env: FreeFlyerExcitationEnv, seed: int):
-        design, barrier = designs.for_env(env), BarrierConstants.from_env(env)
+        design, barrier = designs.for_env(env), BarrierConstants.from_env(env, saturation_margin_sigmas)
         if saturation_margin_sigmas <= 0.0:
             return lambda obs, t: box_barrier_action(design.action(t), obs, barrier)
         u = saturation_bound(env.actuators.limits, env.actuators.noise_std, saturation_margin_sigmas)

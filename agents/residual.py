@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
-from agents.barrier import BarrierConstants, box_barrier_action
+from agents.barrier import BarrierConstants, box_barrier_action, saturation_bound
 from agents.baselines import Multisine, information_optimal_multisine, load_information_optimal
 
 FloatArray = NDArray[np.float64]
@@ -117,27 +117,6 @@ def residual_action(
             for bi, ri, u in zip(b.tolist(), rs, us, strict=True)
         ]
     )
-
-
-def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> FloatArray:
-    """The largest normalised command per axis that keeps ``sigmas`` actuation-noise standard
-    deviations below the limit: ``u = 1 − sigmas · σ / limit`` (6,), ``[τ; F]``.
-
-    The env applies ``clip(command + noise, −limit, limit)`` (:mod:`freeflyer_env.sensors`): at a
-    command on the limit the applied wrench is biased inwards by ``σ/√(2π)`` on average, while the
-    estimator regresses on the command, so a saturated excitation biases the estimate (see
-    docs/sweeps.md#the-saturation-margin).  Below ``u`` the clip almost never acts (3 σ: 0.13 %)."""
-    k = check_nonnegative(sigmas, "saturation_margin_sigmas")
-    lim = np.asarray(limits, dtype=np.float64)
-    std = np.asarray(noise_std, dtype=np.float64)
-    if lim.shape != (6,) or std.shape != (6,) or not np.all(lim > 0.0) or not np.all(std >= 0.0):
-        raise ValueError(
-            f"limits, noise_std: expected (6,) positive limits and non-negative stds, got {lim}, {std}"
-        )
-    u = 1.0 - k * std / lim
-    if not np.all(u > 0.0):
-        raise ValueError(f"saturation_margin_sigmas: {k} noise stds exceed the limits (bound {u})")
-    return u
 
 
 def nominal_scale_features(nominal: InertialParameters) -> FloatArray:
@@ -400,7 +379,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         if self.hold_natural_frequency > 0.0:
             self._hold = HoldTerm(self._base_env, self.hold_natural_frequency, self.residual_scale)
         if self.box_barrier:
-            self._barrier = BarrierConstants.from_env(self._base_env)
+            self._barrier = BarrierConstants.from_env(self._base_env, self.saturation_margin_sigmas)
         self._design = self.designs.for_env(self._base_env)
         self._nominal_features = nominal_scale_features(self._base_env.nominal)
         if self.saturation_margin_sigmas > 0.0:

@@ -295,7 +295,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         if self.box_barrier:
             a = batch_box_barrier_action(
                 a, self._last_obs, self._ref, self._half_width, self._limits, self._brake, self._push,
-                self._dt, self._inertia, self._threshold, self._com, self._com_uncertainty,
+                self._dt, self._inertia, self._threshold, self._com, self._com_uncertainty, self._bound,
             )  # fmt: skip
         return a
 

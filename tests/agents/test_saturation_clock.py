@@ -195,3 +195,30 @@ def test_design_gain_scales_the_amplitudes_and_its_baseline_is_the_zero_residual
         _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
         done = term or trunc
     assert rec["error"] == info["error"]
+
+
+def test_the_barrier_respects_the_margin_when_it_acts():
+    """With a margin, the barrier's spin damper and brake stay within the bound (their clips at the
+    limits would be saturated, biased commands again); without one it is the filter as before."""
+    env = FreeFlyerExcitationEnv(robots="paper_iii", workspace_half_width=0.3)
+    env.reset(seed=1)
+    plain = residual.BarrierConstants.from_env(env)
+    bounded = residual.BarrierConstants.from_env(env, 3.0)
+    u = bounded.bound
+    assert np.array_equal(plain.bound, np.ones(6)) and np.all(u < 1.0)
+    rng = np.random.default_rng(2)
+    acted = 0
+    for _ in range(400):
+        obs = np.zeros(13)
+        obs[0:3] = rng.uniform(-0.4, 0.4, 3)
+        q = rng.standard_normal(4)
+        obs[3:7] = q / np.linalg.norm(q)
+        obs[7:10] = rng.uniform(-6.0, 6.0, 3)
+        obs[10:13] = rng.uniform(-0.3, 0.3, 3)
+        a = np.clip(rng.uniform(-1.5, 1.5, 6), -u, u)
+        out = residual.box_barrier_action(a, obs, bounded)
+        assert np.all(np.abs(out) <= u)
+        ref = residual.box_barrier_action(a, obs, plain)
+        acted += not np.array_equal(out, ref)
+        assert np.array_equal(np.clip(ref, -u, u), out)  # the same filter, bounded
+    assert acted > 50
