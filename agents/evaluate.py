@@ -69,9 +69,11 @@ from agents.residual import (
     SATURATION_MARGIN_SIGMAS,
     HoldTerm,
     InformationOptimalDesigns,
+    check_gain_range,
     check_hold_frequency,
     check_residual_scale,
     clock_features,
+    gain_action,
     nominal_scale_features,
     residual_action,
     residual_observation,
@@ -97,7 +99,7 @@ PPO_POLICY = Path(__file__).parent / "policies" / "ppo_excitation.zip"
 #: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
 #: The amplitude scales of the louder designed baselines (``x g``): the design's amplitudes times g,
 #: clipped at the saturation margin (docs/sweeps.md#the-saturation-margin).
-DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0)
+DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0, 5.0, 10.0)
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0
@@ -209,6 +211,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     observe_clock = bool(residual.get("observe_clock", False))
     margin = float(residual.get("saturation_margin_sigmas", 0.0))
     gain = float(residual.get("design_gain", 1.0))
+    gains = residual.get("gain_range")
+    gains = None if gains is None else check_gain_range(gains)
     barrier_on = bool(residual.get("box_barrier", False))
     designs = InformationOptimalDesigns(gain=gain)
 
@@ -230,7 +234,10 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
             r = predict(o)
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
-            a = residual_action(base, r, scale, bound)
+            if gains is None:
+                a = residual_action(base, r, scale, bound)
+            else:
+                a = gain_action(base, r, gains, bound)
             return a if barrier is None else box_barrier_action(a, obs, barrier)
 
         return act

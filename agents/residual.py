@@ -57,6 +57,7 @@ __all__ = [
     "InformationOptimalDesigns",
     "ResidualExcitationWrapper",
     "clock_features",
+    "gain_action",
     "residual_action",
     "residual_observation",
     "saturation_bound",
@@ -117,6 +118,38 @@ def residual_action(
             for bi, ri, u in zip(b.tolist(), rs, us, strict=True)
         ]
     )
+
+
+def check_gain_range(gain_range: Any) -> tuple[float, float]:
+    """``gain_range`` as ``(g_lo, g_hi)`` with 0 < g_lo < g_hi finite; ``ValueError`` otherwise."""
+    try:
+        lo, hi = (float(x) for x in gain_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"gain_range: expected (g_lo, g_hi), got {gain_range!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+        raise ValueError(f"gain_range: expected finite 0 < g_lo < g_hi, got {gain_range!r}")
+    return lo, hi
+
+
+def gain_action(
+    base: ArrayLike, action: ArrayLike, gain_range: tuple[float, float], bound: ArrayLike | None = None
+) -> FloatArray:
+    """The gain policy's map: ``clip(g · base, −u, u)`` per axis with the gain
+    ``g = g_lo (g_hi/g_lo)^((clip(action, −1, 1) + 1)/2)`` (log-uniform over ``gain_range``: an
+    action of 0 is the geometric mean) and ``u`` the per-axis ``bound`` (default 1).
+
+    The policy modulates how loud each axis of the design is, state by state; the design keeps
+    the frequencies and phases (docs/sweeps.md#the-gain-policy)."""
+    b = np.asarray(base, dtype=np.float64)
+    r = np.asarray(action, dtype=np.float64)
+    if b.shape != (6,) or r.shape != (6,):
+        raise ValueError(f"base, action: expected shape (6,) each, got {b.shape} and {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"action: contains non-finite values {r.tolist()}")
+    lo, hi = gain_range
+    g = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
+    u = 1.0 if bound is None else np.asarray(bound, dtype=np.float64)
+    return np.clip(g * b, -u, u)
 
 
 def nominal_scale_features(nominal: InertialParameters) -> FloatArray:
@@ -325,9 +358,13 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         observe_clock: bool = False,
         saturation_margin_sigmas: float = 0.0,
         design_gain: float = 1.0,
+        gain_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
+        self.gain_range = None if gain_range is None else check_gain_range(gain_range)
+        if self.gain_range is not None and hold_natural_frequency:
+            raise ValueError("gain_range: a gain policy has no hold (hold_natural_frequency must be 0)")
         self.saturation_margin_sigmas = check_nonnegative(
             saturation_margin_sigmas, "saturation_margin_sigmas"
         )
@@ -393,7 +430,10 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
             raise gym.error.ResetNeeded("step: call reset() before the first step of the env")
         if self._hold is not None:
             action = np.asarray(action, dtype=np.float64) + self._hold(self._last_obs)
-        a = residual_action(self._base_action, action, self.residual_scale, self._bound)
+        if self.gain_range is not None:
+            a = gain_action(self._base_action, action, self.gain_range, self._bound)
+        else:
+            a = residual_action(self._base_action, action, self.residual_scale, self._bound)
         if self._barrier is not None:
             a = box_barrier_action(a, self._last_obs, self._barrier)
         return a
@@ -429,6 +469,7 @@ def make_residual_vec_env(
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
+    gain_range: tuple[float, float] | None = None,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -456,6 +497,7 @@ def make_residual_vec_env(
             "observe_clock": observe_clock,
             "saturation_margin_sigmas": saturation_margin_sigmas,
             "design_gain": design_gain,
+            "gain_range": gain_range,
         },
     )
 
@@ -481,6 +523,7 @@ def train_residual(
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
+    gain_range: tuple[float, float] | None = None,
 ):
     """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
     writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
@@ -498,9 +541,11 @@ def train_residual(
     barrier = bool(box_barrier)
     margin = check_nonnegative(saturation_margin_sigmas, "saturation_margin_sigmas")
     gain = check_design_gain(design_gain)
+    gains = None if gain_range is None else check_gain_range(gain_range)
     residual = {
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
         "design_gain": gain,
+        "gain_range": None if gains is None else list(gains),
         "residual_scale": scale,
         "hold_natural_frequency": hold,
         "box_barrier": barrier,
@@ -525,7 +570,7 @@ def train_residual(
         log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
         argv=argv,
         make_venv=lambda n, s, kwargs, v: make_residual_venv(
-            n, s, kwargs, scale, v, hold, barrier, cost, info_w, bool(observe_clock), margin, gain
+            n, s, kwargs, scale, v, hold, barrier, cost, info_w, bool(observe_clock), margin, gain, gains
         ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
@@ -587,6 +632,12 @@ def main(argv: list[str] | None = None) -> int:
         default=1.0,
         help="scale of the design's amplitudes, >= 1 (clipped at the limits; default 1: the design)",
     )
+    p.add_argument(
+        "--gain-range",
+        default=None,
+        help="G_LO,G_HI: the action is a per-axis gain on the design in this range (log-uniform) "
+        "instead of a residual (default: a residual)",
+    )
     try:  # agents.train's parser may gain the same option: then it is already there
         p.add_argument(
             "--log-std-init",
@@ -623,6 +674,7 @@ def main(argv: list[str] | None = None) -> int:
             observe_clock=args.observe_clock,
             saturation_margin_sigmas=args.saturation_margin,
             design_gain=args.design_gain,
+            gain_range=None if args.gain_range is None else [float(x) for x in args.gain_range.split(",")],
         )
     except (json.JSONDecodeError, ValueError) as exc:
         print(f"agents.residual: {exc}", file=sys.stderr)

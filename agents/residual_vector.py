@@ -25,6 +25,7 @@ with the ``make_venv`` signature of :func:`agents.train.train`.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,7 @@ from agents.residual import (
     RESIDUAL_EXTRA_LABELS,
     InformationOptimalDesigns,
     check_design_gain,
+    check_gain_range,
     check_hold_frequency,
     check_nonnegative,
     check_residual_cost,
@@ -58,6 +60,7 @@ __all__ = [
     "ResidualExcitationVectorWrapper",
     "batch_clock_features",
     "batch_design_actions",
+    "batch_gain_action",
     "batch_hold_wrench",
     "batch_residual_action",
     "make_residual_native_venv",
@@ -93,6 +96,22 @@ def batch_design_actions(
     tt = np.asarray(t, dtype=np.float64)[:, None]
     a = amplitudes * np.sin(angular_frequencies * tt + phases)
     return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def batch_gain_action(
+    base: ArrayLike, actions: ArrayLike, gain_range: tuple[float, float], bound: FloatArray | None = None
+) -> FloatArray:
+    """:func:`agents.residual.gain_action` of every row (n, 6)."""
+    b = np.asarray(base, dtype=np.float64)
+    r = np.asarray(actions, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 6 or r.shape != b.shape:
+        raise ValueError(f"base, actions: expected shape (n, 6) each, got {b.shape} and {r.shape}")
+    if not np.isfinite(r).all():
+        raise ValueError(f"actions: non-finite values in rows {np.flatnonzero(~np.isfinite(r).all(1))}")
+    lo, hi = gain_range
+    g = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
+    u = 1.0 if bound is None else bound
+    return np.clip(g * b, -u, u)
 
 
 def batch_clock_features(angular_frequencies: FloatArray, phases: FloatArray, t: ArrayLike) -> FloatArray:
@@ -158,6 +177,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         observe_clock: bool = False,
         saturation_margin_sigmas: float = 0.0,
         design_gain: float = 1.0,
+        gain_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -173,6 +193,9 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             )
         self._subs = subs
         self.residual_scale = check_residual_scale(residual_scale)
+        self.gain_range = None if gain_range is None else check_gain_range(gain_range)
+        if self.gain_range is not None and hold_natural_frequency:
+            raise ValueError("gain_range: a gain policy has no hold (hold_natural_frequency must be 0)")
         self.hold_natural_frequency = check_hold_frequency(hold_natural_frequency)
         if self.hold_natural_frequency > 0.0 and self.residual_scale == 0.0:
             raise ValueError("hold_natural_frequency: a hold needs residual_scale > 0")
@@ -291,7 +314,10 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
                 self._threshold,
             )  # fmt: skip
             r = r + hold / self._unit
-        a = batch_residual_action(self._base, r, self.residual_scale, self._bound)
+        if self.gain_range is not None:
+            a = batch_gain_action(self._base, r, self.gain_range, self._bound)
+        else:
+            a = batch_residual_action(self._base, r, self.residual_scale, self._bound)
         if self.box_barrier:
             a = batch_box_barrier_action(
                 a, self._last_obs, self._ref, self._half_width, self._limits, self._brake, self._push,
@@ -356,6 +382,7 @@ def make_residual_native_venv(
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
+    gain_range: tuple[float, float] | None = None,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -376,6 +403,7 @@ def make_residual_native_venv(
         observe_clock=observe_clock,
         saturation_margin_sigmas=saturation_margin_sigmas,
         design_gain=design_gain,
+        gain_range=gain_range,
     )
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
@@ -395,6 +423,7 @@ def make_residual_venv(
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
+    gain_range: tuple[float, float] | None = None,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -412,10 +441,11 @@ def make_residual_venv(
             observe_clock=observe_clock,
             saturation_margin_sigmas=saturation_margin_sigmas,
             design_gain=design_gain,
+            gain_range=gain_range,
         )
     if vec not in ("dummy", "subproc"):
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
     return make_residual_vec_env(
         n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost,
-        information_weight, observe_clock, saturation_margin_sigmas, design_gain,
+        information_weight, observe_clock, saturation_margin_sigmas, design_gain, gain_range,
     )  # fmt: skip

@@ -222,3 +222,55 @@ def test_the_barrier_respects_the_margin_when_it_acts():
         acted += not np.array_equal(out, ref)
         assert np.array_equal(np.clip(ref, -u, u), out)  # the same filter, bounded
     assert acted > 50
+
+
+def test_gain_action_is_a_log_uniform_per_axis_gain_single_and_batched():
+    from agents.residual_vector import batch_gain_action
+
+    base = np.array([0.5, -0.2, 0.05, 0.0, 0.9, -0.01])
+    lo, hi = 1.0, 10.0
+    assert np.allclose(residual.gain_action(base, -np.ones(6), (lo, hi)), base)  # g_lo = 1
+    mid = residual.gain_action(base, np.zeros(6), (lo, hi))
+    assert np.allclose(mid, np.clip(math.sqrt(10) * base, -1, 1))
+    assert np.allclose(residual.gain_action(base, 5 * np.ones(6), (lo, hi)), np.clip(10 * base, -1, 1))
+    u = saturation_bound([2, 2, 2, 3, 3, 3], [0.02] * 6, 3.0)
+    out = residual.gain_action(base, np.ones(6), (lo, hi), u)
+    assert np.all(np.abs(out) <= u) and out[3] == 0.0  # an unexcited axis stays unexcited
+    rng = np.random.default_rng(4)
+    b, r = np.clip(rng.uniform(-1.1, 1.1, (40, 6)), -1, 1), 1.5 * rng.standard_normal((40, 6))
+    uu = np.tile(u, (40, 1))
+    rows = zip(b, r, uu, strict=True)
+    single = np.array([residual.gain_action(bi, ri, (0.5, 8.0), ui) for bi, ri, ui in rows])
+    assert np.allclose(batch_gain_action(b, r, (0.5, 8.0), uu), single, rtol=0, atol=1e-15)
+    for bad in [(1.0, 1.0), (0.0, 2.0), (2.0, 1.0), (1.0, math.inf), "x"]:
+        with pytest.raises(ValueError, match="gain_range"):
+            residual.check_gain_range(bad)
+    with pytest.raises(ValueError, match="action"):
+        residual.gain_action(base, [math.nan] * 6, (lo, hi))
+    with pytest.raises(ValueError, match="hold"):
+        ResidualExcitationWrapper(FreeFlyerExcitationEnv(), gain_range=(1, 10), hold_natural_frequency=0.3)
+
+
+def test_gain_policy_is_evaluated_as_it_was_trained(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "gain"
+    model = residual.train_residual(
+        out, timesteps=128, n_envs=2, env_kwargs={"duration": 2.0},
+        ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, box_barrier=True,
+        observe_clock=True, saturation_margin_sigmas=3.0, gain_range=(1.0, 10.0),
+    )  # fmt: skip
+    assert json.loads((out / "config.json").read_text())["residual"]["gain_range"] == [1.0, 10.0]
+    seed = evaluate.HELD_OUT_SEED_BASE + 6
+    rec = evaluate.run_episode(
+        FreeFlyerExcitationEnv(duration=2.0), seed, evaluate.learned_strategy(out / "policy.zip", True)
+    )
+    wrapped = ResidualExcitationWrapper(
+        FreeFlyerExcitationEnv(duration=2.0), box_barrier=True, observe_clock=True,
+        saturation_margin_sigmas=3.0, gain_range=(1.0, 10.0),
+    )  # fmt: skip
+    obs, info = wrapped.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, term, trunc, info = wrapped.step(model.predict(obs, deterministic=True)[0])
+        done = term or trunc
+    assert rec["error"] == info["error"]
