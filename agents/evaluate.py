@@ -99,7 +99,7 @@ PPO_POLICY = Path(__file__).parent / "policies" / "ppo_excitation.zip"
 #: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
 #: The amplitude scales of the louder designed baselines (``x g``): the design's amplitudes times g,
 #: clipped at the saturation margin (docs/sweeps.md#the-saturation-margin).
-DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0, 5.0, 10.0)
+DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0, 5.0, 10.0, 30.0, 100.0)
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0
