@@ -14,10 +14,12 @@ Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerEx
   (``freeflyer-sweep-excitation``, the ``sweep`` extra, docs/sweeps.md#sweeps);
 * :mod:`agents.baselines` — zero wrench, random multisine, the seed paper's sinusoids and the
   information-optimal (D-optimal) multisine;
-* ``agents/policies/residual_info_excitation.zip`` — the shipped policy, a residual on the
-  information-optimal multisine through the box barrier, trained with the dense information
-  reward (docs/sweeps.md#the-shipped-residual-policy);
-  ``agents/policies/residual_barrier_excitation.zip`` — the previous one, without that reward;
+* ``agents/policies/residual_margin_excitation.zip`` — the shipped policy, a residual on the
+  information-optimal multisine at twice its amplitudes, bounded by the saturation margin,
+  through the box barrier (docs/sweeps.md#the-shipped-residual-policy);
+  ``agents/policies/residual_info_excitation.zip`` — the previous one, on the design itself with
+  no margin (docs/sweeps.md#the-information-reward-policy);
+  ``agents/policies/residual_barrier_excitation.zip`` — the one before, without the information reward;
   ``agents/policies/residual_excitation.zip`` — the earlier residual policy with a fixed hold;
   ``agents/policies/ppo_excitation.zip`` — the earlier full-authority policy (see ``agents/README.md``).
 

@@ -85,21 +85,25 @@ from freeflyer_env.envs.excitation import DEFAULT_PRESETS, FreeFlyerExcitationEn
 HELD_OUT_SEED_BASE = 1_000_000
 #: With ``--robots-per-preset``, the j-th preset's seeds start at ``seed_base + j · PRESET_SEED_STRIDE``.
 PRESET_SEED_STRIDE = 100_000
-#: The shipped policy: the residual PPO policy on top of the information-optimal multisine through
-#: the box barrier, trained with the dense information reward (:mod:`agents.residual`,
-#: :mod:`agents.barrier`, docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_info_excitation.zip"
-#: The previous shipped policy: the same residual through the barrier, trained without the
-#: information reward (docs/sweeps.md#the-barrier-residual-policy), kept loadable.
+#: The shipped policy: the residual PPO policy on top of the information-optimal multisine at twice
+#: its amplitudes, bounded by the saturation margin, through the box barrier, with the clock
+#: observation and the dense information reward (:mod:`agents.residual`, :mod:`agents.barrier`,
+#: docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_margin_excitation.zip"
+#: The previous shipped policy: the residual on the design (no margin, no gain) with the dense
+#: information reward (docs/sweeps.md#the-information-reward-policy), kept loadable.
+INFO_POLICY = Path(__file__).parent / "policies" / "residual_info_excitation.zip"
+#: The shipped policy before the information reward: the residual through the barrier
+#: (docs/sweeps.md#the-barrier-residual-policy), kept loadable.
 BARRIER_POLICY = Path(__file__).parent / "policies" / "residual_barrier_excitation.zip"
 #: The earlier residual policy (with the fixed 0.3 rad/s hold, no barrier), kept loadable.
 RESIDUAL_HOLD_POLICY = Path(__file__).parent / "policies" / "residual_excitation.zip"
 #: The earlier full-authority PPO policy (no design underneath), kept loadable for comparison.
 PPO_POLICY = Path(__file__).parent / "policies" / "ppo_excitation.zip"
-#: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
 #: The amplitude scales of the louder designed baselines (``x g``): the design's amplitudes times g,
-#: clipped at the saturation margin (docs/sweeps.md#the-saturation-margin).
+#: clipped at the saturation margin (docs/sweeps.md#the-saturation-margin-and-the-louder-designs).
 DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0, 5.0, 10.0, 30.0, 100.0)
+#: Bootstrap resamples and confidence level of the per-preset table; the resampling is seeded.
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0

@@ -1,5 +1,5 @@
 """agents.evaluate.sde_predictor: a gSDE policy is sampled as in training
-(docs/sweeps.md#the-shipped-residual-policy)."""
+(docs/sweeps.md#the-information-reward-policy)."""
 
 from __future__ import annotations
 

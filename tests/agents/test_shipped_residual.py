@@ -1,7 +1,8 @@
-"""The shipped residual excitation policy (agents/policies/residual_info_excitation.*, docs/sweeps.md):
-it loads, is run as a residual on the information-optimal design, stays in the box on a robot of
-every preset, and the earlier policies (the barrier residual without the information reward, the
-hold residual, the full-authority policy) stay loadable."""
+"""The shipped residual excitation policy (agents/policies/residual_margin_excitation.*,
+docs/sweeps.md): it loads, is run as a residual on the louder design with the saturation margin,
+stays in the box on a robot of every preset, and the earlier policies (the information-reward
+residual, the barrier residual without it, the hold residual, the full-authority policy) stay
+loadable."""
 
 from __future__ import annotations
 
@@ -27,7 +28,10 @@ def test_shipped_residual_policy_files_and_config():
         assert (POLICIES / f"{stem}{suffix}").is_file(), f"agents/policies/{stem}{suffix} is missing"
     cfg = evaluate.policy_config(evaluate.SHIPPED_POLICY)
     assert evaluate.is_residual_policy(evaluate.SHIPPED_POLICY)
-    assert cfg["residual"]["extra_observation"] == list(residual.RESIDUAL_EXTRA_LABELS)
+    labels = list(residual.RESIDUAL_EXTRA_LABELS) + list(residual.CLOCK_LABELS)
+    assert cfg["residual"]["extra_observation"] == labels and cfg["residual"]["observe_clock"] is True
+    assert cfg["residual"]["saturation_margin_sigmas"] == residual.SATURATION_MARGIN_SIGMAS
+    assert cfg["residual"]["design_gain"] == 2.0 and cfg["residual"]["gain_range"] is None
     assert 0.0 < cfg["residual"]["residual_scale"] <= 1.0
     assert cfg["wall_time_s"] <= 30 * 60, "the shipped training run must fit in 30 min"
     assert cfg["timesteps"] > 0 and cfg["steps_per_s"] > 0
@@ -36,6 +40,18 @@ def test_shipped_residual_policy_files_and_config():
     assert json.loads((POLICIES / f"{stem}.config.json").read_text()) == cfg
     assert cfg["residual"]["box_barrier"] is True
     assert cfg["residual"]["information_weight"] > 0.0
+
+
+def test_the_information_reward_policy_stays_loadable_and_in_the_box():
+    """agents/policies/residual_info_excitation.* (the shipped policy before the margin) still runs
+    as it was trained (no margin, no clock, the design at its own amplitudes), in the box."""
+    path = evaluate.INFO_POLICY
+    assert path.is_file() and path != evaluate.SHIPPED_POLICY and evaluate.is_residual_policy(path)
+    cfg = evaluate.policy_config(path)["residual"]
+    assert cfg["information_weight"] == 0.03 and "saturation_margin_sigmas" not in cfg
+    episodes = evaluate.held_out_episodes(robots_per_preset=1, seed_base=TEST_SEED_BASE)[2:3]
+    (row,) = evaluate.run_episodes({"learned": evaluate.learned_strategy(path)}, episodes)["learned"]
+    assert row["steps_outside"] == 0 and not row["terminated"] and row["error"] < 0.01
 
 
 def test_the_previous_barrier_residual_policy_stays_loadable_and_in_the_box():
