@@ -130,7 +130,8 @@ def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> 
     The env applies ``clip(command + noise, −limit, limit)`` (:mod:`freeflyer_env.sensors`): at a
     command on the limit the applied wrench is biased inwards by ``σ/√(2π)`` on average, while the
     estimator regresses on the command, so a saturated excitation biases the estimate (see
-    docs/sweeps.md#the-saturation-margin).  Below ``u`` the clip almost never acts (3 σ: 0.13 %)."""
+    docs/sweeps.md#the-saturation-margin-and-the-louder-designs).  Below ``u`` the clip almost
+    never acts (3 σ: 0.13 %)."""
     try:
         k = float(sigmas)
     except (TypeError, ValueError):

@@ -139,7 +139,7 @@ def gain_action(
     action of 0 is the geometric mean) and ``u`` the per-axis ``bound`` (default 1).
 
     The policy modulates how loud each axis of the design is, state by state; the design keeps
-    the frequencies and phases (docs/sweeps.md#the-gain-policy)."""
+    the frequencies and phases (docs/sweeps.md#the-clock-observation-and-the-gain-policy)."""
     b = np.asarray(base, dtype=np.float64)
     r = np.asarray(action, dtype=np.float64)
     if b.shape != (6,) or r.shape != (6,):
@@ -295,7 +295,8 @@ class InformationOptimalDesigns:
 
     ``gain`` g ≥ 1 scales every amplitude: the action ``clip(g A sin(2π f t + φ), −1, 1)`` keeps
     the design's frequencies and phases and spends more time near the limits (a square wave as
-    g grows; see docs/sweeps.md#the-saturation-margin).  g = 1 returns the cached design itself."""
+    g grows; see docs/sweeps.md#the-saturation-margin-and-the-louder-designs).  g = 1 returns the
+    cached design itself."""
 
     def __init__(self, cache: dict[str, Multisine] | None = None, gain: float = 1.0) -> None:
         self._cache = dict(load_information_optimal() if cache is None else cache)

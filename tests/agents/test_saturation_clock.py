@@ -1,5 +1,6 @@
 """The residual policy's saturation margin and clock observation (agents/residual.py,
-agents/residual_vector.py; docs/sweeps.md#the-saturation-margin and #the-clock-observation):
+agents/residual_vector.py; docs/sweeps.md#the-saturation-margin-and-the-louder-designs and
+#the-clock-observation-and-the-gain-policy):
 why a saturated command biases the estimate's data, the bound's arithmetic and errors, the single
 and batched maps agreeing, and a policy evaluated as it was trained."""
 
