@@ -217,6 +217,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     gain = float(residual.get("design_gain", 1.0))
     gains = residual.get("gain_range")
     gains = None if gains is None else check_gain_range(gains)
+    repeat = int(residual.get("action_repeat", 1))
     barrier_on = bool(residual.get("box_barrier", False))
     designs = InformationOptimalDesigns(gain=gain)
 
@@ -225,6 +226,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         predict = sde_predictor(model, deterministic)
         design, features = designs.for_env(env), nominal_scale_features(env.nominal)
         omega = 2.0 * np.pi * design.frequencies_hz
+        held: list[Any] = [None, 0]  # the held action and the steps taken (action_repeat)
         act_model = env.actuators
         bound = saturation_bound(act_model.limits, act_model.noise_std, margin) if margin > 0.0 else None
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
@@ -235,7 +237,10 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
             o = residual_observation(obs, base, features) if observe else obs
             if observe_clock:
                 o = np.concatenate([o, clock_features(omega, design.phases_rad, t)])
-            r = predict(o)
+            if repeat == 1 or held[1] % repeat == 0:
+                held[0] = predict(o)
+            held[1] += 1
+            r = held[0]
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
             if gains is None:

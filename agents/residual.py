@@ -525,6 +525,7 @@ def train_residual(
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
     gain_range: tuple[float, float] | None = None,
+    action_repeat: int = 1,
 ):
     """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
     writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
@@ -547,6 +548,7 @@ def train_residual(
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
         "design_gain": gain,
         "gain_range": None if gains is None else list(gains),
+        "action_repeat": int(action_repeat),
         "residual_scale": scale,
         "hold_natural_frequency": hold,
         "box_barrier": barrier,
@@ -571,7 +573,20 @@ def train_residual(
         log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
         argv=argv,
         make_venv=lambda n, s, kwargs, v: make_residual_venv(
-            n, s, kwargs, scale, v, hold, barrier, cost, info_w, bool(observe_clock), margin, gain, gains
+            n,
+            s,
+            kwargs,
+            scale,
+            v,
+            hold,
+            barrier,
+            cost,
+            info_w,
+            bool(observe_clock),
+            margin,
+            gain,
+            gains,
+            int(action_repeat),
         ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
@@ -639,6 +654,12 @@ def main(argv: list[str] | None = None) -> int:
         help="G_LO,G_HI: the action is a per-axis gain on the design in this range (log-uniform) "
         "instead of a residual (default: a residual)",
     )
+    p.add_argument(
+        "--action-repeat",
+        type=int,
+        default=1,
+        help="hold each action for this many env steps (native vector env only; default 1)",
+    )
     try:  # agents.train's parser may gain the same option: then it is already there
         p.add_argument(
             "--log-std-init",
@@ -676,6 +697,7 @@ def main(argv: list[str] | None = None) -> int:
             saturation_margin_sigmas=args.saturation_margin,
             design_gain=args.design_gain,
             gain_range=None if args.gain_range is None else [float(x) for x in args.gain_range.split(",")],
+            action_repeat=args.action_repeat,
         )
     except (json.JSONDecodeError, ValueError) as exc:
         print(f"agents.residual: {exc}", file=sys.stderr)

@@ -57,6 +57,7 @@ from agents.residual import (
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "ActionRepeatVectorWrapper",
     "ResidualExcitationVectorWrapper",
     "batch_clock_features",
     "batch_design_actions",
@@ -367,6 +368,63 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         return out, rewards, terminated, truncated, infos
 
 
+class ActionRepeatVectorWrapper(VectorWrapper):
+    """Each action of the policy held for ``repeat`` steps of the wrapped same-step-autoreset
+    vector env (temporal abstraction: the policy decides every ``repeat · control_dt``).
+
+    The reward of a decision is the sum of the rewards of its steps, up to and including the step
+    that ends the sub-env's episode; ``terminated`` / ``truncated`` are those of that step, and
+    ``infos["final_obs"]`` / ``infos["final_info"]`` keep the ended episode's last observation and
+    info.  A sub-env whose episode ends inside a decision goes on, for the decision's remaining
+    steps, in its next episode with the held action (the price of stepping every robot together);
+    the steps' rewards there are not counted.  With episodes a multiple of ``repeat`` steps long
+    that happens only after early terminations.  :func:`agents.evaluate.learned_strategy` holds the
+    action the same way on a single env (config ``"action_repeat"``)."""
+
+    def __init__(self, env: VectorEnv, repeat: int) -> None:
+        super().__init__(env)
+        if isinstance(repeat, bool) or not isinstance(repeat, int | np.integer) or repeat < 1:
+            raise ValueError(f"action_repeat: expected an integer >= 1 (env steps), got {repeat!r}")
+        self.repeat = int(repeat)
+
+    def step(self, actions: ArrayLike):
+        B = self.num_envs
+        total = np.zeros(B)
+        ended = np.zeros(B, dtype=bool)
+        term_out = np.zeros(B, dtype=bool)
+        trunc_out = np.zeros(B, dtype=bool)
+        final_obs = np.empty(B, dtype=object)
+        final_info: dict[str, Any] = {}
+        for _ in range(self.repeat):
+            obs, rewards, terminated, truncated, infos = self.env.step(actions)
+            live = ~ended
+            total[live] += np.asarray(rewards, dtype=np.float64)[live]
+            done = (terminated | truncated) & live
+            if done.any():
+                term_out |= terminated & done
+                trunc_out |= truncated & done
+                fi = infos["final_info"]
+                for i in np.flatnonzero(done).tolist():
+                    final_obs[i] = infos["final_obs"][i]
+                    for key, value in fi.items():
+                        if key.startswith("_") or not isinstance(value, np.ndarray) or len(value) != B:
+                            continue
+                        if key not in final_info:
+                            final_info[key] = np.zeros_like(value)
+                            final_info[f"_{key}"] = np.zeros(B, dtype=bool)
+                        final_info[key][i] = value[i]
+                        final_info[f"_{key}"][i] = True
+                ended |= done
+        out = dict(infos)
+        if ended.any():
+            out["final_obs"], out["final_info"] = final_obs, final_info
+            out["_final_obs"] = out["_final_info"] = ended.copy()
+        else:
+            out.pop("final_obs", None)
+            out.pop("final_info", None)
+        return obs, total, term_out, trunc_out, out
+
+
 # ---------------------------------------------------------------------------- SB3 vector envs
 def make_residual_native_venv(
     n_envs: int,
@@ -383,6 +441,7 @@ def make_residual_native_venv(
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
     gain_range: tuple[float, float] | None = None,
+    action_repeat: int = 1,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -405,6 +464,8 @@ def make_residual_native_venv(
         design_gain=design_gain,
         gain_range=gain_range,
     )
+    if action_repeat != 1:
+        wrapped = ActionRepeatVectorWrapper(wrapped, action_repeat)
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
     return adapter
@@ -424,6 +485,7 @@ def make_residual_venv(
     saturation_margin_sigmas: float = 0.0,
     design_gain: float = 1.0,
     gain_range: tuple[float, float] | None = None,
+    action_repeat: int = 1,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -442,7 +504,10 @@ def make_residual_venv(
             saturation_margin_sigmas=saturation_margin_sigmas,
             design_gain=design_gain,
             gain_range=gain_range,
+            action_repeat=action_repeat,
         )
+    if action_repeat != 1:
+        raise ValueError("action_repeat: only the native vector env (vec='native') repeats actions")
     if vec not in ("dummy", "subproc"):
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
     return make_residual_vec_env(
