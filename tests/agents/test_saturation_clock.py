@@ -21,7 +21,12 @@ from agents.residual import (
     residual_action,
     saturation_bound,
 )
-from agents.residual_vector import batch_clock_features, batch_residual_action, make_residual_native_venv
+from agents.residual_vector import (
+    batch_clock_features,
+    batch_residual_action,
+    make_residual_native_venv,
+    make_residual_venv,
+)
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 from freeflyer_env.sensors import ActuatorModel, actuate
 
@@ -275,3 +280,62 @@ def test_gain_policy_is_evaluated_as_it_was_trained(tmp_path):
         obs, _, term, trunc, info = wrapped.step(model.predict(obs, deterministic=True)[0])
         done = term or trunc
     assert rec["error"] == info["error"]
+
+
+def test_action_repeat_sums_the_rewards_and_keeps_the_ended_episode():
+    """K = 7 on 40-step episodes (the end falls inside a decision): the repeated env's rewards are
+    the plain env's summed over each decision up to the episode's end, its final error is the
+    plain env's, and the bad repeat values are refused."""
+    from agents.residual_vector import ActionRepeatVectorWrapper
+
+    kw = dict(
+        env_kwargs={"duration": 2.0}, box_barrier=True, saturation_margin_sigmas=3.0, gain_range=(1.0, 10.0)
+    )
+    plain = make_residual_native_venv(2, 21, **kw)
+    repeated = make_residual_native_venv(2, 21, action_repeat=7, **kw)
+    plain.reset(), repeated.reset()
+    rng = np.random.default_rng(5)
+    for decision in range(6):
+        a = rng.uniform(-1, 1, (2, 6)).astype(np.float32)
+        want = np.zeros(2)
+        ended = np.zeros(2, dtype=bool)
+        for _ in range(7):
+            _, r, d, infos_p = plain.step(a)
+            want[~ended] += r[~ended]
+            for i in np.flatnonzero(d & ~ended):
+                err = infos_p[i]["error"]
+            ended |= d
+        _, got, done, infos_r = repeated.step(a)
+        assert np.allclose(got, want, rtol=1e-6, atol=1e-6)
+        assert np.array_equal(done, ended) and done.all() == (decision == 5)
+    assert abs(infos_r[1]["error"] - err) <= 1e-12 * err and infos_r[1]["episode"]["l"] == 6
+    base = repeated.venv.env
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="action_repeat"):
+            ActionRepeatVectorWrapper(base, bad)
+    with pytest.raises(ValueError, match="action_repeat"):
+        make_residual_venv(1, 0, {}, vec="dummy", action_repeat=2)
+
+
+def test_repeated_gain_policy_is_evaluated_as_it_was_trained(tmp_path):
+    """A tiny gain policy trained with action_repeat 5: the single-env evaluation (holding each
+    action 5 steps) gives the native vector env's episode, the same final error."""
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "rep"
+    kw = dict(box_barrier=True, observe_clock=True, saturation_margin_sigmas=3.0, gain_range=(1.0, 10.0))
+    model = residual.train_residual(
+        out, timesteps=64, n_envs=2, env_kwargs={"duration": 2.0},
+        ppo_kwargs={"n_steps": 32, "batch_size": 32, "n_epochs": 1}, action_repeat=5, **kw,
+    )  # fmt: skip
+    assert json.loads((out / "config.json").read_text())["residual"]["action_repeat"] == 5
+    venv = make_residual_native_venv(1, 123, env_kwargs={"duration": 2.0}, action_repeat=5, **kw)
+    obs, decisions = venv.reset(), 0
+    while True:
+        obs, _, done, infos = venv.step(model.predict(obs, deterministic=True)[0])
+        decisions += 1
+        if done[0]:
+            break
+    rec = evaluate.run_episode(
+        FreeFlyerExcitationEnv(duration=2.0), 123, evaluate.learned_strategy(out / "policy.zip", True)
+    )
+    assert decisions == 8 and rec["steps"] == 40 and rec["error"] == infos[0]["error"]
