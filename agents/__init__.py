@@ -17,6 +17,8 @@ Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerEx
 * ``agents/policies/residual_margin_excitation.zip`` — the shipped policy, a residual on the
   information-optimal multisine at twice its amplitudes, bounded by the saturation margin,
   through the box barrier (docs/sweeps.md#the-shipped-residual-policy);
+  ``agents/policies/gain_excitation.zip`` — a gain policy with action repeat
+  (docs/sweeps.md#the-gain-policy-with-action-repeat);
   ``agents/policies/residual_info_excitation.zip`` — the previous one, on the design itself with
   no margin (docs/sweeps.md#the-information-reward-policy);
   ``agents/policies/residual_barrier_excitation.zip`` — the one before, without the information reward;

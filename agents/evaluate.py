@@ -90,6 +90,10 @@ PRESET_SEED_STRIDE = 100_000
 #: observation and the dense information reward (:mod:`agents.residual`, :mod:`agents.barrier`,
 #: docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
 SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_margin_excitation.zip"
+#: A gain policy with action repeat (per-axis gains in [1, 30] on the design, each decision held
+#: 1 s; docs/sweeps.md#the-gain-policy-with-action-repeat): as accurate as the shipped policy on
+#: held-out robots but it loses light robots to spin, kept loadable.
+GAIN_POLICY = Path(__file__).parent / "policies" / "gain_excitation.zip"
 #: The previous shipped policy: the residual on the design (no margin, no gain) with the dense
 #: information reward (docs/sweeps.md#the-information-reward-policy), kept loadable.
 INFO_POLICY = Path(__file__).parent / "policies" / "residual_info_excitation.zip"

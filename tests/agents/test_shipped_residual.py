@@ -1,8 +1,8 @@
 """The shipped residual excitation policy (agents/policies/residual_margin_excitation.*,
 docs/sweeps.md): it loads, is run as a residual on the louder design with the saturation margin,
-stays in the box on a robot of every preset, and the earlier policies (the information-reward
-residual, the barrier residual without it, the hold residual, the full-authority policy) stay
-loadable."""
+stays in the box on a robot of every preset, and the other policies (the gain policy with action
+repeat, the information-reward residual, the barrier residual without it, the hold residual, the
+full-authority policy) stay loadable."""
 
 from __future__ import annotations
 
@@ -40,6 +40,19 @@ def test_shipped_residual_policy_files_and_config():
     assert json.loads((POLICIES / f"{stem}.config.json").read_text()) == cfg
     assert cfg["residual"]["box_barrier"] is True
     assert cfg["residual"]["information_weight"] > 0.0
+
+
+def test_the_gain_policy_with_action_repeat_stays_loadable_and_in_the_box():
+    """agents/policies/gain_excitation.* (per-axis gains on the design, each decision held 20
+    steps) runs as it was trained, in the box."""
+    path = evaluate.GAIN_POLICY
+    assert path.is_file() and path != evaluate.SHIPPED_POLICY and evaluate.is_residual_policy(path)
+    cfg = evaluate.policy_config(path)["residual"]
+    assert cfg["gain_range"] == [1.0, 30.0] and cfg["action_repeat"] == 20
+    assert cfg["saturation_margin_sigmas"] == 3.0
+    episodes = evaluate.held_out_episodes(robots_per_preset=1, seed_base=TEST_SEED_BASE)[3:4]
+    (row,) = evaluate.run_episodes({"learned": evaluate.learned_strategy(path)}, episodes)["learned"]
+    assert row["steps_outside"] == 0 and not row["terminated"] and row["error"] < 0.01
 
 
 def test_the_information_reward_policy_stays_loadable_and_in_the_box():
