@@ -57,6 +57,7 @@ __all__ = [
     "BarrierConstants",
     "batch_box_barrier_action",
     "box_barrier_action",
+    "check_nonnegative",
     "saturation_bound",
     "stopping_distance",
 ]
@@ -123,6 +124,19 @@ class BarrierConstants:
         )
 
 
+def check_nonnegative(value: float, name: str, unit: str | None = None) -> float:
+    """``value`` as a finite float ≥ 0 (in ``unit``, shown in the message); ``ValueError`` naming
+    ``name`` otherwise."""
+    form = "a number >= 0" + (f" [{unit}]" if unit else "")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {form}, got {value!r}") from None
+    if not (math.isfinite(x) and x >= 0.0):
+        raise ValueError(f"{name}: expected {form}, got {value!r}")
+    return x
+
+
 def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> FloatArray:
     """The largest normalised command per axis that keeps ``sigmas`` actuation-noise standard
     deviations below the limit: ``u = 1 − sigmas · σ / limit`` (6,), ``[τ; F]``.
@@ -132,12 +146,7 @@ def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> 
     estimator regresses on the command, so a saturated excitation biases the estimate (see
     docs/sweeps.md#the-saturation-margin-and-the-louder-designs).  Below ``u`` the clip almost
     never acts (3 σ: 0.13 %)."""
-    try:
-        k = float(sigmas)
-    except (TypeError, ValueError):
-        raise ValueError(f"saturation_margin_sigmas: expected a number >= 0, got {sigmas!r}") from None
-    if not (math.isfinite(k) and k >= 0.0):
-        raise ValueError(f"saturation_margin_sigmas: expected a number >= 0, got {sigmas!r}")
+    k = check_nonnegative(sigmas, "saturation_margin_sigmas")
     lim = np.asarray(limits, dtype=np.float64)
     std = np.asarray(noise_std, dtype=np.float64)
     if lim.shape != (6,) or std.shape != (6,) or not np.all(lim > 0.0) or not np.all(std >= 0.0):

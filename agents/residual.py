@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
 from adaptive.inertia import InertialParameters
-from agents.barrier import BarrierConstants, box_barrier_action, saturation_bound
+from agents.barrier import BarrierConstants, box_barrier_action, check_nonnegative, saturation_bound
 from agents.baselines import Multisine, information_optimal_multisine, load_information_optimal
 
 FloatArray = NDArray[np.float64]
@@ -182,19 +182,6 @@ def check_residual_scale(scale: float) -> float:
     if not (0.0 <= s <= 1.0):
         raise ValueError(f"residual_scale: expected a number in [0, 1], got {scale!r}")
     return s
-
-
-def check_nonnegative(value: float, name: str, unit: str | None = None) -> float:
-    """``value`` as a finite float ≥ 0 (in ``unit``, shown in the message); ``ValueError`` naming
-    ``name`` otherwise."""
-    form = "a number >= 0" + (f" [{unit}]" if unit else "")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected {form}, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name}: expected {form}, got {value!r}")
-    return x
 
 
 def check_design_gain(gain: float) -> float:

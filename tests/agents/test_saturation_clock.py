@@ -156,6 +156,16 @@ def test_policy_with_clock_and_margin_is_evaluated_as_it_was_trained(tmp_path):
     assert rec["error"] == info["error"]
 
 
+def _zero_residual_episode(wrapped: ResidualExcitationWrapper, seed: int) -> dict:
+    """The last info of an episode of ``wrapped`` with a zero action at every step."""
+    wrapped.reset(seed=seed)
+    done = False
+    while not done:
+        _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
+        done = term or trunc
+    return info
+
+
 def test_margin_baseline_is_the_zero_residual_of_a_margin_policy():
     """The non-learned ``+ saturation margin + box barrier`` baseline is what a margin policy with
     a zero residual does (the comparison includes the policy's own starting point)."""
@@ -166,12 +176,7 @@ def test_margin_baseline_is_the_zero_residual_of_a_margin_policy():
         FreeFlyerExcitationEnv(), residual_scale=0.5, box_barrier=True,
         saturation_margin_sigmas=residual.SATURATION_MARGIN_SIGMAS,
     )  # fmt: skip
-    wrapped.reset(seed=seed)
-    done = False
-    while not done:
-        _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
-        done = term or trunc
-    assert rec["error"] == info["error"]
+    assert rec["error"] == _zero_residual_episode(wrapped, seed)["error"]
 
 
 def test_design_gain_scales_the_amplitudes_and_its_baseline_is_the_zero_residual():
@@ -195,12 +200,7 @@ def test_design_gain_scales_the_amplitudes_and_its_baseline_is_the_zero_residual
         FreeFlyerExcitationEnv(), residual_scale=0.5, box_barrier=True, design_gain=2.0,
         saturation_margin_sigmas=residual.SATURATION_MARGIN_SIGMAS,
     )  # fmt: skip
-    wrapped.reset(seed=seed)
-    done = False
-    while not done:
-        _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
-        done = term or trunc
-    assert rec["error"] == info["error"]
+    assert rec["error"] == _zero_residual_episode(wrapped, seed)["error"]
 
 
 def test_the_barrier_respects_the_margin_when_it_acts():
