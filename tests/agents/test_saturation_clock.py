@@ -148,22 +148,23 @@ def test_policy_with_clock_and_margin_is_evaluated_as_it_was_trained(tmp_path):
         FreeFlyerExcitationEnv(duration=2.0), residual_scale=0.5, box_barrier=True, observe_clock=True,
         saturation_margin_sigmas=3.0, design_gain=2.0,
     )  # fmt: skip
-    obs, info = wrapped.reset(seed=seed)
+    info = _wrapped_episode(wrapped, seed, lambda o: model.predict(o, deterministic=True)[0])
+    assert rec["error"] == info["error"]
+
+
+def _wrapped_episode(wrapped: ResidualExcitationWrapper, seed: int, act) -> dict:
+    """The last info of an episode of ``wrapped`` with the action ``act(obs)`` at every step."""
+    obs, _ = wrapped.reset(seed=seed)
     done = False
     while not done:
-        obs, _, term, trunc, info = wrapped.step(model.predict(obs, deterministic=True)[0])
+        obs, _, term, trunc, info = wrapped.step(act(obs))
         done = term or trunc
-    assert rec["error"] == info["error"]
+    return info
 
 
 def _zero_residual_episode(wrapped: ResidualExcitationWrapper, seed: int) -> dict:
     """The last info of an episode of ``wrapped`` with a zero action at every step."""
-    wrapped.reset(seed=seed)
-    done = False
-    while not done:
-        _, _, term, trunc, info = wrapped.step(np.zeros(6, dtype=np.float32))
-        done = term or trunc
-    return info
+    return _wrapped_episode(wrapped, seed, lambda obs: np.zeros(6, dtype=np.float32))
 
 
 def test_margin_baseline_is_the_zero_residual_of_a_margin_policy():
@@ -274,11 +275,7 @@ def test_gain_policy_is_evaluated_as_it_was_trained(tmp_path):
         FreeFlyerExcitationEnv(duration=2.0), box_barrier=True, observe_clock=True,
         saturation_margin_sigmas=3.0, gain_range=(1.0, 10.0),
     )  # fmt: skip
-    obs, info = wrapped.reset(seed=seed)
-    done = False
-    while not done:
-        obs, _, term, trunc, info = wrapped.step(model.predict(obs, deterministic=True)[0])
-        done = term or trunc
+    info = _wrapped_episode(wrapped, seed, lambda o: model.predict(o, deterministic=True)[0])
     assert rec["error"] == info["error"]
 
 
