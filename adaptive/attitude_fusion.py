@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive.axis_kalman import AxisKalman, attitude_model, equivalent_white_variance
+from adaptive.validation import finite_nonnegative as _finite_nonnegative
 
 FloatArray = NDArray[np.float64]
 
@@ -56,16 +57,6 @@ INNOVATION_ALPHA = 1e-4
 INNOVATION_CHI2 = 21.107513
 #: Consecutive rejected poses that re-initialise the fused attitude on the measured pose.
 RESET_AFTER = 3
-
-
-def _finite_nonnegative(value: float, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return x
 
 
 def steady_attitude_gain(gyro_noise_density: float, attitude_noise_std: float, h: float) -> float:

@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.dualquat import quat_to_rotation_matrix
+from adaptive.validation import finite_nonnegative
 
 FloatArray = NDArray[np.float64]
 
@@ -125,16 +126,8 @@ class BarrierConstants:
 
 
 def check_nonnegative(value: float, name: str, unit: str | None = None) -> float:
-    """``value`` as a finite float ≥ 0 (in ``unit``, shown in the message); ``ValueError`` naming
-    ``name`` otherwise."""
-    form = "a number >= 0" + (f" [{unit}]" if unit else "")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected {form}, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name}: expected {form}, got {value!r}")
-    return x
+    """``value`` as a finite float ≥ 0 (``adaptive.validation.finite_nonnegative``)."""
+    return finite_nonnegative(value, name, unit)
 
 
 def saturation_bound(limits: ArrayLike, noise_std: ArrayLike, sigmas: float) -> FloatArray:

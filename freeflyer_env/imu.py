@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive.inertia import InertialParameters
+from adaptive.validation import finite_nonnegative as _nonneg
 from freeflyer_env.dynamics import RigidBodyModel, integrate_interval
 from freeflyer_env.sensors import perturb_attitude
 from freeflyer_env.state import IDX_OMEGA, IDX_TWIST, IDX_V
@@ -47,16 +48,6 @@ __all__ = [
     "specific_force_B",
     "twist_derivative",
 ]
-
-
-def _nonneg(value: Any, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}") from None
-    if not (math.isfinite(x) and x >= 0.0):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return x
 
 
 @dataclass(frozen=True, eq=False)
