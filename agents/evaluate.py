@@ -69,6 +69,7 @@ from agents.residual import (
     SATURATION_MARGIN_SIGMAS,
     HoldTerm,
     InformationOptimalDesigns,
+    check_design_gain,
     check_gain_range,
     check_hold_frequency,
     check_residual_scale,
@@ -218,7 +219,7 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     observe = bool(residual.get("observe_design", True))
     observe_clock = bool(residual.get("observe_clock", False))
     margin = float(residual.get("saturation_margin_sigmas", 0.0))
-    gain = float(residual.get("design_gain", 1.0))
+    gain = check_design_gain(residual.get("design_gain", 1.0))
     gains = residual.get("gain_range")
     gains = None if gains is None else check_gain_range(gains)
     repeat = int(residual.get("action_repeat", 1))

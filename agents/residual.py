@@ -184,12 +184,49 @@ def check_residual_scale(scale: float) -> float:
     return s
 
 
-def check_design_gain(gain: float) -> float:
-    """``gain`` as a finite float ≥ 1 (:class:`InformationOptimalDesigns`); ``ValueError`` otherwise."""
-    g = check_nonnegative(gain, "design_gain")
-    if g < 1.0:
-        raise ValueError(f"design_gain: expected a number >= 1 (a scale of the amplitudes), got {gain!r}")
-    return g
+#: A design gain: one scale of every amplitude, or ``(torque gain, force gain)``.
+DesignGain = float | tuple[float, float]
+
+
+def check_design_gain(gain: Any) -> DesignGain:
+    """``gain`` as a finite float ≥ 1, or a pair ``(torque gain, force gain)`` of them
+    (:class:`InformationOptimalDesigns`); a pair of equal gains is that one float.  ``ValueError``
+    otherwise."""
+
+    def one(g: Any) -> float:
+        x = check_nonnegative(g, "design_gain")
+        if x < 1.0:
+            raise ValueError(f"design_gain: expected numbers >= 1 (scales of the amplitudes), got {gain!r}")
+        return x
+
+    if isinstance(gain, list | tuple | np.ndarray):
+        if len(gain) != 2:
+            raise ValueError(f"design_gain: expected a number or (torque gain, force gain), got {gain!r}")
+        torque, force = one(gain[0]), one(gain[1])
+        return torque if torque == force else (torque, force)
+    return one(gain)
+
+
+def design_gain_vector(gain: DesignGain) -> FloatArray:
+    """The per-axis scale ``[g_τ (3); g_F (3)]`` (6,) of a :func:`check_design_gain` gain."""
+    g = check_design_gain(gain)
+    torque, force = g if isinstance(g, tuple) else (g, g)
+    return np.repeat([torque, force], 3).astype(np.float64)
+
+
+def parse_design_gain(text: str) -> DesignGain:
+    """``"2"`` or ``"1,10"`` (the command line's ``--design-gain``) as a :func:`check_design_gain` gain."""
+    try:
+        parts = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"design_gain: expected G or G_TORQUE,G_FORCE, got {text!r}") from None
+    return check_design_gain(parts[0] if len(parts) == 1 else parts)
+
+
+def design_gain_label(gain: DesignGain) -> str:
+    """``"x2"``, or ``"torque x1, force x10"`` for a pair."""
+    g = check_design_gain(gain)
+    return f"torque x{g[0]:g}, force x{g[1]:g}" if isinstance(g, tuple) else f"x{g:g}"
 
 
 def check_residual_cost(cost: float, name: str = "residual_cost") -> float:
@@ -282,10 +319,11 @@ class InformationOptimalDesigns:
 
     ``gain`` g ≥ 1 scales every amplitude: the action ``clip(g A sin(2π f t + φ), −1, 1)`` keeps
     the design's frequencies and phases and spends more time near the limits (a square wave as
-    g grows; see docs/sweeps.md#the-saturation-margin-and-the-louder-designs).  g = 1 returns the
+    g grows; see docs/sweeps.md#the-saturation-margin-and-the-louder-designs).  A pair
+    ``(g_τ, g_F)`` scales the torques' and the forces' amplitudes separately.  g = 1 returns the
     cached design itself."""
 
-    def __init__(self, cache: dict[str, Multisine] | None = None, gain: float = 1.0) -> None:
+    def __init__(self, cache: dict[str, Multisine] | None = None, gain: DesignGain = 1.0) -> None:
         self._cache = dict(load_information_optimal() if cache is None else cache)
         self.gain = check_design_gain(gain)
         self._scaled: dict[str, Multisine] = {}
@@ -298,7 +336,10 @@ class InformationOptimalDesigns:
         if name not in self._scaled:
             d = self._cache[name]
             self._scaled[name] = Multisine(
-                self.gain * d.amplitudes, d.frequencies_hz, d.phases_rad, f"{d.name} x{self.gain:g}"
+                design_gain_vector(self.gain) * d.amplitudes,
+                d.frequencies_hz,
+                d.phases_rad,
+                f"{d.name} {design_gain_label(self.gain)}",
             )
         return self._scaled[name]
 
@@ -345,7 +386,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         information_weight: float = 0.0,
         observe_clock: bool = False,
         saturation_margin_sigmas: float = 0.0,
-        design_gain: float = 1.0,
+        design_gain: DesignGain = 1.0,
         gain_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env)
@@ -456,7 +497,7 @@ def make_residual_vec_env(
     information_weight: float = 0.0,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
-    design_gain: float = 1.0,
+    design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
@@ -510,7 +551,7 @@ def train_residual(
     argv: list[str] | None = None,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
-    design_gain: float = 1.0,
+    design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
 ):
@@ -631,9 +672,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--design-gain",
-        type=float,
-        default=1.0,
-        help="scale of the design's amplitudes, >= 1 (clipped at the limits; default 1: the design)",
+        default="1",
+        help="scale of the design's amplitudes, >= 1 (clipped at the limits; default 1: the design), "
+        "or G_TORQUE,G_FORCE for the torques and the forces separately",
     )
     p.add_argument(
         "--gain-range",
@@ -682,7 +723,7 @@ def main(argv: list[str] | None = None) -> int:
             argv=args_list,
             observe_clock=args.observe_clock,
             saturation_margin_sigmas=args.saturation_margin,
-            design_gain=args.design_gain,
+            design_gain=parse_design_gain(args.design_gain),
             gain_range=None if args.gain_range is None else [float(x) for x in args.gain_range.split(",")],
             action_repeat=args.action_repeat,
         )

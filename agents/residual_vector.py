@@ -42,6 +42,7 @@ from agents.residual import (
     DEFAULT_RESIDUAL_SCALE,
     INFORMATION_FEATURES,
     RESIDUAL_EXTRA_LABELS,
+    DesignGain,
     InformationOptimalDesigns,
     check_design_gain,
     check_gain_range,
@@ -177,7 +178,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         information_weight: float = 0.0,
         observe_clock: bool = False,
         saturation_margin_sigmas: float = 0.0,
-        design_gain: float = 1.0,
+        design_gain: DesignGain = 1.0,
         gain_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env)
@@ -439,7 +440,7 @@ def make_residual_native_venv(
     information_weight: float = 0.0,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
-    design_gain: float = 1.0,
+    design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
 ):
@@ -483,7 +484,7 @@ def make_residual_venv(
     information_weight: float = 0.0,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
-    design_gain: float = 1.0,
+    design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
 ):

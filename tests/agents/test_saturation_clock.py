@@ -336,3 +336,58 @@ def test_repeated_gain_policy_is_evaluated_as_it_was_trained(tmp_path):
         FreeFlyerExcitationEnv(duration=2.0), 123, evaluate.learned_strategy(out / "policy.zip", True)
     )
     assert decisions == 8 and rec["steps"] == 40 and rec["error"] == infos[0]["error"]
+
+
+def test_a_design_gain_pair_scales_the_torques_and_the_forces_separately():
+    """``design_gain=(g_τ, g_F)``: the torques' amplitudes times g_τ and the forces' times g_F; an
+    equal pair is the one gain; bad pairs are refused with the field named."""
+    env = FreeFlyerExcitationEnv(robots="paper_i")
+    env.reset(seed=3)
+    d1 = residual.InformationOptimalDesigns().for_env(env)
+    d = residual.InformationOptimalDesigns(gain=(1.0, 10.0)).for_env(env)
+    assert np.array_equal(d.amplitudes[:3], d1.amplitudes[:3])
+    assert np.array_equal(d.amplitudes[3:], 10.0 * d1.amplitudes[3:])
+    assert d.name.endswith("torque x1, force x10")
+    assert residual.check_design_gain([2, 2]) == 2.0 and residual.parse_design_gain("2") == 2.0
+    assert residual.parse_design_gain("1,30") == (1.0, 30.0)
+    assert np.array_equal(residual.design_gain_vector((2.0, 5.0)), [2, 2, 2, 5, 5, 5])
+    for bad in ((0.5, 2.0), (1.0, 2.0, 3.0), (1.0, math.nan)):
+        with pytest.raises(ValueError, match="design_gain"):
+            residual.check_design_gain(bad)
+    with pytest.raises(ValueError, match="design_gain"):
+        residual.parse_design_gain("1;2")
+
+
+def test_a_gain_policy_on_a_design_gain_pair_is_the_same_on_the_native_env_and_evaluated_as_trained(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    kw = dict(box_barrier=True, observe_clock=True, saturation_margin_sigmas=3.0, gain_range=(1.0, 10.0))
+    pair = (1.0, 10.0)
+    native = make_residual_native_venv(2, 11, env_kwargs={"duration": 2.0}, design_gain=pair, **kw)
+    singles = [
+        ResidualExcitationWrapper(FreeFlyerExcitationEnv(duration=2.0), design_gain=pair, **kw)
+        for _ in range(2)
+    ]
+    obs = native.reset()  # sub-env i is seeded 11 + i
+    plain = make_residual_native_venv(2, 11, env_kwargs={"duration": 2.0}, **kw).reset()
+    assert not np.allclose(obs, plain)  # the design's forces (observed) are ten times louder
+    single_obs = [s.reset(seed=11 + i)[0] for i, s in enumerate(singles)]
+    assert np.allclose(obs, np.array(single_obs), rtol=1e-9, atol=1e-12)
+    rng = np.random.default_rng(4)
+    for _ in range(30):  # inside the first 40-step episodes
+        a = rng.uniform(-1, 1, (2, 6)).astype(np.float32)
+        obs, *_ = native.step(a)
+        single_obs = [s.step(a[i])[0] for i, s in enumerate(singles)]
+        assert np.allclose(obs, np.array(single_obs), rtol=1e-9, atol=1e-12)
+    out = tmp_path / "pair"
+    model = residual.train_residual(
+        out, timesteps=128, n_envs=2, env_kwargs={"duration": 2.0}, design_gain=pair,
+        ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1}, **kw,
+    )  # fmt: skip
+    assert json.loads((out / "config.json").read_text())["residual"]["design_gain"] == [1.0, 10.0]
+    seed = evaluate.HELD_OUT_SEED_BASE + 8
+    rec = evaluate.run_episode(
+        FreeFlyerExcitationEnv(duration=2.0), seed, evaluate.learned_strategy(out / "policy.zip", True)
+    )
+    wrapped = ResidualExcitationWrapper(FreeFlyerExcitationEnv(duration=2.0), design_gain=pair, **kw)
+    info = _wrapped_episode(wrapped, seed, lambda o: model.predict(o, deterministic=True)[0])
+    assert rec["error"] == info["error"]
