@@ -11,6 +11,9 @@ median final error e of each and its ratio to the best single-gain loud design `
 * ``torque x gt, force x gf``: separate gains for the torques and the forces;
 * ``torque x gt, force relay N``: the torques of ``x gt``, and the forces a relay on the body velocity,
   ``F = −u sign(v_B)`` held for N steps: a saturated force at a low speed (a feedback design);
+* ``torque x gt at k x the frequencies, force x gf``: the torques' frequencies times k as well, so
+  that a louder torque turns the robot no faster (the spin amplitude of a sinusoid is
+  ``τ / (J 2π f)``);
 * ``x g, noise-free``: the same design with the actuation noise and the process disturbance off,
   so what is left of e is the estimator's deterministic (truncation) error on that motion;
 * ``per-robot oracle``: for each robot the smallest e of every noisy variant, then the median; an
@@ -31,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from adaptive.information import Multisine
 from agents.barrier import BarrierConstants, box_barrier_action, saturation_bound
 from agents.evaluate import DEFAULT_PRESETS, Strategy, held_out_episodes, run_episode
-from agents.residual import SATURATION_MARGIN_SIGMAS, InformationOptimalDesigns
+from agents.residual import SATURATION_MARGIN_SIGMAS, InformationOptimalDesigns, design_gain_vector
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
 
 #: The validation seed base of docs/sweeps.md (the held-out bases are 1,000,000 and 2,000,000).
@@ -47,22 +51,26 @@ NOISE_FREE = {
 }
 
 
-def split_gain_design(torque_gain: float, force_gain: float, relay_hold: int = 0) -> Strategy:
-    """The design with gain ``torque_gain`` on the torques and ``force_gain`` on the forces, bounded
-    by the saturation margin, through the box barrier.  With ``relay_hold`` N > 0 the forces are
-    instead ``−u sign(v_B)`` per body axis, re-decided every N steps."""
-    torques = InformationOptimalDesigns(gain=torque_gain)
-    forces = InformationOptimalDesigns(gain=force_gain)
+def split_gain_design(
+    torque_gain: float, force_gain: float, relay_hold: int = 0, torque_frequency_scale: float = 1.0
+) -> Strategy:
+    """The design with gain ``torque_gain`` on the torques and ``force_gain`` on the forces (and its
+    torques' frequencies times ``torque_frequency_scale``), bounded by the saturation margin, through
+    the box barrier.  With ``relay_hold`` N > 0 the forces are instead ``−u sign(v_B)`` per body
+    axis, re-decided every N steps."""
+    designs = InformationOptimalDesigns()
+    scale = design_gain_vector((torque_gain, force_gain))
+    k = np.repeat([torque_frequency_scale, 1.0], 3)
 
     def make(env: FreeFlyerExcitationEnv, seed: int) -> Callable[[np.ndarray, float], np.ndarray]:
-        d_tau, d_f = torques.for_env(env), forces.for_env(env)
+        d = designs.for_env(env)
+        design = Multisine(scale * d.amplitudes, k * d.frequencies_hz, d.phases_rad)
         barrier = BarrierConstants.from_env(env, SATURATION_MARGIN_SIGMAS)
         u = saturation_bound(env.actuators.limits, env.actuators.noise_std, SATURATION_MARGIN_SIGMAS)
         state: dict[str, Any] = {"step": 0, "force": np.zeros(3)}
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
-            a = np.concatenate([d_tau.action(t)[:3], d_f.action(t)[3:]])
-            a = np.clip(a, -u, u)
+            a = np.clip(design.action(t), -u, u)
             if relay_hold > 0:
                 if state["step"] % relay_hold == 0:
                     state["force"] = -u[3:] * np.where(obs[10:13] >= 0.0, 1.0, -1.0)
@@ -82,6 +90,11 @@ def variants(gains: Sequence[float], noise_free_gains: Sequence[float]) -> dict[
         out[f"torque x{gt:g}, force x{gf:g}"] = (split_gain_design(gt, gf), False)
     for gt, hold in ((10.0, 8), (10.0, 16), (3.0, 16)):
         out[f"torque x{gt:g}, force relay {hold}"] = (split_gain_design(gt, gt, relay_hold=hold), False)
+    for gt, gf, k in ((6.0, 3.0, 2.0), (20.0, 10.0, 2.0), (30.0, 10.0, 3.0)):
+        out[f"torque x{gt:g} at {k:g} x the frequencies, force x{gf:g}"] = (
+            split_gain_design(gt, gf, torque_frequency_scale=k),
+            False,
+        )
     for g in noise_free_gains:
         out[f"x{g:g}, noise-free"] = (split_gain_design(g, g), True)
     return out
