@@ -2,7 +2,8 @@
 
 See docs/sweeps.md#headroom-above-the-loud-designs.
 
-For each preset robot, on validation robots (never the held-out bases), this runs variants of the
+For each preset robot, on validation robots (never the held-out bases; the robots
+``freeflyer-evaluate-excitation --robots-per-preset N --seed-base B`` draws), this runs variants of the
 information-optimal multisine through the box barrier and the saturation margin, and reports the
 median final error e of each and its ratio to the best single-gain loud design ``x g`` (the family
 ``freeflyer-evaluate-excitation`` compares a learned policy against):
@@ -118,14 +119,12 @@ def headroom(
     workers: int = 1,
 ) -> dict[str, dict[str, list[dict]]]:
     """preset -> variant -> per-episode records (:func:`agents.evaluate.run_episode`)."""
+    # the seeds freeflyer-evaluate-excitation --robots-per-preset gives each preset (its stride)
+    order = list(DEFAULT_PRESETS) + [p for p in presets if p not in DEFAULT_PRESETS]
+    episodes = held_out_episodes(robots_per_preset=robots_per_preset, seed_base=seed_base, presets=order)
     jobs = []
     for preset in presets:
-        seeds = [
-            s
-            for _, s in held_out_episodes(
-                robots_per_preset=robots_per_preset, seed_base=seed_base, presets=[preset]
-            )
-        ]
+        seeds = [s for p, s in episodes if p == preset]
         for name, (_, noise_free) in variants(gains, noise_free_gains).items():
             jobs.append((preset, name, noise_free, seeds, tuple(gains), tuple(noise_free_gains)))
     results: dict[str, dict[str, list[dict]]] = {p: {} for p in presets}
