@@ -71,6 +71,18 @@ __all__ = [
 
 
 # ---------------------------------------------------------------------------- pure batched maps
+def _batch_rows(base: ArrayLike, action: ArrayLike, name: str) -> tuple[FloatArray, FloatArray]:
+    """``base`` and the policy's ``action`` (named ``name`` in errors) as float64 (n, 6) arrays of
+    the same shape, the action finite; ``ValueError`` otherwise."""
+    b = np.asarray(base, dtype=np.float64)
+    r = np.asarray(action, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 6 or r.shape != b.shape:
+        raise ValueError(f"base, {name}: expected shape (n, 6) each, got {b.shape} and {r.shape}")
+    if not np.isfinite(r).all():
+        raise ValueError(f"{name}: non-finite values in rows {np.flatnonzero(~np.isfinite(r).all(1))}")
+    return b, r
+
+
 def batch_residual_action(
     base: ArrayLike, residual: ArrayLike, scale: float, bound: FloatArray | None = None
 ) -> FloatArray:
@@ -78,12 +90,7 @@ def batch_residual_action(
     −1, 1), −u, u)``, (n, 6) each, ``u`` the rows' ``bound`` (n, 6) (default 1).  Element by
     element the same additions, products and clips, so each row equals the single map's result
     bit for bit."""
-    b = np.asarray(base, dtype=np.float64)
-    r = np.asarray(residual, dtype=np.float64)
-    if b.ndim != 2 or b.shape[1] != 6 or r.shape != b.shape:
-        raise ValueError(f"base, residual: expected shape (n, 6) each, got {b.shape} and {r.shape}")
-    if not np.isfinite(r).all():
-        raise ValueError(f"residual: non-finite values in rows {np.flatnonzero(~np.isfinite(r).all(1))}")
+    b, r = _batch_rows(base, residual, "residual")
     s = float(scale)
     u = 1.0 if bound is None else bound
     return np.minimum(u, np.maximum(-u, b + s * np.minimum(1.0, np.maximum(-1.0, r))))
@@ -104,12 +111,7 @@ def batch_gain_action(
     base: ArrayLike, actions: ArrayLike, gain_range: tuple[float, float], bound: FloatArray | None = None
 ) -> FloatArray:
     """:func:`agents.residual.gain_action` of every row (n, 6)."""
-    b = np.asarray(base, dtype=np.float64)
-    r = np.asarray(actions, dtype=np.float64)
-    if b.ndim != 2 or b.shape[1] != 6 or r.shape != b.shape:
-        raise ValueError(f"base, actions: expected shape (n, 6) each, got {b.shape} and {r.shape}")
-    if not np.isfinite(r).all():
-        raise ValueError(f"actions: non-finite values in rows {np.flatnonzero(~np.isfinite(r).all(1))}")
+    b, r = _batch_rows(base, actions, "actions")
     lo, hi = gain_range
     g = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
     u = 1.0 if bound is None else bound
