@@ -73,12 +73,14 @@ from agents.residual import (
     check_gain_range,
     check_hold_frequency,
     check_residual_scale,
+    check_tempo_range,
     clock_features,
     gain_action,
     nominal_scale_features,
     residual_action,
     residual_observation,
     saturation_bound,
+    tempo_rates,
 )
 from freeflyer_env.envs.excitation import DEFAULT_PRESETS, FreeFlyerExcitationEnv
 
@@ -112,6 +114,9 @@ DESIGN_GAINS: tuple[float, ...] = (1.5, 2.0, 3.0, 5.0, 10.0, 30.0, 100.0)
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0
+#: The last word of the generator seed of a fresh noise draw (:func:`run_episode`'s ``noise_draw``),
+#: so the draws are not any episode's own stream.
+NOISE_DRAW_KEY = 0x5EED_D4A3
 
 #: A strategy: given the env (after reset) and the seed, returns ``act(obs, t) -> action``.
 Strategy = Callable[[FreeFlyerExcitationEnv, int], Callable[[np.ndarray, float], np.ndarray]]
@@ -120,9 +125,20 @@ Strategy = Callable[[FreeFlyerExcitationEnv, int], Callable[[np.ndarray, float],
 Episode = tuple[str | None, int]
 
 
-def run_episode(env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy) -> dict[str, Any]:
-    """One held-out episode; final errors (the group errors and the env's), violations, termination."""
+def run_episode(
+    env: FreeFlyerExcitationEnv, seed: int, strategy: Strategy, noise_draw: int = 0
+) -> dict[str, Any]:
+    """One held-out episode; final errors (the group errors and the env's), violations, termination.
+
+    ``noise_draw`` k > 0 keeps the seed's robot and start state but re-seeds the env's generator
+    after the reset with ``(seed, k)``, so the actuation noise and the disturbances are a fresh draw
+    (k = 0: the seed's own, as the evaluation runs it).  Used to tell the robot's share of the spread
+    of e from the noise's (docs/sweeps.md#the-robot-or-the-noise)."""
+    if isinstance(noise_draw, bool) or not isinstance(noise_draw, int | np.integer) or noise_draw < 0:
+        raise ValueError(f"noise_draw: expected a non-negative integer, got {noise_draw!r}")
     obs, info = env.reset(seed=seed)
+    if noise_draw:
+        env.np_random = np.random.default_rng([seed, int(noise_draw), NOISE_DRAW_KEY])
     act = strategy(env, seed)
     outside = over = 0
     max_out = 0.0
@@ -222,6 +238,8 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
     gain = check_design_gain(residual.get("design_gain", 1.0))
     gains = residual.get("gain_range")
     gains = None if gains is None else check_gain_range(gains)
+    tempos = residual.get("tempo_range")
+    tempos = None if tempos is None else check_tempo_range(tempos)
     repeat = int(residual.get("action_repeat", 1))
     barrier_on = bool(residual.get("box_barrier", False))
     designs = InformationOptimalDesigns(gain=gain)
@@ -236,18 +254,24 @@ def learned_strategy(policy_path: str | Path, deterministic: bool = False) -> St
         bound = saturation_bound(act_model.limits, act_model.noise_std, margin) if margin > 0.0 else None
         hold = HoldTerm(env, hold_wn, scale) if hold_wn > 0.0 else None
         barrier = BarrierConstants.from_env(env, margin) if barrier_on else None
+        tau = [np.zeros(6)]  # the design's phase time per axis (a tempo policy's)
 
         def act(obs: np.ndarray, t: float) -> np.ndarray:
-            base = design.action(t)
+            base = design.action(t if tempos is None else tau[0])
             o = residual_observation(obs, base, features) if observe else obs
             if observe_clock:
-                o = np.concatenate([o, clock_features(omega, design.phases_rad, t)])
+                clock = clock_features(omega, design.phases_rad, t, None if tempos is None else tau[0])
+                o = np.concatenate([o, clock])
             if repeat == 1 or held[1] % repeat == 0:
                 held[0] = predict(o)
             held[1] += 1
             r = held[0]
             if hold is not None:
                 r = np.asarray(r, dtype=np.float64) + hold(obs)
+            if tempos is not None:
+                r = np.asarray(r, dtype=np.float64)
+                tau[0] = tau[0] + tempo_rates(r[6:], tempos) * float(env.control_dt)
+                r = r[:6]
             if gains is None:
                 a = residual_action(base, r, scale, bound)
             else:

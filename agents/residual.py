@@ -56,11 +56,13 @@ __all__ = [
     "SATURATION_MARGIN_SIGMAS",
     "InformationOptimalDesigns",
     "ResidualExcitationWrapper",
+    "check_tempo_range",
     "clock_features",
     "gain_action",
     "residual_action",
     "residual_observation",
     "saturation_bound",
+    "tempo_rates",
     "train_residual",
 ]
 
@@ -152,6 +154,31 @@ def gain_action(
     return np.clip(g * b, -u, u)
 
 
+def check_tempo_range(tempo_range: Any) -> tuple[float, float]:
+    """``tempo_range`` as ``(k_lo, k_hi)`` with 0 < k_lo < k_hi finite; ``ValueError`` otherwise."""
+    try:
+        lo, hi = (float(x) for x in tempo_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"tempo_range: expected (k_lo, k_hi), got {tempo_range!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+        raise ValueError(f"tempo_range: expected finite 0 < k_lo < k_hi, got {tempo_range!r}")
+    return lo, hi
+
+
+def tempo_rates(action: ArrayLike, tempo_range: tuple[float, float]) -> FloatArray:
+    """The tempo policy's rates (6,) from its tempo action ``[a_τ, a_F]`` (2,): the design's phase
+    time runs at ``k = k_lo (k_hi/k_lo)^((clip(a, −1, 1) + 1)/2)`` times the time on the torque and
+    on the force axes (log-uniform, as :func:`gain_action`; an action of 0 is the geometric mean).
+    A rate k plays the design's sinusoids at k times their frequencies, phase-continuously
+    (docs/sweeps.md#the-tempo-policy)."""
+    r = np.asarray(action, dtype=np.float64)
+    if r.shape != (2,) or not np.all(np.isfinite(r)):
+        raise ValueError(f"action: expected 2 finite tempo entries (torques, forces), got {r.tolist()}")
+    lo, hi = tempo_range
+    k = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
+    return np.repeat(k, 3)
+
+
 def nominal_scale_features(nominal: InertialParameters) -> FloatArray:
     """``[log10 m₀, log10 tr J₀]`` of the nominal robot (kg, kg m² about B), (2,)."""
     return np.array([math.log10(nominal.mass), math.log10(float(np.trace(nominal.inertia_B)))])
@@ -163,12 +190,16 @@ def residual_observation(obs: ArrayLike, base: ArrayLike, nominal_features: Arra
     return np.concatenate([obs, base, nominal_features], dtype=np.float64)
 
 
-def clock_features(angular_frequencies: ArrayLike, phases: ArrayLike, t: float) -> FloatArray:
+def clock_features(
+    angular_frequencies: ArrayLike, phases: ArrayLike, t: float, design_time: ArrayLike | None = None
+) -> FloatArray:
     """The clock observation (:data:`CLOCK_LABELS`, (22,)) at time ``t`` [s] of a design with
     angular frequencies ``2π f`` [rad/s] and phases [rad] (6,) each: phase information a policy can
     turn into a multisine of its own with a linear map (an MLP cannot easily make a slow sinusoid
-    from the time left alone)."""
-    arg = np.asarray(angular_frequencies, dtype=np.float64) * float(t) + np.asarray(phases, dtype=np.float64)
+    from the time left alone).  ``design_time`` (6,) [s], the tempo policy's per-axis phase time,
+    replaces ``t`` in the design's sinusoids (the fixed clocks keep ``t``)."""
+    tau = float(t) if design_time is None else np.asarray(design_time, dtype=np.float64)
+    arg = np.asarray(angular_frequencies, dtype=np.float64) * tau + np.asarray(phases, dtype=np.float64)
     clk = _CLOCK_OMEGA * float(t)
     return np.concatenate([np.sin(arg), np.cos(arg), np.sin(clk), np.cos(clk)])
 
@@ -366,6 +397,9 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
     ``info["design_action"]`` is the design's action of the step and ``info["residual_action"]``
     the residual actually added (after the clips).  ``observe_clock=True`` appends
     :data:`CLOCK_LABELS` (:func:`clock_features`) after the design entries.
+    ``gain_range`` makes it a gain policy (:func:`gain_action`); ``tempo_range`` as well gives that
+    policy two more actions, the rates of the design's phase time on the torques and the forces
+    (:func:`tempo_rates`): the action space is then ``Box(−1, 1, (8,))``.
     ``saturation_margin_sigmas`` k > 0 bounds the design plus residual by
     :func:`saturation_bound` (k actuation-noise stds inside the limits).  ``box_barrier=True``
     passes the applied action through :func:`agents.barrier.box_barrier_action` (zero in the box's interior);
@@ -388,10 +422,15 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         saturation_margin_sigmas: float = 0.0,
         design_gain: DesignGain = 1.0,
         gain_range: tuple[float, float] | None = None,
+        tempo_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env)
         self._base_env = _excitation_env(env)
         self.gain_range = None if gain_range is None else check_gain_range(gain_range)
+        self.tempo_range = None if tempo_range is None else check_tempo_range(tempo_range)
+        if self.tempo_range is not None and self.gain_range is None:
+            raise ValueError("tempo_range: a tempo action is part of a gain policy (set gain_range too)")
+        self._tau = np.zeros(6)  # the design's phase time per axis [s] (the tempo policy's)
         if self.gain_range is not None and hold_natural_frequency:
             raise ValueError("gain_range: a gain policy has no hold (hold_natural_frequency must be 0)")
         self.saturation_margin_sigmas = check_nonnegative(
@@ -415,7 +454,8 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         self.designs = designs if designs is not None else InformationOptimalDesigns(gain=design_gain)
         if self.designs.gain != check_design_gain(design_gain):
             raise ValueError(f"design_gain: {design_gain} differs from the designs' gain {self.designs.gain}")
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        n_act = 6 if self.tempo_range is None else 8
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         if self.observe_design:
             n = env.observation_space.shape[0] + len(RESIDUAL_EXTRA_LABELS)
             n += len(CLOCK_LABELS) if self.observe_clock else 0
@@ -436,7 +476,8 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         if not self.observe_clock:
             return o
         d = self._design
-        clk = clock_features(2.0 * np.pi * d.frequencies_hz, d.phases_rad, self._base_env.time)
+        tau = None if self.tempo_range is None else self._tau
+        clk = clock_features(2.0 * np.pi * d.frequencies_hz, d.phases_rad, self._base_env.time, tau)
         return np.concatenate([o, clk])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -451,6 +492,7 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         if self.saturation_margin_sigmas > 0.0:
             act = self._base_env.actuators
             self._bound = saturation_bound(act.limits, act.noise_std, self.saturation_margin_sigmas)
+        self._tau = np.full(6, float(self._base_env.time))
         self._base_action = self._design.action(self._base_env.time)
         return self._observation(obs), info
 
@@ -459,7 +501,9 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
             raise gym.error.ResetNeeded("step: call reset() before the first step of the env")
         if self._hold is not None:
             action = np.asarray(action, dtype=np.float64) + self._hold(self._last_obs)
-        if self.gain_range is not None:
+        if self.tempo_range is not None:
+            a = gain_action(self._base_action, self._tempo_split(action)[0], self.gain_range, self._bound)
+        elif self.gain_range is not None:
             a = gain_action(self._base_action, action, self.gain_range, self._bound)
         else:
             a = residual_action(self._base_action, action, self.residual_scale, self._bound)
@@ -480,8 +524,20 @@ class ResidualExcitationWrapper(gym.ActionWrapper):
         self._last_obs = obs
         info["design_action"] = base
         info["residual_action"] = a - base
-        self._base_action = self._design.action(self._base_env.time)
+        if self.tempo_range is None:
+            self._base_action = self._design.action(self._base_env.time)
+        else:  # the phase time advanced at the step's rates
+            rates = tempo_rates(self._tempo_split(action)[1], self.tempo_range)
+            self._tau = self._tau + rates * float(self._base_env.control_dt)
+            self._base_action = self._design.action(self._tau)
         return self._observation(obs), reward, terminated, truncated, info
+
+    def _tempo_split(self, action: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """The tempo policy's action (8,) as its gain part (6,) and its tempo part (2,)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (8,):
+            raise ValueError(f"action: expected shape (8,) (6 gains, 2 tempos), got {a.shape}")
+        return a[:6], a[6:]
 
 
 # ---------------------------------------------------------------------------- training
@@ -499,6 +555,7 @@ def make_residual_vec_env(
     saturation_margin_sigmas: float = 0.0,
     design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
+    tempo_range: tuple[float, float] | None = None,
 ):
     """An SB3 vector env of wrapped ``FreeFlyerExcitation-v0`` (each in ``Monitor``, then
     :class:`ResidualExcitationWrapper`), env i seeded with ``seed + i`` at its first reset."""
@@ -527,6 +584,7 @@ def make_residual_vec_env(
             "saturation_margin_sigmas": saturation_margin_sigmas,
             "design_gain": design_gain,
             "gain_range": gain_range,
+            "tempo_range": tempo_range,
         },
     )
 
@@ -554,6 +612,7 @@ def train_residual(
     design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
+    tempo_range: tuple[float, float] | None = None,
 ):
     """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
     writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
@@ -572,10 +631,14 @@ def train_residual(
     margin = check_nonnegative(saturation_margin_sigmas, "saturation_margin_sigmas")
     gain = check_design_gain(design_gain)
     gains = None if gain_range is None else check_gain_range(gain_range)
+    tempos = None if tempo_range is None else check_tempo_range(tempo_range)
+    if tempos is not None and gains is None:
+        raise ValueError("tempo_range: a tempo action is part of a gain policy (set gain_range too)")
     residual = {
         "design": "information-optimal multisine (agents/policies/information_optimal.json)",
         "design_gain": gain,
         "gain_range": None if gains is None else list(gains),
+        "tempo_range": None if tempos is None else list(tempos),
         "action_repeat": int(action_repeat),
         "residual_scale": scale,
         "hold_natural_frequency": hold,
@@ -615,6 +678,7 @@ def train_residual(
             gain,
             gains,
             int(action_repeat),
+            tempos,
         ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
@@ -683,6 +747,12 @@ def main(argv: list[str] | None = None) -> int:
         "instead of a residual (default: a residual)",
     )
     p.add_argument(
+        "--tempo-range",
+        default=None,
+        help="K_LO,K_HI: with --gain-range, two more actions: the rates of the design's phase time on "
+        "the torques and the forces in this range (log-uniform; default: the design's tempo)",
+    )
+    p.add_argument(
         "--action-repeat",
         type=int,
         default=1,
@@ -726,6 +796,7 @@ def main(argv: list[str] | None = None) -> int:
             design_gain=parse_design_gain(args.design_gain),
             gain_range=None if args.gain_range is None else [float(x) for x in args.gain_range.split(",")],
             action_repeat=args.action_repeat,
+            tempo_range=None if args.tempo_range is None else [float(x) for x in args.tempo_range.split(",")],
         )
     except (json.JSONDecodeError, ValueError) as exc:
         print(f"agents.residual: {exc}", file=sys.stderr)

@@ -50,6 +50,7 @@ from agents.residual import (
     check_nonnegative,
     check_residual_cost,
     check_residual_scale,
+    check_tempo_range,
     make_residual_vec_env,
     nominal_scale_features,
     saturation_bound,
@@ -65,6 +66,7 @@ __all__ = [
     "batch_gain_action",
     "batch_hold_wrench",
     "batch_residual_action",
+    "batch_tempo_rates",
     "make_residual_native_venv",
     "make_residual_venv",
 ]
@@ -100,9 +102,11 @@ def batch_design_actions(
     amplitudes: FloatArray, angular_frequencies: FloatArray, phases: FloatArray, t: ArrayLike
 ) -> NDArray[np.float32]:
     """Each row's multisine ``clip(A sin(ω t + φ), −1, 1)`` as float32 (n, 6), row i at its own
-    time ``t[i]`` [s]; ``angular_frequencies`` are ``2π f`` [rad/s], so a row equals
+    time ``t[i]`` [s] (or, ``t`` of shape (n, 6), per axis: the tempo policy's phase times);
+    ``angular_frequencies`` are ``2π f`` [rad/s], so a row equals
     :meth:`adaptive.information.Multisine.action` at ``t[i]``."""
-    tt = np.asarray(t, dtype=np.float64)[:, None]
+    tt = np.asarray(t, dtype=np.float64)
+    tt = tt if tt.ndim == 2 else tt[:, None]
     a = amplitudes * np.sin(angular_frequencies * tt + phases)
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
@@ -118,10 +122,24 @@ def batch_gain_action(
     return np.clip(g * b, -u, u)
 
 
-def batch_clock_features(angular_frequencies: FloatArray, phases: FloatArray, t: ArrayLike) -> FloatArray:
-    """:func:`agents.residual.clock_features` of every row (n, 22), row i at its own time ``t[i]``."""
+def batch_tempo_rates(actions: ArrayLike, tempo_range: tuple[float, float]) -> FloatArray:
+    """:func:`agents.residual.tempo_rates` of every row: (n, 2) tempo actions → (n, 6) rates."""
+    r = np.asarray(actions, dtype=np.float64)
+    if r.ndim != 2 or r.shape[1] != 2 or not np.all(np.isfinite(r)):
+        raise ValueError(f"actions: expected finite tempo rows (n, 2), got shape {r.shape}")
+    lo, hi = tempo_range
+    k = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
+    return np.repeat(k, 3, axis=1)
+
+
+def batch_clock_features(
+    angular_frequencies: FloatArray, phases: FloatArray, t: ArrayLike, design_time: ArrayLike | None = None
+) -> FloatArray:
+    """:func:`agents.residual.clock_features` of every row (n, 22), row i at its own time ``t[i]``
+    (and its design's sinusoids at ``design_time[i]`` (n, 6) if given)."""
     tt = np.asarray(t, dtype=np.float64)[:, None]
-    arg = angular_frequencies * tt + phases
+    tau = tt if design_time is None else np.asarray(design_time, dtype=np.float64)
+    arg = angular_frequencies * tau + phases
     clk = _CLOCK_OMEGA * tt
     return np.concatenate([np.sin(arg), np.cos(arg), np.sin(clk), np.cos(clk)], axis=1)
 
@@ -182,6 +200,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         saturation_margin_sigmas: float = 0.0,
         design_gain: DesignGain = 1.0,
         gain_range: tuple[float, float] | None = None,
+        tempo_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -200,6 +219,9 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self.gain_range = None if gain_range is None else check_gain_range(gain_range)
         if self.gain_range is not None and hold_natural_frequency:
             raise ValueError("gain_range: a gain policy has no hold (hold_natural_frequency must be 0)")
+        self.tempo_range = None if tempo_range is None else check_tempo_range(tempo_range)
+        if self.tempo_range is not None and self.gain_range is None:
+            raise ValueError("tempo_range: a tempo action is part of a gain policy (set gain_range too)")
         self.hold_natural_frequency = check_hold_frequency(hold_natural_frequency)
         if self.hold_natural_frequency > 0.0 and self.residual_scale == 0.0:
             raise ValueError("hold_natural_frequency: a hold needs residual_scale > 0")
@@ -217,7 +239,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         if self.designs.gain != check_design_gain(design_gain):
             raise ValueError(f"design_gain: {design_gain} differs from the designs' gain {self.designs.gain}")
         B = self.num_envs
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self._n_act = 6 if self.tempo_range is None else 8
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self._n_act,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, B)
         if self.observe_design:
             n = env.single_observation_space.shape[0] + len(RESIDUAL_EXTRA_LABELS)
@@ -242,6 +265,7 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         self._com = np.zeros((B, 3))
         self._com_uncertainty = float(subs[0].com_offset_m) if subs[0].randomize else 0.0
         self._base = np.zeros((B, 6), dtype=np.float32)
+        self._tau = np.zeros((B, 6))  # the design's phase time per axis [s] (the tempo policy's)
         self._bound: FloatArray | None = np.ones((B, 6)) if self.saturation_margin_sigmas > 0.0 else None
         self._last_obs: FloatArray | None = None
 
@@ -292,7 +316,8 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
     def _clock(self, t: ArrayLike, rows: Any = slice(None)) -> FloatArray | None:
         if not self.observe_clock:
             return None
-        return batch_clock_features(self._omega[rows], self._phase[rows], t)
+        tau = None if self.tempo_range is None else self._tau[rows]
+        return batch_clock_features(self._omega[rows], self._phase[rows], t, tau)
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
@@ -300,18 +325,23 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         for i in range(self.num_envs):
             self._start_episode(i)
+        self._tau[:] = 0.0
         self._base = batch_design_actions(self._amp, self._omega, self._phase, np.zeros(self.num_envs))
         self._last_obs = obs
         clock = self._clock(np.zeros(self.num_envs))
         return self._observation(obs, self._base, self._features, clock), info
 
     def actions(self, actions: ArrayLike) -> FloatArray:
-        """The applied normalised actions (B, 6) for the residual ``actions`` (B, 6)."""
+        """The applied normalised actions (B, 6) for the residual ``actions`` (B, 6) (a tempo
+        policy's (B, 8): its gains, then its tempos)."""
         if self._last_obs is None:
             raise RuntimeError("step: call reset() before the first step of the vector env")
         r = np.asarray(actions, dtype=np.float64)
-        if r.shape != (self.num_envs, 6):
-            raise ValueError(f"actions: expected shape ({self.num_envs}, 6) (residuals), got {r.shape}")
+        if r.shape != (self.num_envs, self._n_act):
+            kind = "residuals" if self._n_act == 6 else "6 gains, 2 tempos"
+            expected = f"({self.num_envs}, {self._n_act}) ({kind})"
+            raise ValueError(f"actions: expected shape {expected}, got {r.shape}")
+        r = r[:, :6]
         if self.hold_natural_frequency > 0.0:
             hold = batch_hold_wrench(
                 self._last_obs, self._ref, self._mass, self._inertia, self.hold_natural_frequency,
@@ -339,6 +369,9 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
             infos["reward_residual"], infos["_reward_residual"] = cost, np.ones(self.num_envs, dtype=bool)
             rewards = rewards + cost
         done = terminated | truncated
+        if self.tempo_range is not None:  # the phase time advanced at the step's rates
+            rates = batch_tempo_rates(np.asarray(actions, dtype=np.float64)[:, 6:], self.tempo_range)
+            self._tau = self._tau + rates * self._dt
         if self.information_weight > 0.0:
             after = obs[:, INFORMATION_FEATURES].sum(axis=1)
             for i in np.flatnonzero(done).tolist():  # the ended episode's last observation
@@ -358,14 +391,17 @@ class ResidualExcitationVectorWrapper(VectorWrapper):
                 final_info[key], final_info[f"_{key}"] = infos[key].copy(), done.copy()
             # the finished episodes' last observations, with their own design at their last time
             t_end = final_info["time"][idx]
-            base_end = batch_design_actions(self._amp[idx], self._omega[idx], self._phase[idx], t_end)
+            tau_end = t_end if self.tempo_range is None else self._tau[idx]
+            base_end = batch_design_actions(self._amp[idx], self._omega[idx], self._phase[idx], tau_end)
             clock_end = self._clock(t_end, idx)
             final_obs = infos["final_obs"]
             for j, i in enumerate(idx.tolist()):
                 c = None if clock_end is None else clock_end[j]
                 final_obs[i] = self._observation(final_obs[i], base_end[j], self._features[i], c)
                 self._start_episode(i)
-        self._base = batch_design_actions(self._amp, self._omega, self._phase, infos["time"])
+            self._tau[idx] = np.asarray(infos["time"], dtype=np.float64)[idx, None]
+        tau = infos["time"] if self.tempo_range is None else self._tau
+        self._base = batch_design_actions(self._amp, self._omega, self._phase, tau)
         self._last_obs = obs
         out = self._observation(obs, self._base, self._features, self._clock(infos["time"]))
         return out, rewards, terminated, truncated, infos
@@ -445,6 +481,7 @@ def make_residual_native_venv(
     design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
+    tempo_range: tuple[float, float] | None = None,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
@@ -466,6 +503,7 @@ def make_residual_native_venv(
         saturation_margin_sigmas=saturation_margin_sigmas,
         design_gain=design_gain,
         gain_range=gain_range,
+        tempo_range=tempo_range,
     )
     if action_repeat != 1:
         wrapped = ActionRepeatVectorWrapper(wrapped, action_repeat)
@@ -489,6 +527,7 @@ def make_residual_venv(
     design_gain: DesignGain = 1.0,
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
+    tempo_range: tuple[float, float] | None = None,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -508,6 +547,7 @@ def make_residual_venv(
             design_gain=design_gain,
             gain_range=gain_range,
             action_repeat=action_repeat,
+            tempo_range=tempo_range,
         )
     if action_repeat != 1:
         raise ValueError("action_repeat: only the native vector env (vec='native') repeats actions")
@@ -515,5 +555,5 @@ def make_residual_venv(
         raise ValueError(f"vec: expected 'native', 'dummy' or 'subproc' for a residual policy, got {vec!r}")
     return make_residual_vec_env(
         n_envs, seed, env_kwargs, residual_scale, vec, hold_natural_frequency, box_barrier, residual_cost,
-        information_weight, observe_clock, saturation_margin_sigmas, design_gain, gain_range,
+        information_weight, observe_clock, saturation_margin_sigmas, design_gain, gain_range, tempo_range,
     )  # fmt: skip

@@ -15,14 +15,23 @@ median final error e of each and its ratio to the best single-gain loud design `
 * ``torque x gt at k x the frequencies, force x gf``: the torques' frequencies times k as well, so
   that a louder torque turns the robot no faster (the spin amplitude of a sinusoid is
   ``τ / (J 2π f)``);
+* ``torque x gt at kt x, force x gf at kf x the frequencies``: slower torques or forces (k < 1), a
+  smoother motion for the discrete model's truncation error;
 * ``x g, noise-free``: the same design with the actuation noise and the process disturbance off,
   so what is left of e is the estimator's deterministic (truncation) error on that motion;
 * ``per-robot oracle``: for each robot the smallest e of every noisy variant, then the median; an
   optimistic bound for a policy that picks one of these variants per robot, since the minimum of
   many noisy outcomes is biased low.
 
+With ``--noise-draws K`` it also tells the robot's part of that spread from the noise's
+(docs/sweeps.md#the-robot-or-the-noise): each robot runs every ``x g`` on K noise draws (the
+same robot and start state, the noise re-seeded), and the table reports the luck of the best of K
+draws, the robot's share of the variance of log e, and a cross-validated per-robot oracle: the gain
+best for that robot on draws 1..K-1, scored on draw 0 (the evaluation's own noise).
+
     python examples/excitation_headroom.py                       # 20 robots per preset, ~3 min
     python examples/excitation_headroom.py --robots-per-preset 30 --workers 2
+    python examples/excitation_headroom.py --robots-per-preset 30 --workers 2 --no-variants --noise-draws 6
 """
 
 from __future__ import annotations
@@ -53,15 +62,19 @@ NOISE_FREE = {
 
 
 def split_gain_design(
-    torque_gain: float, force_gain: float, relay_hold: int = 0, torque_frequency_scale: float = 1.0
+    torque_gain: float,
+    force_gain: float,
+    relay_hold: int = 0,
+    torque_frequency_scale: float = 1.0,
+    force_frequency_scale: float = 1.0,
 ) -> Strategy:
     """The design with gain ``torque_gain`` on the torques and ``force_gain`` on the forces (and its
-    torques' frequencies times ``torque_frequency_scale``), bounded by the saturation margin, through
-    the box barrier.  With ``relay_hold`` N > 0 the forces are instead ``−u sign(v_B)`` per body
-    axis, re-decided every N steps."""
+    torques' and forces' frequencies times ``torque_frequency_scale`` and ``force_frequency_scale``),
+    bounded by the saturation margin, through the box barrier.  With ``relay_hold`` N > 0 the forces
+    are instead ``−u sign(v_B)`` per body axis, re-decided every N steps."""
     designs = InformationOptimalDesigns()
     scale = design_gain_vector((torque_gain, force_gain))
-    k = np.repeat([torque_frequency_scale, 1.0], 3)
+    k = np.repeat([torque_frequency_scale, force_frequency_scale], 3)
 
     def make(env: FreeFlyerExcitationEnv, seed: int) -> Callable[[np.ndarray, float], np.ndarray]:
         d = designs.for_env(env)
@@ -94,6 +107,16 @@ def variants(gains: Sequence[float], noise_free_gains: Sequence[float]) -> dict[
     for gt, gf, k in ((6.0, 3.0, 2.0), (20.0, 10.0, 2.0), (30.0, 10.0, 3.0)):
         out[f"torque x{gt:g} at {k:g} x the frequencies, force x{gf:g}"] = (
             split_gain_design(gt, gf, torque_frequency_scale=k),
+            False,
+        )
+    for gt, kt, gf, kf in (
+        (10.0, 0.5, 10.0, 1.0),
+        (30.0, 0.7, 10.0, 0.7),
+        (10.0, 0.7, 10.0, 1.0),
+        (3.0, 1.0, 10.0, 0.7),
+    ):
+        out[f"torque x{gt:g} at {kt:g} x, force x{gf:g} at {kf:g} x the frequencies"] = (
+            split_gain_design(gt, gf, torque_frequency_scale=kt, force_frequency_scale=kf),
             False,
         )
     for g in noise_free_gains:
@@ -177,6 +200,99 @@ def table(results: dict[str, dict[str, list[dict]]], gains: Sequence[float]) -> 
     return "\n".join([*lines, "### Summary", "", *summary])
 
 
+def run_noise_draw(args: tuple[str, int, float, int]) -> tuple[str, int, float, int, float]:
+    preset, seed, gain, draw = args
+    env = FreeFlyerExcitationEnv(robots=preset)
+    return preset, seed, gain, draw, run_episode(env, seed, split_gain_design(gain, gain), draw)["error"]
+
+
+def noise_draws(
+    presets: Sequence[str],
+    robots_per_preset: int,
+    seed_base: int,
+    gains: Sequence[float],
+    draws: int,
+    workers: int = 1,
+) -> dict[str, np.ndarray]:
+    """preset -> final errors ``e[robot, gain, draw]`` of the single-gain designs ``x g``; draw 0 is
+    the seed's own noise (the evaluation's episode), draws k > 0 re-seed it
+    (:func:`agents.evaluate.run_episode`'s ``noise_draw``)."""
+    if draws < 2:
+        raise ValueError(
+            f"draws: expected an integer >= 2 (one to score on, one to choose on), got {draws!r}"
+        )
+    order = list(DEFAULT_PRESETS) + [p for p in presets if p not in DEFAULT_PRESETS]
+    episodes = held_out_episodes(robots_per_preset=robots_per_preset, seed_base=seed_base, presets=order)
+    seeds = {p: [s for q, s in episodes if q == p] for p in presets}
+    jobs = [(p, s, float(g), k) for p in presets for s in seeds[p] for g in gains for k in range(draws)]
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            done = list(pool.map(run_noise_draw, jobs, chunksize=8))
+    else:
+        done = [run_noise_draw(j) for j in jobs]
+    out = {p: np.full((len(seeds[p]), len(gains), draws), np.nan) for p in presets}
+    column = {float(g): j for j, g in enumerate(gains)}
+    for p, s, g, k, e in done:
+        out[p][seeds[p].index(s), column[g], k] = e
+    return out
+
+
+def robot_or_noise(errors: np.ndarray) -> dict[str, float]:
+    """From ``e[robot, gain, draw]`` (draw 0 the evaluation's noise, at least 2 draws):
+
+    * ``best``: the gain column with the smallest median e over the robots on draw 0, ``reference``
+      that median;
+    * ``gain_oracle``: per robot the smallest e over the gains on draw 0, median, ÷ reference (the
+      headroom table's per-robot oracle, restricted to the single gains);
+    * ``noise_oracle``: per robot the smallest e of the best gain over the draws, median, ÷ reference
+      (what luck alone gives a minimum of that many outcomes);
+    * ``robot_share``: the share of the variance of log e (best gain) between robots, the rest
+      being between noise draws of the same robot;
+    * ``robot_oracle``: per robot the gain with the smallest mean log e on draws 1.., its e on draw 0,
+      median, ÷ reference: what choosing the gain per robot is worth, scored on a draw it was not
+      chosen on."""
+    e = np.asarray(errors, dtype=np.float64)
+    if e.ndim != 3 or e.shape[2] < 2 or not np.all(np.isfinite(e)) or np.any(e <= 0.0):
+        raise ValueError(
+            f"errors: expected finite positive e[robot, gain, draw] with >= 2 draws, got {e.shape}"
+        )
+    med = np.median(e[:, :, 0], axis=0)
+    best = int(np.argmin(med))
+    ref = float(med[best])
+    log_best = np.log(e[:, best, :])
+    within = float(log_best.var(axis=1, ddof=1).mean())  # unbiased: few draws per robot
+    total = float(log_best.var(ddof=1))
+    pick = np.log(e[:, :, 1:]).mean(axis=2).argmin(axis=1)
+    return {
+        "best": best,
+        "reference": ref,
+        "gain_oracle": float(np.median(e[:, :, 0].min(axis=1))) / ref,
+        "noise_oracle": float(np.median(e[:, best, :].min(axis=1))) / ref,
+        "robot_share": max(0.0, 1.0 - within / total) if total > 0.0 else 0.0,
+        "robot_oracle": float(np.median(e[np.arange(e.shape[0]), pick, 0])) / ref,
+    }
+
+
+def noise_table(errors: dict[str, np.ndarray], gains: Sequence[float]) -> str:
+    draws = next(iter(errors.values())).shape[2]
+    lines = [
+        f"| preset | best x g (e) | median e of x g over all {draws} draws | per-robot oracle over the gains "
+        f"| best of {draws} noise draws | robot's share of var(log e) | per-robot gain, cross-validated |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for preset, e in errors.items():
+        r = robot_or_noise(e)
+        all_draws = " / ".join(f"{float(np.median(e[:, j, :])):.3g}" for j in range(len(gains)))
+        lines.append(
+            f"| {preset} | x{gains[r['best']]:g} ({r['reference']:.3g}) | {all_draws} "
+            f"| {r['gain_oracle']:.2f} "
+            f"| {r['noise_oracle']:.2f} | {r['robot_share']:.2f} | {r['robot_oracle']:.2f} |"
+        )
+    return "\n".join(
+        ["### The robot or the noise", "", f"gains {', '.join(f'x{g:g}' for g in gains)}", "", *lines]
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--presets", default=",".join(DEFAULT_PRESETS))
@@ -185,14 +301,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gains", default="1,3,10,30,100", help="the single-gain designs x g (comma-separated)")
     p.add_argument("--noise-free-gains", default="1,3,10,100")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument(
+        "--noise-draws", type=int, default=0, help="K >= 2: also the robot-or-noise study on K noise draws"
+    )
+    p.add_argument("--no-variants", action="store_true", help="skip the variants' table")
     args = p.parse_args(argv)
     gains = [float(g) for g in args.gains.split(",")]
     nf_gains = [float(g) for g in args.noise_free_gains.split(",")] if args.noise_free_gains else []
+    presets = args.presets.split(",")
     t0 = time.perf_counter()
-    res = headroom(
-        args.presets.split(","), args.robots_per_preset, args.seed_base, gains, nf_gains, args.workers
-    )
-    print(table(res, gains))
+    if not args.no_variants:
+        res = headroom(presets, args.robots_per_preset, args.seed_base, gains, nf_gains, args.workers)
+        print(table(res, gains))
+    if args.noise_draws:
+        draws = noise_draws(
+            presets, args.robots_per_preset, args.seed_base, gains, args.noise_draws, args.workers
+        )
+        print(noise_table(draws, gains))
     print(
         f"\n{args.robots_per_preset} robots per preset, seed base {args.seed_base}, "
         f"{time.perf_counter() - t0:.0f} s"

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from agents.barrier import saturation_bound
 from agents.evaluate import held_out_episodes, info_optimal_barrier_strategy, run_episode
@@ -75,3 +76,63 @@ def test_the_script_runs_and_reports_every_variant() -> None:
         )
         == 0
     )
+
+
+def test_a_noise_draw_keeps_the_robot_and_changes_only_the_noise() -> None:
+    """``run_episode(..., noise_draw=k)``: draw 0 is the evaluation's episode; a draw k > 0 has the
+    same robot (truth and nominal) and start, another error; the draws are reproducible; without
+    noise every draw is the same episode."""
+    h = _script()
+    strategy = h.split_gain_design(3.0, 3.0)
+    env = FreeFlyerExcitationEnv(robots="paper")
+    own = run_episode(env, 11, strategy)
+    truth = env.robot.pi.copy()
+    assert run_episode(env, 11, strategy, noise_draw=0) == own
+    first = run_episode(env, 11, strategy, noise_draw=1)
+    np.testing.assert_array_equal(env.robot.pi, truth)
+    assert first["nominal"] == own["nominal"] and first["error"] != own["error"]
+    assert run_episode(env, 11, strategy, noise_draw=1) == first
+    assert run_episode(env, 11, strategy, noise_draw=2)["error"] != first["error"]
+    quiet = FreeFlyerExcitationEnv(robots="paper", **h.NOISE_FREE)
+    assert run_episode(quiet, 11, strategy, noise_draw=3) == run_episode(quiet, 11, strategy)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="noise_draw"):
+            run_episode(env, 11, strategy, noise_draw=bad)
+
+
+def test_robot_or_noise_separates_a_robot_effect_from_noise_luck() -> None:
+    """Synthetic e[robot, gain, draw]: with pure noise the cross-validated per-robot choice is worth
+    nothing (about 1) while the best of the draws is lucky (< 1); when each robot has its own best
+    gain and the noise is small, the choice is worth its real gain and the robot's share is ~1."""
+    h = _script()
+    rng = np.random.default_rng(0)
+    n, gains, draws = 4000, 3, 4
+    noise = np.exp(0.5 * rng.standard_normal((n, gains, draws)))
+    r = h.robot_or_noise(1e-4 * noise)
+    assert abs(r["robot_oracle"] - 1.0) < 0.05 and r["robot_share"] < 0.05
+    assert r["noise_oracle"] < 0.7 and r["gain_oracle"] < 0.8
+    # each robot: one gain at half the error of the others
+    own = rng.integers(0, gains, n)
+    effect = np.ones((n, gains))
+    effect[np.arange(n), own] = 0.5
+    r = h.robot_or_noise(1e-4 * effect[:, :, None] * np.exp(0.01 * rng.standard_normal((n, gains, draws))))
+    assert abs(r["robot_oracle"] - 0.5) < 0.02 and r["robot_share"] > 0.9
+    with pytest.raises(ValueError, match="errors"):
+        h.robot_or_noise(np.ones((3, 2, 1)))
+    with pytest.raises(ValueError, match="errors"):
+        h.robot_or_noise(np.full((3, 2, 2), np.nan))
+
+
+def test_the_noise_draw_study_runs_end_to_end() -> None:
+    h = _script()
+    e = h.noise_draws(["paper"], 2, 3_000_000, gains=[1.0, 3.0], draws=2, workers=1)
+    assert e["paper"].shape == (2, 2, 2) and np.all(np.isfinite(e["paper"]))
+    (_, seed), *_ = held_out_episodes(robots_per_preset=2, seed_base=3_000_000, presets=["paper"])
+    own = run_episode(FreeFlyerExcitationEnv(robots="paper"), seed, h.split_gain_design(3.0, 3.0))
+    assert e["paper"][0, 1, 0] == own["error"]  # draw 0 is the evaluation's episode
+    assert "### The robot or the noise" in h.noise_table(e, [1.0, 3.0])
+    with pytest.raises(ValueError, match="draws"):
+        h.noise_draws(["paper"], 2, 3_000_000, gains=[1.0], draws=1)
+    argv = ["--presets", "paper", "--robots-per-preset", "1", "--gains", "3", "--no-variants"]
+    argv += ["--noise-draws", "2"]
+    assert h.main(argv) == 0
