@@ -250,7 +250,10 @@ def robot_or_noise(errors: np.ndarray) -> dict[str, float]:
       being between noise draws of the same robot;
     * ``robot_oracle``: per robot the gain with the smallest mean log e on draws 1.., its e on draw 0,
       median, ÷ reference: what choosing the gain per robot is worth, scored on a draw it was not
-      chosen on."""
+      chosen on;
+    * ``median_spread``: the standard deviation of log(m_i / m_j) over pairs of draws i ≠ j, m_k the
+      median over the robots of the best gain on draw k: how far the per-preset median of one
+      strategy on the same robots moves with the noise draw alone."""
     e = np.asarray(errors, dtype=np.float64)
     if e.ndim != 3 or e.shape[2] < 2 or not np.all(np.isfinite(e)) or np.any(e <= 0.0):
         raise ValueError(
@@ -263,6 +266,8 @@ def robot_or_noise(errors: np.ndarray) -> dict[str, float]:
     within = float(log_best.var(axis=1, ddof=1).mean())  # unbiased: few draws per robot
     total = float(log_best.var(ddof=1))
     pick = np.log(e[:, :, 1:]).mean(axis=2).argmin(axis=1)
+    log_med = np.log(np.median(e[:, best, :], axis=0))
+    pairs = (log_med[:, None] - log_med[None, :])[~np.eye(e.shape[2], dtype=bool)]
     return {
         "best": best,
         "reference": ref,
@@ -270,6 +275,7 @@ def robot_or_noise(errors: np.ndarray) -> dict[str, float]:
         "noise_oracle": float(np.median(e[:, best, :].min(axis=1))) / ref,
         "robot_share": max(0.0, 1.0 - within / total) if total > 0.0 else 0.0,
         "robot_oracle": float(np.median(e[np.arange(e.shape[0]), pick, 0])) / ref,
+        "median_spread": float(np.std(pairs)),
     }
 
 
@@ -277,8 +283,9 @@ def noise_table(errors: dict[str, np.ndarray], gains: Sequence[float]) -> str:
     draws = next(iter(errors.values())).shape[2]
     lines = [
         f"| preset | best x g (e) | median e of x g over all {draws} draws | per-robot oracle over the gains "
-        f"| best of {draws} noise draws | robot's share of var(log e) | per-robot gain, cross-validated |",
-        "|---|---|---|---|---|---|---|",
+        f"| best of {draws} noise draws | robot's share of var(log e) | per-robot gain, cross-validated "
+        "| sd of log(median ratio) between draws |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for preset, e in errors.items():
         r = robot_or_noise(e)
@@ -286,7 +293,8 @@ def noise_table(errors: dict[str, np.ndarray], gains: Sequence[float]) -> str:
         lines.append(
             f"| {preset} | x{gains[r['best']]:g} ({r['reference']:.3g}) | {all_draws} "
             f"| {r['gain_oracle']:.2f} "
-            f"| {r['noise_oracle']:.2f} | {r['robot_share']:.2f} | {r['robot_oracle']:.2f} |"
+            f"| {r['noise_oracle']:.2f} | {r['robot_share']:.2f} | {r['robot_oracle']:.2f} "
+            f"| {r['median_spread']:.3f} |"
         )
     return "\n".join(
         ["### The robot or the noise", "", f"gains {', '.join(f'x{g:g}' for g in gains)}", "", *lines]

@@ -5,6 +5,7 @@ relay is the feedback law it names, and the script runs end to end on a small co
 from __future__ import annotations
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -111,6 +112,10 @@ def test_robot_or_noise_separates_a_robot_effect_from_noise_luck() -> None:
     r = h.robot_or_noise(1e-4 * noise)
     assert abs(r["robot_oracle"] - 1.0) < 0.05 and r["robot_share"] < 0.05
     assert r["noise_oracle"] < 0.7 and r["gain_oracle"] < 0.8
+    # the log-median of m lognormal(σ = 0.5) robots: sd ≈ 1.2533 σ / √m; of a ratio of two: √2 times
+    m, k = 400, 40
+    spread = h.robot_or_noise(np.exp(0.5 * rng.standard_normal((m, 1, k))))["median_spread"]
+    assert spread == pytest.approx(math.sqrt(2) * 1.2533 * 0.5 / math.sqrt(m), rel=0.3)
     # each robot: one gain at half the error of the others
     own = rng.integers(0, gains, n)
     effect = np.ones((n, gains))
