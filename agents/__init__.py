@@ -14,9 +14,11 @@ Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerEx
   (``freeflyer-sweep-excitation``, the ``sweep`` extra, docs/sweeps.md#sweeps);
 * :mod:`agents.baselines` — zero wrench, random multisine, the seed paper's sinusoids and the
   information-optimal (D-optimal) multisine;
-* ``agents/policies/residual_margin_excitation.zip`` — the shipped policy, a residual on the
-  information-optimal multisine at twice its amplitudes, bounded by the saturation margin,
-  through the box barrier (docs/sweeps.md#the-shipped-residual-policy);
+* ``agents/policies/tempo_excitation.zip`` — the shipped policy, one decision per episode: the
+  gains and the tempo of the information-optimal multisine, from the robot's nominal features,
+  bounded by the saturation margin, through the box barrier (docs/sweeps.md#the-tempo-policy);
+  ``agents/policies/residual_margin_excitation.zip`` — the previous one, a residual on the
+  design at twice its amplitudes (docs/sweeps.md#the-shipped-residual-policy);
   ``agents/policies/gain_excitation.zip`` — a gain policy with action repeat
   (docs/sweeps.md#the-gain-policy-with-action-repeat);
   ``agents/policies/residual_info_excitation.zip`` — the previous one, on the design itself with

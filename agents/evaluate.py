@@ -13,9 +13,10 @@ env's defaults unless ``--env-kwargs``).  The episodes (docs/sweeps.md#held-out-
 training seeds (``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose later episodes continue
 those streams).
 
-Strategies: the learned policy (``--policy``, default the shipped residual policy
-``agents/policies/residual_info_excitation.zip``, :data:`SHIPPED_POLICY`; the previous one,
-trained without the information reward, is :data:`BARRIER_POLICY`; the earlier residual
+Strategies: the learned policy (``--policy``, default the shipped tempo policy
+``agents/policies/tempo_excitation.zip``, :data:`SHIPPED_POLICY`; the residual policies before it
+are :data:`MARGIN_POLICY`, :data:`INFO_POLICY` and, trained without the information reward,
+:data:`BARRIER_POLICY`; the earlier residual
 policy with the fixed hold is :data:`RESIDUAL_HOLD_POLICY`; sampled actions as trained,
 seeded, and its mean action alone; a residual policy of :mod:`agents.residual` is recognised from
 its config and runs on the episode's design; the earlier full-authority policy is
@@ -88,11 +89,16 @@ from freeflyer_env.envs.excitation import DEFAULT_PRESETS, FreeFlyerExcitationEn
 HELD_OUT_SEED_BASE = 1_000_000
 #: With ``--robots-per-preset``, the j-th preset's seeds start at ``seed_base + j · PRESET_SEED_STRIDE``.
 PRESET_SEED_STRIDE = 100_000
-#: The shipped policy: the residual PPO policy on top of the information-optimal multisine at twice
-#: its amplitudes, bounded by the saturation margin, through the box barrier, with the clock
-#: observation and the dense information reward (:mod:`agents.residual`, :mod:`agents.barrier`,
-#: docs/sweeps.md#the-shipped-residual-policy), what ``--policy`` defaults to.
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "residual_margin_excitation.zip"
+#: The shipped policy: the tempo policy, one decision per episode: per-axis gains on the
+#: information-optimal multisine and the rates of its phase time on the torques and the forces,
+#: chosen from the robot's nominal features at the start, bounded by the saturation margin,
+#: through the box barrier (:mod:`agents.residual`, docs/sweeps.md#the-tempo-policy), what
+#: ``--policy`` defaults to.
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "tempo_excitation.zip"
+#: The previous shipped policy: the residual PPO policy on the design at twice its amplitudes,
+#: bounded by the saturation margin, through the box barrier, with the clock observation and the
+#: dense information reward (docs/sweeps.md#the-shipped-residual-policy), kept loadable.
+MARGIN_POLICY = Path(__file__).parent / "policies" / "residual_margin_excitation.zip"
 #: A gain policy with action repeat (per-axis gains in [1, 30] on the design, each decision held
 #: 1 s; docs/sweeps.md#the-gain-policy-with-action-repeat): as accurate as the shipped policy on
 #: held-out robots but it loses light robots to spin, kept loadable.
