@@ -122,15 +122,27 @@ def residual_action(
     )
 
 
+def _check_positive_range(value: Any, name: str, symbol: str) -> tuple[float, float]:
+    """``value`` as ``(lo, hi)`` with 0 < lo < hi finite; a ``ValueError`` naming ``name`` otherwise."""
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected ({symbol}_lo, {symbol}_hi), got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+        raise ValueError(f"{name}: expected finite 0 < {symbol}_lo < {symbol}_hi, got {value!r}")
+    return lo, hi
+
+
+def log_uniform_scale(action: ArrayLike, value_range: tuple[float, float]) -> FloatArray:
+    """``lo (hi/lo)^((clip(action, −1, 1) + 1)/2)`` elementwise: an action in [−1, 1] mapped
+    log-uniformly onto ``value_range`` (0 the geometric mean), the gain and tempo policies' map."""
+    lo, hi = value_range
+    return lo * np.exp(0.5 * (np.clip(action, -1.0, 1.0) + 1.0) * math.log(hi / lo))
+
+
 def check_gain_range(gain_range: Any) -> tuple[float, float]:
     """``gain_range`` as ``(g_lo, g_hi)`` with 0 < g_lo < g_hi finite; ``ValueError`` otherwise."""
-    try:
-        lo, hi = (float(x) for x in gain_range)
-    except (TypeError, ValueError):
-        raise ValueError(f"gain_range: expected (g_lo, g_hi), got {gain_range!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
-        raise ValueError(f"gain_range: expected finite 0 < g_lo < g_hi, got {gain_range!r}")
-    return lo, hi
+    return _check_positive_range(gain_range, "gain_range", "g")
 
 
 def gain_action(
@@ -148,21 +160,14 @@ def gain_action(
         raise ValueError(f"base, action: expected shape (6,) each, got {b.shape} and {r.shape}")
     if not np.all(np.isfinite(r)):
         raise ValueError(f"action: contains non-finite values {r.tolist()}")
-    lo, hi = gain_range
-    g = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
+    g = log_uniform_scale(r, gain_range)
     u = 1.0 if bound is None else np.asarray(bound, dtype=np.float64)
     return np.clip(g * b, -u, u)
 
 
 def check_tempo_range(tempo_range: Any) -> tuple[float, float]:
     """``tempo_range`` as ``(k_lo, k_hi)`` with 0 < k_lo < k_hi finite; ``ValueError`` otherwise."""
-    try:
-        lo, hi = (float(x) for x in tempo_range)
-    except (TypeError, ValueError):
-        raise ValueError(f"tempo_range: expected (k_lo, k_hi), got {tempo_range!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
-        raise ValueError(f"tempo_range: expected finite 0 < k_lo < k_hi, got {tempo_range!r}")
-    return lo, hi
+    return _check_positive_range(tempo_range, "tempo_range", "k")
 
 
 def tempo_rates(action: ArrayLike, tempo_range: tuple[float, float]) -> FloatArray:
@@ -174,9 +179,7 @@ def tempo_rates(action: ArrayLike, tempo_range: tuple[float, float]) -> FloatArr
     r = np.asarray(action, dtype=np.float64)
     if r.shape != (2,) or not np.all(np.isfinite(r)):
         raise ValueError(f"action: expected 2 finite tempo entries (torques, forces), got {r.tolist()}")
-    lo, hi = tempo_range
-    k = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
-    return np.repeat(k, 3)
+    return np.repeat(log_uniform_scale(r, tempo_range), 3)
 
 
 def nominal_scale_features(nominal: InertialParameters) -> FloatArray:

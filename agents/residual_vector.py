@@ -25,7 +25,6 @@ with the ``make_venv`` signature of :func:`agents.train.train`.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -51,6 +50,7 @@ from agents.residual import (
     check_residual_cost,
     check_residual_scale,
     check_tempo_range,
+    log_uniform_scale,
     make_residual_vec_env,
     nominal_scale_features,
     saturation_bound,
@@ -116,10 +116,8 @@ def batch_gain_action(
 ) -> FloatArray:
     """:func:`agents.residual.gain_action` of every row (n, 6)."""
     b, r = _batch_rows(base, actions, "actions")
-    lo, hi = gain_range
-    g = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
     u = 1.0 if bound is None else bound
-    return np.clip(g * b, -u, u)
+    return np.clip(log_uniform_scale(r, gain_range) * b, -u, u)
 
 
 def batch_tempo_rates(actions: ArrayLike, tempo_range: tuple[float, float]) -> FloatArray:
@@ -127,9 +125,7 @@ def batch_tempo_rates(actions: ArrayLike, tempo_range: tuple[float, float]) -> F
     r = np.asarray(actions, dtype=np.float64)
     if r.ndim != 2 or r.shape[1] != 2 or not np.all(np.isfinite(r)):
         raise ValueError(f"actions: expected finite tempo rows (n, 2), got shape {r.shape}")
-    lo, hi = tempo_range
-    k = lo * np.exp(0.5 * (np.clip(r, -1.0, 1.0) + 1.0) * math.log(hi / lo))
-    return np.repeat(k, 3, axis=1)
+    return np.repeat(log_uniform_scale(r, tempo_range), 3, axis=1)
 
 
 def batch_clock_features(
