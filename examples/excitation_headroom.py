@@ -301,6 +301,12 @@ def noise_table(errors: dict[str, np.ndarray], gains: Sequence[float]) -> str:
     )
 
 
+def run_footer(robots_per_preset: int, seed_base: int, t0: float) -> str:
+    """The line that ends a study's output: its robots, its seed base and the wall time since the
+    ``time.perf_counter()`` reading ``t0``."""
+    return f"\n{robots_per_preset} robots per preset, seed base {seed_base}, {time.perf_counter() - t0:.0f} s"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--presets", default=",".join(DEFAULT_PRESETS))
@@ -326,10 +332,7 @@ def main(argv: list[str] | None = None) -> int:
             presets, args.robots_per_preset, args.seed_base, gains, args.noise_draws, args.workers
         )
         print(noise_table(draws, gains))
-    print(
-        f"\n{args.robots_per_preset} robots per preset, seed base {args.seed_base}, "
-        f"{time.perf_counter() - t0:.0f} s"
-    )
+    print(run_footer(args.robots_per_preset, args.seed_base, t0))
     return 0
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from excitation_headroom import split_gain_design
+from excitation_headroom import run_footer, split_gain_design
 
 from agents.evaluate import DEFAULT_PRESETS, held_out_episodes, run_episode
 from freeflyer_env.envs.excitation import FreeFlyerExcitationEnv
@@ -97,10 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             f"| {sum(r['steps_outside'] > 0 for r in recs)}/{len(recs)} "
             f"| {sum(r['terminated'] for r in recs)}/{len(recs)} | {ratio} | {learned} |"
         )
-    print(
-        f"\n{args.robots_per_preset} robots per preset, seed base {args.seed_base}, "
-        f"{time.perf_counter() - t0:.0f} s"
-    )
+    print(run_footer(args.robots_per_preset, args.seed_base, t0))
     return 0
 
 
