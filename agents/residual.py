@@ -609,6 +609,7 @@ def train_residual(
     progress_every: int = 10_000,
     torch_threads: int = 1,
     log_std_init: float | None = None,
+    log_std_final: float | None = None,
     argv: list[str] | None = None,
     observe_clock: bool = False,
     saturation_margin_sigmas: float = 0.0,
@@ -664,7 +665,8 @@ def train_residual(
         net_arch=net_arch,
         progress_every=progress_every,
         torch_threads=torch_threads,
-        log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else float(log_std_init),
+        log_std_init=base.DEFAULT_LOG_STD_INIT if log_std_init is None else log_std_init,
+        log_std_final=log_std_final,
         argv=argv,
         make_venv=lambda n, s, kwargs, v: make_residual_venv(
             n,
@@ -770,6 +772,13 @@ def main(argv: list[str] | None = None) -> int:
         )
     except argparse.ArgumentError:
         pass
+    p.add_argument(
+        "--log-std-final",
+        type=float,
+        default=None,
+        help="anneal the exploration: the log std goes linearly from --log-std-init to this over the "
+        "run and is not learned (default: learned, from --log-std-init)",
+    )
     args = p.parse_args(args_list)
     try:
         env_kwargs = json.loads(args.env_kwargs)
@@ -793,6 +802,7 @@ def main(argv: list[str] | None = None) -> int:
             information_weight=args.information_weight,
             progress_every=args.progress_every,
             log_std_init=args.log_std_init,
+            log_std_final=args.log_std_final,
             argv=args_list,
             observe_clock=args.observe_clock,
             saturation_margin_sigmas=args.saturation_margin,

@@ -166,6 +166,52 @@ def _progress_callback(total: int, out_dir: Path, every: int = 10_000):
     return Progress()
 
 
+def log_std_at(progress: float, log_std_init: float, log_std_final: float | None) -> float:
+    """The exploration schedule: the Gaussian policy's log std after a fraction ``progress`` in
+    [0, 1] of the training steps, linear from ``log_std_init`` to ``log_std_final`` (``None``: held at
+    ``log_std_init``, PPO's own learned log std)."""
+    if log_std_final is None:
+        return float(log_std_init)
+    f = min(1.0, max(0.0, float(progress)))
+    return float(log_std_init) + (float(log_std_final) - float(log_std_init)) * f
+
+
+def check_log_std(value: Any, name: str) -> float:
+    """A log std as a finite float in [−10, 2] (σ from 4.5e-5 to 7.4 in action units); ``ValueError``
+    otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"{name}: expected a number in [-10, 2], got {value!r}")
+    v = float(value)
+    if not (math.isfinite(v) and -10.0 <= v <= 2.0):
+        raise ValueError(f"{name}: expected a number in [-10, 2], got {value!r}")
+    return v
+
+
+def _log_std_schedule_callback(total: int, log_std_init: float, log_std_final: float):
+    """Sets the policy's log std (no longer learned) by :func:`log_std_at` at every rollout's start,
+    and to ``log_std_final`` when training ends (the saved policy's)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class LogStdSchedule(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.model.policy.log_std.requires_grad_(False)
+            self._set(0.0)
+
+        def _set(self, progress: float) -> None:
+            self.model.policy.log_std.data.fill_(log_std_at(progress, log_std_init, log_std_final))
+
+        def _on_rollout_start(self) -> None:
+            self._set(self.model.num_timesteps / total)
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_training_end(self) -> None:
+            self._set(1.0)
+
+    return LogStdSchedule()
+
+
 def plot_learning_curve(progress_csv: Path, out_png: Path) -> bool:
     """Mean episode return and median final error against timesteps; False without matplotlib."""
     try:
@@ -211,6 +257,7 @@ def train(
     progress_every: int = 10_000,
     torch_threads: int = 1,
     log_std_init: float = DEFAULT_LOG_STD_INIT,
+    log_std_final: float | None = None,
     argv: list[str] | None = None,
     make_venv: Callable[[int, int, dict[str, Any], str], Any] | None = None,
     extra_config: dict[str, Any] | None = None,
@@ -222,7 +269,9 @@ def train(
     (evaluation uses seeds from :data:`agents.evaluate.HELD_OUT_SEED_BASE`, disjoint).
     ``make_venv(n_envs, seed, env_kwargs, vec)`` replaces :func:`make_vec_env` (e.g. wrapped envs,
     :func:`agents.residual.train_residual`); ``extra_config`` is merged into ``config.json`` and
-    ``command`` names the entry point there.
+    ``command`` names the entry point there.  ``log_std_final`` anneals the exploration: the
+    policy's log std is no longer learned but set linearly from ``log_std_init`` to it over the
+    run (:func:`log_std_at`; docs/sweeps.md#the-exploration-schedule).
     """
     import stable_baselines3
     import torch
@@ -234,6 +283,9 @@ def train(
         raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
     if vec not in VEC_CHOICES:
         raise ValueError(f"vec: expected one of {', '.join(VEC_CHOICES)}, got {vec!r}")
+    log_std_init = check_log_std(log_std_init, "log_std_init")
+    if log_std_final is not None:
+        log_std_final = check_log_std(log_std_final, "log_std_final")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(torch_threads)
@@ -253,6 +305,7 @@ def train(
         "net_arch": arch,
         "activation": "tanh",
         "log_std_init": log_std_init,
+        "log_std_final": log_std_final,
         "torch_threads": torch_threads,
         "versions": {
             "python": platform.python_version(),
@@ -275,6 +328,11 @@ def train(
         **ppo,
     )
     callback = _progress_callback(int(timesteps), out, progress_every)
+    if log_std_final is not None:
+        from stable_baselines3.common.callbacks import CallbackList
+
+        schedule = _log_std_schedule_callback(int(timesteps), log_std_init, log_std_final)
+        callback = CallbackList([callback, schedule])
     t0 = time.perf_counter()
     model.learn(total_timesteps=int(timesteps), callback=callback)
     wall = time.perf_counter() - t0

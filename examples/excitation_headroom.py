@@ -61,20 +61,25 @@ NOISE_FREE = {
 }
 
 
-def split_gain_design(
-    torque_gain: float,
-    force_gain: float,
-    relay_hold: int = 0,
+def axis_gain_design(
+    gains: Sequence[float],
     torque_frequency_scale: float = 1.0,
     force_frequency_scale: float = 1.0,
+    relay_hold: int = 0,
 ) -> Strategy:
-    """The design with gain ``torque_gain`` on the torques and ``force_gain`` on the forces (and its
-    torques' and forces' frequencies times ``torque_frequency_scale`` and ``force_frequency_scale``),
-    bounded by the saturation margin, through the box barrier.  With ``relay_hold`` N > 0 the forces
-    are instead ``−u sign(v_B)`` per body axis, re-decided every N steps."""
+    """The design with its amplitude on axis i times ``gains[i]`` (6 positive numbers, ``[τ; F]``
+    order), its torques' and forces' frequencies times ``torque_frequency_scale`` and
+    ``force_frequency_scale``, bounded by the saturation margin, through the box barrier: the
+    design a tempo policy plays for a constant action.  With ``relay_hold`` N > 0 the forces are
+    instead ``−u sign(v_B)`` per body axis, re-decided every N steps."""
+    scale = np.asarray(gains, dtype=np.float64)
+    if scale.shape != (6,) or not np.all(np.isfinite(scale)) or not np.all(scale > 0.0):
+        raise ValueError(f"gains: expected 6 positive finite per-axis gains [tau; F], got {gains!r}")
+    rates = np.array([torque_frequency_scale, force_frequency_scale], dtype=np.float64)
+    if not np.all(np.isfinite(rates)) or not np.all(rates > 0.0):
+        raise ValueError(f"frequency scales: expected positive finite numbers, got {rates.tolist()}")
     designs = InformationOptimalDesigns()
-    scale = design_gain_vector((torque_gain, force_gain))
-    k = np.repeat([torque_frequency_scale, force_frequency_scale], 3)
+    k = np.repeat(rates, 3)
 
     def make(env: FreeFlyerExcitationEnv, seed: int) -> Callable[[np.ndarray, float], np.ndarray]:
         d = designs.for_env(env)
@@ -95,6 +100,19 @@ def split_gain_design(
         return act
 
     return make
+
+
+def split_gain_design(
+    torque_gain: float,
+    force_gain: float,
+    relay_hold: int = 0,
+    torque_frequency_scale: float = 1.0,
+    force_frequency_scale: float = 1.0,
+) -> Strategy:
+    """:func:`axis_gain_design` with gain ``torque_gain`` on the three torques and ``force_gain`` on
+    the three forces."""
+    gains = design_gain_vector((torque_gain, force_gain))
+    return axis_gain_design(gains, torque_frequency_scale, force_frequency_scale, relay_hold)
 
 
 def variants(gains: Sequence[float], noise_free_gains: Sequence[float]) -> dict[str, tuple[Strategy, bool]]:
