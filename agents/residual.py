@@ -617,6 +617,7 @@ def train_residual(
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
     tempo_range: tuple[float, float] | None = None,
+    common_noise_groups: int = 1,
 ):
     """PPO on :class:`ResidualExcitationWrapper`: :func:`agents.train.train` with the wrapped envs;
     writes what it writes (``policy.zip``, ``config.json`` with a ``"residual"`` entry,
@@ -644,6 +645,7 @@ def train_residual(
         "gain_range": None if gains is None else list(gains),
         "tempo_range": None if tempos is None else list(tempos),
         "action_repeat": int(action_repeat),
+        "common_noise_groups": int(common_noise_groups),
         "residual_scale": scale,
         "hold_natural_frequency": hold,
         "box_barrier": barrier,
@@ -684,6 +686,7 @@ def train_residual(
             gains,
             int(action_repeat),
             tempos,
+            int(common_noise_groups),
         ),
         extra_config={"residual": residual},
         command="python -m agents.residual",
@@ -773,6 +776,13 @@ def main(argv: list[str] | None = None) -> int:
     except argparse.ArgumentError:
         pass
     p.add_argument(
+        "--common-noise-groups",
+        type=int,
+        default=1,
+        help="G >= 2: groups of G training envs share each episode's robot and noise, rewards minus "
+        "the group's leave-one-out mean (needs --action-repeat = the episode; default 1: off)",
+    )
+    p.add_argument(
         "--log-std-final",
         type=float,
         default=None,
@@ -810,6 +820,7 @@ def main(argv: list[str] | None = None) -> int:
             gain_range=None if args.gain_range is None else [float(x) for x in args.gain_range.split(",")],
             action_repeat=args.action_repeat,
             tempo_range=None if args.tempo_range is None else [float(x) for x in args.tempo_range.split(",")],
+            common_noise_groups=args.common_noise_groups,
         )
     except (json.JSONDecodeError, ValueError) as exc:
         print(f"agents.residual: {exc}", file=sys.stderr)

@@ -60,6 +60,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ActionRepeatVectorWrapper",
+    "CommonNoiseGroupsWrapper",
     "ResidualExcitationVectorWrapper",
     "batch_clock_features",
     "batch_design_actions",
@@ -67,6 +68,7 @@ __all__ = [
     "batch_hold_wrench",
     "batch_residual_action",
     "batch_tempo_rates",
+    "leave_one_out_rewards",
     "make_residual_native_venv",
     "make_residual_venv",
 ]
@@ -460,6 +462,84 @@ class ActionRepeatVectorWrapper(VectorWrapper):
         return obs, total, term_out, trunc_out, out
 
 
+#: The last word of the group generator's seed (:class:`CommonNoiseGroupsWrapper`), so its episode
+#: seeds are no sub-env's own stream.
+GROUP_SEED_KEY = 0xC0_4D_0B
+
+
+def leave_one_out_rewards(rewards: ArrayLike, group_size: int) -> FloatArray:
+    """Each reward minus the mean of the other rewards of its group (consecutive groups of
+    ``group_size`` rows): ``r_i − Σ_{j≠i} r_j / (G − 1)``, the leave-one-out baseline of
+    REINFORCE (RLOO).  The baseline does not depend on row i's own action, so the policy gradient
+    keeps its expectation; its rows sum to 0 within a group."""
+    r = np.asarray(rewards, dtype=np.float64)
+    G = int(group_size)
+    if r.ndim != 1 or G < 2 or r.shape[0] % G:
+        raise ValueError(f"rewards, group_size: expected a 1-d array in groups of G >= 2, got {r.shape}, {G}")
+    g = r.reshape(-1, G)
+    others = (g.sum(axis=1, keepdims=True) - g) / (G - 1)
+    return (g - others).reshape(-1)
+
+
+class CommonNoiseGroupsWrapper(VectorWrapper):
+    """Paired episodes for a one-decision-per-episode policy (docs/sweeps.md#common-noise-groups):
+    the sub-envs in consecutive groups of ``group_size`` G start every episode from the same reset
+    seed, so a group's robots, start states and noise streams (actuation noise, disturbances, the
+    draws of every step) are the same, and only their actions differ.  Each reward is then
+    :func:`leave_one_out_rewards` of its group's: the noise, 83–100 % of the spread of the final
+    error between episodes of one preset (docs/sweeps.md#the-robot-or-the-noise), cancels out of
+    the comparison of the G actions.  ``infos["reward_raw"]`` keeps the env's own rewards (the
+    learning curve's returns, :class:`agents.vec_adapter.SB3VecEnvAdapter` ``return_key``).
+
+    The wrapped env is an :class:`ActionRepeatVectorWrapper` whose ``repeat`` is the episode's
+    length, so every sub-env ends its episode at every decision; after each decision every
+    sub-env is reset with its group's next seed (from a generator seeded by ``reset(seed=s)``),
+    which replaces the vector env's own autoreset (a list of seeds: its first).  Training only:
+    the evaluation runs each held-out seed once."""
+
+    def __init__(self, env: VectorEnv, group_size: int) -> None:
+        super().__init__(env)
+        if isinstance(group_size, bool) or not isinstance(group_size, int | np.integer) or group_size < 2:
+            raise ValueError(f"common_noise_groups: expected an integer >= 2, got {group_size!r}")
+        if env.num_envs % int(group_size):
+            raise ValueError(
+                f"common_noise_groups: {group_size} does not divide the {env.num_envs} sub-envs (n_envs)"
+            )
+        repeat = getattr(env, "repeat", None)
+        steps = getattr(env.unwrapped, "episode_steps", None)
+        if repeat is None or steps is None or int(repeat) != int(steps):
+            raise ValueError(
+                f"common_noise_groups: needs one decision per episode (action_repeat = the episode's "
+                f"{steps} steps), got action_repeat {repeat}"
+            )
+        self.group_size = int(group_size)
+        self._groups = env.num_envs // self.group_size
+        self._rng = np.random.default_rng()
+        #: The reset seed of each sub-env's current episode (the same within a group).
+        self.episode_seeds: list[int] = []
+
+    def _group_seeds(self) -> list[int]:
+        seeds = self._rng.integers(0, 2**31 - 1, size=self._groups)
+        self.episode_seeds = np.repeat(seeds, self.group_size).tolist()
+        return list(self.episode_seeds)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        if isinstance(seed, list | tuple):  # (SB3's VecEnv.seed(s) gives s, s + 1, ...: s seeds it)
+            seed = seed[0] if seed else None
+        self._rng = np.random.default_rng(None if seed is None else [int(seed), GROUP_SEED_KEY])
+        return self.env.reset(seed=self._group_seeds(), options=options)
+
+    def step(self, actions: ArrayLike):
+        obs, rewards, terminated, truncated, infos = self.env.step(actions)
+        if not np.all(terminated | truncated):
+            raise RuntimeError("common_noise_groups: a sub-env's episode outlived its decision")
+        raw = np.asarray(rewards, dtype=np.float64)
+        out = dict(infos)
+        out["reward_raw"], out["_reward_raw"] = raw.copy(), np.ones(self.num_envs, dtype=bool)
+        obs, _ = self.env.reset(seed=self._group_seeds())
+        return obs, leave_one_out_rewards(raw, self.group_size), terminated, truncated, out
+
+
 # ---------------------------------------------------------------------------- SB3 vector envs
 def make_residual_native_venv(
     n_envs: int,
@@ -478,11 +558,13 @@ def make_residual_native_venv(
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
     tempo_range: tuple[float, float] | None = None,
+    common_noise_groups: int = 1,
 ):
     """An SB3 ``VecEnv`` of the residual on the native vector env
     (:class:`ResidualExcitationVectorWrapper` through :class:`agents.vec_adapter.SB3VecEnvAdapter`,
     ``info_keywords=("error",)``), sub-env i seeded with ``seed + i`` at its first reset: the
-    episodes of :func:`agents.residual.make_residual_vec_env` with the same arguments."""
+    episodes of :func:`agents.residual.make_residual_vec_env` with the same arguments.
+    ``common_noise_groups`` G > 1 pairs them instead (:class:`CommonNoiseGroupsWrapper`)."""
     from agents.vec_adapter import SB3VecEnvAdapter
     from freeflyer_env.envs.excitation_vector import FreeFlyerExcitationVectorEnv
 
@@ -503,6 +585,11 @@ def make_residual_native_venv(
     )
     if action_repeat != 1:
         wrapped = ActionRepeatVectorWrapper(wrapped, action_repeat)
+    if common_noise_groups != 1:
+        wrapped = CommonNoiseGroupsWrapper(wrapped, common_noise_groups)
+        adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",), return_key="reward_raw")
+        adapter.seed(seed)
+        return adapter
     adapter = SB3VecEnvAdapter(wrapped, info_keywords=("error",))
     adapter.seed(seed)
     return adapter
@@ -524,6 +611,7 @@ def make_residual_venv(
     gain_range: tuple[float, float] | None = None,
     action_repeat: int = 1,
     tempo_range: tuple[float, float] | None = None,
+    common_noise_groups: int = 1,
 ):
     """The residual's SB3 vector env for ``vec`` in ``("native", "dummy", "subproc")``: the native
     vector env (:func:`make_residual_native_venv`) or SB3's vector envs of wrapped single envs
@@ -544,7 +632,10 @@ def make_residual_venv(
             gain_range=gain_range,
             action_repeat=action_repeat,
             tempo_range=tempo_range,
+            common_noise_groups=common_noise_groups,
         )
+    if common_noise_groups != 1:
+        raise ValueError("common_noise_groups: only the native vector env (vec='native') pairs episodes")
     if action_repeat != 1:
         raise ValueError("action_repeat: only the native vector env (vec='native') repeats actions")
     if vec not in ("dummy", "subproc"):

@@ -34,9 +34,15 @@ class SB3VecEnvAdapter(VecEnv):
         venv: the Gymnasium vector env (its ``metadata["autoreset_mode"]`` must be SAME_STEP).
         info_keywords: keys of the vector env's infos copied into each finished episode's info
             (the value of the step that ended it, from ``final_info``).
+        return_key: a key of the vector env's infos whose values the episode returns
+            (``infos[i]["episode"]["r"]``) sum instead of the rewards, e.g. the env's own
+            reward under a reward transform (``"reward_raw"``,
+            :class:`agents.residual_vector.CommonNoiseGroupsWrapper`); ``None``: the rewards.
     """
 
-    def __init__(self, venv: Any, info_keywords: Sequence[str] = ("error",)) -> None:
+    def __init__(
+        self, venv: Any, info_keywords: Sequence[str] = ("error",), return_key: str | None = None
+    ) -> None:
         from gymnasium.vector import AutoresetMode
 
         mode = getattr(venv, "metadata", {}).get("autoreset_mode")
@@ -44,6 +50,7 @@ class SB3VecEnvAdapter(VecEnv):
             raise ValueError(f"venv: expected a vector env with AutoresetMode.SAME_STEP, got {mode!r}")
         self.venv = venv
         self.info_keywords = tuple(info_keywords)
+        self.return_key = return_key
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(self.num_envs)
@@ -68,7 +75,12 @@ class SB3VecEnvAdapter(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
         dones = terminated | truncated
-        self._returns += rewards
+        if self.return_key is not None:
+            if self.return_key not in infos:
+                raise KeyError(f"return_key: the vector env's infos have no {self.return_key!r}")
+            self._returns += np.asarray(infos[self.return_key], dtype=np.float64)
+        else:
+            self._returns += rewards
         self._lengths += 1
         out_infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if dones.any():
