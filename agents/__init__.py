@@ -14,10 +14,13 @@ Learned excitation for the online inertial-parameter estimator, on ``FreeFlyerEx
   (``freeflyer-sweep-excitation``, the ``sweep`` extra, docs/sweeps.md#sweeps);
 * :mod:`agents.baselines` — zero wrench, random multisine, the seed paper's sinusoids and the
   information-optimal (D-optimal) multisine;
-* ``agents/policies/tempo_excitation.zip`` — the shipped policy, one decision per episode: the
-  gains and the tempo of the information-optimal multisine, from the robot's nominal features,
-  bounded by the saturation margin, through the box barrier (docs/sweeps.md#the-tempo-policy);
-  ``agents/policies/residual_margin_excitation.zip`` — the previous one, a residual on the
+* ``agents/policies/paired_tempo_excitation.zip`` — the shipped policy, one decision per episode:
+  the gains and the tempo of the information-optimal multisine, from the robot's nominal
+  features, bounded by the saturation margin, through the box barrier
+  (docs/sweeps.md#the-tempo-policy), trained in common-noise groups
+  (docs/sweeps.md#common-noise-groups); ``agents/policies/tempo_excitation.zip`` — the previous
+  one, the same policy trained without the groups;
+  ``agents/policies/residual_margin_excitation.zip`` — the one before, a residual on the
   design at twice its amplitudes (docs/sweeps.md#the-shipped-residual-policy);
   ``agents/policies/gain_excitation.zip`` — a gain policy with action repeat
   (docs/sweeps.md#the-gain-policy-with-action-repeat);

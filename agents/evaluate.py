@@ -13,8 +13,9 @@ env's defaults unless ``--env-kwargs``).  The episodes (docs/sweeps.md#held-out-
 training seeds (``seed … seed + n_envs − 1`` of :mod:`agents.train`, whose later episodes continue
 those streams).
 
-Strategies: the learned policy (``--policy``, default the shipped tempo policy
-``agents/policies/tempo_excitation.zip``, :data:`SHIPPED_POLICY`; the residual policies before it
+Strategies: the learned policy (``--policy``, default the shipped tempo policy trained in
+common-noise groups ``agents/policies/paired_tempo_excitation.zip``, :data:`SHIPPED_POLICY`; the
+tempo policy before it is :data:`TEMPO_POLICY`; the residual policies before that
 are :data:`MARGIN_POLICY`, :data:`INFO_POLICY` and, trained without the information reward,
 :data:`BARRIER_POLICY`; the earlier residual
 policy with the fixed hold is :data:`RESIDUAL_HOLD_POLICY`; sampled actions as trained,
@@ -92,10 +93,13 @@ PRESET_SEED_STRIDE = 100_000
 #: The shipped policy: the tempo policy, one decision per episode: per-axis gains on the
 #: information-optimal multisine and the rates of its phase time on the torques and the forces,
 #: chosen from the robot's nominal features at the start, bounded by the saturation margin,
-#: through the box barrier (:mod:`agents.residual`, docs/sweeps.md#the-tempo-policy), what
-#: ``--policy`` defaults to.
-SHIPPED_POLICY = Path(__file__).parent / "policies" / "tempo_excitation.zip"
-#: The previous shipped policy: the residual PPO policy on the design at twice its amplitudes,
+#: through the box barrier (:mod:`agents.residual`, docs/sweeps.md#the-tempo-policy), trained in
+#: common-noise groups of 4 (docs/sweeps.md#common-noise-groups); what ``--policy`` defaults to.
+SHIPPED_POLICY = Path(__file__).parent / "policies" / "paired_tempo_excitation.zip"
+#: The previous shipped policy: the same tempo policy trained without the groups
+#: (docs/sweeps.md#the-tempo-policy), kept loadable.
+TEMPO_POLICY = Path(__file__).parent / "policies" / "tempo_excitation.zip"
+#: The shipped policy before that: the residual PPO policy on the design at twice its amplitudes,
 #: bounded by the saturation margin, through the box barrier, with the clock observation and the
 #: dense information reward (docs/sweeps.md#the-shipped-residual-policy), kept loadable.
 MARGIN_POLICY = Path(__file__).parent / "policies" / "residual_margin_excitation.zip"

@@ -1,9 +1,10 @@
-"""The shipped excitation policy (agents/policies/tempo_excitation.*, docs/sweeps.md#the-tempo-policy):
-it loads, is run as the tempo policy it was trained as (one decision per episode, gains and tempos
-on the design with the saturation margin), stays in the box on a robot of every preset, and the
-other policies (the previous shipped residual, the gain policy with action repeat, the
-information-reward residual, the barrier residual without it, the hold residual, the
-full-authority policy) stay loadable."""
+"""The shipped excitation policy (agents/policies/paired_tempo_excitation.*,
+docs/sweeps.md#common-noise-groups): it loads, is run as the tempo policy it was trained as (one
+decision per episode, gains and tempos on the design with the saturation margin, trained in
+common-noise groups), stays in the box on a robot of every preset, and the other policies (the
+tempo policy trained without the groups, the previous shipped residual, the gain policy with
+action repeat, the information-reward residual, the barrier residual without it, the hold
+residual, the full-authority policy) stay loadable."""
 
 from __future__ import annotations
 
@@ -30,6 +31,8 @@ def test_shipped_policy_files_and_config():
     for base in (1_000_000, 2_000_000):
         summary = json.loads((POLICIES / f"{stem}.per_preset_{base}.json").read_text())
         assert list(summary) == list(DEFAULT_PRESETS) and all(v["robots"] == 30 for v in summary.values())
+        summary = json.loads((POLICIES / f"{stem}.per_preset_100robots_{base}.json").read_text())
+        assert list(summary) == list(DEFAULT_PRESETS) and all(v["robots"] == 100 for v in summary.values())
     cfg = evaluate.policy_config(evaluate.SHIPPED_POLICY)
     assert evaluate.is_residual_policy(evaluate.SHIPPED_POLICY)
     labels = list(residual.RESIDUAL_EXTRA_LABELS) + list(residual.CLOCK_LABELS)
@@ -40,6 +43,7 @@ def test_shipped_policy_files_and_config():
     assert r["tempo_range"] == pytest.approx([1 / 3, 3.0], rel=1e-5)
     episode_steps = FreeFlyerExcitationEnv().episode_steps
     assert r["action_repeat"] == episode_steps  # one decision per episode
+    assert r["common_noise_groups"] == 4 and cfg["n_envs"] % 4 == 0
     assert cfg["wall_time_s"] <= 30 * 60, "the shipped training run must fit in 30 min"
     assert cfg["timesteps"] > 0 and cfg["steps_per_s"] > 0
     names = list(evaluate.learned_strategies(evaluate.SHIPPED_POLICY))
@@ -79,6 +83,18 @@ def test_the_shipped_policy_plays_one_design_per_episode():
         _, _, term, trunc, info = wrapped.step(a)
         done = term or trunc
     assert rec["error"] == info["error"]
+
+
+def test_the_tempo_policy_trained_without_groups_stays_loadable_and_in_the_box():
+    """agents/policies/tempo_excitation.* (the tempo policy trained on independent episodes, the
+    shipped policy before) still runs as it was trained, in the box."""
+    path = evaluate.TEMPO_POLICY
+    assert path.is_file() and path != evaluate.SHIPPED_POLICY and evaluate.is_residual_policy(path)
+    cfg = evaluate.policy_config(path)["residual"]
+    assert cfg["tempo_range"] is not None and cfg.get("common_noise_groups", 1) == 1
+    episodes = evaluate.held_out_episodes(robots_per_preset=1, seed_base=TEST_SEED_BASE)[3:4]
+    (row,) = evaluate.run_episodes({"learned": evaluate.learned_strategy(path)}, episodes)["learned"]
+    assert row["steps_outside"] == 0 and not row["terminated"] and row["error"] < 0.01
 
 
 def test_the_previous_shipped_residual_policy_stays_loadable_and_in_the_box():
