@@ -66,7 +66,9 @@ def point_design(x: Sequence[float]):
     v = np.asarray(x, dtype=np.float64)
     if v.shape != (8,) or not np.all(np.isfinite(v)):
         raise ValueError(f"x: expected 8 finite numbers [log gains (6), log tempos (2)], got {x!r}")
-    return axis_gain_design(np.exp(v[:6]), float(np.exp(v[6])), float(np.exp(v[7])))
+    return axis_gain_design(
+        np.exp(v[:6]), torque_frequency_scale=float(np.exp(v[6])), force_frequency_scale=float(np.exp(v[7]))
+    )
 
 
 def describe(x: Sequence[float]) -> str:

@@ -63,6 +63,7 @@ NOISE_FREE = {
 
 def axis_gain_design(
     gains: Sequence[float],
+    *,
     torque_frequency_scale: float = 1.0,
     force_frequency_scale: float = 1.0,
     relay_hold: int = 0,
@@ -105,14 +106,20 @@ def axis_gain_design(
 def split_gain_design(
     torque_gain: float,
     force_gain: float,
+    *,
     relay_hold: int = 0,
     torque_frequency_scale: float = 1.0,
     force_frequency_scale: float = 1.0,
 ) -> Strategy:
     """:func:`axis_gain_design` with gain ``torque_gain`` on the three torques and ``force_gain`` on
-    the three forces."""
+    the three forces (the options keyword-only, as :func:`axis_gain_design`'s)."""
     gains = design_gain_vector((torque_gain, force_gain))
-    return axis_gain_design(gains, torque_frequency_scale, force_frequency_scale, relay_hold)
+    return axis_gain_design(
+        gains,
+        torque_frequency_scale=torque_frequency_scale,
+        force_frequency_scale=force_frequency_scale,
+        relay_hold=relay_hold,
+    )
 
 
 def variants(gains: Sequence[float], noise_free_gains: Sequence[float]) -> dict[str, tuple[Strategy, bool]]:
